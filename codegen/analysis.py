@@ -1,0 +1,3 @@
+"""placeholder"""
+def achievable_specs(*a, **k): raise NotImplementedError
+fault_signature = decision_table = achievable_specs

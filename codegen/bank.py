@@ -1,0 +1,124 @@
+"""Residual filters and banks of them: the plain data that synthesis hands on.
+
+A residual filter is one row ``r = Q(s) [y; u]`` with a common monic
+denominator, ``Q_k(s) = num_k(s) / den(s)``, and its internal form
+``r = Rf(s) f`` (``Rf = Q [Gf; 0]``). Coefficients are sympy expressions of
+the model's parameters, polynomial coefficients in descending powers of s
+(the scipy/python-control convention).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import sympy as sp
+
+
+@dataclass(frozen=True)
+class ResidualFilter:
+    """One residual generator ``r = sum_k num_k(s)/den(s) * input_k``.
+
+    Attributes: ``name``; ``model`` (the FDIModel it decouples);
+    ``spec`` (target 0/1 signature over ``model.faults``); ``inputs``
+    (signal names, ordered [y; u]); ``numerators`` (per input, descending
+    coefficient tuples of sympy expressions); ``denominator`` (monic,
+    descending); ``fault_numerators`` (per model fault, the numerator of
+    ``Rf_j`` over the same denominator); ``order`` (McMillan degree).
+    """
+
+    name: str
+    model: object
+    spec: tuple
+    inputs: tuple
+    numerators: tuple
+    denominator: tuple
+    fault_numerators: tuple
+    order: int
+    s: sp.Symbol = sp.Symbol("s")
+
+    def _row(self, nums):
+        den = sp.Poly(self.denominator, self.s).as_expr()
+        return sp.Matrix(1, len(nums), [sp.Poly(n, self.s).as_expr() / den for n in nums])
+
+    @property
+    def Q(self):
+        """1 x (p + mu) sympy row of rational functions in s, inputs [y; u]."""
+        return self._row(self.numerators)
+
+    @property
+    def Rf(self):
+        """1 x mf internal form ``Q [Gf; 0]`` over the model's faults."""
+        return self._row(self.fault_numerators)
+
+    @property
+    def coefficients(self):
+        """Named closed-form coefficients: ``b_<input>_<power>`` and ``a_<power>``."""
+        out = {}
+        n = len(self.denominator) - 1
+        for k, c in enumerate(self.denominator):
+            out[f"a_{n - k}"] = c
+        for name, num in zip(self.inputs, self.numerators):
+            deg = len(num) - 1
+            for k, c in enumerate(num):
+                if c != 0:
+                    out[f"b_{name}_{deg - k}"] = c
+        return out
+
+    @property
+    def used_inputs(self):
+        """Inputs with a nonzero numerator."""
+        return tuple(n for n, num in zip(self.inputs, self.numerators) if any(c != 0 for c in num))
+
+    def numeric(self, values=None):
+        """(numerators, denominator) as float arrays at parameter values
+        (dict Symbol/name -> number; default the model's configured values)."""
+        subs = {sym: par.value for sym, par in self.model.parameters.items() if par.value is not None}
+        if values:
+            by_name = {str(k): k for k in self.model.parameters}
+            subs.update({by_name.get(str(k), k): v for k, v in values.items()})
+        num = [np.array([float(sp.sympify(c).subs(subs)) for c in n]) for n in self.numerators]
+        den = np.array([float(sp.sympify(c).subs(subs)) for c in self.denominator])
+        return num, den
+
+    def describe(self):
+        """Readable multi-line form of r = Q(s)[y; u]."""
+        den = sp.factor(sp.Poly(self.denominator, self.s).as_expr())
+        terms = []
+        for name, num in zip(self.inputs, self.numerators):
+            if any(c != 0 for c in num):
+                terms.append(f"  + ({sp.factor(sp.Poly(num, self.s).as_expr())}) * {name}")
+        return (f"{self.name} (order {self.order}, signature {list(self.spec)} over "
+                f"{self.model.fault_names}):\n  r = 1/({den}) *\n" + "\n".join(terms))
+
+
+@dataclass(frozen=True)
+class FDIBank:
+    """A bank of residual filters (possibly from several models of one plant)."""
+
+    filters: tuple
+    name: str = "bank"
+
+    def __iter__(self):
+        return iter(self.filters)
+
+    def __len__(self):
+        return len(self.filters)
+
+    def __getitem__(self, i):
+        return self.filters[i]
+
+    @property
+    def inputs(self):
+        """Union of the filters' input signal names, in first-seen order."""
+        out = []
+        for f in self.filters:
+            out += [n for n in f.inputs if n not in out]
+        return tuple(out)
+
+    @property
+    def order(self):
+        return sum(f.order for f in self.filters)
+
+    def combine(self, *others, name=None):
+        filters = self.filters + tuple(f for b in others for f in b.filters)
+        return FDIBank(filters, name or self.name)
