@@ -82,11 +82,12 @@ class ResidualFilter:
 
     def describe(self):
         """Readable multi-line form of r = Q(s)[y; u]."""
-        den = sp.factor(sp.Poly(self.denominator, self.s).as_expr())
-        terms = []
-        for name, num in zip(self.inputs, self.numerators):
-            if any(c != 0 for c in num):
-                terms.append(f"  + ({sp.factor(sp.Poly(num, self.s).as_expr())}) * {name}")
+        poly = lambda cs: " + ".join(
+            f"({c})*s^{len(cs) - 1 - k}" if k < len(cs) - 1 else f"({c})"
+            for k, c in enumerate(cs) if c != 0).replace("*s^1 ", "*s ") or "0"
+        den = poly(self.denominator)
+        terms = [f"  + [{poly(num)}] * {name}" for name, num in zip(self.inputs, self.numerators)
+                 if any(c != 0 for c in num)]
         return (f"{self.name} (order {self.order}, signature {list(self.spec)} over "
                 f"{self.model.fault_names}):\n  r = 1/({den}) *\n" + "\n".join(terms))
 

@@ -175,3 +175,22 @@ def builtin_model(name, config, axis):
     pre = config.preprocessing
     return ctor(values, derivative_hz=pre.encoder_derivative_lowpass_hz,
                 derivative_q=pre.encoder_derivative_lowpass_q, axis=axis)
+
+
+def fly_safe_banks(config, axes=None):
+    """The default bank of every axis: ``{axis: {"power_stage": FDIBank,
+    "mechanical": FDIBank}}``, the mechanical bank holding r2_MA, r3_MA
+    (from the Eq. 12-augmented model) and r1p_MA (Eq. 15 model), as in
+    Table 2."""
+    from .synthesis import synthesize
+
+    out = {}
+    for axis in axes or config.axes:
+        banks = {name: synthesize(builtin_model(name, config, axis), FLY_SAFE_SPECS[name],
+                                  names=FLY_SAFE_NAMES[name]) for name in FLY_SAFE_SPECS}
+        out[axis] = {
+            "power_stage": banks["power-stage"],
+            "mechanical": banks["mechanical"].combine(banks["mechanical-eq15"],
+                                                      name=f"mechanical_{axis}"),
+        }
+    return out
