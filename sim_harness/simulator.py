@@ -194,6 +194,7 @@ def _assemble(cfg: Config, plant, prof, cmd, dist, out, chans, mode, t_rows, rng
         theta_dot_f = faults_mod.apply(theta_dot_f_clean, ch("theta_dot_f"))
         cols.update({pre + n: v for n, v in raw.items()})
         cols[pre + "counts"] = counts
+        cols[pre + "counts_loop"] = np.rint(o("counts_loop")).astype(np.int64)
         cols[pre + "theta"] = theta
         cols[pre + "theta_dot_raw"] = _hold_ticks(fw["theta_dot_raw"], rpt)
         cols[pre + "theta_dot_f"] = theta_dot_f
