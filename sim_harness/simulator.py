@@ -80,6 +80,7 @@ def simulate(config=None, experiment: "str | Profile | None" = None, scenario=No
         "scenario_path": scen.path if scen else None, "fault_mode": mode, "seed": int(seed),
         "duration_s": n_ticks * tm.Ts, "sample_period_s": tm.Ts, "log_period_s": tm.log_period,
         "axes": list(cfg.axes),
+        "L_g": {a: cfg.identified(a, "L_g") for a in cfg.axes},
         "faults": [vars(f) | {"stop_s": (f.stop_s if math.isfinite(f.stop_s) else None)}
                    for f in (scen.faults if scen else ())],
     }

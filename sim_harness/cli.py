@@ -1,0 +1,100 @@
+"""``tvcfdi simulate``: run the bench twin, write the log and the figures.
+
+Wired into the ``tvcfdi`` console script by the lead as::
+
+    sub = subparsers.add_parser("simulate", help=...)
+    sim_harness.cli.add_arguments(sub)
+    sub.set_defaults(func=sim_harness.cli.run)
+
+``run(args)`` returns the exit code: 0 on success, 2 for a bad input file
+(the message names the file and the field), 1 for a simulation failure.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+from .errors import InputFileError
+from .profiles import EXPERIMENTS
+
+DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.description = DESCRIPTION
+    parser.add_argument("--experiment", "-e", default=None,
+                        help=f"one of {', '.join(EXPERIMENTS)}, or a CSV profile (time_s, <axis>_deg|_rad|_a); "
+                             "default: the scenario's, else sine")
+    parser.add_argument("--scenario", "-s", default=None, help="fault scenario TOML file (see scenarios/)")
+    parser.add_argument("--config", "-c", default=None, help="bench configuration TOML (default: configs/fly_safe.toml)")
+    parser.add_argument("--out", "-o", default="out/sim", help="output directory (default: out/sim)")
+    parser.add_argument("--name", default=None, help="base name of the log files (default: experiment[-scenario])")
+    parser.add_argument("--seed", type=int, default=0, help="seed of all noise and disturbances (default 0)")
+    parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
+    parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
+    parser.add_argument("--format", default="npz,csv", help="log formats, comma-separated: npz, csv (default both)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a configuration value, e.g. simulator.disturbances.enabled=false "
+                             "(VALUE is a TOML literal); repeatable")
+    parser.add_argument("--no-plots", action="store_true", help="do not write figures")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["a.b=1", "c=true"]`` -> ``{"a.b": 1, "c": True}`` (values are TOML literals, bare words are strings)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputFileError("--set", item, "expected KEY=VALUE")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = value.strip()
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from . import plots
+    from .simulator import simulate
+
+    try:
+        overrides = parse_overrides(args.overrides)
+        formats = [f.strip() for f in args.format.split(",") if f.strip()]
+        for f in formats:
+            if f not in ("npz", "csv"):
+                raise InputFileError("--format", f, "must be npz or csv")
+        log = simulate(args.config, experiment=args.experiment, scenario=args.scenario, seed=args.seed,
+                       duration=args.duration, progress=False if args.no_progress else None, overrides=overrides,
+                       axes=tuple(a.strip() for a in args.axes.split(",") if a.strip()))
+    except InputFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (FloatingPointError, RuntimeError) as exc:
+        print(f"error: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = args.name or "-".join(x for x in (Path(str(log.meta["experiment"])).stem, log.meta["scenario"]) if x)
+    written = [log.save(out / f"{name}.{f}") for f in formats]
+    if not args.no_plots:
+        written += plots.plot_run(log, out / f"{name}_figures")
+    print(f"simulated {log.meta['duration_s']:.3f} s of {log.meta['experiment']}"
+          + (f" with scenario {log.meta['scenario']} ({log.meta['fault_mode']})" if log.meta["scenario"] else "")
+          + f", seed {log.meta['seed']}")
+    for p in written:
+        print(f"  wrote {p}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry point: ``python -m sim_harness.cli ...``."""
+    parser = add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
