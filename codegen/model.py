@@ -73,6 +73,8 @@ def exact(value, where="value"):
         expr = sp.sympify(value)
     except (sp.SympifyError, TypeError) as exc:
         raise ModelError(f"{where}: cannot read {value!r} as a number or expression") from exc
+    if expr.has(sp.nan, sp.oo, -sp.oo, sp.zoo):
+        raise ModelError(f"{where}: {value!r} is not a finite number")
     if expr.has(sp.Float):
         expr = sp.nsimplify(expr, rational=True)
     return expr

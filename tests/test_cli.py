@@ -1,0 +1,61 @@
+"""The tvcfdi command line: analyze, synthesize, errors, help."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from codegen.cli import main
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_analyze_json_has_faults_and_strong_specs(capsys):
+    code, out, _ = run(["analyze", "power-stage", "--json"], capsys)
+    data = json.loads(out)
+    assert code == 0
+    assert data["faults"] == ["f1_PS", "f2_PS"]
+    assert sorted(map(tuple, data["achievable_specs"])) == [(0, 1), (1, 0), (1, 1)]
+
+
+def test_analyze_text_reports_isolability(capsys):
+    code, out, _ = run(["analyze", "mechanical-eq15", "--axis", "yaw"], capsys)
+    assert code == 0
+    assert "f2_MA and f3_MA are not isolable" in out
+
+
+def test_synthesize_prints_filters_signature_and_table(capsys):
+    code, out, _ = run(["synthesize", "mechanical"], capsys)
+    assert code == 0
+    assert "r2_MA (order 2" in out and "r3_MA (order 0" in out
+    assert "decision table" in out and "isolation:" in out
+
+
+def test_synthesize_json_with_spec(capsys):
+    code, out, _ = run(["synthesize", "power-stage", "--json", "--spec", "[[1,1]]"], capsys)
+    data = json.loads(out)
+    (bank,) = data.values()
+    assert code == 0 and bank["signature"] == [[1, 1]]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["analyze", "no-such-model"], "unknown model"),
+    (["synthesize", "power-stage", "--spec", "[[1,0,1]]"], "columns"),
+    (["synthesize", "power-stage", "--spec", "not json"], "--spec"),
+    (["analyze", "power-stage", "--axis", "roll"], "no axis 'roll'"),
+    (["analyze", "power-stage", "--config", "/nonexistent.toml"], "no such configuration"),
+    (["synthesize", "mechanical-eq15", "--spec", "[[1,0,0]]"], "cannot detect f1_MA"),
+])
+def test_errors_exit_nonzero_with_a_message(capsys, argv, message):
+    code, out, err = run(argv, capsys)
+    assert code == 2 and message in err and out == ""
+
+
+def test_console_script_help_lists_every_subcommand():
+    out = subprocess.run(["tvcfdi", "--help"], capture_output=True, text=True, check=True).stdout
+    for cmd in ("analyze", "synthesize"):
+        assert cmd in out
