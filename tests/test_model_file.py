@@ -350,3 +350,20 @@ def test_complete_example_in_the_docs_loads(tmp_path):
     data["outputs"]["omega_meas"]["equation"] = tomllib.loads(variant)["equation"]
     tf = parse_model(data, "doc_example_tf")
     assert (tf.G - model.G).applyfunc(sp.simplify) == sp.zeros(*model.G.shape)
+
+
+def test_entries_as_sub_tables_read_like_inline_tables(tmp_path):
+    text = sub(MOTOR, "[outputs]\nomega_meas = { unit = \"rad/s\", equation = \"omega + f_sens\" }",
+               "[outputs.omega_meas]\nunit = \"rad/s\"\nequation = \"omega + f_sens\"")
+    assert load_model_file(write(tmp_path, text)).ss == load_model_file(write(tmp_path, MOTOR, "b.toml")).ss
+
+
+@pytest.mark.parametrize("data, words", [
+    ([1, 2], "a model is a table of tables"),
+    ({"model": "x"}, "'model' must be a table [model]"),
+    ({"model": {"name": "m"}, "faults": {"f": {}}, "outputs": {"y": {"equation": "f"}},
+      "parameters": [1]}, "'parameters' must be a table"),
+])
+def test_parse_model_rejects_wrong_shapes(data, words):
+    with pytest.raises(ModelError, match=re.escape(words)):
+        parse_model(data, "mem")
