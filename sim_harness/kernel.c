@@ -100,7 +100,7 @@ typedef struct {
 
 /* Constants derived once per call from the parameters (inverses, lengths). */
 typedef struct {
-  double inv_L[NAX], inv_Ja[NAX], inv_Je[NAX], l0[NAX];
+  double inv_L[NAX], inv_Ja[NAX], inv_Je[NAX], l0[NAX], inv_vs[NAX], inv_sigma0[NAX];
   double c_drive[NAX], c_back[NAX];   /* 1/eta - 1 and 1 - eta */
   double inv_eps;
 } derived_t;
@@ -115,6 +115,8 @@ static void derive(const double *P, const double *G, derived_t *D)
     D->inv_Ja[k] = 1.0 / p[P_J_a];
     D->inv_Je[k] = 1.0 / p[P_J_e];
     D->l0[k] = sqrt(dx * dx + dy * dy + dz * dz);
+    D->inv_vs[k] = 1.0 / p[P_fric_stribeck_speed];
+    D->inv_sigma0[k] = p[P_fric_sigma0] > 0.0 ? 1.0 / p[P_fric_sigma0] : 0.0;
     D->c_drive[k] = 1.0 / p[P_eta] - 1.0;
     D->c_back[k] = 1.0 - p[P_eta];
   }
@@ -176,11 +178,11 @@ void sim_geometry(const double *P, const double *G, long n, const double *beta, 
 
 /* Boundary of the elasto-plastic friction element: |z| <= g(v)/sigma0,
  * g(v) = T_c + (T_s - T_c) / (1 + (v/v_s)^2)  (Lorentzian Stribeck curve, N m). */
-static double friction_zmax(const double *p, double v)
+static double friction_zmax(const double *p, const derived_t *D, int k, double v)
 {
-  double r = v / p[P_fric_stribeck_speed];
+  double r = v * D->inv_vs[k];
   double g = p[P_fric_coulomb] + (p[P_fric_static] - p[P_fric_coulomb]) / (1.0 + r * r);
-  return g / p[P_fric_sigma0];
+  return g * D->inv_sigma0[k];
 }
 
 static void deriv(const double *P, const double *G, const derived_t *D, const double *x,
@@ -235,9 +237,9 @@ static void deriv(const double *P, const double *G, const derived_t *D, const do
      * speed-dependent presliding damping as in LuGre variants */
     double zdot = 0.0, T_f = p[P_b_a] * thd;
     if (p[P_fric_sigma0] > 0.0) {
-      double zmax = friction_zmax(p, thd);
+      double zmax = friction_zmax(p, D, k, thd);
       double z = clampd(xk[S_z], -zmax, zmax);   /* bounded by the Stribeck curve at this speed */
-      double r = thd / p[P_fric_stribeck_speed];
+      double r = thd * D->inv_vs[k];
       zdot = (fabs(z) >= zmax && z * thd > 0) ? 0.0 : thd;
       /* micro-damping acts in presliding only: sigma1 / (1 + (v/v_s)^2) */
       T_f += p[P_fric_sigma0] * z + p[P_fric_sigma1] / (1.0 + r * r) * zdot;
@@ -320,7 +322,7 @@ static void rk4(const double *P, const double *G, const derived_t *D, double *x,
     const double *p = P + k * NP;
     double *xk = x + k * NS;
     if (p[P_fric_sigma0] > 0.0) {
-      double zmax = friction_zmax(p, xk[S_theta_dot]);
+      double zmax = friction_zmax(p, D, k, xk[S_theta_dot]);
       xk[S_z] = clampd(xk[S_z], -zmax, zmax);
     } else {
       xk[S_z] = 0.0;

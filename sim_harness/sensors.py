@@ -45,7 +45,8 @@ def current_readings(i_true, i_demand, *, bias, noise, demand_noise, second_gain
 def potentiometer(stroke, *, travel, bias, gain_error, nonlinearity, noise, bits, rng) -> np.ndarray:
     """Stroke reading (m): ``(1+g) s + n3 (s/travel)^3 + bias + noise``, ADC over +-travel."""
     s = np.asarray(stroke, float)
-    y = (1 + gain_error) * s + nonlinearity * (s / travel) ** 3 + bias + noise * rng.standard_normal(s.shape[0])
+    u = s / travel
+    y = (1 + gain_error) * s + nonlinearity * (u * u * u) + bias + noise * rng.standard_normal(s.shape[0])
     return adc(y, bits, travel)
 
 
