@@ -55,6 +55,15 @@ def test_errors_exit_nonzero_with_a_message(capsys, argv, message):
     assert code == 2 and message in err and out == ""
 
 
+def test_model_file_through_the_cli(capsys):
+    from pathlib import Path
+    path = Path(__file__).resolve().parent.parent / "examples" / "models" / "unstable_tf.toml"
+    code, out, _ = run(["analyze", str(path), "--json"], capsys)
+    assert code == 0 and json.loads(out)["achievable_specs"]
+    code, out, _ = run(["synthesize", str(path)], capsys)
+    assert code == 0 and "order 1" in out
+
+
 def test_console_script_help_lists_every_subcommand():
     out = subprocess.run(["tvcfdi", "--help"], capture_output=True, text=True, check=True).stdout
     for cmd in ("analyze", "synthesize"):
