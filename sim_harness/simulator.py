@@ -142,9 +142,9 @@ def _assemble(cfg: Config, plant, prof, cmd, dist, out, chans, mode, t_rows, rng
     O = {n: j for j, n in enumerate(plant.kernel.outputs)}
     cols: dict = {"time": t_rows, "tick": (np.arange(t_rows.size) % rpt == 0)}
     beta_true = out[:, O["beta"], :].T
-    cur = cfg.get("sensors.current", dict)
-    pot = cfg.get("sensors.potentiometer", dict)
-    imu = cfg.get("sensors.imu", dict)
+    cur = lambda n: cfg.get(f"sensors.current.{n}", int if n == "adc_bits" else float)  # noqa: E731
+    pot = lambda n: cfg.get(f"sensors.potentiometer.{n}", int if n == "adc_bits" else float)  # noqa: E731
+    imu = lambda n: cfg.get(f"sensors.imu.{n}")  # noqa: E731
     travel = cfg.get("sensors.potentiometer_travel_m")
     for k, axis in enumerate(cfg.axes):
         o = lambda name: out[k, O[name]]  # noqa: E731
@@ -158,20 +158,20 @@ def _assemble(cfg: Config, plant, prof, cmd, dist, out, chans, mode, t_rows, rng
         cols[pre + "omega_cmd"] = o("omega_cmd")
         # clean readings
         rd = sensors.current_readings(
-            o("i"), o("i_cmd"), bias=cfg.bench(axis, "current_bias_a"), noise=cur["noise_a"],
-            demand_noise=cur["demand_noise_a"], second_gain=cur["second_sensor_gain"],
-            second_noise=cur["second_sensor_noise_a"], bits=cur["adc_bits"], full_scale=cur["adc_range_a"],
+            o("i"), o("i_cmd"), bias=cfg.bench(axis, "current_bias_a"), noise=cur("noise_a"),
+            demand_noise=cur("demand_noise_a"), second_gain=cur("second_sensor_gain"),
+            second_noise=cur("second_sensor_noise_a"), bits=cur("adc_bits"), full_scale=cur("adc_range_a"),
             rng_1=rng_for(f"sensor.current1.{axis}"), rng_2=rng_for(f"sensor.current2.{axis}"),
             rng_d=rng_for(f"sensor.demand.{axis}"))
         counts_clean = sensors.encoder_counts(o("theta"), cpr, cfg.get("sensors.encoder.phase_counts"))
         y_a_clean = sensors.potentiometer(
             o("stroke"), travel=travel, bias=cfg.bench(axis, "potentiometer_bias_m"),
-            gain_error=cfg.bench(axis, "potentiometer_gain_error"), nonlinearity=pot["nonlinearity_m"],
-            noise=pot["noise_m"], bits=pot["adc_bits"], rng=rng_for(f"sensor.pot.{axis}"))
+            gain_error=cfg.bench(axis, "potentiometer_gain_error"), nonlinearity=pot("nonlinearity_m"),
+            noise=pot("noise_m"), bits=pot("adc_bits"), rng=rng_for(f"sensor.pot.{axis}"))
         beta_clean = sensors.imu(
-            beta_true, tm.log_period, axis=k, lag_s=imu["lag_s"], cross_axis=imu["cross_axis"],
-            offset=math.radians(cfg.bench(axis, "imu_offset_deg")), noise=math.radians(imu["noise_deg"]),
-            rate_hz=imu["rate_hz"], latency_s=imu["latency_s"], rng=rng_for(f"sensor.imu.{axis}"))
+            beta_true, tm.log_period, axis=k, lag_s=imu("lag_s"), cross_axis=imu("cross_axis"),
+            offset=math.radians(cfg.bench(axis, "imu_offset_deg")), noise=math.radians(imu("noise_deg")),
+            rate_hz=imu("rate_hz"), latency_s=imu("latency_s"), rng=rng_for(f"sensor.imu.{axis}"))
         # faults on the readings (power unit: on the demand reading in virtual mode)
         i_ref_raw = faults_mod.apply(rd["i_ref_raw"], ch("i_ref"))
         if mode == "virtual":
