@@ -8,7 +8,7 @@ the model's parameters, polynomial coefficients in descending powers of s
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp

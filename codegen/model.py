@@ -11,14 +11,13 @@ parameters. Floats are taken as the exact rationals their decimal text says
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import sympy as sp
-from sympy.polys.domains import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from .polymatrix import PolynomialMatrix, parameter_domain, evaluate_element
+from .polymatrix import PolynomialMatrix, parameter_domain
 
 ROLES = ("control", "disturbance", "fault")
 

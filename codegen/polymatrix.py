@@ -9,7 +9,6 @@ for symbolic ones. Nothing here rounds.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import sympy as sp
 from sympy.polys.domains import QQ
 from sympy.polys.matrices import DomainMatrix
 

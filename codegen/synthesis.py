@@ -21,7 +21,6 @@ residual for the first fault of its row with nonzero DC gain.
 """
 from __future__ import annotations
 
-import itertools
 
 import numpy as np
 import sympy as sp

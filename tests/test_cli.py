@@ -1,7 +1,6 @@
 """The tvcfdi command line: analyze, synthesize, errors, help."""
 import json
 import subprocess
-import sys
 
 import pytest
 

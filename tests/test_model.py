@@ -1,6 +1,5 @@
 """FDIModel constructors, exactness and errors; the bench configuration loader."""
 import control
-import numpy as np
 import pytest
 import sympy as sp
 
