@@ -20,10 +20,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import sim_harness as sh  # noqa: E402
-from sim_harness import kernel  # noqa: E402
-from sim_harness.config import load_config  # noqa: E402
-from sim_harness.plant import build_plant  # noqa: E402
+import sim_harness as sh
+from sim_harness import kernel
+from sim_harness.config import load_config
+from sim_harness.plant import build_plant
 
 TARGET_RATIO = 100.0
 

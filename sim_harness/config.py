@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from .errors import ConfigError, read_toml
 
 AXES = ("pitch", "yaw")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fly_safe.toml"
@@ -111,12 +110,5 @@ def load_config(source: "str | Path | Config | dict | None" = None,
         cfg = Config(copy.deepcopy(source))
     else:
         path = Path(source) if source is not None else DEFAULT_CONFIG
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(path, "<file>", "no such file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(path, "<syntax>", str(exc)) from None
-        cfg = Config(data, str(path))
+        cfg = Config(read_toml(path, ConfigError), str(path))
     return cfg.with_overrides(overrides)

@@ -1,6 +1,8 @@
 """Errors for bad input files: each names the file and the offending field."""
 from __future__ import annotations
 
+import tomllib
+
 
 class InputFileError(ValueError):
     """A configuration, scenario or profile file is invalid.
@@ -26,3 +28,17 @@ class ScenarioError(InputFileError):
 
 class ProfileError(InputFileError):
     """Invalid reference profile (CSV or parameters)."""
+
+
+def read_toml(path, error: type[InputFileError]) -> dict:
+    """Parse a TOML file; a missing file or a syntax error raises ``error``
+    naming the file (field ``<file>`` or ``<syntax>``)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise error(path, "<file>", "no such file") from None
+    except IsADirectoryError:
+        raise error(path, "<file>", "is a directory") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(path, "<syntax>", str(exc)) from None

@@ -34,14 +34,13 @@ for them.
 from __future__ import annotations
 
 import math
-import tomllib
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError
+from .errors import ScenarioError, read_toml
 
 DEG = math.pi / 180.0
 # signal -> (unit family, description)
@@ -193,13 +192,7 @@ def load_scenario(source, axes=("pitch", "yaw")) -> Scenario:
         data, path = source, "<memory>"
     else:
         path = str(source)
-        try:
-            with open(source, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ScenarioError(path, "<file>", "no such file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(path, "<syntax>", str(exc)) from None
+        data = read_toml(source, ScenarioError)
     for key in data:
         if key not in ("scenario", "fault", "disturbances"):
             raise ScenarioError(path, key, "unknown table; expected [scenario], [[fault]], [disturbances]")

@@ -79,7 +79,7 @@ def actuator_points(cfg: Config, axis: str) -> tuple[tuple[float, ...], tuple[fl
 
 def axis_parameters(cfg: Config, axis: str, mode: str = "position") -> dict:
     """Name -> value for one axis, in the kernel's units (N m for friction)."""
-    b = lambda n: cfg.bench(axis, n)  # noqa: E731
+    b = lambda n: cfg.bench(axis, n)
     k_t = b("k_t")
     T_s = b("friction_static_a") * k_t
     T_c = b("friction_coulomb_a") * k_t

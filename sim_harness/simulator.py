@@ -12,7 +12,8 @@ import zlib
 
 import numpy as np
 
-from . import disturbances, faults as faults_mod, firmware, sensors
+from . import disturbances, firmware, sensors
+from . import faults as faults_mod
 from .config import Config, load_config
 from .faults import Scenario, load_scenario
 from .log import SimLog
@@ -142,14 +143,14 @@ def _assemble(cfg: Config, plant, prof, cmd, dist, out, chans, mode, t_rows, rng
     O = {n: j for j, n in enumerate(plant.kernel.outputs)}
     cols: dict = {"time": t_rows, "tick": (np.arange(t_rows.size) % rpt == 0)}
     beta_true = out[:, O["beta"], :].T
-    cur = lambda n: cfg.get(f"sensors.current.{n}", int if n == "adc_bits" else float)  # noqa: E731
-    pot = lambda n: cfg.get(f"sensors.potentiometer.{n}", int if n == "adc_bits" else float)  # noqa: E731
-    imu = lambda n: cfg.get(f"sensors.imu.{n}")  # noqa: E731
+    cur = lambda n: cfg.get(f"sensors.current.{n}", int if n == "adc_bits" else float)
+    pot = lambda n: cfg.get(f"sensors.potentiometer.{n}", int if n == "adc_bits" else float)
+    imu = lambda n: cfg.get(f"sensors.imu.{n}")
     travel = cfg.get("sensors.potentiometer_travel_m")
     for k, axis in enumerate(cfg.axes):
-        o = lambda name: out[k, O[name]]  # noqa: E731
+        o = lambda name: out[k, O[name]]
         pre = axis + "."
-        ch = lambda s: chans.get((axis, s))  # noqa: E731
+        ch = lambda s: chans.get((axis, s))
         cpr = plant.axis_param(axis, "counts_per_rad")
         # commands
         cols[pre + "beta_ref"] = _hold_ticks(prof.values[axis], rpt) if prof.kind == "position" else np.zeros(t_rows.size)

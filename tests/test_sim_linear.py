@@ -40,14 +40,14 @@ NO_FRICTION = {f"axes.{a}.bench.{k}": 0.0 for a in ("pitch", "yaw")
 
 def eq2(cfg, axis, w):
     """Closed current loop of Eq. (2), identified parameters."""
-    p = lambda n: cfg.identified(axis, n)  # noqa: E731
+    p = lambda n: cfg.identified(axis, n)
     s = 1j * w
     return (p("K_p") * s + p("K_i")) / (p("L_m") * s ** 2 + (p("R_m") + p("K_p")) * s + p("K_i"))
 
 
 def eq4(cfg, axis, w):
     """Eq. (4): (theta, beta) per unit motor current, states [thd, th, bd, b]."""
-    p = lambda n: cfg.identified(axis, n)  # noqa: E731
+    p = lambda n: cfg.identified(axis, n)
     Ja, Je, Lg, La, eta = p("J_a"), p("J_e"), p("L_g"), p("L_a"), p("eta")
     ks, ds = p("k_s"), p("d_s")
     A = np.array([

@@ -96,9 +96,9 @@ def test_power_balance_is_exact_without_friction():
         s = reference_strokes(cfg, beta)[0]
         dE, p_in = 0.0, 0.0
         for k, axis in enumerate(cfg.axes):
-            b = lambda nm: cfg.bench(axis, nm)  # noqa: E731
-            g = lambda nm: x[plant.state_index(axis, nm)]  # noqa: E731
-            dg = lambda nm: dx[plant.state_index(axis, nm)]  # noqa: E731
+            b = lambda nm: cfg.bench(axis, nm)
+            g = lambda nm: x[plant.state_index(axis, nm)]
+            dg = lambda nm: dx[plant.state_index(axis, nm)]
             delta = b("L_g") * g("theta") - s[k]
             delta_dot = b("L_g") * g("theta_dot") - J[k] @ beta_dot
             dE += (b("L") * g("i") * dg("i") + b("J_a") * g("theta_dot") * dg("theta_dot")
@@ -120,7 +120,6 @@ def test_friction_and_screw_efficiency_only_dissipate():
     for _ in range(300):
         x = np.zeros(2 * plant.n_states)
         for axis in cfg.axes:
-            k_t = cfg.bench(axis, "k_t")
             zmax = cfg.bench(axis, "friction_presliding_rad")
             x[plant.state_index(axis, "theta_dot")] = rng.choice([rng.uniform(-1, 1), rng.uniform(-40, 40)])
             x[plant.state_index(axis, "theta")] = rng.uniform(-50, 50)
@@ -129,7 +128,7 @@ def test_friction_and_screw_efficiency_only_dissipate():
             x[plant.state_index(axis, "z")] = rng.uniform(-1, 1) * zmax * cfg.bench(axis, "friction_coulomb_a") / cfg.bench(axis, "friction_static_a")
         dx, aux = plant.derivative(x, plant.inputs())
         for k, axis in enumerate(cfg.axes):
-            b = lambda nm: cfg.bench(axis, nm)  # noqa: E731
+            b = lambda nm: cfg.bench(axis, nm)
             w = x[plant.state_index(axis, "theta_dot")]
             z, zdot = x[plant.state_index(axis, "z")], dx[plant.state_index(axis, "z")]
             sigma0 = b("friction_static_a") * b("k_t") / b("friction_presliding_rad")

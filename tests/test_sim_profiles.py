@@ -1,5 +1,4 @@
 """Reference profiles of the three experiments and user CSV profiles."""
-import math
 
 import numpy as np
 import pytest
