@@ -33,7 +33,7 @@ import sympy as sp
 from sympy.polys.domains import QQ
 from sympy.polys.matrices import DomainMatrix
 
-from .polymatrix import evaluate_element
+from .polymatrix import matrix_at_values
 
 
 def exact_left_kernel(rows, n_rows, n_cols, domain):
@@ -82,9 +82,7 @@ class ResidualKernel:
         domain = model.domain
         if numeric and domain != QQ:
             values = values if values is not None else model.generic_values()
-            ev = lambda M: DomainMatrix([[evaluate_element(domain, e, values) for e in row]
-                                         for row in M.to_list()], M.shape, QQ)
-            A, B, C, D = (ev(M) for M in (A, B, C, D))
+            A, B, C, D = (matrix_at_values(M, values) for M in (A, B, C, D))
             domain = QQ
         self.domain = domain
         self.A, self.C = A, C

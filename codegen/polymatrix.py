@@ -46,15 +46,13 @@ class PolynomialMatrix:
     def degree(self):
         return len(self.coeffs) - 1
 
-    def at_values(self, values):
-        """The same matrix over QQ with the parameters set to ``values``."""
-        if self.domain == QQ:
-            return self
-        mats = []
-        for c in self.coeffs:
-            rows = [[evaluate_element(self.domain, e, values) for e in row] for row in c.to_list()]
-            mats.append(DomainMatrix(rows, c.shape, QQ))
-        return PolynomialMatrix(tuple(mats), QQ)
+
+def matrix_at_values(M, values):
+    """A DomainMatrix over QQ: ``M`` with the parameters set to ``values``."""
+    if M.domain == QQ:
+        return M
+    rows = [[evaluate_element(M.domain, e, values) for e in row] for row in M.to_list()]
+    return DomainMatrix(rows, M.shape, QQ)
 
 
 def poly_degree(coeffs, zero):
