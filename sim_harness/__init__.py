@@ -18,6 +18,16 @@ from .log import SimLog, load_log
 from .profiles import EXPERIMENTS, Profile, make_profile
 from .simulator import simulate
 
+
+
+def __getattr__(name):
+    """Lazy submodules: ``sim_harness.plots`` (imports matplotlib) and ``sim_harness.cli``."""
+    if name in ("plots", "cli"):
+        import importlib
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'sim_harness' has no attribute {name!r}")
+
+
 __all__ = ["Config", "ConfigError", "EXPERIMENTS", "Fault", "InputFileError", "Profile", "ProfileError",
            "Scenario", "ScenarioError", "SimLog", "load_config", "load_log", "load_scenario", "make_profile",
            "simulate"]
