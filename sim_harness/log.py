@@ -125,6 +125,16 @@ class SimLog:
             out[c] = self.columns[c][sel]
         return out
 
+    def firmware_matrix(self, axis: str, signals) -> np.ndarray:
+        """Firmware-view streams of one axis as a float64 matrix (n_ticks, len(signals)),
+        columns in the order given, e.g. ``["i_meas_1", "i_meas_2", "i_ref"]`` for a
+        residual bank whose inputs are ordered ``[y; u]``."""
+        fw = self.firmware_view()
+        missing = [s for s in signals if f"{axis}.{s}" not in fw]
+        if missing:
+            raise KeyError(f"not in the firmware view: {missing}; available: {list(FIRMWARE_SIGNALS)}")
+        return np.column_stack([np.asarray(fw[f"{axis}.{s}"], float) for s in signals])
+
     # -- files -----------------------------------------------------------------
     def save(self, path) -> Path:
         """Write ``.npz`` (compact, exact) or ``.csv`` by the file suffix."""

@@ -10,6 +10,7 @@ Axes not listed in ``axes`` stay at zero.
 from __future__ import annotations
 
 import csv
+import inspect
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -148,13 +149,23 @@ def make_profile(experiment: str, Ts: float = 1e-3, duration: float | None = Non
     for a in axes:
         if a not in all_axes:
             raise ProfileError("<experiment>", "axes", f"unknown axis {a!r}")
+    # seeded generators give each moving axis its own variant (seed + axis index)
+    seeded = "seed" in inspect.signature(exp.generator).parameters
     try:
         T = float(duration) if duration is not None else exp.default_duration(**params)
         t = np.arange(int(round(T / Ts))) * Ts
-        wave = exp.generator(t, **params)
+        values = {}
+        for k, a in enumerate(all_axes):
+            if a not in axes:
+                values[a] = np.zeros_like(t)
+            elif seeded:
+                kw = dict(params)
+                kw["seed"] = kw.get("seed", inspect.signature(exp.generator).parameters["seed"].default) + k
+                values[a] = exp.generator(t, **kw)
+            else:
+                values[a] = exp.generator(t, **params)
     except TypeError as exc:
         raise ProfileError("<experiment>", experiment, f"bad parameters: {exc}") from None
-    values = {a: (wave.copy() if a in axes else np.zeros_like(t)) for a in all_axes}
     return Profile(experiment, exp.kind, t, values, dict(params, axes=list(axes)))
 
 

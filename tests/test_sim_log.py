@@ -49,6 +49,15 @@ def test_firmware_chain_from_counts(log):
             assert fw[f"{axis}.{s}"].shape == fw["time"].shape
 
 
+def test_firmware_matrix_orders_columns(log):
+    m = log.firmware_matrix("pitch", ["i_meas_1", "i_meas_2", "i_ref"])
+    fw = log.firmware_view()
+    assert m.shape == (fw["time"].size, 3)
+    np.testing.assert_array_equal(m[:, 2], fw["pitch.i_ref"])
+    with pytest.raises(KeyError, match="not in the firmware view"):
+        log.firmware_matrix("pitch", ["i_true"])
+
+
 def test_sensor_models_are_physical(log):
     t = log.time > 0.3
     y1, y2 = log["pitch.i_meas_1_raw"][t], log["pitch.i_meas_2_raw"][t]

@@ -222,23 +222,32 @@ def test_friction_hysteresis_between_coulomb_and_static_levels():
     assert np.abs(log["pitch.i_true"][after] - 0.85).max() < 0.1
 
 
-def test_limit_switch_stops_a_runaway():
+@pytest.mark.parametrize("action", ["hold", "disable"])
+def test_limit_switch_stops_a_runaway(action):
     """Physical-mode -4 rev encoder fault: the loop runs the nozzle out until the
     limit switch trips; in virtual mode (Remark 8) nothing reacts."""
-    cfg = sh.load_config()
+    ov = {**QUIET, "simulator.limit_switches.action": action}
+    cfg = sh.load_config(overrides=ov)
     scen = {"scenario": {"mode": "physical"},
             "fault": [{"axis": "pitch", "signal": "theta", "type": "bias", "magnitude": -4, "unit": "rev",
                        "start_s": 0.5}]}
-    log = sh.simulate(experiment="sine", scenario=scen, duration=3.0, overrides=QUIET, progress=False,
+    log = sh.simulate(experiment="sine", scenario=scen, duration=3.0, overrides=ov, progress=False,
                       profile_params={"amplitude_deg": 1.0})
     lim = cfg.get("simulator.limit_switches.angle_deg")
     beta = np.degrees(log["pitch.beta_true"])
     assert log["pitch.tripped"][-1]
     assert not log["pitch.tripped"][log.time < 0.5].any()
-    assert beta.max() < lim + 1.0 and beta.max() > lim
+    # "hold" brakes actively; "disable" lets the engine coast on past the switch
+    assert lim < beta.max() < lim + (1.0 if action == "hold" else 3.0)
     assert log["pitch.limit_pos"].any()
+    after = log.time > log.time[np.argmax(log["pitch.tripped"])] + 0.5
+    if action == "hold":   # speed set-point 0: the nozzle stays out near the switch
+        assert beta[after].min() > lim - 1.0
+    else:                  # drive off: no current, gravity pulls the engine back
+        assert np.abs(log["pitch.i_cmd"][after]).max() == 0.0
+        assert beta[-1] < beta.max() - 2.0
     scen["scenario"]["mode"] = "virtual"
-    log_v = sh.simulate(experiment="sine", scenario=scen, duration=3.0, overrides=QUIET, progress=False,
+    log_v = sh.simulate(experiment="sine", scenario=scen, duration=3.0, overrides=ov, progress=False,
                         profile_params={"amplitude_deg": 1.0})
     assert not log_v["pitch.tripped"].any()
     assert np.degrees(np.abs(log_v["pitch.beta_true"])).max() < 1.5

@@ -44,6 +44,9 @@ def test_mission_phases():
 def test_both_axes_and_defaults():
     p = sh.make_profile("sine", duration=5.0, axes=("pitch", "yaw"))
     np.testing.assert_array_equal(p.values["pitch"], p.values["yaw"])
+    m = sh.make_profile("mission", duration=50.0, axes=("pitch", "yaw"))
+    assert not np.allclose(m.values["pitch"], m.values["yaw"])   # each axis its own flight
+    np.testing.assert_array_equal(m.values["pitch"], sh.make_profile("mission", duration=50.0).values["pitch"])
     assert set(EXPERIMENTS) >= {"step", "sine", "mission", "current_step", "current_ramp"}
     assert sh.make_profile("current_step").kind == "current"
 
