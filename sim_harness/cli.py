@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
     parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
     parser.add_argument("--format", default="npz,csv", help="log formats, comma-separated: npz, csv (default both)")
+    parser.add_argument("--param", dest="profile_params", action="append", default=[], metavar="NAME=VALUE",
+                        help="experiment generator parameter, e.g. amplitude_deg=3 or amplitudes_deg=[1,2,4]; repeatable")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a configuration value, e.g. simulator.disturbances.enabled=false "
                              "(VALUE is a TOML literal); repeatable")
@@ -43,13 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return parser
 
 
-def parse_overrides(items: list[str]) -> dict:
+def parse_assignments(items: list[str], option: str = "--set") -> dict:
     """``["a.b=1", "c=true"]`` -> ``{"a.b": 1, "c": True}`` (values are TOML literals, bare words are strings)."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise InputFileError("--set", item, "expected KEY=VALUE")
+            raise InputFileError(option, item, "expected KEY=VALUE")
         try:
             out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -62,13 +64,16 @@ def run(args: argparse.Namespace) -> int:
     from .simulator import simulate
 
     try:
-        overrides = parse_overrides(args.overrides)
+        overrides = parse_assignments(args.overrides, "--set")
+        profile_params = {k: (tuple(v) if isinstance(v, list) else v)
+                          for k, v in parse_assignments(args.profile_params, "--param").items()}
         formats = [f.strip() for f in args.format.split(",") if f.strip()]
         for f in formats:
             if f not in ("npz", "csv"):
                 raise InputFileError("--format", f, "must be npz or csv")
         log = simulate(args.config, experiment=args.experiment, scenario=args.scenario, seed=args.seed,
                        duration=args.duration, progress=False if args.no_progress else None, overrides=overrides,
+                       profile_params=profile_params,
                        axes=tuple(a.strip() for a in args.axes.split(",") if a.strip()))
     except InputFileError as exc:
         print(f"error: {exc}", file=sys.stderr)

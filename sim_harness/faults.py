@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .disturbances import KEYS as DISTURBANCE_KEYS
 from .errors import ScenarioError, read_toml
 
 DEG = math.pi / 180.0
@@ -218,6 +219,12 @@ def load_scenario(source, axes=("pitch", "yaw")) -> Scenario:
     dist = data.get("disturbances", {})
     if not isinstance(dist, dict):
         raise ScenarioError(path, "disturbances", "must be a table")
+    for key, value in dist.items():
+        if key == "enabled":
+            if not isinstance(value, bool):
+                raise ScenarioError(path, "disturbances.enabled", "must be true or false")
+        elif key not in DISTURBANCE_KEYS:
+            raise ScenarioError(path, f"disturbances.{key}", f"unknown; allowed: enabled, {', '.join(DISTURBANCE_KEYS)}")
     name = head.get("name", Path(path).stem)
     return Scenario(str(name), str(head.get("description", "")), mode, exp, dur, faults, dict(dist), path)
 

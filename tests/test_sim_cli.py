@@ -19,13 +19,14 @@ def run_cli(argv):
 def test_simulate_writes_log_and_figures(tmp_path, capsys):
     rc = run_cli(["--experiment", "sine", "--scenario", str(ROOT / "scenarios" / "ma_beta_then_ya.toml"),
                   "--duration", "0.5", "--seed", "4", "--out", str(tmp_path), "--no-progress",
-                  "--set", "simulator.disturbances.pulse_rate_hz=0.0"])
+                  "--set", "simulator.disturbances.pulse_rate_hz=0.0", "--param", "amplitude_deg=2.0"])
     assert rc == 0
     npz = tmp_path / "sine-ma_beta_then_ya.npz"
     csv = tmp_path / "sine-ma_beta_then_ya.csv"
     log = sh.load_log(npz)
     assert log.meta["seed"] == 4 and log.meta["scenario"] == "ma_beta_then_ya"
     assert len(log) == 1000 and csv.stat().st_size > 0
+    assert log.meta["profile_params"]["amplitude_deg"] == 2.0
     figs = sorted((tmp_path / "sine-ma_beta_then_ya_figures").glob("*.png"))
     assert {p.stem for p in figs} == {"reference", "power_stage_pitch", "power_stage_yaw",
                                       "mechanical_pitch", "mechanical_yaw"}
@@ -39,6 +40,7 @@ def test_simulate_writes_log_and_figures(tmp_path, capsys):
     (["--config", "CONF"], "simulator.drive.current_kp"),
     (["--experiment", "wobble"], "unknown experiment"),
     (["--set", "novalue"], "KEY=VALUE"),
+    (["--experiment", "sine", "--param", "wobble=1"], "bad parameters"),
     (["--format", "xlsx"], "--format"),
     (["--scenario", "MISSING"], "no such file"),
 ])

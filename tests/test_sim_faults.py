@@ -172,6 +172,8 @@ BAD = [
     ('[[fault]]\naxis = "pitch"\nsignal = "beta"\ntype = "bias"\nmagnitude = 1\n', "fault[0].start_s"),
     ('[scenario\n', "<syntax>"),
     ('[extra]\n', "extra"),
+    ('[disturbances]\npulse_rate = 2\n', "disturbances.pulse_rate"),
+    ('[disturbances]\nenabled = "no"\n', "disturbances.enabled"),
 ]
 
 
