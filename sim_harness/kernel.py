@@ -46,7 +46,10 @@ def _cache_dir() -> Path:
 def build(force: bool = False) -> Path:
     """Compile ``kernel.c`` into a shared library if not cached; return its path."""
     cc = os.environ.get("CC", "gcc")
-    src = SOURCE.read_bytes()
+    try:
+        src = SOURCE.read_bytes()
+    except FileNotFoundError:
+        raise KernelBuildError(f"{SOURCE} is missing: install sim_harness with its kernel.c (package data)") from None
     digest = hashlib.sha256(src + " ".join([cc] + CFLAGS).encode()).hexdigest()[:16]
     lib = _cache_dir() / f"tvcfdi_sim_kernel_{digest}.so"
     if lib.exists() and not force:
