@@ -211,10 +211,11 @@ static void deriv(const double *P, const double *G, const derived_t *D, const do
 
     /* drive velocity loop (or direct current demand), conditional anti-windup */
     double i_cmd, dx_vi = 0.0;
-    if ((int)p[P_mode] == MODE_CURRENT) {
+    int current_mode = (int)p[P_mode] == MODE_CURRENT;
+    if (u->tripped[k] && (current_mode || (int)p[P_limit_action] == LIMIT_DISABLE)) {
+      i_cmd = 0.0;   /* a tripped switch cuts the demand (no speed loop to hold with in current mode) */
+    } else if (current_mode) {
       i_cmd = clampd(u->i_demand[k], -imax, imax);
-    } else if (u->tripped[k] && (int)p[P_limit_action] == LIMIT_DISABLE) {
-      i_cmd = 0.0;
     } else {
       double e = u->omega_cmd[k] - thd;
       double un = p[P_vel_kp] * e + xk[S_x_vi];

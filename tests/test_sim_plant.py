@@ -253,6 +253,16 @@ def test_limit_switch_stops_a_runaway(action):
     assert np.degrees(np.abs(log_v["pitch.beta_true"])).max() < 1.5
 
 
+def test_limit_switch_cuts_an_open_loop_current_demand():
+    log = sh.simulate(experiment="current_step", duration=1.5, overrides=QUIET, progress=False,
+                      profile_params={"amplitude_a": 4.0})
+    tripped = log["pitch.tripped"]
+    assert tripped.any() and not tripped[0]
+    k = np.argmax(tripped)
+    assert np.all(log["pitch.i_cmd"][k + 1:] == 0.0) and log["pitch.i_cmd"][k - 2] == pytest.approx(4.0)
+    assert np.degrees(log["pitch.beta_true"]).max() < 12.0
+
+
 def test_integration_step_converged():
     """Halving the RK4 step: open loop (current mode, through stick and slip)
     and closed loop agree far below an encoder count and the bench accuracy."""
