@@ -176,6 +176,12 @@ def build_parser():
                            description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
         sim_cli.add_arguments(p)
         p.set_defaults(func=sim_cli.run)
+    from . import identify_cli
+    p = sub.add_parser("identify", help="identify Eq. (2)/(4) parameters from bench logs",
+                       description=(identify_cli.__doc__ or "").strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    identify_cli.add_arguments(p)
+    p.set_defaults(func=identify_cli.run)
     return parser
 
 
