@@ -1,0 +1,53 @@
+"""Benchmark: identification from 60 s logs (current-loop and mechanical
+tests, bench noise and disturbances on), wall time against a baseline in the
+same run: the same current-loop output-error fit with the model simulated by
+``scipy.signal.lsim`` (continuous-time, interpolating) instead of the exact
+ZOH difference equation (``lfilter``). Target: < 30 s per identification.
+
+    python3 benchmarks/bench_identify.py
+"""
+import time
+
+import numpy as np
+from scipy import signal
+
+from codegen import identify as idf
+from sim_harness import identification as ident
+
+
+def baseline_current_loop(log, axis="pitch", K_p=2.5):
+    u = np.asarray(log[f"{axis}.i_cmd"], float)
+    y = np.asarray(log[f"{axis}.i_meas_1_raw"], float)
+    t = np.asarray(log["time"], float)
+
+    def resid(p):
+        L, R, Ki, b = p
+        _, yy, _ = signal.lsim(([K_p, Ki], [L, R + K_p, Ki]), u, t)
+        return yy + (b - 1.0) - y
+
+    vals, _, _, sol = idf.fit_output_error(resid, ["L_m", "R_m", "K_i", "offset"], [1e-3, 0.5, 2000.0, 1.0])
+    return vals, sol.nfev
+
+
+def main():
+    cl = ident.run("current_loop", duration_s=60.0, seed=3)
+    mech = ident.run("mechanical", duration_s=60.0, seed=3)
+    t0 = time.perf_counter()
+    r = idf.identify_current_loop(cl)
+    t_cl = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rm = idf.identify_mechanical(mech)
+    t_m = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    vb, nb = baseline_current_loop(cl)
+    t_b = time.perf_counter() - t0
+    print(f"current loop, 60 s log ({cl['time'].size} rows): {t_cl:.2f} s, {r.cost_evaluations} evaluations; "
+          f"L_m {r.estimates['L_m'].value:.4g}, R_m {r.estimates['R_m'].value:.4g}, K_i {r.estimates['K_i'].value:.4g}")
+    print(f"baseline (lsim model, same fit): {t_b:.2f} s, {nb} evaluations; "
+          f"L_m {vb[0]:.4g}, R_m {vb[1]:.4g}, K_i {vb[2]:.4g}; ratio baseline/ours {t_b / t_cl:.1f}x")
+    print(f"mechanical, 60 s log ({mech['time'].size} rows): {t_m:.2f} s, {rm.cost_evaluations} evaluations "
+          f"(target < 30 s: {'met' if max(t_cl, t_m) < 30 else 'NOT met'})")
+
+
+if __name__ == "__main__":
+    main()
