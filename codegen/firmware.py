@@ -112,20 +112,16 @@ def build_m7(src_dir, prefix, build_dir=None):
 
 def _report_vars(summary):
     d = summary.design
+    def rounding_row(name, section):
+        rep = rounding_report(section, d.sample_time)
+        dc = max((v for v in rep.dc_gain_rel.values() if v == v), default=0.0)
+        return {"name": name, "pole_dz": f"{rep.pole_dz:.2g}", "pole_ds": f"{rep.pole_ds:.2g}",
+                "zero_dz": f"{max(rep.zero_dz.values()):.2g}", "dc": f"{dc:.2g}"}
+
     rounding = []
     for ax in d.axes:
-        for b in ax.banks:
-            for sec in b.sections:
-                rep = rounding_report(sec, d.sample_time)
-                rounding.append({"name": f"{ax.name}.{sec.name}", "pole_dz": f"{rep.pole_dz:.2g}",
-                                 "pole_ds": f"{rep.pole_ds:.2g}",
-                                 "zero_dz": f"{max(rep.zero_dz.values()):.2g}",
-                                 "dc": f"{max((v for v in rep.dc_gain_rel.values() if v == v), default=0.0):.2g}"})
-        for dsig in ax.chain.derived:
-            rep = rounding_report(dsig.section, d.sample_time)
-            rounding.append({"name": f"{ax.name}.{dsig.name}", "pole_dz": f"{rep.pole_dz:.2g}",
-                             "pole_ds": f"{rep.pole_ds:.2g}", "zero_dz": f"{max(rep.zero_dz.values()):.2g}",
-                             "dc": f"{max((v for v in rep.dc_gain_rel.values() if v == v), default=0.0):.2g}"})
+        rounding += [rounding_row(f"{ax.name}.{sec.name}", sec) for b in ax.banks for sec in b.sections]
+        rounding += [rounding_row(f"{ax.name}.{x.name}", x.section) for x in ax.chain.derived]
     cases = [{"name": c.name, "samples": c.samples, "bit_exact": "yes" if c.bit_exact else "NO",
               "worst": f"{100 * c.worst_f32_f64:.2g}",
               "events": "; ".join(f"{k}: " + ", ".join(f"{lab} @{t:g} s" for t, lab in ev)
