@@ -34,7 +34,10 @@ def test_regenerated_output_is_byte_identical_to_the_committed_one(tmp_path, cap
     assert "equivalence: PASS" in printed and "Cortex-M7 object: text" in printed
     new = tree(out)
     assert "keep.txt" not in new  # the directory was replaced, not merged
-    assert new == tree(COMMITTED)
+    old = tree(COMMITTED)
+    stale = sorted(n for n in set(new) | set(old) if new.get(n) != old.get(n))
+    assert not stale, (f"generated/fly_safe is stale in {stale}: the configuration, synthesis, simulator or "
+                       "templates changed; run `generate-firmware` and commit generated/fly_safe")
     assert (out / "build" / "libfdi_fly_safe.so").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]  # no temporary left
 

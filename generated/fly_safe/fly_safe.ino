@@ -20,7 +20,8 @@
 #define ADC_BITS 12
 #define ADC_VREF 3.3f
 
-/* analog readings: pin per axis (255: not analog), SI = volts * scale + offset [assumed: set for your wiring] */
+/* analog readings: pin per axis; SI = volts * scale + offset (0 for the digital readings).
+ * Placeholders [assumed]: +-24 A and +-32 mm over 0-3.3 V; set them for your wiring. */
 static const uint8_t PIN_I_MEAS_1[FDI_FLY_SAFE_N_AXES] = { 14, 18 };
 static const uint8_t PIN_I_MEAS_2[FDI_FLY_SAFE_N_AXES] = { 15, 19 };
 static const uint8_t PIN_I_REF[FDI_FLY_SAFE_N_AXES] = { 16, 20 };
