@@ -176,6 +176,11 @@ def build_parser():
                            description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
         sim_cli.add_arguments(p)
         p.set_defaults(func=sim_cli.run)
+        from sim_harness import verify_cli
+        p = sub.add_parser("verify", help="the FDI through CAN, serial or the emulated Cortex-M7",
+                           description=(verify_cli.__doc__ or "").strip())
+        verify_cli.add_arguments(p)
+        p.set_defaults(func=verify_cli.run)
     from . import identify_cli
     p = sub.add_parser("identify", help="identify Eq. (2)/(4) parameters from bench logs",
                        description=(identify_cli.__doc__ or "").strip(),

@@ -1,0 +1,321 @@
+"""The three transports. Each ``run(inputs)`` drives the FDI sample by sample
+with ``inputs`` (n, n_raw) SI readings (cast to float32) and returns a
+:class:`TransportRun`: the residuals and status words that came back (NaN /
+0 where a sample's outputs never arrived, ``received`` False) and the frame
+statistics of the harness and, where it can report them, of the device.
+"""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import tempfile
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+
+from codegen.frames import render
+
+from . import build
+from .codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
+from .node import NodeLibrary
+
+
+class TransportError(RuntimeError):
+    """The link or the device failed (no reply, a process died)."""
+
+
+@dataclass
+class TransportRun:
+    transport: str
+    target: str
+    residuals: np.ndarray
+    status: np.ndarray
+    received: np.ndarray
+    harness: FrameStats
+    device: FrameStats | None
+    wall_s: float
+
+
+def _empty(spec, n):
+    nres, nst = spec.n_axes * len(spec.residuals), spec.n_axes * len(spec.banks)
+    return (np.full((n, nres), np.nan, np.float32), np.zeros((n, nst), np.uint32), np.zeros(n, bool))
+
+
+class DirectTransport:
+    """ctypes calls into the generated FDI's host library (sim_harness.device)."""
+
+    name, target = "direct", "host"
+
+    def __init__(self, spec, design, fdi_dir=build.FDI_DIR):
+        from codegen.firmware import build_host
+        from sim_harness.device import FirmwareLibrary
+        self.spec = spec
+        self._dir = tempfile.mkdtemp(prefix="tvcfdi-direct-")
+        self.lib = FirmwareLibrary(build_host(fdi_dir, build.FDI_PREFIX, self._dir), design, build.FDI_PREFIX)
+
+    def run(self, inputs):
+        t0 = time.perf_counter()
+        out = self.lib.run(inputs, signals=False)
+        n = out.residuals.shape[0]
+        return TransportRun("direct", "host", out.residuals, out.status, np.ones(n, bool),
+                            FrameStats({"samples": n}), None, time.perf_counter() - t0)
+
+    def close(self):
+        pass
+
+
+class _CanDevice(threading.Thread):
+    """The node library on its own python-can bus: the device side of a virtual bus."""
+
+    def __init__(self, spec, model, bus_kwargs):
+        import can
+        super().__init__(daemon=True)
+        self.node = NodeLibrary(spec, model)
+        self.bus = can.Bus(**bus_kwargs)
+        self.stop = threading.Event()
+
+    def run(self):
+        import can
+        while not self.stop.is_set():
+            msg = self.bus.recv(0.05)
+            if msg is None:
+                continue
+            for fid, data in self.node.can_frame(msg.arbitration_id, msg.data):
+                self.bus.send(can.Message(arbitration_id=fid, data=data, is_fd=len(data) > 8 or msg.is_fd,
+                                          is_extended_id=False, bitrate_switch=msg.is_fd))
+
+
+class CanTransport:
+    """python-can: ``interface``/``channel`` (default a private ``virtual``
+    bus with the node library as the device in a thread); ``fd`` True for CAN
+    FD frames, False for classic multiplexed ones."""
+
+    name = "can"
+
+    def __init__(self, spec, interface="virtual", channel=None, fd=True, model="fdi", local_device=None,
+                 timeout=1.0, **bus_options):
+        import can
+        self.spec, self.fd, self.timeout = spec, fd, timeout
+        self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
+        channel = channel or f"tvcfdi-{uuid.uuid4().hex[:8]}"
+        kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
+        self.bus = can.Bus(receive_own_messages=False, **kwargs)
+        local = (interface == "virtual") if local_device is None else local_device
+        self.device = _CanDevice(spec, model, kwargs) if local else None
+        self.target = "host" if local else f"{interface}:{channel}"
+        if self.device:
+            self.device.start()
+        self.counters = {}
+
+    def _counter(self, fid):
+        c = self.counters.get(fid, 0)
+        self.counters[fid] = (c + 1) & 0xF
+        return c
+
+    def send(self, fid, data):
+        import can
+        self.bus.send(can.Message(arbitration_id=fid, data=data, is_fd=self.fd, bitrate_switch=self.fd,
+                                  is_extended_id=False))
+
+    def run(self, inputs):
+        s = self.spec
+        x = np.asarray(inputs, np.float32)
+        n, ni, nres, nb = x.shape[0], len(s.inputs), len(s.residuals), len(s.banks)
+        res, status, got = _empty(s, n)
+        stats = FrameStats()
+        seqs = {}
+        if self.device:
+            self.device.node.reset()
+        per_sample = s.n_axes * len(s.output_values)
+        t0 = time.perf_counter()
+        for k in range(n):
+            for a in range(s.n_axes):
+                for fid, data in self.codec.encode_values("input", a, self.fd, k, x[k, a * ni:(a + 1) * ni],
+                                                          self._counter):
+                    self.send(fid, data)
+                    stats.add("tx_frames")
+            have = set()
+            deadline = time.perf_counter() + self.timeout
+            while len(have) < per_sample and time.perf_counter() < deadline:
+                msg = self.bus.recv(max(0.0, deadline - time.perf_counter()))
+                if msg is None:
+                    break
+                st, layout, sig = self.codec.decode(msg.arbitration_id, msg.data)
+                if st == "rx_ok" and layout.kind != "output":
+                    st = "rx_unknown"
+                if st == "rx_ok":
+                    st, lost = seqs.setdefault(layout.frame_id, SequenceCheck(4)).check(sig["counter"])
+                    stats.add("rx_lost", lost)
+                stats.add(st)
+                if st != "rx_ok":
+                    continue
+                if sig["sample"] != (k & 0xFFFF):
+                    stats.add("rx_incomplete")
+                    continue
+                a = layout.axis
+                names = [layout.values[sig["mux"]]] if layout.mux else layout.values
+                for name, _ in names:
+                    j = [v for v, _ in layout.values].index(name)
+                    if j < nres:
+                        res[k, a * nres + j] = np.float32(sig[name])
+                    else:
+                        status[k, a * nb + j - nres] = int(sig[name])
+                    have.add((a, j))
+            if len(have) == per_sample:
+                got[k] = True
+                stats.add("samples")
+        device = self.device.node.stats() if self.device else None
+        return TransportRun("can", self.target, res, status, got, stats, device, time.perf_counter() - t0)
+
+    def close(self):
+        if self.device:
+            self.device.stop.set()
+            self.device.join(2.0)
+            self.device.bus.shutdown()
+        self.bus.shutdown()
+
+
+class SerialTransport:
+    """pyserial. ``target`` "host": the node's tty program on a pseudo-terminal
+    pair (its own process); "m7": the Cortex-M7 firmware under
+    ``qemu-system-arm -M mps2-an500`` on a QEMU pty; or ``port``: a real port
+    (``/dev/ttyACM0``) or any pyserial URL, the device already running.
+    ``window``: sample frames in flight before waiting for outputs."""
+
+    name = "serial"
+
+    def __init__(self, spec, target="host", port=None, model="fdi", window=16, timeout=5.0, baudrate=None):
+        import serial
+        self.spec, self.window, self.timeout = spec, window, timeout
+        self.codec = SerialCodec(spec)
+        self.proc = None
+        self.target = target if port is None else port
+        if port is None and target == "host":
+            master, slave = os.openpty()
+            self.proc = subprocess.Popen([str(build.tty_program(model)), str(master)], pass_fds=[master])
+            os.close(master)
+            port = os.ttyname(slave)
+            self._slave = slave
+        elif port is None and target == "m7":
+            port = self._start_qemu(build.m7_elf(model))
+        elif port is None:
+            raise ValueError(f"target {target!r}: host or m7 (or give a port)")
+        self.ser = serial.serial_for_url(port, baudrate=baudrate or spec.baudrate, timeout=0.05)
+        self.tx_seq = 0
+
+    def _start_qemu(self, elf):
+        self.proc = subprocess.Popen(["qemu-system-arm", "-M", "mps2-an500", "-display", "none", "-monitor",
+                                      "none", "-serial", "pty", "-kernel", str(elf)],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        line = self.proc.stdout.readline()
+        m = re.search(r"(/dev/pts/\d+)", line)
+        if not m:
+            self.proc.kill()
+            raise TransportError(f"qemu-system-arm did not open a pty: {line.strip()!r}")
+        return m.group(1)
+
+    def write(self, type_name, payload=b""):
+        self.ser.write(self.codec.encode(type_name, self.tx_seq, payload))
+        self.tx_seq = (self.tx_seq + 1) & 0xFFFF
+
+    def _await(self, stream, type_name):
+        deadline = time.perf_counter() + self.timeout
+        while time.perf_counter() < deadline:
+            for st, f in stream.feed(self.ser.read(max(1, self.ser.in_waiting))):
+                if st == "rx_ok" and self.codec.names[f.type] == type_name:
+                    return f
+        raise TransportError(f"no {type_name} frame from {self.target} within {self.timeout} s")
+
+    def reset(self):
+        """RESET frame (sequence 0): the device re-initialises FDI and counters."""
+        self.tx_seq = 0
+        self.ser.reset_input_buffer()
+        self.write("reset")
+        return self._await(SerialStream(self.codec), "stats")
+
+    def device_stats(self):
+        self.write("stats_request")
+        f = self._await(SerialStream(self.codec), "stats")
+        return self.codec.stats_values(f.payload)
+
+    def run(self, inputs):
+        s = self.spec
+        x = np.asarray(inputs, np.float32)
+        n = x.shape[0]
+        res, status, got = _empty(s, n)
+        stats = FrameStats()
+        self.reset()
+        stream, seq = SerialStream(self.codec), SequenceCheck(16)
+        pending = {}
+        sent = done = 0
+        t0 = time.perf_counter()
+        last_progress = t0
+        while done < n:
+            while sent < n and len(pending) < self.window:
+                pending[self.tx_seq] = sent
+                self.write("sample", self.codec.sample_payload(x[sent]))
+                stats.add("tx_frames")
+                sent += 1
+            data = self.ser.read(max(1, self.ser.in_waiting))
+            now = time.perf_counter()
+            if data:
+                last_progress = now
+            elif now - last_progress > self.timeout:
+                stats.add("rx_lost", len(pending))
+                pending.clear()
+                done = sent
+                last_progress = now
+                continue
+            for st, f in stream.feed(data):
+                if st == "rx_ok" and self.codec.names[f.type] != "output":
+                    st = "rx_unknown"
+                if st == "rx_ok":
+                    st, lost = seq.check(f.seq)
+                    stats.add("rx_lost", lost)
+                stats.add(st)
+                if st != "rx_ok":
+                    continue
+                in_seq, r, w = self.codec.output_values(f.payload)
+                k = pending.pop(in_seq, None)
+                if k is None:
+                    stats.add("rx_incomplete")
+                    continue
+                res[k], status[k], got[k] = r, w, True
+                stats.add("samples")
+                done = sent - len(pending)
+            if self.proc is not None and self.proc.poll() is not None:
+                raise TransportError(f"the device process exited with {self.proc.returncode}")
+        wall = time.perf_counter() - t0
+        return TransportRun("serial", self.target, res, status, got, stats, self.device_stats(), wall)
+
+    def close(self):
+        try:
+            self.ser.close()
+        finally:
+            if self.proc is not None:
+                self.proc.kill()
+                self.proc.wait(5)
+                if self.proc.stdout:
+                    self.proc.stdout.close()
+            if getattr(self, "_slave", None) is not None:
+                os.close(self._slave)
+                self._slave = None
+
+
+def open_transport(name, spec, design=None, target="host", **options):
+    """A transport by name: direct, can, serial (``options`` go to its class)."""
+    if name == "direct":
+        if target != "host":
+            raise ValueError("the direct transport calls the host library: --target host")
+        return DirectTransport(spec, design)
+    if name == "can":
+        if target != "host":
+            raise ValueError("the emulated Cortex-M7 talks serial frames: use --transport serial")
+        return CanTransport(spec, **options)
+    if name == "serial":
+        return SerialTransport(spec, target=target, **options)
+    raise ValueError(f"transport {name!r}: direct, can or serial")

@@ -1,0 +1,35 @@
+"""Verify the generated FDI through its framed interfaces: simulate an
+experiment, send the sensor samples to the FDI over the chosen transport
+(direct ctypes call, CAN, or serial to a host program or to the emulated
+Cortex-M7), and check that the residuals and status words that come back
+are bit-identical to the direct host call and the float32 reference.
+Prints the result and the frame statistics; exit 0 only if equivalent."""
+from __future__ import annotations
+
+
+def add_arguments(parser):
+    parser.add_argument("--target", choices=("host", "m7"), default="host",
+                        help="host build, or the Cortex-M7 ELF under qemu-system-arm -M mps2-an500")
+    parser.add_argument("--transport", choices=("direct", "can", "serial"), default="direct")
+    parser.add_argument("--experiment", choices=("step", "sine", "mission"), default="sine")
+    parser.add_argument("--scenario", help="fault scenario TOML (scenarios/)")
+    parser.add_argument("--duration", type=float, help="seconds (default: the experiment's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", help="bench configuration TOML (default: configs/fly_safe.toml)")
+    parser.add_argument("--can-interface", default="virtual", help="python-can interface (default virtual)")
+    parser.add_argument("--can-channel", help="python-can channel, e.g. can0")
+    parser.add_argument("--classic", action="store_true", help="classic CAN frames instead of CAN FD")
+    parser.add_argument("--port", help="serial port or pyserial URL of a running device, e.g. /dev/ttyACM0")
+
+
+def run(args):
+    from sim_harness.transports.verify import verify
+    options = {}
+    if args.transport == "can":
+        options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic)
+    elif args.transport == "serial" and args.port:
+        options = dict(port=args.port)
+    result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
+                    args.config, **options)
+    print(result.report())
+    return 0 if result.bit_exact else 1
