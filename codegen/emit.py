@@ -100,6 +100,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
     derived = [{"src": chain.index(d.source)} for d in chain.derived]
     terms, res_terms, residuals, banks, bank_res = [], [0], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
+    max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
     for b in ax0.banks:
         for sec, dep, order in zip(b.sections, b.depends, b.orders):
             route = chain.routes[sec.name]
@@ -114,6 +115,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
             "n_faults": len(b.logic.faults), "must": list(b.logic.must) + pad, "may": list(b.logic.may) + pad,
             "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * len(pad),
+            "multiple": [int(x) for x in b.logic.table()[2]] + [0] * (max_patterns - (1 << len(b.sections))),
             "faults": [{"NAME": c_identifier(f).upper(), "label": f, "modelled": m}
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []
@@ -149,7 +151,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
         "inhibit": design.settings.inhibit_samples,
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "res_terms": res_terms, "residuals": residuals, "banks": banks, "bank_res": bank_res,
-        "max_faults": max_faults, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
+        "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
         "sketch_name": c_identifier(design.name).lower(),
         "step_indent": " " * len(f"void {prefix}_step("),
         "batch_indent": " " * len(f"void {prefix}_batch("),

@@ -29,13 +29,22 @@ NOT_ISOLABLE  3      several rows match, or ``p`` fits no single fault
 INHIBITED     4      some residual of the bank is inhibited (warm-up, invalid input)
 ============  =====  =========================================================
 
-Status word (uint32): bits 0-2 state, bits 4-7 fault index (15: none),
-bits 8-15 fired mask, bits 16-23 invalid raw inputs of the axis at this
-sample, bits 24-31 inhibited residual mask.
+Status word (uint32): bits 0-2 state, bit 3 MULTIPLE, bits 4-7 fault index
+(15: none), bits 8-15 fired mask, bits 16-23 invalid raw inputs of the axis
+at this sample, bits 24-31 inhibited residual mask.
+
+MULTIPLE is set when the fired pattern is also explained by two or more
+simultaneous modelled faults (a set ``K`` with ``OR must_K <= p <= OR may_K``):
+e.g. a fault on the "healthy" second current sensor fires r1_PS and r2_PS,
+and so do f1_PS and f2_PS together (Fig. 16 after 20 s). ISOLATED with
+MULTIPLE reads "this fault, or several faults at once".
 """
 from __future__ import annotations
 
+import functools
+import itertools
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +60,7 @@ MAX_RAW_INPUTS_PER_AXIS = 8
 MAX_FAULTS_PER_BANK = 15
 MAX_PERSISTENCE = 65535
 STATUS_FIELDS = {  # name -> (shift, width)
-    "state": (0, 3), "fault": (4, 4), "fired": (8, 8), "invalid": (16, 8), "inhibited": (24, 8),
+    "state": (0, 3), "multiple": (3, 1), "fault": (4, 4), "fired": (8, 8), "invalid": (16, 8), "inhibited": (24, 8),
 }
 
 
@@ -61,11 +70,12 @@ def status_field(word, name):
     return (np.asarray(word, dtype=np.uint64) >> shift) & ((1 << width) - 1)
 
 
-def pack_status(state, fault, fired, invalid, inhibited):
+def pack_status(state, fault, fired, invalid, inhibited, multiple=0):
     """Status word(s) from fields (ints or integer arrays)."""
-    out = np.zeros(np.broadcast(state, fault, fired, invalid, inhibited).shape, dtype=np.uint64)
+    out = np.zeros(np.broadcast(state, fault, fired, invalid, inhibited, multiple).shape,
+                   dtype=np.uint64)
     for name, val in (("state", state), ("fault", fault), ("fired", fired), ("invalid", invalid),
-                      ("inhibited", inhibited)):
+                      ("inhibited", inhibited), ("multiple", multiple)):
         out |= np.asarray(val, dtype=np.uint64) << STATUS_FIELDS[name][0]
     return out.astype(np.uint32)
 
@@ -187,11 +197,23 @@ class DecisionLogic:
             return DETECTED, NO_FAULT
         return NOT_ISOLABLE, NO_FAULT
 
+    def multiple(self, pattern):
+        """1 if two or more modelled faults together explain the pattern, else 0."""
+        faults = [k for k, m in enumerate(self.modelled) if m and self.must[k]]
+        for size in range(2, len(faults) + 1):
+            for group in itertools.combinations(faults, size):
+                must = functools.reduce(operator.or_, (self.must[k] for k in group))
+                may = functools.reduce(operator.or_, (self.may[k] for k in group))
+                if pattern & must == must and pattern & ~may == 0:
+                    return 1
+        return 0
+
     def table(self):
-        """``(state, fault)`` arrays indexed by every pattern 0 .. 2^n - 1."""
+        """``(state, fault, multiple)`` arrays indexed by every pattern 0 .. 2^n - 1."""
         pairs = [self.classify(p) for p in range(1 << len(self.residuals))]
         return (np.array([s for s, _ in pairs], dtype=np.uint32),
-                np.array([f for _, f in pairs], dtype=np.uint32))
+                np.array([f for _, f in pairs], dtype=np.uint32),
+                np.array([self.multiple(p) for p in range(1 << len(self.residuals))], dtype=np.uint32))
 
 
 def decision_logic(table):

@@ -88,7 +88,8 @@ def transitions(design, status, limit=6):
     for j, (axis, bank) in enumerate(design.banks):
         state = status_field(status[:, j], "state").astype(np.int64)
         fault = status_field(status[:, j], "fault").astype(np.int64)
-        key = state * 16 + fault
+        multiple = status_field(status[:, j], "multiple").astype(np.int64)
+        key = (state * 16 + fault) * 2 + multiple
         idx = np.flatnonzero(np.diff(key)) + 1 if key.size else np.array([], int)
         idx = np.concatenate([[0], idx]) if key.size else idx
         events = []
@@ -96,6 +97,8 @@ def transitions(design, status, limit=6):
             label = STATE_NAMES[int(state[k])]
             if label == "isolated":
                 label += ": " + faults[(axis, bank)][int(fault[k])]
+            if multiple[k]:
+                label += " (or several faults at once)"
             events.append((round(float(k * Ts), 3), label))
         out[f"{axis}.{bank}"] = events
     return out

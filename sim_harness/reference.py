@@ -205,10 +205,11 @@ def _status(design, residuals, valid):
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
                 rcol += 1
-            states, faults = b.logic.table()
+            states, faults, multiple = b.logic.table()
             state = np.where(inh_mask != 0, INHIBITED, states[fired_mask])
             fault = np.where(inh_mask != 0, NO_FAULT, faults[fired_mask])
-            words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask))
+            multi = np.where(inh_mask != 0, 0, multiple[fired_mask])
+            words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask, multi))
         col += nraw
     return np.column_stack(words)
 

@@ -63,6 +63,21 @@ def test_mechanical_bank_patterns():
     assert logic.classify(r2 | r3 | r1p) == (NOT_ISOLABLE, NO_FAULT)
 
 
+def test_multiple_fault_flag():
+    """Power stage: r1_PS and r2_PS together are a fault of the second sensor,
+    or f1_PS and f2_PS at once (Fig. 16 after 20 s): the flag says so. In
+    Table 2 two faults always fire all three residuals, no single-fault row."""
+    _, banks, _ = default()
+    ps = decision_logic(decision_table(banks["pitch"]["power_stage"]))
+    both = 0b11
+    assert ps.classify(both) == (ISOLATED, ps.faults.index("i_meas_2"))
+    assert ps.multiple(both) == 1 and ps.multiple(0b01) == 0 and ps.multiple(0b10) == 0
+    ma = decision_logic(decision_table(banks["pitch"]["mechanical"]))
+    assert [ma.multiple(p) for p in range(8)] == [0, 0, 0, 0, 0, 0, 0, 1]
+    w = pack_status(ISOLATED, 1, both, 0, 0, 1)
+    assert int(status_field(w, "multiple")) == 1 and int(status_field(w, "state")) == ISOLATED
+
+
 def test_status_word_round_trip():
     w = pack_status(np.array([2, 4]), np.array([1, 15]), np.array([5, 0]), np.array([0, 9]), np.array([0, 3]))
     assert list(status_field(w, "state")) == [2, 4]

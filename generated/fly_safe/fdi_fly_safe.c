@@ -38,6 +38,11 @@ static const uint8_t MAY[FDI_FLY_SAFE_N_BANKS][MAX_FAULTS] = {
     { 2, 3, 1 },  /* power_stage */
     { 3, 5, 6 }  /* mechanical */
 };
+/* 1 where a fired pattern is also explained by several simultaneous modelled faults */
+static const uint8_t MULTIPLE[FDI_FLY_SAFE_N_BANKS][8u] = {
+    { 0, 0, 0, 1, 0, 0, 0, 0 },  /* power_stage */
+    { 0, 0, 0, 0, 0, 0, 0, 1 }  /* mechanical */
+};
 static const char *const FAULT_NAMES[FDI_FLY_SAFE_N_BANKS][MAX_FAULTS] = {
     { "i_meas_1 (f2_PS)", "i_meas_2", "f1_PS" },
     { "theta", "beta (f2_MA)", "y_a (f3_MA)" }
@@ -268,7 +273,8 @@ static uint32_t bank_step(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_saf
         }
     }
     st->fired[bank] = (uint8_t)fired;
-    word = (inhibited != 0u) ? (FDI_FLY_SAFE_STATE_INHIBITED | (FDI_FLY_SAFE_NO_FAULT << 4)) : classify(bank, fired);
+    word = (inhibited != 0u) ? (FDI_FLY_SAFE_STATE_INHIBITED | (FDI_FLY_SAFE_NO_FAULT << 4))
+                             : (classify(bank, fired) | ((uint32_t)MULTIPLE[bank][fired] << 3));
     return word | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
 }
 

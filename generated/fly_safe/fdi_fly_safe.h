@@ -85,6 +85,9 @@ extern "C" {
 
 /* Status word of one bank (uint32):
  *   bits 0-2   state: HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED
+ *   bit 3      MULTIPLE: the fired pattern is also explained by two or more
+ *              simultaneous modelled faults (ISOLATED + MULTIPLE: "this fault,
+ *              or several at once")
  *   bits 4-7   isolated fault index of the bank (15 = none)
  *   bits 8-15  fired residuals (bit i = residual i of the bank)
  *   bits 16-23 raw readings of the axis invalid at this sample (NaN, Inf, out of range)
@@ -97,6 +100,7 @@ extern "C" {
 #define FDI_FLY_SAFE_STATE_INHIBITED 4u
 #define FDI_FLY_SAFE_NO_FAULT 15u
 #define FDI_FLY_SAFE_STATUS_STATE(w) ((uint32_t)(w) & 0x7u)
+#define FDI_FLY_SAFE_STATUS_MULTIPLE(w) (((uint32_t)(w) >> 3) & 0x1u)
 #define FDI_FLY_SAFE_STATUS_FAULT(w) (((uint32_t)(w) >> 4) & 0xFu)
 #define FDI_FLY_SAFE_STATUS_FIRED(w) (((uint32_t)(w) >> 8) & 0xFFu)
 #define FDI_FLY_SAFE_STATUS_INVALID(w) (((uint32_t)(w) >> 16) & 0xFFu)
