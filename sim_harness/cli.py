@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="override a configuration value, e.g. simulator.disturbances.enabled=false "
                              "(VALUE is a TOML literal); repeatable")
     parser.add_argument("--no-plots", action="store_true", help="do not write figures")
+    parser.add_argument("--no-residuals", action="store_true",
+                        help="do not synthesise the configuration's FDI bank to plot its residuals")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -86,13 +88,24 @@ def run(args: argparse.Namespace) -> int:
     name = args.name or "-".join(x for x in (Path(str(log.meta["experiment"])).stem, log.meta["scenario"]) if x)
     written = [log.save(out / f"{name}.{f}") for f in formats]
     if not args.no_plots:
-        written += plots.plot_run(log, out / f"{name}_figures")
+        written += plots.plot_run(log, out / f"{name}_figures",
+                                  None if args.no_residuals else _residuals(args.config, log))
     print(f"simulated {log.meta['duration_s']:.3f} s of {log.meta['experiment']}"
           + (f" with scenario {log.meta['scenario']} ({log.meta['fault_mode']})" if log.meta["scenario"] else "")
           + f", seed {log.meta['seed']}")
     for p in written:
         print(f"  wrote {p}")
     return 0
+
+
+def _residuals(config_path, log):
+    """Residuals of the configuration's generated FDI design on the log (the
+    synthesis and firmware design come from codegen; the plant stays ours)."""
+    from codegen.config import load_config
+    from codegen.design import design_firmware
+    from .reference import residual_traces
+
+    return residual_traces(design_firmware(load_config(config_path)), log)
 
 
 def main(argv=None) -> int:

@@ -67,3 +67,20 @@ def test_console_script_help_lists_every_subcommand():
     out = subprocess.run(["tvcfdi", "--help"], capture_output=True, text=True, check=True).stdout
     for cmd in ("analyze", "synthesize"):
         assert cmd in out
+
+
+def test_simulate_plots_the_generated_residuals(tmp_path, capsys):
+    """tvcfdi simulate runs the configuration's FDI design on the log and adds
+    its residuals to the paper-style figures."""
+    from sim_harness import simulate
+    from sim_harness.cli import _residuals
+
+    log = simulate(None, experiment="sine", duration=1.0, progress=False)
+    traces = _residuals(None, log)
+    assert set(traces["pitch"]["power_stage"]) == {"r1_PS", "r2_PS"}
+    assert set(traces["pitch"]["mechanical"]) == {"r2_MA", "r3_MA", "r1p_MA"}
+    ticks = int(log["tick"].astype(bool).sum())
+    assert all(len(v) == ticks for v in traces["yaw"]["mechanical"].values())
+    code, out, _ = run(["simulate", "--experiment", "sine", "--duration", "1", "--out", str(tmp_path),
+                        "--format", "npz", "--no-progress"], capsys)
+    assert code == 0 and (tmp_path / "sine_figures" / "mechanical_pitch.png").exists()
