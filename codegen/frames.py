@@ -17,6 +17,7 @@ from pathlib import Path
 import jinja2
 
 from .config import DEFAULT_CONFIG, ConfigError
+from .emit import write  # noqa: F401  (one writer of rendered file sets)
 
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates" / "frames"
 
@@ -257,10 +258,3 @@ def render(spec, fdi_prefix="fdi_fly_safe"):
         out[name] = env.get_template(name + ".j2").render(ctx)
     return out
 
-
-def write(files, directory):
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    for name, text in files.items():
-        (directory / name).write_text(text)
-    return directory

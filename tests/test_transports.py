@@ -18,7 +18,7 @@ def test_bit_identical_through_transport(inputs, transport, options):
     v = verify_inputs(inputs, transport, **options)
     assert v.bit_exact, v.report()
     assert v.run.harness["samples"] == inputs.shape[0]
-    assert v.run.harness["rx_ok"] == v.run.harness["tx_frames"] * (2 if transport == "can" else 1) // (2 if transport == "can" else 1)
+    assert v.run.harness["rx_ok"] == v.run.harness["tx_frames"]
     assert not v.run.harness.rejected and not v.run.device.rejected
     assert v.run.harness["rx_lost"] == 0 and v.run.device["samples"] == inputs.shape[0]
     # the faults reach the status words: the state field changes during the run

@@ -8,6 +8,7 @@ static tf_node_t node;
 static uint8_t tx[TF_MAX_SERIAL_FRAME];
 
 #ifdef M7_BENCH
+static volatile uint32_t bench_steps = (uint32_t)(M7_BENCH);
 static float raw[TF_N_INPUTS_TOTAL];
 static float res[TF_N_RESIDUALS_TOTAL];
 static uint32_t status[TF_N_STATUS_TOTAL];
@@ -27,7 +28,7 @@ int main(void)
 #ifdef M7_BENCH
     {
         uint32_t n, k;
-        for (n = 0u; n < (uint32_t)(M7_BENCH); ++n) {
+        for (n = 0u; n < bench_steps; ++n) {
             for (k = 0u; k < TF_N_INPUTS_TOTAL; ++k) {
                 raw[k] = 0.001f * (float)((n * 7u + k * 13u) % 97u);
             }
