@@ -235,17 +235,27 @@ def main(argv=None):
         description="Generate, build and verify the float32 C FDI (and its Teensy 4.1 sketch) "
                     "from a bench configuration.")
     parser.add_argument("--config", help="bench configuration TOML (default: configs/fly_safe.toml)")
-    parser.add_argument("--out", default=str(DEFAULT_OUT), help="output directory (default: generated/fly_safe)")
+    parser.add_argument("--out", default=None, help="output directory (default: generated/fly_safe, "
+                        "generated/fly_safe_q31 with --arith q31)")
+    parser.add_argument("--arith", choices=("float32", "q31", "q15"), default="float32",
+                        help="arithmetic of the generated C (default float32; q31: docs/fixedpoint.md)")
     args = parser.parse_args(argv)
+    fmt = format_summary
     try:
-        summary = generate(args.config, args.out, log=lambda m: print(m, file=sys.stderr))
+        if args.arith == "float32":
+            summary = generate(args.config, args.out or DEFAULT_OUT, log=lambda m: print(m, file=sys.stderr))
+        else:
+            from .firmware_fixed import DEFAULT_OUT_Q31, format_fixed_summary, generate_fixed
+            summary = generate_fixed(args.config, args.out or DEFAULT_OUT_Q31, arith=args.arith,
+                                     log=lambda m: print(m, file=sys.stderr))
+            fmt = format_fixed_summary
     except (ConfigError, DiscretizationError) as exc:
         print(f"generate-firmware: configuration error: {exc}", file=sys.stderr)
         return 2
     except (FirmwareError, ValueError, OSError) as exc:
         print(f"generate-firmware: error: {exc}\n(previous output left in place)", file=sys.stderr)
         return 1
-    print(format_summary(summary))
+    print(fmt(summary))
     return 0
 
 
