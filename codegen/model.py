@@ -19,7 +19,6 @@ from sympy.polys.matrices import DomainMatrix
 
 from .polymatrix import PolynomialMatrix, parameter_domain
 
-ROLES = ("control", "disturbance", "fault")
 
 
 class ModelError(ValueError):
