@@ -45,6 +45,7 @@ class FixedCase:
     diff_samples: list
     rail_hits: int
     run: object = None
+    codes: object = None
 
     @property
     def worst(self):
@@ -97,7 +98,7 @@ def compare_fixed(fixed, library, inputs_si, name="case"):
     rails = ((ref.residuals == I32_MAX) | (ref.residuals == I32_MIN)).any(axis=1) | \
         ((ref.signals == I32_MAX) | (ref.signals == I32_MIN)).any(axis=1)
     return FixedCase(name, int(codes.shape[0]), not rows.any(), first, ratio, int(diff.sum()),
-                     [int(k) for k in np.flatnonzero(diff)[:20]], int(rails.sum()), ref)
+                     [int(k) for k in np.flatnonzero(diff)[:20]], int(rails.sum()), ref, codes)
 
 
 def run_fixed_cases(fixed, library, cases=None, config=None, seed=0, duration=None):
