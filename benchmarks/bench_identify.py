@@ -5,14 +5,23 @@ same run: the same current-loop output-error fit with the model simulated by
 ZOH difference equation (``lfilter``). Target: < 30 s per identification.
 
     python3 benchmarks/bench_identify.py
+
+It also prints, per identifiable quantity, the mechanical errors against the
+truth mapping (noise-free and noisy, 8 s tests) and the fault-free residual
+RMS ratios (identified / true parameters) on the full step, sine and
+mission experiments.
 """
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import signal
 
 from codegen import identify as idf
 from sim_harness import identification as ident
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 
 def baseline_current_loop(log, axis="pitch", K_p=2.5):
@@ -47,6 +56,37 @@ def main():
           f"L_m {vb[0]:.4g}, R_m {vb[1]:.4g}, K_i {vb[2]:.4g}; ratio baseline/ours {t_b / t_cl:.1f}x")
     print(f"mechanical, 60 s log ({mech['time'].size} rows): {t_m:.2f} s, {rm.cost_evaluations} evaluations "
           f"(target < 30 s: {'met' if max(t_cl, t_m) < 30 else 'NOT met'})")
+    accuracy()
+    rms_ratios()
+
+
+def accuracy():
+    """Relative error (%) of every identified mechanical quantity, 8 s test, seed 0."""
+    from test_identify import mechanical_errors
+
+    t = ident.mechanical_truth()
+    known = {k: t[k] for k in ("k_e", "L_a", "J_e")}
+    for noise in (False, True):
+        r = idf.identify_mechanical(ident.run("mechanical", noise=noise), known=known)
+        err = mechanical_errors(r)
+        print(f"mechanical {'noisy     ' if noise else 'noise-free'}: "
+              + ", ".join(f"{n} {100 * e:+.3f} %" for n, e in err.items()))
+
+
+def rms_ratios():
+    """Fault-free residual RMS, identified / true parameters, full experiments."""
+    import tempfile
+    from pathlib import Path
+
+    from sim_harness.simulator import simulate
+    from test_identify import _identify_to
+
+    with tempfile.TemporaryDirectory() as d:
+        out, truth = _identify_to(Path(d), True, ident.mechanical_truth()["J_e"])
+        logs = {e: simulate(experiment=e, seed=0) for e in ("step", "sine", "mission")}
+        a, b = ident.residual_rms(out, logs), ident.residual_rms(truth, logs)
+    for e in logs:
+        print(f"residual RMS ratio {e:8s}: " + ", ".join(f"{r} {a[e][r] / b[e][r]:.3f}" for r in a[e]))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """Parameter identification from bench logs (paper Section 6.1.2): the
-closed current loop of Eq. (2) and the mechanical assembly of Eq. (4).
+closed current loop of Eq. (2) and the nozzle side of Eq. (4).
 
 Both estimators are output-error fits (``scipy.optimize.least_squares``):
 the model is simulated from the logged input, exactly discretised (ZOH on
@@ -17,16 +17,12 @@ are coloured). ``NRMSE = ||y - y_model|| / ||y - mean(y)||``.
   value and ``L_m, R_m, K_i`` are estimated, with an offset of the current
   sensor. Input: the commanded demand (``i_cmd``; read-back ``i_ref_raw``
   if absent); output ``i_meas_1_raw`` at the 2 kHz log rate.
-* :func:`identify_mechanical` - Eq. (4) with a Coulomb friction torque
-  ``T_c tanh(theta_dot_meas / w_c)`` (the measured encoder speed sets its
-  sign: prediction-error style, so stick phases do not make the simulated
-  model stick or slip), a potentiometer offset and an IMU offset. Input the
-  demand, outputs the encoder angle ``theta``, the potentiometer
-  ``y_a_raw`` (nozzle side: ``L_a beta``) and the IMU ``beta``. The torque
-  scale is not identifiable from a current input (scaling ``eta k_t,
-  eta J_a, eta b_a, k_s, d_s, J_e, b_e, k_e`` together gives the same
-  outputs), so ``k_t`` (datasheet), ``L_g`` (screw lead) and ``k_e``
-  (``m g l_cg`` from the mass properties) are fixed; the rest is estimated.
+* :func:`identify_mechanical` - the nozzle side of Eq. (4) with the encoder
+  angle as input: ``beta/theta = (c1 s + c0)/(s^2 + a1 s + a0)`` fitted to
+  the potentiometer and the IMU (sensor scale, lag, delay and offsets as
+  nuisances), free of the motor-side friction; ``k_s, d_s, b_e, L_g`` follow
+  given ``k_e, L_a, J_e``. The motor side (``J_a, b_a, eta, k_t``) is not
+  identified (docs/identification.md).
 """
 from __future__ import annotations
 
@@ -246,118 +242,227 @@ def _default_prior(axis):
     return cfg.axes.get(axis) or next(iter(cfg.axes.values()))
 
 
-# --- mechanical assembly (Eq. 4) ----------------------------------------------------
+# --- mechanical assembly (Eq. 4): the nozzle side, encoder angle as input ------------
 
-MECHANICAL_FREE = ("J_a", "b_a", "eta", "k_s", "d_s", "L_a", "J_e", "b_e")
-MECHANICAL_FIXED = {
-    "k_t": "fixed (motor datasheet): with a current input only the ratios to the torque "
-           "constant are identifiable (k_t and J_a enter as J_a/k_t)",
-    "L_g": "fixed (screw lead, machined): sets the stroke per motor radian",
-    "k_e": "fixed (m g l_cg from the mass properties): scaling eta k_t, eta J_a, eta b_a, k_s, "
-           "d_s, J_e, b_e, k_e together leaves every output unchanged, so one load-side value "
-           "must be known",
+#: combinations of Eq. (4) that the residual filters use and the test fixes
+#: (a0, c0 in 1/s^2, a1, c1 in 1/s; c0, c1 as rad of beta per rad of theta)
+NOZZLE_COMBINATIONS = ("a0", "a1", "c0", "c1")
+MECHANICAL_KNOWN = {
+    "k_e": "held known (m g l_cg from the mass properties): the gravity stiffness is 0.15 % of "
+           "a0 J_e, so the data cannot separate it from L_a^2 k_s",
+    "L_a": "held known (lever arm, measured geometry): only L_a^2 k_s, L_a^2 d_s, L_a L_g k_s, "
+           "L_a L_g d_s enter the nozzle equation",
+    "J_e": "held known (mass properties): the nozzle equation divided by J_e is all the data see; "
+           "k_s, d_s, b_e scale with it (the filters do not)",
 }
+MOTOR_SIDE = ("J_a", "b_a", "eta", "k_t")
+MOTOR_NOTE = ("not identified by this test (theta is its input): enters only the motor equation, "
+              "i.e. the unused r1_MA channel and the simulator; value of the input configuration")
 
 
-def mechanical_state_space(p):
-    """Eq. (4) in ``x = [theta_dot, theta, beta_dot, beta]`` with inputs
-    ``[i_ref (A), T (N m, friction torque on the motor, sign as a load)]``."""
-    Ja, ba, Lg, eta, ks, ds, La, Je, be, ke, kt = (p[n] for n in (
-        "J_a", "b_a", "L_g", "eta", "k_s", "d_s", "L_a", "J_e", "b_e", "k_e", "k_t"))
-    A = np.array([
-        [-(ba + ds * Lg**2 / eta) / Ja, -ks * Lg**2 / eta / Ja, Lg * ds * La / eta / Ja, Lg * ks * La / eta / Ja],
-        [1.0, 0.0, 0.0, 0.0],
-        [ds * La * Lg / Je, ks * La * Lg / Je, -(be + La**2 * ds) / Je, -(ke + La**2 * ks) / Je],
-        [0.0, 0.0, 1.0, 0.0]])
-    B = np.array([[kt / Ja, -1.0 / Ja], [0, 0], [0, 0], [0, 0]])
-    return A, B
+def nozzle_combinations(p):
+    """Eq. (4)'s nozzle equation divided by ``J_e``:
+    ``beta/theta = (c1 s + c0) / (s^2 + a1 s + a0)``, ``a0 = (k_e + L_a^2 k_s)/J_e``,
+    ``a1 = (b_e + L_a^2 d_s)/J_e``, ``c0 = L_a L_g k_s/J_e``, ``c1 = L_a L_g d_s/J_e``."""
+    Je, La, Lg = p["J_e"], p["L_a"], p["L_g"]
+    return {"a0": (p["k_e"] + La**2 * p["k_s"]) / Je, "a1": (p["b_e"] + La**2 * p["d_s"]) / Je,
+            "c0": La * Lg * p["k_s"] / Je, "c1": La * Lg * p["d_s"] / Je}
 
 
-def _lti_response(A, B, C, u, dt):
-    """ZOH response of (A, B, C) to inputs u (n, m) from rest: (n, p) outputs,
-    one lfilter per input-output pair (the demand is constant over a row)."""
-    Ad, Bd, Cd, _, _ = signal.cont2discrete((A, B, C, np.zeros((C.shape[0], B.shape[1]))), dt, method="zoh")
-    y = np.zeros((u.shape[0], C.shape[0]))
-    for j in range(B.shape[1]):
-        num, den = signal.ss2tf(Ad, Bd, Cd, np.zeros((C.shape[0], B.shape[1])), input=j)
-        for i in range(C.shape[0]):
-            y[:, i] += signal.lfilter(num[i], den, u[:, j])
-    return y
+def physical_from_combinations(c, known):
+    """Invert :func:`nozzle_combinations` given ``k_e, L_a, J_e`` (``known``):
+    ``k_s = (J_e a0 - k_e)/L_a^2``, ``L_g = c0 L_a/(a0 - k_e/J_e)``,
+    ``d_s = J_e c1/(L_a L_g)``, ``b_e = J_e a1 - L_a^2 d_s``."""
+    ke, La, Je = known["k_e"], known["L_a"], known["J_e"]
+    ks = (Je * c["a0"] - ke) / La**2
+    Lg = c["c0"] * La / (c["a0"] - ke / Je)
+    ds = Je * c["c1"] / (La * Lg)
+    return {"k_s": ks, "L_g": Lg, "d_s": ds, "b_e": Je * c["a1"] - La**2 * ds}
+
+
+def _foh(num, den, dt):
+    """First-order-hold discretisation (the encoder angle is a sampled smooth
+    signal: linear between samples, unlike the held current demand)."""
+    nd, dd, _ = signal.cont2discrete((num, den), dt, method="foh")
+    return nd.ravel(), dd
+
+
+def _filter_from_rest(b, a, u):
+    """``lfilter`` started in steady state at ``u[0]`` (the log starts at rest)."""
+    return signal.lfilter(b, a, u, zi=signal.lfilter_zi(b, a) * u[0])[0]
+
+
+def _impulse_energy(b, a, n):
+    """``sum h_k^2`` of the first ``n`` samples of the impulse response of b/a."""
+    imp = np.zeros(n)
+    imp[0] = 1.0
+    h = signal.lfilter(b, a, imp)
+    return float(h @ h)
+
+
+def imu_update_rows(beta, period):
+    """Rows where the IMU/EKF stream delivers a new value: every ``period`` rows
+    (its rate), at the phase where the reading changes most often; the held
+    rows between carry no new information."""
+    changed = np.flatnonzero(np.diff(beta) != 0) + 1
+    phase = int(np.bincount(changed % period, minlength=period).argmax()) if changed.size else 0
+    return np.arange(phase, beta.size, period)
 
 
 def identify_mechanical(log, axis="pitch", prior=None, source="log", known=None,
-                        coulomb_speed=0.5):
-    """Identify Eq. (4) from a mechanical test log (loops open, demand above
-    breakaway). ``prior``: starting values and the fixed ``k_t, L_g, k_e``
-    (default the built-in configuration); ``known``: values to fix instead
-    (e.g. ``{"k_e": m g l}``); ``coulomb_speed``: rad/s of the tanh that
-    smooths the measured-speed sign of the Coulomb term."""
+                        counts_per_rev=2000, imu_rate_hz=100.0, highpass_hz=2.0,
+                        max_deflection_rad=0.1):
+    """Identify the nozzle side of Eq. (4) from a mechanical test log.
+
+    Model (output error, linear, input the encoder angle ``theta``, rad):
+    ``G(s) = beta/theta = (c1 s + c0)/(s^2 + a1 s + a0)`` (FOH on the log grid);
+    potentiometer ``y_a_raw = k_pot G theta + o_pot`` (it reads the nozzle-side
+    stroke ``L_a beta``: ``k_pot = (1 + g_pot) L_a``, scale error ``g_pot``);
+    IMU ``beta = lag_tau(G theta)(t - D) + o_imu`` (first-order EKF lag
+    ``tau``, transport delay ``D``), compared at its update rows only
+    (``imu_rate_hz``). Both output errors pass through the same 2nd-order
+    Butterworth high-pass (``highpass_hz``, below the test's 5 Hz start): it
+    removes the offsets and the slow nozzle loads (gravity mode, operator
+    pushes: torques the theta -> beta model does not see) without changing
+    the linear relation the model expresses.
+    The cost is bias-compensated for the encoder quantisation (input noise,
+    uniform, ``q = 2 pi / counts_per_rev``, variance ``q^2/12``, white on a
+    moving axis): ``V = sum r^2 - N (q^2/12) ||h||^2`` per output, ``h`` the
+    discrete impulse response from theta to that output, so ``E V`` is the
+    noise-free-input cost. Weights: per-output residual RMS (two passes).
+
+    ``known`` (default: the prior): ``k_e, L_a, J_e`` to map ``a0, a1, c0, c1``
+    to ``k_s, d_s, b_e, L_g`` (:func:`physical_from_combinations`).
+    """
+    from scipy.optimize import minimize
+
     where = f"{source} (mechanical test, axis {axis})"
     prior = dict(prior or _default_prior(axis))
-    prior.update(known or {})
+    held = {n: float((known or {}).get(n, prior[n])) for n in ("k_e", "L_a", "J_e")}
     t, dt = _time(log, where, 1000, 0.5)
-    uname, u = _first_column(log, [f"{axis}.i_cmd", f"{axis}.i_ref_raw"], where)
     theta = column(log, f"{axis}.theta", where)
     y_pot = column(log, f"{axis}.y_a_raw", where)
     beta = column(log, f"{axis}.beta", where)
-    _need_excitation(u, uname, where, 0.3, "current pulses of ~1.5-3 A")
-    _need_excitation(theta, f"{axis}.theta", where, 0.05, "the EMA must move: demand above the ~1 A breakaway")
-    # measured speed (central difference of the encoder angle over 5 ms): sets the friction's sign
-    w = max(1, int(round(2.5e-3 / dt)))
-    speed = np.zeros_like(theta)
-    speed[w:-w] = (theta[2 * w:] - theta[:-2 * w]) / (2 * w * dt)
-    fric_sign = np.tanh(speed / coulomb_speed)
-    uu = np.stack([u, fric_sign], axis=1)
-    scales = {"theta": max(np.std(theta), 1e-9), "y_a": max(np.std(y_pot), 1e-12),
-              "beta": max(np.std(beta), 1e-12)}
-    free = list(MECHANICAL_FREE)
-    names = free + ["T_c", "pot_offset", "imu_offset"]
-    x0 = [prior[n] for n in free] + [0.75 * prior["k_t"], 1.0, 1.0]
-    off_scale = {"pot_offset": scales["y_a"], "imu_offset": scales["beta"]}
+    _need_excitation(theta, f"{axis}.theta", where, 0.05,
+                     "the EMA must move: demand above the ~1 A breakaway")
+    _need_excitation(y_pot, f"{axis}.y_a_raw", where, 2e-5, "the potentiometer must see the stroke")
+    dev = np.max(np.abs(beta - np.median(beta)))
+    if dev > max_deflection_rad:
+        raise IdentificationError(f"{where}: the nozzle swings {dev:.3f} rad, beyond the "
+                                  f"{max_deflection_rad} rad of the linearisation at beta = 0 "
+                                  "(gimbal geometry, gravity sin): use a smaller demand")
+    upd = imu_update_rows(beta, max(1, int(round(1.0 / (imu_rate_hz * dt)))))
+    hp_fast = signal.butter(2, highpass_hz, "highpass", fs=1.0 / dt)
+    hp_imu = signal.butter(2, highpass_hz, "highpass", fs=imu_rate_hz)
+    q2 = (2 * math.pi / counts_per_rev) ** 2 / 12.0
+    c_prior = nozzle_combinations(prior)
+    x0 = np.array([c_prior[n] for n in NOZZLE_COMBINATIONS]
+                  + [prior["L_a"], 0.01, 0.005])
+    names = list(NOZZLE_COMBINATIONS) + ["k_pot", "tau_imu", "D_imu"]
+    n_h = int(min(t.size, 4.0 / dt))
+    tt = np.arange(t.size) * dt
 
-    def model(v):
-        p = dict(prior, **dict(zip(free, v[:len(free)])))
-        A, B = mechanical_state_space(p)
-        Bt = B * np.array([1.0, v[len(free)]])
-        C = np.array([[0, 1.0, 0, 0], [0, 0, 0, p["L_a"]], [0, 0, 0, 1.0]])
-        y = _lti_response(A, Bt, C, uu, dt)
-        y[:, 1] += (v[-2] - 1.0) * off_scale["pot_offset"]
-        y[:, 2] += (v[-1] - 1.0) * off_scale["imu_offset"]
-        return y
+    def parts(v):
+        a0, a1, c0, c1, kp, tau, D = v
+        b, a = _foh([c1, c0], [1.0, a1, a0], dt)
+        x = _filter_from_rest(b, a, theta)
+        al = math.exp(-dt / tau)
+        xl = _filter_from_rest(np.array([1 - al]), np.array([1.0, -al]), x)
+        xi = np.interp(tt - D, tt, xl)[upd]
+        # offsets and slow loads: removed by the high-pass on the output errors
+        rp = _filter_from_rest(*hp_fast, kp * x - y_pot)
+        rb = _filter_from_rest(*hp_imu, xi - beta[upd])
+        e_h = _impulse_energy(b, a, n_h)
+        bl, al_ = np.convolve(b, [1 - al]), np.convolve(a, [1.0, -al])
+        e_hl = _impulse_energy(bl, al_, n_h)
+        return rp, rb, kp * kp * e_h, e_hl
 
-    meas = np.stack([theta, y_pot, beta], axis=1)
-    # offsets start from the data's means at rest (first 0.1 s)
-    rest = t - t[0] < 0.1
-    x0[-2] = 1.0 + np.mean(y_pot[rest]) / off_scale["pot_offset"]
-    x0[-1] = 1.0 + np.mean(beta[rest]) / off_scale["imu_offset"]
-    # noise level per output from the data's high-pass content, at least 5 % of its spread
-    sig = np.array([scales["theta"], scales["y_a"], scales["beta"]])
+    w = np.array([1.0 / max(np.std(y_pot) * 1e-3, 1e-7), 1.0 / max(np.std(beta) * 1e-3, 1e-6)])
 
-    def residual(v):
-        return ((model(v) - meas) / sig).ravel(order="F")
+    def cost(z):
+        rp, rb, ep, eb = parts(x0 * np.exp(z))
+        return (w[0] ** 2 * (rp @ rp - rp.size * q2 * ep)
+                + w[1] ** 2 * (rb @ rb - rb.size * q2 * eb)) / (rp.size + rb.size)
 
-    vals, sd, corr, sol = fit_output_error(residual, names, x0)
-    yhat = model(vals)
+    def resid_plain(z):
+        rp, rb, _, _ = parts(x0 * np.exp(z))
+        return np.r_[w[0] * rp, w[1] * rb]
+
+    nfev = 0
+    z = np.zeros(len(names))
+    for _ in range(2):
+        sol = least_squares(resid_plain, z, method="trf", x_scale=1.0, xtol=1e-10, ftol=1e-10)
+        nfev += sol.nfev
+        rp, rb, _, _ = parts(x0 * np.exp(sol.x))
+        w = np.array([1.0 / max(np.std(rp), 1e-9), 1.0 / max(np.std(rb), 1e-9)])
+        z = sol.x
+    opt = minimize(cost, z, method="BFGS", options={"gtol": 1e-9, "maxiter": 200})
+    nfev += opt.nfev
+    z = opt.x
+    vals = x0 * np.exp(z)
+    # uncertainty: Gauss-Newton at the optimum (weights = 1/residual RMS)
+    rp, rb, _, _ = parts(vals)
+    w = np.array([1.0 / max(np.std(rp), 1e-12), 1.0 / max(np.std(rb), 1e-12)])
+    J = _jacobian(resid_plain, z)
+    r0 = resid_plain(z)
+    s2 = float(r0 @ r0) / max(1, r0.size - len(names))
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    corr = cov / np.outer(np.where(sd > 0, sd, 1), np.where(sd > 0, sd, 1))
+    comb = dict(zip(NOZZLE_COMBINATIONS, vals[:4]))
+    phys = physical_from_combinations(comb, held)
+    # physical 1-sigma by linear propagation of the combinations' covariance
+    cov_c = cov[:4, :4] * np.outer(vals[:4], vals[:4])
+    keys = ("k_s", "L_g", "d_s", "b_e")
+    Jp = np.zeros((4, 4))
+    for j, n in enumerate(NOZZLE_COMBINATIONS):
+        d = dict(comb)
+        d[n] = comb[n] * (1 + 1e-6)
+        pj = physical_from_combinations(d, held)
+        Jp[:, j] = [(pj[k] - phys[k]) / (comb[n] * 1e-6) for k in keys]
+    sd_p = np.sqrt(np.clip(np.diag(Jp @ cov_c @ Jp.T), 0, None))
     est = {}
     for n in AXIS_PARAMETERS:
         if n in ("L_m", "R_m", "K_p", "K_i"):
             continue
-        if n in free:
-            k = free.index(n)
-            est[n] = Estimate(n, float(vals[k]), float(vals[k] * sd[k]), AXIS_PARAMETERS[n])
+        if n in keys:
+            est[n] = Estimate(n, float(phys[n]), float(sd_p[keys.index(n)]), AXIS_PARAMETERS[n],
+                              note=f"from a0, a1, c0, c1 given {', '.join(f'{k} = {v:.6g}' for k, v in held.items())}")
+        elif n in held:
+            est[n] = Estimate(n, held[n], 0.0, AXIS_PARAMETERS[n], True, MECHANICAL_KNOWN[n])
         else:
-            est[n] = Estimate(n, float(prior[n]), 0.0, AXIS_PARAMETERS[n], True,
-                              MECHANICAL_FIXED.get(n, "fixed at the prior"))
-    k = len(free)
-    nuis = {"T_c (Coulomb)": Estimate("T_c", float(vals[k]), float(vals[k] * sd[k]), "N m",
-                                      note=f"= {vals[k] / prior['k_t']:.3f} A of motor current"),
-            "y_a offset": Estimate("y_a offset", float((vals[k + 1] - 1) * off_scale["pot_offset"]),
-                                   float(vals[k + 1] * sd[k + 1] * off_scale["pot_offset"]), "m"),
-            "beta offset": Estimate("beta offset", float((vals[k + 2] - 1) * off_scale["imu_offset"]),
-                                    float(vals[k + 2] * sd[k + 2] * off_scale["imu_offset"]), "rad")}
-    find = identifiability_findings(free, sd[:k], corr[:k, :k])
-    outs = ("theta", "y_a", "beta")
+            est[n] = Estimate(n, float(prior[n]), 0.0, AXIS_PARAMETERS[n], True, MOTOR_NOTE)
+    units = {"a0": "1/s^2", "a1": "1/s", "c0": "1/s^2", "c1": "1/s"}
+    combos = {n: Estimate(n, float(vals[k]), float(vals[k] * sd[k]), units[n])
+              for k, n in enumerate(NOZZLE_COMBINATIONS)}
+    x = _filter_from_rest(*_foh([vals[3], vals[2]], [1.0, vals[1], vals[0]], dt), theta)
+    o_pot = float(np.mean(y_pot - vals[4] * x))
+    al = math.exp(-dt / vals[5])
+    xl = np.interp(tt - vals[6], tt, _filter_from_rest(np.array([1 - al]), np.array([1.0, -al]), x))
+    o_imu = float(np.mean(beta[upd] - xl[upd]))
+    nuis = {"k_pot": Estimate("k_pot", float(vals[4]), float(vals[4] * sd[4]), "m/rad",
+                              note=f"potentiometer scale: g_pot = k_pot/L_a - 1 = {vals[4] / held['L_a'] - 1:+.4f}"),
+            "tau_imu": Estimate("tau_imu", float(vals[5]), float(vals[5] * sd[5]), "s", note="IMU/EKF lag"),
+            "D_imu": Estimate("D_imu", float(vals[6]), float(vals[6] * sd[6]), "s", note="IMU transport delay"),
+            "y_a offset": Estimate("y_a offset", o_pot, 0.0, "m", note="with the encoder's zero"),
+            "beta offset": Estimate("beta offset", o_imu, 0.0, "rad", note="with the encoder's zero")}
+    find = identifiability_findings(names, sd, corr)
+    find.insert(0, "identified: beta/theta = (c1 s + c0)/(s^2 + a1 s + a0), the combinations the residual "
+                   "filters r2_MA, r1p_MA use; physical k_s, d_s, b_e, L_g follow given k_e, L_a, J_e")
+    find.append("not identified (motor side, theta is this fit's input): " + ", ".join(MOTOR_SIDE))
+    ypm, ybm = vals[4] * x + o_pot, xl + o_imu
     return Identification("mechanical", axis, source, est, nuis,
-                          {o: nrmse(meas[:, i], yhat[:, i]) for i, o in enumerate(outs)}, find,
-                          (free, corr[:k, :k]), t, {o: meas[:, i] for i, o in enumerate(outs)} | {uname: u},
-                          {o: yhat[:, i] for i, o in enumerate(outs)}, sol.nfev, {"input": uname})
+                          {"y_a": nrmse(y_pot, ypm), "beta": nrmse(beta[upd], ybm[upd])}, find,
+                          (names, corr), t, {"y_a": y_pot, "beta": beta, "theta": theta},
+                          {"y_a": ypm, "beta": ybm}, nfev,
+                          {"combinations": combos, "known": held, "input": f"{axis}.theta"})
+
+
+def _jacobian(fun, z, h=1e-6):
+    f0 = fun(z)
+    J = np.empty((f0.size, z.size))
+    for k in range(z.size):
+        dz = np.zeros_like(z)
+        dz[k] = h
+        J[:, k] = (fun(z + dz) - f0) / h
+    return J

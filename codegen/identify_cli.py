@@ -1,5 +1,5 @@
 """``tvcfdi identify LOG... --out params.toml``: identify the current loop
-(Eq. 2) and/or the mechanical assembly (Eq. 4) from bench logs, write a full
+(Eq. 2) and/or the nozzle side of Eq. 4 (theta -> beta, y_a) from bench logs, write a full
 configuration with the new ``[axes.<axis>.identified]`` table (every other
 table copied verbatim from ``--config``, provenance in comments) and a
 Markdown report with PNG plots next to it (``<out stem>_report.md``).
@@ -28,7 +28,7 @@ def add_arguments(p):
     p.add_argument("--test", choices=["auto", "current_loop", "mechanical"], default="auto",
                    help="which test the logs are (default: from the log metadata / demand level)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
-                   help="known value of a fixed parameter (k_t, L_g, k_e, K_p), e.g. --fix k_e=33.85")
+                   help="known value of a held parameter (k_e, L_a, J_e for the mechanical test; K_p), e.g. --fix k_e=33.85")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
 
 

@@ -9,10 +9,9 @@ straight to the drive.
   binary sequence of small demands ``+-amplitude_a`` (default 0.3 A, below
   the ~1 A static-friction breakaway, so the EMA does not move and the
   back-EMF stays zero: Eq. 1 reduces to Eq. 2), minimum hold ``hold_ms``.
-* :func:`mechanical_profile` - the mechanical test: a larger demand for a
-  set time, then release, in both directions and at several levels
-  (pulses ``+-levels_a`` held ``on_s``, rest ``off_s``), plus a small random
-  binary dither on top during the pulses to excite the link resonance.
+* :func:`mechanical_profile` - the mechanical test: a larger demand (3 A,
+  above breakaway) for a set time, as a zero-mean 5-40 Hz chirp, so that the
+  nozzle moves by ~+-0.5 deg about zero and the link resonance is excited.
 
 ``write_recipes(directory)`` writes both as CSV (``time_s, <axis>_a``),
 usable by ``tvcfdi simulate --experiment FILE.csv`` and on the bench.
@@ -21,6 +20,7 @@ usable by ``tvcfdi simulate --experiment FILE.csv`` and on the bench.
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -61,30 +61,26 @@ def current_loop_profile(duration_s=3.0, amplitude_a=0.3, hold_ms=4, start_s=0.0
                    {"amplitude_a": amplitude_a, "hold_ms": hold_ms, "seed": seed, "axes": [axis]})
 
 
-def mechanical_profile(duration_s=12.0, levels_a=(1.8, 2.4, 3.0), on_s=0.6, off_s=0.9,
-                       dither_a=0.4, dither_ms=8, start_s=0.2, seed=0, Ts=1e-3, axis="pitch",
-                       axes=("pitch", "yaw")) -> Profile:
-    """Mechanical test: demand pulses ``+-level`` (A) held ``on_s``, then ``off_s``
-    at zero, cycling through ``levels_a`` and both signs, plus a random binary
-    dither ``+-dither_a`` during the pulses. The largest level keeps the nozzle
-    inside the +-9.5 deg limit switches on the Fly Safe bench (gravity
-    restoring ~34 N m/rad)."""
+def mechanical_profile(duration_s=8.0, amplitude_a=3.0, f0_hz=5.0, f1_hz=40.0, rise=0.7, start_s=0.2, seed=0,
+                       Ts=1e-3, axis="pitch", axes=("pitch", "yaw")) -> Profile:
+    """Mechanical test: a zero-mean exponential chirp of the current demand,
+    ``amplitude_a`` (A, 3x the breakaway: the EMA slides) from ``f0_hz`` to
+    ``f1_hz`` over the test. It moves the nozzle by about +-0.5 deg around
+    zero (inside the linearisation of the gimbal geometry and gravity) and
+    excites the link resonance (~26 Hz on the Fly Safe bench) through the
+    motor angle, which is the estimator's input. ``seed`` is unused (the
+    chirp is deterministic); kept for a uniform interface."""
     t = np.arange(int(round(duration_s / Ts))) * Ts
-    rng = np.random.default_rng(seed)
-    u = np.zeros_like(t)
-    period = on_s + off_s
-    k_pulse = np.floor((t - start_s) / period).astype(int)
-    phase = (t - start_s) - k_pulse * period
-    on = (t >= start_s) & (phase < on_s)
-    n_levels = len(levels_a)
-    lev = np.asarray(levels_a)[(k_pulse // 2) % n_levels]
-    sign = np.where(k_pulse % 2 == 0, 1.0, -1.0)
-    dither = dither_a * _random_binary(t.size, max(1, int(round(dither_ms * 1e-3 / Ts))), rng)
-    u[on] = (sign * lev + dither)[on]
+    T = max(duration_s - start_s, Ts)
+    tau = np.clip(t - start_s, 0.0, None)
+    k = math.log(f1_hz / f0_hz)
+    phase = 2 * math.pi * f0_hz * T / k * (np.exp(tau / T * k) - 1.0)
+    f = f0_hz * np.exp(tau / T * k)
+    u = np.where(t >= start_s, amplitude_a * (f / f0_hz) ** rise * np.sin(phase), 0.0)
     values = {a: (u if a == axis else np.zeros_like(t)) for a in axes}
     return Profile("ident_mechanical", "current", t, values,
-                   {"levels_a": list(levels_a), "on_s": on_s, "off_s": off_s, "dither_a": dither_a,
-                    "seed": seed, "axes": [axis]})
+                   {"amplitude_a": amplitude_a, "f0_hz": f0_hz, "f1_hz": f1_hz, "rise": rise,
+                    "axes": [axis]})
 
 
 PROFILES = {"current_loop": current_loop_profile, "mechanical": mechanical_profile}
@@ -180,8 +176,10 @@ def current_loop_truth(config=None, axis="pitch", profile=None, K_p=2.5, dt=5e-4
 
 def mechanical_truth(config=None, axis="pitch"):
     """Eq. (4) parameters of the true bench: the ``[axes.<axis>.bench]`` values
-    (driving efficiency ``eta``), and ``k_e = m g l_cg`` (the gravity
-    stiffness linearised at zero deflection)."""
+    (driving efficiency ``eta``), ``k_e = m g l_cg`` (gravity torque
+    ``-m g l_cg sin beta`` linearised at beta = 0) and ``L_a`` (the exact
+    gimbal geometry's ``ds/dbeta`` at beta = 0 equals ``L_a``: actuator
+    parallel to the gimbal axis at rest, sim_harness.plant)."""
     from .config import load_config
 
     cfg = load_config(config)
@@ -189,4 +187,66 @@ def mechanical_truth(config=None, axis="pitch"):
                                            "J_e", "b_e")}
     out["k_e"] = (cfg.get("simulator.gimbal.engine_mass_kg") * cfg.get("simulator.gimbal.gravity_m_s2")
                   * cfg.get("simulator.gimbal.cog_distance_m"))
+    return out
+
+
+def nozzle_truth(config=None, axis="pitch"):
+    """True values of what the mechanical test identifies: the nozzle
+    combinations ``a0, a1, c0, c1`` of :func:`codegen.identify.nozzle_combinations`
+    at :func:`mechanical_truth`, and the sensor nuisances: potentiometer scale
+    ``k_pot = (1 + potentiometer_gain_error) L_a``, IMU lag ``tau_imu`` and
+    delay ``D_imu`` (``[sensors.imu]``)."""
+    from codegen.identify import nozzle_combinations
+
+    from .config import load_config
+
+    cfg = load_config(config)
+    p = mechanical_truth(config, axis)
+    out = nozzle_combinations(p)
+    out["k_pot"] = (1 + cfg.bench(axis, "potentiometer_gain_error")) * p["L_a"]
+    out["tau_imu"] = cfg.get("sensors.imu.lag_s")
+    out["D_imu"] = cfg.get("sensors.imu.latency_s")
+    return out
+
+
+# --- fault-free residual RMS: identified vs true parameters ------------------------
+
+def truth_values(config=None, axis="pitch", current_loop=None):
+    """A full ``[axes.<axis>.identified]`` set at the truth mapping: the
+    mechanical :func:`mechanical_truth` values and the current loop's
+    projection ``current_loop`` (default :func:`current_loop_truth`)."""
+    out = dict(mechanical_truth(config, axis))
+    out.update(current_loop or current_loop_truth(config, axis))
+    return out
+
+
+def write_truth_config(path, values, config_path=None, axis="pitch"):
+    """Configuration file equal to ``config_path`` (default the built-in one)
+    but with ``[axes.<axis>.identified]`` = ``values``."""
+    from codegen.config import DEFAULT_CONFIG
+    from codegen.identify_cli import identified_table, replace_table
+
+    src = Path(config_path or DEFAULT_CONFIG)
+    text = replace_table(src.read_text(), f"axes.{axis}.identified", identified_table(axis, values, []))
+    Path(path).write_text(text)
+    return Path(path)
+
+
+def residual_rms(config_path, logs, axis="pitch"):
+    """Fault-free RMS of every residual of ``axis`` with the firmware design of
+    ``config_path``, float64 reference (:func:`sim_harness.reference.run_float64`)
+    on each log of ``logs`` (``{name: SimLog}``), the inhibit window after
+    start-up excluded: ``{log name: {residual: rms}}``."""
+    from codegen.config import load_config
+    from codegen.design import design_firmware
+
+    from .reference import firmware_inputs, run_float64
+
+    design = design_firmware(load_config(config_path))
+    skip = design.settings.inhibit_samples
+    out = {}
+    for name, log in logs.items():
+        res = run_float64(design, firmware_inputs(design, log)).residuals[skip:]
+        out[name] = {r: float(np.sqrt(np.mean(res[:, j] ** 2)))
+                     for j, (ax, _, r) in enumerate(design.residuals) if ax == axis}
     return out

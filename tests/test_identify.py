@@ -136,23 +136,91 @@ def test_regenerated_coefficients_equal_resynthesis(tmp_path, cl_log):
             np.testing.assert_allclose(a / scale_o, b / scale_n, rtol=1e-12, atol=1e-12)
 
 
-def test_mechanical_estimator_reports_fixed_and_fit(tmp_path):
-    log = ident.run("mechanical", noise=False, duration_s=4.0)
-    t = ident.mechanical_truth()
-    r = idf.identify_mechanical(log, known={k: t[k] for k in ("k_t", "L_g", "k_e")})
-    for n in ("k_t", "L_g", "k_e"):
-        assert r.estimates[n].fixed and r.estimates[n].value == t[n]
-    assert set(r.nrmse) == {"theta", "y_a", "beta"}
-    assert all(math.isfinite(v) for v in r.nrmse.values())
-    assert all(math.isfinite(e.value) and e.value > 0 for e in r.estimates.values())
+# --- mechanical test: nozzle side, theta as input ------------------------------------
+
+#: what the mechanical test identifies and the tolerance asserted (relative).
+#: b_e = J_e a1 - L_a^2 d_s cancels ~80 % of J_e a1, so it carries ~5x a1's
+#: error: asserted at 2 % / 25 % (a documented limitation; the filters use a1).
+MECH_TOL = {False: dict(a0=0.005, a1=0.005, c0=0.005, c1=0.005, k_s=0.005, d_s=0.005, L_g=0.005, b_e=0.02,
+                        k_pot=0.01, tau_imu=0.02, D_imu=0.02),
+            True: dict(a0=0.05, a1=0.05, c0=0.05, c1=0.05, k_s=0.05, d_s=0.05, L_g=0.05, b_e=0.25,
+                       k_pot=0.02, tau_imu=0.1, D_imu=0.1)}
 
 
-@pytest.mark.xfail(strict=True, reason="mechanical estimator misses the issue's 5 % target: the linear "
-                   "Eq. 4 + Coulomb model does not capture stiction, the screw's drive/back-drive "
-                   "efficiency and the geometry (docs/identification.md)")
-def test_mechanical_within_5_percent_noise_free():
-    log = ident.run("mechanical", noise=False, duration_s=4.0)
+def mechanical_errors(r, truth=None, nozzle=None):
+    """Relative errors of every identified quantity against the truth mapping."""
+    truth = truth or ident.mechanical_truth()
+    nozzle = nozzle or ident.nozzle_truth()
+    err = {n: e.value / nozzle[n] - 1 for n, e in r.extra["combinations"].items()}
+    err.update({n: r.estimates[n].value / truth[n] - 1 for n in ("k_s", "d_s", "L_g", "b_e")})
+    err.update({n: r.nuisance[n].value / nozzle[n] - 1 for n in ("k_pot", "tau_imu", "D_imu")})
+    return err
+
+
+@pytest.fixture(scope="module")
+def mech_known():
     t = ident.mechanical_truth()
-    r = idf.identify_mechanical(log, known={k: t[k] for k in ("k_t", "L_g", "k_e")})
-    for n in idf.MECHANICAL_FREE:
-        assert abs(r.estimates[n].value / t[n] - 1) < 0.05, n
+    return {k: t[k] for k in ("k_e", "L_a", "J_e")}
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_mechanical_identifiable_quantities(noise, mech_known):
+    r = idf.identify_mechanical(ident.run("mechanical", noise=noise), known=mech_known)
+    err = mechanical_errors(r)
+    for n, tol in MECH_TOL[noise].items():
+        assert abs(err[n]) < tol, (n, err[n], tol)
+    # the limitation stays visible: b_e is the worst-determined estimate
+    assert r.estimates["b_e"].rel_std > 3 * max(r.estimates[n].rel_std for n in ("k_s", "L_g"))
+    assert r.nrmse["y_a"] < (0.03 if not noise else 0.05)
+
+
+def test_mechanical_reports_known_and_unidentified(mech_known):
+    prior = load_config().axes["pitch"]
+    r = idf.identify_mechanical(ident.run("mechanical", noise=False, duration_s=3.0), known=mech_known)
+    for n in ("k_e", "L_a", "J_e"):
+        assert r.estimates[n].fixed and r.estimates[n].value == mech_known[n]
+    for n in idf.MOTOR_SIDE:
+        assert r.estimates[n].fixed and r.estimates[n].value == prior[n]
+        assert "not identified" in r.estimates[n].note
+    assert any("not identified" in f and "eta" in f for f in r.identifiability)
+    assert set(r.nrmse) == {"y_a", "beta"}
+
+
+def test_mechanical_combinations_invert(mech_known):
+    t = ident.mechanical_truth()
+    back = idf.physical_from_combinations(idf.nozzle_combinations(t), mech_known)
+    for n, v in back.items():
+        assert v == pytest.approx(t[n], rel=1e-12)
+
+
+def test_mechanical_refuses_a_large_swing(mech_known):
+    log = ident.run("mechanical", noise=False, duration_s=3.0, amplitude_a=4.0, f0_hz=1.0, f1_hz=1.5, rise=0.0)
+    with pytest.raises(idf.IdentificationError, match="linearisation"):
+        idf.identify_mechanical(log, known=mech_known)
+
+
+# --- fault-free residual RMS, identified vs true parameters --------------------------
+
+def _identify_to(tmp_path, noise, J_e):
+    cl = ident.run("current_loop", noise=noise)
+    me = ident.run("mechanical", noise=noise)
+    cl.save(tmp_path / "cl.npz")
+    me.save(tmp_path / "me.npz")
+    out = tmp_path / "params.toml"
+    assert main(["identify", str(tmp_path / "cl.npz"), str(tmp_path / "me.npz"), "--out", str(out),
+                 "--no-report", "--fix", f"J_e={J_e!r}"]) == 0
+    truth = ident.write_truth_config(tmp_path / "truth.toml", ident.truth_values())
+    return out, truth
+
+
+def test_residual_rms_identified_vs_true(tmp_path):
+    """Short experiments (10 s each); the full ones are in the benchmark and
+    test_residual_rms_full_experiments_and_firmware."""
+    from sim_harness.simulator import simulate
+
+    out, truth = _identify_to(tmp_path, True, ident.mechanical_truth()["J_e"])
+    logs = {e: simulate(experiment=e, duration=10.0, seed=1) for e in ("step", "sine", "mission")}
+    a, b = ident.residual_rms(out, logs), ident.residual_rms(truth, logs)
+    for e in logs:
+        for r in a[e]:
+            assert a[e][r] <= 1.2 * b[e][r], (e, r, a[e][r] / b[e][r])
