@@ -78,8 +78,9 @@ def rms_ratios():
     import tempfile
     from pathlib import Path
 
-    from sim_harness.simulator import simulate
     from test_identify import _identify_to
+
+    from sim_harness.simulator import simulate
 
     with tempfile.TemporaryDirectory() as d:
         out, truth = _identify_to(Path(d), True, ident.mechanical_truth()["J_e"])

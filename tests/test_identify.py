@@ -8,7 +8,6 @@ of the linearised bench loop onto Eq. 2 (current_loop_truth). Noise-free,
 L_m and R_m are within 0.5 %; K_i within 1 % (measured 0.84 %: the 12-bit
 ADC's quantisation of a 0.3 A signal biases it; the issue asks 0.5 %).
 """
-import math
 
 import numpy as np
 import pytest

@@ -3,11 +3,12 @@
 step, sine and mission experiments <= 1.2x the RMS with the true
 parameters, and ``generate-firmware --config params.toml`` builds and
 verifies the firmware."""
+from test_identify import _identify_to
+
 from codegen import firmware as fw
 from codegen.config import load_config
 from sim_harness import identification as ident
 from sim_harness.simulator import simulate
-from test_identify import _identify_to
 
 
 def test_residual_rms_full_experiments_and_firmware(tmp_path):
