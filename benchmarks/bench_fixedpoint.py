@@ -18,9 +18,7 @@ the memory wait states are not modelled (unicorn executes, it does not time).
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -30,101 +28,14 @@ sys.path.insert(0, str(ROOT))
 
 from codegen.emit import FLAGS  # noqa: E402
 
-BASE = 0x00010000
-RAM = 0x20000000
-STOP = 0x00000100  # return address: the emulation stops there
-
-DRIVER = """#include <stddef.h>
-#include "{prefix}.h"
-void *memset(void *d, int c, size_t n);
-void *memset(void *d, int c, size_t n) {{ unsigned char *p = d; while (n--) {{ *p++ = (unsigned char)c; }} return d; }}
-static {prefix}_t st;
-{type} bench_raw[{PREFIX}_N_INPUTS_TOTAL];
-{type} bench_res[{PREFIX}_N_RESIDUALS_TOTAL];
-uint32_t bench_status[{PREFIX}_N_STATUS_TOTAL];
-void bench_init(void) {{ {prefix}_init(&st); }}
-void bench_step(void) {{ {prefix}_step(&st, bench_raw, bench_res, bench_status); }}
-"""
+from sim_harness.m7_emulator import run as run_on_m7  # noqa: E402
 
 
-def _run(cmd):
-    return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-
-
-def build(src_dir, prefix, kind, work):
-    """``(elf, sizes of the FDI object, symbol table)``."""
-    c_type = "float" if kind == "float32" else "int32_t"
-    drv = work / f"{prefix}_bench.c"
-    drv.write_text(DRIVER.format(prefix=prefix, PREFIX=prefix.upper(), type=c_type))
-    flags = [*FLAGS["strict"], *FLAGS["m7"]]
-    obj = work / f"{prefix}.o"
-    _run(["arm-none-eabi-gcc", *flags, "-c", "-o", str(obj), str(src_dir / f"{prefix}.c")])
-    size = _run(["arm-none-eabi-size", str(obj)]).splitlines()[1].split()
-    elf = work / f"{prefix}.elf"
-    _run(["arm-none-eabi-gcc", *flags, "-I", str(src_dir), "-nostdlib", "-nostartfiles", "-fno-tree-loop-distribute-patterns",
-          "-Wl,--gc-sections",
-          f"-Wl,-Ttext={BASE:#x}", f"-Wl,-Tdata={RAM:#x}", "-Wl,-e,bench_step", "-Wl,-u,bench_init",
-          "-o", str(elf), str(drv), str(obj), "-lgcc"])
-    syms = {}
-    for line in _run(["arm-none-eabi-nm", str(elf)]).splitlines():
-        parts = line.split()
-        if len(parts) == 3:
-            syms[parts[2]] = int(parts[0], 16)
-    return elf, {"text": int(size[0]), "data": int(size[1]), "bss": int(size[2])}, syms
-
-
-def emulator(elf, work):
-    """A unicorn Cortex-M7 with the ELF's text and data loaded."""
-    from unicorn import UC_ARCH_ARM, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
-    from unicorn.arm_const import UC_CPU_ARM_CORTEX_M7
-
-    uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
-    uc.ctl_set_cpu_model(UC_CPU_ARM_CORTEX_M7)
-    uc.mem_map(0, 0x00100000)
-    uc.mem_map(RAM, 0x00100000)
-    for section, addr in ((".text", BASE), (".rodata", None), (".data", RAM)):
-        out = work / f"{elf.stem}{section}.bin"
-        _run(["arm-none-eabi-objcopy", "-O", "binary", "-j", section, str(elf), str(out)])
-        blob = out.read_bytes()
-        if not blob:
-            continue
-        if addr is None:
-            hdr = _run(["arm-none-eabi-objdump", "-h", str(elf)])
-            addr = next(int(ln.split()[3], 16) for ln in hdr.splitlines() if f" {section} " in ln)
-        uc.mem_write(addr, blob)
-    return uc
-
-
-def call(uc, addr, counter):
-    from unicorn.arm_const import UC_ARM_REG_LR, UC_ARM_REG_SP
-    uc.reg_write(UC_ARM_REG_SP, RAM + 0x000F0000)
-    uc.reg_write(UC_ARM_REG_LR, STOP | 1)
-    before = counter[0]
-    uc.emu_start(addr | 1, STOP)
-    return counter[0] - before
-
-
-def measure(src_dir, prefix, kind, rows, skip):
-    from unicorn import UC_HOOK_CODE
-
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        elf, size, syms = build(src_dir, prefix, kind, work)
-        uc = emulator(elf, work)
-        counter = [0]
-
-        def hook(*_):
-            counter[0] += 1
-
-        uc.hook_add(UC_HOOK_CODE, hook)
-        call(uc, syms["bench_init"], counter)
-        counts = []
-        for row in rows:
-            uc.mem_write(syms["bench_raw"], row.tobytes())
-            counts.append(call(uc, syms["bench_step"], counter))
-        last = np.frombuffer(bytes(uc.mem_read(syms["bench_res"], rows.shape[1] // 6 * 5 * 4)), rows.dtype)
-    steady = np.array(counts[skip:])
-    return size, float(steady.mean()), int(steady.min()), int(steady.max()), last
+def measure(src_dir, prefix, rows, skip, n_residuals, n_status):
+    """Object sizes, mean/min/max instructions per step after ``skip``, last residuals."""
+    res, _, counts, size = run_on_m7(src_dir, prefix, rows, n_residuals, n_status, count=True)
+    steady = counts[skip:]
+    return size, float(steady.mean()), int(steady.min()), int(steady.max()), res[-1]
 
 
 def main(argv=None):
@@ -146,7 +57,9 @@ def main(argv=None):
     variants = [("float32", ROOT / "generated" / "fly_safe", "fdi_fly_safe", x.astype(np.float32)),
                 ("q31", ROOT / "generated" / "fly_safe_q31", "fdi_fly_safe_q31",
                  fixed.codes(x).astype(np.int32))]
-    results = {k: measure(d, p, k, rows, args.skip) for k, d, p, rows in variants}
+    n_res = sum(len(b.sections) for a in design.axes for b in a.banks)
+    n_status = sum(len(a.banks) for a in design.axes)
+    results = {k: measure(d, p, rows, args.skip, n_res, n_status) for k, d, p, rows in variants}
     from sim_harness.fixed_reference import run_fixed
     from sim_harness.reference import run_float32
     expect = {"float32": run_float32(design, x).residuals[-1], "q31": run_fixed(fixed, fixed.codes(x)).residuals[-1]}
