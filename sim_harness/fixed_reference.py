@@ -31,9 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.evaluation import INHIBITED, NO_FAULT, pack_status
-
-from .reference import _inhibited, _persistence
+from .reference import status_words
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 
@@ -162,34 +160,8 @@ def run_fixed(fixed, codes, status=True, rounding=None):
 
 
 def _status(fixed, residuals, valid):
-    design = fixed.design
-    M = design.settings.inhibit_samples
-    inhibited_in = _inhibited(~valid, M)
-    words, col, rcol = [], 0, 0
-    for ax, fax in zip(design.axes, fixed.axes):
-        nraw = len(ax.chain.raw_inputs)
-        inh_ax = inhibited_in[:, col:col + nraw]
-        invalid_mask = ((~valid[:, col:col + nraw]) * (1 << np.arange(nraw))).sum(axis=1)
-        j = 0
-        for b in ax.banks:
-            fired_mask = np.zeros(residuals.shape[0], np.int64)
-            inh_mask = np.zeros(residuals.shape[0], np.int64)
-            for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
-                r = residuals[:, rcol]
-                t = fax.thresholds[j]
-                inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
-                fired = _persistence((r > t) | (r < -t), inh, lim.persistence)
-                fired_mask |= fired.astype(np.int64) << i
-                inh_mask |= inh.astype(np.int64) << i
-                rcol += 1
-                j += 1
-            states, faults, multiple = b.logic.table()
-            state = np.where(inh_mask != 0, INHIBITED, states[fired_mask])
-            fault = np.where(inh_mask != 0, NO_FAULT, faults[fired_mask])
-            multi = np.where(inh_mask != 0, 0, multiple[fired_mask])
-            words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask, multi))
-        col += nraw
-    return np.column_stack(words)
+    thresholds = [t for fax in fixed.axes for t in fax.thresholds]
+    return status_words(fixed.design, residuals, valid, thresholds)
 
 
 # --- the C side ------------------------------------------------------------------

@@ -185,7 +185,11 @@ def _persistence(over, inhibited, N):
     return fired
 
 
-def _status(design, residuals, valid):
+def status_words(design, residuals, valid, thresholds):
+    """Status words (n, n_banks total) of residual columns against ``thresholds``
+    (one per residual column, in the residuals' own type: float32 for the float
+    build, integers for the fixed-point one): persistence, inhibition after init
+    and invalid inputs, the decision table, packed as the C packs them."""
     M = design.settings.inhibit_samples
     inhibited_in = _inhibited(~valid, M)
     words, col, rcol = [], 0, 0
@@ -197,9 +201,9 @@ def _status(design, residuals, valid):
         for b in ax.banks:
             fired_mask = np.zeros(residuals.shape[0], np.int64)
             inh_mask = np.zeros(residuals.shape[0], np.int64)
-            for i, (sec, lim, dep) in enumerate(zip(b.sections, b.limits, b.depends)):
+            for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
                 r = residuals[:, rcol]
-                t = np.float32(lim.threshold)
+                t = thresholds[rcol]
                 inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
                 fired = _persistence((r > t) | (r < -t), inh, lim.persistence)
                 fired_mask |= fired.astype(np.int64) << i
@@ -212,6 +216,11 @@ def _status(design, residuals, valid):
             words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask, multi))
         col += nraw
     return np.column_stack(words)
+
+
+def _status(design, residuals, valid):
+    thresholds = [np.float32(lim.threshold) for ax in design.axes for b in ax.banks for lim in b.limits]
+    return status_words(design, residuals, valid, thresholds)
 
 
 def run_float32(design, inputs, status=True):
