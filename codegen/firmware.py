@@ -18,6 +18,7 @@ Everything is callable from Python: :func:`generate` returns the summary.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import subprocess
@@ -158,21 +159,15 @@ def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
     banks = fly_safe_banks(config)
     design = design_firmware(config, banks=banks)
     units = _units(banks)
-    try:
-        cfg_name = str(Path(config.path).resolve().relative_to(ROOT))
-    except ValueError:
-        cfg_name = Path(config.path).name
+    cfg_name = config_name(config)
     files = render(design, cfg_name, units)
     prefix = next(n for n in files if n.endswith(".c") and not n.endswith("_replay.c"))[:-2]
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with staged_output(out) as tmp:
         write(files, tmp)
         log(f"rendered {len(files)} files; building")
         lib = build_host(tmp, prefix)
         m7, state = build_m7(tmp, prefix)
-        summary = Summary(design, files, out, m7, state)
+        summary = Summary(design, files, Path(out).resolve(), m7, state)
         log("equivalence check: C vs float32 reference vs float64 on simulated runs")
         summary.cases = run_cases(design, FirmwareLibrary(lib, design, prefix),
                                   DEFAULT_CASES if cases is None else cases, config=config.path)
@@ -186,11 +181,30 @@ def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
         files = render(design, cfg_name, units, report=_report_vars(summary))
         (tmp / "report.md").write_text(files["report.md"])
         summary.files = files
+    return summary
+
+
+def config_name(config):
+    """The configuration's path as the generated files cite it (repo-relative if inside)."""
+    try:
+        return str(Path(config.path).resolve().relative_to(ROOT))
+    except ValueError:
+        return Path(config.path).name
+
+
+@contextlib.contextmanager
+def staged_output(out):
+    """A temporary directory beside ``out`` that replaces ``out`` only if the
+    block succeeds; on any failure it is removed and ``out`` stays as it was."""
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
         _replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return summary
 
 
 def _replace(new, out):

@@ -16,14 +16,13 @@
 """
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .firmware import ACCURACY_LIMIT, ROOT, FirmwareError, _replace, _units, build_host, build_m7
+from .emit import write
+from .firmware import ACCURACY_LIMIT, ROOT, FirmwareError, _units, build_host, build_m7, config_name, staged_output
 from .fixedpoint import design_fixed, observed_headroom, render_fixed, section_table
 
 DEFAULT_OUT_Q31 = ROOT / "generated" / "fly_safe_q31"
@@ -138,22 +137,15 @@ def generate_fixed(config_path=None, out=DEFAULT_OUT_Q31, cases=None, log=print,
     design = design_firmware(config, banks=banks)
     fixed = design_fixed(design, config)
     units = _units(banks)
-    try:
-        cfg_name = str(Path(config.path).resolve().relative_to(ROOT))
-    except ValueError:
-        cfg_name = Path(config.path).name
+    cfg_name = config_name(config)
     files = render_fixed(fixed, cfg_name, units)
     prefix = next(n for n in files if n.endswith(".c"))[:-2]
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        from .emit import write
+    with staged_output(out) as tmp:
         write(files, tmp)
         log(f"rendered {len(files)} files; building")
         lib = build_host(tmp, prefix)
         m7, state = build_m7(tmp, prefix)
-        summary = FixedSummary(fixed, files, out, m7, state)
+        summary = FixedSummary(fixed, files, Path(out).resolve(), m7, state)
         log("equivalence check: q31 C vs bit-true model vs float64 and float32 on simulated runs")
         summary.cases = run_fixed_cases(fixed, FixedLibrary(lib, fixed, prefix), cases, config.path)
         summary.observed = observed_headroom(fixed, [c.run for c in summary.cases])
@@ -169,10 +161,6 @@ def generate_fixed(config_path=None, out=DEFAULT_OUT_Q31, cases=None, log=print,
         files = render_fixed(fixed, cfg_name, units, report=_report_vars(summary))
         (tmp / "report.md").write_text(files["report.md"])
         summary.files = files
-        _replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return summary
 
 
