@@ -23,6 +23,7 @@ from .discretize import discretize_filter, tustin_constant
 from .evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_coverage, decision_logic,
                          load_fdi_settings)
 from .signal_chain import build_signal_chain
+from .update import axis_program, canonical_sections
 
 SCHEMA_VERSION = 1
 
@@ -50,6 +51,7 @@ class AxisDesign:
     chain: object
     banks: tuple
     input_range: tuple  # per raw input (lo, hi)
+    update: object = None  # codegen.update.UpdateProgram (Tustin): the canonical coefficient computation
 
 
 @dataclass(frozen=True)
@@ -117,15 +119,19 @@ def design_firmware(config, banks=None, settings=None):
         names = [f.name for b in axis_banks.values() for f in b]
         check_coverage(settings, names, chain.raw_inputs, config.path)
         bank_designs = []
+        filters = [f for bank in axis_banks.values() for f in bank]
+        program = axis_program(filters, K) if settings.method == "tustin" else None
         for bname, bank in axis_banks.items():
             sections = tuple(discretize_filter(f, Ts, settings.method, K) for f in bank)
+            if program is not None:     # the emitted table = the on-target update's computation
+                sections = canonical_sections(filters, sections, program)
             depends = tuple(sum(1 << chain.raw_inputs.index(r) for sig in chain.routes[f.name]
                                 for r in chain.depends_on(sig)) for f in bank)
             bank_designs.append(BankDesign(bname, sections, tuple(settings.residuals[f.name] for f in bank),
                                            decision_logic(decision_table(bank)), depends,
                                            tuple(f.order for f in bank)))
         axes.append(AxisDesign(axis, chain, tuple(bank_designs),
-                               tuple(settings.input_range[n] for n in chain.raw_inputs)))
+                               tuple(settings.input_range[n] for n in chain.raw_inputs), program))
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
                           _digest(config, banks, design))

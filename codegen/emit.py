@@ -154,6 +154,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
         "sketch_name": c_identifier(design.name).lower(),
         "step_indent": " " * len(f"void {prefix}_step("),
+        "step_with_indent": " " * len(f"void {prefix}_step_with("),
         "batch_indent": " " * len(f"void {prefix}_batch("),
         "batch_step_indent": " " * len(f"        {prefix}_step("),
     }
@@ -178,6 +179,8 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None)
         "Makefile": env.get_template("Makefile.j2").render(ctx),
         f"{ctx['sketch_name']}.ino": env.get_template("sketch.ino.j2").render(ctx),
     }
+    from .update import render as render_update
+    files.update(render_update(design, ctx))
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))
     return files

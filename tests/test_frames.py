@@ -60,7 +60,8 @@ def test_generated_codec_builds_warning_free(tmp_path, cc, flags):
         pytest.skip(f"{cc} not installed")
     for name, text in FILES.items():
         (tmp_path / name).write_text(text)
-    shutil.copy(FRAMES_DIR.parent / "fly_safe" / "fdi_fly_safe.h", tmp_path)
+    for header in ("fdi_fly_safe.h", "fdi_fly_safe_update.h"):   # the node applies parameter updates
+        shutil.copy(FRAMES_DIR.parent / "fly_safe" / header, tmp_path)
     for src in ("tvcfdi_frames.c", "tvcfdi_node.c"):
         subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", *flags,
                         "-c", str(tmp_path / src), "-o", str(tmp_path / (src + ".o"))], check=True)

@@ -15,7 +15,8 @@ FUZZ = Path(__file__).resolve().parent / "fuzz" / "fuzz_decoders.c"
 @pytest.mark.skipif(shutil.which("clang") is None, reason="needs clang (.ci/run installs it)")
 def test_libfuzzer_finds_nothing_in_200k_inputs(tmp_path):
     exe = tmp_path / "fuzz_decoders"
-    srcs = [FRAMES_DIR / "tvcfdi_frames.c", FRAMES_DIR / "tvcfdi_node.c", FDI_DIR / "fdi_fly_safe.c", FUZZ]
+    srcs = [FRAMES_DIR / "tvcfdi_frames.c", FRAMES_DIR / "tvcfdi_node.c", FDI_DIR / "fdi_fly_safe.c",
+            FDI_DIR / "fdi_fly_safe_update.c", FUZZ]
     subprocess.run(["clang", "-std=c99", "-g", "-O1", "-ffp-contract=off",
                     "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
                     "-I", str(FRAMES_DIR), "-I", str(FDI_DIR), "-o", str(exe), *map(str, srcs), "-lm"],

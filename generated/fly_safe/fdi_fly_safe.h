@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   0953226bd3e36763096fd46c3805375e12746b46b14e524522cf0a204734924e
+ *   e5abd7333f83780fded99aae24e8ad0df2d1b63e8e9bbcb126f20a8f15ef95ac
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "0953226bd3e36763096fd46c3805375e12746b46b14e524522cf0a204734924e"
+#define FDI_FLY_SAFE_DIGEST "e5abd7333f83780fded99aae24e8ad0df2d1b63e8e9bbcb126f20a8f15ef95ac"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -151,6 +151,11 @@ typedef struct {
 void fdi_fly_safe_init(fdi_fly_safe_t *fdi);
 void fdi_fly_safe_step(fdi_fly_safe_t *fdi, const float raw[FDI_FLY_SAFE_N_INPUTS_TOTAL],
                        float res[FDI_FLY_SAFE_N_RESIDUALS_TOTAL], uint32_t status[FDI_FLY_SAFE_N_STATUS_TOTAL]);
+/* The same with an explicit coefficient table (a run-time updated copy of
+ * fdi_fly_safe_coefficients: fdi_fly_safe_update.h); step does step_with(&fdi_fly_safe_coefficients). */
+void fdi_fly_safe_step_with(fdi_fly_safe_t *fdi, const fdi_fly_safe_coefficients_t *coefficients,
+                            const float raw[FDI_FLY_SAFE_N_INPUTS_TOTAL], float res[FDI_FLY_SAFE_N_RESIDUALS_TOTAL],
+                            uint32_t status[FDI_FLY_SAFE_N_STATUS_TOTAL]);
 /* Offline: n samples; raw n x N_INPUTS_TOTAL, res n x N_RESIDUALS_TOTAL,
  * status n x N_STATUS_TOTAL, signals n x N_SIGNALS_TOTAL or NULL. Row-major. */
 void fdi_fly_safe_batch(fdi_fly_safe_t *fdi, const float *raw, uint32_t n, float *res, uint32_t *status,

@@ -21,6 +21,7 @@ static void model_init(tf_node_t *node)
     (void)node;
 #else
     fdi_fly_safe_init(&node->fdi);
+    fdi_fly_safe_update_init(&node->update);
 #endif
 }
 
@@ -38,7 +39,8 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
         }
     }
 #else
-    fdi_fly_safe_step(&node->fdi, raw, res, status);
+    /* a validated parameter update takes effect here, between two steps */
+    fdi_fly_safe_step_with(&node->fdi, fdi_fly_safe_update_begin_step(&node->update), raw, res, status);
 #endif
     node->steps++;
     node->stats.count[TF_STAT_SAMPLES]++;
@@ -131,7 +133,14 @@ uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_
         return reply(node, (uint8_t)TF_TYPE_ECHO, f->payload, f->len, tx, tx_cap);
     case TF_TYPE_STATS_REQUEST:
         return stats_reply(node, tx, tx_cap);
-    default:                        /* TF_TYPE_PARAMETER: reserved for issue 7, accepted and ignored */
+    default:                        /* TF_TYPE_PARAMETER: index u16, 32-bit word */
+#ifndef TVCFDI_NODE_ECHO
+        if (fdi_fly_safe_update_word(&node->update, tf_get_u16(f->payload), tf_get_u32(f->payload + 2u), &k)) {
+            tf_put_u16(p, tf_get_u16(f->payload));
+            tf_put_u32(p + 2u, k);
+            return reply(node, (uint8_t)TF_TYPE_PARAMETER, p, TF_PARAMETER_PAYLOAD, tx, tx_cap);
+        }
+#endif
         return 0u;
     }
 }
@@ -198,7 +207,10 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
     node->stats.count[TF_STAT_RX_LOST] += lost;
     node->stats.count[TF_OK]++;
     if (m.kind != TF_CAN_KIND_INPUT) {
-        return 0u;                  /* parameter update: reserved for issue 7 */
+#ifndef TVCFDI_NODE_ECHO            /* parameter update: param_index, 32-bit word; no reply on CAN */
+        (void)fdi_fly_safe_update_word(&node->update, m.sample, m.raw[0], &k);
+#endif
+        return 0u;
     }
     a = m.axis;
     if (node->have[a] != 0u && node->sample[a] != m.sample) {

@@ -45,7 +45,8 @@ def _sources(model, config, fdi_dir):
     srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     if model == "fdi":
         for ext in (".c", ".h"):
-            srcs[FDI_PREFIX + ext] = (Path(fdi_dir) / (FDI_PREFIX + ext)).read_text()
+            for name in (FDI_PREFIX, FDI_PREFIX + "_update"):     # the FDI and its coefficient update
+                srcs[name + ext] = (Path(fdi_dir) / (name + ext)).read_text()
     elif model != "echo":
         raise ValueError(f"model {model!r}: 'fdi' or 'echo'")
     return srcs

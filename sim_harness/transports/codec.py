@@ -176,6 +176,14 @@ class CanCodec:
         data[0] = self.crc(frame_id, data)
         return bytes(data)
 
+    def parameter_frame(self, fd, index, word, counter):
+        """(id, data) of a parameter message: register ``index`` u16, raw 32-bit ``word``
+        (a parameter-record word, docs/update.md; built by hand: any bit pattern travels)."""
+        fid = self.message_id("parameter", 0, fd)
+        data = bytearray(struct.pack("<BBHI", 0, counter & 0xF, index & 0xFFFF, word & 0xFFFFFFFF))
+        data[0] = self.crc(fid, data)
+        return fid, bytes(data)
+
     def message_id(self, kind, axis, fd):
         return next(m.frame_id for m in self.by_id.values() if m.kind == kind and m.axis == axis and m.fd == fd)
 

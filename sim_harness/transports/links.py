@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import re
+import struct
 import subprocess
 import tempfile
 import threading
@@ -237,18 +238,41 @@ class SerialTransport:
         self.write("reset")
         return self._await(SerialStream(self.codec), "stats")
 
+    def register(self, index, word=0, reply=True):
+        """One parameter frame (register ``index``, 32-bit ``word``); the device's
+        reply word, or None when ``reply`` is False (record writes have none)."""
+        self.write("parameter", struct.pack("<HI", index, word))
+        if not reply:
+            return None
+        f = self._await(SerialStream(self.codec), "parameter")
+        return struct.unpack("<HI", f.payload)[1]
+
+    def update_parameters(self, axis, values):
+        """Send a parameter record for ``axis`` (docs/update.md); the result name."""
+        from codegen.update import RESULTS, record_words
+        words = record_words(axis, values)
+        for i, w in enumerate(words[:-1]):
+            self.register(i, w, reply=False)
+        return RESULTS[self.register(len(words) - 1, words[-1])]
+
     def device_stats(self):
         self.write("stats_request")
         f = self._await(SerialStream(self.codec), "stats")
         return self.codec.stats_values(f.payload)
 
-    def run(self, inputs):
+    def run(self, inputs, updates=None):
+        """``updates``: {sample index: [(axis, parameter values)]}, parameter
+        records sent just before that sample (in force from it on, if accepted);
+        their results are in ``self.update_results`` [(sample, result)]."""
+        from codegen.update import RESULTS, record_words
         s = self.spec
         x = np.asarray(inputs, np.float32)
         n = x.shape[0]
         res, status, got = _empty(s, n)
         stats = FrameStats()
         self.reset()
+        self.update_results, commits = [], {}
+        updates = updates or {}
         stream, seq = SerialStream(self.codec), SequenceCheck(16)
         pending = {}
         sent = done = 0
@@ -256,6 +280,10 @@ class SerialTransport:
         last_progress = t0
         while done < n:
             while sent < n and len(pending) < self.window:
+                for axis, values in updates.get(sent, ()):
+                    for i, w in enumerate(record_words(axis, values)):
+                        self.register(i, w, reply=False)
+                    commits[len(commits)] = sent
                 pending[self.tx_seq] = sent
                 self.write("sample", self.codec.sample_payload(x[sent]))
                 stats.add("tx_frames")
@@ -271,6 +299,11 @@ class SerialTransport:
                 last_progress = now
                 continue
             for st, f in stream.feed(data):
+                if st == "rx_ok" and self.codec.names[f.type] == "parameter":
+                    seq.check(f.seq)
+                    self.update_results.append((commits[len(self.update_results)],
+                                                RESULTS[struct.unpack("<HI", f.payload)[1]]))
+                    continue
                 if st == "rx_ok" and self.codec.names[f.type] != "output":
                     st = "rx_unknown"
                 if st == "rx_ok":
