@@ -23,7 +23,7 @@ from .discretize import discretize_filter, tustin_constant
 from .evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_coverage, decision_logic,
                          load_fdi_settings)
 from .signal_chain import build_signal_chain
-from .update import axis_program, canonical_sections
+from .update import axis_program, canonical_sections, program_values
 
 SCHEMA_VERSION = 1
 
@@ -52,6 +52,7 @@ class AxisDesign:
     banks: tuple
     input_range: tuple  # per raw input (lo, hi)
     update: object = None  # codegen.update.UpdateProgram (Tustin): the canonical coefficient computation
+    parameters: tuple = ()  # (name, value) the axis's program inputs were taken at
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,8 @@ def design_firmware(config, banks=None, settings=None):
                                            decision_logic(decision_table(bank)), depends,
                                            tuple(f.order for f in bank)))
         axes.append(AxisDesign(axis, chain, tuple(bank_designs),
-                               tuple(settings.input_range[n] for n in chain.raw_inputs), program))
+                               tuple(settings.input_range[n] for n in chain.raw_inputs), program,
+                               program_values(filters, program)))
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
                           _digest(config, banks, design))

@@ -268,13 +268,25 @@ def stable(a1, a2, radius=POLE_RADIUS):
     return abs(a2) < r2 and abs(a1) * radius < r2 - a2
 
 
-def canonical_sections(filters, sections, program):
-    """``sections`` (from :func:`codegen.discretize.discretize_filter`) with
-    their ``b``, ``a`` replaced by the program run at the models' values."""
+def _model_values(filters):
     values = {}
     for f in filters:
         values.update({str(s): float(p.value) for s, p in f.model.parameters.items() if p.value is not None})
-    out = run(program, values)
+    return values
+
+
+def program_values(filters, program):
+    """``((name, value), ...)`` of the program's inputs at the models' configured values."""
+    if program is None:
+        return ()
+    values = _model_values(filters)
+    return tuple((n, values[n]) for n in program.inputs)
+
+
+def canonical_sections(filters, sections, program):
+    """``sections`` (from :func:`codegen.discretize.discretize_filter`) with
+    their ``b``, ``a`` replaced by the program run at the models' values."""
+    out = run(program, _model_values(filters))
     return tuple(replace(s, b=out[s.name][0], a=out[s.name][1]) for s in sections)
 
 
@@ -354,6 +366,8 @@ def render(design, ctx):
                constants=[f"{n} = {v!r}" for n, v in prog.constants],
                K_text=repr(prog.K), radius_text=repr(POLE_RADIUS),
                radius=POLE_RADIUS.hex(), radius2=(POLE_RADIUS * POLE_RADIUS).hex(),
+               defaults=[{"name": ax.name, "vals": ", ".join(_c_operand(float(v)) for _, v in ax.parameters)}
+                         for ax in design.axes],
                flt_max=FLT_MAX.hex(), dbl_max=(1.7976931348623157e308).hex())
     env = environment()
     p = ctx["prefix"]

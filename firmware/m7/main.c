@@ -1,6 +1,7 @@
 /* Cortex-M7 firmware: serial frames from UART0 into the FDI node, its reply
  * frames back out. With -DM7_BENCH: step the FDI M7_BENCH times on synthetic
- * inputs and exit through semihosting (instruction counting, benchmarks). */
+ * inputs and exit through semihosting (instruction counting, benchmarks);
+ * with -DM7_BENCH_UPDATES=M also M coefficient updates (bench_update.py). */
 #include "tvcfdi_node.h"
 #include "uart.h"
 
@@ -9,6 +10,9 @@ static uint8_t tx[TF_MAX_SERIAL_FRAME];
 
 #ifdef M7_BENCH
 static volatile uint32_t bench_steps = (uint32_t)(M7_BENCH);
+#ifdef M7_BENCH_UPDATES
+static volatile uint32_t bench_updates = (uint32_t)(M7_BENCH_UPDATES);
+#endif
 static float raw[TF_N_INPUTS_TOTAL];
 static float res[TF_N_RESIDUALS_TOTAL];
 static uint32_t status[TF_N_STATUS_TOTAL];
@@ -35,6 +39,13 @@ int main(void)
             tf_node_step(&node, raw, res, status);
             bench_sink += status[0];
         }
+#ifdef M7_BENCH_UPDATES
+        for (n = 0u; n < bench_updates; ++n) {     /* coefficient recomputations */
+            fdi_fly_safe_params_t p = fdi_fly_safe_default_params[n % TF_N_AXES];
+            p.k_s *= 1.0 + 0.001 * (double)(n % 7u);
+            bench_sink += fdi_fly_safe_update_apply(&node.update, n % TF_N_AXES, &p);
+        }
+#endif
         semihost_exit();
     }
 #endif

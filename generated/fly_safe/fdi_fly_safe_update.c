@@ -30,6 +30,11 @@ typedef char upd_check_term_b[(offsetof(fdi_fly_safe_axis_coefficients_t, term_b
 typedef char upd_check_res_a[(offsetof(fdi_fly_safe_axis_coefficients_t, res_a) == 4u * FDI_FLY_SAFE_TABLE_RES_A) ? 1 : -1];
 typedef char upd_check_words[(offsetof(fdi_fly_safe_axis_coefficients_t, persistence) == 4u * FDI_FLY_SAFE_TABLE_WORDS) ? 1 : -1];
 
+const fdi_fly_safe_params_t fdi_fly_safe_default_params[FDI_FLY_SAFE_N_AXES] = {
+    { 0x1.0624dd2f1a9fcp-10, 0x1.0000000000000p-1, 0x1.4000000000000p+1, 0x1.f400000000000p+10, 0x1.eecbfb15b573fp-6, 0x1.4f8b588e368f1p-16, 0x1.4f8b588e368f1p-16, 0x1.13404ea4a8c15p-9, 0x1.ccccccccccccdp-1, 0x1.e848000000000p+19, 0x1.f400000000000p+9, 0x1.3333333333333p-3, 0x1.b333333333333p-1, 0x1.4000000000000p+2, 0x1.1000000000000p+5 },  /* pitch */
+    { 0x1.0624dd2f1a9fcp-10, 0x1.0000000000000p-1, 0x1.4000000000000p+1, 0x1.f400000000000p+10, 0x1.eecbfb15b573fp-6, 0x1.4f8b588e368f1p-16, 0x1.4f8b588e368f1p-16, 0x1.13404ea4a8c15p-9, 0x1.ccccccccccccdp-1, 0x1.b774000000000p+19, 0x1.1300000000000p+10, 0x1.3333333333333p-3, 0x1.999999999999ap-1, 0x1.4000000000000p+2, 0x1.1000000000000p+5 }  /* yaw */
+};
+
 static int finite_double(double x)
 {
     return x == x && x <= DBL_MAX_D && x >= -DBL_MAX_D;

@@ -78,6 +78,9 @@ typedef struct {
     uint32_t count[FDI_FLY_SAFE_UPDATE_N_RESULTS];
 } fdi_fly_safe_update_t;
 
+/* The parameters the generated table was computed from, per axis. */
+extern const fdi_fly_safe_params_t fdi_fly_safe_default_params[FDI_FLY_SAFE_N_AXES];
+
 /* Recompute term_b and res_a of one axis table from p; writes c only when
  * the result is FDI_FLY_SAFE_UPDATE_APPLIED, else returns why not. */
 uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi_fly_safe_params_t *p);
