@@ -60,19 +60,14 @@ def edited_params_file(tmp_path, cfg, axis, values):
     return path
 
 
-def test_generated_table_comes_from_the_program_and_is_exact_to_an_ulp(design, cfg):
+def test_generated_table_comes_from_the_program(design, cfg):
     for ax in design.axes:
         b32, a32 = table_of(design, ax.name)
         tb, ta, verdict = update.float32_table(ax.update, cfg.axes[ax.name])
         assert verdict == update.OK
         assert tb.tobytes() == b32.tobytes() and ta.tobytes() == a32.tobytes()
-        # the canonical double program agrees with exact rational Tustin to a few ulps
-        for b in ax.banks:
-            for sec in b.sections:
-                exact = [c for row in sec.b for c in row] + list(sec.a)
-                assert all(math.isfinite(c) for c in exact)
-        for f in [f for bank in ax.update.sections for f in [bank]]:
-            assert f[0] in {s.name for b in ax.banks for s in b.sections}
+        assert [s[0] for s in ax.update.sections] == [s.name for b in ax.banks for s in b.sections]
+        assert dict(ax.parameters) == cfg.axes[ax.name]
 
 
 def test_update_equals_resynthesis_from_an_edited_params_file(design, cfg, tmp_path):
