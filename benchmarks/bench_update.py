@@ -94,7 +94,7 @@ def main(argv=None):
     base = m7_instructions(0, 0)
     step, step_fn = per_call(base, m7_instructions(args.steps, 0), args.steps)
     upd, upd_fn = per_call(base, m7_instructions(0, args.updates), args.updates)
-    print(f"Cortex-M7 (QEMU instruction count), per call, all instructions executed:")
+    print("Cortex-M7 (QEMU instruction count), per call, all instructions executed:")
     print(f"  one two-axis FDI step (baseline)      {step:8.0f}  ({', '.join(f'{k} {v:.0f}' for k, v in step_fn.items())})")
     print(f"  one axis coefficient update           {upd:8.0f}  ({', '.join(f'{k} {v:.0f}' for k, v in upd_fn.items())})")
     print(f"  update / step = {upd / step:.2f}; at 600 MHz and 1 instruction per cycle: {upd / 600:.2f} us")

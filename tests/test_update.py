@@ -146,7 +146,7 @@ def test_update_files_are_emitted_and_build_warning_free(design, tmp_path):
         cmds.append(["arm-none-eabi-gcc", *FLAGS["strict"], *FLAGS["m7"], "-c", str(tmp_path / f"{P}_update.c"),
                      "-o", str(tmp_path / "u_m7.o")])
     for cmd in cmds:
-        res = subprocess.run(cmd, capture_output=True, text=True)
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
         assert res.returncode == 0 and not res.stderr, res.stderr
 
 

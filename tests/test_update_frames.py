@@ -111,7 +111,7 @@ def test_node_applies_updates_atomically_between_steps(design, cfg):
             for i, w in enumerate(update.record_words(axis, values)):
                 out += node.serial_bytes(codec.encode("parameter", seq, struct.pack("<HI", i, w)))
                 seq += 1
-            (st, f), = SerialStream(codec).feed(out)
+            (_st, f), = SerialStream(codec).feed(out)
             results.append(update.RESULTS[struct.unpack("<HI", f.payload)[1]])
         res[k], status[k] = node.step(x[k])
     assert results == ["applied", "applied", "unstable"]
@@ -142,7 +142,7 @@ def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
     node.step(np.zeros(12, np.float32))     # the update takes effect at this step
 
     def read(index):
-        (st, f), = SerialStream(codec).feed(node.serial_bytes(codec.encode("parameter", read.seq,
+        (_st, f), = SerialStream(codec).feed(node.serial_bytes(codec.encode("parameter", read.seq,
                                                                            struct.pack("<HI", index, 0))))
         read.seq += 1
         return struct.unpack("<HI", f.payload)[1]
