@@ -172,6 +172,9 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None)
     ctx = context(design, config_file, units)
     env = environment()
     p = ctx["prefix"]
+    from .update import render as render_update
+    update_files = render_update(design, ctx)
+    ctx["update_source"] = f"{p}_update.c" if f"{p}_update.c" in update_files else None
     files = {
         f"{p}.h": env.get_template("fdi.h.j2").render(ctx),
         f"{p}.c": env.get_template("fdi.c.j2").render(ctx),
@@ -179,8 +182,7 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None)
         "Makefile": env.get_template("Makefile.j2").render(ctx),
         f"{ctx['sketch_name']}.ino": env.get_template("sketch.ino.j2").render(ctx),
     }
-    from .update import render as render_update
-    files.update(render_update(design, ctx))
+    files.update(update_files)
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))
     return files

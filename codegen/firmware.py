@@ -75,8 +75,14 @@ def build_host(src_dir, prefix, build_dir=None, cc=None):
         raise FirmwareError(f"C compiler {cc!r} not found (apt-get install gcc)")
     lib = build_dir / f"lib{prefix}.so"
     _run([cc, *FLAGS["strict"], *FLAGS["host"], "-fPIC", "-shared", "-o", str(lib),
-          str(Path(src_dir) / f"{prefix}.c")], "host build")
+          *(str(p) for p in _sources(src_dir, prefix))], "host build")
     return lib
+
+
+def _sources(src_dir, prefix):
+    """The FDI's C file and, when generated, its on-target parameter update."""
+    main, update = Path(src_dir) / f"{prefix}.c", Path(src_dir) / f"{prefix}_update.c"
+    return [main, update] if update.exists() else [main]
 
 
 def arm_toolchain():
@@ -108,7 +114,14 @@ def build_m7(src_dir, prefix, build_dir=None):
     pobj = build_dir / "state_probe_m7.o"
     _run([gcc, *FLAGS["strict"], *FLAGS["m7"], "-I", str(src_dir), "-c", "-o", str(pobj), str(probe)],
          "Cortex-M7 state probe")
-    return _size(size, obj), _size(size, pobj)["bss"]
+    sizes = _size(size, obj)
+    update = Path(src_dir) / f"{prefix}_update.c"
+    if update.exists():
+        uobj = build_dir / f"{prefix}_update_m7.o"
+        _run([gcc, *FLAGS["strict"], *FLAGS["m7"], "-I", str(src_dir), "-c", "-o", str(uobj), str(update)],
+             "Cortex-M7 build of the parameter update")
+        sizes["update"] = _size(size, uobj)
+    return sizes, _size(size, pobj)["bss"]
 
 
 def _report_vars(summary):
@@ -232,6 +245,10 @@ def format_summary(s):
         m = s.m7_size
         lines.append(f"  Cortex-M7 object: text {m['text']} B, data {m['data']} B, bss {m['bss']} B; "
                      f"state {s.state_size_m7} B")
+        if m.get("update"):
+            u = m["update"]
+            lines.append(f"  Cortex-M7 parameter-update object: text {u['text']} B, data {u['data']} B, "
+                         f"bss {u['bss']} B")
     else:
         lines.append("  Cortex-M7 object: not built (arm-none-eabi-gcc not installed)")
     for c in s.cases:

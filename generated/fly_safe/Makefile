@@ -19,14 +19,16 @@ SAN_CFLAGS = $(STRICT) -O1 -g -ffp-contract=off -fsanitize=address,undefined -fn
 
 SRC = fdi_fly_safe.c
 HDR = fdi_fly_safe.h
+# on-target parameter update (docs/update.md), linked into the host library
+UPDATE_SRC = fdi_fly_safe_update.c
 
 all: $(BUILD)/libfdi_fly_safe.so
 
 $(BUILD):
 	mkdir -p $(BUILD)
 
-$(BUILD)/libfdi_fly_safe.so: $(SRC) $(HDR) | $(BUILD)
-	$(CC) $(HOST_CFLAGS) -fPIC -shared -o $@ $(SRC)
+$(BUILD)/libfdi_fly_safe.so: $(SRC) $(UPDATE_SRC) $(HDR) | $(BUILD)
+	$(CC) $(HOST_CFLAGS) -fPIC -shared -o $@ $(SRC) $(UPDATE_SRC)
 
 replay: $(BUILD)/fdi_fly_safe_replay
 
@@ -43,6 +45,13 @@ m7: $(BUILD)/fdi_fly_safe_m7.o
 
 $(BUILD)/fdi_fly_safe_m7.o: $(SRC) $(HDR) | $(BUILD)
 	$(ARM_CC) $(M7_CFLAGS) -c -o $@ $(SRC)
+
+m7: $(BUILD)/fdi_fly_safe_update_m7.o
+
+$(BUILD)/fdi_fly_safe_update_m7.o: $(UPDATE_SRC) $(HDR) | $(BUILD)
+	$(ARM_CC) $(M7_CFLAGS) -c -o $@ $(UPDATE_SRC)
+	$(ARM_SIZE) $@
+
 
 clean:
 	rm -rf $(BUILD)
