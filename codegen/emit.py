@@ -154,6 +154,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
         "sketch_name": c_identifier(design.name).lower(),
         "step_indent": " " * len(f"void {prefix}_step("),
+        "sample_t": "float",
         "step_with_indent": " " * len(f"void {prefix}_step_with("),
         "batch_indent": " " * len(f"void {prefix}_batch("),
         "batch_step_indent": " " * len(f"        {prefix}_step("),

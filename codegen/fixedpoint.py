@@ -420,7 +420,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     design = fixed.design
     base = context(design, config_file, units)
     prefix = base["prefix"] + "_q31"
-    ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), rounding=fixed.settings.rounding,
+    ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", rounding=fixed.settings.rounding,
                round_nearest=int(fixed.settings.rounding == "nearest"),
                step_indent=" " * len(f"void {prefix}_step("), batch_indent=" " * len(f"void {prefix}_batch("),
                batch_step_indent=" " * len(f"        {prefix}_step("))
@@ -436,7 +436,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
         for q in fax.residuals:
             for row, sig in zip(q.b, ax.chain.routes[q.name]):
                 terms.append({"coef": list(row), "residual": q.name, "signal": sig})
-        axes.append(dict(a, range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
+        axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
                          derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
                                    "post": q.postshift} for d, q in zip(ax.chain.derived, fax.derived)],
                          terms=terms,

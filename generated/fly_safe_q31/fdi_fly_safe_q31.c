@@ -371,6 +371,90 @@ static void axis_step(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_saf
 
 /* ---- whole FDI --------------------------------------------------------- */
 
+/* ---- per axis and bank ------------------------------------------------- */
+
+void fdi_fly_safe_q31_pitch_init(fdi_fly_safe_q31_axis_state_t *st)
+{
+    uint32_t b;
+    axis_init(st);
+    for (b = 0u; b < FDI_FLY_SAFE_Q31_N_BANKS; ++b) {
+        bank_init(st, b);
+    }
+}
+
+void fdi_fly_safe_q31_pitch_preprocess(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
+{
+    preprocess(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_PITCH], st, raw);
+}
+
+void fdi_fly_safe_q31_pitch_power_stage_init(fdi_fly_safe_q31_axis_state_t *st)
+{
+    bank_init(st, FDI_FLY_SAFE_Q31_BANK_POWER_STAGE);
+}
+
+uint32_t fdi_fly_safe_q31_pitch_power_stage_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[2])
+{
+    return bank_step(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_PITCH], st, FDI_FLY_SAFE_Q31_BANK_POWER_STAGE, res);
+}
+
+void fdi_fly_safe_q31_pitch_mechanical_init(fdi_fly_safe_q31_axis_state_t *st)
+{
+    bank_init(st, FDI_FLY_SAFE_Q31_BANK_MECHANICAL);
+}
+
+uint32_t fdi_fly_safe_q31_pitch_mechanical_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[3])
+{
+    return bank_step(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_PITCH], st, FDI_FLY_SAFE_Q31_BANK_MECHANICAL, res);
+}
+
+void fdi_fly_safe_q31_pitch_step(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW],
+                                 int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS], uint32_t status[FDI_FLY_SAFE_Q31_N_BANKS])
+{
+    axis_step(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_PITCH], st, raw, res, status);
+}
+
+void fdi_fly_safe_q31_yaw_init(fdi_fly_safe_q31_axis_state_t *st)
+{
+    uint32_t b;
+    axis_init(st);
+    for (b = 0u; b < FDI_FLY_SAFE_Q31_N_BANKS; ++b) {
+        bank_init(st, b);
+    }
+}
+
+void fdi_fly_safe_q31_yaw_preprocess(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
+{
+    preprocess(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_YAW], st, raw);
+}
+
+void fdi_fly_safe_q31_yaw_power_stage_init(fdi_fly_safe_q31_axis_state_t *st)
+{
+    bank_init(st, FDI_FLY_SAFE_Q31_BANK_POWER_STAGE);
+}
+
+uint32_t fdi_fly_safe_q31_yaw_power_stage_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[2])
+{
+    return bank_step(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_YAW], st, FDI_FLY_SAFE_Q31_BANK_POWER_STAGE, res);
+}
+
+void fdi_fly_safe_q31_yaw_mechanical_init(fdi_fly_safe_q31_axis_state_t *st)
+{
+    bank_init(st, FDI_FLY_SAFE_Q31_BANK_MECHANICAL);
+}
+
+uint32_t fdi_fly_safe_q31_yaw_mechanical_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[3])
+{
+    return bank_step(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_YAW], st, FDI_FLY_SAFE_Q31_BANK_MECHANICAL, res);
+}
+
+void fdi_fly_safe_q31_yaw_step(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW],
+                               int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS], uint32_t status[FDI_FLY_SAFE_Q31_N_BANKS])
+{
+    axis_step(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_YAW], st, raw, res, status);
+}
+
+/* ---- whole FDI --------------------------------------------------------- */
+
 void fdi_fly_safe_q31_init(fdi_fly_safe_q31_t *fdi)
 {
     uint32_t k;

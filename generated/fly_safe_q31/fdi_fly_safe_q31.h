@@ -175,6 +175,30 @@ void fdi_fly_safe_q31_step(fdi_fly_safe_q31_t *fdi, const int32_t raw[FDI_FLY_SA
  * status n x N_STATUS_TOTAL, signals n x N_SIGNALS_TOTAL or NULL. Row-major. */
 void fdi_fly_safe_q31_batch(fdi_fly_safe_q31_t *fdi, const int32_t *raw, uint32_t n, int32_t *res, uint32_t *status,
                             int32_t *signals);
+
+/* One axis: validity check, hold and preprocessing of the raw readings. */
+void fdi_fly_safe_q31_pitch_init(fdi_fly_safe_q31_axis_state_t *st);
+void fdi_fly_safe_q31_pitch_preprocess(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW]);
+/* One bank of the axis, after its preprocess: writes the bank's residuals, returns its status word. */
+void fdi_fly_safe_q31_pitch_power_stage_init(fdi_fly_safe_q31_axis_state_t *st);
+uint32_t fdi_fly_safe_q31_pitch_power_stage_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[2]);
+void fdi_fly_safe_q31_pitch_mechanical_init(fdi_fly_safe_q31_axis_state_t *st);
+uint32_t fdi_fly_safe_q31_pitch_mechanical_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[3]);
+/* Preprocess and every bank: res [N_RESIDUALS], status [N_BANKS]. */
+void fdi_fly_safe_q31_pitch_step(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW],
+                                 int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS], uint32_t status[FDI_FLY_SAFE_Q31_N_BANKS]);
+void fdi_fly_safe_q31_yaw_init(fdi_fly_safe_q31_axis_state_t *st);
+void fdi_fly_safe_q31_yaw_preprocess(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW]);
+/* One bank of the axis, after its preprocess: writes the bank's residuals, returns its status word. */
+void fdi_fly_safe_q31_yaw_power_stage_init(fdi_fly_safe_q31_axis_state_t *st);
+uint32_t fdi_fly_safe_q31_yaw_power_stage_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[2]);
+void fdi_fly_safe_q31_yaw_mechanical_init(fdi_fly_safe_q31_axis_state_t *st);
+uint32_t fdi_fly_safe_q31_yaw_mechanical_step(fdi_fly_safe_q31_axis_state_t *st, int32_t res[3]);
+/* Preprocess and every bank: res [N_RESIDUALS], status [N_BANKS]. */
+void fdi_fly_safe_q31_yaw_step(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW],
+                               int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS], uint32_t status[FDI_FLY_SAFE_Q31_N_BANKS]);
+
+
 /* Name of fault index `fault` of bank `bank` ("" if out of range). */
 const char *fdi_fly_safe_q31_fault_name(uint32_t bank, uint32_t fault);
 /* sizeof(fdi_fly_safe_q31_t), for loaders. */
