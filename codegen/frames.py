@@ -117,7 +117,7 @@ class FrameSpec:
             ids = self.can_ids[variant]
             tag = "" if fd else "_C"
             msgs.append(CanMessage(f"FDI_PARAMETER{tag}", ids["parameter_id"], "parameter", 0, "", fd, 8,
-                                   (("param_index", "uint16_t"), ("value", "float")), False))
+                                   (("param_index", "uint16_t"), ("value", "uint32_t")), False))
             for a, axis in enumerate(self.axes):
                 ins = tuple((n, "float") for n in self.inputs)
                 for kind, values, base in (("input", ins, ids["input_id"]),
