@@ -3,6 +3,8 @@
     tvcfdi analyze MODEL [--json]      structure, achievable specs, reports
     tvcfdi synthesize [MODEL] [--json] residual filters (default: the Fly Safe bank)
     tvcfdi simulate ...                the bench simulator (sim_harness)
+    tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
+    tvcfdi identify LOG... --out F     parameters from bench logs
 
 MODEL is ``power-stage``, ``mechanical`` (Eq. 4 augmented with Eq. 12),
 ``mechanical-eq15`` or a TOML model file (docs/model-format.md).
@@ -141,7 +143,9 @@ def _faults(bank):
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="tvcfdi", description="Nullspace FDI for EMA-driven TVC: analyse, synthesise, simulate.")
+        prog="tvcfdi",
+        description="Nullspace FDI for EMA-driven TVC: analyse, synthesise, simulate, verify, identify. "
+                    "C generation is the companion command generate-firmware.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def model_args(p, optional=False):
