@@ -195,6 +195,7 @@ def identify_current_loop(log, axis="pitch", prior=None, source="log", breakaway
         raise IdentificationError(f"{where}: demand reaches {np.max(np.abs(u)):.2f} A, above the "
                                   f"{breakaway_a} A static-friction breakaway: the EMA moves and back-EMF "
                                   "enters (Eq. 1); use a smaller demand")
+    keep, moved = _at_rest_rows(log, axis, dt, t.size, where)
     free = [n for n in ("L_m", "R_m", "K_i", "K_p") if n not in fixed]
     fixed_vals = {n: prior[n] for n in ("L_m", "R_m", "K_p", "K_i") if n in fixed}
     sig = max(np.std(y - np.convolve(y, np.ones(3) / 3, "same")), 1e-3 * np.std(y))
@@ -204,7 +205,7 @@ def identify_current_loop(log, axis="pitch", prior=None, source="log", breakaway
         return current_loop_response(u, dt, p["L_m"], p["R_m"], p["K_p"], p["K_i"]) + (v[-1] - 1.0)
 
     def residual(v):
-        return (model(v) - y) / sig
+        return ((model(v) - y) / sig)[keep]
 
     # offset parameterised as (1 + bias) so that the log-scale fit stays positive
     bias0 = float(np.mean(y - u))
@@ -230,9 +231,53 @@ def identify_current_loop(log, axis="pitch", prior=None, source="log", breakaway
                 f"{-est['K_i'].value / est['K_p'].value:.0f} rad/s and the poles "
                 + ", ".join(f"{p.real:.0f}{p.imag:+.0f}j" if abs(p.imag) > 1e-9 else f"{p.real:.0f}"
                             for p in poles) + " rad/s; L_m, R_m, K_i given K_p")
+    if moved:
+        find.append(f"the motor slid (encoder) in {moved} episode(s): {int((~keep).sum())} of {keep.size} "
+                    "rows around them excluded from the fit (back-EMF, Eq. 1, is not in Eq. 2)")
     return Identification("current_loop", axis, source, est, nuis, {"i_meas_1": nrmse(y, yhat)}, find,
                           (free, corr[:-1, :-1]), t, {"i_meas_1": y, uname: u}, {"i_meas_1": yhat},
                           sol.nfev, {"input": uname, "poles": poles})
+
+
+def _at_rest_rows(log, axis, dt, n, where, window_s=0.02, before_s=0.03, after_s=0.06):
+    """Rows of a current-loop log where the motor is at rest: the encoder
+    (``<axis>.counts``, else ``<axis>.theta``, if logged) spans less than two
+    counts over every ``window_s`` within ``before_s`` before to ``after_s``
+    after the row (one count of toggling is the rotor's presliding at the
+    count boundary, Remark 7, not motion). A push on the nozzle can break the
+    friction away during the test; while the motor slides, the back-EMF of
+    Eq. (1) enters and Eq. (2) is not the loop. The model is still simulated
+    over the whole log; only the cost skips those rows.
+    Returns ``(mask, number of motion episodes)``."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    cols = set(getattr(log, "columns", None) or log.keys())
+    name = next((c for c in (f"{axis}.counts", f"{axis}.theta") if c in cols), None)
+    keep = np.ones(n, bool)
+    if name is None:
+        return keep, 0
+    enc = column(log, name, where)
+    steps = np.abs(np.diff(enc))
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        return keep, 0
+    enc = np.rint(enc / steps.min())
+    w = max(2, int(round(window_s / dt)))
+    span = maximum_filter1d(enc, w) - minimum_filter1d(enc, w)
+    moving = np.flatnonzero(span >= 2)
+    if moving.size == 0:
+        return keep, 0
+    b, a = int(round(before_s / dt)) + w, int(round(after_s / dt)) + w
+    delta = np.zeros(n + 1, int)
+    np.add.at(delta, np.clip(moving - b, 0, n), 1)
+    np.add.at(delta, np.clip(moving + a + 1, 0, n), -1)
+    keep = np.cumsum(delta)[:n] == 0
+    episodes = int(np.count_nonzero(np.diff(np.r_[True, keep].astype(int)) == -1))
+    if keep.sum() < 200:
+        raise IdentificationError(f"{where}: the motor slides during most of the current-loop test "
+                                  f"({name}; {int(keep.sum())} rows at rest, need 200): the demand or the "
+                                  "load breaks the static friction away")
+    return keep, episodes
 
 
 def _default_prior(axis):
@@ -311,7 +356,7 @@ def imu_update_rows(beta, period):
 
 def identify_mechanical(log, axis="pitch", prior=None, source="log", known=None,
                         counts_per_rev=2000, imu_rate_hz=100.0, highpass_hz=2.0,
-                        max_deflection_rad=0.1):
+                        max_deflection_rad=0.1, target_rel=0.05):
     """Identify the nozzle side of Eq. (4) from a mechanical test log.
 
     Model (output error, linear, input the encoder angle ``theta``, rad):
@@ -333,6 +378,12 @@ def identify_mechanical(log, axis="pitch", prior=None, source="log", known=None,
 
     ``known`` (default: the prior): ``k_e, L_a, J_e`` to map ``a0, a1, c0, c1``
     to ``k_s, d_s, b_e, L_g`` (:func:`physical_from_combinations`).
+
+    ``target_rel``: the accuracy asked of the physical parameters (the
+    bench's 5 %); a physical parameter whose predicted 2-sigma exceeds it is
+    reported "not identifiable to the target from this experiment", with its
+    cancellation factor (for ``b_e``: ``J_e a1 / b_e``, the amplification of
+    a1's relative error) and the record length that would reach it.
     """
     from scipy.optimize import minimize
 
@@ -421,13 +472,31 @@ def identify_mechanical(log, axis="pitch", prior=None, source="log", known=None,
         pj = physical_from_combinations(d, held)
         Jp[:, j] = [(pj[k] - phys[k]) / (comb[n] * 1e-6) for k in keys]
     sd_p = np.sqrt(np.clip(np.diag(Jp @ cov_c @ Jp.T), 0, None))
+    short = {}
+    for k, n in enumerate(keys):
+        rel = sd_p[k] / abs(phys[n]) if phys[n] else math.inf
+        if 2 * rel > target_rel:
+            # amplification of the combinations' relative errors into this parameter
+            kappa = float(np.max(np.abs(Jp[k] * vals[:4] / phys[n]))) if phys[n] else math.inf
+            need = (t[-1] - t[0]) * (2 * rel / target_rel) ** 2
+            short[n] = (f"NOT identifiable to the {100 * target_rel:.0f} % target from this experiment: "
+                        f"predicted 1-sigma {100 * rel:.1f} % (Jacobian, white-residual lower bound), "
+                        f"2-sigma {200 * rel:.1f} % > {100 * target_rel:.0f} %; "
+                        + (f"b_e = J_e a1 - L_a^2 d_s cancels {100 * (1 - phys[n] / (held['J_e'] * comb['a1'])):.0f} % "
+                           f"of J_e a1 (cancellation factor {held['J_e'] * comb['a1'] / phys[n]:.1f}: a1's relative "
+                           f"error x{held['J_e'] * comb['a1'] / phys[n]:.1f})" if n == "b_e" else
+                           f"largest sensitivity to a relative error of a0, a1, c0, c1: x{kappa:.1f}")
+                        + f"; this test would need ~{need:.0f} s of record. The written value is the one "
+                        "consistent with the identified combinations (the filters use a1 = (b_e + L_a^2 d_s)/J_e, "
+                        "which stays identified), not a measurement of it to the target")
     est = {}
     for n in AXIS_PARAMETERS:
         if n in ("L_m", "R_m", "K_p", "K_i"):
             continue
         if n in keys:
             est[n] = Estimate(n, float(phys[n]), float(sd_p[keys.index(n)]), AXIS_PARAMETERS[n],
-                              note=f"from a0, a1, c0, c1 given {', '.join(f'{k} = {v:.6g}' for k, v in held.items())}")
+                              note=(short[n] + "; " if n in short else "")
+                              + f"from a0, a1, c0, c1 given {', '.join(f'{k} = {v:.6g}' for k, v in held.items())}")
         elif n in held:
             est[n] = Estimate(n, held[n], 0.0, AXIS_PARAMETERS[n], True, MECHANICAL_KNOWN[n])
         else:
@@ -447,6 +516,7 @@ def identify_mechanical(log, axis="pitch", prior=None, source="log", known=None,
             "y_a offset": Estimate("y_a offset", o_pot, 0.0, "m", note="with the encoder's zero"),
             "beta offset": Estimate("beta offset", o_imu, 0.0, "rad", note="with the encoder's zero")}
     find = identifiability_findings(names, sd, corr)
+    find.extend(f"{n}: {short[n]}" for n in keys if n in short)
     find.insert(0, "identified: beta/theta = (c1 s + c0)/(s^2 + a1 s + a0), the combinations the residual "
                    "filters r2_MA, r1p_MA use; physical k_s, d_s, b_e, L_g follow given k_e, L_a, J_e")
     find.append("not identified (motor side, theta is this fit's input): " + ", ".join(MOTOR_SIDE))

@@ -71,6 +71,9 @@ def identified_table(axis, values, results):
             else:
                 prov[n] = (f"identified from {r.source} ({r.experiment} test), "
                            f"1-sigma {e.std:.3g} ({100 * e.rel_std:.2f} %)")
+                if e.note.startswith("NOT identifiable"):
+                    prov[n] += ("; NOT identifiable to the target from this experiment: the value "
+                                "consistent with the identified a0, a1, c0, c1 (report)")
     lines = [f"[axes.{axis}.identified]",
              "# Written by `tvcfdi identify`; parameters without a comment are the input configuration's."]
     for n in AXIS_PARAMETERS:

@@ -6,12 +6,14 @@ mode, ``Profile.kind == "current"``): the Teensy sends a current demand
 straight to the drive.
 
 * :func:`current_loop_profile` - the current-loop test: a seeded random
-  binary sequence of small demands ``+-amplitude_a`` (default 0.3 A, below
-  the ~1 A static-friction breakaway, so the EMA does not move and the
-  back-EMF stays zero: Eq. 1 reduces to Eq. 2), minimum hold ``hold_ms``.
+  sign-alternating multi-level sequence of demands up to ``amplitude_a``
+  (default 0.8 A, below the ~1 A static-friction breakaway, so the EMA does
+  not move and the back-EMF stays zero: Eq. 1 reduces to Eq. 2), minimum
+  hold ``hold_ms``.
 * :func:`mechanical_profile` - the mechanical test: a larger demand (3 A,
-  above breakaway) for a set time, as a zero-mean 5-40 Hz chirp, so that the
-  nozzle moves by ~+-0.5 deg about zero and the link resonance is excited.
+  above breakaway) for a set time (48 s: the gimbal damping ``b_e`` needs it,
+  docs/identification.md), as a zero-mean 5-40 Hz chirp, so that the nozzle
+  moves by ~+-0.5 deg about zero and the link resonance is excited.
 
 ``write_recipes(directory)`` writes both as CSV (``time_s, <axis>_a``),
 usable by ``tvcfdi simulate --experiment FILE.csv`` and on the bench.
@@ -49,19 +51,41 @@ def _random_binary(n, hold, rng):
     return out
 
 
-def current_loop_profile(duration_s=3.0, amplitude_a=0.3, hold_ms=4, start_s=0.02, seed=0,
-                         Ts=1e-3, axis="pitch", axes=("pitch", "yaw")) -> Profile:
-    """Current-loop test: random binary demand ``+-amplitude_a`` (A) below breakaway."""
+def _random_multilevel(n, hold, rng, low=0.2):
+    """Alternating-sign sequence of n samples, each level held a random
+    1..4 x ``hold`` samples, magnitude uniform in ``[low, 1]``: the levels
+    (and so the settled currents) fall at random places between two ADC
+    codes, so the output quantisation error does not repeat with the
+    input (a two-level sequence settles on the same two codes every time,
+    and their rounding errors bias the fit)."""
+    out = np.empty(n)
+    k, sign = 0, 1.0
+    while k < n:
+        m = hold * int(rng.integers(1, 5))
+        out[k:k + m] = sign * rng.uniform(low, 1.0)
+        sign = -sign
+        k += m
+    return out
+
+
+def current_loop_profile(duration_s=12.0, amplitude_a=0.8, hold_ms=2, start_s=0.02, seed=0,
+                         Ts=1e-3, axis="pitch", axes=("pitch", "yaw"), levels="multi") -> Profile:
+    """Current-loop test: random sign-alternating demand, peak ``amplitude_a``
+    (A, below the ~1 A breakaway), levels held 1-4 x ``hold_ms``; ``levels``
+    "multi" (default: magnitudes uniform in 20-100 % of the peak, see
+    :func:`_random_multilevel`) or "binary" (+-amplitude_a)."""
     t = np.arange(int(round(duration_s / Ts))) * Ts
     rng = np.random.default_rng(seed)
-    u = amplitude_a * _random_binary(t.size, max(1, int(round(hold_ms * 1e-3 / Ts))), rng)
+    gen = _random_multilevel if levels == "multi" else _random_binary
+    u = amplitude_a * gen(t.size, max(1, int(round(hold_ms * 1e-3 / Ts))), rng)
     u[t < start_s] = 0.0
     values = {a: (u if a == axis else np.zeros_like(t)) for a in axes}
     return Profile("ident_current_loop", "current", t, values,
-                   {"amplitude_a": amplitude_a, "hold_ms": hold_ms, "seed": seed, "axes": [axis]})
+                   {"amplitude_a": amplitude_a, "hold_ms": hold_ms, "seed": seed, "levels": levels,
+                    "axes": [axis]})
 
 
-def mechanical_profile(duration_s=8.0, amplitude_a=3.0, f0_hz=5.0, f1_hz=40.0, rise=0.7, start_s=0.2, seed=0,
+def mechanical_profile(duration_s=48.0, amplitude_a=3.0, f0_hz=5.0, f1_hz=40.0, rise=0.7, start_s=0.2, seed=0,
                        Ts=1e-3, axis="pitch", axes=("pitch", "yaw")) -> Profile:
     """Mechanical test: a zero-mean exponential chirp of the current demand,
     ``amplitude_a`` (A, 3x the breakaway: the EMA slides) from ``f0_hz`` to

@@ -4,9 +4,11 @@ known true parameters (sim_harness.identification's truth mappings).
 Tolerances: the current-loop check runs on the bench with the rotor held
 (presliding 10 um: Remark 7's "without load" case, where Eq. 2 is the true
 loop's class up to the sense filter); "true" is the output-error projection
-of the linearised bench loop onto Eq. 2 (current_loop_truth). Noise-free,
-L_m and R_m are within 0.5 %; K_i within 1 % (measured 0.84 %: the 12-bit
-ADC's quantisation of a 0.3 A signal biases it; the issue asks 0.5 %).
+of the linearised bench loop onto Eq. 2 (current_loop_truth). The test's
+demand is a multi-level random sequence up to 0.8 A (2-8 ms holds, 12 s):
+noise-free every estimate within 0.5 %, noisy within 5 %. A two-level
++-0.3 A demand settles on the same two ADC codes every time and their
+rounding biased K_i by -0.84 % (test_binary_demand_quantisation_bias).
 """
 
 import numpy as np
@@ -26,7 +28,7 @@ def truth():
     return ident.current_loop_truth(sim_config(None, HELD))
 
 
-@pytest.mark.parametrize("noise,tol", [(False, {"L_m": 0.005, "R_m": 0.005, "K_i": 0.01}),
+@pytest.mark.parametrize("noise,tol", [(False, {"L_m": 0.005, "R_m": 0.005, "K_i": 0.005}),
                                        (True, {"L_m": 0.05, "R_m": 0.05, "K_i": 0.05})])
 def test_current_loop_estimates(truth, noise, tol):
     log = ident.run("current_loop", noise=noise, overrides=HELD)
@@ -37,6 +39,27 @@ def test_current_loop_estimates(truth, noise, tol):
     assert r.estimates["K_p"].fixed and "scaling" in r.estimates["K_p"].note
     assert abs(r.nuisance["i_meas_1 offset"].value - 0.02) < 0.002   # the bench's sensor bias
     assert r.nrmse["i_meas_1"] < (0.02 if not noise else 0.15)
+
+
+def test_current_loop_excludes_slides():
+    """Seed 0's operator pushes break the friction away during the noisy test:
+    those rows (encoder moving by 2 counts or more) are left out of the cost."""
+    r = idf.identify_current_loop(ident.run("current_loop", noise=True, overrides=HELD))
+    assert any("slid (encoder)" in f and "excluded" in f for f in r.identifiability)
+    quiet = idf.identify_current_loop(ident.run("current_loop", noise=False, overrides=HELD))
+    assert not any("slid" in f for f in quiet.identifiability)
+
+
+def test_binary_demand_quantisation_bias():
+    """The former recipe (+-0.3 A two-level, 3 s): noise-free K_i is biased by
+    the 12-bit ADC (it settles on two codes); with a 20-bit ADC it is not."""
+    kw = dict(duration_s=3.0, amplitude_a=0.3, hold_ms=4, levels="binary")
+    tr = ident.current_loop_truth(sim_config(None, HELD), profile=ident.current_loop_profile(**kw))
+    err = {}
+    for bits in (12, 20):
+        log = ident.run("current_loop", noise=False, overrides={**HELD, "sensors.current.adc_bits": bits}, **kw)
+        err[bits] = idf.identify_current_loop(log).estimates["K_i"].value / tr["K_i"] - 1
+    assert abs(err[12]) > 0.005 and abs(err[20]) < 0.001, err
 
 
 def test_current_loop_uncertainty_grows_with_noise(truth):
@@ -52,7 +75,15 @@ def _log_dict(log):
 
 @pytest.fixture(scope="module")
 def cl_log():
-    return ident.run("current_loop", noise=True, duration_s=1.0)
+    """1 s of the current-loop test, rotor blocked as the recipe says (free,
+    the default bench's rotor slides at 0.8 A and the estimator refuses a
+    1 s log that is mostly sliding: test_current_loop_refuses_a_sliding_log)."""
+    return ident.run("current_loop", noise=True, duration_s=1.0, overrides=HELD)
+
+
+def test_current_loop_refuses_a_sliding_log():
+    with pytest.raises(idf.IdentificationError, match="slides during most of the current-loop test"):
+        idf.identify_current_loop(ident.run("current_loop", noise=True, duration_s=1.0))
 
 
 def test_bad_logs_say_what_is_missing(cl_log):
@@ -137,12 +168,13 @@ def test_regenerated_coefficients_equal_resynthesis(tmp_path, cl_log):
 
 # --- mechanical test: nozzle side, theta as input ------------------------------------
 
-#: what the mechanical test identifies and the tolerance asserted (relative).
-#: b_e = J_e a1 - L_a^2 d_s cancels ~80 % of J_e a1, so it carries ~5x a1's
-#: error: asserted at 2 % / 25 % (a documented limitation; the filters use a1).
-MECH_TOL = {False: dict(a0=0.005, a1=0.005, c0=0.005, c1=0.005, k_s=0.005, d_s=0.005, L_g=0.005, b_e=0.02,
+#: what the mechanical test (48 s) identifies and the tolerance asserted
+#: (relative). b_e = J_e a1 - L_a^2 d_s cancels ~80 % of J_e a1, so it
+#: carries ~5x a1's error: the 48 s record (not the former 8 s) is what
+#: brings it inside 0.5 % / 5 %.
+MECH_TOL = {False: dict(a0=0.005, a1=0.005, c0=0.005, c1=0.005, k_s=0.005, d_s=0.005, L_g=0.005, b_e=0.005,
                         k_pot=0.01, tau_imu=0.02, D_imu=0.02),
-            True: dict(a0=0.05, a1=0.05, c0=0.05, c1=0.05, k_s=0.05, d_s=0.05, L_g=0.05, b_e=0.25,
+            True: dict(a0=0.05, a1=0.05, c0=0.05, c1=0.05, k_s=0.05, d_s=0.05, L_g=0.05, b_e=0.05,
                        k_pot=0.02, tau_imu=0.1, D_imu=0.1)}
 
 
@@ -168,8 +200,11 @@ def test_mechanical_identifiable_quantities(noise, mech_known):
     err = mechanical_errors(r)
     for n, tol in MECH_TOL[noise].items():
         assert abs(err[n]) < tol, (n, err[n], tol)
-    # the limitation stays visible: b_e is the worst-determined estimate
+    # the cancellation stays visible: b_e is the worst-determined estimate,
+    # but its predicted 2-sigma is inside the bench target on 48 s
     assert r.estimates["b_e"].rel_std > 3 * max(r.estimates[n].rel_std for n in ("k_s", "L_g"))
+    assert 2 * r.estimates["b_e"].rel_std < 0.05
+    assert not any("NOT identifiable" in f for f in r.identifiability)
     assert r.nrmse["y_a"] < (0.03 if not noise else 0.05)
 
 
@@ -183,6 +218,22 @@ def test_mechanical_reports_known_and_unidentified(mech_known):
         assert "not identified" in r.estimates[n].note
     assert any("not identified" in f and "eta" in f for f in r.identifiability)
     assert set(r.nrmse) == {"y_a", "beta"}
+
+
+def test_short_mechanical_log_says_b_e_is_not_identifiable(mech_known):
+    """On a short log the identifiability check says quantitatively that b_e
+    misses the target (predicted 2-sigma vs target, cancellation factor,
+    record needed) and the parameter file says so next to the value."""
+    from codegen.identify_cli import identified_table
+
+    r = idf.identify_mechanical(ident.run("mechanical", noise=False, duration_s=3.0), known=mech_known,
+                                target_rel=0.005)
+    f = [x for x in r.identifiability if x.startswith("b_e: NOT identifiable")]
+    assert f and "cancellation factor 5." in f[0] and "2-sigma" in f[0] and "s of record" in f[0], f
+    assert "NOT identifiable" in r.estimates["b_e"].note and "NOT" not in r.estimates["k_s"].note
+    line = next(x for x in identified_table("pitch", ident.truth_values(), [r]).splitlines()
+                if x.startswith("b_e ="))
+    assert "NOT identifiable to the target from this experiment" in line
 
 
 def test_mechanical_combinations_invert(mech_known):
