@@ -6,10 +6,12 @@ ZOH difference equation (``lfilter``). Target: < 30 s per identification.
 
     python3 benchmarks/bench_identify.py
 
-It also prints, per identifiable quantity, the mechanical errors against the
-truth mapping (noise-free and noisy, 8 s tests) and the fault-free residual
+It also prints, per identifiable quantity, the errors against the truth
+mapping, noise-free and noisy (seed 0; the recipes' defaults: current loop
+12 s with the rotor blocked, mechanical 48 s), and the fault-free residual
 RMS ratios (identified / true parameters) on the full step, sine and
-mission experiments.
+mission experiments. ``python3 benchmarks/bench_identify.py accuracy`` prints
+only the errors (about a minute).
 """
 import sys
 import time
@@ -61,8 +63,17 @@ def main():
 
 
 def accuracy():
-    """Relative error (%) of every identified mechanical quantity, 8 s test, seed 0."""
-    from test_identify import mechanical_errors
+    """Relative error (%) of every identified quantity, the recipes' defaults, seed 0."""
+    from test_identify import HELD, mechanical_errors
+
+    from sim_harness.config import load_config as sim_config
+
+    tr = ident.current_loop_truth(sim_config(None, HELD))
+    for noise in (False, True):
+        r = idf.identify_current_loop(ident.run("current_loop", noise=noise, overrides=HELD))
+        print(f"current loop {'noisy     ' if noise else 'noise-free'}: "
+              + ", ".join(f"{n} {100 * (r.estimates[n].value / tr[n] - 1):+.3f} % "
+                          f"(1-sigma {100 * r.estimates[n].rel_std:.2f} %)" for n in ("L_m", "R_m", "K_i")))
 
     t = ident.mechanical_truth()
     known = {k: t[k] for k in ("k_e", "L_a", "J_e")}
@@ -70,7 +81,8 @@ def accuracy():
         r = idf.identify_mechanical(ident.run("mechanical", noise=noise), known=known)
         err = mechanical_errors(r)
         print(f"mechanical {'noisy     ' if noise else 'noise-free'}: "
-              + ", ".join(f"{n} {100 * e:+.3f} %" for n, e in err.items()))
+              + ", ".join(f"{n} {100 * e:+.3f} %" for n, e in err.items())
+              + f"; b_e 1-sigma {100 * r.estimates['b_e'].rel_std:.2f} %")
 
 
 def rms_ratios():
@@ -91,4 +103,4 @@ def rms_ratios():
 
 
 if __name__ == "__main__":
-    main()
+    accuracy() if sys.argv[1:] == ["accuracy"] else main()

@@ -16,7 +16,8 @@ are coloured). ``NRMSE = ||y - y_model|| / ||y - mean(y)||``.
   four parameters, so one is a free scale: ``K_p`` is held at its prior
   value and ``L_m, R_m, K_i`` are estimated, with an offset of the current
   sensor. Input: the commanded demand (``i_cmd``; read-back ``i_ref_raw``
-  if absent); output ``i_meas_1_raw`` at the 2 kHz log rate.
+  if absent); output ``i_meas_1_raw`` at the 2 kHz log rate; rows where the
+  encoder shows the motor sliding are left out of the cost.
 * :func:`identify_mechanical` - the nozzle side of Eq. (4) with the encoder
   angle as input: ``beta/theta = (c1 s + c0)/(s^2 + a1 s + a0)`` fitted to
   the potentiometer and the IMU (sensor scale, lag, delay and offsets as
