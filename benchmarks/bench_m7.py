@@ -2,8 +2,10 @@
 
 * instructions per 1 ms step: the M7_BENCH firmware steps N times; QEMU runs
   one instruction per translation block (-singlestep -d exec,nochain) and
-  every executed instruction is attributed to its function symbol; the FDI's
-  functions (fdi_fly_safe_step and what it calls) are summed and divided by N;
+  every executed instruction is attributed to its function symbol; the
+  functions defined by the generated FDI source (fdi_fly_safe.c: the step and
+  everything it calls, found with arm-none-eabi-nm) are summed and divided by
+  N; the node's frame handling and the benchmark's input generation are not;
 * code and RAM size of the serial firmware (arm-none-eabi-size);
 * wall time of the 30 s sine experiment (Section 6.3 faults, Fig. 18) run
   through the serial transport on the emulated target, bit-exactness checked.
@@ -25,7 +27,17 @@ sys.path.insert(0, str(ROOT))
 
 from sim_harness.transports.build import m7_elf, m7_size  # noqa: E402
 
-FDI_FUNCTIONS = ("fdi_fly_safe_step", "preprocess", "bank_step")
+FDI_SOURCE = ROOT / "generated" / "fly_safe" / "fdi_fly_safe.c"
+
+
+def fdi_functions():
+    """Names of the functions the generated FDI source defines (Cortex-M7 build)."""
+    from codegen.emit import FLAGS
+    obj = Path(tempfile.mkdtemp()) / "fdi.o"
+    subprocess.run(["arm-none-eabi-gcc", *FLAGS["m7"], "-c", str(FDI_SOURCE), "-o", str(obj)], check=True)
+    out = subprocess.run(["arm-none-eabi-nm", "--defined-only", str(obj)], check=True, capture_output=True,
+                         text=True).stdout
+    return {line.split()[2] for line in out.splitlines() if line.split()[1] in "tT"}
 
 
 def instructions_per_step(steps):
@@ -39,7 +51,8 @@ def instructions_per_step(steps):
         c = collections.Counter(line.split()[-1] for line in log.open() if line.startswith("Trace"))
         counts[n] = c
     diff = {k: (counts[steps][k] - counts[0][k]) / steps for k in counts[steps]}
-    fdi = sum(v for k, v in diff.items() if k in FDI_FUNCTIONS or k.startswith("fdi_fly_safe"))
+    mine = fdi_functions()
+    fdi = sum(v for k, v in diff.items() if k in mine)
     return fdi, dict(sorted(diff.items(), key=lambda kv: -kv[1]))
 
 
@@ -50,7 +63,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     fdi, per_fn = instructions_per_step(args.steps)
     print(f"instructions per 1 ms two-axis FDI step (Cortex-M7, QEMU count): {fdi:.0f}")
-    print("  per function per step: " + ", ".join(f"{k} {v:.0f}" for k, v in per_fn.items() if v >= 1))
+    print("  per function per step: " + ", ".join(f"{k} {v:.0f}" for k, v in per_fn.items() if v >= 1)
+          + " (main: the benchmark's input generation; tf_node_*: the node, not counted)")
     print(f"  = {fdi / 600e3 * 100:.3f} % of a 600 MHz core's 1 ms (at 1 instruction per cycle)")
     size = m7_size(m7_elf("fdi"))
     print(f"serial firmware size: text {size['text']} B (code + constants), data {size['data']} B, "

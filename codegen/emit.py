@@ -71,6 +71,36 @@ def _units(banks_by_axis):
     return units
 
 
+def _taps(section):
+    """Numerator taps evaluated for a section: ``order + 1``. The taps beyond
+    a filter's order (and its feedback taps beyond the order) are structural
+    zeros (padding to the biquad), so the C and the reference skip them."""
+    n = section.order
+    if any(c != 0 for row in section.b for c in row[n + 1:]) or any(c != 0 for c in section.a[n:]):
+        raise ValueError(f"section {section.name}: a tap beyond order {n} is not zero")
+    return n + 1
+
+
+def _pattern_status(logic, n_patterns):
+    """Bits 0-7 of the status word for every fired pattern of a bank (state,
+    MULTIPLE, fault: :meth:`~codegen.evaluation.DecisionLogic.table`), with a
+    note per pattern; patterns beyond the bank's residuals are unreachable."""
+    from .evaluation import STATE_NAMES, pack_status
+    n = len(logic.residuals)
+    state, fault, multiple = logic.table()
+    rows = []
+    for p in range(n_patterns):
+        if p >= 1 << n:
+            rows.append({"value": "0u", "note": "unreachable"})
+            continue
+        word = int(pack_status(state[p], fault[p], 0, 0, 0, multiple[p]))
+        note = STATE_NAMES[state[p]] + (f" {logic.faults[fault[p]]}" if state[p] == 2 else "")
+        note += ", or several faults" if multiple[p] else ""
+        fired = ", ".join(r for i, r in enumerate(logic.residuals) if p >> i & 1) or "none"
+        rows.append({"value": f"0x{word:02X}u", "note": f"{fired}: {note}"})
+    return rows
+
+
 def context(design, config_file="configs/fly_safe.toml", units=None):
     """The template variables of a design (plain data, deterministic order)."""
     _check_uniform(design)
@@ -97,25 +127,31 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
     offset = [c_float(ANALOG_CONVERSION.get(units.get(n, ("",))[0], (0.0, 0.0))[1] if n in analog else 0.0)
               for n in chain.raw_inputs]
     signals = [{"NAME": c_identifier(n).upper(), "description": desc[n]} for n in chain.signals]
-    derived = [{"src": chain.index(d.source)} for d in chain.derived]
+    n_raw = len(chain.raw_inputs)
+    derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
+                "taps": _taps(d.section), "order": d.section.order} for j, d in enumerate(chain.derived)]
     terms, res_terms, residuals, banks, bank_res = [], [0], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
     max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
     for b in ax0.banks:
+        first = len(residuals)
         for sec, dep, order in zip(b.sections, b.depends, b.orders):
             route = chain.routes[sec.name]
-            for sig in route:
-                terms.append({"sig": chain.index(sig)})
+            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig, "taps": _taps(sec)}
+                    for k, sig in enumerate(route)]
+            terms.extend(mine)
             res_terms.append(len(terms))
-            residuals.append({"NAME": c_identifier(sec.name).upper(), "bank": b.name, "order": order,
-                              "depends": dep, "formula": " + ".join(f"Q({s})" for s in route)})
+            residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
+                              "order": order, "feedback": sec.order, "depends": dep, "formula": " + ".join(f"Q({s})" for s in route),
+                              "index": len(residuals), "bit": 1 << (len(residuals) - first), "terms": mine})
         bank_res.append(len(residuals))
         pad = [0] * (max_faults - len(b.logic.faults))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
+            "index": len(banks), "first": first, "residuals": residuals[first:],
+            "patterns": _pattern_status(b.logic, max_patterns),
             "n_faults": len(b.logic.faults), "must": list(b.logic.must) + pad, "may": list(b.logic.may) + pad,
             "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * len(pad),
-            "multiple": [int(x) for x in b.logic.table()[2]] + [0] * (max_patterns - (1 << len(b.sections))),
             "faults": [{"NAME": c_identifier(f).upper(), "label": f, "modelled": m}
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []

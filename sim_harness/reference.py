@@ -20,6 +20,10 @@ section computes::
 
     acc = b0_0 x_0[n]; acc += b1_0 x_0[n-1]; acc += b2_0 x_0[n-2]; (next input) ...
     y[n] = acc + a1 y[n-1];  y[n] += a2 y[n-2]
+
+with the taps beyond the filter's order left out (a section of order m uses
+b0..bm and a1..am; the rest are the biquad's zero padding, and adding a zero
+product could still turn a -0 into +0).
 """
 from __future__ import annotations
 
@@ -83,27 +87,30 @@ def _delayed(x, k):
     return out
 
 
-def _fir_f32(section_b, xs):
-    """Numerator part of a DF1 MISO section, float32, in the C's order."""
+def _fir_f32(section_b, xs, order):
+    """Numerator part of a DF1 MISO section of ``order``, float32, in the C's order."""
     acc = None
     for row, x in zip(section_b, xs):
-        for j in range(3):
+        for j in range(order + 1):
             term = row[j] * _delayed(x, j)
             acc = term if acc is None else acc + term
     return acc
 
 
-def _recursion_f32(acc, a):
-    """``y[n] = acc[n] + a1 y[n-1]; y[n] += a2 y[n-2]`` for columns of acc (float32)."""
+def _recursion_f32(acc, a, orders):
+    """``y[n] = acc[n] + a1 y[n-1]; y[n] += a2 y[n-2]`` for columns of acc
+    (float32); column i takes the feedback taps up to ``orders[i]`` only."""
     n, m = acc.shape
     y = np.empty((n, m), np.float32)
     a1 = np.ascontiguousarray(a[:, 0])
     a2 = np.ascontiguousarray(a[:, 1])
+    first = np.asarray(orders) >= 1
+    second = np.asarray(orders) >= 2
     y1 = np.zeros(m, np.float32)
     y2 = np.zeros(m, np.float32)
     for k in range(n):
-        t = acc[k] + a1 * y1
-        t = t + a2 * y2
+        t = np.where(first, acc[k] + a1 * y1, acc[k])
+        t = np.where(second, t + a2 * y2, t)
         y[k] = t
         y2 = y1
         y1 = t
@@ -126,9 +133,9 @@ def _run_sections(items, dtype):
     accs, coefs = [], []
     for sec, xs in items:
         b32, a32 = sec.float32()
-        accs.append(_fir_f32(b32, xs))
+        accs.append(_fir_f32(b32, xs, sec.order))
         coefs.append(a32)
-    y = _recursion_f32(np.column_stack(accs), np.array(coefs, np.float32))
+    y = _recursion_f32(np.column_stack(accs), np.array(coefs, np.float32), [sec.order for sec, _ in items])
     return [y[:, i] for i in range(y.shape[1])]
 
 

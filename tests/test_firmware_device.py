@@ -252,3 +252,33 @@ def test_fdi_and_teensy_sketch_compile_for_cortex_m7(built, tmp_path):
     assert run.returncode == 0 and run.stderr == "", run.stderr
     syms = subprocess.run(["arm-none-eabi-nm", str(tmp_path / "sketch.o")], capture_output=True, text=True).stdout
     assert "fdi_fly_safe_step" in syms and "setup" in syms and "loop" in syms
+
+
+def test_c_status_word_for_every_fired_pattern_follows_the_decision_table(built, tmp_path):
+    """The generated status_word() run for every fired pattern of every bank
+    (compiled with the generated .c included, so its static functions are
+    reachable) gives the state/fault/MULTIPLE of the Python decision logic."""
+    from codegen.analysis import decision_table
+    from codegen.evaluation import decision_logic, pack_status
+    design, src, _ = built
+    prog = tmp_path / "patterns.c"
+    prog.write_text(f'#include "{src / "fdi_fly_safe.c"}"\n#include <stdio.h>\n'
+                    "int main(void)\n{\n    fdi_fly_safe_axis_state_t st = {0};\n    uint32_t b, p;\n"
+                    "    for (b = 0u; b < FDI_FLY_SAFE_N_BANKS; ++b) {\n"
+                    "        for (p = 0u; p < sizeof PATTERN_STATUS[0]; ++p) {\n"
+                    '            printf("%u %u %u\\n", (unsigned)b, (unsigned)p, (unsigned)status_word(&st, b, p, 0u));\n'
+                    "        }\n    }\n    return 0;\n}\n")
+    exe = tmp_path / "patterns"
+    subprocess.run(["gcc", *FLAGS["strict"], *FLAGS["host"], f"-I{src}", str(prog), "-o", str(exe), "-lm"],
+                   check=True)
+    got = {(int(b), int(p)): int(w) for b, p, w in (ln.split() for ln in
+                                                     subprocess.run([str(exe)], capture_output=True, text=True,
+                                                                    check=True).stdout.splitlines())}
+    _, b = banks()
+    for bi, (name, bank) in enumerate(b["pitch"].items()):
+        logic = decision_logic(decision_table(bank))
+        n = len(logic.residuals)
+        for p in range(1 << n):
+            state, fault = logic.classify(p)
+            expect = int(pack_status(state, fault, p, 0, 0, logic.multiple(p)))
+            assert got[(bi, p)] == expect, (name, p)

@@ -65,14 +65,14 @@ def switched_reference(design, x, schedule):
             a_of = np.empty((n, 2), np.float32)
             for j, (k, tb, ta) in enumerate(tables):
                 end = tables[j + 1][0] if j + 1 < len(tables) else n
-                acc[k:end] = reference._fir_f32(tb[t0:t0 + nt], xs)[k:end]
+                acc[k:end] = reference._fir_f32(tb[t0:t0 + nt], xs, s.order)[k:end]
                 a_of[k:end] = ta[i]
             t0 += nt
             y = np.empty(n, np.float32)
             y1 = y2 = np.float32(0)
-            for m in range(n):
-                r = acc[m] + a_of[m, 0] * y1
-                r = r + a_of[m, 1] * y2
+            for m in range(n):  # feedback taps up to the section's order, as the C
+                r = acc[m] + a_of[m, 0] * y1 if s.order >= 1 else acc[m]
+                r = r + a_of[m, 1] * y2 if s.order >= 2 else r
                 y[m], y2, y1 = r, y1, r
             cols.append(y)
     res = np.column_stack(cols)

@@ -11,37 +11,53 @@
  */
 #include "fdi_fly_safe.h"
 
+#include <math.h>
+
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC optimize("fp-contract=off")
 #endif
 
+/* branch hint: invalid readings are the exception (code layout only) */
+#if defined(__GNUC__)
+#define UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define UNLIKELY(x) (x)
+#endif
+
 /* ---- structure, shared by every axis ---------------------------------- */
 
-/* source signal of each derived signal */
-static const uint8_t DER_SRC[FDI_FLY_SAFE_N_DERIVED] = { 0, 1, 2, 3, 5, 3, 4 };
-/* signal read by each residual term */
-static const uint8_t TERM_SIG[FDI_FLY_SAFE_N_TERMS] = { 7, 8, 6, 7, 3, 4, 11, 10, 12, 10 };
-/* terms of residual i: RES_TERMS[i] .. RES_TERMS[i + 1] - 1 */
-static const uint8_t RES_TERMS[FDI_FLY_SAFE_N_RESIDUALS + 1u] = { 0, 2, 4, 6, 8, 10 };
 /* residuals of bank b: BANK_RES[b] .. BANK_RES[b + 1] - 1 */
 static const uint8_t BANK_RES[FDI_FLY_SAFE_N_BANKS + 1u] = { 0, 2, 5 };
 /* raw readings each residual depends on (bit per reading) */
 static const uint8_t DEPENDS[FDI_FLY_SAFE_N_RESIDUALS] = { 6, 3, 24, 40, 48 };
-/* decision tables: per bank and fault, residuals that must fire and that may fire */
+/* Decision tables (Table 2) as bit masks over a bank's residuals, per fault:
+ *   power_stage: i_meas_1 (f2_PS) must 2 may 2; i_meas_2 must 3 may 3; f1_PS must 1 may 1
+ *   mechanical: theta must 3 may 3; beta (f2_MA) must 5 may 5; y_a (f3_MA) must 6 may 6
+ * and the low byte of the status word for every fired pattern (state, MULTIPLE,
+ * fault; codegen.evaluation.DecisionLogic.table), one load per bank and step. */
 #define MAX_FAULTS 3u
 static const uint8_t N_FAULTS[FDI_FLY_SAFE_N_BANKS] = { 3, 3 };
-static const uint8_t MUST[FDI_FLY_SAFE_N_BANKS][MAX_FAULTS] = {
-    { 2, 3, 1 },  /* power_stage */
-    { 3, 5, 6 }  /* mechanical */
-};
-static const uint8_t MAY[FDI_FLY_SAFE_N_BANKS][MAX_FAULTS] = {
-    { 2, 3, 1 },  /* power_stage */
-    { 3, 5, 6 }  /* mechanical */
-};
-/* 1 where a fired pattern is also explained by several simultaneous modelled faults */
-static const uint8_t MULTIPLE[FDI_FLY_SAFE_N_BANKS][8u] = {
-    { 0, 0, 0, 1, 0, 0, 0, 0 },  /* power_stage */
-    { 0, 0, 0, 0, 0, 0, 0, 1 }  /* mechanical */
+static const uint8_t PATTERN_STATUS[FDI_FLY_SAFE_N_BANKS][8u] = {
+    {   /* power_stage */
+        0xF0u,  /* none: healthy */
+        0x22u,  /* r1_PS: isolated f1_PS */
+        0x02u,  /* r2_PS: isolated i_meas_1 (f2_PS) */
+        0x1Au,  /* r1_PS, r2_PS: isolated i_meas_2, or several faults */
+        0u,  /* unreachable */
+        0u,  /* unreachable */
+        0u,  /* unreachable */
+        0u  /* unreachable */
+    },
+    {   /* mechanical */
+        0xF0u,  /* none: healthy */
+        0xF1u,  /* r2_MA: detected */
+        0xF1u,  /* r3_MA: detected */
+        0x02u,  /* r2_MA, r3_MA: isolated theta */
+        0xF1u,  /* r1p_MA: detected */
+        0x12u,  /* r2_MA, r1p_MA: isolated beta (f2_MA) */
+        0x22u,  /* r3_MA, r1p_MA: isolated y_a (f3_MA) */
+        0xFBu  /* r2_MA, r3_MA, r1p_MA: not_isolable, or several faults */
+    }
 };
 static const char *const FAULT_NAMES[FDI_FLY_SAFE_N_BANKS][MAX_FAULTS] = {
     { "i_meas_1 (f2_PS)", "i_meas_2", "f1_PS" },
@@ -154,139 +170,268 @@ static void bank_init(fdi_fly_safe_axis_state_t *st, uint32_t bank)
     st->fired[bank] = 0u;
 }
 
-/* Validity check and hold, then the derived signals (one DF1 biquad each). */
+/* Shift the delay line of signal j: x[n-2] <- x[n-1] <- x[n]. */
+static void shift(uint32_t j, fdi_fly_safe_axis_state_t *st)
+{
+    st->sig_z2[j] = st->sig_z1[j];
+    st->sig_z1[j] = st->sig[j];
+}
+
+/* Raw reading j into signal j; NaN, +-Inf or out of [range_lo, range_hi]
+ * holds the last valid value and restarts its inhibit count. Returns the
+ * reading's invalid bit. */
+static uint32_t take_reading(uint32_t j, const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+                             float x)
+{
+    uint32_t invalid = 0u;
+    shift(j, st);
+    /* false for NaN, and for +-Inf as the limits are finite */
+    if (UNLIKELY(!(x >= c->range_lo[j] && x <= c->range_hi[j]))) {
+        invalid = 1u << j;
+        x = st->sig_z1[j];  /* hold the last valid reading */
+        st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_INHIBIT_SAMPLES;
+    }
+    st->sig[j] = x;
+    return invalid;
+}
+
+/* Count down reading j's inhibit samples; its inhibited bit. */
+static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_axis_state_t *st)
+{
+    if (st->inhibit[j] > 0u) {
+        st->inhibit[j]--;
+        return 1u << j;
+    }
+    return 0u;
+}
+
+/* Validity check and hold of every reading, then the derived signals in
+ * chain order (straight-line: every index is a constant). */
 static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                        const float raw[FDI_FLY_SAFE_N_RAW])
 {
-    uint32_t j;
     uint32_t invalid = 0u;
     uint32_t inhibited = 0u;
-    for (j = 0u; j < FDI_FLY_SAFE_N_SIGNALS; ++j) {
-        st->sig_z2[j] = st->sig_z1[j];
-        st->sig_z1[j] = st->sig[j];
-    }
-    for (j = 0u; j < FDI_FLY_SAFE_N_RAW; ++j) {
-        float x = raw[j];
-        /* false for NaN, and for +-Inf as the limits are finite */
-        if (!(x >= c->range_lo[j] && x <= c->range_hi[j])) {
-            invalid |= 1u << j;
-            x = st->sig_z1[j];  /* hold the last valid reading */
-            st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_INHIBIT_SAMPLES;
-        }
-        if (st->inhibit[j] > 0u) {
-            inhibited |= 1u << j;
-            st->inhibit[j]--;
-        }
-        st->sig[j] = x;
-    }
-    for (j = 0u; j < FDI_FLY_SAFE_N_DERIVED; ++j) {
-        const float *q = c->derived[j];
-        const uint32_t s = DER_SRC[j];
-        const uint32_t k = FDI_FLY_SAFE_N_RAW + j;
-        float y = q[0] * st->sig[s];
-        y += q[1] * st->sig_z1[s];
-        y += q[2] * st->sig_z2[s];
-        y += q[3] * st->sig_z1[k];
-        y += q[4] * st->sig_z2[k];
-        st->sig[k] = y;
-    }
+    float y;
+    invalid |= take_reading(0u, c, st, raw[0]);  /* i_meas_1 */
+    invalid |= take_reading(1u, c, st, raw[1]);  /* i_meas_2 */
+    invalid |= take_reading(2u, c, st, raw[2]);  /* i_ref */
+    invalid |= take_reading(3u, c, st, raw[3]);  /* theta */
+    invalid |= take_reading(4u, c, st, raw[4]);  /* beta */
+    invalid |= take_reading(5u, c, st, raw[5]);  /* y_a */
+    inhibited |= inhibit_tick(0u, st);
+    inhibited |= inhibit_tick(1u, st);
+    inhibited |= inhibit_tick(2u, st);
+    inhibited |= inhibit_tick(3u, st);
+    inhibited |= inhibit_tick(4u, st);
+    inhibited |= inhibit_tick(5u, st);
+
+    /* i_meas_1_lp = biquad of i_meas_1, order 2 */
+    shift(6u, st);
+    y = c->derived[0][0] * st->sig[0];
+    y += c->derived[0][1] * st->sig_z1[0];
+    y += c->derived[0][2] * st->sig_z2[0];
+    y += c->derived[0][3] * st->sig_z1[6];
+    y += c->derived[0][4] * st->sig_z2[6];
+    st->sig[6] = y;
+
+    /* i_meas_2_lp = biquad of i_meas_2, order 2 */
+    shift(7u, st);
+    y = c->derived[1][0] * st->sig[1];
+    y += c->derived[1][1] * st->sig_z1[1];
+    y += c->derived[1][2] * st->sig_z2[1];
+    y += c->derived[1][3] * st->sig_z1[7];
+    y += c->derived[1][4] * st->sig_z2[7];
+    st->sig[7] = y;
+
+    /* i_ref_lp = biquad of i_ref, order 2 */
+    shift(8u, st);
+    y = c->derived[2][0] * st->sig[2];
+    y += c->derived[2][1] * st->sig_z1[2];
+    y += c->derived[2][2] * st->sig_z2[2];
+    y += c->derived[2][3] * st->sig_z1[8];
+    y += c->derived[2][4] * st->sig_z2[8];
+    st->sig[8] = y;
+
+    /* theta_dot_f = biquad of theta, order 2 */
+    shift(9u, st);
+    y = c->derived[3][0] * st->sig[3];
+    y += c->derived[3][1] * st->sig_z1[3];
+    y += c->derived[3][2] * st->sig_z2[3];
+    y += c->derived[3][3] * st->sig_z1[9];
+    y += c->derived[3][4] * st->sig_z2[9];
+    st->sig[9] = y;
+
+    /* y_a_lp = biquad of y_a, order 2 */
+    shift(10u, st);
+    y = c->derived[4][0] * st->sig[5];
+    y += c->derived[4][1] * st->sig_z1[5];
+    y += c->derived[4][2] * st->sig_z2[5];
+    y += c->derived[4][3] * st->sig_z1[10];
+    y += c->derived[4][4] * st->sig_z2[10];
+    st->sig[10] = y;
+
+    /* theta_lp = biquad of theta, order 2 */
+    shift(11u, st);
+    y = c->derived[5][0] * st->sig[3];
+    y += c->derived[5][1] * st->sig_z1[3];
+    y += c->derived[5][2] * st->sig_z2[3];
+    y += c->derived[5][3] * st->sig_z1[11];
+    y += c->derived[5][4] * st->sig_z2[11];
+    st->sig[11] = y;
+
+    /* beta_lp = biquad of beta, order 2 */
+    shift(12u, st);
+    y = c->derived[6][0] * st->sig[4];
+    y += c->derived[6][1] * st->sig_z1[4];
+    y += c->derived[6][2] * st->sig_z2[4];
+    y += c->derived[6][3] * st->sig_z1[12];
+    y += c->derived[6][4] * st->sig_z2[12];
+    st->sig[12] = y;
     st->invalid = (uint8_t)invalid;
     st->inhibited_inputs = (uint8_t)inhibited;
 }
 
-/* State and fault index of a fired pattern against a bank's decision table. */
-static uint32_t classify(uint32_t bank, uint32_t fired)
+/* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
+ * is (count reset, not fired); else up/down persistence: |r| > threshold on
+ * `persistence` samples fires it, as many samples within clear it. Returns
+ * the bank's fired mask with this residual's bit updated. */
+static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st, uint32_t i,
+                                uint32_t bit, float r, uint32_t fired, uint32_t *inhibited)
 {
-    uint32_t k;
-    uint32_t hits = 0u;
-    uint32_t fault = FDI_FLY_SAFE_NO_FAULT;
-    uint32_t consistent = 0u;
-    if (fired == 0u) {
-        return FDI_FLY_SAFE_STATE_HEALTHY | (FDI_FLY_SAFE_NO_FAULT << 4);
+    if ((st->inhibited_inputs & DEPENDS[i]) != 0u) {
+        st->count[i] = 0u;
+        *inhibited |= bit;
+        return fired & ~bit;
     }
-    for (k = 0u; k < N_FAULTS[bank]; ++k) {
-        const uint32_t must = MUST[bank][k];
-        const uint32_t may = MAY[bank][k];
-        if ((fired & ~may) == 0u) {
-            consistent = 1u;
-            if ((fired & must) == must) {
-                hits++;
-                fault = k;
-            }
+    if (fabsf(r) > c->threshold[i]) {  /* = (r > t || r < -t), false for NaN */
+        if (st->count[i] < c->persistence[i]) {
+            st->count[i]++;
+        }
+        if (st->count[i] >= c->persistence[i]) {
+            fired |= bit;
+        }
+    } else {
+        if (st->count[i] > 0u) {
+            st->count[i]--;
+        }
+        if (st->count[i] == 0u) {
+            fired &= ~bit;
         }
     }
-    if (hits == 1u) {
-        return FDI_FLY_SAFE_STATE_ISOLATED | (fault << 4);
-    }
-    if (hits == 0u && consistent != 0u) {
-        return FDI_FLY_SAFE_STATE_DETECTED | (FDI_FLY_SAFE_NO_FAULT << 4);
-    }
-    return FDI_FLY_SAFE_STATE_NOT_ISOLABLE | (FDI_FLY_SAFE_NO_FAULT << 4);
+    return fired;
 }
 
-/* The residuals of one bank, their persistence counters and the status word. */
+/* Status word of a bank from its fired and inhibited residual masks: the
+ * low byte from PATTERN_STATUS (or INHIBITED), then the masks (docs/c-api.md). */
+static uint32_t status_word(fdi_fly_safe_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited)
+{
+    const uint32_t low = (inhibited != 0u) ? (FDI_FLY_SAFE_STATE_INHIBITED | (FDI_FLY_SAFE_NO_FAULT << 4))
+                                           : (uint32_t)PATTERN_STATUS[bank][fired];
+    st->fired[bank] = (uint8_t)fired;
+    return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
+}
+
+/* Bank power_stage: its residuals, their persistence and the status word. */
+static uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+                              float res[2])
+{
+    uint32_t fired = st->fired[0];
+    uint32_t inhibited = 0u;
+    float r0;
+    float r1;
+
+    /* r1_PS = Q(i_meas_2_lp) + Q(i_ref_lp), order 2 */
+    r0 = c->term_b[0][0] * st->sig[7];  /* i_meas_2_lp */
+    r0 += c->term_b[0][1] * st->sig_z1[7];
+    r0 += c->term_b[0][2] * st->sig_z2[7];
+    r0 += c->term_b[1][0] * st->sig[8];  /* i_ref_lp */
+    r0 += c->term_b[1][1] * st->sig_z1[8];
+    r0 += c->term_b[1][2] * st->sig_z2[8];
+    r0 += c->res_a[0][0] * st->res_z1[0];
+    r0 += c->res_a[0][1] * st->res_z2[0];
+    st->res_z2[0] = st->res_z1[0];
+    st->res_z1[0] = r0;
+
+    /* r2_PS = Q(i_meas_1_lp) + Q(i_meas_2_lp), order 0 */
+    r1 = c->term_b[2][0] * st->sig[6];  /* i_meas_1_lp */
+    r1 += c->term_b[3][0] * st->sig[7];  /* i_meas_2_lp */
+
+    fired = evaluate(c, st, 0u, 1u, r0, fired, &inhibited);
+    fired = evaluate(c, st, 1u, 2u, r1, fired, &inhibited);
+    res[0] = r0;
+    res[1] = r1;
+    return status_word(st, 0u, fired, inhibited);
+}
+
+/* Bank mechanical: its residuals, their persistence and the status word. */
+static uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+                             float res[3])
+{
+    uint32_t fired = st->fired[1];
+    uint32_t inhibited = 0u;
+    float r0;
+    float r1;
+    float r2;
+
+    /* r2_MA = Q(theta) + Q(beta), order 2 */
+    r0 = c->term_b[4][0] * st->sig[3];  /* theta */
+    r0 += c->term_b[4][1] * st->sig_z1[3];
+    r0 += c->term_b[4][2] * st->sig_z2[3];
+    r0 += c->term_b[5][0] * st->sig[4];  /* beta */
+    r0 += c->term_b[5][1] * st->sig_z1[4];
+    r0 += c->term_b[5][2] * st->sig_z2[4];
+    r0 += c->res_a[2][0] * st->res_z1[2];
+    r0 += c->res_a[2][1] * st->res_z2[2];
+    st->res_z2[2] = st->res_z1[2];
+    st->res_z1[2] = r0;
+
+    /* r3_MA = Q(theta_lp) + Q(y_a_lp), order 0 */
+    r1 = c->term_b[6][0] * st->sig[11];  /* theta_lp */
+    r1 += c->term_b[7][0] * st->sig[10];  /* y_a_lp */
+
+    /* r1p_MA = Q(beta_lp) + Q(y_a_lp), order 2 */
+    r2 = c->term_b[8][0] * st->sig[12];  /* beta_lp */
+    r2 += c->term_b[8][1] * st->sig_z1[12];
+    r2 += c->term_b[8][2] * st->sig_z2[12];
+    r2 += c->term_b[9][0] * st->sig[10];  /* y_a_lp */
+    r2 += c->term_b[9][1] * st->sig_z1[10];
+    r2 += c->term_b[9][2] * st->sig_z2[10];
+    r2 += c->res_a[4][0] * st->res_z1[4];
+    r2 += c->res_a[4][1] * st->res_z2[4];
+    st->res_z2[4] = st->res_z1[4];
+    st->res_z1[4] = r2;
+
+    fired = evaluate(c, st, 2u, 1u, r0, fired, &inhibited);
+    fired = evaluate(c, st, 3u, 2u, r1, fired, &inhibited);
+    fired = evaluate(c, st, 4u, 4u, r2, fired, &inhibited);
+    res[0] = r0;
+    res[1] = r1;
+    res[2] = r2;
+    return status_word(st, 1u, fired, inhibited);
+}
+
+/* One bank by index (the per-bank entry points). */
 static uint32_t bank_step(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                           uint32_t bank, float *res)
 {
-    uint32_t i;
-    uint32_t fired = st->fired[bank];
-    uint32_t inhibited = 0u;
-    uint32_t word;
-    const uint32_t first = BANK_RES[bank];
-    for (i = first; i < BANK_RES[bank + 1u]; ++i) {
-        const uint32_t bit = 1u << (i - first);
-        uint32_t t = RES_TERMS[i];
-        uint32_t s = TERM_SIG[t];
-        float r;
-        float acc = c->term_b[t][0] * st->sig[s];
-        acc += c->term_b[t][1] * st->sig_z1[s];
-        acc += c->term_b[t][2] * st->sig_z2[s];
-        for (t = t + 1u; t < RES_TERMS[i + 1u]; ++t) {
-            s = TERM_SIG[t];
-            acc += c->term_b[t][0] * st->sig[s];
-            acc += c->term_b[t][1] * st->sig_z1[s];
-            acc += c->term_b[t][2] * st->sig_z2[s];
-        }
-        r = acc + c->res_a[i][0] * st->res_z1[i];
-        r += c->res_a[i][1] * st->res_z2[i];
-        st->res_z2[i] = st->res_z1[i];
-        st->res_z1[i] = r;
-        res[i - first] = r;
-        if ((st->inhibited_inputs & DEPENDS[i]) != 0u) {
-            st->count[i] = 0u;
-            fired &= ~bit;
-            inhibited |= bit;
-        } else if (r > c->threshold[i] || r < -c->threshold[i]) {
-            if (st->count[i] < c->persistence[i]) {
-                st->count[i]++;
-            }
-            if (st->count[i] >= c->persistence[i]) {
-                fired |= bit;
-            }
-        } else {
-            if (st->count[i] > 0u) {
-                st->count[i]--;
-            }
-            if (st->count[i] == 0u) {
-                fired &= ~bit;
-            }
-        }
+    switch (bank) {
+    case 0u:
+        return bank_power_stage(c, st, res);
+    case 1u:
+        return bank_mechanical(c, st, res);
+    default:
+        return 0u;
     }
-    st->fired[bank] = (uint8_t)fired;
-    word = (inhibited != 0u) ? (FDI_FLY_SAFE_STATE_INHIBITED | (FDI_FLY_SAFE_NO_FAULT << 4))
-                             : (classify(bank, fired) | ((uint32_t)MULTIPLE[bank][fired] << 3));
-    return word | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
 }
 
 static void axis_step(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                       const float raw[FDI_FLY_SAFE_N_RAW], float res[FDI_FLY_SAFE_N_RESIDUALS],
                       uint32_t status[FDI_FLY_SAFE_N_BANKS])
 {
-    uint32_t b;
     preprocess(c, st, raw);
-    for (b = 0u; b < FDI_FLY_SAFE_N_BANKS; ++b) {
-        status[b] = bank_step(c, st, b, &res[BANK_RES[b]]);
-    }
+    status[0] = bank_power_stage(c, st, &res[0]);
+    status[1] = bank_mechanical(c, st, &res[2]);
 }
 
 /* ---- per axis and bank ------------------------------------------------- */

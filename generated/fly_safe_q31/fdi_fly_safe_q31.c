@@ -35,21 +35,34 @@ static const uint8_t RES_EXT[FDI_FLY_SAFE_Q31_N_RESIDUALS] = { 0, 0, 1, 0, 1 };
 static const uint8_t BANK_RES[FDI_FLY_SAFE_Q31_N_BANKS + 1u] = { 0, 2, 5 };
 /* raw readings each residual depends on (bit per reading) */
 static const uint8_t DEPENDS[FDI_FLY_SAFE_Q31_N_RESIDUALS] = { 6, 3, 24, 40, 48 };
-/* decision tables: per bank and fault, residuals that must fire and that may fire */
+/* Decision tables (Table 2) as bit masks over a bank's residuals, per fault:
+ *   power_stage: i_meas_1 (f2_PS) must 2 may 2; i_meas_2 must 3 may 3; f1_PS must 1 may 1
+ *   mechanical: theta must 3 may 3; beta (f2_MA) must 5 may 5; y_a (f3_MA) must 6 may 6
+ * and the low byte of the status word for every fired pattern (state, MULTIPLE,
+ * fault; codegen.evaluation.DecisionLogic.table), one load per bank and step. */
 #define MAX_FAULTS 3u
 static const uint8_t N_FAULTS[FDI_FLY_SAFE_Q31_N_BANKS] = { 3, 3 };
-static const uint8_t MUST[FDI_FLY_SAFE_Q31_N_BANKS][MAX_FAULTS] = {
-    { 2, 3, 1 },  /* power_stage */
-    { 3, 5, 6 }  /* mechanical */
-};
-static const uint8_t MAY[FDI_FLY_SAFE_Q31_N_BANKS][MAX_FAULTS] = {
-    { 2, 3, 1 },  /* power_stage */
-    { 3, 5, 6 }  /* mechanical */
-};
-/* 1 where a fired pattern is also explained by several simultaneous modelled faults */
-static const uint8_t MULTIPLE[FDI_FLY_SAFE_Q31_N_BANKS][8u] = {
-    { 0, 0, 0, 1, 0, 0, 0, 0 },  /* power_stage */
-    { 0, 0, 0, 0, 0, 0, 0, 1 }  /* mechanical */
+static const uint8_t PATTERN_STATUS[FDI_FLY_SAFE_Q31_N_BANKS][8u] = {
+    {   /* power_stage */
+        0xF0u,  /* none: healthy */
+        0x22u,  /* r1_PS: isolated f1_PS */
+        0x02u,  /* r2_PS: isolated i_meas_1 (f2_PS) */
+        0x1Au,  /* r1_PS, r2_PS: isolated i_meas_2, or several faults */
+        0u,  /* unreachable */
+        0u,  /* unreachable */
+        0u,  /* unreachable */
+        0u  /* unreachable */
+    },
+    {   /* mechanical */
+        0xF0u,  /* none: healthy */
+        0xF1u,  /* r2_MA: detected */
+        0xF1u,  /* r3_MA: detected */
+        0x02u,  /* r2_MA, r3_MA: isolated theta */
+        0xF1u,  /* r1p_MA: detected */
+        0x12u,  /* r2_MA, r1p_MA: isolated beta (f2_MA) */
+        0x22u,  /* r3_MA, r1p_MA: isolated y_a (f3_MA) */
+        0xFBu  /* r2_MA, r3_MA, r1p_MA: not_isolable, or several faults */
+    }
 };
 static const char *const FAULT_NAMES[FDI_FLY_SAFE_Q31_N_BANKS][MAX_FAULTS] = {
     { "i_meas_1 (f2_PS)", "i_meas_2", "f1_PS" },
@@ -277,34 +290,44 @@ static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_sa
     st->inhibited_inputs = (uint8_t)inhibited;
 }
 
-/* State and fault index of a fired pattern against a bank's decision table. */
-static uint32_t classify(uint32_t bank, uint32_t fired)
+/* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
+ * is (count reset, not fired); else up/down persistence: |r| > threshold on
+ * `persistence` samples fires it, as many samples within clear it. Returns
+ * the bank's fired mask with this residual's bit updated. */
+static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
+                                uint32_t bit, int32_t r, uint32_t fired, uint32_t *inhibited)
 {
-    uint32_t k;
-    uint32_t hits = 0u;
-    uint32_t fault = FDI_FLY_SAFE_Q31_NO_FAULT;
-    uint32_t consistent = 0u;
-    if (fired == 0u) {
-        return FDI_FLY_SAFE_Q31_STATE_HEALTHY | (FDI_FLY_SAFE_Q31_NO_FAULT << 4);
+    if ((st->inhibited_inputs & DEPENDS[i]) != 0u) {
+        st->count[i] = 0u;
+        *inhibited |= bit;
+        return fired & ~bit;
     }
-    for (k = 0u; k < N_FAULTS[bank]; ++k) {
-        const uint32_t must = MUST[bank][k];
-        const uint32_t may = MAY[bank][k];
-        if ((fired & ~may) == 0u) {
-            consistent = 1u;
-            if ((fired & must) == must) {
-                hits++;
-                fault = k;
-            }
+    if (r > c->threshold[i] || r < -c->threshold[i]) {
+        if (st->count[i] < c->persistence[i]) {
+            st->count[i]++;
+        }
+        if (st->count[i] >= c->persistence[i]) {
+            fired |= bit;
+        }
+    } else {
+        if (st->count[i] > 0u) {
+            st->count[i]--;
+        }
+        if (st->count[i] == 0u) {
+            fired &= ~bit;
         }
     }
-    if (hits == 1u) {
-        return FDI_FLY_SAFE_Q31_STATE_ISOLATED | (fault << 4);
-    }
-    if (hits == 0u && consistent != 0u) {
-        return FDI_FLY_SAFE_Q31_STATE_DETECTED | (FDI_FLY_SAFE_Q31_NO_FAULT << 4);
-    }
-    return FDI_FLY_SAFE_Q31_STATE_NOT_ISOLABLE | (FDI_FLY_SAFE_Q31_NO_FAULT << 4);
+    return fired;
+}
+
+/* Status word of a bank from its fired and inhibited residual masks: the
+ * low byte from PATTERN_STATUS (or INHIBITED), then the masks (docs/c-api.md). */
+static uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited)
+{
+    const uint32_t low = (inhibited != 0u) ? (FDI_FLY_SAFE_Q31_STATE_INHIBITED | (FDI_FLY_SAFE_Q31_NO_FAULT << 4))
+                                           : (uint32_t)PATTERN_STATUS[bank][fired];
+    st->fired[bank] = (uint8_t)fired;
+    return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
 }
 
 /* The residuals of one bank, their persistence counters and the status word. */
@@ -314,10 +337,8 @@ static uint32_t bank_step(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly
     uint32_t i;
     uint32_t fired = st->fired[bank];
     uint32_t inhibited = 0u;
-    uint32_t word;
     const uint32_t first = BANK_RES[bank];
     for (i = first; i < BANK_RES[bank + 1u]; ++i) {
-        const uint32_t bit = 1u << (i - first);
         const uint32_t ext = RES_EXT[i];
         uint32_t t;
         int64_t acc = 0;
@@ -332,30 +353,9 @@ static uint32_t bank_step(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly
         acc += feedback(st->res_y2[i], c->res_a[i][1], ext);
         r = finish(acc, c->res_post[i], ext, &st->res_y1[i], &st->res_y2[i]);
         res[i - first] = r;
-        if ((st->inhibited_inputs & DEPENDS[i]) != 0u) {
-            st->count[i] = 0u;
-            fired &= ~bit;
-            inhibited |= bit;
-        } else if (r > c->threshold[i] || r < -c->threshold[i]) {
-            if (st->count[i] < c->persistence[i]) {
-                st->count[i]++;
-            }
-            if (st->count[i] >= c->persistence[i]) {
-                fired |= bit;
-            }
-        } else {
-            if (st->count[i] > 0u) {
-                st->count[i]--;
-            }
-            if (st->count[i] == 0u) {
-                fired &= ~bit;
-            }
-        }
+        fired = evaluate(c, st, i, 1u << (i - first), r, fired, &inhibited);
     }
-    st->fired[bank] = (uint8_t)fired;
-    word = (inhibited != 0u) ? (FDI_FLY_SAFE_Q31_STATE_INHIBITED | (FDI_FLY_SAFE_Q31_NO_FAULT << 4))
-                             : (classify(bank, fired) | ((uint32_t)MULTIPLE[bank][fired] << 3));
-    return word | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
+    return status_word(st, bank, fired, inhibited);
 }
 
 static void axis_step(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
