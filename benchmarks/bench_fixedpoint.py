@@ -8,7 +8,11 @@
   executed instruction. Inputs are the simulated sine experiment (float32 SI
   for the float build, the integer codes for the q31 build), fed sample by
   sample; the count is averaged over steps after the warm-up inhibit window
-  (``--skip``), so both builds run their full evaluation path.
+  (``--skip``), so both builds run their full evaluation path;
+* instructions per step by path, mean and max after the warm-up: fault-free
+  sine, the Section 6.3 faults active (power-stage unit fault, Fig. 16;
+  beta then y_a, Fig. 18: residuals firing, persistence counting, isolated),
+  and every reading invalid (NaN: held, every residual inhibited).
 
     python3 benchmarks/bench_fixedpoint.py [--steps 1000] [--skip 400]
 
@@ -74,7 +78,41 @@ def main(argv=None):
     print(f"{'instructions/step (min-max)':<28}{'%d-%d' % results['float32'][2:4]:>12}"
           f"{'%d-%d' % results['q31'][2:4]:>12}")
     print("last step's residuals bit-identical to the host references: yes")
+    print_paths(design, fixed, variants, args.skip, n_res, n_status)
     return 0
+
+
+def path_inputs(design, skip):
+    """SI rows per path: ``{name: (n, n_inputs)}``, ``skip`` warm-up rows first."""
+    from sim_harness.reference import firmware_inputs
+    from sim_harness.simulator import simulate
+    scenarios = ROOT / "scenarios"
+    paths = {}
+    for name, scenario, t0 in (("Fig. 16 faults active", "ps_unit_then_sensor1.toml", 10.5),
+                               ("Fig. 18 faults active", "ma_beta_then_ya.toml", 20.5)):
+        log = simulate(None, scenario=scenarios / scenario, duration=t0 + 1.0, seed=0, progress=False)
+        x = firmware_inputs(design, log)
+        paths[name] = np.concatenate([x[:skip], x[int(t0 * 1000) - 500:int(t0 * 1000) + 500]])
+    x = paths["Fig. 16 faults active"].copy()
+    x[skip:] = np.nan
+    paths["every reading invalid"] = x
+    return paths
+
+
+def print_paths(design, fixed, variants, skip, n_res, n_status):
+    rows = {"fault-free sine": {k: r for k, _, _, r in variants}}
+    for name, x in path_inputs(design, skip).items():
+        rows[name] = {"float32": x.astype(np.float32), "q31": fixed.codes(x).astype(np.int32)}
+    print(f"instructions/step by path, mean / max after {skip} warm-up steps:")
+    worst = {}
+    for name, by_variant in rows.items():
+        cells = []
+        for key, d, prefix, _ in variants:
+            _, mean, _, top, _ = measure(d, prefix, by_variant[key], skip, n_res, n_status)
+            worst[key] = max(worst.get(key, 0), top)
+            cells.append(f"{mean:.0f} / {top}")
+        print(f"  {name:<26}" + "".join(f"{c:>12}" for c in cells))
+    print(f"  {'worst step':<26}" + "".join(f"{worst[k]:>12}" for k, *_ in variants))
 
 
 if __name__ == "__main__":
