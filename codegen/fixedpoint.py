@@ -430,6 +430,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64")) for d, q in zip(base["derived"], ax0.derived)]
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale))
                         for r, q in zip(base["residuals"], ax0.residuals)]
+    ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
     axes = []
     for k, (ax, fax, a) in enumerate(zip(design.axes, fixed.axes, base["axes"])):
         terms = []

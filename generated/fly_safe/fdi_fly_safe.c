@@ -17,13 +17,6 @@
 #pragma GCC optimize("fp-contract=off")
 #endif
 
-/* branch hint: invalid readings are the exception (code layout only) */
-#if defined(__GNUC__)
-#define UNLIKELY(x) __builtin_expect(!!(x), 0)
-#else
-#define UNLIKELY(x) (x)
-#endif
-
 /* ---- structure, shared by every axis ---------------------------------- */
 
 /* residuals of bank b: BANK_RES[b] .. BANK_RES[b + 1] - 1 */
@@ -170,11 +163,28 @@ static void bank_init(fdi_fly_safe_axis_state_t *st, uint32_t bank)
     st->fired[bank] = 0u;
 }
 
+/* branch hint: invalid readings are the exception (code layout only) */
+#if defined(__GNUC__)
+#define UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define UNLIKELY(x) (x)
+#endif
+
 /* Shift the delay line of signal j: x[n-2] <- x[n-1] <- x[n]. */
 static void shift(uint32_t j, fdi_fly_safe_axis_state_t *st)
 {
     st->sig_z2[j] = st->sig_z1[j];
     st->sig_z1[j] = st->sig[j];
+}
+
+/* Count down reading j's inhibit samples; its inhibited bit. */
+static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_axis_state_t *st)
+{
+    if (st->inhibit[j] > 0u) {
+        st->inhibit[j]--;
+        return 1u << j;
+    }
+    return 0u;
 }
 
 /* Raw reading j into signal j; NaN, +-Inf or out of [range_lo, range_hi]
@@ -193,16 +203,6 @@ static uint32_t take_reading(uint32_t j, const fdi_fly_safe_axis_coefficients_t 
     }
     st->sig[j] = x;
     return invalid;
-}
-
-/* Count down reading j's inhibit samples; its inhibited bit. */
-static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_axis_state_t *st)
-{
-    if (st->inhibit[j] > 0u) {
-        st->inhibit[j]--;
-        return 1u << j;
-    }
-    return 0u;
 }
 
 /* Validity check and hold of every reading, then the derived signals in

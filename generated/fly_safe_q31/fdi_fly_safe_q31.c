@@ -19,18 +19,8 @@
 
 /* ---- structure, shared by every axis ---------------------------------- */
 
-/* source signal of each derived signal */
-static const uint8_t DER_SRC[FDI_FLY_SAFE_Q31_N_DERIVED] = { 0, 1, 2, 3, 5, 3, 4 };
-/* 1 where the derived signal's section uses the 32x64 (Q63 state) kernel */
-static const uint8_t DER_EXT[FDI_FLY_SAFE_Q31_N_DERIVED] = { 0, 0, 0, 1, 0, 0, 0 };
 /* stored raw value = code * 2^IN_SHIFT (saturated) */
 static const uint8_t IN_SHIFT[FDI_FLY_SAFE_Q31_N_RAW] = { 19, 19, 19, 15, 15, 19 };
-/* signal read by each residual term */
-static const uint8_t TERM_SIG[FDI_FLY_SAFE_Q31_N_TERMS] = { 7, 8, 6, 7, 3, 4, 11, 10, 12, 10 };
-/* terms of residual i: RES_TERMS[i] .. RES_TERMS[i + 1] - 1 */
-static const uint8_t RES_TERMS[FDI_FLY_SAFE_Q31_N_RESIDUALS + 1u] = { 0, 2, 4, 6, 8, 10 };
-/* 1 where the residual's section uses the 32x64 (Q63 state) kernel */
-static const uint8_t RES_EXT[FDI_FLY_SAFE_Q31_N_RESIDUALS] = { 0, 0, 1, 0, 1 };
 /* residuals of bank b: BANK_RES[b] .. BANK_RES[b + 1] - 1 */
 static const uint8_t BANK_RES[FDI_FLY_SAFE_Q31_N_BANKS + 1u] = { 0, 2, 5 };
 /* raw readings each residual depends on (bit per reading) */
@@ -170,7 +160,7 @@ const fdi_fly_safe_q31_coefficients_t fdi_fly_safe_q31_coefficients = {
 
 /* ---- arithmetic -------------------------------------------------------- */
 
-static int32_t sat32(int64_t v)
+static inline int32_t sat32(int64_t v)
 {
     if (v > (int64_t)INT32_MAX) {
         return INT32_MAX;
@@ -184,7 +174,7 @@ static int32_t sat32(int64_t v)
 /* A(Y): m_a Y (q31 kernel), or floor(Y m_a / 2^32) of a Q63 state (32x64
  * kernel, CMSIS mult32x64: low word unsigned times m_a, shifted, plus the
  * high word times m_a; both products fit in int64). */
-static int64_t feedback(int64_t y, int32_t a, uint32_t ext)
+static inline int64_t feedback(int64_t y, int32_t a, uint32_t ext)
 {
     if (ext != 0u) {
         const int64_t lo = (int64_t)((uint64_t)y & 0xFFFFFFFFu);
@@ -248,44 +238,133 @@ static void bank_init(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank)
     st->fired[bank] = 0u;
 }
 
-/* Validity check and hold, scaling of the codes, then the derived signals. */
+/* branch hint: invalid readings are the exception (code layout only) */
+#if defined(__GNUC__)
+#define UNLIKELY(x) __builtin_expect(!!(x), 0)
+#else
+#define UNLIKELY(x) (x)
+#endif
+
+/* Shift the delay line of signal j: x[n-2] <- x[n-1] <- x[n]. */
+static void shift(uint32_t j, fdi_fly_safe_q31_axis_state_t *st)
+{
+    st->sig_z2[j] = st->sig_z1[j];
+    st->sig_z1[j] = st->sig[j];
+}
+
+/* Count down reading j's inhibit samples; its inhibited bit. */
+static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_q31_axis_state_t *st)
+{
+    if (st->inhibit[j] > 0u) {
+        st->inhibit[j]--;
+        return 1u << j;
+    }
+    return 0u;
+}
+
+/* Raw code j into signal j as code * 2^IN_SHIFT (saturated); a code outside
+ * [range_lo, range_hi] holds the last valid value and restarts its inhibit
+ * count. Returns the reading's invalid bit. */
+static uint32_t take_reading(uint32_t j, const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
+                             int32_t code)
+{
+    uint32_t invalid = 0u;
+    int32_t x;
+    shift(j, st);
+    if (UNLIKELY(code < c->range_lo[j] || code > c->range_hi[j])) {
+        invalid = 1u << j;
+        x = st->sig_z1[j];  /* hold the last valid reading */
+        st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES;
+    } else {
+        x = sat32((int64_t)code * ((int64_t)1 << IN_SHIFT[j]));
+    }
+    st->sig[j] = x;
+    return invalid;
+}
+
+/* Validity check, hold and scaling of every reading, then the derived
+ * signals in chain order (straight-line: every index is a constant). */
 static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                        const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
 {
-    uint32_t j;
     uint32_t invalid = 0u;
     uint32_t inhibited = 0u;
-    for (j = 0u; j < FDI_FLY_SAFE_Q31_N_SIGNALS; ++j) {
-        st->sig_z2[j] = st->sig_z1[j];
-        st->sig_z1[j] = st->sig[j];
-    }
-    for (j = 0u; j < FDI_FLY_SAFE_Q31_N_RAW; ++j) {
-        const int32_t code = raw[j];
-        int32_t x;
-        if (code < c->range_lo[j] || code > c->range_hi[j]) {
-            invalid |= 1u << j;
-            x = st->sig_z1[j];  /* hold the last valid reading */
-            st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES;
-        } else {
-            x = sat32((int64_t)code * ((int64_t)1 << IN_SHIFT[j]));
-        }
-        if (st->inhibit[j] > 0u) {
-            inhibited |= 1u << j;
-            st->inhibit[j]--;
-        }
-        st->sig[j] = x;
-    }
-    for (j = 0u; j < FDI_FLY_SAFE_Q31_N_DERIVED; ++j) {
-        const int32_t *b = c->derived_b[j];
-        const uint32_t s = DER_SRC[j];
-        const uint32_t ext = DER_EXT[j];
-        int64_t acc = (int64_t)b[0] * st->sig[s];
-        acc += (int64_t)b[1] * st->sig_z1[s];
-        acc += (int64_t)b[2] * st->sig_z2[s];
-        acc += feedback(st->der_y1[j], c->derived_a[j][0], ext);
-        acc += feedback(st->der_y2[j], c->derived_a[j][1], ext);
-        st->sig[FDI_FLY_SAFE_Q31_N_RAW + j] = finish(acc, c->derived_post[j], ext, &st->der_y1[j], &st->der_y2[j]);
-    }
+    int64_t acc;
+    invalid |= take_reading(0u, c, st, raw[0]);  /* i_meas_1 */
+    invalid |= take_reading(1u, c, st, raw[1]);  /* i_meas_2 */
+    invalid |= take_reading(2u, c, st, raw[2]);  /* i_ref */
+    invalid |= take_reading(3u, c, st, raw[3]);  /* theta */
+    invalid |= take_reading(4u, c, st, raw[4]);  /* beta */
+    invalid |= take_reading(5u, c, st, raw[5]);  /* y_a */
+    inhibited |= inhibit_tick(0u, st);
+    inhibited |= inhibit_tick(1u, st);
+    inhibited |= inhibit_tick(2u, st);
+    inhibited |= inhibit_tick(3u, st);
+    inhibited |= inhibit_tick(4u, st);
+    inhibited |= inhibit_tick(5u, st);
+
+    /* i_meas_1_lp = biquad of i_meas_1, order 2, q31 kernel */
+    shift(6u, st);
+    acc = (int64_t)c->derived_b[0][0] * st->sig[0];
+    acc += (int64_t)c->derived_b[0][1] * st->sig_z1[0];
+    acc += (int64_t)c->derived_b[0][2] * st->sig_z2[0];
+    acc += feedback(st->der_y1[0], c->derived_a[0][0], 0u);
+    acc += feedback(st->der_y2[0], c->derived_a[0][1], 0u);
+    st->sig[6] = finish(acc, c->derived_post[0], 0u, &st->der_y1[0], &st->der_y2[0]);
+
+    /* i_meas_2_lp = biquad of i_meas_2, order 2, q31 kernel */
+    shift(7u, st);
+    acc = (int64_t)c->derived_b[1][0] * st->sig[1];
+    acc += (int64_t)c->derived_b[1][1] * st->sig_z1[1];
+    acc += (int64_t)c->derived_b[1][2] * st->sig_z2[1];
+    acc += feedback(st->der_y1[1], c->derived_a[1][0], 0u);
+    acc += feedback(st->der_y2[1], c->derived_a[1][1], 0u);
+    st->sig[7] = finish(acc, c->derived_post[1], 0u, &st->der_y1[1], &st->der_y2[1]);
+
+    /* i_ref_lp = biquad of i_ref, order 2, q31 kernel */
+    shift(8u, st);
+    acc = (int64_t)c->derived_b[2][0] * st->sig[2];
+    acc += (int64_t)c->derived_b[2][1] * st->sig_z1[2];
+    acc += (int64_t)c->derived_b[2][2] * st->sig_z2[2];
+    acc += feedback(st->der_y1[2], c->derived_a[2][0], 0u);
+    acc += feedback(st->der_y2[2], c->derived_a[2][1], 0u);
+    st->sig[8] = finish(acc, c->derived_post[2], 0u, &st->der_y1[2], &st->der_y2[2]);
+
+    /* theta_dot_f = biquad of theta, order 2, 32x64 kernel */
+    shift(9u, st);
+    acc = (int64_t)c->derived_b[3][0] * st->sig[3];
+    acc += (int64_t)c->derived_b[3][1] * st->sig_z1[3];
+    acc += (int64_t)c->derived_b[3][2] * st->sig_z2[3];
+    acc += feedback(st->der_y1[3], c->derived_a[3][0], 1u);
+    acc += feedback(st->der_y2[3], c->derived_a[3][1], 1u);
+    st->sig[9] = finish(acc, c->derived_post[3], 1u, &st->der_y1[3], &st->der_y2[3]);
+
+    /* y_a_lp = biquad of y_a, order 2, q31 kernel */
+    shift(10u, st);
+    acc = (int64_t)c->derived_b[4][0] * st->sig[5];
+    acc += (int64_t)c->derived_b[4][1] * st->sig_z1[5];
+    acc += (int64_t)c->derived_b[4][2] * st->sig_z2[5];
+    acc += feedback(st->der_y1[4], c->derived_a[4][0], 0u);
+    acc += feedback(st->der_y2[4], c->derived_a[4][1], 0u);
+    st->sig[10] = finish(acc, c->derived_post[4], 0u, &st->der_y1[4], &st->der_y2[4]);
+
+    /* theta_lp = biquad of theta, order 2, q31 kernel */
+    shift(11u, st);
+    acc = (int64_t)c->derived_b[5][0] * st->sig[3];
+    acc += (int64_t)c->derived_b[5][1] * st->sig_z1[3];
+    acc += (int64_t)c->derived_b[5][2] * st->sig_z2[3];
+    acc += feedback(st->der_y1[5], c->derived_a[5][0], 0u);
+    acc += feedback(st->der_y2[5], c->derived_a[5][1], 0u);
+    st->sig[11] = finish(acc, c->derived_post[5], 0u, &st->der_y1[5], &st->der_y2[5]);
+
+    /* beta_lp = biquad of beta, order 2, q31 kernel */
+    shift(12u, st);
+    acc = (int64_t)c->derived_b[6][0] * st->sig[4];
+    acc += (int64_t)c->derived_b[6][1] * st->sig_z1[4];
+    acc += (int64_t)c->derived_b[6][2] * st->sig_z2[4];
+    acc += feedback(st->der_y1[6], c->derived_a[6][0], 0u);
+    acc += feedback(st->der_y2[6], c->derived_a[6][1], 0u);
+    st->sig[12] = finish(acc, c->derived_post[6], 0u, &st->der_y1[6], &st->der_y2[6]);
     st->invalid = (uint8_t)invalid;
     st->inhibited_inputs = (uint8_t)inhibited;
 }
@@ -330,46 +409,108 @@ static uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, ui
     return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
 }
 
-/* The residuals of one bank, their persistence counters and the status word. */
+/* Bank power_stage: its residuals, their persistence and the status word. */
+static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
+                              int32_t res[2])
+{
+    uint32_t fired = st->fired[0];
+    uint32_t inhibited = 0u;
+    int64_t acc;
+    int32_t r0;
+    int32_t r1;
+
+    /* r1_PS = Q(i_meas_2_lp) + Q(i_ref_lp), order 2 */
+    acc = (int64_t)c->term_b[0][0] * st->sig[7];  /* i_meas_2_lp */
+    acc += (int64_t)c->term_b[0][1] * st->sig_z1[7];
+    acc += (int64_t)c->term_b[0][2] * st->sig_z2[7];
+    acc += (int64_t)c->term_b[1][0] * st->sig[8];  /* i_ref_lp */
+    acc += (int64_t)c->term_b[1][1] * st->sig_z1[8];
+    acc += (int64_t)c->term_b[1][2] * st->sig_z2[8];
+    acc += feedback(st->res_y1[0], c->res_a[0][0], 0u);
+    acc += feedback(st->res_y2[0], c->res_a[0][1], 0u);
+    r0 = finish(acc, c->res_post[0], 0u, &st->res_y1[0], &st->res_y2[0]);
+
+    /* r2_PS = Q(i_meas_1_lp) + Q(i_meas_2_lp), order 0 */
+    acc = (int64_t)c->term_b[2][0] * st->sig[6];  /* i_meas_1_lp */
+    acc += (int64_t)c->term_b[3][0] * st->sig[7];  /* i_meas_2_lp */
+    r1 = finish(acc, c->res_post[1], 0u, &st->res_y1[1], &st->res_y2[1]);
+
+    fired = evaluate(c, st, 0u, 1u, r0, fired, &inhibited);
+    fired = evaluate(c, st, 1u, 2u, r1, fired, &inhibited);
+    res[0] = r0;
+    res[1] = r1;
+    return status_word(st, 0u, fired, inhibited);
+}
+
+/* Bank mechanical: its residuals, their persistence and the status word. */
+static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
+                             int32_t res[3])
+{
+    uint32_t fired = st->fired[1];
+    uint32_t inhibited = 0u;
+    int64_t acc;
+    int32_t r0;
+    int32_t r1;
+    int32_t r2;
+
+    /* r2_MA = Q(theta) + Q(beta), order 2 */
+    acc = (int64_t)c->term_b[4][0] * st->sig[3];  /* theta */
+    acc += (int64_t)c->term_b[4][1] * st->sig_z1[3];
+    acc += (int64_t)c->term_b[4][2] * st->sig_z2[3];
+    acc += (int64_t)c->term_b[5][0] * st->sig[4];  /* beta */
+    acc += (int64_t)c->term_b[5][1] * st->sig_z1[4];
+    acc += (int64_t)c->term_b[5][2] * st->sig_z2[4];
+    acc += feedback(st->res_y1[2], c->res_a[2][0], 1u);
+    acc += feedback(st->res_y2[2], c->res_a[2][1], 1u);
+    r0 = finish(acc, c->res_post[2], 1u, &st->res_y1[2], &st->res_y2[2]);
+
+    /* r3_MA = Q(theta_lp) + Q(y_a_lp), order 0 */
+    acc = (int64_t)c->term_b[6][0] * st->sig[11];  /* theta_lp */
+    acc += (int64_t)c->term_b[7][0] * st->sig[10];  /* y_a_lp */
+    r1 = finish(acc, c->res_post[3], 0u, &st->res_y1[3], &st->res_y2[3]);
+
+    /* r1p_MA = Q(beta_lp) + Q(y_a_lp), order 2 */
+    acc = (int64_t)c->term_b[8][0] * st->sig[12];  /* beta_lp */
+    acc += (int64_t)c->term_b[8][1] * st->sig_z1[12];
+    acc += (int64_t)c->term_b[8][2] * st->sig_z2[12];
+    acc += (int64_t)c->term_b[9][0] * st->sig[10];  /* y_a_lp */
+    acc += (int64_t)c->term_b[9][1] * st->sig_z1[10];
+    acc += (int64_t)c->term_b[9][2] * st->sig_z2[10];
+    acc += feedback(st->res_y1[4], c->res_a[4][0], 1u);
+    acc += feedback(st->res_y2[4], c->res_a[4][1], 1u);
+    r2 = finish(acc, c->res_post[4], 1u, &st->res_y1[4], &st->res_y2[4]);
+
+    fired = evaluate(c, st, 2u, 1u, r0, fired, &inhibited);
+    fired = evaluate(c, st, 3u, 2u, r1, fired, &inhibited);
+    fired = evaluate(c, st, 4u, 4u, r2, fired, &inhibited);
+    res[0] = r0;
+    res[1] = r1;
+    res[2] = r2;
+    return status_word(st, 1u, fired, inhibited);
+}
+
+/* One bank by index (the per-bank entry points). */
 static uint32_t bank_step(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                           uint32_t bank, int32_t *res)
 {
-    uint32_t i;
-    uint32_t fired = st->fired[bank];
-    uint32_t inhibited = 0u;
-    const uint32_t first = BANK_RES[bank];
-    for (i = first; i < BANK_RES[bank + 1u]; ++i) {
-        const uint32_t ext = RES_EXT[i];
-        uint32_t t;
-        int64_t acc = 0;
-        int32_t r;
-        for (t = RES_TERMS[i]; t < RES_TERMS[i + 1u]; ++t) {
-            const uint32_t s = TERM_SIG[t];
-            acc += (int64_t)c->term_b[t][0] * st->sig[s];
-            acc += (int64_t)c->term_b[t][1] * st->sig_z1[s];
-            acc += (int64_t)c->term_b[t][2] * st->sig_z2[s];
-        }
-        acc += feedback(st->res_y1[i], c->res_a[i][0], ext);
-        acc += feedback(st->res_y2[i], c->res_a[i][1], ext);
-        r = finish(acc, c->res_post[i], ext, &st->res_y1[i], &st->res_y2[i]);
-        res[i - first] = r;
-        fired = evaluate(c, st, i, 1u << (i - first), r, fired, &inhibited);
+    switch (bank) {
+    case 0u:
+        return bank_power_stage(c, st, res);
+    case 1u:
+        return bank_mechanical(c, st, res);
+    default:
+        return 0u;
     }
-    return status_word(st, bank, fired, inhibited);
 }
 
 static void axis_step(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                       const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW], int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS],
                       uint32_t status[FDI_FLY_SAFE_Q31_N_BANKS])
 {
-    uint32_t b;
     preprocess(c, st, raw);
-    for (b = 0u; b < FDI_FLY_SAFE_Q31_N_BANKS; ++b) {
-        status[b] = bank_step(c, st, b, &res[BANK_RES[b]]);
-    }
+    status[0] = bank_power_stage(c, st, &res[0]);
+    status[1] = bank_mechanical(c, st, &res[2]);
 }
-
-/* ---- whole FDI --------------------------------------------------------- */
 
 /* ---- per axis and bank ------------------------------------------------- */
 
