@@ -81,6 +81,11 @@ def _taps(section):
     return n + 1
 
 
+def _names(logic, mask):
+    """``{r1, r2}``: the residuals of a bank's bit mask."""
+    return "{" + ", ".join(r for i, r in enumerate(logic.residuals) if mask >> i & 1) + "}"
+
+
 def _pattern_status(logic, n_patterns):
     """Bits 0-7 of the status word for every fired pattern of a bank (state,
     MULTIPLE, fault: :meth:`~codegen.evaluation.DecisionLogic.table`), with a
@@ -130,7 +135,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
     n_raw = len(chain.raw_inputs)
     derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
                 "taps": _taps(d.section), "order": d.section.order} for j, d in enumerate(chain.derived)]
-    terms, res_terms, residuals, banks, bank_res = [], [0], [], [], [0]
+    terms, residuals, banks, bank_res = [], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
     max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
     for b in ax0.banks:
@@ -140,18 +145,19 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
             mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig, "taps": _taps(sec)}
                     for k, sig in enumerate(route)]
             terms.extend(mine)
-            res_terms.append(len(terms))
             residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
-                              "order": order, "feedback": sec.order, "depends": dep, "formula": " + ".join(f"Q({s})" for s in route),
-                              "index": len(residuals), "bit": 1 << (len(residuals) - first), "terms": mine})
+                              "order": order, "feedback": sec.order, "depends": dep,
+                              "formula": " + ".join(f"Q({s})" for s in route), "index": len(residuals),
+                              "bit": 1 << (len(residuals) - first), "terms": mine})
         bank_res.append(len(residuals))
-        pad = [0] * (max_faults - len(b.logic.faults))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
             "index": len(banks), "first": first, "residuals": residuals[first:],
             "patterns": _pattern_status(b.logic, max_patterns),
-            "n_faults": len(b.logic.faults), "must": list(b.logic.must) + pad, "may": list(b.logic.may) + pad,
-            "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * len(pad),
+            "table_rows": [f"{f}: must {_names(b.logic, m)}, may {_names(b.logic, y)}"
+                           for f, m, y in zip(b.logic.faults, b.logic.must, b.logic.may)],
+            "n_faults": len(b.logic.faults),
+            "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * (max_faults - len(b.logic.faults)),
             "faults": [{"NAME": c_identifier(f).upper(), "label": f, "modelled": m}
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []
@@ -186,7 +192,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
         "period_us": int(round(design.sample_time * 1e6)),
         "inhibit": design.settings.inhibit_samples,
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
-        "res_terms": res_terms, "residuals": residuals, "banks": banks, "bank_res": bank_res,
+        "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
         "sketch_name": c_identifier(design.name).lower(),
         "step_indent": " " * len(f"void {prefix}_step("),

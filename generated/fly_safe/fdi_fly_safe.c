@@ -23,9 +23,15 @@
 static const uint8_t BANK_RES[FDI_FLY_SAFE_N_BANKS + 1u] = { 0, 2, 5 };
 /* raw readings each residual depends on (bit per reading) */
 static const uint8_t DEPENDS[FDI_FLY_SAFE_N_RESIDUALS] = { 6, 3, 24, 40, 48 };
-/* Decision tables (Table 2) as bit masks over a bank's residuals, per fault:
- *   power_stage: i_meas_1 (f2_PS) must 2 may 2; i_meas_2 must 3 may 3; f1_PS must 1 may 1
- *   mechanical: theta must 3 may 3; beta (f2_MA) must 5 may 5; y_a (f3_MA) must 6 may 6
+/* Decision tables (Table 2): per fault the residuals that must fire and that may fire,
+ *   power_stage
+ *     i_meas_1 (f2_PS): must {r2_PS}, may {r2_PS}
+ *     i_meas_2: must {r1_PS, r2_PS}, may {r1_PS, r2_PS}
+ *     f1_PS: must {r1_PS}, may {r1_PS}
+ *   mechanical
+ *     theta: must {r2_MA, r3_MA}, may {r2_MA, r3_MA}
+ *     beta (f2_MA): must {r2_MA, r1p_MA}, may {r2_MA, r1p_MA}
+ *     y_a (f3_MA): must {r3_MA, r1p_MA}, may {r3_MA, r1p_MA}
  * and the low byte of the status word for every fired pattern (state, MULTIPLE,
  * fault; codegen.evaluation.DecisionLogic.table), one load per bank and step. */
 #define MAX_FAULTS 3u
