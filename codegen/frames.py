@@ -74,6 +74,7 @@ class FrameSpec:
     max_payload: int
     baudrate: int
     serial_types: dict     # {type name: code}
+    max_lanes: int = 1     # parallel serial links the node merges (docs/frames.md, Lanes)
 
     # -- sizes ---------------------------------------------------------------
     @property
@@ -180,7 +181,7 @@ def frame_spec(raw, path="config", axes=None):
         data_bitrate=_get(can, "data_bitrate", f"{w}.can", int), can_ids=ids,
         serial_version=_get(ser, "version", f"{w}.serial", int), serial_crc=crc16,
         max_payload=_get(ser, "max_payload", f"{w}.serial", int), baudrate=_get(ser, "baudrate", f"{w}.serial", int),
-        serial_types=types)
+        serial_types=types, max_lanes=int(ser.get("max_lanes", 1)))
     _check(spec, w)
     return spec
 
@@ -194,6 +195,8 @@ def _check(spec, w):
     need = max(spec.sample_payload, spec.output_payload, spec.stats_payload)
     if spec.max_payload < need or spec.max_payload > 250:
         raise ConfigError(f"{w}.serial.max_payload: {spec.max_payload}; must be {need}..250")
+    if spec.max_lanes not in (1, 2, 4, 8):
+        raise ConfigError(f"{w}.serial.max_lanes: {spec.max_lanes}; must be 1, 2, 4 or 8 (a divisor of 2^16)")
     codes = list(spec.serial_types.values())
     if len(set(codes)) != len(codes) or not all(0 < c < 256 for c in codes):
         raise ConfigError(f"{w}.serial.types: codes must be distinct, 1..255")

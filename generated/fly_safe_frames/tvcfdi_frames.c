@@ -210,8 +210,8 @@ static int32_t payload_size(uint8_t type)
     case TF_TYPE_OUTPUT: return (int32_t)TF_OUTPUT_PAYLOAD;
     case TF_TYPE_PARAMETER: return (int32_t)TF_PARAMETER_PAYLOAD;
     case TF_TYPE_ECHO: return -1;               /* any size up to TF_MAX_PAYLOAD */
-    case TF_TYPE_RESET: return 0;
-    case TF_TYPE_STATS_REQUEST: return 0;
+    case TF_TYPE_RESET: return -3;              /* empty, or 1 byte: the lane count */
+    case TF_TYPE_STATS_REQUEST: return -3;      /* empty (all lanes), or 1 byte: a lane */
     case TF_TYPE_STATS: return (int32_t)TF_STATS_PAYLOAD;
     default: return -2;
     }
@@ -268,7 +268,7 @@ tf_status_t tf_serial_decode(const uint8_t *enc, uint32_t n, tf_serial_frame_t *
     if (want == -2) {
         return TF_STAT_RX_UNKNOWN;
     }
-    if ((want >= 0 && len != (uint32_t)want) || len > TF_MAX_PAYLOAD) {
+    if ((want >= 0 && len != (uint32_t)want) || (want == -3 && len > 1u) || len > TF_MAX_PAYLOAD) {
         return TF_STAT_RX_LENGTH;
     }
     frame->version = raw[0];

@@ -37,6 +37,7 @@ extern "C" {
 #define TF_MAX_RAW (4u + TF_MAX_PAYLOAD + 2u)
 #define TF_MAX_ENCODED 71u            /* COBS-encoded, without the delimiter */
 #define TF_MAX_SERIAL_FRAME (TF_MAX_ENCODED + 1u)
+#define TF_MAX_LANES 4u                 /* parallel serial links (lanes) the node merges */
 #define TF_TYPE_SAMPLE 1u
 #define TF_TYPE_OUTPUT 2u
 #define TF_TYPE_PARAMETER 3u

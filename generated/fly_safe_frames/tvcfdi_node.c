@@ -48,9 +48,13 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
 
 void tf_node_init(tf_node_t *node)
 {
+    uint32_t k;
     memset(node, 0, sizeof *node);
     model_init(node);
-    tf_serial_rx_init(&node->rx);
+    for (k = 0u; k < TF_MAX_LANES; ++k) {
+        tf_serial_rx_init(&node->lane[k].rx);
+    }
+    node->lanes = 1u;
 }
 
 uint32_t tf_node_size(void)
@@ -63,64 +67,105 @@ const uint32_t *tf_node_stats(const tf_node_t *node)
     return node->stats.count;
 }
 
-static uint32_t reply(tf_node_t *node, uint8_t type, const uint8_t *payload, uint32_t len,
+const uint32_t *tf_node_lane_stats(const tf_node_t *node, uint32_t lane)
+{
+    return node->lane[lane < TF_MAX_LANES ? lane : 0u].stats.count;
+}
+
+/* a serial counter: the lane's and the node's */
+static void count(tf_node_t *node, uint32_t lane, uint32_t stat, uint32_t n)
+{
+    node->lane[lane].stats.count[stat] += n;
+    node->stats.count[stat] += n;
+}
+
+static uint32_t reply(tf_node_t *node, uint32_t lane, uint8_t type, const uint8_t *payload, uint32_t len,
                       uint8_t *tx, uint32_t cap)
 {
-    uint32_t n = tf_serial_encode(type, node->tx_seq, payload, len, tx, cap);
+    uint32_t n = tf_serial_encode(type, node->lane[lane].tx_seq, payload, len, tx, cap);
     if (n > 0u) {
-        node->tx_seq++;
-        node->stats.count[TF_STAT_TX_FRAMES]++;
+        node->lane[lane].tx_seq++;
+        count(node, lane, (uint32_t)TF_STAT_TX_FRAMES, 1u);
     }
     return n;
 }
 
-static uint32_t stats_reply(tf_node_t *node, uint8_t *tx, uint32_t cap)
+/* counters of lane `which`, or of every lane summed (which >= TF_MAX_LANES) */
+static uint32_t stats_reply(tf_node_t *node, uint32_t lane, uint32_t which, uint8_t *tx, uint32_t cap)
 {
     uint8_t p[TF_STATS_PAYLOAD];
+    const uint32_t *c = which < TF_MAX_LANES ? node->lane[which].stats.count : node->stats.count;
     uint32_t k;
     for (k = 0u; k < (uint32_t)TF_N_STATS; ++k) {
-        tf_put_u32(p + 4u * k, node->stats.count[k]);
+        tf_put_u32(p + 4u * k, c[k]);
     }
-    return reply(node, (uint8_t)TF_TYPE_STATS, p, TF_STATS_PAYLOAD, tx, cap);
+    return reply(node, lane, (uint8_t)TF_TYPE_STATS, p, TF_STATS_PAYLOAD, tx, cap);
 }
 
-uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_t tx_cap)
+int tf_node_lane_ready(const tf_node_t *node, uint32_t lane)
 {
-    tf_serial_frame_t *f = &node->frame;
-    uint8_t p[TF_OUTPUT_PAYLOAD];
-    uint32_t lost = 0u, k;
-    tf_status_t st = tf_serial_rx_byte(&node->rx, byte, f);
+    return lane < TF_MAX_LANES && !node->lane[lane].held;
+}
+
+void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte)
+{
+    tf_lane_t *l;
+    tf_status_t st;
+    if (!tf_node_lane_ready(node, lane)) {
+        return;
+    }
+    l = &node->lane[lane];
+    st = tf_serial_rx_byte(&l->rx, byte, &l->frame);
     if (st == TF_NONE) {
-        return 0u;
+        return;
     }
     if (st != TF_OK) {
-        node->stats.count[st]++;
+        count(node, lane, (uint32_t)st, 1u);
+        return;
+    }
+    if (l->frame.type == TF_TYPE_OUTPUT || l->frame.type == TF_TYPE_STATS) {
+        count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a type this side takes */
+        return;
+    }
+    if (l->frame.type != TF_TYPE_RESET && (lane >= node->lanes || (l->frame.seq & (node->lanes - 1u)) != lane)) {
+        count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* a lane not in use, or the wrong lane */
+        return;
+    }
+    l->held = 1u;
+}
+
+/* reset [lanes u8]: FDI, counters, sequences and every lane start again */
+static uint32_t take_reset(tf_node_t *node, uint32_t lane, uint8_t *tx, uint32_t cap)
+{
+    tf_serial_frame_t *f = &node->lane[lane].frame;
+    uint32_t lanes = f->len > 0u ? f->payload[0] : 1u;
+    uint16_t seq = f->seq;
+    node->lane[lane].held = 0u;
+    if (lanes == 0u || lanes > TF_MAX_LANES || (lanes & (lanes - 1u)) != 0u) {
+        count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a lane count this node takes */
         return 0u;
     }
-    if (f->type == TF_TYPE_RESET) {
-        tf_node_init(node);
-        node->stats.count[TF_OK]++;
-        node->serial_seq.valid = 1u;
-        node->serial_seq.last = f->seq;
-        return stats_reply(node, tx, tx_cap);
-    }
-    if (f->type == TF_TYPE_OUTPUT || f->type == TF_TYPE_STATS) {
-        node->stats.count[TF_STAT_RX_UNKNOWN]++;        /* not a type this side takes */
-        return 0u;
-    }
-    st = tf_seq_check(&node->serial_seq, f->seq, 0xFFFFu, &lost);
-    if (st != TF_OK) {
-        node->stats.count[st]++;
-        return 0u;
-    }
-    node->stats.count[TF_STAT_RX_LOST] += lost;
-    node->stats.count[TF_OK]++;
+    tf_node_init(node);
+    node->lanes = lanes;
+    count(node, lane, (uint32_t)TF_OK, 1u);
+    node->next.valid = 1u;
+    node->next.last = seq;
+    node->lane[lane].taken = node->next;
+    return stats_reply(node, lane, TF_MAX_LANES, tx, cap);
+}
+
+/* a frame taken in order: the FDI step, or the answer to a request */
+static uint32_t serve(tf_node_t *node, uint32_t lane, const tf_serial_frame_t *f, uint8_t *tx, uint32_t cap)
+{
+    uint8_t p[TF_OUTPUT_PAYLOAD];
+    uint32_t k;
     switch (f->type) {
     case TF_TYPE_SAMPLE:
         for (k = 0u; k < TF_N_INPUTS_TOTAL; ++k) {
             node->raw[k] = tf_get_f32(f->payload + 4u * k);
         }
         tf_node_step(node, node->raw, node->res, node->status);
+        node->lane[lane].stats.count[TF_STAT_SAMPLES]++;
         tf_put_u16(p, f->seq);
         for (k = 0u; k < TF_N_RESIDUALS_TOTAL; ++k) {
             tf_put_f32(p + 2u + 4u * k, node->res[k]);
@@ -128,21 +173,75 @@ uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_
         for (k = 0u; k < TF_N_STATUS_TOTAL; ++k) {
             tf_put_u32(p + 2u + 4u * (TF_N_RESIDUALS_TOTAL + k), node->status[k]);
         }
-        return reply(node, (uint8_t)TF_TYPE_OUTPUT, p, TF_OUTPUT_PAYLOAD, tx, tx_cap);
+        return reply(node, lane, (uint8_t)TF_TYPE_OUTPUT, p, TF_OUTPUT_PAYLOAD, tx, cap);
     case TF_TYPE_ECHO:
-        return reply(node, (uint8_t)TF_TYPE_ECHO, f->payload, f->len, tx, tx_cap);
+        return reply(node, lane, (uint8_t)TF_TYPE_ECHO, f->payload, f->len, tx, cap);
     case TF_TYPE_STATS_REQUEST:
-        return stats_reply(node, tx, tx_cap);
+        return stats_reply(node, lane, f->len > 0u ? f->payload[0] : TF_MAX_LANES, tx, cap);
     default:                        /* TF_TYPE_PARAMETER: index u16, 32-bit word */
 #ifndef TVCFDI_NODE_ECHO
         if (fdi_fly_safe_update_word(&node->update, tf_get_u16(f->payload), tf_get_u32(f->payload + 2u), &k)) {
             tf_put_u16(p, tf_get_u16(f->payload));
             tf_put_u32(p + 2u, k);
-            return reply(node, (uint8_t)TF_TYPE_PARAMETER, p, TF_PARAMETER_PAYLOAD, tx, tx_cap);
+            return reply(node, lane, (uint8_t)TF_TYPE_PARAMETER, p, TF_PARAMETER_PAYLOAD, tx, cap);
         }
 #endif
         return 0u;
     }
+}
+
+int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_cap, uint32_t *n)
+{
+    tf_lane_t *l;
+    uint32_t k, t;
+    uint16_t d;
+    *n = 0u;
+    for (k = 0u; k < TF_MAX_LANES; ++k) {       /* a reset is taken at once, from any lane */
+        if (node->lane[k].held && node->lane[k].frame.type == TF_TYPE_RESET) {
+            *lane = k;
+            *n = take_reset(node, k, tx, tx_cap);
+            return 1;
+        }
+    }
+    /* the lane whose turn it is; before any reference (no reset yet, 1 lane) lane 0 */
+    t = node->next.valid ? ((uint32_t)(uint16_t)(node->next.last + 1u) & (node->lanes - 1u)) : 0u;
+    l = &node->lane[t];
+    if (!l->held) {
+        return 0;
+    }
+    *lane = t;
+    if (node->next.valid) {
+        d = (uint16_t)(l->frame.seq - (uint16_t)(node->next.last + 1u));
+        if (d >= 0x7FFFu) {                     /* at or behind the last taken: dropped */
+            count(node, t, (uint32_t)((l->taken.valid && l->taken.last == l->frame.seq) ? TF_STAT_RX_DUPLICATE
+                                                                                       : TF_STAT_RX_REORDERED), 1u);
+            l->held = 0u;
+            return 1;
+        }
+        if (d != 0u && node->lanes > 1u) {      /* this turn's frame was lost: skip the turn, keep the frame */
+            count(node, t, (uint32_t)TF_STAT_RX_LOST, 1u);
+            node->next.last = (uint16_t)(node->next.last + 1u);
+            return 1;
+        }
+        count(node, t, (uint32_t)TF_STAT_RX_LOST, d);
+    }
+    node->next.valid = 1u;
+    node->next.last = l->frame.seq;
+    l->taken = node->next;
+    l->held = 0u;
+    count(node, t, (uint32_t)TF_OK, 1u);
+    *n = serve(node, t, &l->frame, tx, tx_cap);
+    return 1;
+}
+
+uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_t tx_cap)
+{
+    uint32_t lane, m, n = 0u;
+    tf_node_lane_byte(node, 0u, byte);
+    while (tf_node_lane_take(node, &lane, tx, tx_cap, &m)) {    /* one lane: at most one frame per byte */
+        n = m > 0u ? m : n;
+    }
+    return n;
 }
 
 static uint32_t can_outputs(tf_node_t *node, uint8_t fd, uint16_t sample, tf_can_frame_t out[TF_MAX_CAN_OUT])

@@ -32,16 +32,27 @@ typedef struct {
     uint8_t data[64];
 } tf_can_frame_t;
 
+/* One serial link (lane) of the node: its byte-stream receiver, a decoded
+ * frame held until its turn, the last frame taken (duplicates), its own
+ * outgoing sequence and counters. */
+typedef struct {
+    tf_serial_rx_t rx;
+    tf_serial_frame_t frame;
+    uint8_t held;
+    tf_seq_t taken;
+    uint16_t tx_seq;
+    tf_stats_t stats;
+} tf_lane_t;
+
 typedef struct {
 #ifndef TVCFDI_NODE_ECHO
     fdi_fly_safe_t fdi;
     fdi_fly_safe_update_t update;   /* double-buffered coefficients, parameter records (docs/update.md) */
 #endif
-    tf_stats_t stats;
-    tf_serial_rx_t rx;
-    tf_serial_frame_t frame;
-    tf_seq_t serial_seq;
-    uint16_t tx_seq;
+    tf_stats_t stats;                 /* every link: the lanes' counters summed, and CAN */
+    tf_lane_t lane[TF_MAX_LANES];
+    uint32_t lanes;                   /* lanes in use (reset frame), 1 after init */
+    tf_seq_t next;                    /* serial: last sequence taken in merge order (next = last + 1) */
     tf_seq_t can_seq[TF_CAN_N_IDS];
     uint8_t can_counter[TF_CAN_N_IDS];
     float raw[TF_N_INPUTS_TOTAL];
@@ -53,9 +64,22 @@ typedef struct {
 } tf_node_t;
 
 void tf_node_init(tf_node_t *node);
-/* One received byte of a serial link; returns the bytes to send back (at most
- * one frame, written to tx; tx_cap >= TF_MAX_SERIAL_FRAME). */
+/* One received byte of a single serial link (lane 0, lanes = 1); returns the
+ * bytes to send back (at most one frame, written to tx; tx_cap >=
+ * TF_MAX_SERIAL_FRAME). */
 uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_t tx_cap);
+/* Lanes (docs/frames.md): frame sequence s travels on lane s mod lanes and the
+ * node takes frames in sequence order. tf_node_lane_ready: 0 while the lane
+ * holds a frame that waits for its turn (feed it no bytes until then: the
+ * link's flow control). tf_node_lane_byte: one byte of a lane.
+ * tf_node_lane_take: takes the next frame in order if it is there; returns 1
+ * with the reply (*n bytes in tx, possibly 0) to send on *lane, 0 when the
+ * lane whose turn it is has no frame yet. Call it until 0 after feeding. */
+int tf_node_lane_ready(const tf_node_t *node, uint32_t lane);
+void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte);
+int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_cap, uint32_t *n);
+/* Counters of one lane (TF_N_STATS). */
+const uint32_t *tf_node_lane_stats(const tf_node_t *node, uint32_t lane);
 /* One received CAN frame; returns the number of frames to send back (in out). */
 uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, uint32_t len,
                            tf_can_frame_t out[TF_MAX_CAN_OUT]);

@@ -80,7 +80,7 @@ class SerialCodec:
         self.types = dict(spec.serial_types)
         self.names = {v: k for k, v in self.types.items()}
         self.sizes = {"sample": spec.sample_payload, "output": spec.output_payload,
-                      "parameter": spec.parameter_payload, "reset": 0, "stats_request": 0,
+                      "parameter": spec.parameter_payload, "reset": (0, 1), "stats_request": (0, 1),
                       "stats": spec.stats_payload, "echo": None}
 
     def encode(self, type_name, seq, payload=b""):
@@ -108,7 +108,11 @@ class SerialCodec:
             return "rx_unknown", None
         payload = raw[4:-2]
         want = self.sizes[name]
-        if (want is not None and len(payload) != want) or len(payload) > self.spec.max_payload:
+        if isinstance(want, tuple):
+            bad = len(payload) not in want
+        else:
+            bad = want is not None and len(payload) != want
+        if bad or len(payload) > self.spec.max_payload:
             return "rx_length", None
         return "rx_ok", SerialFrame(version, code, seq, payload)
 

@@ -32,6 +32,14 @@ class NodeLibrary:
         lib.tf_node_stats.restype = ctypes.POINTER(ctypes.c_uint32)
         lib.tf_node_stats.argtypes = [ctypes.c_void_p]
         lib.tf_node_step.argtypes = [ctypes.c_void_p] * 4
+        lib.tf_node_lane_ready.restype = ctypes.c_int
+        lib.tf_node_lane_ready.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
+        lib.tf_node_lane_byte.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_uint8]
+        lib.tf_node_lane_take.restype = ctypes.c_int
+        lib.tf_node_lane_take.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32), ctypes.c_void_p,
+                                          ctypes.c_uint32, ctypes.POINTER(ctypes.c_uint32)]
+        lib.tf_node_lane_stats.restype = ctypes.POINTER(ctypes.c_uint32)
+        lib.tf_node_lane_stats.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
         self.state = ctypes.create_string_buffer(int(lib.tf_node_size()))
         self.tx = (ctypes.c_uint8 * 512)()
         self.out = (_CanFrame * (spec.n_axes * len(spec.output_values)))()
@@ -47,6 +55,28 @@ class NodeLibrary:
             n = self.lib.tf_node_serial_byte(self.state, b, self.tx, len(self.tx))
             out += bytes(self.tx[:n])
         return bytes(out)
+
+    def lane_bytes(self, data):
+        """Lanes as the firmware drives them: ``data`` {lane: bytes}; each round
+        feeds one byte of every lane the node will read, then takes every frame
+        in order. Returns ([(lane, reply bytes)], {lane: bytes left unread})."""
+        lib, left, out = self.lib, {k: bytes(v) for k, v in data.items()}, []
+        lane, n = ctypes.c_uint32(), ctypes.c_uint32()
+        while True:
+            fed = False
+            for k in sorted(left):
+                if left[k] and lib.tf_node_lane_ready(self.state, k):
+                    lib.tf_node_lane_byte(self.state, k, left[k][0])
+                    left[k], fed = left[k][1:], True
+            while lib.tf_node_lane_take(self.state, ctypes.byref(lane), self.tx, len(self.tx), ctypes.byref(n)):
+                if n.value:
+                    out.append((lane.value, bytes(self.tx[:n.value])))
+            if not fed:
+                return out, {k: v for k, v in left.items() if v}
+
+    def lane_stats(self, lane):
+        p = self.lib.tf_node_lane_stats(self.state, lane)
+        return FrameStats({k: int(p[i]) for i, k in enumerate(STAT_NAMES)})
 
     def can_frame(self, frame_id, data):
         """Feed one CAN frame; returns [(id, data)] sent back."""
