@@ -19,7 +19,11 @@ def add_arguments(parser):
     parser.add_argument("--can-interface", default="virtual", help="python-can interface (default virtual)")
     parser.add_argument("--can-channel", help="python-can channel, e.g. can0")
     parser.add_argument("--classic", action="store_true", help="classic CAN frames instead of CAN FD")
-    parser.add_argument("--port", help="serial port or pyserial URL of a running device, e.g. /dev/ttyACM0")
+    parser.add_argument("--port", action="append",
+                        help="serial port or pyserial URL of a running device, e.g. /dev/ttyACM0 "
+                             "(repeat it for several lanes, in lane order)")
+    parser.add_argument("--lanes", type=int,
+                        help="serial lanes (1, 2, 4): default 1, the emulated M7 4 (docs/frames.md)")
 
 
 def run(args):
@@ -27,8 +31,8 @@ def run(args):
     options = {}
     if args.transport == "can":
         options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic)
-    elif args.transport == "serial" and args.port:
-        options = dict(port=args.port)
+    elif args.transport == "serial":
+        options = {k: v for k, v in (("port", args.port), ("lanes", args.lanes)) if v}
     result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
                     args.config, **options)
     print(result.report())

@@ -16,14 +16,18 @@ pytestmark = pytest.mark.skipif(shutil.which("qemu-system-arm") is None or
                                 reason="needs qemu-system-arm and gcc-arm-none-eabi (.ci/run installs them)")
 
 
-def test_echo_firmware_loops_frames_back():
+@pytest.mark.parametrize("lanes", [1, 2, 4])
+def test_echo_firmware_loops_frames_back(lanes):
+    """One UART (a real port's case) or several in parallel (the default, 4)."""
     x = np.random.default_rng(5).normal(size=(200, 12)).astype(np.float32)
-    t = SerialTransport(load_frame_spec(), target="m7", model="echo")
+    t = SerialTransport(load_frame_spec(), target="m7", model="echo", lanes=lanes)
     try:
         run = t.run(x)
     finally:
         t.close()
     assert run.received.all() and run.device["samples"] == 200
+    assert [d["samples"] for d in run.device_lanes] == [200 // lanes] * lanes
+    assert all(not d.rejected and d["rx_lost"] == 0 for d in run.device_lanes)
     assert run.residuals[:, :5].view(np.uint32).tolist() == x[:, :5].view(np.uint32).tolist()
 
 

@@ -173,8 +173,7 @@ def _serial_check(target, design, cfg):
             before = np.array(words, np.uint32)
             # not in force before a step: the active table is still the old one
             assert before.tobytes() != np.concatenate([tb.ravel(), ta.ravel()]).tobytes()
-            link.write("sample", link.codec.sample_payload(np.zeros(12, np.float32)))
-            link._await(SerialStream(link.codec), "output")
+            link._await(link.write("sample", link.codec.sample_payload(np.zeros(12, np.float32))), "output")
             words = [link.register(0x8000 + axis * 0x800 + j) for j in range(term_b, res_a + ta.size)]
             assert np.array(words, np.uint32).tobytes() == np.concatenate([tb.ravel(), ta.ravel()]).tobytes()
         # refusals, counted separately, old coefficients kept

@@ -1,7 +1,10 @@
-/* Host stand-in for the target: the same FDI node on a file descriptor (the
- * master side of a pseudo-terminal, or any tty). Usage: tty_node FD|PATH */
+/* Host stand-in for the target: the same FDI node on file descriptors (the
+ * master sides of pseudo-terminals, or any ttys), one per lane (docs/frames.md:
+ * frame sequence s on lane s mod lanes). Usage: tty_node FD|PATH [FD|PATH...]
+ * A lane whose frame waits for its turn is not read until the turn comes. */
 #define _POSIX_C_SOURCE 200809L
 #include <fcntl.h>
+#include <poll.h>
 #include <stdlib.h>
 #include <unistd.h>
 
@@ -9,31 +12,77 @@
 
 static tf_node_t node;
 
+typedef struct {
+    int fd;
+    uint8_t buf[256];
+    ssize_t n, off;
+} lane_t;
+
+static int write_all(int fd, const uint8_t *p, uint32_t m)
+{
+    uint32_t off = 0u;
+    while (off < m) {
+        ssize_t w = write(fd, p + off, m - off);
+        if (w <= 0) {
+            return 1;
+        }
+        off += (uint32_t)w;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
-    uint8_t buf[256], tx[TF_MAX_SERIAL_FRAME];
-    int fd;
-    if (argc != 2) {
+    static lane_t lanes[TF_MAX_LANES];
+    uint8_t tx[TF_MAX_SERIAL_FRAME];
+    struct pollfd pfd[TF_MAX_LANES];
+    int k, nl = argc - 1;
+    if (nl < 1 || nl > (int)TF_MAX_LANES) {
         return 2;
     }
-    fd = (argv[1][0] >= '0' && argv[1][0] <= '9') ? atoi(argv[1]) : open(argv[1], O_RDWR | O_NOCTTY);
-    if (fd < 0) {
-        return 2;
+    for (k = 0; k < nl; ++k) {
+        const char *a = argv[k + 1];
+        lanes[k].fd = (a[0] >= '0' && a[0] <= '9') ? atoi(a) : open(a, O_RDWR | O_NOCTTY);
+        if (lanes[k].fd < 0) {
+            return 2;
+        }
     }
     tf_node_init(&node);
     for (;;) {
-        ssize_t i, n = read(fd, buf, sizeof buf);
-        if (n <= 0) {
-            return 0;                   /* the harness closed its side */
+        uint32_t lane, m;
+        int fed = 0;
+        for (k = 0; k < nl; ++k) {              /* buffered bytes into every lane that may take them */
+            lane_t *l = &lanes[k];
+            while (l->off < l->n && tf_node_lane_ready(&node, (uint32_t)k)) {
+                tf_node_lane_byte(&node, (uint32_t)k, l->buf[l->off++]);
+                fed = 1;
+            }
         }
-        for (i = 0; i < n; ++i) {
-            uint32_t m = tf_node_serial_byte(&node, buf[i], tx, sizeof tx), off = 0u;
-            while (off < m) {
-                ssize_t w = write(fd, tx + off, m - off);
-                if (w <= 0) {
-                    return 1;
+        while (tf_node_lane_take(&node, &lane, tx, sizeof tx, &m)) {
+            if ((int)lane < nl && write_all(lanes[lane].fd, tx, m)) {
+                return 1;
+            }
+        }
+        if (fed) {
+            continue;
+        }
+        for (k = 0; k < nl; ++k) {              /* wait for the lanes that have room */
+            int want = lanes[k].off >= lanes[k].n && tf_node_lane_ready(&node, (uint32_t)k);
+            pfd[k].fd = want ? lanes[k].fd : -1;
+            pfd[k].events = POLLIN;
+            pfd[k].revents = 0;
+        }
+        if (poll(pfd, (nfds_t)nl, -1) < 0) {
+            return 1;
+        }
+        for (k = 0; k < nl; ++k) {
+            if (pfd[k].fd >= 0 && (pfd[k].revents & (POLLIN | POLLHUP | POLLERR))) {
+                ssize_t n = read(lanes[k].fd, lanes[k].buf, sizeof lanes[k].buf);
+                if (n <= 0) {
+                    return 0;                   /* the harness closed its side */
                 }
-                off += (uint32_t)w;
+                lanes[k].n = n;
+                lanes[k].off = 0;
             }
         }
     }

@@ -1,5 +1,8 @@
-/* Cortex-M7 firmware: serial frames from UART0 into the FDI node, its reply
- * frames back out. With -DM7_BENCH: step the FDI M7_BENCH times on synthetic
+/* Cortex-M7 firmware: serial frames from the UART lanes (UART0..3,
+ * docs/frames.md: frame sequence s on lane s mod lanes) into the FDI node,
+ * which takes them in sequence order; its replies go out on the lane the
+ * request came on. A lane holding a frame that waits for its turn is not read
+ * (its UART stays full: flow control). With -DM7_BENCH: step the FDI M7_BENCH times on synthetic
  * inputs and exit through semihosting (instruction counting, benchmarks);
  * with -DM7_BENCH_UPDATES=M also M coefficient updates (bench_update.py). */
 #include "tvcfdi_node.h"
@@ -7,6 +10,7 @@
 
 static tf_node_t node;
 static uint8_t tx[TF_MAX_SERIAL_FRAME];
+typedef char lanes_fit_the_uarts[(TF_MAX_LANES <= UART_LANES) ? 1 : -1];
 
 #ifdef M7_BENCH
 static volatile uint32_t bench_steps = (uint32_t)(M7_BENCH);
@@ -51,7 +55,21 @@ int main(void)
 #endif
     uart_init();
     for (;;) {
-        uint32_t n = tf_node_serial_byte(&node, uart_getc(), tx, sizeof tx);
-        uart_write(tx, n);
+        uint32_t k, lane, n, fed = 0u, ready = 0u;
+        for (k = 0u; k < TF_MAX_LANES; ++k) {     /* one byte from every lane that may be read */
+            if (tf_node_lane_ready(&node, k) && uart_rx_ready(k)) {
+                tf_node_lane_byte(&node, k, uart_rx(k));
+                fed = 1u;
+            }
+        }
+        while (tf_node_lane_take(&node, &lane, tx, sizeof tx, &n)) {
+            uart_write(lane, tx, n);
+        }
+        if (!fed) {
+            for (k = 0u; k < TF_MAX_LANES; ++k) {
+                ready |= (uint32_t)tf_node_lane_ready(&node, k) << k;
+            }
+            uart_wait(ready);
+        }
     }
 }

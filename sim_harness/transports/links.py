@@ -39,6 +39,8 @@ class TransportRun:
     harness: FrameStats
     device: FrameStats | None
     wall_s: float
+    lanes: list | None = None           # serial: the harness's counters per lane
+    device_lanes: list | None = None    # serial: the device's counters per lane
 
 
 def _empty(spec, n):
@@ -181,70 +183,111 @@ class CanTransport:
 
 
 class SerialTransport:
-    """pyserial. ``target`` "host": the node's tty program on a pseudo-terminal
-    pair (its own process); "m7": the Cortex-M7 firmware under
-    ``qemu-system-arm -M mps2-an500`` on a QEMU pty; or ``port``: a real port
-    (``/dev/ttyACM0``) or any pyserial URL, the device already running.
-    ``window``: sample frames in flight before waiting for outputs."""
+    """pyserial. ``target`` "host": the node's tty program on pseudo-terminal
+    pairs (its own process); "m7": the Cortex-M7 firmware under
+    ``qemu-system-arm -M mps2-an500`` on QEMU ptys; or ``port``: a real port
+    (``/dev/ttyACM0``) or any pyserial URL, the device already running (a
+    list of them for several lanes).
+
+    ``lanes``: parallel links (docs/frames.md, Lanes): frame sequence s goes
+    out on lane s mod lanes, the device takes frames in sequence order and
+    answers on the lane a frame came on. Default 1 (a real port, the host
+    tty program); the emulated M7 defaults to the spec's ``max_lanes``
+    (UART0..3), since QEMU moves one byte per UART per main-loop iteration.
+    ``window``: sample frames in flight before waiting for outputs (at least
+    2 lanes + 1, so that a frame lost on one lane cannot stall the others)."""
 
     name = "serial"
 
-    def __init__(self, spec, target="host", port=None, model="fdi", window=16, timeout=5.0, baudrate=None):
+    def __init__(self, spec, target="host", port=None, model="fdi", window=16, timeout=5.0, baudrate=None,
+                 lanes=None):
         import serial
-        self.spec, self.window, self.timeout = spec, window, timeout
+        ports = [port] if isinstance(port, str) else list(port or [])
+        if lanes is None:
+            lanes = len(ports) if ports else (spec.max_lanes if target == "m7" else 1)
+        if lanes not in (1, 2, 4, 8) or lanes > spec.max_lanes:
+            raise ValueError(f"lanes {lanes}: 1, 2, 4 or 8, at most max_lanes = {spec.max_lanes}")
+        if ports and len(ports) != lanes:
+            raise ValueError(f"{len(ports)} ports for {lanes} lanes")
+        self.spec, self.lanes, self.timeout = spec, lanes, timeout
+        self.window = max(window, 2 * lanes + 1)
         self.codec = SerialCodec(spec)
         self.proc = None
-        self.target = target if port is None else port
-        if port is None and target == "host":
-            master, slave = os.openpty()
-            self.proc = subprocess.Popen([str(build.tty_program(model)), str(master)], pass_fds=[master])
-            os.close(master)
-            port = os.ttyname(slave)
-            self._slave = slave
-        elif port is None and target == "m7":
-            port = self._start_qemu(build.m7_elf(model))
-        elif port is None:
+        self._slaves = []
+        self.target = target if not ports else ",".join(ports)
+        if not ports and target == "host":
+            masters = []
+            for _ in range(lanes):
+                master, slave = os.openpty()
+                masters.append(master)
+                self._slaves.append(slave)
+            self.proc = subprocess.Popen([str(build.tty_program(model)), *map(str, masters)], pass_fds=masters)
+            for m in masters:
+                os.close(m)
+            ports = [os.ttyname(s) for s in self._slaves]
+        elif not ports and target == "m7":
+            ports = self._start_qemu(build.m7_elf(model), lanes)
+        elif not ports:
             raise ValueError(f"target {target!r}: host or m7 (or give a port)")
-        self.ser = serial.serial_for_url(port, baudrate=baudrate or spec.baudrate, timeout=0.05)
+        self.sers = [serial.serial_for_url(p, baudrate=baudrate or spec.baudrate, timeout=0.05) for p in ports]
+        self.ser = self.sers[0]
         self.tx_seq = 0
 
-    def _start_qemu(self, elf):
+    def _start_qemu(self, elf, lanes):
         self.proc = subprocess.Popen(["qemu-system-arm", "-M", "mps2-an500", "-display", "none", "-monitor",
-                                      "none", "-serial", "pty", "-kernel", str(elf)],
+                                      "none", *["-serial", "pty"] * lanes, "-kernel", str(elf)],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        line = self.proc.stdout.readline()
-        m = re.search(r"(/dev/pts/\d+)", line)
-        if not m:
-            self.proc.kill()
-            raise TransportError(f"qemu-system-arm did not open a pty: {line.strip()!r}")
-        return m.group(1)
+        ports = []
+        for _ in range(lanes):
+            line = self.proc.stdout.readline()
+            m = re.search(r"(/dev/pts/\d+)", line)
+            if not m:
+                self.proc.kill()
+                raise TransportError(f"qemu-system-arm did not open a pty: {line.strip()!r}")
+            ports.append(m.group(1))
+        return ports
 
     def write(self, type_name, payload=b""):
-        self.ser.write(self.codec.encode(type_name, self.tx_seq, payload))
+        """One frame with the next sequence, on its lane (sequence mod lanes); the lane."""
+        lane = self.tx_seq % self.lanes
+        self.sers[lane].write(self.codec.encode(type_name, self.tx_seq, payload))
         self.tx_seq = (self.tx_seq + 1) & 0xFFFF
+        return lane
 
-    def _await(self, stream, type_name):
+    def _read(self):
+        """[(lane, bytes)] that arrived (waits up to the port timeout for the first)."""
+        if self.lanes == 1:
+            return [(0, self.ser.read(max(1, self.ser.in_waiting)))]
+        import select
+        ready, _, _ = select.select([s.fileno() for s in self.sers], [], [], 0.05)
+        return [(k, s.read(max(1, s.in_waiting))) for k, s in enumerate(self.sers) if s.fileno() in ready]
+
+    def _await(self, lane, type_name):
+        streams = [SerialStream(self.codec) for _ in self.sers]
         deadline = time.perf_counter() + self.timeout
         while time.perf_counter() < deadline:
-            for st, f in stream.feed(self.ser.read(max(1, self.ser.in_waiting))):
-                if st == "rx_ok" and self.codec.names[f.type] == type_name:
-                    return f
-        raise TransportError(f"no {type_name} frame from {self.target} within {self.timeout} s")
+            for k, data in self._read():
+                for st, f in streams[k].feed(data):
+                    if k == lane and st == "rx_ok" and self.codec.names[f.type] == type_name:
+                        return f
+        raise TransportError(f"no {type_name} frame from {self.target} lane {lane} within {self.timeout} s")
 
     def reset(self):
-        """RESET frame (sequence 0): the device re-initialises FDI and counters."""
+        """RESET frame (sequence 0, lane 0; payload the lane count when lanes > 1):
+        the device re-initialises FDI, counters and lanes."""
         self.tx_seq = 0
-        self.ser.reset_input_buffer()
-        self.write("reset")
-        return self._await(SerialStream(self.codec), "stats")
+        for s in self.sers:
+            s.reset_input_buffer()
+        lane = self.write("reset", bytes([self.lanes]) if self.lanes > 1 else b"")
+        return self._await(lane, "stats")
 
     def register(self, index, word=0, reply=True):
         """One parameter frame (register ``index``, 32-bit ``word``); the device's
         reply word, or None when ``reply`` is False (record writes have none)."""
-        self.write("parameter", struct.pack("<HI", index, word))
+        lane = self.write("parameter", struct.pack("<HI", index, word))
         if not reply:
             return None
-        f = self._await(SerialStream(self.codec), "parameter")
+        f = self._await(lane, "parameter")
         return struct.unpack("<HI", f.payload)[1]
 
     def update_parameters(self, axis, values):
@@ -255,25 +298,41 @@ class SerialTransport:
             self.register(i, w, reply=False)
         return RESULTS[self.register(len(words) - 1, words[-1])]
 
-    def device_stats(self):
-        self.write("stats_request")
-        f = self._await(SerialStream(self.codec), "stats")
+    def device_stats(self, lane=None):
+        """The device's counters: every lane summed, or those of ``lane``."""
+        at = self.write("stats_request", b"" if lane is None else bytes([lane]))
+        f = self._await(at, "stats")
         return self.codec.stats_values(f.payload)
+
+    def _flush_round(self):
+        """One echo frame on every lane: a lane whose frame was lost gets a later
+        one, so the device's in-order merge goes on (it counts the loss)."""
+        for _ in range(self.lanes):
+            self.write("echo")
 
     def run(self, inputs, updates=None):
         """``updates``: {sample index: [(axis, parameter values)]}, parameter
         records sent just before that sample (in force from it on, if accepted);
-        their results are in ``self.update_results`` [(sample, result)]."""
+        their results are in ``self.update_results`` [(sample, result)].
+        ``self.lane_stats``: the harness's counters per lane (the run's
+        ``harness`` sums them); the run's ``device_lanes``: the device's."""
         from codegen.update import RESULTS, record_words
         s = self.spec
         x = np.asarray(inputs, np.float32)
         n = x.shape[0]
         res, status, got = _empty(s, n)
         stats = FrameStats()
+        lane_stats = self.lane_stats = [FrameStats() for _ in self.sers]
+
+        def add(lane, name, k=1):
+            stats.add(name, k)
+            lane_stats[lane].add(name, k)
+
         self.reset()
         self.update_results, commits = [], {}
         updates = updates or {}
-        stream, seq = SerialStream(self.codec), SequenceCheck(16)
+        streams = [SerialStream(self.codec) for _ in self.sers]
+        seqs = [SequenceCheck(16) for _ in self.sers]
         pending = {}
         sent = done = 0
         t0 = time.perf_counter()
@@ -285,58 +344,66 @@ class SerialTransport:
                         self.register(i, w, reply=False)
                     commits[len(commits)] = sent
                 pending[self.tx_seq] = sent
-                self.write("sample", self.codec.sample_payload(x[sent]))
-                stats.add("tx_frames")
+                add(self.write("sample", self.codec.sample_payload(x[sent])), "tx_frames")
                 sent += 1
-            data = self.ser.read(max(1, self.ser.in_waiting))
+            chunks = self._read()
             now = time.perf_counter()
-            if data:
+            if any(data for _, data in chunks):
                 last_progress = now
             elif now - last_progress > self.timeout:
-                stats.add("rx_lost", len(pending))
+                for k in pending:
+                    add(k % self.lanes, "rx_lost")
                 pending.clear()
                 done = sent
                 last_progress = now
+                if self.lanes > 1:
+                    self._flush_round()
                 continue
-            for st, f in stream.feed(data):
-                if st == "rx_ok" and self.codec.names[f.type] == "parameter":
-                    seq.check(f.seq)
-                    self.update_results.append((commits[len(self.update_results)],
-                                                RESULTS[struct.unpack("<HI", f.payload)[1]]))
-                    continue
-                if st == "rx_ok" and self.codec.names[f.type] != "output":
-                    st = "rx_unknown"
-                if st == "rx_ok":
-                    st, lost = seq.check(f.seq)
-                    stats.add("rx_lost", lost)
-                stats.add(st)
-                if st != "rx_ok":
-                    continue
-                in_seq, r, w = self.codec.output_values(f.payload)
-                k = pending.pop(in_seq, None)
-                if k is None:
-                    stats.add("rx_incomplete")
-                    continue
-                res[k], status[k], got[k] = r, w, True
-                stats.add("samples")
-                done = sent - len(pending)
+            for lane, data in chunks:
+                for st, f in streams[lane].feed(data):
+                    name = self.codec.names[f.type] if st == "rx_ok" else None
+                    if name in ("parameter", "echo"):
+                        seqs[lane].check(f.seq)
+                        if name == "parameter":
+                            self.update_results.append((commits[len(self.update_results)],
+                                                        RESULTS[struct.unpack("<HI", f.payload)[1]]))
+                        continue
+                    if st == "rx_ok" and name != "output":
+                        st = "rx_unknown"
+                    if st == "rx_ok":
+                        st, lost = seqs[lane].check(f.seq)
+                        add(lane, "rx_lost", lost)
+                    add(lane, st)
+                    if st != "rx_ok":
+                        continue
+                    in_seq, r, w = self.codec.output_values(f.payload)
+                    k = pending.pop(in_seq, None)
+                    if k is None:
+                        add(lane, "rx_incomplete")
+                        continue
+                    res[k], status[k], got[k] = r, w, True
+                    add(lane, "samples")
+                    done = sent - len(pending)
             if self.proc is not None and self.proc.poll() is not None:
                 raise TransportError(f"the device process exited with {self.proc.returncode}")
         wall = time.perf_counter() - t0
-        return TransportRun("serial", self.target, res, status, got, stats, self.device_stats(), wall)
+        device = self.device_stats()
+        lanes = [self.device_stats(k) for k in range(self.lanes)] if self.lanes > 1 else [device]
+        return TransportRun("serial", self.target, res, status, got, stats, device, wall, lane_stats, lanes)
 
     def close(self):
         try:
-            self.ser.close()
+            for s in self.sers:
+                s.close()
         finally:
             if self.proc is not None:
                 self.proc.kill()
                 self.proc.wait(5)
                 if self.proc.stdout:
                     self.proc.stdout.close()
-            if getattr(self, "_slave", None) is not None:
-                os.close(self._slave)
-                self._slave = None
+            for fd in self._slaves:
+                os.close(fd)
+            self._slaves = []
 
 
 def open_transport(name, spec, design=None, target="host", **options):

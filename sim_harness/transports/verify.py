@@ -38,6 +38,11 @@ class Verification:
         lines.append(f"  harness frames: {r.harness}")
         if r.device is not None:
             lines.append(f"  device frames:  {r.device}")
+        if r.lanes and len(r.lanes) > 1:
+            for k, (h, d) in enumerate(zip(r.lanes, r.device_lanes or [None] * len(r.lanes))):
+                lines.append(f"  lane {k}: harness {h}")
+                if d is not None:
+                    lines.append(f"          device  {d}")
         lines.append("EQUIVALENT" if self.bit_exact else "NOT EQUIVALENT")
         return "\n".join(lines)
 
