@@ -8,9 +8,13 @@
   N; the node's frame handling and the benchmark's input generation are not;
 * code and RAM size of the serial firmware (arm-none-eabi-size);
 * wall time of the 30 s sine experiment (Section 6.3 faults, Fig. 18) run
-  through the serial transport on the emulated target, bit-exactness checked.
+  through the serial transport on the emulated target over ``--lanes`` UARTs
+  (default 4, docs/frames.md), bytes and time per sample, bit-exactness checked.
+  QEMU 7.2 moves one byte per UART per main-loop iteration (~60-80 us on a
+  2-core VM), all UARTs in the same iteration: 1 lane ~4.5 ms per sample,
+  4 lanes ~0.6 ms (docs/target.md).
 
-    python3 benchmarks/bench_m7.py [--steps 200] [--duration 30]
+    python3 benchmarks/bench_m7.py [--steps 200] [--duration 30] [--lanes 4]
 """
 from __future__ import annotations
 
@@ -60,6 +64,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--lanes", type=int, default=4, help="serial lanes (UARTs): 1, 2 or 4")
     args = ap.parse_args(argv)
     fdi, per_fn = instructions_per_step(args.steps)
     print(f"instructions per 1 ms two-axis FDI step (Cortex-M7, QEMU count): {fdi:.0f}")
@@ -71,10 +76,19 @@ def main(argv=None):
           f"bss {size['bss']} B (incl. 16384 B stack)")
     from sim_harness.transports.verify import verify
     t0 = time.perf_counter()
-    v = verify("sine", ROOT / "scenarios" / "ma_beta_then_ya.toml", "serial", "m7", duration=args.duration)
+    v = verify("sine", ROOT / "scenarios" / "ma_beta_then_ya.toml", "serial", "m7", duration=args.duration,
+               lanes=args.lanes)
     total = time.perf_counter() - t0
-    print(f"{args.duration:.0f} s sine through serial on the emulated M7: transport {v.run.wall_s:.1f} s wall, "
-          f"{total:.1f} s with simulation and references; bit-exact {v.bit_exact}")
+    from codegen.frames import load_frame_spec
+    from sim_harness.transports import SerialCodec
+    codec = SerialCodec(load_frame_spec())
+    down = len(codec.encode("sample", 0x1234, bytes(range(1, 49))))
+    up = len(codec.encode("output", 0x1234, bytes(range(1, 59))))
+    print(f"{args.duration:.0f} s sine through serial on the emulated M7, {args.lanes} lane(s): "
+          f"transport {v.run.wall_s:.1f} s wall, {total:.1f} s with simulation and references; "
+          f"bit-exact {v.bit_exact}")
+    print(f"  {v.run.wall_s / v.samples * 1e3:.3f} ms per sample for ~{down} B to the M7 and ~{up} B back "
+          f"({v.run.wall_s / v.samples / down * 1e6 * args.lanes:.0f} us per byte per lane)")
     print(v.report())
     return 0 if v.bit_exact else 1
 
