@@ -150,3 +150,42 @@ def test_host_tty_program_over_lanes_bit_identical(lanes):
     for k in range(lanes):
         assert r.lanes[k]["samples"] == r.device_lanes[k]["samples"] > 0
         assert not r.lanes[k].rejected and not r.device_lanes[k].rejected and r.lanes[k]["rx_lost"] == 0
+
+
+def test_sample_lost_on_the_wire_end_to_end_over_lanes():
+    """The harness drops one sample frame on its way to the host tty node (4
+    lanes): the node counts it lost on that lane and goes on at once (the
+    lane's next frame shows the gap), the harness reports that sample as not
+    answered, and every later output equals the FDI run without that sample."""
+    from codegen.config import load_config
+    from codegen.design import design_firmware
+    from sim_harness.reference import run_float32
+    from sim_harness.transports.links import SerialTransport
+    from test_transport_cases import sine_with_faults
+
+    x = sine_with_faults(5.0)[:600]
+    dropped = 250
+
+    class Lossy(SerialTransport):
+        def write(self, type_name, payload=b""):
+            if type_name == "sample" and self.tx_seq == dropped + 1:   # sequence 0 is the reset
+                lane = self.tx_seq % self.lanes
+                self.tx_seq += 1
+                return lane
+            return super().write(type_name, payload)
+
+    t = Lossy(SPEC, target="host", lanes=LANES, timeout=2.0)
+    try:
+        run = t.run(x)
+    finally:
+        t.close()
+    lane = (dropped + 1) % LANES
+    assert np.flatnonzero(~run.received).tolist() == [dropped]
+    assert run.harness["rx_lost"] == 1 and run.lanes[lane]["rx_lost"] == 1   # its output never came
+    assert run.device["rx_lost"] == 1 and run.device_lanes[lane]["rx_lost"] == 1
+    assert sum(d["rx_lost"] for d in run.device_lanes) == 1
+    assert run.device["samples"] == x.shape[0] - 1
+    ref = run_float32(design_firmware(load_config()), np.delete(x, dropped, axis=0))
+    keep = np.delete(np.arange(x.shape[0]), dropped)
+    assert np.array_equal(run.residuals[keep].view(np.uint32), ref.residuals.view(np.uint32))
+    assert np.array_equal(run.status[keep], ref.status)
