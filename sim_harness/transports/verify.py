@@ -37,7 +37,8 @@ class Verification:
             lines.append(f"  first mismatch at sample {self.first_mismatch}")
         lines.append(f"  harness frames: {r.harness}")
         if r.device is not None:
-            lines.append(f"  device frames:  {r.device}")
+            lines.append(f"  device frames:  {r.device}  (read by a stats request after the run: the counts"
+                         " include the reset, the requests and their replies)")
         if r.lanes and len(r.lanes) > 1:
             for k, (h, d) in enumerate(zip(r.lanes, r.device_lanes or [None] * len(r.lanes))):
                 lines.append(f"  lane {k}: harness {h}")
