@@ -35,14 +35,22 @@ SERIAL_HEADER, SERIAL_CRC = 4, 2
 #: frame statistics counters, in the order of the C struct and the stats payload
 STAT_NAMES = ("rx_ok", "rx_crc", "rx_framing", "rx_length", "rx_oversize", "rx_version", "rx_unknown",
               "rx_duplicate", "rx_reordered", "rx_lost", "rx_incomplete", "tx_frames", "samples")
+#: commands of the CAN control message (bytes 2-3); both are answered by the
+#: stats messages, one counter each
+CAN_COMMANDS = {"reset": 1, "stats_request": 2}
+#: CAN message kinds with one (index u16, 32-bit word) pair after the crc and counter
+CAN_WORD_KINDS = ("parameter", "control", "stats")
+#: ids each CAN variant's table gives
+CAN_ID_KEYS = ("input_id", "output_id", "parameter_id", "control_id", "stats_id")
 SERIAL_TYPES = ("sample", "output", "parameter", "echo", "reset", "stats_request", "stats")
 
 
 @dataclass(frozen=True)
 class CanMessage:
-    """One CAN message: ``kind`` is input, output or parameter; ``values``
-    (name, C type) after the 4-byte header; ``mux`` True for classic
-    one-value-per-frame messages."""
+    """One CAN message: ``kind`` is input, output, or one of the word kinds
+    (parameter, control, stats: an index u16 and a 32-bit word); ``values``
+    (name, C type) after the 4-byte header (word kinds: the index and the
+    word); ``mux`` True for classic one-value-per-frame messages."""
 
     name: str
     frame_id: int
@@ -53,6 +61,15 @@ class CanMessage:
     length: int
     values: tuple
     mux: bool
+
+    @property
+    def sender(self):
+        """DBC node that sends it: the FDI for outputs and stats, else the harness."""
+        return "FDI" if self.kind in ("output", "stats") else "HARNESS"
+
+    @property
+    def receiver(self):
+        return "HARNESS" if self.sender == "FDI" else "FDI"
 
 
 @dataclass(frozen=True)
@@ -68,7 +85,7 @@ class FrameSpec:
     counter_bits: int
     nominal_bitrate: int
     data_bitrate: int
-    can_ids: dict          # {"fd"|"classic": {"input_id", "output_id", "parameter_id"}}
+    can_ids: dict          # {"fd"|"classic": {CAN_ID_KEYS: id}}
     serial_version: int
     serial_crc: str
     max_payload: int
@@ -117,8 +134,9 @@ class FrameSpec:
         for variant, fd in (("fd", True), ("classic", False)):
             ids = self.can_ids[variant]
             tag = "" if fd else "_C"
-            msgs.append(CanMessage(f"FDI_PARAMETER{tag}", ids["parameter_id"], "parameter", 0, "", fd, 8,
-                                   (("param_index", "uint16_t"), ("value", "uint32_t")), False))
+            for kind, index in (("parameter", "param_index"), ("control", "command"), ("stats", "stat_index")):
+                msgs.append(CanMessage(f"FDI_{kind.upper()}{tag}", ids[f"{kind}_id"], kind, 0, "", fd, 8,
+                                       ((index, "uint16_t"), ("value", "uint32_t")), False))
             for a, axis in enumerate(self.axes):
                 ins = tuple((n, "float") for n in self.inputs)
                 for kind, values, base in (("input", ins, ids["input_id"]),
@@ -172,7 +190,7 @@ def frame_spec(raw, path="config", axes=None):
     if _get(can, "counter_bits", f"{w}.can", int) != 4:
         raise ConfigError(f"{w}.can.counter_bits: only 4 (low nibble of byte 1) is laid out")
     ids = {v: {k: _get(can.get(v, {}), k, f"{w}.can.{v}", int)
-               for k in ("input_id", "output_id", "parameter_id")} for v in ("fd", "classic")}
+               for k in CAN_ID_KEYS} for v in ("fd", "classic")}
     types = {t: _get(ser.get("types", {}), t, f"{w}.serial.types", int) for t in SERIAL_TYPES}
     spec = FrameSpec(
         name=raw.get("meta", {}).get("name", "fdi"), schema=_get(fr, "schema", w, int), axes=axes,
@@ -246,7 +264,14 @@ def context(spec, fdi_prefix=None):
         "spec": spec, "messages": spec.can_messages(), "stat_names": STAT_NAMES,
         "crc8": c8, "crc16": c16, "crc8_table": _crc_table(8, c8["poly"]),
         "crc16_table": _crc_table(16, c16["poly"]), "fdi_prefix": fdi_prefix,
-        "types": spec.serial_types, "can_header": CAN_HEADER,
+        "types": spec.serial_types, "can_header": CAN_HEADER, "can_commands": CAN_COMMANDS,
+        "can_kinds": ("parameter", "input", "output", "control", "stats"),
+        "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)),
+        "word_kinds": CAN_WORD_KINDS, "word_notes": {
+            "parameter": " update: register index and raw 32-bit word of a parameter record (docs/update.md)",
+            "control": ": command (" + ", ".join(f"{v} {k}" for k, v in CAN_COMMANDS.items())
+                       + "), answered by the stats messages",
+            "stats": ": one frame statistics counter (stat_index in the stats order, docs/frames.md)"},
     }
 
 

@@ -41,7 +41,10 @@ def test_dbc_loads_and_round_trips():
     assert {m.frame_id for m in db.messages} == {m.frame_id for m in SPEC.can_messages()}
     fd = db.get_message_by_frame_id(0x100)
     assert fd.is_fd and fd.length == 32 and fd.get_signal_by_name("beta").is_float
-    assert db.get_message_by_frame_id(0x0F0).length == 8      # parameter update, reserved
+    assert db.get_message_by_frame_id(0x0F0).length == 8      # parameter update
+    control, stats = db.get_message_by_name("FDI_CONTROL"), db.get_message_by_name("FDI_STATS_C")
+    assert control.senders == ["HARNESS"] and stats.senders == ["FDI"] and not stats.is_fd
+    assert [(s.name, s.start, s.length) for s in stats.signals][2:] == [("stat_index", 16, 16), ("value", 32, 32)]
 
 
 def test_bad_crc_name_is_refused():

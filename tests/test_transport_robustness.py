@@ -111,3 +111,30 @@ def test_bad_can_frames_rejected_and_counted(node):
     assert len(out) == 2 and node.stats()["samples"] == 1
     (_, late), = codec.encode_values("input", 1, True, 0, ROWS[0][6:], lambda i: 12)
     assert node.can_frame(fid1, late) == [] and node.stats()["rx_reordered"] == 1
+
+
+def test_can_control_commands_and_misdirected_stats(node):
+    """A reset is taken whatever its counter and answered by every counter; an
+    unknown command and a stats message sent to the FDI are counted as unknown."""
+    from codegen.frames import STAT_NAMES
+    codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+    node.reset()
+    (fid, good), = codec.encode_values("input", 0, True, 0, ROWS[0][:6], lambda i: 0)
+    node.can_frame(fid, good)
+    for counter in (5, 5):                      # the same counter twice: both resets taken
+        out = node.can_frame(*codec.control_frame(True, "reset", counter))
+        assert len(out) == len(STAT_NAMES)
+        got = {}
+        for i, d in out:
+            st, layout, sig = codec.decode(i, d)
+            assert st == "rx_ok" and layout.kind == "stats"
+            got[STAT_NAMES[sig["stat_index"]]] = sig["value"]
+        assert got == dict.fromkeys(STAT_NAMES, 0) | {"rx_ok": 1}
+    cid = codec.message_id("control", 0, True)
+    assert node.can_frame(*codec.word_frame("control", True, 99, 0, 6)) == []
+    assert node.stats()["rx_unknown"] == 1
+    assert node.can_frame(*codec.word_frame("stats", True, 0, 0, 0)) == []
+    assert node.stats()["rx_unknown"] == 2
+    out = node.can_frame(*codec.word_frame("control", False, 2, 0, 0))   # classic stats request
+    assert len(out) == len(STAT_NAMES) and {i for i, _ in out} == {codec.message_id("stats", 0, False)}
+    assert cid != codec.message_id("control", 0, False)

@@ -28,7 +28,38 @@ def test_bit_identical_through_transport(inputs, transport, options):
 def test_classic_can_bit_identical(inputs):
     v = verify_inputs(inputs[:800], "can", fd=False)
     assert v.bit_exact, v.report()
-    assert v.run.device["rx_ok"] == 800 * 2 * 6 and v.run.harness["rx_ok"] == 800 * 2 * 7
+    # the device also took the control messages: the reset and the final stats request
+    assert v.run.device["rx_ok"] == 800 * 2 * 6 + 2 and v.run.harness["rx_ok"] == 800 * 2 * 7
+
+
+@pytest.mark.parametrize("fd", [True, False])
+def test_can_reset_over_the_bus_restarts_a_device_with_history(inputs, fd):
+    """Two runs on one CAN device, nothing but frames between: the control
+    message's reset makes the second run start from the initial FDI state
+    (bit-exact again), and the stats messages report the device's counters."""
+    from codegen.config import load_config
+    from codegen.design import design_firmware
+    from codegen.frames import load_frame_spec
+    from sim_harness.reference import run_float32
+    from sim_harness.transports.links import CanTransport
+    x = inputs[:300]
+    ref = run_float32(design_firmware(load_config()), x)
+    t = CanTransport(load_frame_spec(), fd=fd)
+    try:
+        for _ in range(2):
+            run = t.run(x)
+            assert np.array_equal(run.residuals.view(np.uint32), ref.residuals.view(np.uint32))
+            assert np.array_equal(run.status, ref.status)
+            per_sample = 2 if fd else 2 * 6
+            assert run.device["samples"] == 300 and run.device["rx_ok"] == 300 * per_sample + 2
+            assert not run.device.rejected
+        over_bus = t.device_stats().counts
+        direct = t.device.node.stats().counts       # read by ctypes: now also the reply's frames
+        assert direct["tx_frames"] == over_bus["tx_frames"] + len(over_bus)
+        assert {k: v for k, v in direct.items() if k != "tx_frames"} == \
+               {k: v for k, v in over_bus.items() if k != "tx_frames"}
+    finally:
+        t.close()
 
 
 def test_direct_matches_reference(inputs):

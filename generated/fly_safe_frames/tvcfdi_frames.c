@@ -343,16 +343,26 @@ typedef struct {
 
 static const can_layout_t can_table[TF_CAN_N_IDS] = {
     {0x0F0u, TF_CAN_KIND_PARAMETER, 0u, 1u, 8u, 2u},  /* FDI_PARAMETER */
+    {0x0F2u, TF_CAN_KIND_CONTROL, 0u, 1u, 8u, 2u},  /* FDI_CONTROL */
+    {0x0F4u, TF_CAN_KIND_STATS, 0u, 1u, 8u, 2u},  /* FDI_STATS */
     {0x100u, TF_CAN_KIND_INPUT, 0u, 1u, 32u, 6u},  /* FDI_INPUT_PITCH */
     {0x180u, TF_CAN_KIND_OUTPUT, 0u, 1u, 32u, 7u},  /* FDI_OUTPUT_PITCH */
     {0x101u, TF_CAN_KIND_INPUT, 1u, 1u, 32u, 6u},  /* FDI_INPUT_YAW */
     {0x181u, TF_CAN_KIND_OUTPUT, 1u, 1u, 32u, 7u},  /* FDI_OUTPUT_YAW */
     {0x0F1u, TF_CAN_KIND_PARAMETER, 0u, 0u, 8u, 2u},  /* FDI_PARAMETER_C */
+    {0x0F3u, TF_CAN_KIND_CONTROL, 0u, 0u, 8u, 2u},  /* FDI_CONTROL_C */
+    {0x0F5u, TF_CAN_KIND_STATS, 0u, 0u, 8u, 2u},  /* FDI_STATS_C */
     {0x200u, TF_CAN_KIND_INPUT, 0u, 0u, 8u, 6u},  /* FDI_INPUT_PITCH_C */
     {0x280u, TF_CAN_KIND_OUTPUT, 0u, 0u, 8u, 7u},  /* FDI_OUTPUT_PITCH_C */
     {0x201u, TF_CAN_KIND_INPUT, 1u, 0u, 8u, 6u},  /* FDI_INPUT_YAW_C */
     {0x281u, TF_CAN_KIND_OUTPUT, 1u, 0u, 8u, 7u},  /* FDI_OUTPUT_YAW_C */
 };
+
+/* parameter, control and stats messages: an index u16 and one 32-bit word */
+static int is_word_kind(uint8_t kind)
+{
+    return kind == TF_CAN_KIND_PARAMETER || kind == TF_CAN_KIND_CONTROL || kind == TF_CAN_KIND_STATS;
+}
 
 int32_t tf_can_index(uint32_t id)
 {
@@ -388,7 +398,7 @@ uint32_t tf_can_encode(const tf_can_msg_t *m, uint8_t data[64])
     memset(data, 0, t->len);
     data[1] = (uint8_t)(m->counter & 0x0Fu);
     tf_put_u16(data + 2, m->sample);
-    if (t->kind == TF_CAN_KIND_PARAMETER) {
+    if (is_word_kind(t->kind)) {
         tf_put_u32(data + 4, m->raw[0]);
     } else if (t->fd) {
         for (k = 0u; k < t->nvalues && k < TF_MAX_VALUES; ++k) {
@@ -427,8 +437,8 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
     m->counter = (uint8_t)(data[1] & 0x0Fu);
     m->mux = (uint8_t)(data[1] >> 4);
     m->sample = tf_get_u16(data + 2);
-    if (t->kind == TF_CAN_KIND_PARAMETER || !t->fd) {
-        if (m->mux != 0u && (t->fd || t->kind == TF_CAN_KIND_PARAMETER || m->mux >= t->nvalues)) {
+    if (is_word_kind(t->kind) || !t->fd) {
+        if (m->mux != 0u && (t->fd || is_word_kind(t->kind) || m->mux >= t->nvalues)) {
             return TF_STAT_RX_UNKNOWN;
         }
         m->nvalues = 1u;

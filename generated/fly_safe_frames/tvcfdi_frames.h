@@ -52,19 +52,28 @@ extern "C" {
 
 /* CAN */
 #define TF_CAN_ID_FDI_PARAMETER 0x0F0u
+#define TF_CAN_ID_FDI_CONTROL 0x0F2u
+#define TF_CAN_ID_FDI_STATS 0x0F4u
 #define TF_CAN_ID_FDI_INPUT_PITCH 0x100u
 #define TF_CAN_ID_FDI_OUTPUT_PITCH 0x180u
 #define TF_CAN_ID_FDI_INPUT_YAW 0x101u
 #define TF_CAN_ID_FDI_OUTPUT_YAW 0x181u
 #define TF_CAN_ID_FDI_PARAMETER_C 0x0F1u
+#define TF_CAN_ID_FDI_CONTROL_C 0x0F3u
+#define TF_CAN_ID_FDI_STATS_C 0x0F5u
 #define TF_CAN_ID_FDI_INPUT_PITCH_C 0x200u
 #define TF_CAN_ID_FDI_OUTPUT_PITCH_C 0x280u
 #define TF_CAN_ID_FDI_INPUT_YAW_C 0x201u
 #define TF_CAN_ID_FDI_OUTPUT_YAW_C 0x281u
-#define TF_CAN_N_IDS 10u
+#define TF_CAN_N_IDS 14u
 #define TF_CAN_KIND_PARAMETER 0u
 #define TF_CAN_KIND_INPUT 1u
 #define TF_CAN_KIND_OUTPUT 2u
+#define TF_CAN_KIND_CONTROL 3u
+#define TF_CAN_KIND_STATS 4u
+/* commands of the control message (its index field), each answered by the stats messages */
+#define TF_CAN_COMMAND_RESET 1u
+#define TF_CAN_COMMAND_STATS_REQUEST 2u
 
 /* Results of a decode; the error ones index the statistics below. */
 typedef enum {
@@ -148,7 +157,7 @@ typedef struct {
     uint8_t fd;
     uint8_t counter;
     uint8_t mux;
-    uint16_t sample;            /* param_index for a parameter message */
+    uint16_t sample;            /* the index field of a parameter, control or stats message */
     uint32_t nvalues;
     uint32_t raw[TF_MAX_VALUES];
 } tf_can_msg_t;

@@ -282,6 +282,32 @@ static uint32_t can_outputs(tf_node_t *node, uint8_t fd, uint16_t sample, tf_can
     return n;
 }
 
+/* The counters, one stats message each (index = counter, STAT_NAMES order),
+ * as they were before these replies, on the variant (FD or classic) asked on. */
+static uint32_t can_stats(tf_node_t *node, uint8_t fd, tf_can_frame_t out[TF_MAX_CAN_OUT])
+{
+    const tf_stats_t snap = node->stats;
+    tf_can_msg_t m;
+    uint32_t k;
+    int32_t idx;
+    memset(&m, 0, sizeof m);
+    m.id = tf_can_id((uint8_t)TF_CAN_KIND_STATS, 0u, fd);
+    idx = tf_can_index(m.id);
+    if (idx < 0) {
+        return 0u;
+    }
+    for (k = 0u; k < (uint32_t)TF_N_STATS; ++k) {
+        m.counter = node->can_counter[idx];
+        m.sample = (uint16_t)k;
+        m.raw[0] = snap.count[k];
+        out[k].id = m.id;
+        out[k].len = tf_can_encode(&m, out[k].data);
+        node->can_counter[idx] = (uint8_t)((node->can_counter[idx] + 1u) & 0x0Fu);
+    }
+    node->stats.count[TF_STAT_TX_FRAMES] += (uint32_t)TF_N_STATS;
+    return (uint32_t)TF_N_STATS;
+}
+
 uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, uint32_t len,
                            tf_can_frame_t out[TF_MAX_CAN_OUT])
 {
@@ -293,17 +319,32 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
         node->stats.count[st]++;
         return 0u;
     }
-    if (m.kind == TF_CAN_KIND_OUTPUT) {
+    if (m.kind == TF_CAN_KIND_OUTPUT || m.kind == TF_CAN_KIND_STATS) {
         node->stats.count[TF_STAT_RX_UNKNOWN]++;        /* not a message this side takes */
         return 0u;
     }
     idx = tf_can_index(id);
+    if (m.kind == TF_CAN_KIND_CONTROL && m.sample == TF_CAN_COMMAND_RESET) {
+        tf_node_init(node);                             /* whatever its counter: a new start */
+        node->can_seq[idx].valid = 1u;
+        node->can_seq[idx].last = m.counter;
+        node->stats.count[TF_OK]++;
+        return can_stats(node, m.fd, out);
+    }
     st = tf_seq_check(&node->can_seq[idx], m.counter, 0x0Fu, &lost);
     if (st != TF_OK) {
         node->stats.count[st]++;
         return 0u;
     }
     node->stats.count[TF_STAT_RX_LOST] += lost;
+    if (m.kind == TF_CAN_KIND_CONTROL) {
+        if (m.sample != TF_CAN_COMMAND_STATS_REQUEST) {
+            node->stats.count[TF_STAT_RX_UNKNOWN]++;    /* not a command this node has */
+            return 0u;
+        }
+        node->stats.count[TF_OK]++;
+        return can_stats(node, m.fd, out);
+    }
     node->stats.count[TF_OK]++;
     if (m.kind != TF_CAN_KIND_INPUT) {
 #ifndef TVCFDI_NODE_ECHO            /* parameter update: param_index, 32-bit word; no reply on CAN */

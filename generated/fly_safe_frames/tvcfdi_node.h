@@ -24,7 +24,7 @@
 extern "C" {
 #endif
 
-#define TF_MAX_CAN_OUT (TF_N_AXES * TF_N_OUTPUTS)
+#define TF_MAX_CAN_OUT 14u   /* frames one received CAN frame can answer: outputs, or the stats */
 
 typedef struct {
     uint32_t id;

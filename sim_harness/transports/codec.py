@@ -13,7 +13,7 @@ import numpy as np
 from cobs import cobs
 from crccheck.crc import Crc8SaeJ1850, Crc16CcittFalse
 
-from codegen.frames import SERIAL_CRC, SERIAL_HEADER, STAT_NAMES
+from codegen.frames import CAN_COMMANDS, SERIAL_CRC, SERIAL_HEADER, STAT_NAMES
 
 
 class FrameStats:
@@ -180,13 +180,21 @@ class CanCodec:
         data[0] = self.crc(frame_id, data)
         return bytes(data)
 
-    def parameter_frame(self, fd, index, word, counter):
-        """(id, data) of a parameter message: register ``index`` u16, raw 32-bit ``word``
-        (a parameter-record word, docs/update.md; built by hand: any bit pattern travels)."""
-        fid = self.message_id("parameter", 0, fd)
+    def word_frame(self, kind, fd, index, word, counter):
+        """(id, data) of a parameter, control or stats message: ``index`` u16 and a raw
+        32-bit ``word`` (built by hand: any bit pattern travels)."""
+        fid = self.message_id(kind, 0, fd)
         data = bytearray(struct.pack("<BBHI", 0, counter & 0xF, index & 0xFFFF, word & 0xFFFFFFFF))
         data[0] = self.crc(fid, data)
         return fid, bytes(data)
+
+    def parameter_frame(self, fd, index, word, counter):
+        """A parameter message: register ``index``, a parameter-record word (docs/update.md)."""
+        return self.word_frame("parameter", fd, index, word, counter)
+
+    def control_frame(self, fd, command, counter):
+        """A control message: ``command`` a name of :data:`codegen.frames.CAN_COMMANDS`."""
+        return self.word_frame("control", fd, CAN_COMMANDS[command], 0, counter)
 
     def message_id(self, kind, axis, fd):
         return next(m.frame_id for m in self.by_id.values() if m.kind == kind and m.axis == axis and m.fd == fd)

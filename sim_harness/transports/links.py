@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.frames import render
+from codegen.frames import STAT_NAMES, render
 
 from . import build
 from .codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
@@ -124,6 +124,33 @@ class CanTransport:
         self.bus.send(can.Message(arbitration_id=fid, data=data, is_fd=self.fd, bitrate_switch=self.fd,
                                   is_extended_id=False))
 
+    def control(self, command):
+        """Send a control command (reset, stats_request); the device's counters
+        from its stats messages, a :class:`FrameStats`."""
+        counter = self._counter(self.codec.message_id("control", 0, self.fd))
+        self.send(*self.codec.control_frame(self.fd, command, counter))
+        got = {}
+        deadline = time.perf_counter() + self.timeout
+        while len(got) < len(STAT_NAMES) and time.perf_counter() < deadline:
+            msg = self.bus.recv(max(0.0, deadline - time.perf_counter()))
+            if msg is None:
+                break
+            st, layout, sig = self.codec.decode(msg.arbitration_id, msg.data)
+            if st == "rx_ok" and layout.kind == "stats" and sig["stat_index"] < len(STAT_NAMES):
+                got[STAT_NAMES[sig["stat_index"]]] = int(sig["value"])
+        if len(got) < len(STAT_NAMES):
+            raise TransportError(f"{command}: {len(got)} of {len(STAT_NAMES)} stats messages from "
+                                 f"{self.target} within {self.timeout} s")
+        return FrameStats(got)
+
+    def reset(self):
+        """The device's FDI, counters and sequence checks start again (control
+        message, answered by its counters)."""
+        return self.control("reset")
+
+    def device_stats(self):
+        return self.control("stats_request")
+
     def run(self, inputs):
         s = self.spec
         x = np.asarray(inputs, np.float32)
@@ -131,8 +158,7 @@ class CanTransport:
         res, status, got = _empty(s, n)
         stats = FrameStats()
         seqs = {}
-        if self.device:
-            self.device.node.reset()
+        self.reset()
         per_sample = s.n_axes * len(s.output_values)
         t0 = time.perf_counter()
         for k in range(n):
@@ -171,8 +197,8 @@ class CanTransport:
             if len(have) == per_sample:
                 got[k] = True
                 stats.add("samples")
-        device = self.device.node.stats() if self.device else None
-        return TransportRun("can", self.target, res, status, got, stats, device, time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        return TransportRun("can", self.target, res, status, got, stats, self.device_stats(), wall)
 
     def close(self):
         if self.device:
