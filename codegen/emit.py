@@ -71,26 +71,26 @@ def _units(banks_by_axis):
     return units
 
 
-def _taps(section):
-    """Numerator taps evaluated for a section: ``order + 1``. The taps beyond
-    a filter's order (and its feedback taps beyond the order) are structural
-    zeros (padding to the biquad), so the C and the reference skip them."""
+def _order(section):
+    """A section's order m: the C evaluates b0..bm of every input and a1..am.
+    The taps beyond are the biquad's zero padding (structurally zero), so the
+    C and the reference skip them; checked here."""
     n = section.order
     if any(c != 0 for row in section.b for c in row[n + 1:]) or any(c != 0 for c in section.a[n:]):
         raise ValueError(f"section {section.name}: a tap beyond order {n} is not zero")
-    return n + 1
+    return n
 
 
-def _names(logic, mask):
-    """``{r1, r2}``: the residuals of a bank's bit mask."""
-    return "{" + ", ".join(r for i, r in enumerate(logic.residuals) if mask >> i & 1) + "}"
+def _fired(logic, mask):
+    """``r1, r2``: the residuals of a bank's bit mask."""
+    return ", ".join(r for i, r in enumerate(logic.residuals) if mask >> i & 1)
 
 
 def _pattern_status(logic, n_patterns):
     """Bits 0-7 of the status word for every fired pattern of a bank (state,
     MULTIPLE, fault: :meth:`~codegen.evaluation.DecisionLogic.table`), with a
     note per pattern; patterns beyond the bank's residuals are unreachable."""
-    from .evaluation import STATE_NAMES, pack_status
+    from .evaluation import ISOLATED, STATE_NAMES, pack_status
     n = len(logic.residuals)
     state, fault, multiple = logic.table()
     rows = []
@@ -99,10 +99,9 @@ def _pattern_status(logic, n_patterns):
             rows.append({"value": "0u", "note": "unreachable"})
             continue
         word = int(pack_status(state[p], fault[p], 0, 0, 0, multiple[p]))
-        note = STATE_NAMES[state[p]] + (f" {logic.faults[fault[p]]}" if state[p] == 2 else "")
+        note = STATE_NAMES[state[p]] + (f" {logic.faults[fault[p]]}" if state[p] == ISOLATED else "")
         note += ", or several faults" if multiple[p] else ""
-        fired = ", ".join(r for i, r in enumerate(logic.residuals) if p >> i & 1) or "none"
-        rows.append({"value": f"0x{word:02X}u", "note": f"{fired}: {note}"})
+        rows.append({"value": f"0x{word:02X}u", "note": f"{_fired(logic, p) or 'none'}: {note}"})
     return rows
 
 
@@ -134,7 +133,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
     signals = [{"NAME": c_identifier(n).upper(), "description": desc[n]} for n in chain.signals]
     n_raw = len(chain.raw_inputs)
     derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
-                "taps": _taps(d.section), "order": d.section.order} for j, d in enumerate(chain.derived)]
+                "order": _order(d.section)} for j, d in enumerate(chain.derived)]
     terms, residuals, banks, bank_res = [], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
     max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
@@ -142,11 +141,10 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
         first = len(residuals)
         for sec, dep, order in zip(b.sections, b.depends, b.orders):
             route = chain.routes[sec.name]
-            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig, "taps": _taps(sec)}
-                    for k, sig in enumerate(route)]
+            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig} for k, sig in enumerate(route)]
             terms.extend(mine)
             residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
-                              "order": order, "feedback": sec.order, "depends": dep,
+                              "order": order, "feedback": _order(sec), "depends": dep,
                               "formula": " + ".join(f"Q({s})" for s in route), "index": len(residuals),
                               "bit": 1 << (len(residuals) - first), "terms": mine})
         bank_res.append(len(residuals))
@@ -154,7 +152,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
             "index": len(banks), "first": first, "residuals": residuals[first:],
             "patterns": _pattern_status(b.logic, max_patterns),
-            "table_rows": [f"{f}: must {_names(b.logic, m)}, may {_names(b.logic, y)}"
+            "table_rows": [f"{f}: must {{{_fired(b.logic, m)}}}, may {{{_fired(b.logic, y)}}}"
                            for f, m, y in zip(b.logic.faults, b.logic.must, b.logic.may)],
             "n_faults": len(b.logic.faults),
             "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * (max_faults - len(b.logic.faults)),

@@ -38,6 +38,8 @@ STAT_NAMES = ("rx_ok", "rx_crc", "rx_framing", "rx_length", "rx_oversize", "rx_v
 #: commands of the CAN control message (bytes 2-3); both are answered by the
 #: stats messages, one counter each
 CAN_COMMANDS = {"reset": 1, "stats_request": 2}
+#: CAN message kinds, in the order of the C's TF_CAN_KIND_* codes
+CAN_KINDS = ("parameter", "input", "output", "control", "stats")
 #: CAN message kinds with one (index u16, 32-bit word) pair after the crc and counter
 CAN_WORD_KINDS = ("parameter", "control", "stats")
 #: ids each CAN variant's table gives
@@ -265,7 +267,7 @@ def context(spec, fdi_prefix=None):
         "crc8": c8, "crc16": c16, "crc8_table": _crc_table(8, c8["poly"]),
         "crc16_table": _crc_table(16, c16["poly"]), "fdi_prefix": fdi_prefix,
         "types": spec.serial_types, "can_header": CAN_HEADER, "can_commands": CAN_COMMANDS,
-        "can_kinds": ("parameter", "input", "output", "control", "stats"),
+        "can_kinds": CAN_KINDS,
         "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)),
         "word_kinds": CAN_WORD_KINDS, "word_notes": {
             "parameter": " update: register index and raw 32-bit word of a parameter record (docs/update.md)",

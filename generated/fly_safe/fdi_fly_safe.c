@@ -211,8 +211,8 @@ static uint32_t take_reading(uint32_t j, const fdi_fly_safe_axis_coefficients_t 
     return invalid;
 }
 
-/* Validity check and hold of every reading, then the derived signals in
- * chain order (straight-line: every index is a constant). */
+/* Validity check and hold of every reading (take_reading), then the derived
+ * signals in chain order (straight-line: every index is a constant). */
 static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                        const float raw[FDI_FLY_SAFE_N_RAW])
 {

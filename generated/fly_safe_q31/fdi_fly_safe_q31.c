@@ -288,7 +288,7 @@ static uint32_t take_reading(uint32_t j, const fdi_fly_safe_q31_axis_coefficient
     return invalid;
 }
 
-/* Validity check, hold and scaling of every reading, then the derived
+/* Validity check and hold of every reading (take_reading), then the derived
  * signals in chain order (straight-line: every index is a constant). */
 static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                        const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
