@@ -12,7 +12,8 @@
    :data:`ACCURACY_LIMIT` of each threshold; the decisions (state, fault,
    fired mask of every status word) against the float32 C reference;
    no value at a saturation rail and every signal within its bound;
-4. write the report, then replace ``DIR``; any failure leaves it untouched.
+4. write the report, then move the files into ``DIR`` (:mod:`codegen.output`);
+   any failure leaves it untouched.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from .emit import write
-from .firmware import ACCURACY_LIMIT, ROOT, FirmwareError, _units, build_host, build_m7, config_name, staged_output
+from .firmware import ACCURACY_LIMIT, ROOT, FirmwareError, _units, build_host, build_m7, config_name
+from .output import check_writable, staged_output
 from .fixedpoint import design_fixed, observed_headroom, render_fixed, section_table
 
 DEFAULT_OUT_Q31 = ROOT / "generated" / "fly_safe_q31"
@@ -132,6 +134,7 @@ def generate_fixed(config_path=None, out=DEFAULT_OUT_Q31, cases=None, log=print,
 
     if arith != "q31":
         raise FirmwareError(f"--arith {arith}: not generated; see docs/fixedpoint.md (q15 precision)")
+    check_writable(out)                  # refuse a user's directory before any work
     config = load_config(config_path)
     banks = fly_safe_banks(config)
     design = design_firmware(config, banks=banks)

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 import codegen.firmware as fw
+from codegen.output import MARKER
 
 ROOT = Path(__file__).resolve().parent.parent
 COMMITTED = ROOT / "generated" / "fly_safe"
@@ -20,10 +21,16 @@ def tree(directory):
 
 
 def previous_output(tmp_path):
+    """An earlier generation's directory: its marker lists keep.txt as the tool's own."""
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("previous generation")
+    (out / MARKER).write_text("# earlier run\nkeep.txt\n")
     return out
+
+
+def tree_of_previous(out):
+    return {k: v for k, v in tree(out).items() if k != MARKER}
 
 
 @pytest.mark.skipif(fw.arm_toolchain() is None, reason="the committed report carries Cortex-M7 sizes")
@@ -33,13 +40,13 @@ def test_regenerated_output_is_byte_identical_to_the_committed_one(tmp_path, cap
     printed = capsys.readouterr().out
     assert "equivalence: PASS" in printed and "Cortex-M7 object: text" in printed
     new = tree(out)
-    assert "keep.txt" not in new  # the directory was replaced, not merged
+    assert "keep.txt" not in new  # the earlier generation's own entries were replaced
     old = tree(COMMITTED)
     stale = sorted(n for n in set(new) | set(old) if new.get(n) != old.get(n))
     assert not stale, (f"generated/fly_safe is stale in {stale}: the configuration, synthesis, simulator or "
                        "templates changed; run `generate-firmware` and commit generated/fly_safe")
     assert (out / "build" / "libfdi_fly_safe.so").exists()
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]  # no temporary left
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary left
 
 
 def test_a_failed_build_leaves_the_previous_output(tmp_path, monkeypatch, capsys):
@@ -55,7 +62,7 @@ def test_a_failed_build_leaves_the_previous_output(tmp_path, monkeypatch, capsys
     assert fw.main(["--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "host build failed" in err and "previous output left in place" in err
-    assert tree(out) == {"keep.txt": b"previous generation"}
+    assert tree_of_previous(out) == {"keep.txt": b"previous generation"}
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
 
 
@@ -74,7 +81,7 @@ def test_a_failed_equivalence_leaves_the_previous_output(tmp_path, monkeypatch):
     monkeypatch.setattr(eq, "compare", disagree)
     with pytest.raises(fw.FirmwareError, match="differ"):
         fw.generate(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
-    assert tree(out) == {"keep.txt": b"previous generation"}
+    assert tree_of_previous(out) == {"keep.txt": b"previous generation"}
 
 
 @pytest.mark.parametrize("edit, message", [
@@ -92,7 +99,7 @@ def test_bad_config_exits_2_with_a_clear_message(tmp_path, capsys, edit, message
     err = capsys.readouterr().err
     assert err.startswith("generate-firmware: configuration error:")
     assert pytest.importorskip("re").search(message, err), err
-    assert tree(out) == {"keep.txt": b"previous generation"}
+    assert tree_of_previous(out) == {"keep.txt": b"previous generation"}
 
 
 def test_missing_config_file(tmp_path, capsys):
