@@ -1,0 +1,233 @@
+"""Detection metrics of one run, from the firmware's own outputs.
+
+Inputs are what the generated C returns per sample ``k`` (period ``dt``):
+residuals ``r`` and one status word per bank (:mod:`codegen.evaluation`),
+and the faults that were injected. A bank *alarms* at ``k`` when its state
+is detected, isolated or not isolable; "inhibited" is not an alarm.
+
+Per injected fault ``f`` (onset sample ``k0``, active samples ``A_f``, bank
+``b`` of the decision-table row that names it, window ``W = detect_window_s``):
+
+* detected: bank ``b`` alarms at some ``k`` in ``[k0, k0 + W/dt]``; delay ``(k - k0) dt``;
+* isolated: bank ``b`` is "isolated" naming ``f`` in that window;
+* wrong isolation: at some ``k`` in ``A_f`` a bank of ``f``'s axis is
+  "isolated", without the MULTIPLE flag, naming a row no active fault maps to;
+* coverage: the fraction of ``A_f`` in which bank ``b`` alarms;
+* peak ratio: ``max |r_i| / t_i`` over ``A_f`` and the residuals of ``b``.
+
+Fault-free time of an axis: the samples after the warm-up with no fault of
+that axis active and none stopped within ``recovery_s``. A false alarm is
+an episode (a maximal run of samples) of fault-free time in which a bank
+alarms. ``critical levels``: per residual and candidate persistence ``N``,
+the smallest threshold at which the firmware's up/down counter (see
+:mod:`codegen.evaluation`) never fires on the fault-free samples (the
+counter reset outside them): a threshold must exceed it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from codegen.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, STATE_NAMES, status_field
+
+#: simulator fault signals that no sensor row names: the faults they stand for
+#: (a fault of the current-demand reading enters Eq. 3 where f1_PS does)
+FAULT_ALIASES = {"power_unit": "f1_PS", "i_ref": "f1_PS"}
+
+
+@dataclass(frozen=True)
+class BankView:
+    """One bank of the generated firmware: where its outputs are and what they mean."""
+
+    axis: str
+    name: str
+    status_col: int
+    residual_cols: tuple
+    residuals: tuple          # names
+    thresholds: tuple         # residual units
+    persistence: tuple        # samples
+    faults: tuple             # decision-table row names, index = status fault field
+
+
+def bank_views(design):
+    """The :class:`BankView` of every bank of a :class:`codegen.design.FirmwareDesign`."""
+    out, rcol, scol = [], 0, 0
+    for ax in design.axes:
+        for b in ax.banks:
+            n = len(b.sections)
+            out.append(BankView(ax.name, b.name, scol, tuple(range(rcol, rcol + n)),
+                                tuple(s.name for s in b.sections), tuple(l.threshold for l in b.limits),
+                                tuple(l.persistence for l in b.limits), tuple(b.logic.faults)))
+            rcol += n
+            scol += 1
+    return out
+
+
+def _row_key(name):
+    """"i_meas_1 (f2_PS)" -> {"i_meas_1", "f2_PS"}: the names a decision-table row answers to."""
+    head, _, rest = name.partition(" (")
+    return {head.strip(), rest.rstrip(")").strip()} - {""}
+
+
+def fault_target(banks, axis, signal):
+    """``(bank index, row index)`` of the decision-table row for a fault of
+    ``signal`` on ``axis``, or None when no bank has one (the FDI cannot name it)."""
+    wanted = FAULT_ALIASES.get(signal, signal)
+    for bi, b in enumerate(banks):
+        if b.axis != axis:
+            continue
+        for fi, row in enumerate(b.faults):
+            if wanted in _row_key(row):
+                return bi, fi
+    return None
+
+
+def critical_level(a, reset, n):
+    """Smallest ``t`` such that the up/down counter with persistence ``n`` on
+    ``|r| > t`` never fires; ``a = |r|``, ``reset`` marks samples where the
+    counter is held at 0. The counter fires iff some stretch has ``n`` more
+    samples over ``t`` than under it (Kadane's maximum subarray of +-1)."""
+    vals = np.unique(a[~reset])
+    if vals.size == 0:
+        return 0.0
+    big = float(a.size + 1)
+
+    def fires(t):
+        x = np.where(reset, -big, np.where(a > t, 1.0, -1.0))
+        s = np.cumsum(x)
+        low = np.minimum.accumulate(np.concatenate([[0.0], s[:-1]]))
+        return bool((s - low).max() >= n)
+
+    if fires(vals[-1]):          # cannot happen (nothing exceeds the maximum); kept for safety
+        return float(vals[-1])
+    if not fires(0.0 if vals[0] > 0 else -1.0):
+        return 0.0
+    lo, hi = -1, vals.size - 1   # fires(vals[lo]) (or below all), not fires(vals[hi])
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if fires(vals[mid]):
+            lo = mid
+        else:
+            hi = mid
+    return float(vals[hi])
+
+
+def _episodes(mask):
+    """``[(start, stop)]`` of the runs of True in ``mask`` (stop exclusive)."""
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
+def _verdict(bank, state, fault, multiple):
+    name = STATE_NAMES[int(state)]
+    if state == ISOLATED:
+        name += f": {bank.faults[int(fault)]}" + (" (or several)" if multiple else "")
+    return name
+
+
+def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1.0, recovery_s=1.0,
+                 candidates=None):
+    """The metrics of one run (see the module docstring) as a JSON-able dict.
+
+    ``residuals`` (n, n_res) in residual units, ``status`` (n, n_banks) uint32,
+    ``faults`` the injected :class:`sim_harness.faults.Fault` list (SI),
+    ``warmup`` samples excluded at the start, ``candidates`` residual name ->
+    persistences for which to report critical levels (default: the configured one).
+    """
+    n = status.shape[0]
+    t = np.arange(n) * dt
+    status = np.asarray(status, np.uint32)
+    state = status_field(status, "state").astype(np.int64)
+    fidx = status_field(status, "fault").astype(np.int64)
+    multi = status_field(status, "multiple").astype(bool)
+    fired = status_field(status, "fired").astype(np.int64)
+    alarm = (state == DETECTED) | (state == ISOLATED) | (state == NOT_ISOLABLE)
+    after_warmup = np.arange(n) >= warmup
+    W = int(round(detect_window_s / dt))
+    R = int(round(recovery_s / dt))
+
+    actives = [f.active(t, dt) for f in faults]
+    targets = [fault_target(banks, f.axis, f.signal) for f in faults]
+    axes = sorted({b.axis for b in banks})
+    busy = {a: np.zeros(n, bool) for a in axes}
+    for f, on in zip(faults, actives):
+        if f.axis in busy and on.any():
+            last = int(np.flatnonzero(on)[-1])
+            busy[f.axis] |= on
+            busy[f.axis][last + 1:last + 1 + R] = True
+    free = {a: after_warmup & ~busy[a] for a in axes}
+    # rows named by an active fault, per bank and sample
+    named = [np.zeros(n, np.int64) for _ in banks]
+    for on, tg in zip(actives, targets):
+        if tg is not None:
+            named[tg[0]] |= on.astype(np.int64) << tg[1]
+
+    false_alarms = []
+    for bi, b in enumerate(banks):
+        col = b.status_col
+        for k0, k1 in _episodes(alarm[:, col] & free[b.axis]):
+            mask = int(np.bitwise_or.reduce(fired[k0:k1, col]))
+            false_alarms.append({
+                "axis": b.axis, "bank": b.name, "start_s": float(t[k0]), "end_s": float(t[k1 - 1] + dt),
+                "residuals": [r for i, r in enumerate(b.residuals) if mask >> i & 1],
+                "verdict": _verdict(b, state[k0, col], fidx[k0, col], multi[k0, col])})
+
+    out_faults = []
+    for f, on, tg in zip(faults, actives, targets):
+        rec = {"label": f.label or f.signal, "axis": f.axis, "signal": f.signal, "type": f.type,
+               "start_s": f.start_s, "stop_s": f.stop_s if math.isfinite(f.stop_s) else None,
+               "bank": None, "detect_ms": None, "isolate_ms": None, "first_verdict": "missed",
+               "wrong_isolation": False, "wrong_names": [], "coverage": 0.0, "peak_ratio": 0.0}
+        idx = np.flatnonzero(on)
+        if idx.size == 0:
+            out_faults.append(rec)
+            continue
+        k0 = int(idx[0])
+        win = slice(k0, min(n, k0 + W + 1))
+        if tg is not None:
+            b = banks[tg[0]]
+            col = b.status_col
+            rec["bank"] = b.name
+            hit = np.flatnonzero(alarm[win, col])
+            if hit.size:
+                k = k0 + int(hit[0])
+                rec["detect_ms"] = 1000.0 * (k - k0) * dt
+                rec["first_verdict"] = _verdict(b, state[k, col], fidx[k, col], multi[k, col])
+            iso = np.flatnonzero((state[win, col] == ISOLATED) & (fidx[win, col] == tg[1]))
+            if iso.size:
+                rec["isolate_ms"] = 1000.0 * int(iso[0]) * dt
+            rec["coverage"] = float(alarm[idx, col].mean())
+            ratios = [np.abs(residuals[idx, c]).max() / th for c, th in zip(b.residual_cols, b.thresholds)]
+            rec["peak_ratio"] = float(max(ratios))
+        wrong = set()
+        for bi, b in enumerate(banks):
+            if b.axis != f.axis:
+                continue
+            col = b.status_col
+            bad = (on & (state[:, col] == ISOLATED) & ~multi[:, col] & (fidx[:, col] != NO_FAULT)
+                   & ((named[bi] >> np.minimum(fidx[:, col], 62)) & 1 == 0))
+            wrong |= {f"{b.name}: {b.faults[int(i)]}" for i in np.unique(fidx[bad, col])}
+        rec["wrong_isolation"] = bool(wrong)
+        rec["wrong_names"] = sorted(wrong)
+        out_faults.append(rec)
+
+    levels, peaks = [], []
+    for b in banks:
+        reset = ~free[b.axis] | (state[:, b.status_col] == INHIBITED)
+        for c, name, th, N in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence):
+            a = np.abs(np.asarray(residuals[:, c], float))
+            ok = ~reset
+            peaks.append({"axis": b.axis, "residual": name,
+                          "peak_ratio": float(a[ok].max() / th) if ok.any() else 0.0,
+                          "critical_ratio": critical_level(a, reset, N) / th})
+            for cand in (candidates or {}).get(name, ()):
+                levels.append({"axis": b.axis, "residual": name, "persistence": int(cand),
+                               "level": critical_level(a, reset, cand)})
+
+    inhibited = sum(float(((state[:, b.status_col] == INHIBITED) & after_warmup).sum()) for b in banks)
+    return {"fault_free_s": float(sum(free[a].sum() for a in axes) * dt),
+            "inhibited_s": inhibited * dt, "false_alarms": false_alarms, "faults": out_faults,
+            "peaks": peaks, "levels": levels}
