@@ -92,13 +92,17 @@ def critical_level(a, reset, n):
     vals = np.unique(a[~reset])
     if vals.size == 0:
         return 0.0
-    big = float(a.size + 1)
+    big = np.int32(a.size + 1)
+    low = np.empty(a.size + 1, np.int32)
+    low[0] = 0
 
     def fires(t):
-        x = np.where(reset, -big, np.where(a > t, 1.0, -1.0))
-        s = np.cumsum(x)
-        low = np.minimum.accumulate(np.concatenate([[0.0], s[:-1]]))
-        return bool((s - low).max() >= n)
+        x = (a > t).astype(np.int32) * 2 - 1
+        x[reset] = -big
+        s = np.cumsum(x, dtype=np.int32)
+        low[1:] = s
+        np.minimum.accumulate(low, out=low)
+        return bool((s - low[:-1]).max() >= n)
 
     if fires(vals[-1]):          # cannot happen (nothing exceeds the maximum); kept for safety
         return float(vals[-1])
@@ -220,12 +224,12 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
         for c, name, th, N in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence):
             a = np.abs(np.asarray(residuals[:, c], float))
             ok = ~reset
+            level = {m: critical_level(a, reset, m) for m in {N, *(candidates or {}).get(name, ())}}
             peaks.append({"axis": b.axis, "residual": name,
                           "peak_ratio": float(a[ok].max() / th) if ok.any() else 0.0,
-                          "critical_ratio": critical_level(a, reset, N) / th})
-            for cand in (candidates or {}).get(name, ()):
-                levels.append({"axis": b.axis, "residual": name, "persistence": int(cand),
-                               "level": critical_level(a, reset, cand)})
+                          "critical_ratio": level[N] / th})
+            levels += [{"axis": b.axis, "residual": name, "persistence": int(m), "level": level[m]}
+                       for m in sorted((candidates or {}).get(name, ()))]
 
     inhibited = sum(float(((state[:, b.status_col] == INHIBITED) & after_warmup).sum()) for b in banks)
     return {"fault_free_s": float(sum(free[a].sum() for a in axes) * dt),
