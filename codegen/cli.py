@@ -144,7 +144,8 @@ def _faults(bank):
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="tvcfdi",
-        description="Nullspace FDI for EMA-driven TVC: analyse, synthesise, simulate, verify, identify. "
+        description="Nullspace FDI for EMA-driven TVC: analyse, synthesise, simulate, verify, identify, "
+                    "measure detection performance (campaign, thresholds). "
                     "C generation is the companion command generate-firmware.")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -191,6 +192,17 @@ def build_parser():
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     identify_cli.add_arguments(p)
     p.set_defaults(func=identify_cli.run)
+    from .campaign import cli as campaign_cli
+    p = sub.add_parser("campaign", help="detection-performance campaign on Dask (FAR, delays, isolation)",
+                       description=(campaign_cli.__doc__ or "").strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    campaign_cli.add_campaign_arguments(p)
+    p.set_defaults(func=campaign_cli.run)
+    p = sub.add_parser("thresholds", help="thresholds and persistence from a campaign's fault-free runs",
+                       description=(campaign_cli.__doc__ or "").strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    campaign_cli.add_threshold_arguments(p)
+    p.set_defaults(func=campaign_cli.run_thresholds)
     return parser
 
 

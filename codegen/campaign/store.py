@@ -47,6 +47,17 @@ class StoreError(RuntimeError):
     """The directory cannot hold this campaign (foreign content, other campaign)."""
 
 
+def _read_rows(parts):
+    seen, out = set(), []
+    for p in parts:
+        for row in pq.read_table(p, schema=SCHEMA).to_pylist():
+            key = (row["case"], row["seed"])
+            if key not in seen:
+                seen.add(key)
+                out.append(row)
+    return out
+
+
 def _write_atomic(path, data: bytes):
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_bytes(data)
@@ -92,16 +103,15 @@ class ResultStore:
     def _parts(self):
         return sorted(self.runs_dir.glob("part-*.parquet"))
 
+    @staticmethod
+    def read(directory):
+        """The rows stored in a campaign directory (read only)."""
+        return _read_rows(sorted((Path(directory) / "runs").glob("part-*.parquet")))
+
     def rows(self):
         """Every stored run as a dict, first occurrence of each (case, seed)."""
-        seen, out = set(), []
-        for p in self._parts():
-            for row in pq.read_table(p, schema=SCHEMA).to_pylist():
-                key = (row["case"], row["seed"])
-                if key not in seen:
-                    seen.add(key)
-                    out.append(row)
-        return out
+        return _read_rows(self._parts())
+
 
     def done(self):
         return {(r["case"], r["seed"]) for r in self.rows()}

@@ -1,0 +1,125 @@
+"""``tvcfdi campaign`` and ``tvcfdi thresholds``.
+
+    tvcfdi campaign SPEC.toml --out DIR [--scheduler ADDRESS] [--workers N] [--config FILE]
+    tvcfdi thresholds SPEC.toml --out FILE.toml [--runs DIR] [--config FILE] [--workers N] [--scheduler ADDRESS]
+
+campaign: every case of SPEC once per seed, simulated by the bench twin and
+evaluated by the generated C of --config, on Dask; results in DIR (resumable:
+rerun the same command), DIR/summary.json and DIR/report.html.
+thresholds: runs SPEC (stored in --runs, default FILE.runs/) and writes a
+configuration whose [fdi.residuals.*] come from its fault-free time by the
+firmware's up/down-counter rule (docs/campaign-format.md).
+Bad input exits 2 naming the file, the case and the key.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from codegen.config import load_config
+from codegen.evaluation import load_fdi_settings
+
+from .runner import run_campaign
+from .spec import CampaignError, load_campaign
+from .store import ResultStore, StoreError
+from .thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
+
+
+def _common(p):
+    p.add_argument("spec", help="campaign TOML (docs/campaign-format.md; examples in campaigns/)")
+    p.add_argument("--config", help="bench configuration TOML whose firmware is evaluated "
+                                    "(default: configs/fly_safe.toml)")
+    p.add_argument("--workers", type=int, default=2, help="local Dask workers (default 2; 0: in this process)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_campaign_arguments(p):
+    _common(p)
+    p.add_argument("--out", required=True, help="results directory (new, empty, or this campaign's to resume)")
+
+
+def add_threshold_arguments(p):
+    _common(p)
+    p.add_argument("--out", required=True, help="configuration TOML to write")
+    p.add_argument("--runs", help="directory of the training runs (default: OUT.runs/)")
+
+
+def _load(args):
+    if args.workers < 0:
+        raise CampaignError("<command line>", "--workers", f"must be >= 0, got {args.workers}")
+    return load_campaign(args.spec, args.config)
+
+
+def _fail(command, exc):
+    print(f"tvcfdi {command}: error: {exc}", file=sys.stderr)
+    return 2
+
+
+def format_summary(summary):
+    lines = [f"campaign {summary['campaign']}: firmware {summary['firmware_digest'][:16]} ({summary['arith']}), "
+             f"{summary['totals']['runs']} runs, {summary['totals']['failed']} failed"]
+    for name, c in summary["cases"].items():
+        far = "-" if c["far_per_h"] is None else f"{c['far_per_h']:.3g}/h (95 % <= {c['far_upper_95_per_h']:.3g})"
+        lines.append(f"  {name}: {c['runs']} runs, fault-free {c['fault_free_s']:.0f} s, "
+                     f"false alarms {c['false_alarms']} ({far}), inhibited {c['inhibited_s']:.1f} s")
+        for label, f in c["faults"].items():
+            d = f["detect_delay_ms"]["median"]
+            lines.append(f"    {label}: detected {f['detected']}/{f['trials']}, isolated {f['isolated']}, "
+                         f"wrong {f['wrong_isolations']}, median delay "
+                         f"{'-' if d is None else f'{d:.0f} ms'}, coverage {100 * f['coverage']:.0f} %")
+    if summary["min_detectable"]:
+        lines.append("  smallest detected in >= 90 %: " + ", ".join(
+            f"{k} {'-' if v is None else f'{v:g}'}" for k, v in summary["min_detectable"].items()))
+    return "\n".join(lines)
+
+
+def run(args):
+    """``tvcfdi campaign``."""
+    try:
+        campaign = _load(args)
+        trained = training_seeds(args.config) & set(campaign.seeds)
+        if trained:
+            raise CampaignError(args.spec, "campaign.seeds",
+                                f"seeds {sorted(trained)[:5]} were used to design the thresholds of "
+                                f"{args.config or 'the configuration'}; evaluate on other seeds")
+        summary = run_campaign(campaign, args.out, args.config, args.scheduler, args.workers,
+                               progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+    except KeyboardInterrupt:
+        print("tvcfdi campaign: interrupted; finished runs are stored, rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+    except (CampaignError, StoreError, ValueError, OSError) as exc:
+        return _fail("campaign", exc)
+    print(format_summary(summary))
+    print(f"  wrote {Path(args.out) / 'summary.json'} and report.html")
+    return 0
+
+
+def run_thresholds(args):
+    """``tvcfdi thresholds``."""
+    out = Path(args.out)
+    try:
+        campaign = _load(args)
+        if out.exists() and (not out.is_file() or not out.read_text(errors="replace").startswith(PROVENANCE)):
+            raise StoreError(f"--out {out}: exists and was not written by tvcfdi thresholds; "
+                             "give a new file name")
+        config = load_config(args.config)
+        runs = Path(args.runs) if args.runs else out.with_name(out.name + ".runs")
+        run_campaign(campaign, runs, args.config, args.scheduler, args.workers,
+                     progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+        rows = ResultStore.read(runs)
+        current = {name: lim.threshold for name, lim in load_fdi_settings(config).residuals.items()}
+        designed = design_thresholds(rows, campaign.thresholds, current)
+        write_config(config.path, out, designed, campaign, campaign.thresholds.margin)
+    except KeyboardInterrupt:
+        print("tvcfdi thresholds: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    except (CampaignError, StoreError, ThresholdError, ValueError, OSError) as exc:
+        return _fail("thresholds", exc)
+    print(f"thresholds from campaign {campaign.name} (seeds {campaign.seeds[0]}..{campaign.seeds[-1]}, "
+          f"margin {campaign.thresholds.margin:g}):")
+    for name, (thr, pers, detail) in designed.items():
+        print(f"  {name:<8} threshold {thr:<10.4g} persistence {pers:<5} (critical level {detail['level']:.4g})")
+    print(f"  wrote {out}")
+    return 0

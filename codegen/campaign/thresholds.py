@@ -1,0 +1,110 @@
+"""Thresholds and persistence from a campaign's fault-free time, by the firmware's own rule.
+
+For residual ``i`` and candidate persistence ``N`` the campaign stores, per
+run and axis, the *critical level* ``L`` (:func:`codegen.campaign.metrics.critical_level`):
+the smallest threshold at which the firmware's up/down counter never fires
+on that run's fault-free samples. Over every run, axis and case of the
+training campaign (the profiles, moving axes and bench spread it states)::
+
+    t_i(N) = round_up(margin * max L_i(N), 2 significant digits)
+    N_i    = the shortest candidate with t_i(N) <= (1 + tolerance) * min_N t_i(N)
+
+A residual that never fires at any level keeps ``margin`` x its largest
+fault-free ``|r|``. The configuration written is the input one with
+``[fdi.residuals.*]`` replaced and a provenance line naming the campaign,
+its seeds and the margin; a campaign evaluated with seeds it was trained on
+is refused (:func:`training_seeds`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+PROVENANCE = "# tvcfdi-thresholds:"
+
+
+class ThresholdError(ValueError):
+    """The campaign cannot give thresholds (no fault-free time, residual missing)."""
+
+
+def round_up(x, digits=2):
+    """``x`` rounded up to ``digits`` significant digits (x > 0)."""
+    if x <= 0:
+        return x
+    e = math.floor(math.log10(x)) - digits + 1
+    return math.ceil(x / 10**e - 1e-9) * 10**e
+
+
+def design_thresholds(rows, rule, thresholds):
+    """``{residual: (threshold, persistence, detail)}`` from stored campaign rows.
+
+    ``thresholds``: the configuration's current threshold per residual (to
+    turn the stored ratios back into residual units)."""
+    ok = [r for r in rows if r["ok"]]
+    if not ok or sum(r["fault_free_s"] for r in ok) <= 0:
+        raise ThresholdError("the campaign has no fault-free time to design thresholds from")
+    levels, peaks = {}, {}
+    for r in ok:
+        for lv in r["levels"]:
+            key = (lv["residual"], lv["persistence"])
+            levels[key] = max(levels.get(key, 0.0), lv["level"])
+        for p in r["peaks"]:
+            name = p["residual"]
+            peaks[name] = max(peaks.get(name, 0.0), p["peak_ratio"] * thresholds[name])
+    out = {}
+    for name in thresholds:
+        cands = sorted(n for (res, n) in levels if res == name)
+        if not cands:
+            raise ThresholdError(f"no critical levels stored for {name}")
+        t = {n: round_up(rule.margin * levels[(name, n)]) for n in cands}
+        if all(levels[(name, n)] == 0 for n in cands):
+            t = {n: round_up(rule.margin * peaks.get(name, 0.0)) for n in cands}
+        best = min(t.values())
+        if best <= 0:
+            raise ThresholdError(f"{name}: the residual is identically zero in fault-free time")
+        N = next(n for n in cands if t[n] <= (1 + rule.tolerance) * best)
+        out[name] = (t[N], N, {"level": levels[(name, N)], "candidates": {n: t[n] for n in cands}})
+    return out
+
+
+def write_config(config_path, out_path, designed, campaign, margin):
+    """Copy the configuration text to ``out_path`` with the designed ``[fdi.residuals.*]``."""
+    text = Path(config_path).read_text()
+    for name, (thr, pers, detail) in designed.items():
+        head = re.search(rf"^\[fdi\.residuals\.{re.escape(name)}\][^\n]*\n", text, re.M)
+        if head is None:
+            raise ThresholdError(f"{config_path}: no [fdi.residuals.{name}] table to update")
+        start = head.end()
+        nxt = re.search(r"^\[", text[start:], re.M)
+        end = start + nxt.start() if nxt else len(text)
+        body = text[start:end]
+        cands = detail["candidates"]
+        lines = {"threshold": f"threshold = {thr:.6g}      # critical level {detail['level']:.4g} x margin "
+                              f"{margin:g}, campaign {campaign.name}",
+                 "persistence": f"persistence = {pers}" + ("     # persistence -> threshold: " + ", ".join(
+                     f"{n} -> {v:.3g}" for n, v in cands.items()) if len(cands) > 1 else "")}
+        for key, line in lines.items():
+            body, hits = re.subn(rf"^{key}\s*=.*$", line, body, count=1, flags=re.M)
+            if not hits:
+                body = line + "\n" + body
+        text = text[:start] + body + text[end:]
+    seeds = list(campaign.seeds)
+    line = (f"{PROVENANCE} {json.dumps({'campaign': campaign.name, 'spec': str(campaign.path), 'seeds': seeds, 'margin': margin})}\n"
+            "# [fdi.residuals.*] below were designed by `tvcfdi thresholds` from that campaign's fault-free\n"
+            "# time (docs/campaign-format.md); evaluate with other seeds.\n")
+    text = re.sub(rf"^{re.escape(PROVENANCE)}.*\n(#.*\n){{0,2}}", "", text, flags=re.M)
+    Path(out_path).write_text(line + text)
+
+
+def training_seeds(config_path):
+    """The seeds the configuration's thresholds were designed on (empty if none recorded)."""
+    from sim_harness.config import DEFAULT_CONFIG
+    for ln in Path(config_path or DEFAULT_CONFIG).read_text().splitlines():
+        if ln.startswith(PROVENANCE):
+            try:
+                return set(json.loads(ln[len(PROVENANCE):])["seeds"])
+            except (ValueError, KeyError, TypeError):
+                return set()
+    return set()
