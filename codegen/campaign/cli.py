@@ -18,6 +18,7 @@ from pathlib import Path
 
 from codegen.config import load_config
 from codegen.evaluation import load_fdi_settings
+from sim_harness.device import DeviceError
 
 from .runner import run_campaign
 from .spec import CampaignError, load_campaign
@@ -32,6 +33,8 @@ def _common(p):
     p.add_argument("--workers", type=int, default=2, help="local Dask workers (default 2; 0: in this process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--firmware", help="evaluate with this existing generate-firmware output of --config "
+                                      "(its library's digest is checked) instead of generating one")
 
 
 def add_campaign_arguments(p):
@@ -84,12 +87,13 @@ def run(args):
                                 f"seeds {sorted(trained)[:5]} were used to design the thresholds of "
                                 f"{args.config or 'the configuration'}; evaluate on other seeds")
         summary = run_campaign(campaign, args.out, args.config, args.scheduler, args.workers,
-                               progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+                               progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
+                               firmware_dir=args.firmware)
     except KeyboardInterrupt:
         print("tvcfdi campaign: interrupted; finished runs are stored, rerun the same command to resume",
               file=sys.stderr)
         return 130
-    except (CampaignError, StoreError, ValueError, OSError) as exc:
+    except (CampaignError, StoreError, DeviceError, ValueError, OSError) as exc:
         return _fail("campaign", exc)
     print(format_summary(summary))
     print(f"  wrote {Path(args.out) / 'summary.json'} and report.html")
@@ -107,7 +111,8 @@ def run_thresholds(args):
         config = load_config(args.config)
         runs = Path(args.runs) if args.runs else out.with_name(out.name + ".runs")
         run_campaign(campaign, runs, args.config, args.scheduler, args.workers,
-                     progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+                     progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
+                     firmware_dir=args.firmware)
         rows = ResultStore.read(runs)
         current = {name: lim.threshold for name, lim in load_fdi_settings(config).residuals.items()}
         designed = design_thresholds(rows, campaign.thresholds, current)
@@ -115,7 +120,7 @@ def run_thresholds(args):
     except KeyboardInterrupt:
         print("tvcfdi thresholds: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130
-    except (CampaignError, StoreError, ThresholdError, ValueError, OSError) as exc:
+    except (CampaignError, StoreError, ThresholdError, DeviceError, ValueError, OSError) as exc:
         return _fail("thresholds", exc)
     print(f"thresholds from campaign {campaign.name} (seeds {campaign.seeds[0]}..{campaign.seeds[-1]}, "
           f"margin {campaign.thresholds.margin:g}):")

@@ -11,6 +11,7 @@ cluster (``workers`` processes, one thread each) or on an existing scheduler
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import logging
@@ -50,6 +51,14 @@ def config_digest(config_path):
 
 def design_firmware_for(config_path, arith, out):
     """The :class:`Firmware` of ``config_path`` to be built into ``out`` (design only)."""
+    design, fixed = _design(config_digest(config_path), config_path, arith)
+    prefix = f"fdi_{design.name}" + ("_q31" if arith == "q31" else "")
+    return Firmware(str(Path(out) / "build" / f"lib{prefix}.so"), prefix, arith, design, fixed)
+
+
+@functools.lru_cache(maxsize=8)
+def _design(digest, config_path, arith):
+    """The discrete design (and q31 realisation) of a configuration, once per content."""
     from codegen.config import load_config
     from codegen.design import design_firmware
     from codegen.tvc_models import fly_safe_banks
@@ -60,8 +69,7 @@ def design_firmware_for(config_path, arith, out):
     if arith == "q31":
         from codegen.fixedpoint import design_fixed
         fixed = design_fixed(design, config)
-    prefix = f"fdi_{design.name}" + ("_q31" if arith == "q31" else "")
-    return Firmware(str(Path(out) / "build" / f"lib{prefix}.so"), prefix, arith, design, fixed)
+    return design, fixed
 
 
 def build_firmware(fw, config_path, log=print):
@@ -174,20 +182,26 @@ def _client(scheduler, workers):
 
 
 def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, workers=2, progress=True,
-                 log=print):
+                 log=print, firmware_dir=None):
     """Run (or resume) ``campaign`` into ``out``; returns the summary dict.
 
     Finished runs found in ``out`` are not redone; a ``out`` holding another
     campaign, spec, configuration or firmware is refused (:class:`StoreError`).
+    ``firmware_dir``: an existing generate-firmware output of the same
+    configuration to evaluate with (its library's digest is checked) instead
+    of generating one into ``out/firmware``.
     """
     out = Path(out)
     t_start = time.perf_counter()
-    fw = design_firmware_for(config_path, campaign.arith, out / "firmware")
+    fw = design_firmware_for(config_path, campaign.arith, firmware_dir or out / "firmware")
     manifest = {"tool": "tvcfdi campaign", "campaign": campaign.name, "spec_digest": campaign.digest,
                 "config_digest": config_digest(config_path), "firmware_digest": fw.digest,
                 "arith": campaign.arith, "runs": len(campaign.runs()), "spec": campaign.path}
     store = ResultStore(out, manifest)         # refuses a foreign or changed directory
-    build_firmware(fw, config_path, log)
+    if firmware_dir is None:
+        build_firmware(fw, config_path, log)
+    else:
+        _evaluator(fw)                         # DeviceError if stale, FileNotFoundError if not built
     done = store.done()
     todo = [(c, s) for c, s in campaign.runs() if (c.name, s) not in done]
     cand = _candidates(campaign, fw)
