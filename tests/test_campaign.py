@@ -370,3 +370,20 @@ def test_thresholds_from_a_campaign_make_a_configuration_generate_firmware_takes
     mine.write_text("x = 1\n")
     assert tvcfdi(["thresholds", str(spec), "--out", str(mine), "--workers", "0"]) == 2
     assert mine.read_text() == "x = 1\n"
+
+
+def test_a_fault_starting_while_its_bank_alarms_is_detected_when_the_pattern_changes():
+    n, dt = 3000, 1e-3
+    f1 = Fault("pitch", "power_unit", "bias", start_s=0.5, magnitude=3.0, label="f1_PS")
+    f2 = Fault("pitch", "i_meas_1", "bias", start_s=1.5, magnitude=3.0, label="f2_PS")
+    st_ = np.full((n, 2), HEALTHY)
+    fa = np.full((n, 2), NO_FAULT)
+    fired = np.zeros((n, 2), int)
+    st_[550:, 1], fa[550:, 1], fired[550:, 1] = ISOLATED, 2, 0b01          # r1_PS: f1_PS
+    st_[1580:, 1], fa[1580:, 1], fired[1580:, 1] = ISOLATED, 1, 0b11       # r1, r2: i_meas_2 ...
+    status = pack_status(st_, fa, fired, 0, 0, np.where(np.arange(n)[:, None] >= 1580, 1, 0))  # ... or several
+    m = evaluate_run([BANK, PS], np.zeros((n, 5)), status, [f1, f2], dt, 300)
+    a, b = m["faults"]
+    assert a["detect_ms"] == pytest.approx(50.0) and a["isolate_ms"] == pytest.approx(50.0)
+    assert b["detect_ms"] == pytest.approx(80.0) and b["isolate_ms"] is None
+    assert not b["wrong_isolation"]        # "i_meas_2 or several" with MULTIPLE is not a wrong verdict

@@ -8,7 +8,8 @@ is detected, isolated or not isolable; "inhibited" is not an alarm.
 Per injected fault ``f`` (onset sample ``k0``, active samples ``A_f``, bank
 ``b`` of the decision-table row that names it, window ``W = detect_window_s``):
 
-* detected: bank ``b`` alarms at some ``k`` in ``[k0, k0 + W/dt]``; delay ``(k - k0) dt``;
+* detected: bank ``b`` alarms at some ``k`` in ``[k0, k0 + W/dt]`` (if it was
+  already alarming before ``k0``, its fired pattern must change); delay ``(k - k0) dt``;
 * isolated: bank ``b`` is "isolated" naming ``f`` in that window;
 * wrong isolation: at some ``k`` in ``A_f`` a bank of ``f``'s axis is
   "isolated", without the MULTIPLE flag, naming a row no active fault maps to;
@@ -195,7 +196,10 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
             b = banks[tg[0]]
             col = b.status_col
             rec["bank"] = b.name
-            hit = np.flatnonzero(alarm[win, col])
+            react = alarm[win, col]
+            if k0 > 0 and alarm[k0 - 1, col]:   # already alarming (an earlier fault): its fired pattern must change
+                react = react & (fired[win, col] != fired[k0 - 1, col])
+            hit = np.flatnonzero(react)
             if hit.size:
                 k = k0 + int(hit[0])
                 rec["detect_ms"] = 1000.0 * (k - k0) * dt
