@@ -189,6 +189,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
         "sample_time_text": "%.9g" % design.sample_time, "rate_text": "%.9g" % rate,
         "period_us": int(round(design.sample_time * 1e6)),
         "inhibit": design.settings.inhibit_samples,
+        "isolation_hold": design.settings.isolation_hold,
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,

@@ -29,6 +29,14 @@ NOT_ISOLABLE  3      several rows match, or ``p`` fits no single fault
 INHIBITED     4      some residual of the bank is inhibited (warm-up, invalid input)
 ============  =====  =========================================================
 
+Isolation hold (``[fdi] isolation_hold_samples`` = ``H``, default 0): a bank
+reports "isolated" only once its fired pattern has been unchanged for ``H``
+samples; before, the state is "detected" (fault index 15, MULTIPLE kept).
+Residuals of one fault cross their thresholds at different times, so a
+pattern seen on its way to the final one names no fault. Nothing latches:
+the status follows the counters, and a fault that clears releases its
+residuals after their persistence.
+
 Status word (uint32): bits 0-2 state, bit 3 MULTIPLE, bits 4-7 fault index
 (15: none), bits 8-15 fired mask, bits 16-23 invalid raw inputs of the axis
 at this sample, bits 24-31 inhibited residual mask.
@@ -99,13 +107,17 @@ class FDISettings:
     inhibit_samples: int
     input_range: dict  # raw input -> (lo, hi), SI
     residuals: dict  # residual name -> ResidualLimits
+    isolation_hold: int = 0  # samples a fired pattern must hold before "isolated" (0: at once)
 
     def as_dict(self):
-        return {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
-                "method": self.method, "prewarp_hz": self.prewarp_hz,
-                "inhibit_samples": self.inhibit_samples,
-                "input_range": {k: list(v) for k, v in self.input_range.items()},
-                "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()}}
+        out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
+               "method": self.method, "prewarp_hz": self.prewarp_hz,
+               "inhibit_samples": self.inhibit_samples,
+               "input_range": {k: list(v) for k, v in self.input_range.items()},
+               "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()}}
+        if self.isolation_hold:
+            out["isolation_hold_samples"] = self.isolation_hold
+        return out
 
 
 def _finite(val, where, positive=False):
@@ -144,6 +156,7 @@ def load_fdi_settings(config):
     if not isinstance(align, bool):
         raise ConfigError(f"{where}.align_prefilters: {align!r} is not true/false")
     inhibit = _count(fdi.get("inhibit_samples"), f"{where}.inhibit_samples", 1, MAX_PERSISTENCE)
+    hold = _count(fdi.get("isolation_hold_samples", 0), f"{where}.isolation_hold_samples", 0, MAX_PERSISTENCE)
     ranges = {}
     for name, val in (fdi.get("input_range") or {}).items():
         loc = f"{where}.input_range.{name}"
@@ -162,7 +175,7 @@ def load_fdi_settings(config):
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
         residuals[name] = ResidualLimits(_finite(tab["threshold"], f"{loc}.threshold", positive=True),
                                          _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
-    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals)
+    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals, hold)
 
 
 def check_coverage(settings, residual_names, raw_inputs, where):

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from codegen.evaluation import INHIBITED, NO_FAULT, pack_status
+from codegen.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, pack_status
 
 #: simulator firmware-view column of each raw reading the firmware takes
 LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
@@ -217,8 +217,16 @@ def status_words(design, residuals, valid, thresholds):
                 inh_mask |= inh.astype(np.int64) << i
                 rcol += 1
             states, faults, multiple = b.logic.table()
-            state = np.where(inh_mask != 0, INHIBITED, states[fired_mask])
-            fault = np.where(inh_mask != 0, NO_FAULT, faults[fired_mask])
+            state, fault = states[fired_mask], faults[fired_mask]
+            hold = design.settings.isolation_hold
+            if hold:        # samples since the fired pattern last changed (from 0 before sample 0)
+                n = np.arange(fired_mask.size)
+                change = fired_mask != np.concatenate([[0], fired_mask[:-1]])
+                settling = (n - np.maximum.accumulate(np.where(change, n, -1))) < hold
+                early = (state == ISOLATED) & settling
+                state, fault = np.where(early, DETECTED, state), np.where(early, NO_FAULT, fault)
+            state = np.where(inh_mask != 0, INHIBITED, state)
+            fault = np.where(inh_mask != 0, NO_FAULT, fault)
             multi = np.where(inh_mask != 0, 0, multiple[fired_mask])
             words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask, multi))
         col += nraw

@@ -1,0 +1,61 @@
+"""Isolation hold ([fdi] isolation_hold_samples): a bank says "isolated" only
+once its fired pattern has held H samples, "detected" before; the C does the
+same as the float32 reference, bit for bit, in float32 and q31."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import codegen.firmware as fw
+import codegen.firmware_fixed as fwq
+from codegen.config import ConfigError, load_config
+from codegen.evaluation import DETECTED, ISOLATED, status_field
+from sim_harness.reference import firmware_inputs, run_float32
+from sim_harness.simulator import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+HOLD = 20
+
+
+@pytest.fixture(scope="module")
+def hold_config(tmp_path_factory):
+    text = (ROOT / "configs" / "fly_safe.toml").read_text()
+    path = tmp_path_factory.mktemp("hold") / "hold.toml"
+    path.write_text(text.replace("inhibit_samples = 300", f"inhibit_samples = 300\nisolation_hold_samples = {HOLD}"))
+    return path
+
+
+def test_hold_turns_early_isolations_into_detections(hold_config):
+    from codegen.design import design_firmware
+    held = design_firmware(load_config(hold_config))
+    plain = design_firmware(load_config())
+    log = simulate(experiment="sine", scenario=ROOT / "scenarios/ps_second_sensor.toml", seed=3, duration=14.0,
+                   progress=False)
+    x = firmware_inputs(plain, log)
+    a, b = run_float32(plain, x).status, run_float32(held, x).status
+    assert (status_field(a, "fired") == status_field(b, "fired")).all()      # the counters are untouched
+    sa, sb = status_field(a, "state"), status_field(b, "state")
+    changed = sa != sb
+    assert changed.any()
+    assert ((sa[changed] == ISOLATED) & (sb[changed] == DETECTED)).all()
+    for col in range(b.shape[1]):
+        fired = status_field(b[:, col], "fired").astype(np.int64)
+        for k in np.flatnonzero(sb[:, col] == ISOLATED):
+            assert (fired[max(0, k - HOLD):k + 1] == fired[k]).all()       # held for H samples before
+
+
+@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+def test_c_with_a_hold_is_bit_exact(tmp_path, hold_config, generate):
+    s = generate(hold_config, tmp_path / "out", cases=[("sine + f1_PS, f2_PS", "sine", "ps_unit_then_sensor1.toml")],
+                 log=lambda m: None)
+    headers = "".join(p.read_text() for p in (tmp_path / "out").glob("*.h"))
+    assert f"_ISOLATION_HOLD {HOLD}u" in headers
+    assert all(c.bit_exact for c in s.cases)
+
+
+def test_bad_hold_names_the_key(tmp_path, hold_config):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(hold_config.read_text().replace(f"isolation_hold_samples = {HOLD}", "isolation_hold_samples = -3"))
+    from codegen.evaluation import load_fdi_settings
+    with pytest.raises(ConfigError, match="isolation_hold_samples"):
+        load_fdi_settings(load_config(bad))
