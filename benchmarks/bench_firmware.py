@@ -3,7 +3,7 @@
 * host throughput: samples per second of ``fdi_fly_safe_batch`` (both axes,
   preprocessing, 10 residuals, evaluation and status words) on the 200 s
   mission, against the same residuals computed with ``scipy.signal.lfilter``
-  (float64, :func:`sim_harness.reference.run_float64`: the prefilters and the
+  (float64, :func:`sim_harness.verify.reference.run_float64`: the prefilters and the
   residual sections, no evaluation) and against the numpy float32 reference,
   in the same run; the ratio C / scipy is printed (aim: >= 3);
 * Cortex-M7: ``arm-none-eabi-size`` of the FDI object (``-O2``) and the RAM of
@@ -24,12 +24,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sim_harness as sh
+from codegen.c.build import build_host, build_m7
+from codegen.c.common import write
+from codegen.c.float32 import render
 from codegen.config import load_config
-from codegen.design import design_firmware
-from codegen.emit import render, write
-from codegen.firmware import build_host, build_m7
-from sim_harness.device import FirmwareLibrary
-from sim_harness.reference import firmware_inputs, run_float32, run_float64
+from codegen.apps.fly_safe import fly_safe_design
+from sim_harness.verify.device import FirmwareLibrary
+from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
 
 
 def best_time(fn, repeat):
@@ -47,7 +48,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=200.0, help="s of the mission profile")
     args = ap.parse_args(argv)
 
-    design = design_firmware(load_config())
+    design = fly_safe_design(load_config())
     with tempfile.TemporaryDirectory() as tmp:
         src = write(render(design), tmp)
         lib = FirmwareLibrary(build_host(src, "fdi_fly_safe"), design)

@@ -30,9 +30,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from codegen.emit import FLAGS  # noqa: E402
-
-from sim_harness.m7_emulator import run as run_on_m7  # noqa: E402
+from codegen.c.float32 import FLAGS
+from sim_harness.verify.m7_emulator import run as run_on_m7
 
 
 def measure(src_dir, prefix, rows, skip, n_residuals, n_status):
@@ -48,13 +47,13 @@ def main(argv=None):
     parser.add_argument("--skip", type=int, default=400, help="warm-up steps not counted (inhibit: 300)")
     args = parser.parse_args(argv)
     from codegen.config import load_config
-    from codegen.design import design_firmware
-    from codegen.fixedpoint import design_fixed
-    from sim_harness.reference import firmware_inputs
-    from sim_harness.simulator import simulate
+    from codegen.apps.fly_safe import fly_safe_design
+    from codegen.discrete.fixedpoint import design_fixed
+    from sim_harness.sim.simulator import simulate
+    from sim_harness.verify.reference import firmware_inputs
 
     config = load_config(None)
-    design = design_firmware(config)
+    design = fly_safe_design(config)
     fixed = design_fixed(design, config)
     log = simulate(None, experiment="sine", duration=(args.steps + 10) / 1000.0, seed=0, progress=False)
     x = firmware_inputs(design, log)[:args.steps]
@@ -64,8 +63,8 @@ def main(argv=None):
     n_res = sum(len(b.sections) for a in design.axes for b in a.banks)
     n_status = sum(len(a.banks) for a in design.axes)
     results = {k: measure(d, p, rows, args.skip, n_res, n_status) for k, d, p, rows in variants}
-    from sim_harness.fixed_reference import run_fixed
-    from sim_harness.reference import run_float32
+    from sim_harness.verify.fixed_reference import run_fixed
+    from sim_harness.verify.reference import run_float32
     expect = {"float32": run_float32(design, x).residuals[-1], "q31": run_fixed(fixed, fixed.codes(x)).residuals[-1]}
     for k in results:  # the emulated step computed what the references compute
         assert np.array_equal(results[k][4].view(np.uint32), np.asarray(expect[k], results[k][4].dtype).view(np.uint32)), k
@@ -84,8 +83,8 @@ def main(argv=None):
 
 def path_inputs(design, skip):
     """SI rows per path: ``{name: (n, n_inputs)}``, ``skip`` warm-up rows first."""
-    from sim_harness.reference import firmware_inputs
-    from sim_harness.simulator import simulate
+    from sim_harness.sim.simulator import simulate
+    from sim_harness.verify.reference import firmware_inputs
     scenarios = ROOT / "scenarios"
     paths = {}
     for name, scenario, t0 in (("Fig. 16 faults active", "ps_unit_then_sensor1.toml", 10.5),

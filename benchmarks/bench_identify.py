@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from codegen import identify as idf
-from sim_harness import identification as ident
+from codegen.identify import estimators as idf
+from sim_harness.verify import identification as ident
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
@@ -66,7 +66,7 @@ def accuracy():
     """Relative error (%) of every identified quantity, the recipes' defaults, seed 0."""
     from test_identify import HELD, mechanical_errors
 
-    from sim_harness.config import load_config as sim_config
+    from sim_harness.sim.config import load_config as sim_config
 
     tr = ident.current_loop_truth(sim_config(None, HELD))
     for noise in (False, True):
@@ -92,7 +92,7 @@ def rms_ratios():
 
     from test_identify import _identify_to
 
-    from sim_harness.simulator import simulate
+    from sim_harness.sim.simulator import simulate
 
     with tempfile.TemporaryDirectory() as d:
         out, truth = _identify_to(Path(d), True, ident.mechanical_truth()["J_e"])

@@ -29,14 +29,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_harness.transports.build import m7_elf, m7_size  # noqa: E402
+from sim_harness.verify.transports.build import m7_elf, m7_size
 
 FDI_SOURCE = ROOT / "generated" / "fly_safe" / "fdi_fly_safe.c"
 
 
 def fdi_functions():
     """Names of the functions the generated FDI source defines (Cortex-M7 build)."""
-    from codegen.emit import FLAGS
+    from codegen.c.float32 import FLAGS
     obj = Path(tempfile.mkdtemp()) / "fdi.o"
     subprocess.run(["arm-none-eabi-gcc", *FLAGS["m7"], "-c", str(FDI_SOURCE), "-o", str(obj)], check=True)
     out = subprocess.run(["arm-none-eabi-nm", "--defined-only", str(obj)], check=True, capture_output=True,
@@ -74,13 +74,13 @@ def main(argv=None):
     size = m7_size(m7_elf("fdi"))
     print(f"serial firmware size: text {size['text']} B (code + constants), data {size['data']} B, "
           f"bss {size['bss']} B (incl. 16384 B stack)")
-    from sim_harness.transports.verify import verify
+    from sim_harness.verify.transports.verify import verify
     t0 = time.perf_counter()
     v = verify("sine", ROOT / "scenarios" / "ma_beta_then_ya.toml", "serial", "m7", duration=args.duration,
                lanes=args.lanes)
     total = time.perf_counter() - t0
-    from codegen.frames import load_frame_spec
-    from sim_harness.transports import SerialCodec
+    from codegen.c.frames import load_frame_spec
+    from sim_harness.verify.transports import SerialCodec
     codec = SerialCodec(load_frame_spec())
     down = len(codec.encode("sample", 0x1234, bytes(range(1, 49))))
     up = len(codec.encode("output", 0x1234, bytes(range(1, 59))))

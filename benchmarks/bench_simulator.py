@@ -21,9 +21,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import sim_harness as sh
-from sim_harness import kernel
-from sim_harness.config import load_config
-from sim_harness.plant import build_plant
+from sim_harness.sim import kernel
+from sim_harness.sim.config import load_config
+from sim_harness.sim.plant import build_plant
 
 TARGET_RATIO = 100.0
 

@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 COLD = """
 import time; t0 = time.perf_counter()
 from codegen.config import load_config
-from codegen.tvc_models import fly_safe_banks
+from codegen.apps.fly_safe import fly_safe_banks
 banks = fly_safe_banks(load_config())
 n = sum(len(b) for kinds in banks.values() for b in kinds.values())
 print(n, time.perf_counter() - t0)

@@ -21,8 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from codegen.emit import FLAGS  # noqa: E402
-from sim_harness.transports.build import FDI_DIR, m7_elf  # noqa: E402
+from codegen.c.float32 import FLAGS
+from sim_harness.verify.transports.build import FDI_DIR, m7_elf
 
 HOST_BENCH = r"""
 #define _POSIX_C_SOURCE 199309L

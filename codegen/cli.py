@@ -19,13 +19,19 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from .config import ConfigError, load_config
-from .model import ModelError
+from codegen import identify_cli
+from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
+                                   fly_safe_banks)
+from codegen.config import ConfigError, load_config
+from codegen.fdi.analysis import achievable_specs, decision_table, detectability_report, fault_signature
+from codegen.fdi.model import ModelError
+from codegen.fdi.model_file import load_model_file
+from codegen.fdi.synthesis import synthesize
+from sim_harness import cli as sim_cli
+from sim_harness import verify_cli
 
 
 def _load_model(name, config_path, axis):
-    from .tvc_models import BUILTIN_MODELS, builtin_model
-
     if name in BUILTIN_MODELS:
         config = load_config(config_path)
         if axis not in config.axes:
@@ -33,8 +39,6 @@ def _load_model(name, config_path, axis):
         return builtin_model(name, config, axis)
     path = Path(name)
     if path.suffix == ".toml" or path.exists():
-        from .model_file import load_model_file
-
         return load_model_file(path)
     raise ModelError(f"unknown model {name!r}: give power-stage, mechanical, mechanical-eq15 "
                      "or a TOML model file")
@@ -71,8 +75,6 @@ def _filter_json(f):
 
 
 def cmd_analyze(args):
-    from .analysis import achievable_specs, detectability_report
-
     model = _load_model(args.model, args.config, args.axis)
     freqs = None if args.weak else [0]
     specs = achievable_specs(model, freqs)
@@ -97,10 +99,6 @@ def cmd_analyze(args):
 
 
 def cmd_synthesize(args):
-    from .analysis import decision_table, fault_signature
-    from .synthesis import synthesize
-    from .tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS, fly_safe_banks
-
     if args.model in (None, "fly-safe"):
         config = load_config(args.config)
         banks = fly_safe_banks(config)
@@ -171,21 +169,14 @@ def build_parser():
                                   "or the identity for a model file)")
     p.set_defaults(func=cmd_synthesize)
 
-    try:
-        from sim_harness import cli as sim_cli
-    except ImportError:
-        sim_cli = None
-    if sim_cli is not None:
-        p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot",
-                           description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
-        sim_cli.add_arguments(p)
-        p.set_defaults(func=sim_cli.run)
-        from sim_harness import verify_cli
-        p = sub.add_parser("verify", help="the FDI through CAN, serial or the emulated Cortex-M7",
-                           description=(verify_cli.__doc__ or "").strip())
-        verify_cli.add_arguments(p)
-        p.set_defaults(func=verify_cli.run)
-    from . import identify_cli
+    p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot",
+                       description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
+    sim_cli.add_arguments(p)
+    p.set_defaults(func=sim_cli.run)
+    p = sub.add_parser("verify", help="the FDI through CAN, serial or the emulated Cortex-M7",
+                       description=(verify_cli.__doc__ or "").strip())
+    verify_cli.add_arguments(p)
+    p.set_defaults(func=verify_cli.run)
     p = sub.add_parser("identify", help="identify Eq. (2)/(4) parameters from bench logs",
                        description=(identify_cli.__doc__ or "").strip(),
                        formatter_class=argparse.RawDescriptionHelpFormatter)

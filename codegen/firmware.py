@@ -2,12 +2,12 @@
 
     generate-firmware [--config FILE] [--out DIR]
 
-1. design (:func:`codegen.design.design_firmware`) and render
-   (:func:`codegen.emit.render`) into a temporary directory beside ``DIR``;
+1. design (:func:`codegen.discrete.design.design_firmware`) and render
+   (:func:`codegen.c.float32.render`) into a temporary directory beside ``DIR``;
 2. build the host shared library with gcc (``-ffp-contract=off``) and, when
    ``arm-none-eabi-gcc`` is installed, the Cortex-M7 object (sizes from
    ``arm-none-eabi-size``);
-3. run the equivalence check (:mod:`sim_harness.equivalence`) on the three
+3. run the equivalence check (:mod:`sim_harness.verify.equivalence`) on the three
    experiments and the Section 6.3 faults: C bit-identical to the float32
    reference, float32 within 1 % of each threshold of float64;
 4. write the report and only then replace ``DIR`` (rename); a failure at
@@ -18,27 +18,23 @@ Everything is callable from Python: :func:`generate` returns the summary.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
-import shutil
-import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .config import ConfigError, load_config
-from .discretize import DiscretizationError, rounding_report
-from .emit import FLAGS, _units, render, write
+from codegen.apps.fly_safe import fly_safe_banks
+from codegen.c.build import (ACCURACY_LIMIT, ROOT, FirmwareError, build_host, build_m7, config_name,
+                             staged_output)
+from codegen.c.common import write
+from codegen.c.float32 import render, signal_units
+from codegen.config import ConfigError, load_config
+from codegen.discrete.design import design_firmware
+from codegen.discrete.discretize import DiscretizationError, rounding_report
+from codegen.firmware_fixed import DEFAULT_OUT_Q31, format_fixed_summary, generate_fixed
+from sim_harness.verify.device import FirmwareLibrary
+from sim_harness.verify.equivalence import DEFAULT_CASES, run_cases
 
-ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "generated" / "fly_safe"
-#: float32 vs float64 residual difference allowed, as a fraction of the threshold
-ACCURACY_LIMIT = 0.01
-
-
-class FirmwareError(RuntimeError):
-    """A generation step failed (build, equivalence); the message says which."""
 
 
 @dataclass
@@ -57,71 +53,6 @@ class Summary:
     @property
     def worst_f32_f64(self):
         return max((c.worst_f32_f64 for c in self.cases), default=0.0)
-
-
-def _run(cmd, what):
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise FirmwareError(f"{what} failed:\n$ {' '.join(cmd)}\n{res.stdout}{res.stderr}")
-    return res.stdout
-
-
-def build_host(src_dir, prefix, build_dir=None, cc=None):
-    """``lib<prefix>.so`` with the Makefile's host flags; returns its path."""
-    build_dir = Path(build_dir or Path(src_dir) / "build")
-    build_dir.mkdir(parents=True, exist_ok=True)
-    cc = cc or os.environ.get("CC", "gcc")
-    if shutil.which(cc) is None:
-        raise FirmwareError(f"C compiler {cc!r} not found (apt-get install gcc)")
-    lib = build_dir / f"lib{prefix}.so"
-    _run([cc, *FLAGS["strict"], *FLAGS["host"], "-fPIC", "-shared", "-o", str(lib),
-          *(str(p) for p in _sources(src_dir, prefix))], "host build")
-    return lib
-
-
-def _sources(src_dir, prefix):
-    """The FDI's C file and, when generated, its on-target parameter update."""
-    main, update = Path(src_dir) / f"{prefix}.c", Path(src_dir) / f"{prefix}_update.c"
-    return [main, update] if update.exists() else [main]
-
-
-def arm_toolchain():
-    """``(gcc, size)`` of arm-none-eabi, or None when not installed."""
-    gcc, size = shutil.which("arm-none-eabi-gcc"), shutil.which("arm-none-eabi-size")
-    return (gcc, size) if gcc and size else None
-
-
-def _size(size_tool, obj):
-    lines = _run([size_tool, str(obj)], "arm-none-eabi-size").splitlines()
-    text, data, bss = (int(v) for v in lines[1].split()[:3])
-    return {"text": text, "data": data, "bss": bss}
-
-
-def build_m7(src_dir, prefix, build_dir=None):
-    """Cortex-M7 object of the FDI and a probe holding one state instance:
-    ``(sizes of the FDI object, bytes of the state)``, or ``(None, None)``."""
-    tools = arm_toolchain()
-    if tools is None:
-        return None, None
-    gcc, size = tools
-    build_dir = Path(build_dir or Path(src_dir) / "build")
-    build_dir.mkdir(parents=True, exist_ok=True)
-    obj = build_dir / f"{prefix}_m7.o"
-    _run([gcc, *FLAGS["strict"], *FLAGS["m7"], "-c", "-o", str(obj), str(Path(src_dir) / f"{prefix}.c")],
-         "Cortex-M7 build")
-    probe = build_dir / "state_probe.c"
-    probe.write_text(f'#include "{prefix}.h"\n{prefix}_t fdi_state_probe;\n')
-    pobj = build_dir / "state_probe_m7.o"
-    _run([gcc, *FLAGS["strict"], *FLAGS["m7"], "-I", str(src_dir), "-c", "-o", str(pobj), str(probe)],
-         "Cortex-M7 state probe")
-    sizes = _size(size, obj)
-    update = Path(src_dir) / f"{prefix}_update.c"
-    if update.exists():
-        uobj = build_dir / f"{prefix}_update_m7.o"
-        _run([gcc, *FLAGS["strict"], *FLAGS["m7"], "-I", str(src_dir), "-c", "-o", str(uobj), str(update)],
-             "Cortex-M7 build of the parameter update")
-        sizes["update"] = _size(size, uobj)
-    return sizes, _size(size, pobj)["bss"]
 
 
 def _report_vars(summary):
@@ -162,16 +93,10 @@ def _report_vars(summary):
 
 def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
     """Design, render, build, verify, then replace ``out``. Returns a :class:`Summary`."""
-    from sim_harness.device import FirmwareLibrary
-    from sim_harness.equivalence import DEFAULT_CASES, run_cases
-
-    from .design import design_firmware
-    from .tvc_models import fly_safe_banks
-
     config = load_config(config_path)
     banks = fly_safe_banks(config)
     design = design_firmware(config, banks=banks)
-    units = _units(banks)
+    units = signal_units(banks)
     cfg_name = config_name(config)
     files = render(design, cfg_name, units)
     prefix = next(n for n in files if n.endswith(".c") and not n.endswith("_replay.c"))[:-2]
@@ -195,40 +120,6 @@ def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
         (tmp / "report.md").write_text(files["report.md"])
         summary.files = files
     return summary
-
-
-def config_name(config):
-    """The configuration's path as the generated files cite it (repo-relative if inside)."""
-    try:
-        return str(Path(config.path).resolve().relative_to(ROOT))
-    except ValueError:
-        return Path(config.path).name
-
-
-@contextlib.contextmanager
-def staged_output(out):
-    """A temporary directory beside ``out`` that replaces ``out`` only if the
-    block succeeds; on any failure it is removed and ``out`` stays as it was."""
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        yield tmp
-        _replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
-def _replace(new, out):
-    """Move ``new`` to ``out``, the old ``out`` (if any) aside first, then drop it."""
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        os.replace(out, old)
-    os.replace(new, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def format_summary(s):
@@ -276,7 +167,6 @@ def main(argv=None):
         if args.arith == "float32":
             summary = generate(args.config, args.out or DEFAULT_OUT, log=lambda m: print(m, file=sys.stderr))
         else:
-            from .firmware_fixed import DEFAULT_OUT_Q31, format_fixed_summary, generate_fixed
             summary = generate_fixed(args.config, args.out or DEFAULT_OUT_Q31, arith=args.arith,
                                      log=lambda m: print(m, file=sys.stderr))
             fmt = format_fixed_summary

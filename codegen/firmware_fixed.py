@@ -1,12 +1,12 @@
 """``generate-firmware --arith q31``: the fixed-point variant of
 :mod:`codegen.firmware`.
 
-1. design (:func:`codegen.design.design_firmware`), realise in Q31
-   (:func:`codegen.fixedpoint.design_fixed`) and render
-   (:func:`codegen.fixedpoint.render_fixed`) into a temporary directory;
+1. design (:func:`codegen.discrete.design.design_firmware`), realise in Q31
+   (:func:`codegen.discrete.fixedpoint.design_fixed`) and render
+   (:func:`codegen.c.q31.render_fixed`) into a temporary directory;
 2. build the host library (gcc) and the Cortex-M7 object;
 3. per case (the three experiments and the Section 6.3 faults): the C
-   bit-identical to the bit-true model (:mod:`sim_harness.fixed_reference`)
+   bit-identical to the bit-true model (:mod:`sim_harness.verify.fixed_reference`)
    on residuals, status words and chain signals; the residuals against the
    float64 reference on the same (dequantised) inputs below
    :data:`ACCURACY_LIMIT` of each threshold; the decisions (state, fault,
@@ -21,9 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .emit import write
-from .firmware import ACCURACY_LIMIT, ROOT, FirmwareError, _units, build_host, build_m7, config_name, staged_output
-from .fixedpoint import design_fixed, observed_headroom, render_fixed, section_table
+from codegen.apps.fly_safe import fly_safe_banks
+from codegen.c.build import (ACCURACY_LIMIT, ROOT, FirmwareError, build_host, build_m7, config_name,
+                             staged_output)
+from codegen.c.common import write
+from codegen.c.float32 import signal_units
+from codegen.c.q31 import render_fixed
+from codegen.config import load_config
+from codegen.discrete.design import design_firmware
+from codegen.discrete.fixedpoint import design_fixed, observed_headroom, section_table
+from sim_harness.sim.simulator import simulate
+from sim_harness.verify.equivalence import DEFAULT_CASES, SCENARIOS
+from sim_harness.verify.fixed_reference import FixedLibrary, run_fixed
+from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
 
 DEFAULT_OUT_Q31 = ROOT / "generated" / "fly_safe_q31"
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
@@ -77,9 +87,6 @@ def decisions(status):
 
 def compare_fixed(fixed, library, inputs_si, name="case"):
     """One case (see the module docstring) on SI readings ``(n, n_raw_total)``."""
-    from sim_harness.fixed_reference import run_fixed
-    from sim_harness.reference import run_float32, run_float64
-
     d = fixed.design
     codes = fixed.codes(inputs_si)
     dev = library.run(codes)
@@ -102,10 +109,6 @@ def compare_fixed(fixed, library, inputs_si, name="case"):
 
 def run_fixed_cases(fixed, library, cases=None, config=None, seed=0, duration=None):
     """:func:`compare_fixed` on the simulated cases (default: the float32 generator's)."""
-    from sim_harness.equivalence import DEFAULT_CASES, SCENARIOS
-    from sim_harness.reference import firmware_inputs
-    from sim_harness.simulator import simulate
-
     out = []
     for name, experiment, scenario in (DEFAULT_CASES if cases is None else cases):
         log = simulate(config, experiment=experiment, scenario=(SCENARIOS / scenario) if scenario else None,
@@ -124,19 +127,13 @@ def _report_vars(s):
 
 def generate_fixed(config_path=None, out=DEFAULT_OUT_Q31, cases=None, log=print, arith="q31"):
     """Design, realise, render, build, verify, then replace ``out``; a :class:`FixedSummary`."""
-    from sim_harness.fixed_reference import FixedLibrary
-
-    from .config import load_config
-    from .design import design_firmware
-    from .tvc_models import fly_safe_banks
-
     if arith != "q31":
         raise FirmwareError(f"--arith {arith}: not generated; see docs/fixedpoint.md (q15 precision)")
     config = load_config(config_path)
     banks = fly_safe_banks(config)
     design = design_firmware(config, banks=banks)
     fixed = design_fixed(design, config)
-    units = _units(banks)
+    units = signal_units(banks)
     cfg_name = config_name(config)
     files = render_fixed(fixed, cfg_name, units)
     prefix = next(n for n in files if n.endswith(".c"))[:-2]

@@ -13,11 +13,14 @@ missing for a log that cannot be used.
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
-from .config import AXIS_PARAMETERS, DEFAULT_CONFIG, load_config
-from .identify import IdentificationError, identify_current_loop, identify_mechanical
+import numpy as np
+
+from codegen.config import AXIS_PARAMETERS, DEFAULT_CONFIG, load_config
+from codegen.identify.estimators import IdentificationError, identify_current_loop, identify_mechanical
+from codegen.identify.report import identified_table, replace_table, write_report
+from sim_harness import load_log
 
 
 def add_arguments(p):
@@ -40,8 +43,6 @@ def _detect(log, axis, forced):
         return "current_loop"
     if "mechanical" in exp:
         return "mechanical"
-    import numpy as np
-
     for name in (f"{axis}.i_cmd", f"{axis}.i_ref_raw"):
         if name in log.columns:
             return "current_loop" if np.nanmax(np.abs(np.asarray(log[name], float))) < 1.0 else "mechanical"
@@ -61,46 +62,7 @@ def _parse_fix(items):
     return out
 
 
-def identified_table(axis, values, results):
-    """The TOML text of ``[axes.<axis>.identified]`` with provenance comments."""
-    prov = {}
-    for r in results:
-        for n, e in r.estimates.items():
-            if e.fixed:
-                prov.setdefault(n, f"fixed ({r.experiment} test): {e.note.split(':')[0]}")
-            else:
-                prov[n] = (f"identified from {r.source} ({r.experiment} test), "
-                           f"1-sigma {e.std:.3g} ({100 * e.rel_std:.2f} %)")
-                if e.note.startswith("NOT identifiable"):
-                    prov[n] += ("; NOT identifiable to the target from this experiment: the value "
-                                "consistent with the identified a0, a1, c0, c1 (report)")
-    lines = [f"[axes.{axis}.identified]",
-             "# Written by `tvcfdi identify`; parameters without a comment are the input configuration's."]
-    for n in AXIS_PARAMETERS:
-        note = prov.get(n, "from the input configuration (not identified)")
-        lines.append(f"{n} = {values[n]!r:<24} # {AXIS_PARAMETERS[n]:<10} {note}")
-    return "\n".join(lines) + "\n"
-
-
-def replace_table(text, header, new_block):
-    """``text`` with the TOML table ``[header]`` (up to the next table header)
-    replaced by ``new_block``; appended if absent."""
-    pat = re.compile(r"^\[" + re.escape(header) + r"\]\s*$", re.M)
-    m = pat.search(text)
-    if m is None:
-        return text.rstrip("\n") + "\n\n" + new_block
-    nxt = re.compile(r"^\s*\[", re.M).search(text, m.end())
-    end = nxt.start() if nxt else len(text)
-    # keep the comment lines that introduce the next table with it
-    block = text[m.start():end]
-    tail_comments = re.search(r"(\n(?:#[^\n]*\n|\s*\n)*)\Z", block)
-    keep = tail_comments.group(1) if tail_comments else "\n"
-    return text[:m.start()] + new_block + keep.lstrip(" ") + text[end:]
-
-
 def run(args) -> int:
-    from sim_harness import load_log
-
     cfg_path = Path(args.config) if args.config else DEFAULT_CONFIG
     cfg = load_config(cfg_path)
     if args.axis not in cfg.axes:
@@ -148,51 +110,3 @@ def run(args) -> int:
     return 0
 
 
-def write_report(results, path, values):
-    """Markdown report (estimates with 1-sigma, NRMSE, identifiability, fixed
-    parameters and why) with one PNG per test: measured vs model outputs."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
-    fig_dir = path.with_name(path.stem + "_figures")
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    md = ["# Parameter identification report", ""]
-    for r in results:
-        md += [f"## {r.source}: {r.experiment.replace('_', ' ')} test, axis {r.axis}", "",
-               "| parameter | value | 1-sigma | unit | status |", "|---|---|---|---|---|"]
-        for e in r.estimates.values():
-            status = e.note if e.fixed else "estimated"
-            sd = "-" if e.fixed else f"{e.std:.3g} ({100 * e.rel_std:.2f} %)"
-            md.append(f"| {e.name} | {e.value:.6g} | {sd} | {e.unit} | {status} |")
-        for e in r.nuisance.values():
-            md.append(f"| {e.name} | {e.value:.4g} | {e.std:.2g} | {e.unit} | nuisance {e.note} |")
-        md += ["", "Fit quality (NRMSE = ||y - y_model|| / ||y - mean y||): "
-               + ", ".join(f"{k} {100 * v:.2f} %" for k, v in r.nrmse.items()), "",
-               "Identifiability:", ""] + [f"* {f}" for f in (r.identifiability or ["no finding"])]
-        names, corr = r.correlation
-        md += ["", "Correlation of the estimates:", "", "| | " + " | ".join(names) + " |",
-               "|---" * (len(names) + 1) + "|"]
-        md += [f"| {a} | " + " | ".join(f"{corr[i, j]:+.2f}" for j in range(len(names))) + " |"
-               for i, a in enumerate(names)]
-        outs = list(r.simulated)
-        fig, axs = plt.subplots(len(outs), 1, figsize=(9, 2.4 * len(outs)), sharex=True, squeeze=False)
-        for ax, o in zip(axs[:, 0], outs):
-            ax.plot(r.time, r.measured[o], lw=0.8, label="measured")
-            ax.plot(r.time, r.simulated[o], lw=0.8, label="model")
-            ax.set_ylabel(o)
-            ax.legend(loc="upper right", fontsize=8)
-        axs[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(f"{r.source}: {r.experiment} (NRMSE "
-                     + ", ".join(f"{k} {100 * v:.1f} %" for k, v in r.nrmse.items()) + ")")
-        fig.tight_layout()
-        png = fig_dir / f"{Path(r.source).stem}_{r.experiment}.png"
-        fig.savefig(png, dpi=90)
-        plt.close(fig)
-        md += ["", f"![{r.experiment}]({fig_dir.name}/{png.name})", ""]
-    md += ["## Parameters written", "", "| parameter | value |", "|---|---|"]
-    md += [f"| {n} | {values[n]:.6g} |" for n in AXIS_PARAMETERS]
-    path.write_text("\n".join(md) + "\n")
-    return path

@@ -11,20 +11,21 @@ The plant is written from physics (``plant``/``kernel.c``), independent of
 ``codegen``; its "true bench" parameters live in ``[axes.*.bench]`` and
 ``[simulator.*]`` of the configuration.
 """
-from .config import Config, load_config
-from .errors import ConfigError, InputFileError, ProfileError, ScenarioError
-from .faults import Fault, Scenario, load_scenario
-from .log import SimLog, load_log
-from .profiles import EXPERIMENTS, Profile, make_profile
-from .simulator import simulate
+import importlib
 
+from sim_harness.sim.config import Config, load_config
+from sim_harness.sim.errors import ConfigError, InputFileError, ProfileError, ScenarioError
+from sim_harness.sim.faults import Fault, Scenario, load_scenario
+from sim_harness.sim.log import SimLog, load_log
+from sim_harness.sim.profiles import EXPERIMENTS, Profile, make_profile
+from sim_harness.sim.simulator import simulate
 
 
 def __getattr__(name):
-    """Lazy submodules: ``sim_harness.plots`` (imports matplotlib) and ``sim_harness.cli``."""
-    if name in ("plots", "cli"):
-        import importlib
-        return importlib.import_module(f".{name}", __name__)
+    """Lazy ``sim_harness.plots`` (:mod:`sim_harness.sim.plots`): it imports
+    matplotlib, too heavy for every ``import sim_harness``."""
+    if name == "plots":
+        return importlib.import_module("sim_harness.sim.plots")
     raise AttributeError(f"module 'sim_harness' has no attribute {name!r}")
 
 

@@ -16,8 +16,13 @@ import sys
 import tomllib
 from pathlib import Path
 
-from .errors import InputFileError
-from .profiles import EXPERIMENTS
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.config import load_config
+from sim_harness.sim import plots
+from sim_harness.sim.errors import InputFileError
+from sim_harness.sim.profiles import EXPERIMENTS
+from sim_harness.sim.simulator import simulate
+from sim_harness.verify.reference import residual_traces
 
 DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
 
@@ -62,9 +67,6 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from . import plots
-    from .simulator import simulate
-
     try:
         overrides = parse_assignments(args.overrides, "--set")
         profile_params = {k: (tuple(v) if isinstance(v, list) else v)
@@ -101,11 +103,7 @@ def run(args: argparse.Namespace) -> int:
 def _residuals(config_path, log):
     """Residuals of the configuration's generated FDI design on the log (the
     synthesis and firmware design come from codegen; the plant stays ours)."""
-    from codegen.config import load_config
-    from codegen.design import design_firmware
-    from .reference import residual_traces
-
-    return residual_traces(design_firmware(load_config(config_path)), log)
+    return residual_traces(fly_safe_design(load_config(config_path)), log)
 
 
 def main(argv=None) -> int:

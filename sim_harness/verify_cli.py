@@ -6,6 +6,8 @@ are bit-identical to the direct host call and the float32 reference.
 Prints the result and the frame statistics; exit 0 only if equivalent."""
 from __future__ import annotations
 
+from sim_harness.verify.transports.verify import verify
+
 
 def add_arguments(parser):
     parser.add_argument("--target", choices=("host", "m7"), default="host",
@@ -27,7 +29,6 @@ def add_arguments(parser):
 
 
 def run(args):
-    from sim_harness.transports.verify import verify
     options = {}
     if args.transport == "can":
         options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic)

@@ -2,7 +2,7 @@
 import numpy as np
 import sympy as sp
 
-from codegen.analysis import fault_signature
+from codegen.fdi.analysis import fault_signature
 
 
 def numeric_subs(model):

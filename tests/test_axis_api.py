@@ -5,12 +5,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from codegen.config import load_config
-from codegen.design import design_firmware
-from codegen.emit import FLAGS
-from codegen.fixedpoint import design_fixed
 from test_transport_cases import sine_with_faults
+
+from codegen.c.float32 import FLAGS
+from codegen.config import load_config
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.discrete.fixedpoint import design_fixed
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -63,7 +63,7 @@ def driver(prefix, c_type, design):
 @pytest.mark.parametrize("variant", ["float32", "q31"])
 def test_axis_and_bank_entry_points_equal_the_whole_step(tmp_path, variant):
     config = load_config()
-    design = design_firmware(config)
+    design = fly_safe_design(config)
     x = sine_with_faults(4.0)
     if variant == "float32":
         src, prefix, c_type, rows = ROOT / "generated" / "fly_safe", "fdi_fly_safe", "float", x.astype(np.float32)

@@ -9,11 +9,12 @@ import pytest
 import scipy.signal as sig
 import sympy as sp
 
+from codegen.apps.fly_safe import derivative_filter_tf, fly_safe_banks, s
 from codegen.config import load_config
-from codegen.discretize import (DiscretizationError, discretize_filter, discretize_row, discretize_tf,
-                                lowpass_section, rounding_report, tustin_constant, tustin_row)
-from codegen.tvc_models import derivative_filter_tf, fly_safe_banks, s
-from sim_harness import filters as sim_filters
+from codegen.discrete.discretize import (DiscretizationError, discretize_filter, discretize_row,
+                                         discretize_tf, lowpass_section, rounding_report, tustin_constant,
+                                         tustin_row)
+from sim_harness.sim import filters as sim_filters
 
 TS = 1e-3
 

@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.analysis import decision_table
+from codegen.apps.fly_safe import fly_safe_banks
+from codegen.c.float32 import c_float, c_identifier, render
 from codegen.config import ConfigError, load_config
-from codegen.design import design_firmware
-from codegen.emit import c_float, c_identifier, render
-from codegen.evaluation import (DETECTED, HEALTHY, ISOLATED, NO_FAULT, NOT_ISOLABLE, decision_logic,
-                                load_fdi_settings, pack_status, status_field)
-from codegen.tvc_models import fly_safe_banks
+from codegen.discrete.design import design_firmware
+from codegen.discrete.evaluation import (DETECTED, HEALTHY, ISOLATED, NO_FAULT, NOT_ISOLABLE, decision_logic,
+                                         load_fdi_settings, pack_status, status_field)
+from codegen.fdi.analysis import decision_table
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fly_safe.toml"
 

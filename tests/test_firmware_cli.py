@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 import codegen.firmware as fw
+from codegen.c.build import arm_toolchain
 
 ROOT = Path(__file__).resolve().parent.parent
 COMMITTED = ROOT / "generated" / "fly_safe"
@@ -26,7 +27,7 @@ def previous_output(tmp_path):
     return out
 
 
-@pytest.mark.skipif(fw.arm_toolchain() is None, reason="the committed report carries Cortex-M7 sizes")
+@pytest.mark.skipif(arm_toolchain() is None, reason="the committed report carries Cortex-M7 sizes")
 def test_regenerated_output_is_byte_identical_to_the_committed_one(tmp_path, capsys):
     out = previous_output(tmp_path)
     assert fw.main(["--out", str(out)]) == 0
@@ -62,7 +63,7 @@ def test_a_failed_build_leaves_the_previous_output(tmp_path, monkeypatch, capsys
 def test_a_failed_equivalence_leaves_the_previous_output(tmp_path, monkeypatch):
     """If the C and the reference disagree, nothing is written."""
     out = previous_output(tmp_path)
-    import sim_harness.equivalence as eq
+    import sim_harness.verify.equivalence as eq
 
     real = eq.compare
 

@@ -13,15 +13,16 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
+from codegen.apps.fly_safe import fly_safe_banks
+from codegen.c.build import ACCURACY_LIMIT, build_host
+from codegen.c.common import write
+from codegen.c.float32 import FLAGS, render
 from codegen.config import load_config
-from codegen.design import design_firmware
-from codegen.emit import FLAGS, render, write
-from codegen.evaluation import INHIBITED, ISOLATED, NO_FAULT, status_field
-from codegen.firmware import ACCURACY_LIMIT, build_host
-from codegen.tvc_models import fly_safe_banks
-from sim_harness.device import DeviceError, FirmwareLibrary
-from sim_harness.equivalence import SCENARIOS, compare
-from sim_harness.reference import firmware_inputs, run_float32, run_float64
+from codegen.discrete.design import design_firmware
+from codegen.discrete.evaluation import INHIBITED, ISOLATED, NO_FAULT, status_field
+from sim_harness.verify.device import DeviceError, FirmwareLibrary
+from sim_harness.verify.equivalence import SCENARIOS, compare
+from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
 
 STUBS = Path(__file__).resolve().parent / "stubs"
 ARM = shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-g++")
@@ -258,8 +259,8 @@ def test_c_status_word_for_every_fired_pattern_follows_the_decision_table(built,
     """The generated status_word() run for every fired pattern of every bank
     (compiled with the generated .c included, so its static functions are
     reachable) gives the state/fault/MULTIPLE of the Python decision logic."""
-    from codegen.analysis import decision_table
-    from codegen.evaluation import decision_logic, pack_status
+    from codegen.discrete.evaluation import decision_logic, pack_status
+    from codegen.fdi.analysis import decision_table
     design, src, _ = built
     prog = tmp_path / "patterns.c"
     prog.write_text(f'#include "{src / "fdi_fly_safe.c"}"\n#include <stdio.h>\n'

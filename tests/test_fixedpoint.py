@@ -1,5 +1,5 @@
-"""The q31 fixed-point variant: scaling and checks (codegen.fixedpoint), the
-generated C against the bit-true model (sim_harness.fixed_reference), the
+"""The q31 fixed-point variant: scaling and checks (codegen.discrete.fixedpoint), the
+generated C against the bit-true model (sim_harness.verify.fixed_reference), the
 CMSIS-DSP cross-check, accuracy and decisions against the float references,
 saturation at twice the configured range, and the committed generated/fly_safe_q31."""
 import copy
@@ -11,14 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.c.build import FirmwareError, arm_toolchain
+from codegen.c.common import write
+from codegen.c.float32 import FLAGS
+from codegen.c.q31 import render_fixed
 from codegen.config import ConfigError, load_config
-from codegen.design import design_firmware
-from codegen.emit import FLAGS, write
-from codegen.firmware import FirmwareError, arm_toolchain
+from codegen.discrete.fixedpoint import FixedPointError, design_fixed, l1_norm, load_fixed_settings
 from codegen.firmware_fixed import generate_fixed, run_fixed_cases
-from codegen.fixedpoint import FixedPointError, design_fixed, l1_norm, load_fixed_settings, render_fixed
-from sim_harness.equivalence import DEFAULT_CASES
-from sim_harness.fixed_reference import I32_MAX, I32_MIN, FixedLibrary, run_fixed, run_sections
+from sim_harness.verify.equivalence import DEFAULT_CASES
+from sim_harness.verify.fixed_reference import I32_MAX, I32_MIN, FixedLibrary, run_fixed, run_sections
 
 ROOT = Path(__file__).resolve().parent.parent
 COMMITTED = ROOT / "generated" / "fly_safe_q31"
@@ -28,7 +30,7 @@ PREFIX = "fdi_fly_safe_q31"
 @pytest.fixture(scope="module")
 def fixed():
     config = load_config(None)
-    return design_fixed(design_firmware(config), config)
+    return design_fixed(fly_safe_design(config), config)
 
 
 def build(fixed, directory, *defines):
@@ -74,7 +76,7 @@ def test_c_is_bit_identical_to_the_model_and_accurate(cases, fixed):
         assert c.worst < 0.01, (c.name, c.q31_f64)  # 1 % of each threshold
         assert c.decision_diff == 0, (c.name, c.diff_samples)
         assert c.rail_hits == 0, c.name
-    from codegen.fixedpoint import observed_headroom
+    from codegen.discrete.fixedpoint import observed_headroom
     assert max(observed_headroom(fixed, [c.run for c in cases]).values()) <= 1.0
     # the faults of Section 6.3 were seen (not only healthy banks)
     fired = [int(((c.run.status >> 8) & 0xFF).max()) for c in cases]
@@ -141,7 +143,7 @@ def test_inputs_at_twice_the_range_saturate_cleanly(fixed, tmp_path):
     raw = dev.signals[:, raw_cols].astype(np.int64)
     assert set(np.unique(raw)) == {I32_MIN, I32_MAX}  # clipped at entry, not wrapped
     # downstream: the float64 design on the saturated inputs (SI), within 1 % of each threshold
-    from sim_harness.reference import _residuals, _signals
+    from sim_harness.verify.reference import _residuals, _signals
     held = raw * np.tile([i.scale for i in fixed.inputs], len(fixed.axes))
     r64 = _residuals(fixed.design, _signals(fixed.design, held, np.float64), np.float64)
     thr = np.array([fixed.design.threshold(a, r) for a, _, r in fixed.design.residuals])

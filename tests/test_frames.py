@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from crccheck.crc import Crc8SaeJ1850, Crc16CcittFalse
 
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.c.frames import check_against_design, frame_spec, load_frame_spec, render
 from codegen.config import ConfigError, load_config
-from codegen.design import design_firmware
-from codegen.frames import check_against_design, frame_spec, load_frame_spec, render
-from sim_harness.transports import CanCodec, SerialCodec, SerialStream
-from sim_harness.transports.build import FRAMES_DIR, generated_files, host_library
-from sim_harness.transports.node import NodeLibrary
+from sim_harness.verify.transports import CanCodec, SerialCodec, SerialStream
+from sim_harness.verify.transports.build import FRAMES_DIR, generated_files, host_library
+from sim_harness.verify.transports.node import NodeLibrary
 
 SPEC = load_frame_spec()
 FILES = render(SPEC)
@@ -27,7 +27,7 @@ def test_committed_frame_files_are_regenerated_byte_identical():
 
 
 def test_spec_matches_the_generated_fdi():
-    check_against_design(SPEC, design_firmware(load_config()))
+    check_against_design(SPEC, fly_safe_design(load_config()))
 
 
 def test_dbc_loads_and_round_trips():

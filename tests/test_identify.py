@@ -1,5 +1,5 @@
 """Identification (codegen.identify, tvcfdi identify) on simulated logs with
-known true parameters (sim_harness.identification's truth mappings).
+known true parameters (sim_harness.verify.identification's truth mappings).
 
 Tolerances: the current-loop check runs on the bench with the rotor held
 (presliding 10 um: Remark 7's "without load" case, where Eq. 2 is the true
@@ -14,11 +14,11 @@ rounding biased K_i by -0.84 % (test_binary_demand_quantisation_bias).
 import numpy as np
 import pytest
 
-from codegen import identify as idf
 from codegen.cli import main
 from codegen.config import load_config
-from sim_harness import identification as ident
-from sim_harness.config import load_config as sim_config
+from codegen.identify import estimators as idf
+from sim_harness.sim.config import load_config as sim_config
+from sim_harness.verify import identification as ident
 
 HELD = {"axes.pitch.bench.friction_presliding_rad": 1e-5}
 
@@ -135,7 +135,7 @@ def test_cli_writes_a_configuration_and_report(tmp_path, cl_log):
 def test_cli_bad_log_exits_nonzero(tmp_path, cl_log, capsys):
     d = _log_dict(cl_log)
     del d["pitch.i_meas_1_raw"]
-    from sim_harness.log import SimLog
+    from sim_harness.sim.log import SimLog
 
     p = tmp_path / "bad.npz"
     SimLog(d, dict(cl_log.meta)).save(p)
@@ -148,7 +148,7 @@ def test_regenerated_coefficients_equal_resynthesis(tmp_path, cl_log):
     """Part 4, Python side: the closed-form coefficients of the default bank
     evaluated at the identified parameters equal a synthesis from scratch on
     the written parameter file."""
-    from codegen.tvc_models import fly_safe_banks
+    from codegen.apps.fly_safe import fly_safe_banks
 
     logp = tmp_path / "cl.npz"
     cl_log.save(logp)
@@ -224,7 +224,7 @@ def test_short_mechanical_log_says_b_e_is_not_identifiable(mech_known):
     """On a short log the identifiability check says quantitatively that b_e
     misses the target (predicted 2-sigma vs target, cancellation factor,
     record needed) and the parameter file says so next to the value."""
-    from codegen.identify_cli import identified_table
+    from codegen.identify.report import identified_table
 
     r = idf.identify_mechanical(ident.run("mechanical", noise=False, duration_s=3.0), known=mech_known,
                                 target_rel=0.005)
@@ -266,7 +266,7 @@ def _identify_to(tmp_path, noise, J_e):
 def test_residual_rms_identified_vs_true(tmp_path):
     """Short experiments (10 s each); the full ones are in the benchmark and
     test_residual_rms_full_experiments_and_firmware."""
-    from sim_harness.simulator import simulate
+    from sim_harness.sim.simulator import simulate
 
     out, truth = _identify_to(tmp_path, True, ident.mechanical_truth()["J_e"])
     logs = {e: simulate(experiment=e, duration=10.0, seed=1) for e in ("step", "sine", "mission")}

@@ -7,8 +7,8 @@ from test_identify import _identify_to
 
 from codegen import firmware as fw
 from codegen.config import load_config
-from sim_harness import identification as ident
-from sim_harness.simulator import simulate
+from sim_harness.sim.simulator import simulate
+from sim_harness.verify import identification as ident
 
 
 def test_residual_rms_full_experiments_and_firmware(tmp_path):

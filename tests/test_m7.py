@@ -4,12 +4,12 @@ import shutil
 
 import numpy as np
 import pytest
-
 from test_transport_cases import sine_with_faults
-from codegen.frames import load_frame_spec
-from sim_harness.transports import SerialTransport
-from sim_harness.transports.build import m7_elf, m7_size
-from sim_harness.transports.verify import verify_inputs
+
+from codegen.c.frames import load_frame_spec
+from sim_harness.verify.transports import SerialTransport
+from sim_harness.verify.transports.build import m7_elf, m7_size
+from sim_harness.verify.transports.verify import verify_inputs
 
 pytestmark = pytest.mark.skipif(shutil.which("qemu-system-arm") is None or
                                 shutil.which("arm-none-eabi-gcc") is None,

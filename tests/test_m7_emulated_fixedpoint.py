@@ -5,15 +5,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_transport_cases import sine_with_faults
 
 from codegen.config import load_config
-from codegen.design import design_firmware
-from codegen.evaluation import status_field
-from codegen.fixedpoint import design_fixed
-from sim_harness.fixed_reference import run_fixed
-from sim_harness.m7_emulator import run as run_on_m7
-from sim_harness.reference import run_float32
-from test_transport_cases import sine_with_faults
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.discrete.evaluation import status_field
+from codegen.discrete.fixedpoint import design_fixed
+from sim_harness.verify.fixed_reference import run_fixed
+from sim_harness.verify.m7_emulator import run as run_on_m7
+from sim_harness.verify.reference import run_float32
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def case():
     config = load_config()
-    design = design_firmware(config)
+    design = fly_safe_design(config)
     x = sine_with_faults(4.0)
     n_res = sum(len(b.sections) for a in design.axes for b in a.banks)
     n_status = sum(len(a.banks) for a in design.axes)

@@ -4,8 +4,8 @@ import pytest
 import sympy as sp
 
 from codegen import FDIModel, ModelError, synthesize
+from codegen.apps.fly_safe import P, power_stage
 from codegen.config import ConfigError, load_config
-from codegen.tvc_models import P, power_stage
 
 s = sp.Symbol("s")
 

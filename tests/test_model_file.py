@@ -1,4 +1,4 @@
-"""The TOML model format (codegen.model_file, docs/model-format.md)."""
+"""The TOML model format (codegen.fdi.model_file, docs/model-format.md)."""
 from __future__ import annotations
 
 import re
@@ -10,9 +10,9 @@ import sympy as sp
 
 import codegen
 from codegen import ModelError
+from codegen.apps.fly_safe import FLY_SAFE_SPECS, builtin_model, power_stage
 from codegen.config import load_config
-from codegen.model_file import load_model_file, parse_model
-from codegen.tvc_models import FLY_SAFE_SPECS, builtin_model, power_stage
+from codegen.fdi.model_file import load_model_file, parse_model
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples" / "models"

@@ -6,10 +6,10 @@ arrived."""
 import numpy as np
 import pytest
 
-from codegen.frames import load_frame_spec
-from sim_harness.transports import SerialCodec, SerialStream
-from sim_harness.transports.node import NodeLibrary
-from sim_harness.transports.verify import verify_inputs
+from codegen.c.frames import load_frame_spec
+from sim_harness.verify.transports import SerialCodec, SerialStream
+from sim_harness.verify.transports.node import NodeLibrary
+from sim_harness.verify.transports.verify import verify_inputs
 
 SPEC = load_frame_spec()
 CODEC = SerialCodec(SPEC)
@@ -157,11 +157,12 @@ def test_sample_lost_on_the_wire_end_to_end_over_lanes():
     lanes): the node counts it lost on that lane and goes on at once (the
     lane's next frame shows the gap), the harness reports that sample as not
     answered, and every later output equals the FDI run without that sample."""
-    from codegen.config import load_config
-    from codegen.design import design_firmware
-    from sim_harness.reference import run_float32
-    from sim_harness.transports.links import SerialTransport
     from test_transport_cases import sine_with_faults
+
+    from codegen.config import load_config
+    from codegen.apps.fly_safe import fly_safe_design
+    from sim_harness.verify.reference import run_float32
+    from sim_harness.verify.transports.links import SerialTransport
 
     x = sine_with_faults(5.0)[:600]
     dropped = 250
@@ -185,7 +186,7 @@ def test_sample_lost_on_the_wire_end_to_end_over_lanes():
     assert run.device["rx_lost"] == 1 and run.device_lanes[lane]["rx_lost"] == 1
     assert sum(d["rx_lost"] for d in run.device_lanes) == 1
     assert run.device["samples"] == x.shape[0] - 1
-    ref = run_float32(design_firmware(load_config()), np.delete(x, dropped, axis=0))
+    ref = run_float32(fly_safe_design(load_config()), np.delete(x, dropped, axis=0))
     keep = np.delete(np.arange(x.shape[0]), dropped)
     assert np.array_equal(run.residuals[keep].view(np.uint32), ref.residuals.view(np.uint32))
     assert np.array_equal(run.status[keep], ref.status)

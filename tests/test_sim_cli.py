@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
-from sim_harness import cli, plots
+from sim_harness import cli
+from sim_harness.sim import plots
 
 ROOT = Path(__file__).resolve().parent.parent
 

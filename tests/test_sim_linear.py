@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
-from sim_harness.plant import build_plant
+from sim_harness.sim.plant import build_plant
 
 W_PS = np.logspace(0, np.log10(5000), 120)
 W_MA = np.logspace(0, np.log10(3000), 120)

@@ -7,8 +7,8 @@ import pytest
 from scipy.signal import butter, lfilter
 
 import sim_harness as sh
-from sim_harness import filters
-from sim_harness.log import FIRMWARE_SIGNALS, SIGNALS
+from sim_harness.sim import filters
+from sim_harness.sim.log import FIRMWARE_SIGNALS, SIGNALS
 
 ROOT = Path(__file__).resolve().parent.parent
 FAULTS = ROOT / "scenarios" / "ma_beta_then_ya.toml"
@@ -80,7 +80,7 @@ def test_columns_and_units(log):
         axis, *rest = c.split(".")
         assert axis in ("pitch", "yaw"), c
         if rest[0] == "fault":
-            assert rest[1] in sh.faults.SIGNALS
+            assert rest[1] in sh.sim.faults.SIGNALS
         else:
             assert rest[0] in SIGNALS, c
         assert log.units()[c] != "", c

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import sim_harness as sh
-from sim_harness.plant import build_plant
+from sim_harness.sim.plant import build_plant
 
 QUIET = {"simulator.disturbances.enabled": False}
 IDEAL = {  # no friction, ideal screw: every watt is accounted for exactly

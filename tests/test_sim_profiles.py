@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
-from sim_harness.profiles import EXPERIMENTS
+from sim_harness.sim.profiles import EXPERIMENTS
 
 
 def test_steps_increase_in_amplitude():

@@ -56,11 +56,11 @@ def sine_with_faults(duration=5.0, tmpdir="/tmp"):
     from pathlib import Path
 
     from codegen.config import load_config
-    from codegen.design import design_firmware
-    from sim_harness.reference import firmware_inputs
-    from sim_harness.simulator import simulate
+    from codegen.apps.fly_safe import fly_safe_design
+    from sim_harness.sim.simulator import simulate
+    from sim_harness.verify.reference import firmware_inputs
     path = Path(tempfile.mkdtemp(dir=tmpdir)) / "section_6_3_short.toml"
     path.write_text(SECTION_6_3)
-    design = design_firmware(load_config())
+    design = fly_safe_design(load_config())
     log = simulate(None, experiment="sine", scenario=path, duration=duration, progress=False)
     return firmware_inputs(design, log)

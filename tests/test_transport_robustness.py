@@ -4,9 +4,9 @@ FDI state is left as if they never arrived."""
 import numpy as np
 import pytest
 
-from codegen.frames import load_frame_spec, render
-from sim_harness.transports import CanCodec, SequenceCheck, SerialCodec, SerialStream
-from sim_harness.transports.node import NodeLibrary
+from codegen.c.frames import load_frame_spec, render
+from sim_harness.verify.transports import CanCodec, SequenceCheck, SerialCodec, SerialStream
+from sim_harness.verify.transports.node import NodeLibrary
 
 SPEC = load_frame_spec()
 CODEC = SerialCodec(SPEC)
@@ -116,7 +116,7 @@ def test_bad_can_frames_rejected_and_counted(node):
 def test_can_control_commands_and_misdirected_stats(node):
     """A reset is taken whatever its counter and answered by every counter; an
     unknown command and a stats message sent to the FDI are counted as unknown."""
-    from codegen.frames import STAT_NAMES
+    from codegen.c.frames import STAT_NAMES
     codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
     node.reset()
     (fid, good), = codec.encode_values("input", 0, True, 0, ROWS[0][:6], lambda i: 0)

@@ -3,9 +3,9 @@ host process) are bit-identical to the direct host call and the float32
 reference, on the sine experiment with the Section 6.3 faults."""
 import numpy as np
 import pytest
-
 from test_transport_cases import sine_with_faults
-from sim_harness.transports.verify import verify_inputs
+
+from sim_harness.verify.transports.verify import verify_inputs
 
 
 @pytest.fixture(scope="module")
@@ -37,13 +37,13 @@ def test_can_reset_over_the_bus_restarts_a_device_with_history(inputs, fd):
     """Two runs on one CAN device, nothing but frames between: the control
     message's reset makes the second run start from the initial FDI state
     (bit-exact again), and the stats messages report the device's counters."""
+    from codegen.c.frames import load_frame_spec
     from codegen.config import load_config
-    from codegen.design import design_firmware
-    from codegen.frames import load_frame_spec
-    from sim_harness.reference import run_float32
-    from sim_harness.transports.links import CanTransport
+    from codegen.apps.fly_safe import fly_safe_design
+    from sim_harness.verify.reference import run_float32
+    from sim_harness.verify.transports.links import CanTransport
     x = inputs[:300]
-    ref = run_float32(design_firmware(load_config()), x)
+    ref = run_float32(fly_safe_design(load_config()), x)
     t = CanTransport(load_frame_spec(), fd=fd)
     try:
         for _ in range(2):

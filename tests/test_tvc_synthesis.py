@@ -1,14 +1,13 @@
 """The built-in TVC models: the paper's Eqs. 10, 13, 16, filters 11, 14, 17
 and Table 2 must come out of the general algorithm."""
+import fdi_oracle
 import pytest
 import sympy as sp
+from fdi_checks import assert_exact_decoupling, assert_proper_stable, assert_signature, assert_unit_dc
 
 from codegen import achievable_specs, decision_table, synthesize
+from codegen.apps.fly_safe import FLY_SAFE_NAMES, FLY_SAFE_SPECS, P, builtin_model, fly_safe_banks
 from codegen.config import load_config
-from codegen.tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS, P, builtin_model, fly_safe_banks
-from fdi_checks import (assert_exact_decoupling, assert_proper_stable, assert_signature,
-                        assert_unit_dc)
-import fdi_oracle
 
 CONFIG = load_config()
 

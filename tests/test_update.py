@@ -1,4 +1,4 @@
-"""Coefficient update from physical parameters (codegen.update, issue 7 part 4):
+"""Coefficient update from physical parameters (codegen.discrete.coefficients, issue 7 part 4):
 the canonical double program equals exact re-synthesis, the generated C update
 gives the Python generator's float32 coefficients bit for bit, and refused
 parameters leave the table unchanged."""
@@ -14,12 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen import update
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.c import update
+from codegen.c.common import write
+from codegen.c.float32 import FLAGS, render
 from codegen.config import AXIS_PARAMETERS, load_config
-from codegen.design import design_firmware
-from codegen.discretize import tustin_row
-from codegen.emit import FLAGS, render, write
-from codegen.identify_cli import identified_table, replace_table
+from codegen.discrete import coefficients
+from codegen.discrete.discretize import tustin_row
+from codegen.identify.report import identified_table, replace_table
 
 ROOT = Path(__file__).resolve().parent.parent
 GEN = ROOT / "generated" / "fly_safe"
@@ -33,7 +35,7 @@ def cfg():
 
 @pytest.fixture(scope="module")
 def design(cfg):
-    return design_firmware(cfg)
+    return fly_safe_design(cfg)
 
 
 def perturbed(cfg, axis, rng, spread=0.3):
@@ -63,8 +65,8 @@ def edited_params_file(tmp_path, cfg, axis, values):
 def test_generated_table_comes_from_the_program(design, cfg):
     for ax in design.axes:
         b32, a32 = table_of(design, ax.name)
-        tb, ta, verdict = update.float32_table(ax.update, cfg.axes[ax.name])
-        assert verdict == update.OK
+        tb, ta, verdict = coefficients.float32_table(ax.update, cfg.axes[ax.name])
+        assert verdict == coefficients.OK
         assert tb.tobytes() == b32.tobytes() and ta.tobytes() == a32.tobytes()
         assert [s[0] for s in ax.update.sections] == [s.name for b in ax.banks for s in b.sections]
         assert dict(ax.parameters) == cfg.axes[ax.name]
@@ -75,16 +77,16 @@ def test_update_equals_resynthesis_from_an_edited_params_file(design, cfg, tmp_p
     values = perturbed(cfg, "yaw", rng)
     new_cfg = load_config(edited_params_file(tmp_path, cfg, "yaw", values))
     assert new_cfg.axes["yaw"] == values
-    fresh = design_firmware(new_cfg)                 # synthesis from scratch
+    fresh = fly_safe_design(new_cfg)                 # synthesis from scratch
     ax = next(a for a in design.axes if a.name == "yaw")
-    tb, ta, verdict = update.float32_table(ax.update, values)   # the old design's program, new values
+    tb, ta, verdict = coefficients.float32_table(ax.update, values)   # the old design's program, new values
     b32, a32 = table_of(fresh, "yaw")
-    assert verdict == update.OK
+    assert verdict == coefficients.OK
     assert tb.tobytes() == b32.tobytes() and ta.tobytes() == a32.tobytes()
     # and the re-synthesised doubles agree with exact-fraction Tustin within 4 ulp
     for b in next(a for a in fresh.axes if a.name == "yaw").banks:
         for sec, f in zip(b.sections, _filters(new_cfg, "yaw", b.name)):
-            from codegen.discretize import discretize_filter
+            from codegen.discrete.discretize import discretize_filter
             ref = discretize_filter(f, Fraction(1, 1000), "tustin", Fraction(2000))
             assert_close(sec.b, sec.a, ref.b, ref.a, sec.name)
 
@@ -99,7 +101,7 @@ def assert_close(b, a, eb, ea, name):
 
 
 def _filters(cfg, axis, bank):
-    from codegen.tvc_models import fly_safe_banks
+    from codegen.apps.fly_safe import fly_safe_banks
     return list(fly_safe_banks(cfg, axes=[axis])[axis][bank])
 
 
@@ -111,7 +113,7 @@ def test_program_matches_exact_tustin_on_random_parameters(design, cfg):
     filters = {f.name: f for f in _filters(cfg, ax.name, "power_stage") + _filters(cfg, ax.name, "mechanical")}
     for _ in range(5):
         values = perturbed(cfg, ax.name, rng)
-        out = update.run(ax.update, values)
+        out = coefficients.run(ax.update, values)
         for name, (b, a) in out.items():
             f = filters[name]
             subs = {sym: sp.Rational(repr(values[str(sym)])) if str(sym) in values else par.value
@@ -124,13 +126,13 @@ def test_program_matches_exact_tustin_on_random_parameters(design, cfg):
 
 def test_refusals_in_python():
     cfg = load_config()
-    prog = design_firmware(cfg).axes[0].update
+    prog = fly_safe_design(cfg).axes[0].update
     vals = dict(cfg.axes["pitch"])
-    assert update.float32_table(prog, dict(vals, k_s=-vals["k_s"]))[2] == update.UNSTABLE
-    assert update.float32_table(prog, dict(vals, k_t=math.nan))[2] == update.NONFINITE   # unused, still refused
-    assert update.float32_table(prog, dict(vals, J_e=0.0))[2] == update.NONFINITE
-    assert update.float32_table(prog, dict(vals, L_g=1e39))[2] == update.NONFINITE    # beyond FLT_MAX
-    assert update.stable(1.9, -0.95) and not update.stable(2.0, -1.0) and not update.stable(0.0, 0.999)
+    assert coefficients.float32_table(prog, dict(vals, k_s=-vals["k_s"]))[2] == coefficients.UNSTABLE
+    assert coefficients.float32_table(prog, dict(vals, k_t=math.nan))[2] == coefficients.NONFINITE   # unused, still refused
+    assert coefficients.float32_table(prog, dict(vals, J_e=0.0))[2] == coefficients.NONFINITE
+    assert coefficients.float32_table(prog, dict(vals, L_g=1e39))[2] == coefficients.NONFINITE    # beyond FLT_MAX
+    assert coefficients.stable(1.9, -0.95) and not coefficients.stable(2.0, -1.0) and not coefficients.stable(0.0, 0.999)
 
 
 def test_update_files_are_emitted_and_build_warning_free(design, tmp_path):
@@ -204,11 +206,11 @@ def test_c_update_is_bit_identical_to_the_python_generator(host, design, cfg):
         axis = k % 2
         name = design.axes[axis].name
         values = perturbed(cfg, name, rng, spread=1.0 if k % 3 else 0.2)
-        tb, ta, verdict = update.float32_table(prog, values)
+        tb, ta, verdict = coefficients.float32_table(prog, values)
         got = host.apply(axis, values)
         host.begin_step()
         assert got == {"ok": "applied"}.get(verdict, verdict)
-        if verdict == update.OK:
+        if verdict == coefficients.OK:
             n_ok += 1
             b, a = host.table(axis)
             assert b.tobytes() == tb.tobytes() and a.tobytes() == ta.tobytes(), k
@@ -262,7 +264,7 @@ def test_record_protocol_crc_version_incomplete(host, design, cfg):
     assert send(words) == "applied"
     assert host.table(1)[0].tobytes() == before[0].tobytes()   # not before the next step
     host.begin_step()
-    tb, ta, _ = update.float32_table(design.axes[1].update, values)
+    tb, ta, _ = coefficients.float32_table(design.axes[1].update, values)
     b, a = host.table(1)
     assert b.tobytes() == tb.tobytes() and a.tobytes() == ta.tobytes()
 

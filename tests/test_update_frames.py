@@ -12,12 +12,13 @@ import struct
 import numpy as np
 import pytest
 
-from codegen import update
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.c import update
+from codegen.discrete import coefficients
+from codegen.c.frames import load_frame_spec
 from codegen.config import load_config
-from codegen.design import design_firmware
-from codegen.frames import load_frame_spec
-from sim_harness import reference
-from sim_harness.transports.codec import CanCodec, SerialCodec, SerialStream
+from sim_harness.verify import reference
+from sim_harness.verify.transports.codec import CanCodec, SerialCodec, SerialStream
 
 SPEC = load_frame_spec()
 
@@ -29,7 +30,7 @@ def cfg():
 
 @pytest.fixture(scope="module")
 def design(cfg):
-    return design_firmware(cfg)
+    return fly_safe_design(cfg)
 
 
 def inputs(n, seed=0):
@@ -90,14 +91,14 @@ def updates_and_schedule(design, cfg):
     sched = []
     for k, recs in upd.items():
         for a, v in recs:
-            tb, ta, verdict = update.float32_table(prog, v)
-            if verdict == update.OK:
+            tb, ta, verdict = coefficients.float32_table(prog, v)
+            if verdict == coefficients.OK:
                 sched.append((k, a, tb, ta))
     return upd, sched
 
 
 def test_node_applies_updates_atomically_between_steps(design, cfg):
-    from sim_harness.transports.node import NodeLibrary
+    from sim_harness.verify.transports.node import NodeLibrary
     node = NodeLibrary(SPEC)
     codec = SerialCodec(SPEC)
     x = inputs(1200)
@@ -125,8 +126,8 @@ def test_node_applies_updates_atomically_between_steps(design, cfg):
 
 
 def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
-    from sim_harness.transports.build import generated_files
-    from sim_harness.transports.node import NodeLibrary
+    from sim_harness.verify.transports.build import generated_files
+    from sim_harness.verify.transports.node import NodeLibrary
     node = NodeLibrary(SPEC)
     can = CanCodec(SPEC, generated_files()[f"{SPEC.name}.dbc"])
     codec = SerialCodec(SPEC)
@@ -149,13 +150,13 @@ def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
     read.seq = 0
     assert read(0x4000 + update.RESULTS.index("applied")) == 1
     term_b, res_a, _ = update.table_layout(design)
-    tb, ta, _ = update.float32_table(design.axes[1].update, values)
+    tb, ta, _ = coefficients.float32_table(design.axes[1].update, values)
     got = np.array([read(0x8000 + 0x800 + j) for j in range(term_b, res_a + ta.size)], np.uint32)
     assert got.tobytes() == np.concatenate([tb.ravel(), ta.ravel()]).tobytes()
 
 
 def _serial_check(target, design, cfg):
-    from sim_harness.transports.links import SerialTransport
+    from sim_harness.verify.transports.links import SerialTransport
     link = SerialTransport(SPEC, target=target, timeout=20.0)
     try:
         # bit-exact coefficients: the device's table after an update vs the Python generator
@@ -168,7 +169,7 @@ def _serial_check(target, design, cfg):
             values["eta"] = min(values["eta"], 1.0)
             assert link.update_parameters(axis, values) == "applied"
             link.register(0xFFFF)            # unknown index: counted, and a step boundary is not needed to read
-            tb, ta, _ = update.float32_table(design.axes[axis].update, values)
+            tb, ta, _ = coefficients.float32_table(design.axes[axis].update, values)
             words = [link.register(0x8000 + axis * 0x800 + j) for j in range(term_b, res_a + ta.size)]
             before = np.array(words, np.uint32)
             # not in force before a step: the active table is still the old one

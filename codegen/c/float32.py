@@ -1,0 +1,224 @@
+"""Render a :class:`~codegen.discrete.design.FirmwareDesign` into C sources through the
+jinja2 templates in ``templates/``: ``fdi_<name>.h/.c``, a replay tool, a
+Makefile, the Teensy 4.1 sketch and a short report.
+
+Output is deterministic: no timestamps, dictionaries in design order, and
+every float32 printed by :func:`c_float` (``%.9g``, which round-trips a
+float32 exactly, with an ``f`` suffix).
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from codegen.c.common import environment
+from codegen.c.update import render as render_update
+from codegen.discrete.evaluation import ISOLATED, STATE_NAMES, pack_status
+from codegen.discrete.signal_chain import signal_descriptions
+
+#: compiler flags, one definition for the Makefile and generate-firmware
+FLAGS = {
+    "strict": ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"],
+    "host": ["-O2", "-ffp-contract=off"],
+    "m7": ["-O2", "-ffp-contract=off", "-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard",
+           "-mthumb", "-ffunction-sections", "-fdata-sections"],
+    "sanitize": ["-O1", "-g", "-ffp-contract=off", "-fsanitize=address,undefined",
+                 "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"],
+}
+
+#: placeholder analog conversions of the sketch (volts -> SI), per unit [assumed]
+ANALOG_CONVERSION = {"A": (24.0 / 1.65, -24.0), "m": (0.064 / 3.3, -0.032)}
+
+
+def c_float(value):
+    """A float32 as a C literal that parses back to the same float32."""
+    x = np.float32(value)
+    if not np.isfinite(x):
+        raise ValueError(f"non-finite coefficient {value!r}")
+    text = "%.9g" % float(x)
+    if not any(ch in text for ch in ".e"):
+        text += ".0"
+    return text + "f"
+
+
+def c_identifier(text):
+    """``text`` as a C identifier fragment ("beta (f2_MA)" -> "beta_f2_MA")."""
+    ident = re.sub(r"\W+", "_", text).strip("_")
+    return ident if ident and not ident[0].isdigit() else f"_{ident}"
+
+
+def _check_uniform(design):
+    """The generated kernel shares one structure across axes; only numbers differ."""
+    def shape(ax):
+        return (ax.chain.raw_inputs, tuple((d.name, d.source) for d in ax.chain.derived),
+                tuple(sorted(ax.chain.routes.items())),
+                tuple((b.name, tuple(s.name for s in b.sections), b.depends, b.logic.must, b.logic.may,
+                       b.logic.faults) for b in ax.banks))
+    first = shape(design.axes[0])
+    for ax in design.axes[1:]:
+        if shape(ax) != first:
+            raise ValueError(f"axis {ax.name} differs in structure from {design.axes[0].name}; "
+                             "the emitter needs the same signals and banks on every axis")
+
+
+def signal_units(banks_by_axis):
+    """``{signal: (unit, description)}`` of every model output and control in the banks."""
+    units = {}
+    for banks in banks_by_axis.values():
+        for bank in banks.values():
+            for f in bank:
+                for sig in list(f.model.outputs) + list(f.model.controls):
+                    units.setdefault(sig.name, (sig.unit, sig.description))
+    return units
+
+
+def _order(section):
+    """A section's order m: the C evaluates b0..bm of every input and a1..am.
+    The taps beyond are the biquad's zero padding (structurally zero), so the
+    C and the reference skip them; checked here."""
+    n = section.order
+    if any(c != 0 for row in section.b for c in row[n + 1:]) or any(c != 0 for c in section.a[n:]):
+        raise ValueError(f"section {section.name}: a tap beyond order {n} is not zero")
+    return n
+
+
+def _fired(logic, mask):
+    """``r1, r2``: the residuals of a bank's bit mask."""
+    return ", ".join(r for i, r in enumerate(logic.residuals) if mask >> i & 1)
+
+
+def _pattern_status(logic, n_patterns):
+    """Bits 0-7 of the status word for every fired pattern of a bank (state,
+    MULTIPLE, fault: :meth:`~codegen.discrete.evaluation.DecisionLogic.table`), with a
+    note per pattern; patterns beyond the bank's residuals are unreachable."""
+    n = len(logic.residuals)
+    state, fault, multiple = logic.table()
+    rows = []
+    for p in range(n_patterns):
+        if p >= 1 << n:
+            rows.append({"value": "0u", "note": "unreachable"})
+            continue
+        word = int(pack_status(state[p], fault[p], 0, 0, 0, multiple[p]))
+        note = STATE_NAMES[state[p]] + (f" {logic.faults[fault[p]]}" if state[p] == ISOLATED else "")
+        note += ", or several faults" if multiple[p] else ""
+        rows.append({"value": f"0x{word:02X}u", "note": f"{_fired(logic, p) or 'none'}: {note}"})
+    return rows
+
+
+def context(design, config_file="configs/fly_safe.toml", units=None):
+    """The template variables of a design (plain data, deterministic order)."""
+    _check_uniform(design)
+    units = units or {}
+    prefix = f"fdi_{c_identifier(design.name).lower()}"
+    PREFIX = prefix.upper()
+    ax0 = design.axes[0]
+    chain = ax0.chain
+    analog = set(design.settings.analog_inputs)
+    desc = signal_descriptions(chain)
+    raw = []
+    n_analog = 0
+    for j, name in enumerate(chain.raw_inputs):
+        unit, what = units.get(name, ("", ""))
+        pins = []
+        if name in analog:
+            pins = [14 + k * len(analog) + n_analog for k in range(len(design.axes))]
+            n_analog += 1
+        raw.append({"name": name, "NAME": c_identifier(name).upper(), "analog": name in analog,
+                    "pins": pins, "unit_note": f"{unit} {what}".strip() or name})
+    scale = [c_float(ANALOG_CONVERSION.get(units.get(n, ("",))[0], (0.0, 0.0))[0] if n in analog else 0.0)
+             for n in chain.raw_inputs]
+    offset = [c_float(ANALOG_CONVERSION.get(units.get(n, ("",))[0], (0.0, 0.0))[1] if n in analog else 0.0)
+              for n in chain.raw_inputs]
+    signals = [{"NAME": c_identifier(n).upper(), "description": desc[n]} for n in chain.signals]
+    n_raw = len(chain.raw_inputs)
+    derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
+                "order": _order(d.section)} for j, d in enumerate(chain.derived)]
+    terms, residuals, banks, bank_res = [], [], [], [0]
+    max_faults = max(len(b.logic.faults) for b in ax0.banks)
+    max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
+    for b in ax0.banks:
+        first = len(residuals)
+        for sec, dep, order in zip(b.sections, b.depends, b.orders):
+            route = chain.routes[sec.name]
+            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig} for k, sig in enumerate(route)]
+            terms.extend(mine)
+            residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
+                              "order": order, "feedback": _order(sec), "depends": dep,
+                              "formula": " + ".join(f"Q({s})" for s in route), "index": len(residuals),
+                              "bit": 1 << (len(residuals) - first), "terms": mine})
+        bank_res.append(len(residuals))
+        banks.append({
+            "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
+            "index": len(banks), "first": first, "residuals": residuals[first:],
+            "patterns": _pattern_status(b.logic, max_patterns),
+            "table_rows": [f"{f}: must {{{_fired(b.logic, m)}}}, may {{{_fired(b.logic, y)}}}"
+                           for f, m, y in zip(b.logic.faults, b.logic.must, b.logic.may)],
+            "n_faults": len(b.logic.faults),
+            "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * (max_faults - len(b.logic.faults)),
+            "faults": [{"NAME": c_identifier(f).upper(), "label": f, "modelled": m}
+                       for f, m in zip(b.logic.faults, b.logic.modelled)]})
+    axes = []
+    for ax in design.axes:
+        a_terms, a_res, thr, per = [], [], [], []
+        for b in ax.banks:
+            for sec, lim in zip(b.sections, b.limits):
+                b32, a32 = sec.float32()
+                for k, sig in enumerate(ax.chain.routes[sec.name]):
+                    a_terms.append({"coef": [c_float(v) for v in b32[k]], "residual": sec.name, "signal": sig})
+                a_res.append({"name": sec.name, "a": [c_float(v) for v in a32]})
+                thr.append(c_float(lim.threshold))
+                per.append(f"{lim.persistence}u")
+        der = []
+        for d in ax.chain.derived:
+            b32, a32 = d.section.float32()
+            der.append({"name": f"{d.name} = {d.role}({d.source})",
+                        "coef": [c_float(v) for v in list(b32[0]) + list(a32)]})
+        name = c_identifier(ax.name)
+        axes.append({"name": name, "NAME": name.upper(),
+                     "range_lo": [c_float(lo) for lo, _ in ax.input_range],
+                     "range_hi": [c_float(hi) for _, hi in ax.input_range],
+                     "derived": der, "terms": a_terms, "residuals": a_res, "thresholds": thr,
+                     "persistence": per,
+                     "step_indent": " " * len(f"void {prefix}_{name}_step(")})
+    rate = design.sample_rate_hz
+    return {
+        "prefix": prefix, "PREFIX": PREFIX, "name": design.name, "config_file": config_file,
+        "schema": design.schema_version, "digest": design.digest,
+        "sample_time": c_float(design.sample_time), "sample_rate": c_float(rate),
+        "sample_time_text": "%.9g" % design.sample_time, "rate_text": "%.9g" % rate,
+        "period_us": int(round(design.sample_time * 1e6)),
+        "inhibit": design.settings.inhibit_samples,
+        "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
+        "residuals": residuals, "banks": banks, "bank_res": bank_res,
+        "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
+        "sketch_name": c_identifier(design.name).lower(),
+        "step_indent": " " * len(f"void {prefix}_step("),
+        "sample_t": "float",
+        "step_with_indent": " " * len(f"void {prefix}_step_with("),
+        "batch_indent": " " * len(f"void {prefix}_batch("),
+        "batch_step_indent": " " * len(f"        {prefix}_step("),
+    }
+
+
+def render(design, config_file="configs/fly_safe.toml", units=None, report=None):
+    """``{file name: text}`` of the generated project. ``report``: extra
+    template variables for ``report.md`` (build and verification figures)."""
+    ctx = context(design, config_file, units)
+    env = environment()
+    p = ctx["prefix"]
+    update_files = render_update(design, ctx)
+    ctx["update_source"] = f"{p}_update.c" if f"{p}_update.c" in update_files else None
+    files = {
+        f"{p}.h": env.get_template("fdi.h.j2").render(ctx),
+        f"{p}.c": env.get_template("fdi.c.j2").render(ctx),
+        f"{p}_replay.c": env.get_template("replay.c.j2").render(ctx),
+        "Makefile": env.get_template("Makefile.j2").render(ctx),
+        f"{ctx['sketch_name']}.ino": env.get_template("sketch.ino.j2").render(ctx),
+    }
+    files.update(update_files)
+    if report is not None:
+        files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))
+    return files
+
+

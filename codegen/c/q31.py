@@ -1,0 +1,54 @@
+"""The q31 C project of a :class:`~codegen.discrete.fixedpoint.FixedDesign`:
+the float32 template variables (:func:`codegen.c.float32.context`) with the
+Q formats, shifts and integer coefficients of the fixed-point realisation."""
+from __future__ import annotations
+
+from codegen.c.common import environment
+from codegen.c.float32 import context
+from codegen.discrete.fixedpoint import section_table
+
+
+def c_scale(value):
+    """An SI scale as a C double literal (``%.17g`` round-trips a float64)."""
+    text = "%.17g" % float(value)
+    return text if any(ch in text for ch in ".e") else text + ".0"
+
+
+def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=None):
+    """``{file name: text}`` of the q31 project: ``<prefix>.h/.c``, Makefile and
+    (with ``report``, extra template variables) ``report.md``."""
+    design = fixed.design
+    base = context(design, config_file, units)
+    prefix = base["prefix"] + "_q31"
+    ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", rounding=fixed.settings.rounding,
+               round_nearest=int(fixed.settings.rounding == "nearest"),
+               step_indent=" " * len(f"void {prefix}_step("), batch_indent=" " * len(f"void {prefix}_batch("),
+               batch_step_indent=" " * len(f"        {prefix}_step("))
+    ax0 = fixed.axes[0]
+    ctx["raw_inputs"] = [dict(r, name=i.name, shift=i.shift, lsb=c_scale(i.lsb)) for r, i in zip(base["raw_inputs"], fixed.inputs)]
+    ctx["signals"] = [dict(s, scale=c_scale(v)) for s, v in zip(base["signals"], fixed.signal_scales())]
+    ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64")) for d, q in zip(base["derived"], ax0.derived)]
+    ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale))
+                        for r, q in zip(base["residuals"], ax0.residuals)]
+    ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
+    axes = []
+    for k, (ax, fax, a) in enumerate(zip(design.axes, fixed.axes, base["axes"])):
+        terms = []
+        for q in fax.residuals:
+            for row, sig in zip(q.b, ax.chain.routes[q.name]):
+                terms.append({"coef": list(row), "residual": q.name, "signal": sig})
+        axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
+                         derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
+                                   "post": q.postshift} for d, q in zip(ax.chain.derived, fax.derived)],
+                         terms=terms,
+                         residuals=[{"name": q.name, "a": list(q.a), "post": q.postshift} for q in fax.residuals],
+                         thresholds=list(fax.thresholds)))
+    ctx["axes"] = axes
+    ctx["sections"] = section_table(fixed)
+    env = environment()
+    files = {f"{prefix}.h": env.get_template("fixed/fdi_q31.h.j2").render(ctx),
+             f"{prefix}.c": env.get_template("fixed/fdi_q31.c.j2").render(ctx),
+             "Makefile": env.get_template("fixed/Makefile.j2").render(ctx)}
+    if report is not None:
+        files["report.md"] = env.get_template("fixed/report_q31.md.j2").render(dict(ctx, **report))
+    return files

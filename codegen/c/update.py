@@ -1,0 +1,96 @@
+"""The on-target parameter update, rendered: ``fdi_<name>_update.{h,c}`` run
+the coefficient program of :mod:`codegen.discrete.coefficients` (the one
+owner of the shipped numbers) as straight-line C doubles, and the parameter
+record that carries new values over the frames."""
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+
+from codegen.c.common import environment
+from codegen.config import AXIS_PARAMETERS
+from codegen.discrete.coefficients import FLT_MAX, POLE_RADIUS
+
+# --- the parameter record (frames) ---------------------------------------------
+
+RECORD_VERSION = 1
+RESULTS = ("applied", "crc", "version", "incomplete", "nonfinite", "unstable", "index")
+
+
+def record_words(axis, values, names=tuple(AXIS_PARAMETERS), version=RECORD_VERSION):
+    """32-bit words of a parameter record: ``[version | axis | n | 0]``, each
+    parameter as float64 (low word first), then CRC-32 (zlib) of the bytes before."""
+    body = struct.pack("<BBBB", version, axis, len(names), 0)
+    body += b"".join(struct.pack("<d", float(values[n])) for n in names)
+    words = list(struct.unpack(f"<{len(body) // 4}I", body))
+    return words + [zlib.crc32(body) & 0xFFFFFFFF]
+
+
+# --- C emission ---------------------------------------------------------------------
+
+def _c_operand(v):
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"non-finite constant {v!r} in the update program")
+        return f"({v.hex()})" if v < 0 or (v == 0 and math.copysign(1.0, v) < 0) else v.hex()
+    return v if v.startswith("t") and v[1:].isdigit() else f"p->{v}"
+
+
+def _c_lines(program):
+    ops = []
+    for dest, op, a, b in program.ops:
+        rhs = f"-{_c_operand(a)}" if op == "neg" else f"{_c_operand(a)} {op} {_c_operand(b)}"
+        ops.append(f"const double {dest} = {rhs};")
+    outs, t = [], 0
+    for i, (name, ins, bs, a, _) in enumerate(program.sections):
+        for sig, row in zip(ins, bs):
+            outs.append(" ".join(f"b[{t}][{m}] = {_c_operand(v)};" for m, v in enumerate(row))
+                        + f"  /* {name}: {sig} */")
+            t += 1
+        outs.append(" ".join(f"a[{i}][{m}] = {_c_operand(v)};" for m, v in enumerate(a)) + f"  /* {name} */")
+    return ops, outs
+
+
+def table_layout(design):
+    """Float-word offsets in an axis table: (term_b, res_a, words before persistence)."""
+    ax = design.axes[0]
+    n_raw, n_der = len(ax.chain.raw_inputs), len(ax.chain.derived)
+    n_terms = sum(len(ax.chain.routes[s.name]) for b in ax.banks for s in b.sections)
+    n_res = sum(len(b.sections) for b in ax.banks)
+    term_b = 2 * n_raw + 5 * n_der
+    res_a = term_b + 3 * n_terms
+    return term_b, res_a, res_a + 3 * n_res
+
+
+def render(design, ctx):
+    """``{fdi_<name>_update.h, .c}`` for a design whose axes carry an update
+    program (Tustin), else ``{}``; ``ctx``: the emitter's template variables."""
+    programs = [getattr(ax, "update", None) for ax in design.axes]
+    if any(p is None for p in programs):
+        return {}
+    if any(p != programs[0] for p in programs[1:]):
+        raise ValueError("the axes' update programs differ; the generated update needs one per design")
+    prog = programs[0]
+    for ax in design.axes:
+        names = [s.name for b in ax.banks for s in b.sections]
+        if names != [s[0] for s in prog.sections]:
+            raise ValueError(f"axis {ax.name}: residuals {names} differ from the update program's")
+    ops, outs = _c_lines(prog)
+    width = max(len(n) for n in prog.inputs)
+    term_b, res_a, words = table_layout(design)
+    ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
+                            for n in prog.inputs],
+               results=RESULTS, record_version=RECORD_VERSION, record_words=2 + 2 * len(prog.inputs),
+               table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs,
+               n_terms=prog.n_terms, n_res=len(prog.sections),
+               constants=[f"{n} = {v!r}" for n, v in prog.constants],
+               K_text=repr(prog.K), radius_text=repr(POLE_RADIUS),
+               radius=POLE_RADIUS.hex(), radius2=(POLE_RADIUS * POLE_RADIUS).hex(),
+               defaults=[{"name": ax.name, "vals": ", ".join(_c_operand(float(v)) for _, v in ax.parameters)}
+                         for ax in design.axes],
+               flt_max=FLT_MAX.hex(), dbl_max=(1.7976931348623157e308).hex())
+    env = environment()
+    p = ctx["prefix"]
+    return {f"{p}_update.h": env.get_template("update/fdi_update.h.j2").render(ctx),
+            f"{p}_update.c": env.get_template("update/fdi_update.c.j2").render(ctx)}

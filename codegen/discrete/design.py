@@ -1,0 +1,177 @@
+"""The discrete firmware design: everything the emitter and the Python
+reference execute, as plain data.
+
+``design_firmware(config)`` = per axis: the signal chain (raw readings,
+prefilters, Eq. 12 derivative, alignment copies), per bank the discretised
+residual sections, their limits and the decision logic (Table 2), and the
+raw-input validity ranges; plus the sample time and a SHA-256 digest of the
+model structure, the parameter values, the settings and the coefficients.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from codegen.config import ConfigError
+from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
+from codegen.discrete.discretize import discretize_filter, tustin_constant
+from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_coverage, decision_logic,
+                                         load_fdi_settings)
+from codegen.discrete.signal_chain import build_signal_chain
+from codegen.fdi.analysis import decision_table
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class BankDesign:
+    """One residual bank of one axis.
+
+    ``sections``: discretised residuals (bank order); ``limits``: their
+    :class:`~codegen.discrete.evaluation.ResidualLimits`; ``logic``: Table 2 masks;
+    ``depends``: per residual, bit mask of the axis's raw inputs it reads.
+    """
+
+    name: str
+    sections: tuple
+    limits: tuple
+    logic: object
+    depends: tuple
+    orders: tuple
+
+
+@dataclass(frozen=True)
+class AxisDesign:
+    name: str
+    chain: object
+    banks: tuple
+    input_range: tuple  # per raw input (lo, hi)
+    update: object = None  # codegen.discrete.coefficients.UpdateProgram (Tustin): the canonical coefficient computation
+    parameters: tuple = ()  # (name, value) the axis's program inputs were taken at
+
+
+@dataclass(frozen=True)
+class FirmwareDesign:
+    """The whole generated FDI: axes x banks, at ``sample_time`` (s)."""
+
+    name: str
+    sample_rate_hz: float
+    sample_time: float
+    axes: tuple
+    settings: object
+    digest: str
+    schema_version: int = SCHEMA_VERSION
+
+    @property
+    def raw_inputs(self):
+        """``(axis, input)`` in the batch layout order."""
+        return tuple((a.name, n) for a in self.axes for n in a.chain.raw_inputs)
+
+    @property
+    def residuals(self):
+        """``(axis, bank, residual)`` in the batch layout order."""
+        return tuple((a.name, b.name, s.name) for a in self.axes for b in a.banks for s in b.sections)
+
+    @property
+    def banks(self):
+        """``(axis, bank)`` in the batch layout order (one status word each)."""
+        return tuple((a.name, b.name) for a in self.axes for b in a.banks)
+
+    @property
+    def signals(self):
+        """``(axis, signal)`` of every chain signal, in the batch layout order."""
+        return tuple((a.name, n) for a in self.axes for n in a.chain.signals)
+
+    def threshold(self, axis, residual):
+        for a in self.axes:
+            for b in a.banks:
+                for s, lim in zip(b.sections, b.limits):
+                    if a.name == axis and s.name == residual:
+                        return lim.threshold
+        raise KeyError((axis, residual))
+
+
+def design_firmware(config, banks, settings=None):
+    """Discretise and assemble the firmware design of ``config``.
+
+    ``banks``: ``{axis: {bank name: FDIBank}}`` (Fly Safe's:
+    :func:`codegen.apps.fly_safe.fly_safe_design`); ``settings``:
+    :class:`~codegen.discrete.evaluation.FDISettings` (default: the config's ``[fdi]``).
+    """
+    if settings is None:
+        settings = load_fdi_settings(config)
+    Ts = _exact_period(config.sample_rate_hz)
+    K = tustin_constant(Ts, 2 * math.pi * settings.prewarp_hz if settings.prewarp_hz else None)
+    axes = []
+    for axis, axis_banks in banks.items():
+        chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
+                                   settings.align_prefilters, K, settings.method)
+        if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
+            raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
+                              f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
+        names = [f.name for b in axis_banks.values() for f in b]
+        check_coverage(settings, names, chain.raw_inputs, config.path)
+        bank_designs = []
+        filters = [f for bank in axis_banks.values() for f in bank]
+        program = axis_program(filters, K) if settings.method == "tustin" else None
+        for bname, bank in axis_banks.items():
+            sections = tuple(discretize_filter(f, Ts, settings.method, K) for f in bank)
+            if program is not None:     # the emitted table = the on-target update's computation
+                sections = canonical_sections(filters, sections, program)
+            depends = tuple(sum(1 << chain.raw_inputs.index(r) for sig in chain.routes[f.name]
+                                for r in chain.depends_on(sig)) for f in bank)
+            bank_designs.append(BankDesign(bname, sections, tuple(settings.residuals[f.name] for f in bank),
+                                           decision_logic(decision_table(bank)), depends,
+                                           tuple(f.order for f in bank)))
+        axes.append(AxisDesign(axis, chain, tuple(bank_designs),
+                               tuple(settings.input_range[n] for n in chain.raw_inputs), program,
+                               program_values(filters, program)))
+    design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
+    return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
+                          _digest(config, banks, design))
+
+
+def _exact_period(rate_hz):
+    """1/rate as an exact Fraction of the decimal rate (1000.0 Hz -> 1/1000 s)."""
+    return 1 / Fraction(repr(float(rate_hz)))
+
+
+def canonical_description(config, banks, design):
+    """The JSON-able content the digest covers: schema, rate, preprocessing,
+    every axis's identified parameters, bank structure (filters, used inputs,
+    orders, specs), the settings and the float64 coefficients."""
+    pre = config.preprocessing
+    out = {"schema": design.schema_version, "name": design.name, "sample_rate_hz": design.sample_rate_hz,
+           "preprocessing": [pre.analog_lowpass_hz, pre.analog_lowpass_q,
+                             pre.encoder_derivative_lowpass_hz, pre.encoder_derivative_lowpass_q],
+           "settings": design.settings.as_dict(), "axes": {}}
+    for ax in design.axes:
+        entry = {"parameters": {k: repr(v) for k, v in sorted(config.axes[ax.name].items())},
+                 "raw_inputs": list(ax.chain.raw_inputs),
+                 "derived": [[d.name, d.source, d.role, d.section.b, d.section.a] for d in ax.chain.derived],
+                 "banks": {}}
+        for b in ax.banks:
+            filters = banks[ax.name][b.name]
+            entry["banks"][b.name] = [
+                {"name": f.name, "model": f.model.name, "spec": list(f.spec), "order": f.order,
+                 "inputs": list(s.inputs), "route": list(ax.chain.routes[f.name]),
+                 "b": s.b, "a": s.a}
+                for f, s in zip(filters, b.sections)]
+        out["axes"][ax.name] = entry
+    return out
+
+
+def _digest(config, banks, design):
+    text = json.dumps(canonical_description(config, banks, design), sort_keys=True, default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _json_default(obj):
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    raise TypeError(f"not JSON-able: {obj!r}")

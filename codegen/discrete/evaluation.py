@@ -1,0 +1,227 @@
+"""Residual evaluation: the ``[fdi]`` settings of a configuration, the
+decision logic of a bank (Table 2 as bit masks), and the status word.
+
+Per residual ``i`` and sample ``n`` (persistence counter ``c_i``, limit ``N_i``,
+threshold ``t_i``)::
+
+    inhibited_i : c_i = 0, fired_i = 0
+    |r_i| > t_i : c_i = min(c_i + 1, N_i); fired_i = 1 if c_i == N_i
+    otherwise   : c_i = max(c_i - 1, 0);   fired_i = 0 if c_i == 0
+
+an up/down counter: a residual fires after ``N_i`` net samples over its
+threshold and releases after as many under it. A residual is inhibited for
+``inhibit_samples`` samples after init and after any invalid sample of a raw
+input it depends on (the held value's step must settle).
+
+The fired pattern ``p`` (bit ``i`` = residual ``i`` of the bank) is then
+classified against the decision table: fault ``k`` matches when
+``must_k <= p <= may_k`` (``must_k``: entries 1, ``may_k``: entries 1 or -1).
+
+============  =====  =========================================================
+state         value  when
+============  =====  =========================================================
+HEALTHY       0      nothing fired
+DETECTED      1      fired, no row matches, but ``p <= may_k`` for some fault
+                     (consistent with one fault still developing)
+ISOLATED      2      exactly one row matches: the fault index is set
+NOT_ISOLABLE  3      several rows match, or ``p`` fits no single fault
+                     (several faults: weak isolation, Table 2)
+INHIBITED     4      some residual of the bank is inhibited (warm-up, invalid input)
+============  =====  =========================================================
+
+Status word (uint32): bits 0-2 state, bit 3 MULTIPLE, bits 4-7 fault index
+(15: none), bits 8-15 fired mask, bits 16-23 invalid raw inputs of the axis
+at this sample, bits 24-31 inhibited residual mask.
+
+MULTIPLE is set when the fired pattern is also explained by two or more
+simultaneous modelled faults (a set ``K`` with ``OR must_K <= p <= OR may_K``):
+e.g. a fault on the "healthy" second current sensor fires r1_PS and r2_PS,
+and so do f1_PS and f2_PS together (Fig. 16 after 20 s). ISOLATED with
+MULTIPLE reads "this fault, or several faults at once".
+"""
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+import operator
+from dataclasses import dataclass
+
+import numpy as np
+
+from codegen.config import ConfigError
+from codegen.discrete.discretize import METHODS
+
+HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED = range(5)
+STATE_NAMES = ("healthy", "detected", "isolated", "not_isolable", "inhibited")
+NO_FAULT = 15
+MAX_RESIDUALS_PER_BANK = 8
+MAX_RAW_INPUTS_PER_AXIS = 8
+MAX_FAULTS_PER_BANK = 15
+MAX_PERSISTENCE = 65535
+STATUS_FIELDS = {  # name -> (shift, width)
+    "state": (0, 3), "multiple": (3, 1), "fault": (4, 4), "fired": (8, 8), "invalid": (16, 8), "inhibited": (24, 8),
+}
+
+
+def status_field(word, name):
+    """A field of status word(s) (int or uint32 array)."""
+    shift, width = STATUS_FIELDS[name]
+    return (np.asarray(word, dtype=np.uint64) >> shift) & ((1 << width) - 1)
+
+
+def pack_status(state, fault, fired, invalid, inhibited, multiple=0):
+    """Status word(s) from fields (ints or integer arrays)."""
+    out = np.zeros(np.broadcast(state, fault, fired, invalid, inhibited, multiple).shape,
+                   dtype=np.uint64)
+    for name, val in (("state", state), ("fault", fault), ("fired", fired), ("invalid", invalid),
+                      ("inhibited", inhibited), ("multiple", multiple)):
+        out |= np.asarray(val, dtype=np.uint64) << STATUS_FIELDS[name][0]
+    return out.astype(np.uint32)
+
+
+@dataclass(frozen=True)
+class ResidualLimits:
+    """Threshold (residual units) and persistence (samples) of one residual."""
+
+    threshold: float
+    persistence: int
+
+
+@dataclass(frozen=True)
+class FDISettings:
+    """The ``[fdi]`` table: code generation and residual evaluation settings."""
+
+    analog_inputs: tuple
+    align_prefilters: bool
+    method: str
+    prewarp_hz: float
+    inhibit_samples: int
+    input_range: dict  # raw input -> (lo, hi), SI
+    residuals: dict  # residual name -> ResidualLimits
+
+    def as_dict(self):
+        return {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
+                "method": self.method, "prewarp_hz": self.prewarp_hz,
+                "inhibit_samples": self.inhibit_samples,
+                "input_range": {k: list(v) for k, v in self.input_range.items()},
+                "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()}}
+
+
+def _finite(val, where, positive=False):
+    if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+        raise ConfigError(f"{where}: {val!r} is not a finite number")
+    if positive and val <= 0:
+        raise ConfigError(f"{where}: {val!r} must be positive")
+    return float(val)
+
+
+def _count(val, where, lo, hi):
+    if isinstance(val, bool) or not isinstance(val, int) or not lo <= val <= hi:
+        raise ConfigError(f"{where}: {val!r} must be an integer in [{lo}, {hi}]")
+    return int(val)
+
+
+def load_fdi_settings(config):
+    """Read and check ``[fdi]`` of a :class:`~codegen.config.BenchConfig`."""
+    where = f"{config.path} [fdi]"
+    fdi = config.raw.get("fdi")
+    if not isinstance(fdi, dict):
+        raise ConfigError(f"{where}: missing table [fdi] (thresholds, persistence, input ranges; "
+                          "see configs/fly_safe.toml)")
+    analog = fdi.get("analog_inputs", [])
+    if not isinstance(analog, list) or not all(isinstance(a, str) for a in analog):
+        raise ConfigError(f"{where}.analog_inputs: expected a list of signal names")
+    disc = fdi.get("discretization", {})
+    method = disc.get("method", "tustin")
+    if method not in METHODS:
+        raise ConfigError(f"{where}.discretization.method: {method!r}; choose one of {list(METHODS)}")
+    prewarp = _finite(disc.get("prewarp_hz", 0.0), f"{where}.discretization.prewarp_hz")
+    if not 0 <= prewarp < config.sample_rate_hz / 2:
+        raise ConfigError(f"{where}.discretization.prewarp_hz: {prewarp} must be 0 (none) or "
+                          f"below the Nyquist frequency {config.sample_rate_hz / 2} Hz")
+    align = fdi.get("align_prefilters", True)
+    if not isinstance(align, bool):
+        raise ConfigError(f"{where}.align_prefilters: {align!r} is not true/false")
+    inhibit = _count(fdi.get("inhibit_samples"), f"{where}.inhibit_samples", 1, MAX_PERSISTENCE)
+    ranges = {}
+    for name, val in (fdi.get("input_range") or {}).items():
+        loc = f"{where}.input_range.{name}"
+        if not (isinstance(val, list) and len(val) == 2):
+            raise ConfigError(f"{loc}: expected [low, high]")
+        lo, hi = (_finite(v, loc) for v in val)
+        if not lo < hi:
+            raise ConfigError(f"{loc}: low {lo} is not below high {hi}")
+        ranges[name] = (lo, hi)
+    residuals = {}
+    for name, tab in (fdi.get("residuals") or {}).items():
+        loc = f"{where}.residuals.{name}"
+        if not isinstance(tab, dict):
+            raise ConfigError(f"{loc}: expected a table with threshold and persistence")
+        if "threshold" not in tab or "persistence" not in tab:
+            raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
+        residuals[name] = ResidualLimits(_finite(tab["threshold"], f"{loc}.threshold", positive=True),
+                                         _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
+    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals)
+
+
+def check_coverage(settings, residual_names, raw_inputs, where):
+    """Every residual needs limits and every raw input a validity range."""
+    missing = [n for n in residual_names if n not in settings.residuals]
+    if missing:
+        raise ConfigError(f"{where} [fdi.residuals]: no threshold/persistence for {missing}")
+    missing = [n for n in raw_inputs if n not in settings.input_range]
+    if missing:
+        raise ConfigError(f"{where} [fdi.input_range]: no validity range for {missing}")
+
+
+@dataclass(frozen=True)
+class DecisionLogic:
+    """Table 2 of one bank as bit masks over its residuals (bit i = residual i)."""
+
+    residuals: tuple
+    faults: tuple
+    must: tuple  # per fault: residuals with a steady response (entry 1)
+    may: tuple  # per fault: residuals with any response (entry 1 or -1)
+    modelled: tuple
+
+    def classify(self, pattern):
+        """``(state, fault index)`` of a fired pattern (int); see the module table."""
+        if pattern == 0:
+            return HEALTHY, NO_FAULT
+        hits = [k for k, (m, y) in enumerate(zip(self.must, self.may))
+                if pattern & m == m and pattern & ~y == 0]
+        if len(hits) == 1:
+            return ISOLATED, hits[0]
+        if not hits and any(pattern & ~y == 0 for y in self.may):
+            return DETECTED, NO_FAULT
+        return NOT_ISOLABLE, NO_FAULT
+
+    def multiple(self, pattern):
+        """1 if two or more modelled faults together explain the pattern, else 0."""
+        faults = [k for k, m in enumerate(self.modelled) if m and self.must[k]]
+        for size in range(2, len(faults) + 1):
+            for group in itertools.combinations(faults, size):
+                must = functools.reduce(operator.or_, (self.must[k] for k in group))
+                may = functools.reduce(operator.or_, (self.may[k] for k in group))
+                if pattern & must == must and pattern & ~may == 0:
+                    return 1
+        return 0
+
+    def table(self):
+        """``(state, fault, multiple)`` arrays indexed by every pattern 0 .. 2^n - 1."""
+        pairs = [self.classify(p) for p in range(1 << len(self.residuals))]
+        return (np.array([s for s, _ in pairs], dtype=np.uint32),
+                np.array([f for _, f in pairs], dtype=np.uint32),
+                np.array([self.multiple(p) for p in range(1 << len(self.residuals))], dtype=np.uint32))
+
+
+def decision_logic(table):
+    """Bit masks from a :class:`~codegen.fdi.analysis.DecisionTable`."""
+    n = len(table.residuals)
+    if n > MAX_RESIDUALS_PER_BANK or len(table.faults) > MAX_FAULTS_PER_BANK:
+        raise ConfigError(f"bank of {n} residuals and {len(table.faults)} faults exceeds the status "
+                          f"word ({MAX_RESIDUALS_PER_BANK} residuals, {MAX_FAULTS_PER_BANK} faults)")
+    must = tuple(sum(1 << i for i, e in enumerate(row) if e == 1) for row in table.entries)
+    may = tuple(sum(1 << i for i, e in enumerate(row) if e != 0) for row in table.entries)
+    return DecisionLogic(tuple(table.residuals), tuple(table.faults), must, may, tuple(table.modelled))

@@ -1,0 +1,153 @@
+"""The firmware's signal chain of one axis: raw readings -> preprocessed signals
+-> the signals each residual term reads.
+
+* raw inputs: the sensor readings the residual banks need (SI floats), each
+  the ``sensor`` of a model signal (``theta_dot_f`` comes from ``theta``);
+* analog prefilter ``H(z)``: the configured low-pass biquad on every analog
+  reading (``<name>_lp``);
+* derived model signals: a model output with a ``source_tf`` (Eq. 12's
+  filtered encoder derivative ``theta_dot_f = D(s) theta``) is computed by
+  the same discretisation as the residuals, so ``Q_d D_d = (Q D)_d``;
+* alignment: the synthesis models see the measured signals unfiltered, so a
+  residual whose inputs are partly prefiltered would get a spurious term
+  ``Q_k (H - 1) x_k``. ``H`` is scalar and commutes with ``Q``: feeding
+  every input of that residual through the same ``H`` gives
+  ``sum_k Q_k H x_k = H r``, exactly decoupled, DC fault gain kept. The
+  unfiltered inputs of such a residual read an alignment copy ``<name>_lp``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from codegen.discrete.discretize import discretize_tf, lowpass_section, parameter_values
+
+LOWPASS_SUFFIX = "_lp"
+
+
+@dataclass(frozen=True)
+class DerivedSignal:
+    """``name = section(source)``; ``role``: "prefilter", "model" or "alignment"."""
+
+    name: str
+    source: str
+    section: object
+    role: str
+
+
+@dataclass(frozen=True)
+class SignalChain:
+    """Raw inputs, derived signals (in evaluation order) and the signal read by
+    each residual term: ``routes[residual] = (signal per used input)``."""
+
+    raw_inputs: tuple
+    derived: tuple
+    routes: dict
+
+    @property
+    def signals(self):
+        """All signal names: raw inputs first, then derived, in evaluation order."""
+        return self.raw_inputs + tuple(d.name for d in self.derived)
+
+    def index(self, name):
+        return self.signals.index(name)
+
+    def depends_on(self, signal):
+        """Raw inputs that ``signal`` is computed from."""
+        if signal in self.raw_inputs:
+            return {signal}
+        d = next(d for d in self.derived if d.name == signal)
+        return self.depends_on(d.source)
+
+    def levels(self):
+        """Derived signals grouped so that each group reads only earlier groups."""
+        level = {n: 0 for n in self.raw_inputs}
+        for d in self.derived:
+            level[d.name] = level[d.source] + 1
+        top = max((level[d.name] for d in self.derived), default=0)
+        return [tuple(d for d in self.derived if level[d.name] == k) for k in range(1, top + 1)]
+
+
+def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=None,
+                       method="tustin"):
+    """The chain of one axis for ``banks`` (iterable of FDIBank).
+
+    ``preprocessing``: :class:`~codegen.config.Preprocessing` (analog low-pass
+    cut-off/Q); ``analog_inputs``: names of the readings that go through it;
+    ``align``: route the unfiltered inputs of a residual with prefiltered ones
+    through alignment copies; ``K``/``method``: the residuals' discretisation.
+    """
+    analog = set(analog_inputs)
+    raw, derived, model_signal = [], {}, {}
+
+    def add_raw(name):
+        if name not in raw:
+            raw.append(name)
+
+    def lowpass(src, role):
+        name = src + LOWPASS_SUFFIX
+        if name not in derived:
+            derived[name] = DerivedSignal(name, src, lowpass_section(
+                name, src, preprocessing.analog_lowpass_hz, preprocessing.analog_lowpass_q, Ts), role)
+        return name
+
+    # the chain signal that carries each model signal, before alignment
+    for bank in banks:
+        for filt in bank:
+            m = filt.model
+            sigs = {s.name: s for s in list(m.outputs) + list(m.controls)}
+            for name in filt.inputs:
+                if name in model_signal:
+                    continue
+                sig = sigs[name]
+                add_raw(sig.sensor)
+                src = lowpass(sig.sensor, "prefilter") if sig.sensor in analog else sig.sensor
+                if sig.source is not None:
+                    if name not in derived:
+                        section = discretize_tf(name, src, sig.source_tf, filt.s, parameter_values(m),
+                                                Ts, method, K)
+                        derived[name] = DerivedSignal(name, src, section, "model")
+                    src = name
+                model_signal[name] = src
+    routes = {}
+    for bank in banks:
+        for filt in bank:
+            sigs = [model_signal[n] for n in filt.used_inputs]
+            filtered = [_is_prefiltered(s, derived) for s in sigs]
+            if align and any(filtered) and not all(filtered):
+                sigs = [s if f else lowpass(s, "alignment") for s, f in zip(sigs, filtered)]
+            routes[filt.name] = tuple(sigs)
+    order = _topological(raw, derived)
+    return SignalChain(tuple(raw), tuple(derived[n] for n in order), routes)
+
+
+def _is_prefiltered(signal, derived):
+    while signal in derived:
+        d = derived[signal]
+        if d.role in ("prefilter", "alignment"):
+            return True
+        signal = d.source
+    return False
+
+
+def _topological(raw, derived):
+    done, order = set(raw), []
+    pending = list(derived)
+    while pending:
+        for name in pending:
+            if derived[name].source in done:
+                order.append(name)
+                done.add(name)
+                pending.remove(name)
+                break
+    return order
+
+
+def signal_descriptions(chain):
+    """One line per signal of the chain (for the report and the C comments)."""
+    out = {n: "raw reading (SI)" for n in chain.raw_inputs}
+    for d in chain.derived:
+        what = {"prefilter": "analog low-pass of", "model": "model signal (Eq. 12 filter) of",
+                "alignment": "alignment low-pass of"}[d.role]
+        out[d.name] = f"{what} {d.source}"
+    return out
+

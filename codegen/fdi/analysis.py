@@ -1,0 +1,261 @@
+"""FDI analysis: achievable fault signatures, the signature of a residual
+bank (Eq. 8), detectability/isolability reports, and the decision table
+(Table 2) of a bank.
+
+All checks are exact: rank and kernel computations over QQ at the model's
+parameter values (configured, or seeded random positive rationals for
+parameters without a value, which gives the generic answer).
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from codegen.fdi.nullspace import ResidualKernel, detectable
+
+
+def _freqs(freqs):
+    return None if freqs is None else tuple(freqs)
+
+
+def _row_order(mf):
+    """Candidate rows: fewest ones first, then in descending binary order."""
+    rows = [r for r in itertools.product((1, 0), repeat=mf) if any(r)]
+    return sorted(rows, key=lambda r: (sum(r), [-x for x in r]))
+
+
+def achievable_specs(model, freqs=(0,)):
+    """All achievable fault signature rows of ``model`` as an int array
+    (one row per achievable signature, one column per fault).
+
+    A row is achievable when some proper stable filter decouples u, d and
+    the faults marked 0 and responds to every fault marked 1; with
+    ``freqs`` (rad/s, default DC) the response must be nonzero at every
+    frequency given (strong: no -1 in the sense of Eq. 8); ``freqs=None``
+    asks only for a nonzero transfer (weak).
+    """
+    freqs = _freqs(freqs)
+    memo = {}
+    rows = []
+    bound = model.degree_bound
+    for row in _row_order(model.mf):
+        detect = [j for j, x in enumerate(row) if x]
+        decouple = tuple(j for j, x in enumerate(row) if not x)
+        kernel = None
+        ok = True
+        for j in detect:
+            key = (j, decouple)
+            if key not in memo:
+                # monotone: detectable while decoupling a superset => detectable here
+                if any(v and k[0] == j and set(decouple) <= set(k[1]) for k, v in memo.items()):
+                    memo[key] = True
+                elif any(not v and k[0] == j and set(k[1]) <= set(decouple) for k, v in memo.items()):
+                    memo[key] = False
+                else:
+                    kernel = kernel or ResidualKernel(model, detect, decouple, numeric=True)
+                    memo[key] = detectable(kernel, j, freqs, bound)
+            if not memo[key]:
+                ok = False
+                break
+        if ok:
+            rows.append(row)
+    return np.array(rows, dtype=int).reshape(len(rows), model.mf)
+
+
+def signature_entry(numerator, s, freqs=(0,), values=None):
+    """Eq. (8) entry of a transfer function num(s)/den(s) with a stable den:
+    0 if identically zero, 1 if nonzero at every frequency of ``freqs``,
+    -1 if nonzero but zero at some frequency of ``freqs``. Checked
+    symbolically and, when ``values`` (substitutions) are given, there too."""
+    num = sp.expand(sp.sympify(numerator))
+    if num == 0 or (values and sp.expand(num.subs(values)) == 0):
+        return 0
+    if freqs is None:
+        return 1
+    for w in freqs:
+        at = sp.expand(num.subs(s, sp.I * sp.nsimplify(w, rational=True)))
+        if sp.simplify(at) == 0 or (values and sp.simplify(at.subs(values)) == 0):
+            return -1
+    return 1
+
+
+def _values(model):
+    return {sym: par.value for sym, par in model.parameters.items() if par.value is not None}
+
+
+def fault_signature(bank, freqs=(0,)):
+    """Fault signature matrix of a bank per Eq. (8): rows are residuals,
+    columns the faults (by name, first-seen order across the bank's
+    models); entries 1, 0, -1."""
+    faults = []
+    for f in bank:
+        faults += [n for n in f.model.fault_names if n not in faults]
+    out = np.zeros((len(bank), len(faults)), dtype=int)
+    for i, filt in enumerate(bank):
+        vals = _values(filt.model)
+        for j, name in enumerate(filt.model.fault_names):
+            num = sp.Poly(filt.fault_numerators[j], filt.s).as_expr()
+            out[i, faults.index(name)] = signature_entry(num, filt.s, _freqs(freqs), vals)
+    return out
+
+
+@dataclass(frozen=True)
+class DecisionTable:
+    """Faulty measurement (or modelled fault) -> response of each residual.
+
+    ``entries[k][i]``: 1 residual i responds (steady), -1 only transiently,
+    0 not at all, to fault ``faults[k]``.
+    """
+
+    faults: tuple
+    residuals: tuple
+    entries: np.ndarray
+    notes: tuple
+    modelled: tuple  # per fault: True if a synthesis model carries it (False: assumed healthy)
+
+    @property
+    def isolation(self):
+        """'strong', 'weak' (one fault at a time) or 'incomplete', over the modelled faults."""
+        fires = (self.entries == 1)[np.array(self.modelled, dtype=bool)]
+        if any(not row.any() for row in fires) or len({tuple(r) for r in fires}) < len(fires):
+            return "incomplete"
+        for k, row in enumerate(fires):
+            others = np.delete(fires, k, axis=0)
+            private = row & ~others.any(axis=0) if len(others) else row
+            if not private.any():
+                return "weak"
+        return "strong"
+
+    def isolate(self, fired):
+        """The fault whose steady signature equals the fired pattern, else None."""
+        fired = np.asarray(fired, dtype=bool)
+        hits = [f for f, row in zip(self.faults, self.entries == 1) if (row == fired).all()]
+        return hits[0] if len(hits) == 1 else None
+
+    def format(self):
+        sym = {1: "!= 0", -1: "transient", 0: "= 0"}
+        width = max(len(f) for f in self.faults + ("faulty measurement",)) + 2
+        cols = [max(len(r), 9) for r in self.residuals]
+        head = "faulty measurement".ljust(width) + "  ".join(r.ljust(c) for r, c in zip(self.residuals, cols))
+        lines = [head, "-" * len(head)]
+        for f, row in zip(self.faults, self.entries):
+            lines.append(f.ljust(width) + "  ".join(sym[int(e)].ljust(c) for e, c in zip(row, cols)))
+        lines.append(f"isolation: {self.isolation}")
+        lines += [f"note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
+
+def decision_table(bank, freqs=(0,)):
+    """Table 2 for a bank: for every physical sensor feeding the bank (an
+    additive fault on its reading, propagated through each signal's
+    ``source_tf``) and every modelled fault that is not a sensor fault,
+    which residuals respond (Eq. 8 entries at ``freqs``)."""
+    freqs = _freqs(freqs)
+    sensors = {}  # sensor name -> label
+    covered = set()  # sensors that some model carries a fault on (directly or on a derived signal)
+    modelled = []
+    for filt in bank:
+        m = filt.model
+        for sig in m.outputs:
+            sensors.setdefault(sig.sensor, sig.sensor)
+        for j, name in enumerate(m.fault_names):
+            k = m.sensor_fault_output(name)
+            if k is None:
+                if name not in modelled:
+                    modelled.append(name)
+                continue
+            covered.add(m.outputs[k].sensor)
+            if m.outputs[k].source is None:
+                sensors[m.outputs[k].name] = f"{m.outputs[k].name} ({name})"
+    rows, labels = [], []
+    for sensor, label in sensors.items():
+        row = []
+        for filt in bank:
+            s = filt.s
+            den = sp.Poly(filt.denominator, s).as_expr()
+            total = 0
+            for sig in filt.model.outputs:
+                if sig.sensor == sensor:
+                    k = filt.inputs.index(sig.name)
+                    total += sp.Poly(filt.numerators[k], s).as_expr() / den * sig.source_tf
+            num = sp.fraction(sp.cancel(sp.together(total)))[0] if total != 0 else 0
+            row.append(signature_entry(num, s, freqs, _values(filt.model)))
+        rows.append(row)
+        labels.append(label)
+    notes = []
+    for name in modelled:
+        row = []
+        for filt in bank:
+            if name in filt.model.fault_names:
+                j = filt.model.fault_index(name)
+                num = sp.Poly(filt.fault_numerators[j], filt.s).as_expr()
+                row.append(signature_entry(num, filt.s, freqs, _values(filt.model)))
+            else:
+                row.append(0)
+                notes.append(f"{name} is not in the model of {filt.name}; taken as not reaching it")
+        rows.append(row)
+        labels.append(name)
+    flags = tuple(s in covered for s in sensors) + (True,) * len(modelled)
+    table = DecisionTable(tuple(labels), tuple(f.name for f in bank), np.array(rows, dtype=int),
+                          (), flags)
+    notes += _isolation_notes(table)
+    return DecisionTable(table.faults, table.residuals, table.entries, tuple(notes), flags)
+
+
+def _isolation_notes(table):
+    notes = []
+    fires = table.entries == 1
+    for f, row, full in zip(table.faults, fires, table.entries):
+        if not row.any():
+            how = "only transiently" if (full == -1).any() else "at all"
+            notes.append(f"a fault on {f} does not fire any residual {how}: not detectable by this bank")
+    seen = {}
+    for f, row in zip(table.faults, fires):
+        seen.setdefault(tuple(row), []).append(f)
+    for group in seen.values():
+        if len(group) > 1 and any(group):
+            notes.append(f"{', '.join(group)} fire the same residuals: not isolable from each other")
+    for f, row, flag in zip(table.faults, fires, table.modelled):
+        if not flag and row.any():
+            fired = ", ".join(r for r, x in zip(table.residuals, row) if x)
+            notes.append(f"{f} is taken as healthy by the synthesis models; a fault on it fires "
+                         f"{fired} (Remark 1: when every residual fires, suspect it)")
+    if table.isolation == "weak":
+        notes.append("isolation is weak: the table identifies one fault at a time; two "
+                     "simultaneous faults fire a pattern that no single fault explains")
+    return notes
+
+
+def detectability_report(model, freqs=(0,)):
+    """Words on which faults are detectable and which pairs isolable (strong at ``freqs``)."""
+    freqs = _freqs(freqs)
+    specs = achievable_specs(model, freqs)
+    names = model.fault_names
+    kind = "strongly (at " + ", ".join(f"w = {w}" for w in freqs) + " rad/s)" if freqs else "weakly"
+    lines = [f"model {model.name}: {model.p} outputs, {model.mu} controls, {model.md} disturbances, "
+             f"{model.mf} faults"]
+    bound = model.degree_bound
+    for j, name in enumerate(names):
+        kernel = ResidualKernel(model, [j], [], numeric=True)
+        if detectable(kernel, j, freqs, bound):
+            lines.append(f"  {name}: detectable {kind} while decoupling the controls and disturbances")
+        elif detectable(kernel, j, None, bound):
+            lines.append(f"  {name}: only weakly detectable: every filter that decouples the "
+                         "disturbances has zero gain from it at " +
+                         ", ".join(f"w = {w}" for w in freqs) + " rad/s")
+        else:
+            lines.append(f"  {name}: NOT detectable: every filter that decouples the "
+                         "disturbances is blind to it")
+    singles = {tuple(r) for r in specs if r.sum() == 1}
+    eye = [tuple(int(i == j) for i in range(len(names))) for j in range(len(names))]
+    if all(e in singles for e in eye):
+        lines.append(f"  isolation: complete, {kind}: the identity signature is achievable "
+                     "(each fault has a residual of its own)")
+    for a, b in itertools.combinations(range(len(names)), 2):
+        if not any(r[a] != r[b] for r in specs):
+            lines.append(f"  {names[a]} and {names[b]} are not isolable from each other: "
+                         "every achievable residual sees both or neither")
+    return "\n".join(lines)

@@ -1,0 +1,486 @@
+"""The synthesis model: an LTI system with named control, disturbance, fault
+and output signals,
+
+    y(s) = Gu(s) u(s) + Gd(s) d(s) + Gf(s) f(s),
+
+given as a state space (A, [Bu Bd Bf], C, [Du Dd Df]) or as a transfer
+matrix, with entries that are numbers or sympy expressions of named physical
+parameters. Floats are taken as the exact rationals their decimal text says
+(0.1 is 1/10), so every later computation is exact.
+"""
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+from functools import cached_property
+
+import sympy as sp
+from sympy.polys.matrices import DomainMatrix
+
+from codegen.fdi.polymatrix import PolynomialMatrix, parameter_domain
+
+
+class ModelError(ValueError):
+    """A model that cannot be built as given: the message says what and where."""
+
+
+@dataclass(frozen=True)
+class Signal:
+    """A named signal with its SI unit.
+
+    For an output, ``source`` names the physical sensor it comes from and
+    ``source_tf`` (an expression in ``s``) is the firmware preprocessing
+    from that sensor's reading to this signal; a signal is its own source
+    with ``source_tf = 1`` unless told otherwise. A sensor fault on the
+    source therefore reaches this signal through ``source_tf``.
+    """
+
+    name: str
+    unit: str = "-"
+    description: str = ""
+    source: str | None = None
+    source_tf: sp.Expr = sp.Integer(1)
+
+    @property
+    def sensor(self) -> str:
+        return self.source or self.name
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A physical parameter: sympy symbol, value (exact rational or None), unit."""
+
+    symbol: sp.Symbol
+    value: sp.Rational | None = None
+    unit: str = "-"
+    description: str = ""
+
+
+def exact(value, where="value"):
+    """Exact sympy form of a number or expression (floats by their decimal text)."""
+    if isinstance(value, bool):
+        raise ModelError(f"{where}: a boolean is not a number")
+    if isinstance(value, float):
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ModelError(f"{where}: {value!r} is not a finite number")
+        return sp.Rational(repr(value))
+    if isinstance(value, int):
+        return sp.Integer(value)
+    try:
+        expr = sp.sympify(value)
+    except (sp.SympifyError, TypeError) as exc:
+        raise ModelError(f"{where}: cannot read {value!r} as a number or expression") from exc
+    if expr.has(sp.nan, sp.oo, -sp.oo, sp.zoo):
+        raise ModelError(f"{where}: {value!r} is not a finite number")
+    if expr.has(sp.Float):
+        expr = sp.nsimplify(expr, rational=True)
+    return expr
+
+
+def _signals(spec, count, prefix, where):
+    if spec is None:
+        return tuple(Signal(f"{prefix}{i + 1}") for i in range(count))
+    out = []
+    for item in spec:
+        out.append(item if isinstance(item, Signal) else Signal(str(item)))
+    if len(out) != count:
+        raise ModelError(f"{where}: {len(out)} names given for {count} signals")
+    return tuple(out)
+
+
+def _matrix(value, rows, cols, where):
+    """A sympy Matrix of the given shape from nested lists, numpy arrays or Matrix."""
+    if value is None:
+        return sp.zeros(rows, cols)
+    try:
+        m = sp.Matrix(value) if not isinstance(value, sp.MatrixBase) else sp.Matrix(value)
+    except Exception as exc:  # sympy raises many types on ragged input
+        raise ModelError(f"{where}: not a matrix ({exc})") from exc
+    if m.shape == (rows, 1) and cols == 1 or m.shape == (rows, cols):
+        pass
+    elif rows * cols == 0 and 0 in m.shape:
+        m = sp.zeros(rows, cols)
+    else:
+        raise ModelError(f"{where}: shape {m.shape[0]}x{m.shape[1]}, expected {rows}x{cols}")
+    return m.applyfunc(lambda e: exact(e, where))
+
+
+def _columns(matrix):
+    return 0 if matrix is None else sp.Matrix(matrix).shape[1]
+
+
+class FDIModel:
+    """LTI synthesis model ``y = Gu u + Gd d + Gf f`` with named signals.
+
+    Build it with :meth:`from_ss`, :meth:`from_tf` or :meth:`from_control`.
+    ``G`` is the p x (mu + md + mf) transfer matrix ``[Gu Gd Gf]``.
+    """
+
+    def __init__(self, *, name, s, outputs, controls, disturbances, faults,
+                 parameters, G=None, ss=None, states=(), description=""):
+        self.name = name
+        self.description = description
+        self.s = s
+        self.outputs = tuple(outputs)
+        self.controls = tuple(controls)
+        self.disturbances = tuple(disturbances)
+        self.faults = tuple(faults)
+        self.states = tuple(states)
+        self.parameters = dict(parameters)  # Symbol -> Parameter
+        self._G = G
+        # (A, B, C, D) with B, D columns [u d f]; a transfer matrix gets a
+        # controllable realisation, which the parity-space synthesis needs
+        self.ss = ss if ss is not None else controllable_realisation(G, s)
+        names = [sig.name for sig in self.outputs + self.controls + self.disturbances + self.faults]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ModelError(f"model {name!r}: signal names used twice: {sorted(dup)}")
+        if not self.outputs:
+            raise ModelError(f"model {name!r}: no outputs")
+        if not self.faults:
+            raise ModelError(f"model {name!r}: no fault inputs (role 'fault')")
+        free = self._free_symbols() - {s}
+        unknown = free - set(self.parameters)
+        for sym in sorted(unknown, key=str):
+            self.parameters[sym] = Parameter(sym)
+
+    # ----------------------------------------------------------- constructors
+    @classmethod
+    def from_ss(cls, A, Bu, Bd, Bf, C, Du=None, Dd=None, Df=None, *, name="model",
+                states=None, outputs=None, controls=None, disturbances=None, faults=None,
+                parameters=None, s=None, description=""):
+        """State-space model ``x' = A x + Bu u + Bd d + Bf f``, ``y = C x + Du u + Dd d + Df f``.
+
+        Entries are numbers or sympy expressions; ``Bu``/``Bd`` may be None
+        when there are no controls/disturbances (then their D blocks too).
+        """
+        A = _matrix(A, *sp.Matrix(A).shape, "A") if A is not None and sp.Matrix(A).shape[0] else sp.zeros(0, 0)
+        n = A.shape[0]
+        if A.shape[0] != A.shape[1]:
+            raise ModelError(f"A: shape {A.shape[0]}x{A.shape[1]} is not square")
+        Cm = sp.Matrix(C)
+        p = Cm.shape[0]
+        mu = _columns(Bu) if Bu is not None else (_columns(Du) if Du is not None else 0)
+        md = _columns(Bd) if Bd is not None else (_columns(Dd) if Dd is not None else 0)
+        mf = _columns(Bf) if Bf is not None else _columns(Df)
+        Cm = _matrix(C, p, n, "C")
+        Bu = _matrix(Bu, n, mu, "Bu")
+        Bd = _matrix(Bd, n, md, "Bd")
+        Bf = _matrix(Bf, n, mf, "Bf")
+        Du = _matrix(Du, p, mu, "Du")
+        Dd = _matrix(Dd, p, md, "Dd")
+        Df = _matrix(Df, p, mf, "Df")
+        s = s or sp.Symbol("s")
+        B = Bu.row_join(Bd).row_join(Bf) if n else sp.zeros(0, mu + md + mf)
+        D = Du.row_join(Dd).row_join(Df)
+        return cls(name=name, s=s, description=description,
+                   states=_signals(states, n, "x", "states"),
+                   outputs=_signals(outputs, p, "y", "outputs"),
+                   controls=_signals(controls, mu, "u", "controls"),
+                   disturbances=_signals(disturbances, md, "d", "disturbances"),
+                   faults=_signals(faults, mf, "f", "faults"),
+                   parameters=_parameters(parameters), ss=(A, B, Cm, D))
+
+    @classmethod
+    def from_tf(cls, Gu, Gd, Gf, s, *, name="model", outputs=None, controls=None,
+                disturbances=None, faults=None, parameters=None, description=""):
+        """Transfer-matrix model; ``Gu``/``Gd`` may be None (no controls/disturbances)."""
+        Gf = sp.Matrix(Gf)
+        p = Gf.shape[0]
+        blocks = []
+        for label, M in (("Gu", Gu), ("Gd", Gd), ("Gf", Gf)):
+            if M is None:
+                blocks.append(sp.zeros(p, 0))
+                continue
+            M = sp.Matrix(M)
+            if M.shape[0] != p and not (M.shape[1] == 0):
+                raise ModelError(f"{label}: {M.shape[0]} rows, but Gf has {p} outputs")
+            blocks.append(_matrix(M, p, M.shape[1], label))
+        G = blocks[0].row_join(blocks[1]).row_join(blocks[2])
+        for (i, j), e in ((ij, G[ij]) for ij in ((i, j) for i in range(p) for j in range(G.shape[1]))):
+            num, den = sp.fraction(sp.cancel(sp.together(e)))
+            if sp.degree(num, s) > sp.degree(den, s):
+                raise ModelError(f"G[{i},{j}] = {e} is not proper in {s}")
+        mu, md = blocks[0].shape[1], blocks[1].shape[1]
+        return cls(name=name, s=s, description=description,
+                   outputs=_signals(outputs, p, "y", "outputs"),
+                   controls=_signals(controls, mu, "u", "controls"),
+                   disturbances=_signals(disturbances, md, "d", "disturbances"),
+                   faults=_signals(faults, Gf.shape[1], "f", "faults"),
+                   parameters=_parameters(parameters), G=G)
+
+    @classmethod
+    def from_control(cls, system, *, controls=(), disturbances=(), faults, outputs=None,
+                     name="model", description=""):
+        """From a ``control.StateSpace`` or ``control.TransferFunction``.
+
+        The system's inputs are taken in the order controls, disturbances,
+        faults (names given by the three lists).
+        """
+        import control
+
+        m = len(controls) + len(disturbances) + len(faults)
+        if system.ninputs != m:
+            raise ModelError(f"the system has {system.ninputs} inputs, "
+                             f"{m} names given (controls + disturbances + faults)")
+        mu, md = len(controls), len(disturbances)
+        if isinstance(system, control.StateSpace) and not system.isdtime(strict=True):
+            A, B, C, D = (sp.Matrix(system.A.tolist()), sp.Matrix(system.B.tolist()),
+                          sp.Matrix(system.C.tolist()), sp.Matrix(system.D.tolist()))
+            n = A.shape[0]
+            cols = lambda M, a, b: M[:, a:b] if M.shape[1] else M
+            return cls.from_ss(A, cols(B, 0, mu) if mu else None, cols(B, mu, mu + md) if md else None,
+                               cols(B, mu + md, m), C, cols(D, 0, mu) if mu else None,
+                               cols(D, mu, mu + md) if md else None, cols(D, mu + md, m),
+                               name=name, outputs=outputs, controls=controls,
+                               disturbances=disturbances, faults=faults,
+                               states=[f"x{i + 1}" for i in range(n)], description=description)
+        if isinstance(system, control.TransferFunction) and not system.isdtime(strict=True):
+            s = sp.Symbol("s")
+            G = sp.Matrix(system.noutputs, m, lambda i, j: sp.Poly(
+                [exact(float(c)) for c in system.num[i][j]], s).as_expr() / sp.Poly(
+                [exact(float(c)) for c in system.den[i][j]], s).as_expr())
+            return cls.from_tf(G[:, :mu] if mu else None, G[:, mu:mu + md] if md else None,
+                               G[:, mu + md:], s, name=name, outputs=outputs, controls=controls,
+                               disturbances=disturbances, faults=faults, description=description)
+        raise ModelError("from_control takes a continuous-time control.StateSpace or TransferFunction")
+
+    # -------------------------------------------------------------- structure
+    @property
+    def p(self):
+        return len(self.outputs)
+
+    @property
+    def mu(self):
+        return len(self.controls)
+
+    @property
+    def md(self):
+        return len(self.disturbances)
+
+    @property
+    def mf(self):
+        return len(self.faults)
+
+    @property
+    def fault_names(self):
+        return [f.name for f in self.faults]
+
+    @property
+    def filter_inputs(self):
+        """Names of a residual filter's inputs, ordered [y; u]."""
+        return [sig.name for sig in self.outputs + self.controls]
+
+    @property
+    def symbols(self):
+        """Parameter symbols, sorted by name (the order of every value tuple)."""
+        return tuple(sorted(self.parameters, key=str))
+
+    @property
+    def values(self):
+        """Parameter values as a tuple in :attr:`symbols` order (None when unset)."""
+        return tuple(self.parameters[sym].value for sym in self.symbols)
+
+    def generic_values(self, seed=0):
+        """Configured values, with seeded random positive rationals for unset ones."""
+        rng = random.Random(seed)
+        return tuple(v if v is not None else sp.Rational(rng.randint(11, 97), rng.randint(7, 31))
+                     for v in self.values)
+
+    def fault_index(self, name):
+        try:
+            return self.fault_names.index(name)
+        except ValueError:
+            raise ModelError(f"model {self.name!r} has no fault {name!r}; faults: {self.fault_names}")
+
+    def _free_symbols(self):
+        mats = list(self.ss) + ([self._G] if self._G is not None else [])
+        out = set()
+        for M in mats:
+            out |= M.free_symbols
+        return out
+
+    @cached_property
+    def domain(self):
+        return parameter_domain(self.symbols)
+
+    @cached_property
+    def polynomial_form(self):
+        """(den, N): ``[Gu Gd Gf] = N(s) / den(s)``, den = det(sI - A), ascending."""
+        return _ss_polynomial_form(*self.ss, self.domain)
+
+    @cached_property
+    def state_space_domain(self):
+        """(A, B, C, D) as DomainMatrix over :attr:`domain`."""
+        return tuple(_domain_matrix(M, self.domain) for M in self.ss)
+
+    @property
+    def degree_bound(self):
+        """Upper bound of the McMillan degree of [Gu Gd Gf]: the state dimension."""
+        return self.ss[0].shape[0]
+
+    @cached_property
+    def G(self):
+        """The transfer matrix [Gu Gd Gf] as a sympy Matrix of rational functions of s."""
+        if self._G is not None:
+            return self._G
+        den, N = self.polynomial_form
+        dom = self.domain
+        den_expr = sp.Add(*[dom.to_sympy(c) * self.s**k for k, c in enumerate(den)])
+        p, m = N.shape
+        lists = [c.to_list() for c in N.coeffs]
+        return sp.Matrix(p, m, lambda i, j: sp.cancel(
+            sp.Add(*[dom.to_sympy(L[i][j]) * self.s**k for k, L in enumerate(lists)]) / den_expr))
+
+    def block(self, role):
+        """Gu, Gd or Gf as a sympy Matrix."""
+        a = {"control": 0, "disturbance": self.mu, "fault": self.mu + self.md}[role]
+        b = {"control": self.mu, "disturbance": self.mu + self.md, "fault": self.G.shape[1]}[role]
+        return self.G[:, a:b]
+
+    @property
+    def Gu(self):
+        return self.block("control")
+
+    @property
+    def Gd(self):
+        return self.block("disturbance")
+
+    @property
+    def Gf(self):
+        return self.block("fault")
+
+    def sensor_fault_output(self, fault):
+        """Index of the output a fault adds to directly (a sensor fault), else None."""
+        j = self.mu + self.md + self.fault_index(fault)
+        col = self.G[:, j]
+        hits = [i for i in range(self.p) if col[i] != 0]
+        if len(hits) == 1 and sp.simplify(col[hits[0]] - 1) == 0:
+            return hits[0]
+        return None
+
+    def with_values(self, values):
+        """A copy with parameter values replaced (dict of name or Symbol -> number)."""
+        params = dict(self.parameters)
+        by_name = {str(k): k for k in params}
+        for key, val in values.items():
+            sym = by_name.get(str(key))
+            if sym is None:
+                raise ModelError(f"model {self.name!r} has no parameter {key!r}")
+            old = params[sym]
+            params[sym] = Parameter(sym, exact(val, f"parameter {key}"), old.unit, old.description)
+        clone = object.__new__(FDIModel)
+        clone.__dict__.update({k: v for k, v in self.__dict__.items()
+                               if k not in ("domain", "polynomial_form", "G", "degree_bound")})
+        clone.parameters = params
+        for k in ("polynomial_form", "G", "degree_bound", "domain"):
+            if k in self.__dict__:
+                clone.__dict__[k] = self.__dict__[k]
+        return clone
+
+    def __repr__(self):
+        return (f"FDIModel({self.name!r}: {self.p} outputs, {self.mu} controls, "
+                f"{self.md} disturbances, {self.mf} faults, order <= {self.degree_bound})")
+
+
+def _parameters(spec):
+    """Parameter table from a dict ``name or Symbol -> value | (value, unit[, description]) | Parameter``."""
+    out = {}
+    for key, val in (spec or {}).items():
+        sym = key if isinstance(key, sp.Symbol) else sp.Symbol(str(key))
+        if isinstance(val, Parameter):
+            out[sym] = val
+            continue
+        unit, desc = "-", ""
+        if isinstance(val, tuple):
+            val, unit, *rest = val
+            desc = rest[0] if rest else ""
+        out[sym] = Parameter(sym, None if val is None else exact(val, f"parameter {key}"), unit, desc)
+    return out
+
+
+def _ss_polynomial_form(A, B, C, D, domain):
+    """Faddeev-LeVerrier: det(sI - A) and N(s) = C adj(sI - A) B + D det(sI - A)."""
+    n = A.shape[0]
+    p, m = D.shape
+    conv = lambda M: _domain_matrix(M, domain)
+    Dm = conv(D)
+    if n == 0:
+        return [domain.one], PolynomialMatrix((Dm,), domain)
+    Am, Bm, Cm = conv(A), conv(B), conv(C)
+    eye = DomainMatrix.eye(n, domain)
+    # char poly s^n + c[n-1] s^(n-1) + ... + c[0]; adj(sI - A) = sum_k M_k s^(n-k)
+    c = [domain.zero] * n + [domain.one]
+    M = eye
+    Ms = [M]
+    for k in range(1, n + 1):
+        AM = Am * M
+        c[n - k] = -_trace(AM, domain) / domain.convert(k)
+        if k < n:
+            M = AM + eye * c[n - k]
+            Ms.append(M)
+    # adj(sI - A) = sum_{j=0}^{n-1} s^j Ms[n-1-j]
+    coeffs = []
+    for j in range(n + 1):
+        term = Dm * c[j]
+        if j < n:
+            term = term + Cm * Ms[n - 1 - j] * Bm
+        coeffs.append(term)
+    return c, PolynomialMatrix(tuple(coeffs), domain)
+
+
+def _trace(M, domain):
+    rows = M.to_list()
+    return sum((rows[i][i] for i in range(len(rows))), domain.zero)
+
+
+def _domain_matrix(M, domain):
+    if 0 in M.shape:
+        return DomainMatrix.zeros(M.shape, domain)
+    return DomainMatrix([[domain.from_sympy(e) for e in row] for row in M.tolist()], M.shape, domain)
+
+
+def controllable_realisation(G, s):
+    """(A, B, C, D) of a proper transfer matrix, one controller-form block per
+    column: column j = n_j(s)/d_j(s) with d_j monic, the least common
+    denominator of the column, gives ``A_j`` companion, ``B_j = e_last``,
+    ``C_j`` the coefficients of ``n_j - D_j d_j``. Controllable by construction."""
+    p, m = G.shape
+    blocks_A, cols_B, blocks_C = [], [], []
+    D = sp.zeros(p, m)
+    for j in range(m):
+        parts = [sp.fraction(sp.cancel(sp.together(G[i, j]))) for i in range(p)]
+        den = sp.lcm_list([d for _, d in parts]) if parts else sp.Integer(1)
+        dpoly = sp.Poly(den, s)
+        lead = dpoly.LC()
+        dpoly = sp.Poly(sp.cancel(dpoly.as_expr() / lead), s)
+        order = dpoly.degree()
+        a = [sp.cancel(c) for c in reversed(dpoly.all_coeffs())]  # ascending, a[order] = 1
+        Cj = sp.zeros(p, order)
+        for i, (num, d) in enumerate(parts):
+            npoly = sp.Poly(sp.cancel(num * dpoly.as_expr() / d), s)
+            if npoly.degree() > order:
+                raise ModelError(f"G[{i},{j}] is not proper in {s}")
+            coeffs = [sp.cancel(c) for c in reversed(npoly.all_coeffs())]
+            coeffs += [sp.Integer(0)] * (order + 1 - len(coeffs))
+            D[i, j] = coeffs[order]
+            for k in range(order):
+                Cj[i, k] = sp.cancel(coeffs[k] - D[i, j] * a[k])
+        Aj = sp.zeros(order, order)
+        for k in range(order - 1):
+            Aj[k, k + 1] = 1
+        for k in range(order):
+            Aj[order - 1, k] = -a[k]
+        blocks_A.append(Aj)
+        cols_B.append(order)
+        blocks_C.append(Cj)
+    n = sum(cols_B)
+    A = sp.diag(*blocks_A) if n else sp.zeros(0, 0)
+    B = sp.zeros(n, m)
+    row = 0
+    for j, order in enumerate(cols_B):
+        if order:
+            B[row + order - 1, j] = 1
+        row += order
+    C = sp.Matrix.hstack(*blocks_C) if n else sp.zeros(p, 0)
+    return A, B, C, D

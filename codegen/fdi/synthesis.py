@@ -1,0 +1,206 @@
+"""Nullspace synthesis for the exact fault detection and isolation problem
+(EFDIP, Varga 2017), one filter per specification row, in three steps:
+
+1. *Nullspace basis*: the polynomial left kernel of
+   ``[[Gu Gd Gf_D], [I 0 0]]`` (faults with 0 in the row decoupled like
+   disturbances), carried with the fault part ``z = vy Gf_S`` so the
+   internal form stays polynomial (:mod:`codegen.fdi.nullspace`).
+2. *Least order*: the kernel vectors of degree 0, 1, 2, ... are searched in
+   turn; the first degree holding a vector that responds to every fault of
+   the row (strongly at ``freqs`` if given) is the least McMillan degree.
+   The search runs exactly over QQ at the parameter values, then the
+   vector is computed once over QQ(parameters), so every coefficient is a
+   closed-form function of the physical parameters.
+3. *Stable coprime factor*: ``Q = [vy vu] / d`` with a monic Hurwitz ``d``
+   of the same degree: ``poles`` if given; else an entry of the vector that
+   is itself Hurwitz of full degree (the plant's or preprocessing's own
+   poles, as in the paper's Eqs. 11, 14, 17); else ``(s + stability_degree)^n``.
+
+Each residual is scaled so that a unit constant fault gives a unit DC
+residual for the first fault of its row with nonzero DC gain.
+"""
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+from sympy.polys.domains import QQ
+
+from codegen.fdi.bank import FDIBank, ResidualFilter
+from codegen.fdi.nullspace import ResidualKernel, detectable, responds
+from codegen.fdi.polymatrix import evaluate_element, poly_degree
+
+
+class SynthesisError(ValueError):
+    """A specification row that no proper stable residual filter achieves."""
+
+
+DEFAULT_STABILITY_DEGREE = 1  # rad/s: default filter pole at s = -1 when no natural pole fits
+
+
+def _normalise_spec(model, spec):
+    rows = np.atleast_2d(np.asarray(spec, dtype=int))
+    if rows.shape[1] != model.mf:
+        raise SynthesisError(f"spec has {rows.shape[1]} columns but model {model.name!r} "
+                             f"has {model.mf} faults {model.fault_names}")
+    if not np.isin(rows, (0, 1)).all():
+        raise SynthesisError("spec entries must be 0 or 1")
+    for i, row in enumerate(rows):
+        if not row.any():
+            raise SynthesisError(f"spec row {i} is all zeros: a residual must detect some fault")
+    return rows
+
+
+def synthesize(model, spec, poles=None, *, freqs=(0,), stability_degree=DEFAULT_STABILITY_DEGREE,
+               names=None):
+    """Solve the EFDIP for every row of ``spec`` (0/1, one column per fault).
+
+    ``poles``: None, a list of poles used for every filter, or one list per
+    row. ``freqs``: frequencies (rad/s) where the residual must respond to
+    each fault of its row (strong detection; default DC); None asks only
+    for a nonzero response (weak). Returns an :class:`FDIBank`.
+    Raises :class:`SynthesisError` when a row cannot be achieved.
+    """
+    rows = _normalise_spec(model, spec)
+    per_row = _poles_per_row(poles, len(rows))
+    filters = []
+    for i, row in enumerate(rows):
+        name = names[i] if names else _default_name(model, row)
+        filters.append(_synthesize_row(model, tuple(int(x) for x in row), per_row[i],
+                                       None if freqs is None else tuple(freqs), stability_degree,
+                                       name))
+    return FDIBank(tuple(filters), name=model.name)
+
+
+def _default_name(model, row):
+    return "r_" + "_".join(f for f, x in zip(model.fault_names, row) if x)
+
+
+def _poles_per_row(poles, n):
+    if poles is None:
+        return [None] * n
+    poles = list(poles)
+    if poles and all(isinstance(p, (list, tuple)) for p in poles):
+        if len(poles) != n:
+            raise SynthesisError(f"{len(poles)} pole lists for {n} spec rows")
+        return poles
+    return [poles] * n
+
+
+def explain_infeasible(model, detect, decouple, freqs):
+    """Words for why a row fails: which detected fault no decoupling filter sees."""
+    kernel = ResidualKernel(model, detect, decouple, numeric=True)
+    bound = model.degree_bound
+    blocked = [model.fault_names[j] for j in detect
+               if not detectable(kernel, j, freqs, bound)]
+    what = ["controls " + ", ".join(s.name for s in model.controls)] if model.mu else []
+    what += ["disturbances " + ", ".join(s.name for s in model.disturbances)] if model.md else []
+    what += ["faults " + ", ".join(model.fault_names[j] for j in decouple)] if decouple else []
+    how = "has zero gain at " + ", ".join(f"w = {w} rad/s" for w in freqs) if freqs else "is blind to it"
+    return blocked, (f"cannot detect {', '.join(blocked)} while decoupling {'; '.join(what) or 'nothing'}: "
+                     f"every proper residual filter that decouples those {how}")
+
+
+def _synthesize_row(model, row, poles, freqs, stability_degree, name):
+    detect = [j for j, x in enumerate(row) if x]
+    decouple = [j for j, x in enumerate(row) if not x]
+    numeric = ResidualKernel(model, detect, decouple, numeric=True)
+    degree = None
+    for delta in range(model.degree_bound + 1):
+        if all(detectable(numeric, j, freqs, delta) for j in detect):
+            degree = delta
+            break
+    if degree is None:
+        _, message = explain_infeasible(model, detect, decouple, freqs)
+        raise SynthesisError(f"{model.name}: spec row {list(row)} over {model.fault_names}: {message}")
+    symbolic = numeric if model.domain == numeric.domain else ResidualKernel(
+        model, detect, decouple, numeric=False)
+    polys = _choose_vector(symbolic, degree, detect, freqs, model)
+    return _make_filter(model, symbolic, polys, degree, row, detect, poles, freqs,
+                        stability_degree, name)
+
+
+def _combinations(basis, dom):
+    """Candidate kernel vectors: each basis vector, then integer combinations."""
+    yield from basis
+    k = len(basis)
+    for weights in ([1] * k, list(range(1, k + 1)), [(-1) ** i * (i + 2) for i in range(k)]):
+        yield [[sum((dom.convert(w) * v[i][e] for w, v in zip(weights, basis)), dom.zero)
+                for e in range(len(basis[0][0]))] for i in range(len(basis[0]))]
+
+
+def _choose_vector(kernel, degree, detect, freqs, model):
+    """A kernel vector of the least degree that responds to every detected
+    fault, symbolically and at the configured values; one with a natural
+    Hurwitz entry of full degree is preferred."""
+    dom = kernel.domain
+    values = model.generic_values()
+    numeric = lambda coeffs: [evaluate_element(dom, c, values) for c in coeffs]
+    good = []
+    for vec in _combinations(kernel.basis(degree), dom):
+        vy, vu, z = kernel.residual_polynomials(vec)
+        ok = all(responds(zj, freqs, dom) for zj in z)
+        if ok and dom != QQ:
+            ok = all(responds(numeric(zj), freqs, QQ) for zj in z)
+        if ok:
+            if _natural_entry(vy + vu, degree, dom, values) is not None:
+                return vy, vu, z
+            good.append((vy, vu, z))
+    if not good:
+        raise SynthesisError(f"{model.name}: no candidate vector found at degree {degree} "
+                             "(parameter values make the generic solution degenerate)")
+    return good[0]
+
+
+def _natural_entry(entries, degree, dom, values):
+    """Index of a filter entry of full degree whose roots are all stable, else None."""
+    if degree == 0:
+        return None
+    for e, coeffs in enumerate(entries):
+        if poly_degree(coeffs, dom.zero) != degree:
+            continue
+        vals = [float(evaluate_element(dom, c, values)) for c in coeffs]
+        roots = np.roots(vals[::-1])
+        if len(roots) == degree and np.all(roots.real < 0):
+            return e
+    return None
+
+
+def _make_filter(model, kernel, polys, degree, row, detect, poles, freqs, stability_degree, name):
+    dom = kernel.domain
+    s = model.s
+    values = model.generic_values()
+    vy, vu, z_list = polys
+    to_expr = lambda coeffs: sp.Add(*[dom.to_sympy(c) * s**k for k, c in enumerate(coeffs)])
+    entries = [to_expr(c) for c in vy + vu]
+    z = {j: to_expr(zj) for j, zj in zip(detect, z_list)}
+    natural = None if poles is not None else _natural_entry(vy + vu, degree, dom, values)
+    if poles is not None:
+        if len(poles) < degree:
+            raise SynthesisError(f"{name}: {len(poles)} poles given, the filter needs {degree}")
+        check = np.array([complex(sp.N(p)) for p in poles])
+        if np.any(check.real >= 0):
+            raise SynthesisError(f"{name}: poles {list(poles)} are not all in the open left half-plane")
+        d = sp.expand(sp.Mul(*[s - sp.nsimplify(p, rational=True) for p in poles]))
+    elif natural is not None:
+        d = entries[natural]
+    else:
+        d = sp.expand((s + stability_degree) ** degree)
+    d_poly = sp.Poly(d, s)
+    lead = d_poly.LC()
+    # DC normalisation: the first detected fault with nonzero DC gain gets Rf(0) = 1
+    scale = 1 / lead
+    d0 = d_poly.eval(0) / lead
+    for j in detect:
+        zj0 = sp.cancel(z[j].subs(s, 0))
+        if zj0 != 0:
+            scale = sp.cancel(d0 / zj0)
+            break
+    simplify = lambda e: sp.factor(sp.cancel(e))
+    coeffs = lambda expr: tuple(simplify(c) for c in sp.Poly(sp.expand(expr), s).all_coeffs())
+    den = tuple(simplify(c / lead) for c in d_poly.all_coeffs())
+    nums = tuple(coeffs(e * scale) if e != 0 else (sp.Integer(0),) for e in entries)
+    fnums = tuple(coeffs(z[j] * scale) if j in z and z[j] != 0 else (sp.Integer(0),)
+                  for j in range(model.mf))
+    return ResidualFilter(name=name, model=model, spec=row, inputs=tuple(model.filter_inputs),
+                          numerators=nums, denominator=den, fault_numerators=fnums,
+                          order=len(den) - 1, s=s)

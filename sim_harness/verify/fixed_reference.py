@@ -1,0 +1,202 @@
+"""Bit-true Python model of the q31 firmware, written from the
+:class:`codegen.discrete.fixedpoint.FixedDesign` data (not from the C templates),
+and the ctypes loader of the q31 host library.
+
+Every operation of the C on int32/int64 integers, in numpy int64 (no value
+can leave int64: ``sum |m| 2^31 + R < 2^63`` per section, checked by
+:mod:`codegen.discrete.fixedpoint`; ``>>`` is the arithmetic shift, floor division
+by a power of two). Per sample and axis:
+
+1. validity: ``lo <= code <= hi`` per raw reading, else invalid and the
+   last valid stored value is held (0 before any); stored value
+   ``sat32(code 2^g)``;
+2. each section, ``s = 31 - p``, ``R = 2^(s-1)`` (nearest) or 0 (floor)::
+
+       acc = sum_k (m_b0 x_k[n] + m_b1 x_k[n-1] + m_b2 x_k[n-2]) + A(Y1) + A(Y2)
+       y   = sat32((acc + R) >> s)
+       q31 kernel:   Y = y,                              A(Y) = m_a Y
+       32x64 kernel: Y = clamp(acc) 2^(p+1) (Q63),       A(Y) = floor(Y m_a / 2^32)
+
+   ``clamp`` limits ``acc`` to ``[-2^31 2^s, 2^31 2^s - 1]`` (the int32
+   output range before the shift);
+3. evaluation: ``|r| > t`` with the integer threshold ``t = floor(thr /
+   scale)``, then the persistence counter and Table 2 as in
+   :mod:`codegen.discrete.evaluation`.
+"""
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim_harness.verify.reference import status_words
+
+I32_MIN, I32_MAX = -(2**31), 2**31 - 1
+
+
+@dataclass
+class FixedRun:
+    """``residuals`` (n, n_res_total) int32, ``status`` (n, n_banks) uint32,
+    ``signals`` (n, n_signals_total) int32: the batch layout of the C."""
+
+    residuals: np.ndarray
+    status: np.ndarray
+    signals: np.ndarray
+
+    def residuals_si(self, fixed):
+        return self.residuals.astype(np.float64) * np.tile(fixed.residual_scales(), len(fixed.axes))
+
+    def signals_si(self, fixed):
+        return self.signals.astype(np.float64) * np.tile(fixed.signal_scales(), len(fixed.axes))
+
+
+def _round_const(shift, rounding):
+    return (1 << (shift - 1)) if rounding == "nearest" else 0
+
+
+def _delayed(x, k):
+    out = np.zeros_like(x)
+    if k:
+        out[k:] = x[:-k]
+    else:
+        out[:] = x
+    return out
+
+
+def run_sections(sections, inputs, rounding):
+    """Outputs (n, m) int64 of ``sections`` (QSection list), ``inputs[i]``
+    the list of int64 input columns of section i."""
+    n = inputs[0][0].shape[0]
+    m = len(sections)
+    fir = np.zeros((n, m), np.int64)
+    for i, (q, xs) in enumerate(zip(sections, inputs)):
+        for row, x in zip(q.b, xs):
+            for j in range(3):
+                if row[j]:
+                    fir[:, i] += np.int64(row[j]) * _delayed(x, j)
+    shift = np.array([31 - q.postshift for q in sections], np.int64)
+    rnd = np.array([_round_const(31 - q.postshift, rounding) for q in sections], np.int64)
+    a1 = np.array([q.a[0] for q in sections], np.int64)
+    a2 = np.array([q.a[1] for q in sections], np.int64)
+    ext = np.array([q.kernel == "32x64" for q in sections])
+    lo = np.array([I32_MIN * (1 << int(s)) for s in shift], np.int64)
+    hi = np.array([I32_MAX * (1 << int(s)) + (1 << int(s)) - 1 for s in shift], np.int64)
+    up = np.array([1 << (q.postshift + 1) for q in sections], np.int64)
+    out = np.empty((n, m), np.int64)
+    recursive = (a1 != 0) | (a2 != 0)
+    if not recursive.any():
+        return np.clip((fir + rnd) >> shift, I32_MIN, I32_MAX)
+    y1 = np.zeros(m, np.int64)
+    y2 = np.zeros(m, np.int64)
+    mask = np.int64(0xFFFFFFFF)
+
+    def feedback(Y, a):
+        wide = (((Y & mask) * a) >> 32) + (Y >> 32) * a
+        return np.where(ext, wide, Y * a)
+
+    for k in range(n):
+        acc = fir[k] + feedback(y1, a1) + feedback(y2, a2)
+        y = np.clip((acc + rnd) >> shift, I32_MIN, I32_MAX)
+        out[k] = y
+        y2 = y1
+        y1 = np.where(ext, np.clip(acc, lo, hi) * up, y)
+    return out
+
+
+def _validated(fixed, codes):
+    """Validity flags and held stored values (int64) of raw codes (n, n_raw_total)."""
+    codes = np.asarray(codes, np.int64)
+    valid = np.empty(codes.shape, bool)
+    stored = np.empty(codes.shape, np.int64)
+    n = np.arange(codes.shape[0])
+    col = 0
+    for k in range(len(fixed.axes)):
+        for fmt in fixed.inputs:
+            x = codes[:, col]
+            valid[:, col] = (x >= fmt.lo_code[k]) & (x <= fmt.hi_code[k])
+            last = np.maximum.accumulate(np.where(valid[:, col], n, -1))
+            held = np.where(last >= 0, x[np.maximum(last, 0)], 0)
+            stored[:, col] = np.clip(held * (1 << fmt.shift), I32_MIN, I32_MAX)
+            col += 1
+    return valid, stored
+
+
+def run_fixed(fixed, codes, status=True, rounding=None):
+    """Bit-true execution of the q31 firmware on integer codes ``(n, n_raw_total)``."""
+    rounding = rounding or fixed.settings.rounding
+    design = fixed.design
+    codes = np.asarray(codes, np.int64)
+    if codes.ndim != 2 or codes.shape[1] != len(design.raw_inputs):
+        raise ValueError(f"codes must be (n, {len(design.raw_inputs)}) in design.raw_inputs order")
+    valid, stored = _validated(fixed, codes)
+    nraw = len(fixed.inputs)
+    sig = {}
+    for k, (ax, fax) in enumerate(zip(design.axes, fixed.axes)):
+        for j, name in enumerate(ax.chain.raw_inputs):
+            sig[(ax.name, name)] = stored[:, k * nraw + j]
+    depth = max(len(ax.chain.levels()) for ax in design.axes)
+    for lev in range(depth):
+        secs, ins, keys = [], [], []
+        for ax, fax in zip(design.axes, fixed.axes):
+            q_of = {q.name: q for q in fax.derived}
+            levels = ax.chain.levels()
+            for d in (levels[lev] if lev < len(levels) else ()):
+                secs.append(q_of[d.name])
+                ins.append([sig[(ax.name, d.source)]])
+                keys.append((ax.name, d.name))
+        if secs:
+            y = run_sections(secs, ins, rounding)
+            sig.update({key: y[:, i] for i, key in enumerate(keys)})
+    secs, ins = [], []
+    for ax, fax in zip(design.axes, fixed.axes):
+        for q in fax.residuals:
+            secs.append(q)
+            ins.append([sig[(ax.name, s)] for s in ax.chain.routes[q.name]])
+    res = run_sections(secs, ins, rounding)
+    signals = np.column_stack([sig[key] for key in design.signals]).astype(np.int32)
+    return FixedRun(res.astype(np.int32), _status(fixed, res, valid) if status else None, signals)
+
+
+def _status(fixed, residuals, valid):
+    thresholds = [t for fax in fixed.axes for t in fax.thresholds]
+    return status_words(fixed.design, residuals, valid, thresholds)
+
+
+# --- the C side ------------------------------------------------------------------
+
+class _Header(ctypes.Structure):
+    _fields_ = [("schema_version", ctypes.c_uint32), ("digest", ctypes.c_char * 65)]
+
+
+class FixedLibrary:
+    """The generated q31 FDI in a host shared library (``lib<prefix>.so``)."""
+
+    def __init__(self, path, fixed, prefix):
+        self.fixed = fixed
+        self.lib = ctypes.CDLL(str(Path(path)))
+        self.prefix = prefix
+        header = _Header.in_dll(self.lib, f"{prefix}_coefficients")
+        if header.digest.decode() != fixed.design.digest:
+            raise RuntimeError(f"{path}: digest does not match the design: rebuild the library")
+        size = getattr(self.lib, f"{prefix}_state_size")
+        size.restype = ctypes.c_uint32
+        self.state = ctypes.create_string_buffer(int(size()))
+        self._init = getattr(self.lib, f"{prefix}_init")
+        self._batch = getattr(self.lib, f"{prefix}_batch")
+        self._batch.restype = None
+
+    def run(self, codes):
+        """Residuals, status words and signals (integers) of raw ``codes``."""
+        d = self.fixed.design
+        x = np.ascontiguousarray(np.clip(codes, I32_MIN, I32_MAX), dtype=np.int32)
+        n = x.shape[0]
+        res = np.empty((n, len(d.residuals)), np.int32)
+        status = np.empty((n, len(d.banks)), np.uint32)
+        sig = np.empty((n, len(d.signals)), np.int32)
+        self._init(self.state)
+        ptr = [np.ctypeslib.ndpointer(dtype=t, flags="C_CONTIGUOUS") for t in (np.int32, np.uint32)]
+        self._batch.argtypes = [ctypes.c_void_p, ptr[0], ctypes.c_uint32, ptr[0], ptr[1], ptr[0]]
+        self._batch(self.state, x, n, res, status, sig)
+        return FixedRun(res, status, sig)

@@ -1,0 +1,264 @@
+"""Python execution of the generated firmware's discrete design
+(:class:`codegen.discrete.design.FirmwareDesign`), written from the design data and
+not from the C templates.
+
+* :func:`run_float32` - numpy float32, every multiply and add rounded in the
+  order the C performs them (``-ffp-contract=off``), so that its residuals
+  and status words are bit-identical to the C;
+* :func:`run_float64` - the same design in float64 through
+  ``scipy.signal.lfilter`` with the unrounded coefficients: the accuracy
+  yardstick for the float32 arithmetic.
+
+Inputs are arrays ``(n_samples, n_raw)`` in ``design.raw_inputs`` order (SI
+units); :func:`firmware_inputs` takes them from a simulator log.
+
+Per sample the C does, per axis: validity check and hold
+(``valid = lo <= x <= hi``, false for NaN; an invalid reading is replaced
+by the last valid one, 0 before any), the derived signals, the residual
+sections, then the evaluation of :mod:`codegen.discrete.evaluation`. One DF1 MISO
+section computes::
+
+    acc = b0_0 x_0[n]; acc += b1_0 x_0[n-1]; acc += b2_0 x_0[n-2]; (next input) ...
+    y[n] = acc + a1 y[n-1];  y[n] += a2 y[n-2]
+
+with the taps beyond the filter's order left out (a section of order m uses
+b0..bm and a1..am; the rest are the biquad's zero padding, and adding a zero
+product could still turn a -0 into +0).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from codegen.discrete.evaluation import INHIBITED, NO_FAULT, pack_status
+
+#: simulator firmware-view column of each raw reading the firmware takes
+LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
+               "theta": "theta", "beta": "beta_raw", "y_a": "y_a_raw"}
+
+
+@dataclass
+class ReferenceRun:
+    """``residuals`` (n, n_residuals), ``status`` (n, n_banks) uint32 or None,
+    ``signals`` (n, n_signals): columns in the design's batch layout."""
+
+    residuals: np.ndarray
+    status: np.ndarray | None
+    signals: np.ndarray
+
+
+def firmware_inputs(design, log):
+    """``(n, n_raw)`` float64 raw readings from a :class:`~sim_harness.SimLog`
+    (its 1 kHz firmware view) or a firmware-view dict."""
+    view = log.firmware_view() if hasattr(log, "firmware_view") else log
+    return np.column_stack([np.asarray(view[f"{axis}.{LOG_COLUMNS[name]}"], float)
+                            for axis, name in design.raw_inputs])
+
+
+def _held(x, lo, hi, dtype):
+    """Validity flags and the held inputs (last valid value, 0 before any)."""
+    x = np.asarray(x, dtype)
+    valid = (x >= dtype(lo)) & (x <= dtype(hi))
+    n = np.arange(x.shape[0])
+    last = np.maximum.accumulate(np.where(valid, n, -1))
+    held = np.where(last >= 0, x[np.maximum(last, 0)], dtype(0))
+    return valid, held
+
+
+def _validated(design, inputs, dtype):
+    inputs = np.asarray(inputs)
+    if inputs.ndim != 2 or inputs.shape[1] != len(design.raw_inputs):
+        raise ValueError(f"inputs must be (n, {len(design.raw_inputs)}) in design.raw_inputs order")
+    valid = np.empty(inputs.shape, bool)
+    held = np.empty(inputs.shape, dtype)
+    col = 0
+    for ax in design.axes:
+        for lo, hi in ax.input_range:
+            valid[:, col], held[:, col] = _held(inputs[:, col], lo, hi, dtype)
+            col += 1
+    return valid, held
+
+
+def _delayed(x, k):
+    out = np.zeros_like(x)
+    out[k:] = x[:-k] if k else x
+    return out
+
+
+def _fir_f32(section_b, xs, order):
+    """Numerator part of a DF1 MISO section of ``order``, float32, in the C's order."""
+    acc = None
+    for row, x in zip(section_b, xs):
+        for j in range(order + 1):
+            term = row[j] * _delayed(x, j)
+            acc = term if acc is None else acc + term
+    return acc
+
+
+def _recursion_f32(acc, a, orders):
+    """``y[n] = acc[n] + a1 y[n-1]; y[n] += a2 y[n-2]`` for columns of acc
+    (float32); column i takes the feedback taps up to ``orders[i]`` only."""
+    n, m = acc.shape
+    y = np.empty((n, m), np.float32)
+    a1 = np.ascontiguousarray(a[:, 0])
+    a2 = np.ascontiguousarray(a[:, 1])
+    first = np.asarray(orders) >= 1
+    second = np.asarray(orders) >= 2
+    y1 = np.zeros(m, np.float32)
+    y2 = np.zeros(m, np.float32)
+    for k in range(n):
+        t = np.where(first, acc[k] + a1 * y1, acc[k])
+        t = np.where(second, t + a2 * y2, t)
+        y[k] = t
+        y2 = y1
+        y1 = t
+    return y
+
+
+def _run_sections(items, dtype):
+    """Evaluate a list of (section, input arrays) in one recursion pass."""
+    if not items:
+        return []
+    if dtype is np.float64:
+        out = []
+        for sec, xs in items:
+            y = 0.0
+            for k, x in enumerate(xs):
+                b, a = sec.scipy_form(k)
+                y = y + lfilter(b, a, x)
+            out.append(np.asarray(y, float))
+        return out
+    accs, coefs = [], []
+    for sec, xs in items:
+        b32, a32 = sec.float32()
+        accs.append(_fir_f32(b32, xs, sec.order))
+        coefs.append(a32)
+    y = _recursion_f32(np.column_stack(accs), np.array(coefs, np.float32), [sec.order for sec, _ in items])
+    return [y[:, i] for i in range(y.shape[1])]
+
+
+def _signals(design, held, dtype):
+    """Every chain signal of every axis: {(axis, signal): array}."""
+    sig, col = {}, 0
+    for ax in design.axes:
+        for name in ax.chain.raw_inputs:
+            sig[(ax.name, name)] = held[:, col]
+            col += 1
+    depth = max(len(ax.chain.levels()) for ax in design.axes)
+    for lev in range(depth):
+        items, keys = [], []
+        for ax in design.axes:
+            levels = ax.chain.levels()
+            for d in (levels[lev] if lev < len(levels) else ()):
+                items.append((d.section, [sig[(ax.name, d.source)]]))
+                keys.append((ax.name, d.name))
+        sig.update(zip(keys, _run_sections(items, dtype)))
+    return sig
+
+
+def _residuals(design, sig, dtype):
+    items = []
+    for ax in design.axes:
+        for b in ax.banks:
+            for sec in b.sections:
+                items.append((sec, [sig[(ax.name, s)] for s in ax.chain.routes[sec.name]]))
+    return np.column_stack(_run_sections(items, dtype))
+
+
+def _inhibited(invalid, M):
+    """Per sample and input: within M samples of init or of an invalid sample."""
+    n = np.arange(invalid.shape[0])[:, None]
+    event = invalid | (n == 0)
+    last = np.maximum.accumulate(np.where(event, n, -1), axis=0)
+    return (n - last) < M
+
+
+def _persistence(over, inhibited, N):
+    """Up/down persistence counter of one residual -> fired flags."""
+    fired = np.zeros(over.size, bool)
+    c, f = 0, False
+    for k, (o, inh) in enumerate(zip(over.tolist(), inhibited.tolist())):
+        if inh:
+            c, f = 0, False
+        elif o:
+            c = min(c + 1, N)
+            f = f or c == N
+        else:
+            c = max(c - 1, 0)
+            f = f and c > 0
+        fired[k] = f
+    return fired
+
+
+def status_words(design, residuals, valid, thresholds):
+    """Status words (n, n_banks total) of residual columns against ``thresholds``
+    (one per residual column, in the residuals' own type: float32 for the float
+    build, integers for the fixed-point one): persistence, inhibition after init
+    and invalid inputs, the decision table, packed as the C packs them."""
+    M = design.settings.inhibit_samples
+    inhibited_in = _inhibited(~valid, M)
+    words, col, rcol = [], 0, 0
+    for ax in design.axes:
+        nraw = len(ax.chain.raw_inputs)
+        inv_ax = ~valid[:, col:col + nraw]
+        inh_ax = inhibited_in[:, col:col + nraw]
+        invalid_mask = (inv_ax * (1 << np.arange(nraw))).sum(axis=1)
+        for b in ax.banks:
+            fired_mask = np.zeros(residuals.shape[0], np.int64)
+            inh_mask = np.zeros(residuals.shape[0], np.int64)
+            for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
+                r = residuals[:, rcol]
+                t = thresholds[rcol]
+                inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
+                fired = _persistence((r > t) | (r < -t), inh, lim.persistence)
+                fired_mask |= fired.astype(np.int64) << i
+                inh_mask |= inh.astype(np.int64) << i
+                rcol += 1
+            states, faults, multiple = b.logic.table()
+            state = np.where(inh_mask != 0, INHIBITED, states[fired_mask])
+            fault = np.where(inh_mask != 0, NO_FAULT, faults[fired_mask])
+            multi = np.where(inh_mask != 0, 0, multiple[fired_mask])
+            words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask, multi))
+        col += nraw
+    return np.column_stack(words)
+
+
+def _status(design, residuals, valid):
+    thresholds = [np.float32(lim.threshold) for ax in design.axes for b in ax.banks for lim in b.limits]
+    return status_words(design, residuals, valid, thresholds)
+
+
+def run_float32(design, inputs, status=True):
+    """Bit-exact float32 execution (see the module docstring)."""
+    valid, held = _validated(design, np.asarray(inputs, np.float32), np.float32)
+    sig = _signals(design, held, np.float32)
+    res = _residuals(design, sig, np.float32)
+    signals = np.column_stack([sig[k] for k in design.signals])
+    return ReferenceRun(res, _status(design, res, valid) if status else None, signals)
+
+
+def run_float64(design, inputs):
+    """float64 execution through scipy.signal.lfilter (residuals and signals; no
+    status) of the inputs rounded to float32, as the C receives them."""
+    inputs = np.asarray(inputs, np.float32).astype(np.float64)
+    valid, held = _validated(design, inputs, np.float64)
+    sig = _signals(design, held, np.float64)
+    res = _residuals(design, sig, np.float64)
+    return ReferenceRun(res, None, np.column_stack([sig[k] for k in design.signals]))
+
+
+def residual_traces(design, log):
+    """The firmware's residuals on a simulated log (float32 reference, 1 kHz),
+    grouped for :func:`sim_harness.sim.plots.plot_run`:
+    ``{axis: {bank: {residual: array}}}``."""
+    res = run_float32(design, firmware_inputs(design, log), status=False).residuals
+    out, col = {}, 0
+    for ax in design.axes:
+        for b in ax.banks:
+            for sec in b.sections:
+                out.setdefault(ax.name, {}).setdefault(b.name, {})[sec.name] = res[:, col]
+                col += 1
+    return out
+

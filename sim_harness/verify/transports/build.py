@@ -1,0 +1,135 @@
+"""Builds of the FDI node: the frame codec and node generated from the
+frame specification, with the generated FDI (or the echo model), as
+
+* a host shared library (ctypes: the CAN transport's device side, decoder tests),
+* a host tty program (the serial transport's device side),
+* a Cortex-M7 ELF for QEMU ``mps2-an500`` (firmware/m7, docs/target.md).
+
+Outputs are cached under a directory keyed by a hash of every source and
+flag, written through a temporary name and renamed, so parallel test
+workers share them safely.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from codegen.c.common import write
+from codegen.c.float32 import FLAGS
+from codegen.c.frames import load_frame_spec, render
+
+ROOT = Path(__file__).resolve().parents[3]
+FDI_DIR = ROOT / "generated" / "fly_safe"
+FDI_PREFIX = "fdi_fly_safe"
+FIRMWARE = ROOT / "firmware"
+CACHE = Path(os.environ.get("TVCFDI_BUILD_CACHE", Path(tempfile.gettempdir()) / "tvcfdi-build"))
+STRICT = FLAGS["strict"]
+HOST = STRICT + ["-O2", "-ffp-contract=off"]
+M7 = STRICT + FLAGS["m7"][1:] + ["-O2", "-g"]
+M7_LINK = ["-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections", "-T", str(FIRMWARE / "m7" / "link.ld")]
+
+
+class BuildError(RuntimeError):
+    """A compiler or linker failed; the message has its output."""
+
+
+def fdi_available(fdi_dir=FDI_DIR):
+    return (Path(fdi_dir) / f"{FDI_PREFIX}.c").exists()
+
+
+def _sources(model, config, fdi_dir):
+    files = render(load_frame_spec(config), FDI_PREFIX)
+    srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+    if model == "fdi":
+        for ext in (".c", ".h"):
+            for name in (FDI_PREFIX, FDI_PREFIX + "_update"):     # the FDI and its coefficient update
+                srcs[name + ext] = (Path(fdi_dir) / (name + ext)).read_text()
+    elif model != "echo":
+        raise ValueError(f"model {model!r}: 'fdi' or 'echo'")
+    return srcs
+
+
+def _cached(kind, srcs, extra, cmd_of):
+    """Build ``kind`` from ``srcs`` {name: text} + ``extra`` files once per content hash."""
+    h = hashlib.sha256(kind.encode())
+    for name in sorted(srcs):
+        h.update(name.encode() + b"\0" + srcs[name].encode())
+    for p in extra:
+        h.update(Path(p).read_bytes())
+    h.update(" ".join(cmd_of(Path("x"), Path("y"))).encode())
+    out_dir = CACHE / f"{kind}-{h.hexdigest()[:16]}"
+    target = out_dir / kind
+    if target.exists():
+        return target
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=CACHE, prefix=".build-"))
+    write(srcs, tmp)
+    proc = subprocess.run(cmd_of(tmp, tmp / kind), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"building {kind} failed:\n{' '.join(cmd_of(tmp, tmp / kind))}\n{proc.stderr}")
+    try:
+        tmp.rename(out_dir)
+    except OSError:             # another worker won the race
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+def _c_files(srcs, d):
+    return [str(d / n) for n in sorted(srcs) if n.endswith(".c")]
+
+
+def _defs(model):
+    return ["-DTVCFDI_NODE_ECHO"] if model == "echo" else []
+
+
+def host_library(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", extra_flags=()):
+    """``libtvcfdi_node.so``: node + codec (+ FDI), host gcc, -ffp-contract=off."""
+    srcs = _sources(model, config, fdi_dir)
+    return _cached("libtvcfdi_node.so", srcs, [], lambda d, out: [
+        cc, *HOST, *extra_flags, *_defs(model), "-fPIC", "-shared", "-I", str(d), "-o", str(out),
+        *_c_files(srcs, d), "-lm"])
+
+
+def tty_program(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc"):
+    """``tty_node``: the node on a file descriptor or tty path (serial transport)."""
+    srcs = _sources(model, config, fdi_dir)
+    main = FIRMWARE / "host" / "tty_node.c"
+    return _cached("tty_node", srcs, [main], lambda d, out: [
+        cc, *HOST, *_defs(model), "-I", str(d), "-o", str(out), *_c_files(srcs, d), str(main), "-lm"])
+
+
+def m7_elf(model="fdi", config=None, fdi_dir=FDI_DIR, bench_steps=None, bench_updates=None):
+    """``tvcfdi_m7.elf`` for ``qemu-system-arm -M mps2-an500``; ``bench_steps``:
+    the benchmark build (N steps on synthetic inputs, then semihosting exit);
+    ``bench_updates``: with it, also M coefficient updates (benchmarks/bench_update.py)."""
+    srcs = _sources(model, config, fdi_dir)
+    m7 = FIRMWARE / "m7"
+    own = [m7 / "startup.c", m7 / "uart.c", m7 / "main.c"]
+    bench = [f"-DM7_BENCH={int(bench_steps)}"] if bench_steps is not None else []
+    bench += [f"-DM7_BENCH_UPDATES={int(bench_updates)}"] if bench_updates is not None else []
+    return _cached("tvcfdi_m7.elf", srcs, own + [m7 / "uart.h", m7 / "link.ld"], lambda d, out: [
+        "arm-none-eabi-gcc", *M7, *_defs(model), *bench, "-I", str(d), "-I", str(m7), *M7_LINK,
+        "-Wl,-Map," + str(out) + ".map", "-o", str(out), *_c_files(srcs, d), *map(str, own), "-lm"])
+
+
+def m7_size(elf):
+    """``{"text", "data", "bss"}`` bytes of an ELF (arm-none-eabi-size)."""
+    out = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
+    text, data, bss = (int(v) for v in out.splitlines()[1].split()[:3])
+    return {"text": text, "data": data, "bss": bss}
+
+
+def generated_files(config=None):
+    """The committed frame files (generated/fly_safe_frames/): DBC, codec, node."""
+    return render(load_frame_spec(config), FDI_PREFIX)
+
+
+FRAMES_DIR = ROOT / "generated" / "fly_safe_frames"
+
+
+def regenerate(out=FRAMES_DIR, config=None):
+    return write(generated_files(config), out)
