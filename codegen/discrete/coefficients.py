@@ -3,6 +3,12 @@ residual coefficients, as ONE straight-line sequence of IEEE-754 double
 operations that the generator (Python floats) and the target (generated C,
 ``fdi_<name>_update.c``) both execute, so their float32 tables agree bit for bit.
 
+The one owner of the shipped coefficients: :func:`codegen.discrete.design.design_firmware`
+replaces the ``b``, ``a`` of every discretised residual by :func:`canonical_sections`,
+and :mod:`codegen.c.update` renders this same program as the on-target update. The
+exact-fraction Tustin map (:func:`codegen.discrete.discretize.discretize_filter`)
+stays the test oracle (tests/test_update.py).
+
 Per axis, for every residual ``r = sum_k num_k(s)/den(s) x_k`` of the
 synthesis (closed-form sympy coefficients of the parameters):
 
