@@ -18,7 +18,6 @@ from pathlib import Path
 
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.config import load_config
-from sim_harness.sim import plots
 from sim_harness.sim.errors import InputFileError
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
@@ -67,6 +66,8 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from sim_harness.sim import plots  # lazy: matplotlib, only when a run is plotted
+
     try:
         overrides = parse_assignments(args.overrides, "--set")
         profile_params = {k: (tuple(v) if isinstance(v, list) else v)

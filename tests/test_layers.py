@@ -12,7 +12,8 @@ its own layer or to one the layer is allowed to use:
     composition (the CLIs and generate-firmware): everything
 
 Project modules are imported at module level only (a function-level import
-of the project hides a cycle), and the module graph has no cycle.
+of the project hides a cycle; :data:`LAZY` lists the exceptions, each for a
+heavy third-party import), and the module graph has no cycle.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ PACKAGES = ("codegen", "sim_harness")
 
 COMPOSITION = {"codegen.cli", "codegen.firmware", "codegen.firmware_fixed", "codegen.identify_cli",
                "sim_harness.cli", "sim_harness.verify_cli"}
+#: project modules that may be imported inside a function, and why
+LAZY = {"sim_harness.sim.plots": "imports matplotlib"}
 GENERATOR = {"config", "fdi", "discrete", "c", "apps", "identify"}
 ALLOWED = {
     "config": {"config"},
@@ -122,7 +125,7 @@ def violations(graph):
             src, dst = layer(mod), layer(target)
             if dst not in ALLOWED[src]:
                 bad.append(f"{mod}:{line} imports {target}: layer {src} may not use layer {dst}")
-            if not toplevel:
+            if not toplevel and target not in LAZY:
                 bad.append(f"{mod}:{line} imports {target} inside a function")
     # cycles: depth-first search with colours
     colour, stack = {}, []
