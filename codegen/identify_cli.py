@@ -108,5 +108,3 @@ def run(args) -> int:
         rep = write_report(results, out.with_name(out.stem + "_report.md"), values)
         print(f"wrote {rep}")
     return 0
-
-

@@ -22,7 +22,6 @@ class FirmwareError(RuntimeError):
     """A generation step failed (build, equivalence); the message says which."""
 
 
-
 def _run(cmd, what):
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
@@ -120,5 +119,3 @@ def _replace(new, out):
     os.replace(new, out)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
-
-

@@ -9,7 +9,6 @@ import jinja2
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 
 
-
 def environment():
     return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), undefined=jinja2.StrictUndefined,
                               keep_trailing_newline=True, trim_blocks=False, lstrip_blocks=False,

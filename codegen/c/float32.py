@@ -220,5 +220,3 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None)
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))
     return files
-
-

@@ -292,5 +292,3 @@ def canonical_sections(filters, sections, program):
     their ``b``, ``a`` replaced by the program run at the models' values."""
     out = run(program, _model_values(filters))
     return tuple(replace(s, b=out[s.name][0], a=out[s.name][1]) for s in sections)
-
-

@@ -402,5 +402,3 @@ def section_table(fixed):
                          "dc": f"{q.dc_error:.2g}", "pole_dz": f"{q.pole_dz:.2g}", "noise": noise,
                          "bound": f"{q.bound:.4g}"})
     return rows
-
-
