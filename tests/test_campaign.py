@@ -20,8 +20,8 @@ from codegen.campaign import load_campaign, run_campaign
 from codegen.campaign.metrics import BankView, critical_level, evaluate_run
 from codegen.campaign.store import ResultStore, StoreError
 from codegen.cli import main as tvcfdi
-from codegen.evaluation import DETECTED, HEALTHY, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, pack_status
-from sim_harness.faults import Fault
+from codegen.discrete.evaluation import DETECTED, HEALTHY, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, pack_status
+from sim_harness.sim.faults import Fault
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -179,7 +179,7 @@ def test_an_unmonitored_fault_and_a_missed_one():
 
 
 def counter_fires(a, reset, t, N):
-    """The firmware's up/down counter (codegen.evaluation), written as a loop."""
+    """The firmware's up/down counter (codegen.discrete.evaluation), written as a loop."""
     c = 0
     for x, r in zip(a, reset):
         if r:
@@ -253,7 +253,7 @@ def test_a_changed_spec_against_a_partial_dir_is_refused(tmp_path, firmware, cap
 
 
 def test_a_raising_run_is_recorded_and_the_campaign_completes(tmp_path, firmware, monkeypatch):
-    import sim_harness.simulator as simulator
+    import sim_harness.sim.simulator as simulator
     real = simulator.simulate
 
     def flaky(*args, seed=0, **kwargs):
@@ -336,7 +336,7 @@ def test_a_real_dask_scheduler_and_worker_give_the_local_result(tmp_path, firmwa
 
 def test_thresholds_from_a_campaign_make_a_configuration_generate_firmware_takes(tmp_path, firmware, capsys):
     from codegen.config import load_config
-    from codegen.evaluation import load_fdi_settings
+    from codegen.discrete.evaluation import load_fdi_settings
     spec = write(tmp_path, """
         [campaign]
         name = "train"

@@ -9,9 +9,9 @@ import pytest
 import codegen.firmware as fw
 import codegen.firmware_fixed as fwq
 from codegen.config import ConfigError, load_config
-from codegen.evaluation import DETECTED, ISOLATED, status_field
-from sim_harness.reference import firmware_inputs, run_float32
-from sim_harness.simulator import simulate
+from codegen.discrete.evaluation import DETECTED, ISOLATED, status_field
+from sim_harness.verify.reference import firmware_inputs, run_float32
+from sim_harness.sim.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 HOLD = 20
@@ -26,7 +26,7 @@ def hold_config(tmp_path_factory):
 
 
 def test_hold_turns_early_isolations_into_detections(hold_config):
-    from codegen.design import design_firmware
+    from codegen.discrete.design import design_firmware
     held = design_firmware(load_config(hold_config))
     plain = design_firmware(load_config())
     log = simulate(experiment="sine", scenario=ROOT / "scenarios/ps_second_sensor.toml", seed=3, duration=14.0,
@@ -56,6 +56,6 @@ def test_c_with_a_hold_is_bit_exact(tmp_path, hold_config, generate):
 def test_bad_hold_names_the_key(tmp_path, hold_config):
     bad = tmp_path / "bad.toml"
     bad.write_text(hold_config.read_text().replace(f"isolation_hold_samples = {HOLD}", "isolation_hold_samples = -3"))
-    from codegen.evaluation import load_fdi_settings
+    from codegen.discrete.evaluation import load_fdi_settings
     with pytest.raises(ConfigError, match="isolation_hold_samples"):
         load_fdi_settings(load_config(bad))

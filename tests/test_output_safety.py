@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 import codegen.firmware as fw
-from codegen.output import MARKER, OutputError, owned_entries, staged_output
+from codegen.c.output import MARKER, OutputError, owned_entries, staged_output
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -115,7 +115,7 @@ def test_a_failure_leaves_no_stage_and_the_previous_output(tmp_path):
 
 STAGE_AND_WAIT = textwrap.dedent("""
     import sys, time
-    from codegen.output import staged_output
+    from codegen.c.output import staged_output
     with staged_output(sys.argv[1]) as tmp:
         (tmp / "a.c").write_text("new")
         print("staged", flush=True)

@@ -6,8 +6,8 @@ generated C) -> stored results -> metrics, thresholds, report.
 
 See docs/campaign-format.md.
 """
-from .spec import Campaign, CampaignError, Case, load_campaign
-from .runner import run_campaign
-from .summary import summarize
+from codegen.campaign.spec import Campaign, CampaignError, Case, load_campaign
+from codegen.campaign.runner import run_campaign
+from codegen.campaign.summary import summarize
 
 __all__ = ["Campaign", "CampaignError", "Case", "load_campaign", "run_campaign", "summarize"]

@@ -17,13 +17,13 @@ import sys
 from pathlib import Path
 
 from codegen.config import load_config
-from codegen.evaluation import load_fdi_settings
-from sim_harness.device import DeviceError
+from codegen.discrete.evaluation import load_fdi_settings
+from sim_harness.verify.device import DeviceError
 
-from .runner import run_campaign
-from .spec import CampaignError, load_campaign
-from .store import ResultStore, StoreError
-from .thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
+from codegen.campaign.runner import run_campaign
+from codegen.campaign.spec import CampaignError, load_campaign
+from codegen.campaign.store import ResultStore, StoreError
+from codegen.campaign.thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
 
 
 def _common(p):

@@ -1,7 +1,7 @@
 """Detection metrics of one run, from the firmware's own outputs.
 
 Inputs are what the generated C returns per sample ``k`` (period ``dt``):
-residuals ``r`` and one status word per bank (:mod:`codegen.evaluation`),
+residuals ``r`` and one status word per bank (:mod:`codegen.discrete.evaluation`),
 and the faults that were injected. A bank *alarms* at ``k`` when its state
 is detected, isolated or not isolable; "inhibited" is not an alarm.
 
@@ -21,7 +21,7 @@ that axis active and none stopped within ``recovery_s``. A false alarm is
 an episode (a maximal run of samples) of fault-free time in which a bank
 alarms. ``critical levels``: per residual and candidate persistence ``N``,
 the smallest threshold at which the firmware's up/down counter (see
-:mod:`codegen.evaluation`) never fires on the fault-free samples (the
+:mod:`codegen.discrete.evaluation`) never fires on the fault-free samples (the
 counter reset outside them): a threshold must exceed it.
 """
 from __future__ import annotations
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, STATE_NAMES, status_field
+from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, STATE_NAMES, status_field
 
 #: simulator fault signals that no sensor row names: the faults they stand for
 #: (a fault of the current-demand reading enters Eq. 3 where f1_PS does)
@@ -53,7 +53,7 @@ class BankView:
 
 
 def bank_views(design):
-    """The :class:`BankView` of every bank of a :class:`codegen.design.FirmwareDesign`."""
+    """The :class:`BankView` of every bank of a :class:`codegen.discrete.design.FirmwareDesign`."""
     out, rcol, scol = [], 0, 0
     for ax in design.axes:
         for b in ax.banks:
@@ -138,7 +138,7 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
     """The metrics of one run (see the module docstring) as a JSON-able dict.
 
     ``residuals`` (n, n_res) in residual units, ``status`` (n, n_banks) uint32,
-    ``faults`` the injected :class:`sim_harness.faults.Fault` list (SI),
+    ``faults`` the injected :class:`sim_harness.sim.faults.Fault` list (SI),
     ``warmup`` samples excluded at the start, ``candidates`` residual name ->
     persistences for which to report critical levels (default: the configured one).
     """

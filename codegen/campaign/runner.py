@@ -20,10 +20,23 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from .metrics import bank_views, evaluate_run
-from .spec import Campaign
-from .store import ResultStore, write_json
-from .summary import summarize
+from codegen.apps.fly_safe import fly_safe_banks
+from codegen.campaign.metrics import bank_views, evaluate_run
+from codegen.campaign.report import write_report
+from codegen.campaign.spec import Campaign
+from codegen.campaign.store import ResultStore, write_json
+from codegen.campaign.summary import summarize
+from codegen.config import load_config
+from codegen.discrete.design import design_firmware
+from codegen.discrete.fixedpoint import design_fixed
+from codegen.firmware import generate
+from codegen.firmware_fixed import generate_fixed
+from sim_harness.sim.config import DEFAULT_CONFIG
+from sim_harness.sim.profiles import EXPERIMENTS
+from sim_harness.sim.simulator import simulate
+from sim_harness.verify.device import FirmwareLibrary
+from sim_harness.verify.fixed_reference import FixedLibrary
+from sim_harness.verify.reference import firmware_inputs
 
 FLUSH_S = 2.0
 
@@ -35,8 +48,8 @@ class Firmware:
     library: str            # path of lib<prefix>.so
     prefix: str
     arith: str
-    design: object          # codegen.design.FirmwareDesign
-    fixed: object = None    # codegen.fixedpoint.FixedDesign for q31
+    design: object          # codegen.discrete.design.FirmwareDesign
+    fixed: object = None    # codegen.discrete.fixedpoint.FixedDesign for q31
 
     @property
     def digest(self):
@@ -45,7 +58,6 @@ class Firmware:
 
 def config_digest(config_path):
     """sha256 of the configuration file's bytes (the built-in one when None)."""
-    from sim_harness.config import DEFAULT_CONFIG
     return hashlib.sha256(Path(config_path or DEFAULT_CONFIG).read_bytes()).hexdigest()
 
 
@@ -59,15 +71,10 @@ def design_firmware_for(config_path, arith, out):
 @functools.lru_cache(maxsize=8)
 def _design(digest, config_path, arith):
     """The discrete design (and q31 realisation) of a configuration, once per content."""
-    from codegen.config import load_config
-    from codegen.design import design_firmware
-    from codegen.tvc_models import fly_safe_banks
-
     config = load_config(config_path)
     design = design_firmware(config, banks=fly_safe_banks(config))
     fixed = None
     if arith == "q31":
-        from codegen.fixedpoint import design_fixed
         fixed = design_fixed(design, config)
     return design, fixed
 
@@ -83,10 +90,8 @@ def build_firmware(fw, config_path, log=print):
     out = Path(fw.library).parent.parent
     log(f"generating the {fw.arith} firmware into {out}")
     if fw.arith == "q31":
-        from codegen.firmware_fixed import generate_fixed
         generate_fixed(config_path, out, log=lambda m: None)
     else:
-        from codegen.firmware import generate
         generate(config_path, out, log=lambda m: None)
     _EVALUATORS.pop(fw.library, None)
     _evaluator(fw)
@@ -103,14 +108,12 @@ def _evaluator(fw):
     if not Path(fw.library).exists():
         raise FileNotFoundError(fw.library)
     if fw.arith == "q31":
-        from sim_harness.fixed_reference import FixedLibrary
         lib = FixedLibrary(fw.library, fw.fixed, fw.prefix)
 
         def ev(x):
             run = lib.run(fw.fixed.codes(x))
             return run.residuals_si(fw.fixed), run.status
     else:
-        from sim_harness.device import FirmwareLibrary
         lib = FirmwareLibrary(fw.library, fw.design, fw.prefix)
 
         def ev(x):
@@ -123,8 +126,6 @@ def _evaluator(fw):
 def profile_params(case, seed):
     """The case's profile parameters; a seeded generator (mission) gets the run's seed
     unless the case fixes one, so seeds vary the profile too."""
-    from sim_harness.profiles import EXPERIMENTS
-
     params = dict(case.profile)
     exp = EXPERIMENTS.get(case.experiment)
     if exp is not None and "seed" in inspect.signature(exp.generator).parameters and "seed" not in params:
@@ -134,9 +135,6 @@ def profile_params(case, seed):
 
 def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None):
     """One run: simulate, evaluate through the C, measure; a store row (errors recorded)."""
-    from sim_harness.reference import firmware_inputs
-    from sim_harness.simulator import simulate
-
     row = {"case": case.name, "seed": int(seed), "ok": False, "error": None, "duration_s": case.duration_s,
            "fault_free_s": 0.0, "inhibited_s": 0.0, "false_alarms": [], "faults": [], "peaks": [],
            "levels": [], "timing": {"simulate_s": 0.0, "evaluate_s": 0.0, "metrics_s": 0.0}}
@@ -254,9 +252,5 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
               "per_run_mean_s": {k: (sum(r["timing"][k] for r in rows) / len(rows) if rows else 0.0)
                                  for k in ("simulate_s", "evaluate_s", "metrics_s")}}
     write_json(out / "timing.json", timing)
-    try:
-        from .report import write_report
-        write_report(out, campaign, summary, rows, fw, config_path)
-    except ImportError:
-        pass
+    write_report(out, campaign, summary, rows, fw, config_path)
     return summary

@@ -13,16 +13,17 @@ exit 2 on the CLI).
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sim_harness.config import load_config as load_sim_config
-from sim_harness.errors import InputFileError, ProfileError, ScenarioError, read_toml
-from sim_harness.faults import MODES, Fault, Scenario, load_scenario, parse_fault
-from sim_harness.profiles import EXPERIMENTS, load_csv_profile
+from sim_harness.sim.config import load_config as load_sim_config
+from sim_harness.sim.errors import InputFileError, ProfileError, ScenarioError, read_toml
+from sim_harness.sim.faults import MODES, Fault, Scenario, load_scenario, parse_fault
+from sim_harness.sim.profiles import EXPERIMENTS, load_csv_profile
 
 ARITHS = ("float32", "q31")
 IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -264,7 +265,6 @@ def _case(path, spec_dir, i, raw, sim_config, names):
     if not isinstance(profile, dict):
         raise _err(path, f"{where}.profile", "expected a table of the experiment's keyword parameters")
     if experiment in EXPERIMENTS:
-        import inspect
         params = inspect.signature(EXPERIMENTS[experiment].generator).parameters
         for key in profile:
             if key not in params or key == "t":

@@ -22,6 +22,8 @@ import math
 import re
 from pathlib import Path
 
+from sim_harness.sim.config import DEFAULT_CONFIG
+
 PROVENANCE = "# tvcfdi-thresholds:"
 
 
@@ -100,7 +102,6 @@ def write_config(config_path, out_path, designed, campaign, margin):
 
 def training_seeds(config_path):
     """The seeds the configuration's thresholds were designed on (empty if none recorded)."""
-    from sim_harness.config import DEFAULT_CONFIG
     for ln in Path(config_path or DEFAULT_CONFIG).read_text().splitlines():
         if ln.startswith(PROVENANCE):
             try:
