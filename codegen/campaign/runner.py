@@ -132,20 +132,26 @@ def profile_params(case, seed):
     return params
 
 
-def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None):
-    """One run: simulate, evaluate through the C, measure; a store row (errors recorded)."""
+def run_inputs(case, seed, fw, config_path):
+    """The firmware's ``(n, n_raw)`` SI inputs of one run: the bench twin
+    simulated (deterministic in ``seed``), read as the firmware reads it."""
     from sim_harness.reference import firmware_inputs
     from sim_harness.simulator import simulate
 
+    log = simulate(config_path, experiment=case.experiment, scenario=case.scenario, seed=seed,
+                   duration=case.duration_s, progress=False, overrides=case.overrides or None,
+                   profile_params=profile_params(case, seed), axes=case.axes)
+    return firmware_inputs(fw.design, log)
+
+
+def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None):
+    """One run: simulate, evaluate through the C, measure; a store row (errors recorded)."""
     row = {"case": case.name, "seed": int(seed), "ok": False, "error": None, "duration_s": case.duration_s,
            "fault_free_s": 0.0, "inhibited_s": 0.0, "false_alarms": [], "faults": [], "peaks": [],
            "levels": [], "timing": {"simulate_s": 0.0, "evaluate_s": 0.0, "metrics_s": 0.0}}
     try:
         t0 = time.perf_counter()
-        log = simulate(config_path, experiment=case.experiment, scenario=case.scenario, seed=seed,
-                       duration=case.duration_s, progress=False, overrides=case.overrides or None,
-                       profile_params=profile_params(case, seed), axes=case.axes)
-        x = firmware_inputs(fw.design, log)
+        x = run_inputs(case, seed, fw, config_path)
         t1 = time.perf_counter()
         residuals, status = _evaluator(fw)(x)
         t2 = time.perf_counter()
@@ -254,9 +260,6 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
               "per_run_mean_s": {k: (sum(r["timing"][k] for r in rows) / len(rows) if rows else 0.0)
                                  for k in ("simulate_s", "evaluate_s", "metrics_s")}}
     write_json(out / "timing.json", timing)
-    try:
-        from .report import write_report
-        write_report(out, campaign, summary, rows, fw, config_path)
-    except ImportError:
-        pass
+    from .report import write_report
+    write_report(out, campaign, summary, rows, fw, config_path)
     return summary

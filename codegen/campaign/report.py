@@ -1,0 +1,548 @@
+"""``DIR/report.html``: a campaign's results on one self-contained page.
+
+No JavaScript, no external URL: inline CSS, figures as base64 PNG
+(matplotlib's object API on the Agg canvas, no pyplot state), every text
+HTML-escaped (fault labels come from user files). The page holds
+
+* the header: campaign, firmware digest, arithmetic, seeds, detect window, totals;
+* per case: runs, failures, fault-free time, false alarms, the false-alarm
+  rate ``n / T`` (per hour) and its one-sided 95 % upper bound, inhibited time;
+  per fault label: trials, detected, isolated, wrong isolations, median/max
+  delays, coverage (see :mod:`codegen.campaign.summary`);
+* the false-alarm episodes (the first :data:`MAX_EPISODES`) and failed runs;
+* a confusion matrix of each trial's first verdict against the injected label;
+* histograms of the detection and isolation delays per label;
+* detection and isolation probability against fault size for swept cases,
+  with Wilson 95 % intervals;
+* the worst runs (at most :data:`WORST_RUNS`), re-simulated deterministically
+  and re-evaluated by the same generated C: ``|r_i| / t_i`` per bank, fault
+  windows shaded, the bank's alarm marked.
+
+The output depends only on the campaign, its rows and the firmware (no
+timestamps), so a resumed campaign's report equals an uninterrupted one's.
+"""
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+from codegen.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status_field
+
+from .metrics import bank_views, fault_target
+from .store import _write_atomic
+from .summary import DETECTION_RATE
+
+MAX_EPISODES = 100          # false-alarm episodes listed
+MAX_ERRORS = 20             # failed runs listed
+WORST_RUNS = 4              # runs re-simulated and plotted
+PLOT_POINTS = 1500          # points per plotted line (bucket maxima)
+DPI = 80
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+           "tab:gray", "tab:olive", "tab:cyan")
+FAULT_SHADES = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+
+CSS = """
+body{font-family:sans-serif;margin:1.5em;max-width:1200px;color:#222}
+h1{font-size:1.5em}h2{font-size:1.2em;margin-top:1.6em;border-bottom:1px solid #ccc}
+table{border-collapse:collapse;margin:.5em 0;font-size:.85em}
+th,td{border:1px solid #ccc;padding:2px 6px;text-align:right}
+th{background:#f0f0f0}td.l,th.l{text-align:left}
+tr.total td{font-weight:bold;background:#fafafa}
+.note{color:#555;font-size:.85em}img{max-width:100%;display:block;margin:.5em 0}
+code{font-size:.9em}
+"""
+
+
+def _e(x):
+    return html.escape(str(x), quote=True)
+
+
+def _tex(s):
+    """Text for matplotlib: no mathtext from a user's ``$``."""
+    return str(s).replace("$", r"\$")
+
+
+def _num(x, fmt="{:.3g}"):
+    return "&ndash;" if x is None or (isinstance(x, float) and math.isnan(x)) else _e(fmt.format(x))
+
+
+def _pct(k, n):
+    return f"{k} ({100.0 * k / n:.0f} %)" if n else str(k)
+
+
+def png_bytes(fig):
+    """The figure as a small, byte-stable PNG: rendered by Agg at :data:`DPI`,
+    reduced to a 128-colour palette (no metadata)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    fig.set_dpi(DPI)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    img = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    buf = io.BytesIO()
+    img.convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+        buf, format="PNG")
+    return buf.getvalue()
+
+
+def _img(fig, alt):
+    """The figure as an inline PNG ``<img>``."""
+    data = base64.b64encode(png_bytes(fig)).decode("ascii")
+    return f'<img src="data:image/png;base64,{data}" alt="{_e(alt)}">'
+
+
+def _figure(w, h):
+    from matplotlib.figure import Figure
+    return Figure(figsize=(w, h), layout="constrained")
+
+
+def _table(head, body, left=1, total=None):
+    """An HTML table; cells are already-escaped HTML; the first ``left`` columns left-aligned."""
+    def row(cells, tag):
+        return "".join(f'<{tag}{" class=l" if i < left else ""}>{c}</{tag}>' for i, c in enumerate(cells))
+    out = ["<table>"] + ([f"<tr>{row(head, 'th')}</tr>"] if head else [])
+    out += [f"<tr>{row(r, 'td')}</tr>" for r in body]
+    if total is not None:
+        out.append(f'<tr class=total>{row(total, "td")}</tr>')
+    out.append("</table>")
+    return "".join(out)
+
+
+def _seeds_text(seeds):
+    s = list(seeds)
+    if len(s) > 2 and s == list(range(s[0], s[0] + len(s))):
+        return f"{s[0]}&ndash;{s[-1]} ({len(s)} seeds)"
+    shown = ", ".join(str(x) for x in s[:20])
+    return shown + (f", &hellip; ({len(s)} seeds)" if len(s) > 20 else f" ({len(s)} seeds)")
+
+
+def _label_keys(rows):
+    """Trial -> row key of the confusion matrix: the label, with its axis when
+    one label is injected on several axes."""
+    axes = {}
+    for r in rows:
+        for f in r["faults"]:
+            axes.setdefault(f["label"], set()).add(f["axis"])
+    return lambda f: f["label"] if len(axes[f["label"]]) == 1 else f"{f['label']} ({f['axis']})"
+
+
+# ---------------------------------------------------------------- sections
+
+def _header(campaign, summary, fw, config_path):
+    t = summary["totals"]
+    ff = t["fault_free_s"]
+    items = [("campaign", _e(campaign.name)), ("spec", f"<code>{_e(campaign.path)}</code>"),
+             ("configuration", f"<code>{_e(config_path or 'built-in (sim_harness default)')}</code>"),
+             ("firmware digest", f"<code>{_e(summary['firmware_digest'])}</code>"),
+             ("arithmetic", _e(summary["arith"])), ("seeds", _seeds_text(summary["seeds"])),
+             ("detect window", f"{_num(summary['detect_window_s'], '{:g}')} s"),
+             ("recovery after a fault", f"{_num(campaign.recovery_s, '{:g}')} s"),
+             ("runs", f"{t['runs']} in {len(campaign.cases)} cases, {t['failed']} failed"),
+             ("fault-free time", f"{_num(ff, '{:.1f}')} axis-s ({_num(ff / 3600.0, '{:.2f}')} h)"),
+             ("false alarms", f"{t['false_alarms']}: {_num(t['far_per_h'])} /h, 95 % upper bound "
+                              f"{_num(t['far_upper_95_per_h'])} /h")]
+    out = [f"<h1>Campaign {_e(campaign.name)}</h1>"]
+    if campaign.description:
+        out.append(f"<p>{_e(campaign.description)}</p>")
+    out.append(_table(None, [[f"<b>{k}</b>", v] for k, v in items], left=2))
+    md = summary.get("min_detectable") or {}
+    if md:
+        units = {}
+        for c in campaign.cases:
+            if c.swept:
+                units[c.swept[0]] = units[f"{c.base}/{c.swept[0]}"] = c.swept[2]
+        out.append(f"<p>Smallest swept magnitude from which every larger one is detected in "
+                   f"&ge; {100 * DETECTION_RATE:.0f} % of trials:</p>")
+        out.append(_table(["fault", "min. detectable"],
+                          [[_e(k), "none" if v is None else f"{_num(v, '{:g}')} {_e(units.get(k, ''))}"]
+                           for k, v in md.items()]))
+    return "\n".join(out)
+
+
+def _case_tables(campaign, summary):
+    cases = summary["cases"]
+    body = []
+    for c in campaign.cases:
+        s = cases[c.name]
+        body.append([_e(c.name), str(s["runs"]), str(s["failed"]), _num(s["fault_free_s"], "{:.1f}"),
+                     str(s["false_alarms"]), _num(s["far_per_h"]), _num(s["far_upper_95_per_h"]),
+                     _num(s["inhibited_s"], "{:.2f}")])
+    t = summary["totals"]
+    total = ["all", str(t["runs"]), str(t["failed"]), _num(t["fault_free_s"], "{:.1f}"), str(t["false_alarms"]),
+             _num(t["far_per_h"]), _num(t["far_upper_95_per_h"]),
+             _num(sum(s["inhibited_s"] for s in cases.values()), "{:.2f}")]
+    out = ["<h2>Cases</h2>",
+           _table(["case", "runs", "failed", "fault-free (axis-s)", "false alarms", "FAR (/h)",
+                   "FAR 95 % upper (/h)", "inhibited (bank-s)"], body, total=total),
+           "<p class=note>Fault-free time: after the warm-up, no fault active on the axis nor stopped within "
+           "the recovery time. FAR upper bound: one-sided 95 % Poisson bound (about 3/T with no event).</p>"]
+    body = []
+    for c in campaign.cases:
+        for label, f in cases[c.name]["faults"].items():
+            n = f["trials"]
+            dd, di = f["detect_delay_ms"], f["isolate_delay_ms"]
+            body.append([_e(c.name), _e(label), str(n), _pct(f["detected"], n), _pct(f["isolated"], n),
+                         str(f["wrong_isolations"]), _num(dd["median"], "{:.0f}"), _num(dd["max"], "{:.0f}"),
+                         _num(di["median"], "{:.0f}"), _num(di["max"], "{:.0f}"),
+                         _num(100.0 * f["coverage"], "{:.1f}")])
+    if body:
+        out += ["<h2>Faults</h2>",
+                _table(["case", "fault", "trials", "detected", "isolated", "wrong isol.", "detect median (ms)",
+                        "detect max (ms)", "isolate median (ms)", "isolate max (ms)", "coverage (%)"],
+                       body, left=2),
+                f"<p class=note>Detected / isolated: within {campaign.detect_window_s:g} s of the onset. "
+                "Wrong isolation: while the fault is active, a bank of its axis isolates a fault that is not "
+                "active. Coverage: fraction of the fault's active samples in which its bank alarms.</p>"]
+    return "\n".join(out)
+
+
+def _episodes(campaign, rows):
+    order = {c.name: i for i, c in enumerate(campaign.cases)}
+    eps = sorted(((order.get(r["case"], len(order)), r["seed"], e["start_s"], e["axis"], e["bank"], r["case"], e)
+                  for r in rows if r["ok"] for e in r["false_alarms"]), key=lambda x: x[:5])
+    out = ["<h2>False-alarm episodes</h2>"]
+    if not eps:
+        out.append("<p>None.</p>")
+        return "\n".join(out)
+    body = [[_e(case), str(seed), _e(e["axis"]), _e(e["bank"]),
+             f"{e['start_s']:.3f}&ndash;{e['end_s']:.3f}", _e(", ".join(e["residuals"])), _e(e["verdict"])]
+            for _, seed, _, _, _, case, e in eps[:MAX_EPISODES]]
+    if len(eps) > MAX_EPISODES:
+        out.append(f"<p>The first {MAX_EPISODES} of {len(eps)} episodes (by case, seed, time).</p>")
+    out.append(_table(["case", "seed", "axis", "bank", "time (s)", "residuals fired", "verdict"], body, left=7))
+    return "\n".join(out)
+
+
+def _failures(rows):
+    bad = [r for r in rows if not r["ok"]]
+    if not bad:
+        return ""
+    body = [[_e(r["case"]), str(r["seed"]), _e(r["error"])] for r in bad[:MAX_ERRORS]]
+    head = f"<h2>Failed runs</h2><p>{len(bad)} runs raised" + (
+        f"; the first {MAX_ERRORS}:" if len(bad) > MAX_ERRORS else ":") + "</p>"
+    return head + _table(["case", "seed", "error"], body, left=3)
+
+
+def _isolated_name(banks, f):
+    """The verdict that names fault record ``f`` correctly, or None when no bank can."""
+    tg = fault_target(banks, f["axis"], f["signal"])
+    return None if tg is None else f"isolated: {banks[tg[0]].faults[tg[1]]}"
+
+
+def _verdict_kind(banks, f, run_faults):
+    """correct | other (names another fault active on the axis then) | wrong | partial | missed."""
+    v = f["first_verdict"]
+    if v == "missed":
+        return "missed"
+    if v == _isolated_name(banks, f):
+        return "correct"
+    if not v.startswith("isolated") or v.endswith("(or several)"):
+        return "partial"
+    at = f["start_s"] + (f["detect_ms"] or 0.0) / 1000.0
+    for g in run_faults:
+        if (g is not f and g["axis"] == f["axis"] and g["start_s"] <= at
+                and (g["stop_s"] is None or g["stop_s"] > at) and _isolated_name(banks, g) == v):
+            return "other"
+    return "wrong"
+
+
+_KIND_RGB = {"correct": "40,160,60", "other": "60,120,220", "wrong": "220,50,40", "partial": "230,160,20",
+             "missed": "120,120,120"}
+
+
+def _confusion(rows, banks):
+    """First verdict of each trial (rows: injected label, columns: verdict), coloured by kind."""
+    key = _label_keys(rows)
+    counts = {}
+    for r in rows:
+        if not r["ok"]:
+            continue
+        for f in r["faults"]:
+            cell = counts.setdefault(key(f), {}).setdefault(f["first_verdict"], {})
+            kind = _verdict_kind(banks, f, r["faults"])
+            cell[kind] = cell.get(kind, 0) + 1
+    if not counts:
+        return ""
+    verdicts = {v for c in counts.values() for v in c}
+    rank = lambda v: (0 if v.startswith("isolated") else 1 if v == "not_isolable" else 2 if v == "detected"
+                      else 3 if v == "missed" else 4, v)
+    cols = sorted(verdicts, key=rank)
+    body = []
+    for k in sorted(counts):
+        n = sum(sum(c.values()) for c in counts[k].values())
+        cells = [_e(k), str(n)]
+        for v in cols:
+            cell = counts[k].get(v)
+            if not cell:
+                cells.append("")
+                continue
+            m = sum(cell.values())
+            kind = max(_KIND_RGB, key=lambda x: cell.get(x, 0))   # the most frequent; ties: _KIND_RGB order
+            cells.append(f'<span style="display:block;background:rgba({_KIND_RGB[kind]},'
+                         f'{0.15 + 0.6 * m / n:.2f})">{m}</span>')
+        body.append(cells)
+    return "\n".join([
+        "<h2>First verdicts</h2>",
+        "<p class=note>Each trial's first alarm state of the fault's bank within the detect window, against the "
+        "injected fault. Green: the correct isolation; blue: another fault active on the axis at that time; "
+        "red: a fault that is not active; amber: detected, not isolable or several; grey: missed.</p>",
+        _table(["injected", "trials"] + [_e(v) for v in cols], body)])
+
+
+# ---------------------------------------------------------------- figures
+
+def _trials_by_label(rows):
+    key = _label_keys(rows)
+    out = {}
+    for r in rows:
+        if r["ok"]:
+            for f in r["faults"]:
+                out.setdefault(key(f), []).append(f)
+    return dict(sorted(out.items()))
+
+
+def _delay_figure(rows, window_s):
+    trials = _trials_by_label(rows)
+    if not trials:
+        return ""
+    fig = _figure(11, 3.6)
+    axs = fig.subplots(1, 2)
+    bins = np.linspace(0.0, 1000.0 * window_s, 26)
+    for ax, field, what in ((axs[0], "detect_ms", "detection"), (axs[1], "isolate_ms", "isolation")):
+        data, names, colours = [], [], []
+        for i, (label, ts) in enumerate(trials.items()):
+            d = [t[field] for t in ts if t[field] is not None]
+            data.append(d)
+            names.append(_tex(f"{label} ({len(d)}/{len(ts)})"))
+            colours.append(COLOURS[i % len(COLOURS)])
+        if any(data):
+            ax.hist(data, bins=bins, stacked=True, color=colours, label=names)
+            ax.legend(fontsize=7, title=f"{what}s / trials", title_fontsize=7)
+        else:
+            ax.text(0.5, 0.5, f"no {what} in any trial", ha="center", va="center", transform=ax.transAxes)
+        ax.set_xlabel(f"{what} delay (ms)")
+        ax.set_ylabel("trials")
+        ax.set_xlim(bins[0], bins[-1])
+        ax.grid(True, lw=0.3)
+    fig.suptitle(f"Delays after the fault onset (within the {window_s:g} s window), per fault", fontsize=10)
+    return "<h2>Delays</h2>\n" + _img(fig, "detection and isolation delay histograms")
+
+
+def _wilson(k, n, z=1.959964):
+    """95 % Wilson score interval of a proportion ``k / n``."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def _sweep_groups(campaign):
+    groups = {}
+    for c in campaign.cases:
+        if c.swept:
+            label, value, unit = c.swept
+            groups.setdefault((c.base, label, unit), []).append((value, c.name))
+    return {k: sorted(v) for k, v in groups.items()}
+
+
+def sweep_figure(campaign, summary):
+    """Detection and isolation probability against fault size, one panel per sweep (a Figure or None)."""
+    groups = _sweep_groups(campaign)
+    if not groups:
+        return None
+    ncol = min(3, len(groups))
+    nrow = math.ceil(len(groups) / ncol)
+    fig = _figure(max(5.5, 4.2 * ncol), 3.2 * nrow)
+    axs = np.atleast_1d(fig.subplots(nrow, ncol)).ravel()
+    for ax, ((base, label, unit), points) in zip(axs, groups.items()):
+        x = np.array([v for v, _ in points])
+        for field, colour in (("detected", "tab:blue"), ("isolated", "tab:green")):
+            p, lo, hi = [], [], []
+            for _, case in points:
+                f = summary["cases"][case]["faults"].get(label, {"trials": 0, field: 0})
+                n, k = f["trials"], f[field]
+                p.append(k / n if n else math.nan)
+                a, b = _wilson(k, n)
+                lo.append(a)
+                hi.append(b)
+            ax.fill_between(x, lo, hi, color=colour, alpha=0.15, lw=0)
+            ax.plot(x, p, marker="o", ms=4, color=colour, label=field)
+        ax.axhline(DETECTION_RATE, color="k", ls=":", lw=0.8)
+        if x.min() > 0 and x.max() / x.min() >= 10:
+            ax.set_xscale("log")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel(_tex(f"magnitude ({unit})" if unit else "magnitude"))
+        ax.set_ylabel("probability")
+        ax.set_title(_tex(base if label == base else f"{base}: {label}"), fontsize=9)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    for ax in axs[len(groups):]:
+        ax.set_visible(False)
+    fig.suptitle(f"Detected / isolated within {campaign.detect_window_s:g} s", fontsize=10)
+    return fig
+
+
+def _sweep_section(campaign, summary):
+    fig = sweep_figure(campaign, summary)
+    if fig is None:
+        return ""
+    return ("<h2>Detection against fault size</h2>\n" + _img(fig, "detection probability against fault size")
+            + f"<p class=note>Fraction of trials detected / isolated within {campaign.detect_window_s:g} s of "
+            f"the onset, per swept magnitude; bands: 95 % Wilson intervals; dotted: {100 * DETECTION_RATE:.0f} "
+            "%.</p>")
+
+
+def _cases_first(queue):
+    """``queue`` reordered: the first entry of each case, then the others (each in order)."""
+    seen, head, tail = set(), [], []
+    for x in queue:
+        (tail if x[-2]["case"] in seen else head).append(x)
+        seen.add(x[-2]["case"])
+    return head + tail
+
+
+def worst_runs(campaign, rows, n=WORST_RUNS):
+    """Up to ``n`` runs worth a look, ``[(row, reason)]``: taken in turn from
+    the runs with most false alarms, with wrong isolations, with missed
+    faults (in the cases that usually detect them first) and with the highest
+    fault-free critical level / threshold; each run once."""
+    order = {c.name: i for i, c in enumerate(campaign.cases)}
+    ok = sorted((r for r in rows if r["ok"]), key=lambda r: (order.get(r["case"], len(order)), r["seed"]))
+    rate = {}
+    for r in ok:
+        for f in r["faults"]:
+            d = rate.setdefault((r["case"], f["label"]), [0, 0])
+            d[0] += f["detect_ms"] is not None
+            d[1] += 1
+    fa = [(-len(r["false_alarms"]), i, r, f"{len(r['false_alarms'])} false alarm(s)")
+          for i, r in enumerate(ok) if r["false_alarms"]]
+    wrong, missed, crit = [], [], []
+    for i, r in enumerate(ok):
+        for f in r["faults"]:
+            if f["wrong_isolation"]:
+                wrong.append((-len(f["wrong_names"]), i, r,
+                              f"{f['label']}: wrong isolation ({', '.join(f['wrong_names'])})"))
+            if f["detect_ms"] is None:
+                d, m = rate[(r["case"], f["label"])]
+                missed.append((-d / m, -f["peak_ratio"], i, r, f"{f['label']} missed "
+                               f"({d} of {m} trials of the case detected; peak {f['peak_ratio']:.2f} x threshold)"))
+        if r["peaks"]:
+            p = max(r["peaks"], key=lambda p: p["critical_ratio"])
+            crit.append((-p["critical_ratio"], i, r, f"fault-free critical level {p['critical_ratio']:.2f} x "
+                                                    f"threshold ({p['axis']} {p['residual']})"))
+    queues = [_cases_first(sorted(q, key=lambda x: x[:-2])) for q in (fa, wrong, missed, crit)]
+    picked, seen = [], set()
+    while len(picked) < n and any(queues):
+        for q in queues:
+            while q:
+                *_, r, why = q.pop(0)
+                if (r["case"], r["seed"]) not in seen:
+                    seen.add((r["case"], r["seed"]))
+                    picked.append((r, why))
+                    break
+            if len(picked) == n:
+                break
+    return picked
+
+
+def _envelope(t, a, points=None):
+    """Bucket maxima of ``a`` (n, m) along time, so peaks survive the decimation."""
+    points = points or PLOT_POINTS
+    step = max(1, math.ceil(a.shape[0] / points))
+    m = a.shape[0] // step * step
+    head = a[:m].reshape(-1, step, a.shape[1]).max(axis=1)
+    if m < a.shape[0]:
+        head = np.vstack([head, a[m:].max(axis=0)])
+    return t[::step][:head.shape[0]], head
+
+
+def run_figure(case, residuals, status, banks, dt, title):
+    """``|r_i| / t_i`` per bank of one run, fault windows shaded, alarms marked (a Figure).
+    Banks shown: those of the axes the case moves or faults, or where a bank alarms."""
+    state = status_field(np.asarray(status, np.uint32), "state")
+    alarms = (state == DETECTED) | (state == ISOLATED) | (state == NOT_ISOLABLE)
+    shown = set(case.axes) | {f.axis for f in case.scenario.faults}
+    shown |= {b.axis for b in banks if alarms[:, b.status_col].any()}
+    banks = [b for b in banks if b.axis in shown]
+    n = residuals.shape[0]
+    t = np.arange(n) * dt
+    fig = _figure(11, 1.9 * len(banks) + 0.6)
+    axs = np.atleast_1d(fig.subplots(len(banks), 1, sharex=True))
+    for ax, b in zip(axs, banks):
+        ratio = np.abs(np.asarray(residuals[:, list(b.residual_cols)], float)) / np.asarray(b.thresholds, float)
+        td, rd = _envelope(t, ratio)
+        for j, name in enumerate(b.residuals):
+            ax.plot(td, rd[:, j], lw=0.7, color=COLOURS[j % len(COLOURS)], label=name)
+        ax.axhline(1.0, color="r", ls="--", lw=0.8, label="threshold")
+        for i, f in enumerate(case.scenario.faults):
+            if f.axis == b.axis and f.start_s < t[-1] + dt:
+                ax.axvspan(f.start_s, min(f.stop_s, t[-1] + dt), color=FAULT_SHADES[i % len(FAULT_SHADES)],
+                           alpha=0.13, lw=0, label=_tex(f"fault {f.label or f.signal}"))
+        alarm = alarms[:, b.status_col]
+        if alarm.any():
+            ax.fill_between(t, 0.93, 1.0, where=alarm, transform=ax.get_xaxis_transform(), color="k", lw=0,
+                            step="post", label="bank alarms")
+        peak = float(rd.max()) if rd.size else 0.0
+        top = min(max(1.5, 1.1 * peak), 4.0)
+        ax.set_ylim(0, top)
+        if peak > top:
+            ax.text(0.995, 0.85, f"clipped, peak {peak:.1f}", ha="right", fontsize=7, transform=ax.transAxes)
+        ax.set_ylabel(f"{b.axis} {b.name}\n|r| / threshold", fontsize=8)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=6, loc="upper left", ncol=3)
+    axs[-1].set_xlabel("time (s)")
+    axs[-1].set_xlim(0, t[-1] + dt)
+    fig.suptitle(_tex(title), fontsize=10)
+    return fig
+
+
+def _worst_section(campaign, rows, fw, config_path):
+    from .runner import _evaluator, run_inputs
+
+    picked = worst_runs(campaign, rows)
+    if not picked:
+        return ""
+    cases = {c.name: c for c in campaign.cases}
+    banks = bank_views(fw.design)
+    out = ["<h2>Worst runs</h2>",
+           "<p class=note>Re-simulated with the run's seed and evaluated by the same generated C. Each panel: "
+           "|r| / threshold of one bank's residuals (bucket maxima), the threshold at 1, injected faults "
+           "shaded, and a black band where the bank alarms (detected, isolated or not isolable).</p>"]
+    for r, why in picked:
+        case = cases[r["case"]]
+        title = f"{case.name}, seed {r['seed']}: {why}"
+        try:
+            residuals, status = _evaluator(fw)(run_inputs(case, r["seed"], fw, config_path))
+        except Exception as exc:  # the report still shows everything else
+            out.append(f"<p>{_e(title)}: could not be re-simulated ({_e(type(exc).__name__)}: {_e(exc)})</p>")
+            continue
+        out.append(f"<h3>{_e(title)}</h3>")
+        out.append(_img(run_figure(case, residuals, status, banks, fw.design.sample_time, title),
+                        f"residuals of {case.name} seed {r['seed']}"))
+    return "\n".join(out)
+
+
+def render_report(campaign, summary, rows, fw, config_path):
+    """The report page as a string (see the module docstring)."""
+    banks = bank_views(fw.design)
+    body = [_header(campaign, summary, fw, config_path), _case_tables(campaign, summary), _failures(rows),
+            _episodes(campaign, rows), _confusion(rows, banks), _delay_figure(rows, campaign.detect_window_s),
+            _sweep_section(campaign, summary), _worst_section(campaign, rows, fw, config_path)]
+    return ("<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
+            f"<title>Campaign {_e(campaign.name)}</title><style>{CSS}</style></head><body>\n"
+            + "\n".join(b for b in body if b) + "\n</body></html>\n")
+
+
+def write_report(out, campaign, summary, rows, fw, config_path):
+    """Write ``out/report.html`` (atomically); returns its path."""
+    path = Path(out) / "report.html"
+    _write_atomic(path, render_report(campaign, summary, rows, fw, config_path).encode("utf-8"))
+    return path
