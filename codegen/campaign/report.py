@@ -490,7 +490,7 @@ def run_figure(case, residuals, status, banks, dt, title):
         if alarm.any():
             ax.fill_between(t, 0.93, 1.0, where=alarm, transform=ax.get_xaxis_transform(), color="k", lw=0,
                             step="post", label="bank alarms")
-        peak = float(rd.max()) if rd.size else 0.0
+        peak = float(np.nanmax(rd)) if np.isfinite(rd).any() else 0.0
         top = min(max(1.5, 1.1 * peak), 4.0)
         ax.set_ylim(0, top)
         if peak > top:
@@ -531,7 +531,10 @@ def _worst_section(campaign, rows, fw, config_path):
 
 
 def render_report(campaign, summary, rows, fw, config_path):
-    """The report page as a string (see the module docstring)."""
+    """The report page as a string (see the module docstring); rows of cases
+    not in ``campaign`` are ignored, as in the summary."""
+    names = {c.name for c in campaign.cases}
+    rows = [r for r in rows if r["case"] in names]
     banks = bank_views(fw.design)
     body = [_header(campaign, summary, fw, config_path), _case_tables(campaign, summary), _failures(rows),
             _episodes(campaign, rows), _confusion(rows, banks), _delay_figure(rows, campaign.detect_window_s),
