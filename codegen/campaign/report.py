@@ -190,15 +190,18 @@ def _case_tables(campaign, summary):
             body.append([_e(c.name), _e(label), str(n), _pct(f["detected"], n), _pct(f["isolated"], n),
                          str(f["wrong_isolations"]), _num(dd["median"], "{:.0f}"), _num(dd["max"], "{:.0f}"),
                          _num(di["median"], "{:.0f}"), _num(di["max"], "{:.0f}"),
-                         _num(100.0 * f["coverage"], "{:.1f}")])
+                         _num(100.0 * f["coverage"], "{:.1f}"),
+                         _num(f.get("peak_ratio", {}).get("median"), "{:.2f}")])
     if body:
         out += ["<h2>Faults</h2>",
                 _table(["case", "fault", "trials", "detected", "isolated", "wrong isol.", "detect median (ms)",
-                        "detect max (ms)", "isolate median (ms)", "isolate max (ms)", "coverage (%)"],
+                        "detect max (ms)", "isolate median (ms)", "isolate max (ms)", "coverage (%)",
+                        "peak / threshold (median)"],
                        body, left=2),
                 f"<p class=note>Detected / isolated: within {campaign.detect_window_s:g} s of the onset. "
                 "Wrong isolation: while the fault is active, a bank of its axis isolates a fault that is not "
-                "active. Coverage: fraction of the fault's active samples in which its bank alarms.</p>"]
+                "active. Coverage: fraction of the fault's active samples in which its bank alarms. Peak: "
+                "max |r| / threshold over the fault's active samples and its bank's residuals.</p>"]
     return "\n".join(out)
 
 
