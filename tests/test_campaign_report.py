@@ -147,3 +147,21 @@ def test_verdict_kinds(done):
     assert _verdict_kind(banks, _fault(detect=None), []) == "missed"
     ended = dict(f1, stop_s=3.0)
     assert _verdict_kind(banks, f2, [ended, f2]) == "wrong"      # f1_PS stopped before f2_PS began
+
+
+def test_wilson_interval_and_envelope_keep_the_extremes():
+    import numpy as np
+    from codegen.campaign.report import _envelope, _wilson
+    z2 = 1.959964 ** 2
+    lo, hi = _wilson(0, 4)
+    assert lo == 0.0 and hi == pytest.approx(z2 / (4 + z2))      # no success in 4: upper bound z^2/(n+z^2)
+    lo, hi = _wilson(10, 10)
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(10 / (10 + z2))
+    assert _wilson(0, 0) == (0.0, 1.0)
+    t = np.arange(10_001) * 1e-3
+    a = np.zeros((t.size, 2))
+    a[4321, 0], a[10_000, 1] = 7.0, 3.0                          # one-sample peaks, one in the ragged tail
+    td, ad = _envelope(t, a, points=100)
+    assert ad.shape == (td.size, 2) and td.size <= 102
+    assert ad[:, 0].max() == 7.0 and ad[:, 1].max() == 3.0
+    assert td[np.argmax(ad[:, 0])] <= t[4321] < td[np.argmax(ad[:, 0]) + 1]

@@ -134,7 +134,7 @@ def _label_keys(rows):
 
 # ---------------------------------------------------------------- sections
 
-def _header(campaign, summary, fw, config_path):
+def _header(campaign, summary, config_path):
     t = summary["totals"]
     ff = t["fault_free_s"]
     items = [("campaign", _e(campaign.name)), ("spec", f"<code>{_e(campaign.path)}</code>"),
@@ -539,7 +539,7 @@ def render_report(campaign, summary, rows, fw, config_path):
     names = {c.name for c in campaign.cases}
     rows = [r for r in rows if r["case"] in names]
     banks = bank_views(fw.design)
-    body = [_header(campaign, summary, fw, config_path), _case_tables(campaign, summary), _failures(rows),
+    body = [_header(campaign, summary, config_path), _case_tables(campaign, summary), _failures(rows),
             _episodes(campaign, rows), _confusion(rows, banks), _delay_figure(rows, campaign.detect_window_s),
             _sweep_section(campaign, summary), _worst_section(campaign, rows, fw, config_path)]
     return ("<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
