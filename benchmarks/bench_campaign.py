@@ -10,7 +10,9 @@ Prints per mode: wall time of ``run_campaign``, runs per minute, the time the
 main process spent starting the cluster, in storage (Parquet flushes and
 reads), in the summary and the report, and the per-run means of the workers'
 simulation, C evaluation and metrics (the rows' ``timing``). Also the
-projected wall time of ``--aim`` runs at the measured steady rate. Usage::
+projected wall time of ``--aim`` runs at the measured steady rate, and the
+in-process loop's CPU time per run with the rate two idle cores would bound
+(the machine may be shared: wall times then say more about the load). Usage::
 
     python3 benchmarks/bench_campaign.py [--runs 100] [--modes 0,1,2] [--duration 30]
     python3 benchmarks/bench_campaign.py --runs 1000 --modes 2
@@ -43,11 +45,13 @@ def _spec(runs, duration):
 class Clock:
     """Main-process time inside a few campaign functions, by wrapping them for one measurement."""
 
-    TARGETS = {"cluster": (runner, "_client"), "storage_flush": (store.ResultStore, "flush"),
+    TARGETS = {"execute": (runner, "execute"), "cluster": (runner, "_client"),
+               "storage_flush": (store.ResultStore, "flush"),
                "storage_read": (store.ResultStore, "rows"), "report": (report, "write_report")}
 
     def __init__(self):
         self.spent = dict.fromkeys(self.TARGETS, 0.0)
+        self.cpu = dict.fromkeys(self.TARGETS, 0.0)
         self.saved = {}
 
     def __enter__(self):
@@ -60,11 +64,12 @@ class Clock:
     def _timed(self, key, fn):
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
                 self.spent[key] += time.perf_counter() - t0
+                self.cpu[key] += time.process_time() - c0
         return wrapper
 
     def __exit__(self, *exc):
@@ -87,7 +92,8 @@ def measure(workers, spec, firmware):
     runs_s = wall - clock.spent["cluster"] - clock.spent["report"]
     return {"workers": workers, "wall": wall, "runs": len(rows), "failed": len(rows) - len(ok),
             "false_alarms": summary["totals"]["false_alarms"], "rate": 60.0 * len(rows) / wall,
-            "steady": 60.0 * len(rows) / runs_s, **clock.spent, **mean}
+            "steady": 60.0 * len(rows) / runs_s, "cpu_per_run": clock.cpu["execute"] / len(rows),
+            **clock.spent, **mean}
 
 
 def main(argv=None) -> int:
@@ -110,6 +116,7 @@ def main(argv=None) -> int:
         firmware = Path(fwdir) / "fly_safe"
         t0 = time.perf_counter()
         generate(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)
+        runner.design_firmware_for(None, spec.arith, firmware)      # the design, cached per process
         print(f"firmware generated and built in {time.perf_counter() - t0:.1f} s (not timed below)")
         print(f"{args.runs} runs x {args.duration:g} s fault-free sine, pitch and yaw moving; "
               f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} before")
@@ -129,6 +136,11 @@ def main(argv=None) -> int:
               f"{1e3 * r['evaluate_s']:>7.1f}{1e3 * r['metrics_s']:>8.0f}{r['failed']:>6}{r['false_alarms']:>4}")
     print("runs/min: over the whole run_campaign call; steady: without cluster start-up and report.")
     print("store: main-process Parquet flushes and reads; sim/C/metr: per-run means inside the workers.")
+    for r in results:
+        if r["workers"] == 0:       # every run in this process: its CPU time bounds what 2 idle cores can do
+            print(f"in-process CPU time per run {1e3 * r['cpu_per_run']:.0f} ms (wall {1e3 * r['wall'] / r['runs']:.0f}"
+                  f" ms): at most {120.0 / r['cpu_per_run']:.0f} runs/min on 2 idle cores, {args.aim} runs in "
+                  f">= {args.aim * r['cpu_per_run'] / 2 / 60:.1f} min")
     for r in results:
         name = "in-process" if r["workers"] == 0 else f"dask x{r['workers']}"
         fixed = r["cluster"] + r["report"]
