@@ -20,6 +20,7 @@ import numpy as np
 import sympy as sp
 
 from codegen import identify_cli
+from codegen.campaign import cli as campaign_cli
 from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
@@ -183,7 +184,6 @@ def build_parser():
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     identify_cli.add_arguments(p)
     p.set_defaults(func=identify_cli.run)
-    from .campaign import cli as campaign_cli
     p = sub.add_parser("campaign", help="detection-performance campaign on Dask (FAR, delays, isolation)",
                        description=(campaign_cli.__doc__ or "").strip(),
                        formatter_class=argparse.RawDescriptionHelpFormatter)

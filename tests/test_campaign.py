@@ -253,15 +253,15 @@ def test_a_changed_spec_against_a_partial_dir_is_refused(tmp_path, firmware, cap
 
 
 def test_a_raising_run_is_recorded_and_the_campaign_completes(tmp_path, firmware, monkeypatch):
-    import sim_harness.sim.simulator as simulator
-    real = simulator.simulate
+    import codegen.campaign.execution as execution
+    real = execution.simulate
 
     def flaky(*args, seed=0, **kwargs):
         if seed == 6:
             raise FloatingPointError("solver diverged")
         return real(*args, seed=seed, **kwargs)
 
-    monkeypatch.setattr(simulator, "simulate", flaky)
+    monkeypatch.setattr(execution, "simulate", flaky)
     s = run_campaign(load_campaign(write(tmp_path, SMALL)), tmp_path / "o", workers=0, progress=False,
                      firmware_dir=firmware, log=lambda m: None)
     assert s["totals"]["runs"] == 8 and s["totals"]["failed"] == 4

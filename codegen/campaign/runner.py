@@ -1,162 +1,25 @@
-"""``run_campaign``: every (case, seed) simulated by the bench twin and
-evaluated by the generated C, on Dask, stored as it arrives, resumable.
+"""``run_campaign``: every (case, seed) of a campaign as a Dask task, stored
+as it arrives, resumable; then the summary and the report.
 
-What flies is what is measured: the firmware is generated from the
-configuration by the same pipeline as ``generate-firmware`` (bit-exact check
-included) into ``DIR/firmware``, and each run's 1 kHz readings go through
-its host shared library (float32 or q31). Runs are Dask tasks on a local
-cluster (``workers`` processes, one thread each) or on an existing scheduler
+Runs (:func:`codegen.campaign.execution.execute`) go to a local cluster
+(``workers`` processes, one thread each) or to an existing scheduler
 (``scheduler="tcp://host:port"``); ``workers=0`` runs them in this process
 (for debugging and the benchmark's baseline).
 """
 from __future__ import annotations
 
-import functools
-import hashlib
-import inspect
 import logging
 import time
-import traceback
-from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.apps.fly_safe import fly_safe_banks
-from codegen.campaign.metrics import bank_views, evaluate_run
+from codegen.campaign.execution import build_firmware, config_digest, design_firmware_for, evaluator, execute
+from codegen.campaign.metrics import bank_views
 from codegen.campaign.report import write_report
 from codegen.campaign.spec import Campaign
 from codegen.campaign.store import ResultStore, write_json
 from codegen.campaign.summary import summarize
-from codegen.config import load_config
-from codegen.discrete.design import design_firmware
-from codegen.discrete.fixedpoint import design_fixed
-from codegen.firmware import generate
-from codegen.firmware_fixed import generate_fixed
-from sim_harness.sim.config import DEFAULT_CONFIG
-from sim_harness.sim.profiles import EXPERIMENTS
-from sim_harness.sim.simulator import simulate
-from sim_harness.verify.device import FirmwareLibrary
-from sim_harness.verify.fixed_reference import FixedLibrary
-from sim_harness.verify.reference import firmware_inputs
 
 FLUSH_S = 2.0
-
-
-@dataclass(frozen=True)
-class Firmware:
-    """The generated firmware a campaign evaluates with (plain, picklable)."""
-
-    library: str            # path of lib<prefix>.so
-    prefix: str
-    arith: str
-    design: object          # codegen.discrete.design.FirmwareDesign
-    fixed: object = None    # codegen.discrete.fixedpoint.FixedDesign for q31
-
-    @property
-    def digest(self):
-        return self.design.digest
-
-
-def config_digest(config_path):
-    """sha256 of the configuration file's bytes (the built-in one when None)."""
-    return hashlib.sha256(Path(config_path or DEFAULT_CONFIG).read_bytes()).hexdigest()
-
-
-def design_firmware_for(config_path, arith, out):
-    """The :class:`Firmware` of ``config_path`` to be built into ``out`` (design only)."""
-    design, fixed = _design(config_digest(config_path), config_path, arith)
-    prefix = f"fdi_{design.name}" + ("_q31" if arith == "q31" else "")
-    return Firmware(str(Path(out) / "build" / f"lib{prefix}.so"), prefix, arith, design, fixed)
-
-
-@functools.lru_cache(maxsize=8)
-def _design(digest, config_path, arith):
-    """The discrete design (and q31 realisation) of a configuration, once per content."""
-    config = load_config(config_path)
-    design = design_firmware(config, banks=fly_safe_banks(config))
-    fixed = None
-    if arith == "q31":
-        fixed = design_fixed(design, config)
-    return design, fixed
-
-
-def build_firmware(fw, config_path, log=print):
-    """Generate, build and verify ``fw`` (the generate-firmware pipeline, bit-exact
-    check included) unless its library is already there with the same digest."""
-    try:
-        _evaluator(fw)
-        return
-    except (OSError, RuntimeError):
-        pass
-    out = Path(fw.library).parent.parent
-    log(f"generating the {fw.arith} firmware into {out}")
-    if fw.arith == "q31":
-        generate_fixed(config_path, out, log=lambda m: None)
-    else:
-        generate(config_path, out, log=lambda m: None)
-    _EVALUATORS.pop(fw.library, None)
-    _evaluator(fw)
-
-
-_EVALUATORS = {}
-
-
-def _evaluator(fw):
-    """``inputs (n, n_raw) SI -> (residuals SI, status)`` through the library (cached per process)."""
-    ev = _EVALUATORS.get(fw.library)
-    if ev is not None:
-        return ev
-    if not Path(fw.library).exists():
-        raise FileNotFoundError(fw.library)
-    if fw.arith == "q31":
-        lib = FixedLibrary(fw.library, fw.fixed, fw.prefix)
-
-        def ev(x):
-            run = lib.run(fw.fixed.codes(x))
-            return run.residuals_si(fw.fixed), run.status
-    else:
-        lib = FirmwareLibrary(fw.library, fw.design, fw.prefix)
-
-        def ev(x):
-            run = lib.run(x, signals=False)
-            return run.residuals, run.status
-    _EVALUATORS[fw.library] = ev
-    return ev
-
-
-def profile_params(case, seed):
-    """The case's profile parameters; a seeded generator (mission) gets the run's seed
-    unless the case fixes one, so seeds vary the profile too."""
-    params = dict(case.profile)
-    exp = EXPERIMENTS.get(case.experiment)
-    if exp is not None and "seed" in inspect.signature(exp.generator).parameters and "seed" not in params:
-        params["seed"] = seed
-    return params
-
-
-def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None):
-    """One run: simulate, evaluate through the C, measure; a store row (errors recorded)."""
-    row = {"case": case.name, "seed": int(seed), "ok": False, "error": None, "duration_s": case.duration_s,
-           "fault_free_s": 0.0, "inhibited_s": 0.0, "false_alarms": [], "faults": [], "peaks": [],
-           "levels": [], "timing": {"simulate_s": 0.0, "evaluate_s": 0.0, "metrics_s": 0.0}}
-    try:
-        t0 = time.perf_counter()
-        log = simulate(config_path, experiment=case.experiment, scenario=case.scenario, seed=seed,
-                       duration=case.duration_s, progress=False, overrides=case.overrides or None,
-                       profile_params=profile_params(case, seed), axes=case.axes)
-        x = firmware_inputs(fw.design, log)
-        t1 = time.perf_counter()
-        residuals, status = _evaluator(fw)(x)
-        t2 = time.perf_counter()
-        m = evaluate_run(bank_views(fw.design), residuals, status, case.scenario.faults,
-                         fw.design.sample_time, fw.design.settings.inhibit_samples,
-                         detect_window_s, recovery_s, candidates)
-        t3 = time.perf_counter()
-        row.update(m, ok=True, timing={"simulate_s": t1 - t0, "evaluate_s": t2 - t1, "metrics_s": t3 - t2})
-    except Exception as exc:  # recorded with the run; the campaign goes on
-        last = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
-        where = f" ({Path(last.filename).name}:{last.lineno})" if last else ""
-        row["error"] = f"{type(exc).__name__}: {exc}{where}"
-    return row
 
 
 def _candidates(campaign, fw):
@@ -199,7 +62,7 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
     if firmware_dir is None:
         build_firmware(fw, config_path, log)
     else:
-        _evaluator(fw)                         # DeviceError if stale, FileNotFoundError if not built
+        evaluator(fw)                         # DeviceError if stale, FileNotFoundError if not built
     done = store.done()
     todo = [(c, s) for c, s in campaign.runs() if (c.name, s) not in done]
     cand = _candidates(campaign, fw)
