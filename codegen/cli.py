@@ -194,6 +194,10 @@ def build_parser():
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     campaign_cli.add_threshold_arguments(p)
     p.set_defaults(func=campaign_cli.run_thresholds)
+    p = sub.add_parser("compare", help="two campaign summaries side by side (Markdown)",
+                       description=campaign_cli.COMPARE_DOC)
+    campaign_cli.add_compare_arguments(p)
+    p.set_defaults(func=campaign_cli.run_compare)
     return parser
 
 

@@ -20,6 +20,8 @@ from codegen.config import load_config
 from codegen.discrete.evaluation import load_fdi_settings
 from sim_harness.verify.device import DeviceError
 
+from codegen.campaign import compare as compare_module
+from codegen.campaign.compare import compare, load_summary
 from codegen.campaign.runner import run_campaign
 from codegen.campaign.spec import CampaignError, load_campaign
 from codegen.campaign.store import ResultStore, StoreError
@@ -97,6 +99,23 @@ def run(args):
         return _fail("campaign", exc)
     print(format_summary(summary))
     print(f"  wrote {Path(args.out) / 'summary.json'} and report.html")
+    return 0
+
+
+COMPARE_DOC = (compare_module.__doc__ or "").strip()
+
+
+def add_compare_arguments(p):
+    p.add_argument("before", help="campaign directory (or its summary.json)")
+    p.add_argument("after", help="campaign directory (or its summary.json) of the same campaign")
+
+
+def run_compare(args):
+    """``tvcfdi compare``."""
+    try:
+        print(compare(load_summary(args.before), load_summary(args.after)))
+    except (OSError, ValueError, KeyError) as exc:
+        return _fail("compare", exc)
     return 0
 
 

@@ -45,6 +45,15 @@ class Firmware:
         return self.design.digest
 
 
+def metrics_digest():
+    """sha256 of the code that turns a run into a stored row (execution and metrics):
+    rows stored by other code are not mixed with new ones on resume."""
+    h = hashlib.sha256()
+    for name in ("execution.py", "metrics.py", "store.py"):
+        h.update((Path(__file__).parent / name).read_bytes())
+    return h.hexdigest()
+
+
 def config_digest(config_path):
     """sha256 of the configuration file's bytes (the built-in one when None)."""
     return hashlib.sha256(Path(config_path or DEFAULT_CONFIG).read_bytes()).hexdigest()

@@ -12,7 +12,8 @@ import logging
 import time
 from pathlib import Path
 
-from codegen.campaign.execution import build_firmware, config_digest, design_firmware_for, evaluator, execute
+from codegen.campaign.execution import (build_firmware, config_digest, design_firmware_for, evaluator, execute,
+                                        metrics_digest)
 from codegen.campaign.metrics import bank_views
 from codegen.campaign.report import write_report
 from codegen.campaign.spec import Campaign
@@ -57,7 +58,8 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
     fw = design_firmware_for(config_path, campaign.arith, firmware_dir or out / "firmware")
     manifest = {"tool": "tvcfdi campaign", "campaign": campaign.name, "spec_digest": campaign.digest,
                 "config_digest": config_digest(config_path), "firmware_digest": fw.digest,
-                "arith": campaign.arith, "runs": len(campaign.runs()), "spec": campaign.path}
+                "arith": campaign.arith, "metrics_digest": metrics_digest(), "runs": len(campaign.runs()),
+                "spec": campaign.path}
     store = ResultStore(out, manifest)         # refuses a foreign or changed directory
     if firmware_dir is None:
         build_firmware(fw, config_path, log)

@@ -86,12 +86,13 @@ class ResultStore:
                 raise StoreError(f"--out {d}: not empty and not a campaign directory (no {MANIFEST}); "
                                  "give a new or empty directory, nothing was changed")
             old = json.loads((d / MANIFEST).read_text())
-            changed = [k for k in ("campaign", "spec_digest", "config_digest", "firmware_digest", "arith")
-                       if old.get(k) != manifest.get(k)]
+            changed = [k for k in ("campaign", "spec_digest", "config_digest", "firmware_digest", "arith",
+                                   "metrics_digest") if old.get(k) != manifest.get(k)]
             if changed:
                 what = {"campaign": "the campaign name", "spec_digest": "the campaign spec",
                         "config_digest": "the configuration (--config)",
-                        "firmware_digest": "the firmware digest", "arith": "the arithmetic"}
+                        "firmware_digest": "the firmware digest", "arith": "the arithmetic",
+                        "metrics_digest": "the campaign tool's run/metrics code"}
                 raise StoreError(f"--out {d} holds results of another campaign: "
                                  f"{', '.join(what[k] for k in changed)} changed since "
                                  f"(was {', '.join(str(old.get(k))[:16] for k in changed)}); "
