@@ -50,6 +50,33 @@ def _spec_rows(text, mf):
     return rows
 
 
+def _poles_arg(text):
+    """--poles: a JSON list of poles (numbers, a complex one as a string "-1+2j"),
+    or one such list per spec row."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--poles {text!r}: not JSON ({exc.msg}); e.g. '[-5, -6]', "
+                         "'[\"-1+2j\", \"-1-2j\"]' or one list per row") from None
+
+    def pole(x):
+        if isinstance(x, (int, float)) and not isinstance(x, bool):
+            return x
+        if isinstance(x, str):
+            try:
+                return complex(x.replace(" ", "").replace("i", "j"))
+            except ValueError:
+                pass
+        raise ValueError(f"--poles {text!r}: {x!r} is not a pole (a number, or a string such as "
+                         "\"-1+2j\")")
+
+    if isinstance(data, list) and data and all(isinstance(r, list) for r in data):
+        return [[pole(x) for x in r] for r in data]
+    if isinstance(data, list):
+        return [pole(x) for x in data]
+    raise ValueError(f"--poles {text!r}: expected a list such as '[-5, -6]' or one list per spec row")
+
+
 def _matrix_text(rows, faults):
     head = "  ".join(f"{f:>6}" for f in faults)
     lines = ["  " + head]
@@ -101,7 +128,11 @@ def cmd_synthesize(args):
     from .synthesis import synthesize
     from .tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS, fly_safe_banks
 
+    poles = _poles_arg(args.poles) if args.poles else None
+    freqs = None if args.weak else (0,)
     if args.model in (None, "fly-safe"):
+        if poles is not None or args.weak:
+            raise ValueError("--poles and --weak need a MODEL (the Fly Safe bank has its own design)")
         config = load_config(args.config)
         banks = fly_safe_banks(config)
         groups = [(f"{axis}/{kind}", bank) for axis, kinds in banks.items()
@@ -115,7 +146,7 @@ def cmd_synthesize(args):
             rows, names = FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
         else:
             rows = np.eye(model.mf, dtype=int).tolist()
-        groups = [(model.name, synthesize(model, rows, names=names))]
+        groups = [(model.name, synthesize(model, rows, poles, freqs=freqs, names=names))]
     if args.json:
         print(json.dumps({name: {"filters": [_filter_json(f) for f in bank],
                                  "signature": fault_signature(bank).tolist(),
@@ -169,6 +200,11 @@ def build_parser():
     model_args(p, optional=True)
     p.add_argument("--spec", help="spec rows as JSON, e.g. '[[1,0],[0,1]]' (default: the paper's, "
                                   "or the identity for a model file)")
+    p.add_argument("--poles", help="filter poles as JSON: one list for the bank, each row taking its "
+                                   "first `order` (e.g. '[-5, -6]', complex ones as strings: "
+                                   "'[\"-1+2j\", \"-1-2j\"]'), or one list per spec row")
+    p.add_argument("--weak", action="store_true",
+                   help="weak detection (nonzero transfer) instead of strong at DC")
     p.set_defaults(func=cmd_synthesize)
 
     try:

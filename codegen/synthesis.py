@@ -56,11 +56,16 @@ def synthesize(model, spec, poles=None, *, freqs=(0,), stability_degree=DEFAULT_
                names=None):
     """Solve the EFDIP for every row of ``spec`` (0/1, one column per fault).
 
-    ``poles``: None, a list of poles used for every filter, or one list per
-    row. ``freqs``: frequencies (rad/s) where the residual must respond to
+    ``poles``: None, one list for the whole bank, or one list per row.
+    Each filter takes the first ``order`` poles of its list (its least
+    order; a complex pole brings its conjugate, and when one pole is left
+    to place the next real one of the list is used), so one list serves
+    rows of mixed orders; complex poles must come in conjugate pairs.
+    ``freqs``: frequencies (rad/s) where the residual must respond to
     each fault of its row (strong detection; default DC); None asks only
     for a nonzero response (weak). Returns an :class:`FDIBank`.
-    Raises :class:`SynthesisError` when a row cannot be achieved.
+    Raises :class:`SynthesisError` when a row cannot be achieved or a
+    pole list cannot serve it.
     """
     rows = _normalise_spec(model, spec)
     per_row = _poles_per_row(poles, len(rows))
@@ -69,7 +74,7 @@ def synthesize(model, spec, poles=None, *, freqs=(0,), stability_degree=DEFAULT_
         name = names[i] if names else _default_name(model, row)
         filters.append(_synthesize_row(model, tuple(int(x) for x in row), per_row[i],
                                        None if freqs is None else tuple(freqs), stability_degree,
-                                       name))
+                                       name, row_index=i))
     return FDIBank(tuple(filters), name=model.name)
 
 
@@ -78,14 +83,82 @@ def _default_name(model, row):
 
 
 def _poles_per_row(poles, n):
+    """One checked list of pole units per row (see :func:`_pole_units`)."""
     if poles is None:
         return [None] * n
     poles = list(poles)
     if poles and all(isinstance(p, (list, tuple)) for p in poles):
         if len(poles) != n:
             raise SynthesisError(f"{len(poles)} pole lists for {n} spec rows")
-        return poles
-    return [poles] * n
+        return [_pole_units(p, f"poles[{i}]") for i, p in enumerate(poles)]
+    units = _pole_units(poles, "poles")
+    return [units] * n
+
+
+def _exact_pole(p, where):
+    try:
+        z = complex(sp.N(sp.sympify(p)))
+    except (TypeError, ValueError, sp.SympifyError):
+        raise SynthesisError(f"{where}: {p!r} is not a number") from None
+    if not (np.isfinite(z.real) and np.isfinite(z.imag)):
+        raise SynthesisError(f"{where}: {p!r} is not finite")
+    re, im = (sp.nsimplify(x, rational=True) for x in (z.real, z.imag))
+    if re >= 0:
+        raise SynthesisError(f"{where}: pole {p!r} is not in the open left half-plane")
+    return re, im
+
+
+def _pole_units(poles, where):
+    """The list as units in order: a real pole ``(a,)`` or a conjugate pair
+    ``(a+bi, a-bi)`` as ``(a, b)`` with ``b > 0`` (exact rationals). The
+    conjugate of a complex pole is the first later (or earlier) unpaired
+    entry equal to it; a complex pole without one is an error (it would
+    give complex filter coefficients)."""
+    exact = [_exact_pole(p, f"{where}[{k}]") for k, p in enumerate(poles)]
+    used = [False] * len(exact)
+    units = []
+    for k, (re, im) in enumerate(exact):
+        if used[k]:
+            continue
+        used[k] = True
+        if im == 0:
+            units.append(((re, sp.Integer(0)), 1))
+            continue
+        mate = next((m for m in range(len(exact)) if not used[m] and exact[m] == (re, -im)), None)
+        if mate is None:
+            raise SynthesisError(f"{where}: complex pole {poles[k]!r} has no conjugate "
+                                 f"{complex(re, -im)!r} in {list(poles)}: complex poles must come "
+                                 "in conjugate pairs (real filter coefficients)")
+        used[mate] = True
+        units.append(((re, abs(im)), 2))
+    return tuple(units)
+
+
+def _units_text(units):
+    parts = []
+    for (re, im), size in units:
+        parts += [f"{float(re):g}"] if size == 1 else [f"{float(re):g}{sign}{float(im):g}j"
+                                                       for sign in "+-"]
+    return "[" + ", ".join(parts) + "]"
+
+
+def _first_poles(units, degree, name, row_index):
+    """Monic denominator factors for the first ``degree`` poles of the units:
+    in list order, a pair only where two poles are left to place."""
+    chosen, left = [], degree
+    for (re, im), size in units:
+        if left == 0:
+            break
+        if size <= left:
+            chosen.append((re, im, size))
+            left -= size
+    if left:
+        given = sum(size for _, size in units)
+        why = (f"{given} given" if given < degree else
+               f"its real poles and conjugate pairs cannot make exactly {degree}: add a real pole")
+        raise SynthesisError(f"{name} (spec row {row_index}): least order {degree}, needs "
+                             f"{degree} poles from {_units_text(units)} ({why})")
+    return chosen
 
 
 def explain_infeasible(model, detect, decouple, freqs):
@@ -102,7 +175,7 @@ def explain_infeasible(model, detect, decouple, freqs):
                      f"every proper residual filter that decouples those {how}")
 
 
-def _synthesize_row(model, row, poles, freqs, stability_degree, name):
+def _synthesize_row(model, row, poles, freqs, stability_degree, name, row_index=0):
     detect = [j for j, x in enumerate(row) if x]
     decouple = [j for j, x in enumerate(row) if not x]
     numeric = ResidualKernel(model, detect, decouple, numeric=True)
@@ -118,7 +191,7 @@ def _synthesize_row(model, row, poles, freqs, stability_degree, name):
         model, detect, decouple, numeric=False)
     polys = _choose_vector(symbolic, degree, detect, freqs, model)
     return _make_filter(model, symbolic, polys, degree, row, detect, poles, freqs,
-                        stability_degree, name)
+                        stability_degree, name, row_index)
 
 
 def _combinations(basis, dom):
@@ -167,7 +240,8 @@ def _natural_entry(entries, degree, dom, values):
     return None
 
 
-def _make_filter(model, kernel, polys, degree, row, detect, poles, freqs, stability_degree, name):
+def _make_filter(model, kernel, polys, degree, row, detect, poles, freqs, stability_degree, name,
+                 row_index=0):
     dom = kernel.domain
     s = model.s
     values = model.generic_values()
@@ -177,12 +251,9 @@ def _make_filter(model, kernel, polys, degree, row, detect, poles, freqs, stabil
     z = {j: to_expr(zj) for j, zj in zip(detect, z_list)}
     natural = None if poles is not None else _natural_entry(vy + vu, degree, dom, values)
     if poles is not None:
-        if len(poles) < degree:
-            raise SynthesisError(f"{name}: {len(poles)} poles given, the filter needs {degree}")
-        check = np.array([complex(sp.N(p)) for p in poles])
-        if np.any(check.real >= 0):
-            raise SynthesisError(f"{name}: poles {list(poles)} are not all in the open left half-plane")
-        d = sp.expand(sp.Mul(*[s - sp.nsimplify(p, rational=True) for p in poles]))
+        factors = [s - re if size == 1 else (s - re) ** 2 + im ** 2
+                   for re, im, size in _first_poles(poles, degree, name, row_index)]
+        d = sp.expand(sp.Mul(*factors))
     elif natural is not None:
         d = entries[natural]
     else:
