@@ -9,7 +9,14 @@
    against the independent transfer-matrix oracle of the tests as the
    baseline in the same run (ratio printed).
 3. Growth of ``achievable_specs`` time with states and faults.
+4. The spec search at scale: a random stable 10-state model with structured
+   faults (actuator faults on states and state differences, sensor faults
+   on outputs), 8 to 16 faults: the closure search (default) against the
+   enumeration of every row (``method="enumerate"``, the method before the
+   closure search) in the same run, up to 12 faults (``--quick``: up to 10).
+   Targets: 12 faults within 20 s, 16 within 60 s.
 """
+import random
 import subprocess
 import sys
 import time
@@ -45,6 +52,34 @@ def chain_model(n_states, n_faults):
     return FDIModel.from_ss(A, Bu, Bd, Bf, C, Df=Df, name=f"chain{n_states}x{n_faults}")
 
 
+def random_structured_model(n_states, n_faults, n_outputs=6, seed=1):
+    """Random stable A (Gershgorin: each diagonal entry below minus its row's
+    off-diagonal sum), a control at x1, a disturbance at the middle state,
+    outputs a spread subset of the states; faults: one sensor fault per
+    output, the others actuator faults on one state or on the difference of
+    two neighbours (as in Yuan et al.)."""
+    from codegen import FDIModel
+
+    rng = random.Random(seed)
+    A = [[rng.choice([0, 0, 1, -1, 2]) if abs(i - j) in (1, 2) else 0 for j in range(n_states)]
+         for i in range(n_states)]
+    for i in range(n_states):
+        A[i][i] = -(sum(abs(x) for x in A[i]) + rng.randint(1, 3))
+    Bu = [[1 if i == 0 else 0] for i in range(n_states)]
+    Bd = [[1 if i == n_states // 2 else 0] for i in range(n_states)]
+    n_sensor = min(n_outputs, n_faults // 2)
+    n_act = n_faults - n_sensor
+    Bf = [[0] * n_faults for _ in range(n_states)]
+    for j in range(n_act):
+        Bf[j % n_states][j] = 1
+        if j >= n_states or rng.random() < 0.3:
+            Bf[(j + 1) % n_states][j] = -1
+    C = [[1 if j == (i * n_states) // n_outputs else 0 for j in range(n_states)]
+         for i in range(n_outputs)]
+    Df = [[1 if j - n_act == i else 0 for j in range(n_faults)] for i in range(n_outputs)]
+    return FDIModel.from_ss(A, Bu, Bd, Bf, C, Df=Df, name=f"random{n_states}x{n_faults}")
+
+
 def timed(fn, *args, **kw):
     t = time.perf_counter()
     out = fn(*args, **kw)
@@ -77,6 +112,19 @@ def main():
     for n in (2, 4, 6):
         row = [timed(achievable_specs, chain_model(n, f))[1] for f in (2, 4, 6, 8)]
         print(f"  {n:>13} " + " ".join(f"{t:7.2f}" for t in row))
+
+    quick = "--quick" in sys.argv
+    print("spec search, random stable 10-state model, 6 outputs, structured faults (seconds):")
+    print("  faults  rows   closure  enumerate (every row)")
+    for nf in (8, 10, 12, 14, 16):
+        m = random_structured_model(10, nf)
+        specs, t_closure = timed(achievable_specs, m)
+        line = f"  {nf:>6} {len(specs):>5} {t_closure:9.2f}"
+        if nf <= (10 if quick else 12):
+            old, t_old = timed(achievable_specs, m, method="enumerate")
+            line += f"  {t_old:9.2f} (agree: {old.tolist() == specs.tolist()})"
+        target = {12: 20, 16: 60}.get(nf)
+        print(line + (f"   target {target} s" if target else ""))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from .nullspace import ResidualKernel, detectable
+from .nullspace import ResidualKernel, detectable, fault_subspaces
 
 
 def _freqs(freqs):
@@ -27,17 +27,37 @@ def _row_order(mf):
     return sorted(rows, key=lambda r: (sum(r), [-x for x in r]))
 
 
-def achievable_specs(model, freqs=(0,)):
+def achievable_specs(model, freqs=(0,), *, method="closure"):
     """All achievable fault signature rows of ``model`` as an int array
-    (one row per achievable signature, one column per fault).
+    (one row per achievable signature, one column per fault), fewest ones
+    first, then in descending binary order.
 
     A row is achievable when some proper stable filter decouples u, d and
     the faults marked 0 and responds to every fault marked 1; with
     ``freqs`` (rad/s, default DC) the response must be nonzero at every
     frequency given (strong: no -1 in the sense of Eq. 8); ``freqs=None``
     asks only for a nonzero transfer (weak).
+
+    ``method="closure"`` searches the decoupled sets (see
+    :func:`_closed_decoupling_sets`): its cost grows with the number of
+    achievable rows, not with 2^mf; ``"enumerate"`` tries every row (the
+    reference the tests compare against). Both are exact and agree.
     """
     freqs = _freqs(freqs)
+    if method == "enumerate":
+        rows = _enumerate_rows(model, freqs)
+    elif method == "closure":
+        everything = frozenset(range(model.mf))
+        rows = [tuple(0 if j in D else 1 for j in range(model.mf))
+                for D in _closed_decoupling_sets(model, freqs) if D != everything]
+        rows.sort(key=lambda r: (sum(r), [-x for x in r]))
+    else:
+        raise ValueError(f"achievable_specs: method {method!r} is not 'closure' or 'enumerate'")
+    return np.array(rows, dtype=int).reshape(len(rows), model.mf)
+
+
+def _enumerate_rows(model, freqs):
+    """Every 0/1 row in turn, each fault checked on the row's own kernel."""
     memo = {}
     rows = []
     bound = model.degree_bound
@@ -62,7 +82,94 @@ def achievable_specs(model, freqs=(0,)):
                 break
         if ok:
             rows.append(row)
-    return np.array(rows, dtype=int).reshape(len(rows), model.mf)
+    return rows
+
+
+def _closed_decoupling_sets(model, freqs):
+    """The decoupled sets D whose row (1 outside D) is achievable.
+
+    With U(D) the faults outside D that no filter decoupling D detects,
+    row ``F - D`` is achievable iff U(D) is empty. Decoupling more faults
+    only shrinks the kernel, so U is monotone and ``c(D) = D + U(D)``,
+    iterated to a fixed point, is a closure operator whose closed sets are
+    exactly the achievable rows' D. Every closed set is reached from the
+    closure of the empty set by adding one fault and closing again (a
+    closed Y above closed X contains c(X + e) for each e in Y - X), so the
+    search visits each closed set once, trying each fault not in it:
+    about (achievable rows) x mf closures instead of 2^mf rows.
+
+    Each closure works in coordinates of the kernel decoupling u and d
+    (:func:`fault_subspaces`): decoupling fault e is the quotient by the
+    span of its block, exact over the integers; a fault is undetectable
+    when one of its probe groups vanishes in the quotient.
+    """
+    blocks, probes = fault_subspaces(model, freqs)
+    start = _close(frozenset(), {j: (blocks[j], probes[j]) for j in range(model.mf)}, ())
+    seen = {start[0]}
+    stack = [start]
+    while stack:
+        closed, state = stack.pop()
+        yield closed
+        for e in sorted(state):
+            child = _close(closed, state, (e,))
+            if child[0] not in seen:
+                seen.add(child[0])
+                stack.append(child)
+
+
+def _close(decoupled, state, extra):
+    """Decouple ``extra`` from ``state`` (fault -> (block, probe groups) in the
+    current quotient), then every fault that became undetectable, until none
+    does. Returns (the closed set, the state of the faults left)."""
+    decoupled = set(decoupled)
+    todo = list(extra)
+    while True:
+        for e in todo:
+            echelon = _echelon(state[e][0])
+            decoupled.add(e)
+            state = {j: ([v for v in (_quotient(v, echelon) for v in block) if any(v)],
+                         [[_quotient(v, echelon) for v in g] for g in groups])
+                     for j, (block, groups) in state.items() if j != e}
+        todo = [j for j, (_, groups) in state.items()
+                if any(not any(any(v) for v in g) for g in groups)]
+        if not todo:
+            return frozenset(decoupled), state
+
+
+def _echelon(vectors):
+    """Reduced echelon rows ``(pivot, row)`` of the integer vectors' span
+    (each row zero at the other rows' pivots), fraction-free."""
+    rows = []
+    for v in vectors:
+        v = _reduce(v, rows)
+        pivot = next((i for i, x in enumerate(v) if x), None)
+        if pivot is None:
+            continue
+        rows = [(p, _primitive([v[pivot] * x - r[pivot] * y for x, y in zip(r, v)]))
+                if r[pivot] else (p, r) for p, r in rows]
+        rows.append((pivot, v))
+    return rows
+
+
+def _reduce(v, rows):
+    for p, r in rows:
+        if v[p]:
+            v = _primitive([r[p] * x - v[p] * y for x, y in zip(v, r)])
+    return v
+
+
+def _quotient(v, echelon):
+    """``v`` modulo the echelon's span, the pivot coordinates dropped."""
+    v = _reduce(v, echelon)
+    pivots = {p for p, _ in echelon}
+    return [x for i, x in enumerate(v) if i not in pivots]
+
+
+def _primitive(v):
+    from math import gcd
+
+    g = gcd(*v)
+    return [x // g for x in v] if g > 1 else v
 
 
 def signature_entry(numerator, s, freqs=(0,), values=None):

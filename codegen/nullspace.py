@@ -209,3 +209,57 @@ def detectable(kernel, fault_index, freqs, degree):
     zs = [kernel.z_polynomial(v, fault_index) for v in basis]
     groups = [None] if freqs is None else [[w] for w in freqs]
     return all(any(responds(z, g, dom) for z in zs) for g in groups)
+
+
+def _integer_vector(values):
+    """The rational vector scaled to coprime integers (its span is all that matters)."""
+    from math import gcd, lcm
+
+    den = lcm(*(int(v.denominator) for v in values)) if values else 1
+    ints = [int(v.numerator) * (den // int(v.denominator)) for v in values]
+    g = gcd(*ints)
+    return [x // g for x in ints] if g > 1 else ints
+
+
+def fault_subspaces(model, freqs):
+    """Every fault's internal form over the kernel decoupling u and d only.
+
+    With ``b_1..b_m`` a basis of that kernel's degree-<=n vectors (n the
+    state dimension) a kernel vector is ``x B`` (x in QQ^m), and fault j
+    reaches it through ``z_j = x Z_j``, ``Z_j`` the m x (n+1) matrix of the
+    coefficients of ``z_j(b_i)``. Decoupling faults D restricts x to the
+    annihilator of the columns of ``Z_D`` -- exactly the parity equations a
+    :class:`ResidualKernel` for D solves -- so fault j is detectable with D
+    decoupled iff some *probe* of j lies outside the span of the columns of
+    ``Z_D``. Probes: the columns of ``Z_j`` (``freqs`` None: any nonzero
+    response), else per frequency w the pair ``Re, Im z_j(i w)`` as vectors
+    in QQ^m (one pair must leave the span for every w).
+
+    Returns ``(blocks, probes)``: per fault the integer columns of ``Z_j``
+    and the list of probe groups (each group: vectors of which one must
+    leave the span).
+    """
+    kernel = ResidualKernel(model, range(model.mf), (), numeric=True)
+    degree = model.degree_bound
+    basis = kernel.basis(degree)
+    z = [kernel._apply(v, kernel.Bs, kernel.Ds) for v in basis]  # z[i][j][k]
+    blocks, probes = [], []
+    for j in range(model.mf):
+        cols = [[z[i][j][k] for i in range(len(basis))] for k in range(degree + 1)]
+        blocks.append([_integer_vector(c) for c in cols])
+        if freqs is None:
+            probes.append([blocks[-1]])
+            continue
+        groups = []
+        for w in freqs:
+            w = w if isinstance(w, sp.Rational) else sp.Rational(repr(float(w)))
+            re, im = [QQ.zero] * len(basis), [QQ.zero] * len(basis)
+            wk = QQ.one
+            for k, col in enumerate(cols):
+                sign, part = ((1, re), (1, im), (-1, re), (-1, im))[k % 4]
+                for i, c in enumerate(col):
+                    part[i] += sign * wk * c
+                wk *= QQ.convert(w)
+            groups.append([_integer_vector(re), _integer_vector(im)])
+        probes.append(groups)
+    return blocks, probes
