@@ -336,6 +336,112 @@ def _isolation_notes(table):
     return notes
 
 
+@dataclass(frozen=True)
+class Performance:
+    """Performance of one residual ``r = Rf f + Rw w`` (numeric, at the
+    model's parameter values).
+
+    ``beta``: H- index of the detected faults, ``min_j ||Rf_j||_inf`` (with
+    ``freqs``: ``min_j min_w |Rf_j(iw)|``); ``fault_gains``: per detected
+    fault, that norm; ``gamma``: H-inf norm of the rest, ``||[Rf_0 Rw]||_inf``
+    over all frequencies (Rf_0: the decoupled faults, zero for an exact
+    filter); ``gap = beta / gamma`` (inf without noise); ``scond = beta /
+    max_j`` (fault sensitivity condition, 1 when all detected faults are
+    equally visible). Units: residual per unit fault / noise input.
+    """
+
+    name: str
+    beta: float
+    gamma: float
+    gap: float
+    scond: float
+    fault_gains: dict
+    noise_gains: dict
+
+
+def performance(bank, freqs=None, values=None):
+    """Fault sensitivity and fault-to-noise gap of every residual of a bank
+    (the definitions of Varga 2017 and FaultDetectionTools.jl ``fdif2ngap``,
+    ``fdiscond``); a list of :class:`Performance`. ``freqs`` (rad/s) limits
+    the fault side to those frequencies; None takes the whole axis (exact
+    peaks: the critical points of ``|H(iw)|^2``). Evaluated at ``values``
+    (dict name -> number), else the configured values (seeded generic ones
+    for parameters without a value)."""
+    out = []
+    for filt in bank:
+        m = filt.model
+        subs = dict(zip(m.symbols, m.generic_values()))
+        if values:
+            by_name = {str(k): k for k in m.parameters}
+            subs.update({by_name.get(str(k), k): sp.nsimplify(v) for k, v in values.items()})
+        s = filt.s
+        num = lambda coeffs: np.array([float(sp.sympify(c).subs(subs)) for c in coeffs])
+        den = num(filt.denominator)
+        gains = {}
+        for j, name in enumerate(m.fault_names):
+            gains[name] = _gain(num(filt.fault_numerators[j]), den, freqs)
+        noise = {}
+        for k, name in enumerate(m.noise_names):
+            n_w, d_w = (sp.Poly(sp.expand(e.subs(subs)), s) for e in sp.fraction(filt.Rw[0, k]))
+            noise[name] = _gain(np.array([float(c) for c in n_w.all_coeffs()]),
+                                np.array([float(c) for c in d_w.all_coeffs()]), None)
+        detected = {f: g for f, g, x in zip(m.fault_names, gains.values(), filt.spec) if x}
+        beta = min(detected.values()) if detected else 0.0
+        gamma = _stacked_norm(filt, subs)
+        top = max(detected.values(), default=0.0)
+        out.append(Performance(filt.name, beta, gamma, beta / gamma if gamma else float("inf"),
+                               beta / top if top else 0.0, detected, noise))
+    return out
+
+
+def _abs2(coeffs):
+    """``|c(iw)|^2`` as a polynomial in ``x = w^2`` (numpy, descending), for
+    real descending coefficients ``c``."""
+    a = np.asarray(coeffs, dtype=float)[::-1] * (1j ** np.arange(len(coeffs)))
+    prod = np.convolve(a, np.conj(a)).real  # ascending in w; odd powers cancel
+    return prod[0::2][::-1]
+
+
+def _peak(P, Q):
+    """``sup_{x >= 0} P(x)/Q(x)`` for polynomials with Q > 0 on x >= 0."""
+    P, Q = np.trim_zeros(P, "f"), np.trim_zeros(Q, "f")
+    if len(P) == 0:
+        return 0.0
+    crit = np.roots(np.polysub(np.polymul(np.polyder(P), Q), np.polymul(P, np.polyder(Q)))) \
+        if len(P) + len(Q) > 2 else np.array([])
+    xs = [0.0] + [z.real for z in crit if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real > 0]
+    best = max(np.polyval(P, x) / np.polyval(Q, x) for x in xs)
+    if len(P) == len(Q):
+        best = max(best, P[0] / Q[0])
+    return float(best)
+
+
+def _gain(num, den, freqs):
+    """``||num/den||_inf`` (freqs None) or ``min_w |num/den(iw)|`` over freqs."""
+    if freqs is None:
+        return float(np.sqrt(_peak(_abs2(num), _abs2(den))))
+    return float(min(abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w)) for w in freqs))
+
+
+def _stacked_norm(filt, subs):
+    """``||[Rf_0 Rw]||_inf`` for a 1 x k row: the peak of the sum of the
+    squared gains, over a common denominator."""
+    s = filt.s
+    parts = [sp.Poly(filt.fault_numerators[j], s).as_expr() / sp.Poly(filt.denominator, s).as_expr()
+             for j, x in enumerate(filt.spec) if x == 0] + list(filt.Rw)
+    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs))) for e in parts]
+    parts = [e for e in parts if e != 0]
+    if not parts:
+        return 0.0
+    total_den = sp.lcm_list([sp.fraction(e)[1] for e in parts])
+    D = _abs2([float(c) for c in sp.Poly(total_den, s).all_coeffs()])
+    P = np.zeros(1)
+    for e in parts:
+        n = sp.Poly(sp.cancel(e * total_den), s)
+        P = np.polyadd(P, _abs2([float(c) for c in n.all_coeffs()]))
+    return float(np.sqrt(_peak(P, D)))
+
+
 def detectability_report(model, freqs=(0,)):
     """Words on which faults are detectable and which pairs isolable (strong at ``freqs``)."""
     freqs = _freqs(freqs)

@@ -51,6 +51,16 @@ class ResidualFilter:
         return self._row(self.fault_numerators)
 
     @property
+    def Rw(self):
+        """1 x mw noise internal form ``Q [Gw; 0]`` (the model's noise inputs;
+        exact FDI neither decouples nor detects them)."""
+        m = self.model
+        if not m.mw:
+            return sp.zeros(1, 0)
+        Qy = self.Q[:, :m.p]
+        return (Qy * m.Gw).applyfunc(lambda e: sp.factor(sp.cancel(sp.together(e))))
+
+    @property
     def coefficients(self):
         """Named closed-form coefficients: ``b_<input>_<power>`` and ``a_<power>``."""
         out = {}

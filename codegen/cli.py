@@ -1,6 +1,6 @@
 """``tvcfdi``: the command line, a thin layer over the Python API.
 
-    tvcfdi analyze MODEL [--json]      structure, achievable specs, reports
+    tvcfdi analyze MODEL [--json]      structure, achievable specs, reports (--performance: gaps)
     tvcfdi synthesize [MODEL] [--json] residual filters (default: the Fly Safe bank)
     tvcfdi simulate ...                the bench simulator (sim_harness)
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
@@ -102,17 +102,28 @@ def cmd_analyze(args):
 
     model = _load_model(args.model, args.config, args.axis)
     freqs = None if args.weak else [0]
+    if args.spec and not args.performance:
+        raise ValueError("--spec with analyze needs --performance (the rows to measure)")
     specs = achievable_specs(model, freqs)
+    perf = _performance(model, args, specs, freqs) if args.performance else None
     if args.json:
-        print(json.dumps({
+        data = {
             "model": model.name,
             "outputs": [s.name for s in model.outputs],
             "controls": [s.name for s in model.controls],
             "disturbances": [s.name for s in model.disturbances],
             "faults": model.fault_names,
+            "noise": model.noise_names,
             "strong": not args.weak,
             "achievable_specs": specs.tolist(),
-        }, indent=2))
+        }
+        if perf is not None:
+            data["performance"] = [{"name": p.name, "spec": list(f.spec), "order": f.order,
+                                    "beta": p.beta, "gamma": p.gamma,
+                                    "gap": None if p.gap == float("inf") else p.gap,
+                                    "scond": p.scond, "fault_gains": p.fault_gains,
+                                    "noise_gains": p.noise_gains} for f, p in perf]
+        print(json.dumps(data, indent=2))
         return 0
     print(repr(model))
     print(f"Gf(s) (fault to output):\n{sp.pretty(model.Gf.applyfunc(sp.factor))}")
@@ -120,7 +131,34 @@ def cmd_analyze(args):
     print(_matrix_text(specs, model.fault_names))
     print()
     print(detectability_report(model, freqs))
+    if perf is not None:
+        print("\nperformance (numeric at the parameter values; beta: H- index of the detected "
+              "faults, gamma: H-inf of [decoupled faults, noise], gap = beta/gamma):")
+        print(f"  {'residual':<24} {'order':>5} {'beta':>10} {'gamma':>10} {'gap':>10} {'scond':>7}")
+        for f, p in perf:
+            print(f"  {p.name:<24} {f.order:>5} {p.beta:10.4g} {p.gamma:10.4g} {p.gap:10.4g} "
+                  f"{p.scond:7.3f}")
     return 0
+
+
+def _performance(model, args, specs, freqs):
+    """(filter, Performance) for the --spec rows, else the paper's rows of a
+    built-in model, else every achievable row."""
+    from .analysis import performance
+    from .synthesis import synthesize
+    from .tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS
+
+    names = None
+    if args.spec:
+        rows = _spec_rows(args.spec, model.mf)
+    elif args.model in FLY_SAFE_SPECS:
+        rows, names = FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
+    else:
+        rows = specs.tolist()
+    if not rows:
+        raise ValueError(f"{model.name}: no achievable spec row to measure the performance of")
+    bank = synthesize(model, rows, freqs=freqs, names=names)
+    return list(zip(bank, performance(bank, freqs)))
 
 
 def cmd_synthesize(args):
@@ -192,6 +230,10 @@ def build_parser():
                                    "(strong at DC unless --weak) and a detectability/isolability report.")
     model_args(p)
     p.add_argument("--weak", action="store_true", help="weak specs (nonzero transfer) instead of strong at DC")
+    p.add_argument("--performance", action="store_true",
+                   help="synthesise the rows (--spec, else the paper's or every achievable row) and "
+                        "print each residual's fault sensitivity and fault-to-noise gap")
+    p.add_argument("--spec", help="with --performance: spec rows as JSON, e.g. '[[1,0],[0,1]]'")
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("synthesize", help="residual filters by the nullspace method",

@@ -115,10 +115,14 @@ class FDIModel:
 
     Build it with :meth:`from_ss`, :meth:`from_tf` or :meth:`from_control`.
     ``G`` is the p x (mu + md + mf) transfer matrix ``[Gu Gd Gf]``.
+    Optional noise inputs ``w`` (``y += Gw w``) are neither decoupled nor
+    detected: exact synthesis ignores them, and the performance analysis
+    measures how much of them reaches each residual (``Gw``).
     """
 
     def __init__(self, *, name, s, outputs, controls, disturbances, faults,
-                 parameters, G=None, ss=None, states=(), description=""):
+                 parameters, G=None, ss=None, states=(), description="", noise=(),
+                 Gw=None, noise_ss=None):
         self.name = name
         self.description = description
         self.s = s
@@ -126,13 +130,17 @@ class FDIModel:
         self.controls = tuple(controls)
         self.disturbances = tuple(disturbances)
         self.faults = tuple(faults)
+        self.noise = tuple(noise)
+        self._Gw = Gw  # p x mw transfer matrix (from_tf) or None
+        self._noise_ss = noise_ss  # (Bw, Dw) on the model's state space (from_ss) or None
         self.states = tuple(states)
         self.parameters = dict(parameters)  # Symbol -> Parameter
         self._G = G
         # (A, B, C, D) with B, D columns [u d f]; a transfer matrix gets a
         # controllable realisation, which the parity-space synthesis needs
         self.ss = ss if ss is not None else controllable_realisation(G, s)
-        names = [sig.name for sig in self.outputs + self.controls + self.disturbances + self.faults]
+        names = [sig.name for sig in self.outputs + self.controls + self.disturbances + self.faults
+                 + self.noise]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ModelError(f"model {name!r}: signal names used twice: {sorted(dup)}")
@@ -149,11 +157,13 @@ class FDIModel:
     @classmethod
     def from_ss(cls, A, Bu, Bd, Bf, C, Du=None, Dd=None, Df=None, *, name="model",
                 states=None, outputs=None, controls=None, disturbances=None, faults=None,
-                parameters=None, s=None, description=""):
-        """State-space model ``x' = A x + Bu u + Bd d + Bf f``, ``y = C x + Du u + Dd d + Df f``.
+                parameters=None, s=None, description="", Bw=None, Dw=None, noise=None):
+        """State-space model ``x' = A x + Bu u + Bd d + Bf f + Bw w``,
+        ``y = C x + Du u + Dd d + Df f + Dw w``.
 
-        Entries are numbers or sympy expressions; ``Bu``/``Bd`` may be None
-        when there are no controls/disturbances (then their D blocks too).
+        Entries are numbers or sympy expressions; ``Bu``/``Bd``/``Bw`` may be
+        None when there are no controls/disturbances/noise inputs (then
+        their D blocks too).
         """
         A = _matrix(A, *sp.Matrix(A).shape, "A") if A is not None and sp.Matrix(A).shape[0] else sp.zeros(0, 0)
         n = A.shape[0]
@@ -171,6 +181,8 @@ class FDIModel:
         Du = _matrix(Du, p, mu, "Du")
         Dd = _matrix(Dd, p, md, "Dd")
         Df = _matrix(Df, p, mf, "Df")
+        mw = _columns(Bw) if Bw is not None else _columns(Dw)
+        noise_ss = (_matrix(Bw, n, mw, "Bw"), _matrix(Dw, p, mw, "Dw")) if mw else None
         s = s or sp.Symbol("s")
         B = Bu.row_join(Bd).row_join(Bf) if n else sp.zeros(0, mu + md + mf)
         D = Du.row_join(Dd).row_join(Df)
@@ -180,16 +192,19 @@ class FDIModel:
                    controls=_signals(controls, mu, "u", "controls"),
                    disturbances=_signals(disturbances, md, "d", "disturbances"),
                    faults=_signals(faults, mf, "f", "faults"),
+                   noise=_signals(noise, mw, "w", "noise"), noise_ss=noise_ss,
                    parameters=_parameters(parameters), ss=(A, B, Cm, D))
 
     @classmethod
     def from_tf(cls, Gu, Gd, Gf, s, *, name="model", outputs=None, controls=None,
-                disturbances=None, faults=None, parameters=None, description=""):
-        """Transfer-matrix model; ``Gu``/``Gd`` may be None (no controls/disturbances)."""
+                disturbances=None, faults=None, parameters=None, description="", Gw=None,
+                noise=None):
+        """Transfer-matrix model; ``Gu``/``Gd``/``Gw`` may be None (no
+        controls/disturbances/noise inputs)."""
         Gf = sp.Matrix(Gf)
         p = Gf.shape[0]
         blocks = []
-        for label, M in (("Gu", Gu), ("Gd", Gd), ("Gf", Gf)):
+        for label, M in (("Gu", Gu), ("Gd", Gd), ("Gf", Gf), ("Gw", Gw)):
             if M is None:
                 blocks.append(sp.zeros(p, 0))
                 continue
@@ -198,16 +213,19 @@ class FDIModel:
                 raise ModelError(f"{label}: {M.shape[0]} rows, but Gf has {p} outputs")
             blocks.append(_matrix(M, p, M.shape[1], label))
         G = blocks[0].row_join(blocks[1]).row_join(blocks[2])
-        for (i, j), e in ((ij, G[ij]) for ij in ((i, j) for i in range(p) for j in range(G.shape[1]))):
-            num, den = sp.fraction(sp.cancel(sp.together(e)))
-            if sp.degree(num, s) > sp.degree(den, s):
-                raise ModelError(f"G[{i},{j}] = {e} is not proper in {s}")
+        for label, M in (("G", G), ("Gw", blocks[3])):
+            for i, j in ((i, j) for i in range(p) for j in range(M.shape[1])):
+                num, den = sp.fraction(sp.cancel(sp.together(M[i, j])))
+                if sp.degree(num, s) > sp.degree(den, s):
+                    raise ModelError(f"{label}[{i},{j}] = {M[i, j]} is not proper in {s}")
         mu, md = blocks[0].shape[1], blocks[1].shape[1]
         return cls(name=name, s=s, description=description,
                    outputs=_signals(outputs, p, "y", "outputs"),
                    controls=_signals(controls, mu, "u", "controls"),
                    disturbances=_signals(disturbances, md, "d", "disturbances"),
                    faults=_signals(faults, Gf.shape[1], "f", "faults"),
+                   noise=_signals(noise, blocks[3].shape[1], "w", "noise"),
+                   Gw=blocks[3] if blocks[3].shape[1] else None,
                    parameters=_parameters(parameters), G=G)
 
     @classmethod
@@ -264,6 +282,28 @@ class FDIModel:
         return len(self.faults)
 
     @property
+    def mw(self):
+        return len(self.noise)
+
+    @property
+    def noise_names(self):
+        return [w.name for w in self.noise]
+
+    @cached_property
+    def Gw(self):
+        """The p x mw noise transfer matrix (``C (sI - A)^-1 Bw + Dw`` for a state space)."""
+        if self._Gw is not None:
+            return self._Gw
+        if self._noise_ss is None:
+            return sp.zeros(self.p, 0)
+        A, _, C, _ = self.ss
+        Bw, Dw = self._noise_ss
+        if A.shape[0] == 0:
+            return Dw
+        X = (self.s * sp.eye(A.shape[0]) - A).LUsolve(Bw)
+        return (C * X + Dw).applyfunc(lambda e: sp.cancel(sp.together(e)))
+
+    @property
     def fault_names(self):
         return [f.name for f in self.faults]
 
@@ -296,6 +336,7 @@ class FDIModel:
 
     def _free_symbols(self):
         mats = list(self.ss) + ([self._G] if self._G is not None else [])
+        mats += [self._Gw] if self._Gw is not None else list(self._noise_ss or ())
         out = set()
         for M in mats:
             out |= M.free_symbols
@@ -372,9 +413,9 @@ class FDIModel:
             params[sym] = Parameter(sym, exact(val, f"parameter {key}"), old.unit, old.description)
         clone = object.__new__(FDIModel)
         clone.__dict__.update({k: v for k, v in self.__dict__.items()
-                               if k not in ("domain", "polynomial_form", "G", "degree_bound")})
+                               if k not in ("domain", "polynomial_form", "G", "degree_bound", "Gw")})
         clone.parameters = params
-        for k in ("polynomial_form", "G", "degree_bound", "domain"):
+        for k in ("polynomial_form", "G", "degree_bound", "domain", "Gw"):
             if k in self.__dict__:
                 clone.__dict__[k] = self.__dict__[k]
         return clone

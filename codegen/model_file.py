@@ -40,7 +40,7 @@ LAPLACE = "s"
 
 #: signal tables in file order: table name -> role word used in messages
 SIGNAL_TABLES = {"states": "state", "controls": "control", "disturbances": "disturbance",
-                 "faults": "fault", "outputs": "output"}
+                 "faults": "fault", "noise": "noise input", "outputs": "output"}
 TOP_LEVEL = ("model", "parameters", *SIGNAL_TABLES)
 
 _FIELDS = {
@@ -50,6 +50,7 @@ _FIELDS = {
     "controls": {"unit", "description"},
     "disturbances": {"unit", "description"},
     "faults": {"unit", "description"},
+    "noise": {"unit", "description"},
     "outputs": {"unit", "description", "equation", "source", "source_tf"},
 }
 
@@ -111,7 +112,7 @@ def parse_model(data: dict, where: str = "<model>") -> FDIModel:
     symbols = {n: p.symbol for n, p in params.items()}
 
     sig = {table: {n: sp.Symbol(n) for n in entries} for table, entries in signals.items()}
-    inputs = {**sig["controls"], **sig["disturbances"], **sig["faults"]}
+    inputs = {**sig["controls"], **sig["disturbances"], **sig["faults"], **sig["noise"]}
     s = sp.Symbol(LAPLACE)
     build = _state_space if kind == "state-space" else _transfer_function
     blocks = build(signals, sig, inputs, symbols, s, where)
@@ -122,22 +123,23 @@ def parse_model(data: dict, where: str = "<model>") -> FDIModel:
              for table, entries in signals.items()}
     common = dict(name=name, description=description, outputs=named["outputs"],
                   controls=named["controls"], disturbances=named["disturbances"],
-                  faults=named["faults"],
+                  faults=named["faults"], noise=named["noise"] or None,
                   parameters={p.symbol: p for p in params.values()})
     try:
         if kind == "state-space":
-            A, (Bu, Bd, Bf), C, (Du, Dd, Df) = blocks
+            A, (Bu, Bd, Bf, Bw), C, (Du, Dd, Df, Dw) = blocks
             return FDIModel.from_ss(A, _or_none(Bu), _or_none(Bd), Bf, C, _or_none(Du),
-                                    _or_none(Dd), Df, states=named["states"], s=s, **common)
-        Gu, Gd, Gf = blocks
-        return FDIModel.from_tf(_or_none(Gu), _or_none(Gd), Gf, s, **common)
+                                    _or_none(Dd), Df, states=named["states"], s=s,
+                                    Bw=_or_none(Bw), Dw=_or_none(Dw), **common)
+        Gu, Gd, Gf, Gw = blocks
+        return FDIModel.from_tf(_or_none(Gu), _or_none(Gd), Gf, s, Gw=_or_none(Gw), **common)
     except ModelError as exc:
         raise ModelError(f"{where}: {exc}") from None
 
 
 # ------------------------------------------------------------------ the two kinds
 def _state_space(signals, sig, inputs, symbols, s, where):
-    """(A, (Bu, Bd, Bf), C, (Du, Dd, Df)) from the derivatives and output equations."""
+    """(A, (Bu, Bd, Bf, Bw), C, (Du, Dd, Df, Dw)) from the derivatives and output equations."""
     states = sig["states"]
     scope = {**symbols, **states, **inputs}
     columns = list(states.values()) + list(inputs.values())
@@ -158,7 +160,7 @@ def _state_space(signals, sig, inputs, symbols, s, where):
 
 
 def _transfer_function(signals, sig, inputs, symbols, s, where):
-    """(Gu, Gd, Gf): the coefficient of each input in each output equation."""
+    """(Gu, Gd, Gf, Gw): the coefficient of each input in each output equation."""
     scope = {**symbols, **inputs, LAPLACE: s}
     columns = list(inputs.values())
     block = []
@@ -173,8 +175,9 @@ def _transfer_function(signals, sig, inputs, symbols, s, where):
 
 
 def _split_inputs(M, signals):
-    mu, md = len(signals["controls"]), len(signals["disturbances"])
-    return M[:, :mu], M[:, mu:mu + md], M[:, mu + md:]
+    """The coefficient columns split as (controls, disturbances, faults, noise)."""
+    mu, md, mf = (len(signals[t]) for t in ("controls", "disturbances", "faults"))
+    return M[:, :mu], M[:, mu:mu + md], M[:, mu + md:mu + md + mf], M[:, mu + md + mf:]
 
 
 def _or_none(M):
@@ -427,8 +430,8 @@ def _signal(name, entry, table, symbols, s, where, signal_names=()):
 
 def _check_faults_used(blocks, signals, where):
     """Every fault must enter some derivative or output equation."""
-    if len(blocks) == 4:
-        _, (_, _, Bf), _, (_, _, Df) = blocks
+    if len(blocks) == 4 and isinstance(blocks[1], tuple):
+        _, (_, _, Bf, _), _, (_, _, Df, _) = blocks
         cols = Bf.col_join(Df)
     else:
         cols = blocks[2]
