@@ -141,20 +141,25 @@ def cmd_analyze(args):
     return 0
 
 
+def _rows_and_names(args, model, default):
+    """Spec rows and residual names: --spec, else the paper's for a built-in
+    model, else ``default``."""
+    from .tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS
+
+    if args.spec:
+        return _spec_rows(args.spec, model.mf), None
+    if args.model in FLY_SAFE_SPECS:
+        return FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
+    return default, None
+
+
 def _performance(model, args, specs, freqs):
     """(filter, Performance) for the --spec rows, else the paper's rows of a
     built-in model, else every achievable row."""
     from .analysis import performance
     from .synthesis import synthesize
-    from .tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS
 
-    names = None
-    if args.spec:
-        rows = _spec_rows(args.spec, model.mf)
-    elif args.model in FLY_SAFE_SPECS:
-        rows, names = FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
-    else:
-        rows = specs.tolist()
+    rows, names = _rows_and_names(args, model, specs.tolist())
     if not rows:
         raise ValueError(f"{model.name}: no achievable spec row to measure the performance of")
     bank = synthesize(model, rows, freqs=freqs, names=names)
@@ -164,7 +169,7 @@ def _performance(model, args, specs, freqs):
 def cmd_synthesize(args):
     from .analysis import decision_table, fault_signature
     from .synthesis import synthesize
-    from .tvc_models import FLY_SAFE_NAMES, FLY_SAFE_SPECS, fly_safe_banks
+    from .tvc_models import fly_safe_banks
 
     poles = _poles_arg(args.poles) if args.poles else None
     freqs = None if args.weak else (0,)
@@ -177,13 +182,7 @@ def cmd_synthesize(args):
                   for kind, bank in kinds.items()]
     else:
         model = _load_model(args.model, args.config, args.axis)
-        names = None
-        if args.spec:
-            rows = _spec_rows(args.spec, model.mf)
-        elif args.model in FLY_SAFE_SPECS:
-            rows, names = FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
-        else:
-            rows = np.eye(model.mf, dtype=int).tolist()
+        rows, names = _rows_and_names(args, model, np.eye(model.mf, dtype=int).tolist())
         groups = [(model.name, synthesize(model, rows, poles, freqs=freqs, names=names))]
     if args.json:
         print(json.dumps({name: {"filters": [_filter_json(f) for f in bank],

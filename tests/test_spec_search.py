@@ -62,17 +62,10 @@ def test_tf_models_have_strong_only_and_weak_only_rows():
     assert len(differ) >= 5  # the comparison below covers zeros at the test frequencies
 
 
-@pytest.mark.parametrize("seed", range(40))
-def test_random_models_closure_equals_enumeration(seed):
-    m = random_model(seed)
-    for freqs in FREQS:
-        closure = achievable_specs(m, freqs)
-        assert closure.tolist() == achievable_specs(m, freqs, method="enumerate").tolist(), freqs
-
-
-@pytest.mark.parametrize("seed", range(20))
-def test_random_tf_models_closure_equals_enumeration(seed):
-    m = random_tf_model(seed)
+@pytest.mark.parametrize("make, seed", [(random_model, k) for k in range(40)]
+                         + [(random_tf_model, k) for k in range(20)])
+def test_random_models_closure_equals_enumeration(make, seed):
+    m = make(seed)
     for freqs in FREQS:
         closure = achievable_specs(m, freqs)
         assert closure.tolist() == achievable_specs(m, freqs, method="enumerate").tolist(), freqs
