@@ -94,6 +94,7 @@ def _filter_json(f):
         "numerators": {n: [str(c) for c in num] for n, num in zip(f.inputs, f.numerators)},
         "denominator": [str(c) for c in f.denominator],
         "Rf": [str(sp.cancel(e)) for e in f.Rf],
+        **({"Rw": [str(e) for e in f.Rw]} if f.model.mw else {}),
     }
 
 

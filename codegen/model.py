@@ -422,7 +422,9 @@ class FDIModel:
 
     def __repr__(self):
         return (f"FDIModel({self.name!r}: {self.p} outputs, {self.mu} controls, "
-                f"{self.md} disturbances, {self.mf} faults, order <= {self.degree_bound})")
+                f"{self.md} disturbances, {self.mf} faults"
+                + (f", {self.mw} noise inputs" if self.mw else "")
+                + f", order <= {self.degree_bound})")
 
 
 def _parameters(spec):

@@ -109,11 +109,11 @@ def _exact_pole(p, where):
 
 
 def _pole_units(poles, where):
-    """The list as units in order: a real pole ``(a,)`` or a conjugate pair
-    ``(a+bi, a-bi)`` as ``(a, b)`` with ``b > 0`` (exact rationals). The
-    conjugate of a complex pole is the first later (or earlier) unpaired
-    entry equal to it; a complex pole without one is an error (it would
-    give complex filter coefficients)."""
+    """The list as units in order: ``((a, 0), 1)`` for a real pole ``a``,
+    ``((a, b), 2)`` with ``b > 0`` for the pair ``a +- bi`` (exact
+    rationals), placed where its first member stands. A complex pole's mate
+    is the next unpaired entry equal to its conjugate; a complex pole
+    without one is an error (it would give complex filter coefficients)."""
     exact = [_exact_pole(p, f"{where}[{k}]") for k, p in enumerate(poles)]
     used = [False] * len(exact)
     units = []

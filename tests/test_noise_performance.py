@@ -141,6 +141,10 @@ y2 = { equation = "x" }
     # y1 - y2 = f_sens: the load noise is decoupled with it, gap infinite (null in JSON)
     sens = [p for p in data["performance"] if p["spec"] == [0, 1]]
     assert sens and sens[0]["gap"] is None
+    assert main(["synthesize", str(path), "--json", "--spec", "[[1, 0]]"]) == 0
+    (bank,) = json.loads(capsys.readouterr().out).values()
+    assert bank["filters"][0]["Rw"] and bank["filters"][0]["Rw"] != ["0"]
+    assert "2 noise inputs" in repr(parse_model(NOISY, "noisy.toml"))
     code = main(["analyze", str(path), "--spec", "[[0, 1]]"])
     err = capsys.readouterr().err
     assert code == 2 and "needs --performance" in err

@@ -57,6 +57,14 @@ def test_yuan_weak_bank_orders_match_the_published_ones(yuan, poles):
         assert_proper_stable(f)
 
 
+def test_yuan_strong_bank_orders_match_the_published_ones(yuan):
+    """Strong (DC) synthesis: 12 rows, orders [2, 2, 1, 2, 2, 1, 1, 1, 2, 2, 2, 2]
+    in FaultDetectionTools.jl's row order: 4 x 1 and 8 x 2 here too."""
+    spec = achievable_specs(yuan)
+    orders = [f.order for f in synthesize(yuan, spec, poles=[-5, -6])]
+    assert sorted(orders) == [1] * 4 + [2] * 8
+
+
 def test_orders_agree_with_the_oracle(yuan):
     spec = achievable_specs(yuan, None)
     bank = synthesize(yuan, spec[:6], poles=[-3, -4], freqs=None)
