@@ -1,6 +1,6 @@
 """``tvcfdi``: the command line, a thin layer over the Python API.
 
-    tvcfdi analyze MODEL [--json]      structure, achievable specs, reports
+    tvcfdi analyze MODEL [--json]      structure, achievable specs, reports (--performance: gaps)
     tvcfdi synthesize [MODEL] [--json] residual filters (default: the Fly Safe bank)
     tvcfdi simulate ...                the bench simulator (sim_harness)
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
@@ -24,7 +24,8 @@ from codegen.campaign import cli as campaign_cli
 from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
-from codegen.fdi.analysis import achievable_specs, decision_table, detectability_report, fault_signature
+from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
+                                  performance)
 from codegen.fdi.model import ModelError
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.synthesis import synthesize
@@ -55,6 +56,33 @@ def _spec_rows(text, mf):
     return rows
 
 
+def _poles_arg(text):
+    """--poles: a JSON list of poles (numbers, a complex one as a string "-1+2j"),
+    or one such list per spec row."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--poles {text!r}: not JSON ({exc.msg}); e.g. '[-5, -6]', "
+                         "'[\"-1+2j\", \"-1-2j\"]' or one list per row") from None
+
+    def pole(x):
+        if isinstance(x, (int, float)) and not isinstance(x, bool):
+            return x
+        if isinstance(x, str):
+            try:
+                return complex(x.replace(" ", "").replace("i", "j"))
+            except ValueError:
+                pass
+        raise ValueError(f"--poles {text!r}: {x!r} is not a pole (a number, or a string such as "
+                         "\"-1+2j\")")
+
+    if isinstance(data, list) and data and all(isinstance(r, list) for r in data):
+        return [[pole(x) for x in r] for r in data]
+    if isinstance(data, list):
+        return [pole(x) for x in data]
+    raise ValueError(f"--poles {text!r}: expected a list such as '[-5, -6]' or one list per spec row")
+
+
 def _matrix_text(rows, faults):
     head = "  ".join(f"{f:>6}" for f in faults)
     lines = ["  " + head]
@@ -72,23 +100,35 @@ def _filter_json(f):
         "numerators": {n: [str(c) for c in num] for n, num in zip(f.inputs, f.numerators)},
         "denominator": [str(c) for c in f.denominator],
         "Rf": [str(sp.cancel(e)) for e in f.Rf],
+        **({"Rw": [str(e) for e in f.Rw]} if f.model.mw else {}),
     }
 
 
 def cmd_analyze(args):
     model = _load_model(args.model, args.config, args.axis)
     freqs = None if args.weak else [0]
+    if args.spec and not args.performance:
+        raise ValueError("--spec with analyze needs --performance (the rows to measure)")
     specs = achievable_specs(model, freqs)
+    perf = _performance(model, args, specs, freqs) if args.performance else None
     if args.json:
-        print(json.dumps({
+        data = {
             "model": model.name,
             "outputs": [s.name for s in model.outputs],
             "controls": [s.name for s in model.controls],
             "disturbances": [s.name for s in model.disturbances],
             "faults": model.fault_names,
+            "noise": model.noise_names,
             "strong": not args.weak,
             "achievable_specs": specs.tolist(),
-        }, indent=2))
+        }
+        if perf is not None:
+            data["performance"] = [{"name": p.name, "spec": list(f.spec), "order": f.order,
+                                    "beta": p.beta, "gamma": p.gamma,
+                                    "gap": None if p.gap == float("inf") else p.gap,
+                                    "scond": p.scond, "fault_gains": p.fault_gains,
+                                    "noise_gains": p.noise_gains} for f, p in perf]
+        print(json.dumps(data, indent=2))
         return 0
     print(repr(model))
     print(f"Gf(s) (fault to output):\n{sp.pretty(model.Gf.applyfunc(sp.factor))}")
@@ -96,25 +136,50 @@ def cmd_analyze(args):
     print(_matrix_text(specs, model.fault_names))
     print()
     print(detectability_report(model, freqs))
+    if perf is not None:
+        print("\nperformance (numeric at the parameter values; beta: H- index of the detected "
+              "faults, gamma: H-inf of [decoupled faults, noise], gap = beta/gamma):")
+        print(f"  {'residual':<24} {'order':>5} {'beta':>10} {'gamma':>10} {'gap':>10} {'scond':>7}")
+        for f, p in perf:
+            print(f"  {p.name:<24} {f.order:>5} {p.beta:10.4g} {p.gamma:10.4g} {p.gap:10.4g} "
+                  f"{p.scond:7.3f}")
     return 0
 
 
+def _rows_and_names(args, model, default):
+    """Spec rows and residual names: --spec, else the paper's for a built-in
+    model, else ``default``."""
+    if args.spec:
+        return _spec_rows(args.spec, model.mf), None
+    if args.model in FLY_SAFE_SPECS:
+        return FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
+    return default, None
+
+
+def _performance(model, args, specs, freqs):
+    """(filter, Performance) for the --spec rows, else the paper's rows of a
+    built-in model, else every achievable row."""
+    rows, names = _rows_and_names(args, model, specs.tolist())
+    if not rows:
+        raise ValueError(f"{model.name}: no achievable spec row to measure the performance of")
+    bank = synthesize(model, rows, freqs=freqs, names=names)
+    return list(zip(bank, performance(bank, freqs)))
+
+
 def cmd_synthesize(args):
+    poles = _poles_arg(args.poles) if args.poles else None
+    freqs = None if args.weak else (0,)
     if args.model in (None, "fly-safe"):
+        if poles is not None or args.weak:
+            raise ValueError("--poles and --weak need a MODEL (the Fly Safe bank has its own design)")
         config = load_config(args.config)
         banks = fly_safe_banks(config)
         groups = [(f"{axis}/{kind}", bank) for axis, kinds in banks.items()
                   for kind, bank in kinds.items()]
     else:
         model = _load_model(args.model, args.config, args.axis)
-        names = None
-        if args.spec:
-            rows = _spec_rows(args.spec, model.mf)
-        elif args.model in FLY_SAFE_SPECS:
-            rows, names = FLY_SAFE_SPECS[args.model], FLY_SAFE_NAMES[args.model]
-        else:
-            rows = np.eye(model.mf, dtype=int).tolist()
-        groups = [(model.name, synthesize(model, rows, names=names))]
+        rows, names = _rows_and_names(args, model, np.eye(model.mf, dtype=int).tolist())
+        groups = [(model.name, synthesize(model, rows, poles, freqs=freqs, names=names))]
     if args.json:
         print(json.dumps({name: {"filters": [_filter_json(f) for f in bank],
                                  "signature": fault_signature(bank).tolist(),
@@ -161,6 +226,10 @@ def build_parser():
                                    "(strong at DC unless --weak) and a detectability/isolability report.")
     model_args(p)
     p.add_argument("--weak", action="store_true", help="weak specs (nonzero transfer) instead of strong at DC")
+    p.add_argument("--performance", action="store_true",
+                   help="synthesise the rows (--spec, else the paper's or every achievable row) and "
+                        "print each residual's fault sensitivity and fault-to-noise gap")
+    p.add_argument("--spec", help="with --performance: spec rows as JSON, e.g. '[[1,0],[0,1]]'")
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("synthesize", help="residual filters by the nullspace method",
@@ -169,6 +238,11 @@ def build_parser():
     model_args(p, optional=True)
     p.add_argument("--spec", help="spec rows as JSON, e.g. '[[1,0],[0,1]]' (default: the paper's, "
                                   "or the identity for a model file)")
+    p.add_argument("--poles", help="filter poles as JSON: one list for the bank, each row taking its "
+                                   "first `order` (e.g. '[-5, -6]', complex ones as strings: "
+                                   "'[\"-1+2j\", \"-1-2j\"]'), or one list per spec row")
+    p.add_argument("--weak", action="store_true",
+                   help="weak detection (nonzero transfer) instead of strong at DC")
     p.set_defaults(func=cmd_synthesize)
 
     p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot",

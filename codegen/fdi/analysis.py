@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from codegen.fdi.nullspace import ResidualKernel, detectable
+from codegen.fdi.nullspace import ResidualKernel, detectable, fault_subspaces
 
 
 def _freqs(freqs):
@@ -27,17 +27,37 @@ def _row_order(mf):
     return sorted(rows, key=lambda r: (sum(r), [-x for x in r]))
 
 
-def achievable_specs(model, freqs=(0,)):
+def achievable_specs(model, freqs=(0,), *, method="closure"):
     """All achievable fault signature rows of ``model`` as an int array
-    (one row per achievable signature, one column per fault).
+    (one row per achievable signature, one column per fault), fewest ones
+    first, then in descending binary order.
 
     A row is achievable when some proper stable filter decouples u, d and
     the faults marked 0 and responds to every fault marked 1; with
     ``freqs`` (rad/s, default DC) the response must be nonzero at every
     frequency given (strong: no -1 in the sense of Eq. 8); ``freqs=None``
     asks only for a nonzero transfer (weak).
+
+    ``method="closure"`` searches the decoupled sets (see
+    :func:`_closed_decoupling_sets`): its cost grows with the number of
+    achievable rows, not with 2^mf; ``"enumerate"`` tries every row (the
+    reference the tests compare against). Both are exact and agree.
     """
     freqs = _freqs(freqs)
+    if method == "enumerate":
+        rows = _enumerate_rows(model, freqs)
+    elif method == "closure":
+        everything = frozenset(range(model.mf))
+        rows = [tuple(0 if j in D else 1 for j in range(model.mf))
+                for D in _closed_decoupling_sets(model, freqs) if D != everything]
+        rows.sort(key=lambda r: (sum(r), [-x for x in r]))
+    else:
+        raise ValueError(f"achievable_specs: method {method!r} is not 'closure' or 'enumerate'")
+    return np.array(rows, dtype=int).reshape(len(rows), model.mf)
+
+
+def _enumerate_rows(model, freqs):
+    """Every 0/1 row in turn, each fault checked on the row's own kernel."""
     memo = {}
     rows = []
     bound = model.degree_bound
@@ -62,7 +82,94 @@ def achievable_specs(model, freqs=(0,)):
                 break
         if ok:
             rows.append(row)
-    return np.array(rows, dtype=int).reshape(len(rows), model.mf)
+    return rows
+
+
+def _closed_decoupling_sets(model, freqs):
+    """The decoupled sets D whose row (1 outside D) is achievable.
+
+    With U(D) the faults outside D that no filter decoupling D detects,
+    row ``F - D`` is achievable iff U(D) is empty. Decoupling more faults
+    only shrinks the kernel, so U is monotone and ``c(D) = D + U(D)``,
+    iterated to a fixed point, is a closure operator whose closed sets are
+    exactly the achievable rows' D. Every closed set is reached from the
+    closure of the empty set by adding one fault and closing again (a
+    closed Y above closed X contains c(X + e) for each e in Y - X), so the
+    search visits each closed set once, trying each fault not in it:
+    about (achievable rows) x mf closures instead of 2^mf rows.
+
+    Each closure works in coordinates of the kernel decoupling u and d
+    (:func:`fault_subspaces`): decoupling fault e is the quotient by the
+    span of its block, exact over the integers; a fault is undetectable
+    when one of its probe groups vanishes in the quotient.
+    """
+    blocks, probes = fault_subspaces(model, freqs)
+    start = _close(frozenset(), {j: (blocks[j], probes[j]) for j in range(model.mf)}, ())
+    seen = {start[0]}
+    stack = [start]
+    while stack:
+        closed, state = stack.pop()
+        yield closed
+        for e in sorted(state):
+            child = _close(closed, state, (e,))
+            if child[0] not in seen:
+                seen.add(child[0])
+                stack.append(child)
+
+
+def _close(decoupled, state, extra):
+    """Decouple ``extra`` from ``state`` (fault -> (block, probe groups) in the
+    current quotient), then every fault that became undetectable, until none
+    does. Returns (the closed set, the state of the faults left)."""
+    decoupled = set(decoupled)
+    todo = list(extra)
+    while True:
+        for e in todo:
+            echelon = _echelon(state[e][0])
+            decoupled.add(e)
+            state = {j: ([v for v in (_quotient(v, echelon) for v in block) if any(v)],
+                         [[_quotient(v, echelon) for v in g] for g in groups])
+                     for j, (block, groups) in state.items() if j != e}
+        todo = [j for j, (_, groups) in state.items()
+                if any(not any(any(v) for v in g) for g in groups)]
+        if not todo:
+            return frozenset(decoupled), state
+
+
+def _echelon(vectors):
+    """Reduced echelon rows ``(pivot, row)`` of the integer vectors' span
+    (each row zero at the other rows' pivots), fraction-free."""
+    rows = []
+    for v in vectors:
+        v = _reduce(v, rows)
+        pivot = next((i for i, x in enumerate(v) if x), None)
+        if pivot is None:
+            continue
+        rows = [(p, _primitive([v[pivot] * x - r[pivot] * y for x, y in zip(r, v)]))
+                if r[pivot] else (p, r) for p, r in rows]
+        rows.append((pivot, v))
+    return rows
+
+
+def _reduce(v, rows):
+    for p, r in rows:
+        if v[p]:
+            v = _primitive([r[p] * x - v[p] * y for x, y in zip(v, r)])
+    return v
+
+
+def _quotient(v, echelon):
+    """``v`` modulo the echelon's span, the pivot coordinates dropped."""
+    v = _reduce(v, echelon)
+    pivots = {p for p, _ in echelon}
+    return [x for i, x in enumerate(v) if i not in pivots]
+
+
+def _primitive(v):
+    from math import gcd
+
+    g = gcd(*v)
+    return [x // g for x in v] if g > 1 else v
 
 
 def signature_entry(numerator, s, freqs=(0,), values=None):
@@ -227,6 +334,112 @@ def _isolation_notes(table):
         notes.append("isolation is weak: the table identifies one fault at a time; two "
                      "simultaneous faults fire a pattern that no single fault explains")
     return notes
+
+
+@dataclass(frozen=True)
+class Performance:
+    """Performance of one residual ``r = Rf f + Rw w`` (numeric, at the
+    model's parameter values).
+
+    ``beta``: H- index of the detected faults, ``min_j ||Rf_j||_inf`` (with
+    ``freqs``: ``min_j min_w |Rf_j(iw)|``); ``fault_gains``: per detected
+    fault, that norm; ``gamma``: H-inf norm of the rest, ``||[Rf_0 Rw]||_inf``
+    over all frequencies (Rf_0: the decoupled faults, zero for an exact
+    filter); ``gap = beta / gamma`` (inf without noise); ``scond = beta /
+    max_j`` (fault sensitivity condition, 1 when all detected faults are
+    equally visible). Units: residual per unit fault / noise input.
+    """
+
+    name: str
+    beta: float
+    gamma: float
+    gap: float
+    scond: float
+    fault_gains: dict
+    noise_gains: dict
+
+
+def performance(bank, freqs=None, values=None):
+    """Fault sensitivity and fault-to-noise gap of every residual of a bank
+    (the definitions of Varga 2017 and FaultDetectionTools.jl ``fdif2ngap``,
+    ``fdiscond``); a list of :class:`Performance`. ``freqs`` (rad/s) limits
+    the fault side to those frequencies; None takes the whole axis (exact
+    peaks: the critical points of ``|H(iw)|^2``). Evaluated at ``values``
+    (dict name -> number), else the configured values (seeded generic ones
+    for parameters without a value)."""
+    out = []
+    for filt in bank:
+        m = filt.model
+        subs = dict(zip(m.symbols, m.generic_values()))
+        if values:
+            by_name = {str(k): k for k in m.parameters}
+            subs.update({by_name.get(str(k), k): sp.nsimplify(v) for k, v in values.items()})
+        s = filt.s
+        num = lambda coeffs: np.array([float(sp.sympify(c).subs(subs)) for c in coeffs])
+        den = num(filt.denominator)
+        gains = {}
+        for j, name in enumerate(m.fault_names):
+            gains[name] = _gain(num(filt.fault_numerators[j]), den, freqs)
+        noise = {}
+        for k, name in enumerate(m.noise_names):
+            n_w, d_w = (sp.Poly(sp.expand(e.subs(subs)), s) for e in sp.fraction(filt.Rw[0, k]))
+            noise[name] = _gain(np.array([float(c) for c in n_w.all_coeffs()]),
+                                np.array([float(c) for c in d_w.all_coeffs()]), None)
+        detected = {f: g for f, g, x in zip(m.fault_names, gains.values(), filt.spec) if x}
+        beta = min(detected.values()) if detected else 0.0
+        gamma = _stacked_norm(filt, subs)
+        top = max(detected.values(), default=0.0)
+        out.append(Performance(filt.name, beta, gamma, beta / gamma if gamma else float("inf"),
+                               beta / top if top else 0.0, detected, noise))
+    return out
+
+
+def _abs2(coeffs):
+    """``|c(iw)|^2`` as a polynomial in ``x = w^2`` (numpy, descending), for
+    real descending coefficients ``c``."""
+    a = np.asarray(coeffs, dtype=float)[::-1] * (1j ** np.arange(len(coeffs)))
+    prod = np.convolve(a, np.conj(a)).real  # ascending in w; odd powers cancel
+    return prod[0::2][::-1]
+
+
+def _peak(P, Q):
+    """``sup_{x >= 0} P(x)/Q(x)`` for polynomials with Q > 0 on x >= 0."""
+    P, Q = np.trim_zeros(P, "f"), np.trim_zeros(Q, "f")
+    if len(P) == 0:
+        return 0.0
+    crit = np.roots(np.polysub(np.polymul(np.polyder(P), Q), np.polymul(P, np.polyder(Q)))) \
+        if len(P) + len(Q) > 2 else np.array([])
+    xs = [0.0] + [z.real for z in crit if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real > 0]
+    best = max(np.polyval(P, x) / np.polyval(Q, x) for x in xs)
+    if len(P) == len(Q):
+        best = max(best, P[0] / Q[0])
+    return float(best)
+
+
+def _gain(num, den, freqs):
+    """``||num/den||_inf`` (freqs None) or ``min_w |num/den(iw)|`` over freqs."""
+    if freqs is None:
+        return float(np.sqrt(_peak(_abs2(num), _abs2(den))))
+    return float(min(abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w)) for w in freqs))
+
+
+def _stacked_norm(filt, subs):
+    """``||[Rf_0 Rw]||_inf`` for a 1 x k row: the peak of the sum of the
+    squared gains, over a common denominator."""
+    s = filt.s
+    parts = [sp.Poly(filt.fault_numerators[j], s).as_expr() / sp.Poly(filt.denominator, s).as_expr()
+             for j, x in enumerate(filt.spec) if x == 0] + list(filt.Rw)
+    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs))) for e in parts]
+    parts = [e for e in parts if e != 0]
+    if not parts:
+        return 0.0
+    total_den = sp.lcm_list([sp.fraction(e)[1] for e in parts])
+    D = _abs2([float(c) for c in sp.Poly(total_den, s).all_coeffs()])
+    P = np.zeros(1)
+    for e in parts:
+        n = sp.Poly(sp.cancel(e * total_den), s)
+        P = np.polyadd(P, _abs2([float(c) for c in n.all_coeffs()]))
+    return float(np.sqrt(_peak(P, D)))
 
 
 def detectability_report(model, freqs=(0,)):
