@@ -12,6 +12,7 @@
 #include "fdi_fly_safe.h"
 
 #include <math.h>
+#include <stddef.h>
 
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC optimize("fp-contract=off")
@@ -171,7 +172,7 @@ static void bank_init(fdi_fly_safe_axis_state_t *st, uint32_t bank)
 
 /* branch hint: invalid readings are the exception (code layout only) */
 #if defined(__GNUC__)
-#define UNLIKELY(x) __builtin_expect(!!(x), 0)
+#define UNLIKELY(x) (__builtin_expect(!!(x), 0) != 0)
 #else
 #define UNLIKELY(x) (x)
 #endif
@@ -197,12 +198,13 @@ static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_axis_state_t *st)
  * holds the last valid value and restarts its inhibit count. Returns the
  * reading's invalid bit. */
 static uint32_t take_reading(uint32_t j, const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
-                             float x)
+                             float reading)
 {
     uint32_t invalid = 0u;
+    float x = reading;
     shift(j, st);
     /* false for NaN, and for +-Inf as the limits are finite */
-    if (UNLIKELY(!(x >= c->range_lo[j] && x <= c->range_hi[j]))) {
+    if (UNLIKELY(!((x >= c->range_lo[j]) && (x <= c->range_hi[j])))) {
         invalid = 1u << j;
         x = st->sig_z1[j];  /* hold the last valid reading */
         st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_INHIBIT_SAMPLES;
@@ -303,8 +305,9 @@ static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_a
  * `persistence` samples fires it, as many samples within clear it. Returns
  * the bank's fired mask with this residual's bit updated. */
 static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st, uint32_t i,
-                                uint32_t bit, float r, uint32_t fired, uint32_t *inhibited)
+                                uint32_t bit, float r, uint32_t fired_in, uint32_t *inhibited)
 {
+    uint32_t fired = fired_in;
     if ((st->inhibited_inputs & DEPENDS[i]) != 0u) {
         st->count[i] = 0u;
         *inhibited |= bit;
@@ -562,10 +565,10 @@ void fdi_fly_safe_batch(fdi_fly_safe_t *fdi, const float *raw, uint32_t n, float
     for (i = 0u; i < n; ++i) {
         fdi_fly_safe_step(fdi, &raw[i * FDI_FLY_SAFE_N_INPUTS_TOTAL], &res[i * FDI_FLY_SAFE_N_RESIDUALS_TOTAL],
                           &status[i * FDI_FLY_SAFE_N_STATUS_TOTAL]);
-        if (signals != 0) {
+        if (signals != NULL) {
             for (k = 0u; k < FDI_FLY_SAFE_N_AXES; ++k) {
                 for (j = 0u; j < FDI_FLY_SAFE_N_SIGNALS; ++j) {
-                    signals[(i * FDI_FLY_SAFE_N_AXES + k) * FDI_FLY_SAFE_N_SIGNALS + j] = fdi->axis[k].sig[j];
+                    signals[(((i * FDI_FLY_SAFE_N_AXES) + k) * FDI_FLY_SAFE_N_SIGNALS) + j] = fdi->axis[k].sig[j];
                 }
             }
         }
@@ -574,7 +577,7 @@ void fdi_fly_safe_batch(fdi_fly_safe_t *fdi, const float *raw, uint32_t n, float
 
 const char *fdi_fly_safe_fault_name(uint32_t bank, uint32_t fault)
 {
-    if (bank >= FDI_FLY_SAFE_N_BANKS || fault >= N_FAULTS[bank]) {
+    if ((bank >= FDI_FLY_SAFE_N_BANKS) || (fault >= N_FAULTS[bank])) {
         return "";
     }
     return FAULT_NAMES[bank][fault];

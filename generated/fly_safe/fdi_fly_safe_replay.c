@@ -23,30 +23,30 @@ int main(int argc, char **argv)
     FILE *out;
     int rc = 0;
     if (argc != 3) {
-        fprintf(stderr, "usage: %s IN OUT\n", argv[0]);
+        (void)fprintf(stderr, "usage: %s IN OUT\n", argv[0]);
         return 2;
     }
     in = fopen(argv[1], "rb");
     if (in == NULL) {
-        fprintf(stderr, "%s: cannot open %s\n", argv[0], argv[1]);
+        (void)fprintf(stderr, "%s: cannot open %s\n", argv[0], argv[1]);
         return 1;
     }
     out = fopen(argv[2], "wb");
     if (out == NULL) {
-        fprintf(stderr, "%s: cannot open %s\n", argv[0], argv[2]);
-        fclose(in);
+        (void)fprintf(stderr, "%s: cannot open %s\n", argv[0], argv[2]);
+        (void)fclose(in);
         return 1;
     }
     fdi_fly_safe_init(&fdi);
     while (fread(raw, sizeof raw, 1u, in) == 1u) {
         fdi_fly_safe_step(&fdi, raw, res, status);
-        if (fwrite(res, sizeof res, 1u, out) != 1u || fwrite(status, sizeof status, 1u, out) != 1u) {
-            fprintf(stderr, "%s: write error\n", argv[0]);
+        if ((fwrite(res, sizeof res, 1u, out) != 1u) || (fwrite(status, sizeof status, 1u, out) != 1u)) {
+            (void)fprintf(stderr, "%s: write error\n", argv[0]);
             rc = 1;
             break;
         }
     }
-    fclose(in);
+    (void)fclose(in);
     if (fclose(out) != 0) {
         rc = 1;
     }

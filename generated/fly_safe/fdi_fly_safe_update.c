@@ -37,13 +37,13 @@ const fdi_fly_safe_params_t fdi_fly_safe_default_params[FDI_FLY_SAFE_N_AXES] = {
 
 static int finite_double(double x)
 {
-    return x == x && x <= DBL_MAX_D && x >= -DBL_MAX_D;
+    return (x == x) && (x <= DBL_MAX_D) && (x >= -DBL_MAX_D);
 }
 
 /* finite and representable as a float32 (no overflow to Inf) */
 static int finite_float(double x)
 {
-    return x == x && x <= FLT_MAX_D && x >= -FLT_MAX_D;
+    return (x == x) && (x <= FLT_MAX_D) && (x >= -FLT_MAX_D);
 }
 
 /* both roots of z^2 - a1 z - a2 inside |z| < RADIUS (Jury) */
@@ -51,7 +51,7 @@ static int stable(double a1, double a2)
 {
     const double m1 = (a1 < 0.0) ? -a1 : a1;
     const double m2 = (a2 < 0.0) ? -a2 : a2;
-    return m2 < RADIUS2 && m1 * RADIUS < RADIUS2 - a2;
+    return (m2 < RADIUS2) && ((m1 * RADIUS) < (RADIUS2 - a2));
 }
 
 uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi_fly_safe_params_t *p)
@@ -194,14 +194,14 @@ uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi
             return FDI_FLY_SAFE_UPDATE_UNSTABLE;
         }
     }
-    memcpy(c->term_b, fb, sizeof fb);
-    memcpy(c->res_a, fa, sizeof fa);
+    (void)memcpy(c->term_b, fb, sizeof fb);
+    (void)memcpy(c->res_a, fa, sizeof fa);
     return FDI_FLY_SAFE_UPDATE_APPLIED;
 }
 
 void fdi_fly_safe_update_init(fdi_fly_safe_update_t *u)
 {
-    memset(u, 0, sizeof *u);
+    (void)memset(u, 0, sizeof *u);
     u->table[0] = fdi_fly_safe_coefficients;
     u->table[1] = fdi_fly_safe_coefficients;
 }
@@ -230,7 +230,7 @@ uint32_t fdi_fly_safe_update_apply(fdi_fly_safe_update_t *u, uint32_t axis, cons
         u->table[shadow] = u->table[u->active];
     }
     r = fdi_fly_safe_update_axis(&u->table[shadow].axis[axis], p);
-    if (r == FDI_FLY_SAFE_UPDATE_APPLIED || was != 0u) {
+    if ((r == FDI_FLY_SAFE_UPDATE_APPLIED) || (was != 0u)) {
         u->pending = 1u;
     }
     u->count[r]++;
@@ -242,7 +242,7 @@ static uint32_t crc32(const uint32_t *words, uint32_t n)
     uint32_t crc = 0xFFFFFFFFu;
     uint32_t i;
     uint32_t k;
-    for (i = 0u; i < 4u * n; ++i) {
+    for (i = 0u; i < (4u * n); ++i) {
         crc ^= (words[i / 4u] >> (8u * (i % 4u))) & 0xFFu;
         for (k = 0u; k < 8u; ++k) {
             crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
@@ -255,7 +255,7 @@ static double record_double(const uint32_t *w)
 {
     const uint64_t bits = (uint64_t)w[0] | ((uint64_t)w[1] << 32);
     double d;
-    memcpy(&d, &bits, sizeof d);
+    (void)memcpy((uint8_t *)&d, (const uint8_t *)&bits, sizeof d);
     return d;
 }
 
@@ -265,7 +265,7 @@ static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
     fdi_fly_safe_params_t p;
     double v[FDI_FLY_SAFE_N_PARAMS];
     uint32_t k;
-    for (k = 0u; k + 1u < FDI_FLY_SAFE_RECORD_WORDS; ++k) {
+    for (k = 0u; (k + 1u) < FDI_FLY_SAFE_RECORD_WORDS; ++k) {
         if (u->staged[k] == 0u) {
             u->count[FDI_FLY_SAFE_UPDATE_INCOMPLETE]++;
             return FDI_FLY_SAFE_UPDATE_INCOMPLETE;
@@ -275,13 +275,13 @@ static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
         u->count[FDI_FLY_SAFE_UPDATE_CRC]++;
         return FDI_FLY_SAFE_UPDATE_CRC;
     }
-    if ((head & 0xFFu) != FDI_FLY_SAFE_RECORD_VERSION || ((head >> 16) & 0xFFu) != FDI_FLY_SAFE_N_PARAMS ||
-        (head >> 24) != 0u) {
+    if (((head & 0xFFu) != FDI_FLY_SAFE_RECORD_VERSION) || (((head >> 16) & 0xFFu) != FDI_FLY_SAFE_N_PARAMS) ||
+        ((head >> 24) != 0u)) {
         u->count[FDI_FLY_SAFE_UPDATE_VERSION]++;
         return FDI_FLY_SAFE_UPDATE_VERSION;
     }
     for (k = 0u; k < FDI_FLY_SAFE_N_PARAMS; ++k) {
-        v[k] = record_double(&words[1u + 2u * k]);
+        v[k] = record_double(&words[1u + (2u * k)]);
     }
     p.L_m = v[0];
     p.R_m = v[1];
@@ -304,27 +304,27 @@ static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
 uint32_t fdi_fly_safe_update_word(fdi_fly_safe_update_t *u, uint32_t index, uint32_t value, uint32_t *reply)
 {
     uint32_t k;
-    if (index + 1u < FDI_FLY_SAFE_RECORD_WORDS) {
+    if ((index + 1u) < FDI_FLY_SAFE_RECORD_WORDS) {
         u->record[index] = value;
         u->staged[index] = 1u;
         return 0u;
     }
-    if (index + 1u == FDI_FLY_SAFE_RECORD_WORDS) {
+    if ((index + 1u) == FDI_FLY_SAFE_RECORD_WORDS) {
         *reply = commit(u->record, value, u);
         for (k = 0u; k < FDI_FLY_SAFE_RECORD_WORDS; ++k) {
             u->staged[k] = 0u;      /* every update is a whole new record */
         }
         return 1u;
     }
-    if (index >= FDI_FLY_SAFE_REG_COUNTER && index < FDI_FLY_SAFE_REG_COUNTER + FDI_FLY_SAFE_UPDATE_N_RESULTS) {
+    if ((index >= FDI_FLY_SAFE_REG_COUNTER) && (index < (FDI_FLY_SAFE_REG_COUNTER + FDI_FLY_SAFE_UPDATE_N_RESULTS))) {
         *reply = u->count[index - FDI_FLY_SAFE_REG_COUNTER];
         return 1u;
     }
     if (index >= FDI_FLY_SAFE_REG_TABLE) {
         const uint32_t axis = (index - FDI_FLY_SAFE_REG_TABLE) / 0x800u;
         const uint32_t word = (index - FDI_FLY_SAFE_REG_TABLE) % 0x800u;
-        if (axis < FDI_FLY_SAFE_N_AXES && word < FDI_FLY_SAFE_TABLE_WORDS) {
-            memcpy(reply, (const uint8_t *)&u->table[u->active].axis[axis] + 4u * word, 4u);
+        if ((axis < FDI_FLY_SAFE_N_AXES) && (word < FDI_FLY_SAFE_TABLE_WORDS)) {
+            (void)memcpy((uint8_t *)reply, &((const uint8_t *)&u->table[u->active].axis[axis])[4u * word], 4u);
             return 1u;
         }
     }

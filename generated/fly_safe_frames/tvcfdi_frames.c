@@ -71,19 +71,21 @@ static const uint16_t crc16_table[256] = {
 uint8_t tf_crc8_update(uint8_t crc, const uint8_t *data, uint32_t n)
 {
     uint32_t i;
+    uint8_t c = crc;
     for (i = 0u; i < n; ++i) {
-        crc = crc8_table[(uint8_t)(crc ^ data[i])];
+        c = crc8_table[(uint8_t)(c ^ data[i])];
     }
-    return crc;
+    return c;
 }
 
 uint16_t tf_crc16_update(uint16_t crc, const uint8_t *data, uint32_t n)
 {
     uint32_t i;
+    uint16_t c = crc;
     for (i = 0u; i < n; ++i) {
-        crc = (uint16_t)((uint16_t)(crc << 8) ^ crc16_table[(uint8_t)((crc >> 8) ^ data[i])]);
+        c = (uint16_t)((uint16_t)(c << 8) ^ crc16_table[(uint8_t)((c >> 8) ^ data[i])]);
     }
-    return crc;
+    return c;
 }
 
 uint8_t tf_can_crc(uint32_t id, const uint8_t *data, uint32_t len)
@@ -94,7 +96,7 @@ uint8_t tf_can_crc(uint32_t id, const uint8_t *data, uint32_t len)
     idb[1] = (uint8_t)((id >> 8) & 0xFFu);
     crc = tf_crc8_update(crc, idb, 2u);
     if (len > 1u) {
-        crc = tf_crc8_update(crc, data + 1, len - 1u);
+        crc = tf_crc8_update(crc, &data[1], len - 1u);
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
@@ -131,14 +133,14 @@ uint32_t tf_get_u32(const uint8_t *p)
 uint32_t tf_f32_bits(float v)
 {
     uint32_t b;
-    memcpy(&b, &v, sizeof b);
+    (void)memcpy((uint8_t *)&b, (const uint8_t *)&v, sizeof b);
     return b;
 }
 
 float tf_bits_f32(uint32_t b)
 {
     float v;
-    memcpy(&v, &b, sizeof v);
+    (void)memcpy((uint8_t *)&v, (const uint8_t *)&b, sizeof v);
     return v;
 }
 
@@ -154,22 +156,27 @@ float tf_get_f32(const uint8_t *p)
 
 uint32_t tf_cobs_encode(const uint8_t *src, uint32_t n, uint8_t *dst, uint32_t cap)
 {
-    uint32_t out = 1u, code_at = 0u, i;
+    uint32_t out = 1u;
+    uint32_t code_at = 0u;
+    uint32_t i;
     uint8_t code = 1u;
-    if (cap < 1u || n + n / 254u + 1u > cap) {
+    if ((cap < 1u) || ((n + (n / 254u) + 1u) > cap)) {
         return 0u;
     }
     for (i = 0u; i < n; ++i) {
         if (src[i] == 0u) {
             dst[code_at] = code;
-            code_at = out++;
+            code_at = out;
+            ++out;
             code = 1u;
         } else {
-            dst[out++] = src[i];
+            dst[out] = src[i];
+            ++out;
             ++code;
             if (code == 0xFFu) {
                 dst[code_at] = code;
-                code_at = out++;
+                code_at = out;
+                ++out;
                 code = 1u;
             }
         }
@@ -180,24 +187,29 @@ uint32_t tf_cobs_encode(const uint8_t *src, uint32_t n, uint8_t *dst, uint32_t c
 
 int32_t tf_cobs_decode(const uint8_t *src, uint32_t n, uint8_t *dst, uint32_t cap)
 {
-    uint32_t i = 0u, out = 0u, k;
+    uint32_t i = 0u;
+    uint32_t out = 0u;
+    uint32_t k;
     while (i < n) {
         uint8_t code = src[i];
-        if (code == 0u || i + code > n) {
+        if ((code == 0u) || ((i + code) > n)) {
             return -1;
         }
         ++i;
         for (k = 1u; k < code; ++k) {
-            if (src[i] == 0u || out >= cap) {
+            if ((src[i] == 0u) || (out >= cap)) {
                 return -1;
             }
-            dst[out++] = src[i++];
+            dst[out] = src[i];
+            ++out;
+            ++i;
         }
-        if (code != 0xFFu && i < n) {
+        if ((code != 0xFFu) && (i < n)) {
             if (out >= cap) {
                 return -1;
             }
-            dst[out++] = 0u;
+            dst[out] = 0u;
+            ++out;
         }
     }
     return (int32_t)out;
@@ -223,17 +235,17 @@ uint32_t tf_serial_encode(uint8_t type, uint16_t seq, const uint8_t *payload, ui
     uint8_t raw[TF_MAX_RAW];
     uint32_t n;
     uint16_t crc;
-    if (len > TF_MAX_PAYLOAD || cap < 2u) {
+    if ((len > TF_MAX_PAYLOAD) || (cap < 2u)) {
         return 0u;
     }
     raw[0] = (uint8_t)TF_SERIAL_VERSION;
     raw[1] = type;
-    tf_put_u16(raw + 2, seq);
+    tf_put_u16(&raw[2], seq);
     if (len > 0u) {
-        memcpy(raw + 4, payload, len);
+        (void)memcpy(&raw[4], payload, len);
     }
     crc = tf_serial_crc(raw, 4u + len);
-    tf_put_u16(raw + 4 + len, crc);
+    tf_put_u16(&raw[4u + len], crc);
     n = tf_cobs_encode(raw, 6u + len, out, cap - 1u);
     if (n == 0u) {
         return 0u;
@@ -245,7 +257,8 @@ uint32_t tf_serial_encode(uint8_t type, uint16_t seq, const uint8_t *payload, ui
 tf_status_t tf_serial_decode(const uint8_t *enc, uint32_t n, tf_serial_frame_t *frame)
 {
     uint8_t raw[TF_MAX_RAW];
-    int32_t m, want;
+    int32_t m;
+    int32_t want;
     uint32_t len;
     if (n > TF_MAX_ENCODED) {
         return TF_STAT_RX_OVERSIZE;
@@ -258,7 +271,7 @@ tf_status_t tf_serial_decode(const uint8_t *enc, uint32_t n, tf_serial_frame_t *
         return TF_STAT_RX_LENGTH;
     }
     len = (uint32_t)m - 6u;
-    if (tf_serial_crc(raw, (uint32_t)m - 2u) != tf_get_u16(raw + m - 2)) {
+    if (tf_serial_crc(raw, (uint32_t)m - 2u) != tf_get_u16(&raw[(uint32_t)m - 2u])) {
         return TF_STAT_RX_CRC;
     }
     if (raw[0] != TF_SERIAL_VERSION) {
@@ -268,15 +281,15 @@ tf_status_t tf_serial_decode(const uint8_t *enc, uint32_t n, tf_serial_frame_t *
     if (want == -2) {
         return TF_STAT_RX_UNKNOWN;
     }
-    if ((want >= 0 && len != (uint32_t)want) || (want == -3 && len > 1u) || len > TF_MAX_PAYLOAD) {
+    if (((want >= 0) && (len != (uint32_t)want)) || ((want == -3) && (len > 1u)) || (len > TF_MAX_PAYLOAD)) {
         return TF_STAT_RX_LENGTH;
     }
     frame->version = raw[0];
     frame->type = raw[1];
-    frame->seq = tf_get_u16(raw + 2);
+    frame->seq = tf_get_u16(&raw[2]);
     frame->len = len;
     if (len > 0u) {
-        memcpy(frame->payload, raw + 4, len);
+        (void)memcpy(frame->payload, &raw[4], len);
     }
     return TF_OK;
 }
@@ -292,13 +305,14 @@ tf_status_t tf_serial_rx_byte(tf_serial_rx_t *rx, uint8_t byte, tf_serial_frame_
     tf_status_t st;
     if (byte != 0u) {
         if (rx->n < TF_MAX_ENCODED) {
-            rx->buf[rx->n++] = byte;
+            rx->buf[rx->n] = byte;
+            ++rx->n;
         } else {
             rx->overflow = 1u;
         }
         return TF_NONE;
     }
-    if (rx->overflow) {
+    if (rx->overflow != 0u) {
         tf_serial_rx_init(rx);
         return TF_STAT_RX_OVERSIZE;
     }
@@ -313,14 +327,14 @@ tf_status_t tf_serial_rx_byte(tf_serial_rx_t *rx, uint8_t byte, tf_serial_frame_
 tf_status_t tf_seq_check(tf_seq_t *s, uint16_t seq, uint16_t mask, uint32_t *lost)
 {
     uint16_t d;
+    const uint16_t q = (uint16_t)(seq & mask);
     *lost = 0u;
-    seq = (uint16_t)(seq & mask);
-    if (!s->valid) {
+    if (s->valid == 0u) {
         s->valid = 1u;
-        s->last = seq;
+        s->last = q;
         return TF_OK;
     }
-    d = (uint16_t)((uint16_t)(seq - s->last) & mask);
+    d = (uint16_t)((uint16_t)(q - s->last) & mask);
     if (d == 0u) {
         return TF_STAT_RX_DUPLICATE;
     }
@@ -328,7 +342,7 @@ tf_status_t tf_seq_check(tf_seq_t *s, uint16_t seq, uint16_t mask, uint32_t *los
         return TF_STAT_RX_REORDERED;
     }
     *lost = (uint32_t)d - 1u;
-    s->last = seq;
+    s->last = q;
     return TF_OK;
 }
 
@@ -361,7 +375,7 @@ static const can_layout_t can_table[TF_CAN_N_IDS] = {
 /* parameter, control and stats messages: an index u16 and one 32-bit word */
 static int is_word_kind(uint8_t kind)
 {
-    return kind == TF_CAN_KIND_PARAMETER || kind == TF_CAN_KIND_CONTROL || kind == TF_CAN_KIND_STATS;
+    return (kind == TF_CAN_KIND_PARAMETER) || (kind == TF_CAN_KIND_CONTROL) || (kind == TF_CAN_KIND_STATS);
 }
 
 int32_t tf_can_index(uint32_t id)
@@ -379,7 +393,7 @@ uint32_t tf_can_id(uint8_t kind, uint8_t axis, uint8_t fd)
 {
     uint32_t i;
     for (i = 0u; i < TF_CAN_N_IDS; ++i) {
-        if (can_table[i].kind == kind && can_table[i].axis == axis && can_table[i].fd == (fd ? 1u : 0u)) {
+        if ((can_table[i].kind == kind) && (can_table[i].axis == axis) && (can_table[i].fd == ((fd != 0u) ? 1u : 0u))) {
             return can_table[i].id;
         }
     }
@@ -395,21 +409,21 @@ uint32_t tf_can_encode(const tf_can_msg_t *m, uint8_t data[64])
         return 0u;
     }
     t = &can_table[idx];
-    memset(data, 0, t->len);
+    (void)memset(data, 0, t->len);
     data[1] = (uint8_t)(m->counter & 0x0Fu);
-    tf_put_u16(data + 2, m->sample);
-    if (is_word_kind(t->kind)) {
-        tf_put_u32(data + 4, m->raw[0]);
-    } else if (t->fd) {
-        for (k = 0u; k < t->nvalues && k < TF_MAX_VALUES; ++k) {
-            tf_put_u32(data + 4 + 4u * k, m->raw[k]);
+    tf_put_u16(&data[2], m->sample);
+    if (is_word_kind(t->kind) != 0) {
+        tf_put_u32(&data[4], m->raw[0]);
+    } else if (t->fd != 0u) {
+        for (k = 0u; (k < t->nvalues) && (k < TF_MAX_VALUES); ++k) {
+            tf_put_u32(&data[4u + (4u * k)], m->raw[k]);
         }
     } else {
         if (m->mux >= t->nvalues) {
             return 0u;
         }
         data[1] = (uint8_t)(data[1] | (uint8_t)(m->mux << 4));
-        tf_put_u32(data + 4, m->raw[0]);
+        tf_put_u32(&data[4], m->raw[0]);
     }
     data[0] = tf_can_crc(m->id, data, t->len);
     return t->len;
@@ -425,7 +439,7 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
     }
     t = &can_table[idx];
     if (len != t->len) {
-        return len > t->len ? TF_STAT_RX_OVERSIZE : TF_STAT_RX_LENGTH;
+        return (len > t->len) ? TF_STAT_RX_OVERSIZE : TF_STAT_RX_LENGTH;
     }
     if (tf_can_crc(id, data, len) != data[0]) {
         return TF_STAT_RX_CRC;
@@ -436,21 +450,21 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
     m->fd = t->fd;
     m->counter = (uint8_t)(data[1] & 0x0Fu);
     m->mux = (uint8_t)(data[1] >> 4);
-    m->sample = tf_get_u16(data + 2);
-    if (is_word_kind(t->kind) || !t->fd) {
-        if (m->mux != 0u && (t->fd || is_word_kind(t->kind) || m->mux >= t->nvalues)) {
+    m->sample = tf_get_u16(&data[2]);
+    if ((is_word_kind(t->kind) != 0) || (t->fd == 0u)) {
+        if ((m->mux != 0u) && ((t->fd != 0u) || (is_word_kind(t->kind) != 0) || (m->mux >= t->nvalues))) {
             return TF_STAT_RX_UNKNOWN;
         }
         m->nvalues = 1u;
-        m->raw[0] = tf_get_u32(data + 4);
+        m->raw[0] = tf_get_u32(&data[4]);
         return TF_OK;
     }
     if (m->mux != 0u) {
         return TF_STAT_RX_UNKNOWN;
     }
     m->nvalues = t->nvalues;
-    for (k = 0u; k < t->nvalues && k < TF_MAX_VALUES; ++k) {
-        m->raw[k] = tf_get_u32(data + 4 + 4u * k);
+    for (k = 0u; (k < t->nvalues) && (k < TF_MAX_VALUES); ++k) {
+        m->raw[k] = tf_get_u32(&data[4u + (4u * k)]);
     }
     return TF_OK;
 }

@@ -6,7 +6,7 @@
 
 #include <string.h>
 
-#define ALL_INPUTS ((uint32_t)((1uL << TF_N_INPUTS) - 1u))
+#define ALL_INPUTS ((1u << TF_N_INPUTS) - 1u)   /* TF_N_INPUTS <= 15: a 4-bit mux */
 
 #ifndef TVCFDI_NODE_ECHO
 /* the frames carry exactly the FDI's arrays */
@@ -29,13 +29,14 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
                   uint32_t status[TF_N_STATUS_TOTAL])
 {
 #ifdef TVCFDI_NODE_ECHO
-    uint32_t a, k;
+    uint32_t a;
+    uint32_t k;
     for (a = 0u; a < TF_N_AXES; ++a) {
         for (k = 0u; k < TF_N_RESIDUALS; ++k) {
-            res[a * TF_N_RESIDUALS + k] = raw[a * TF_N_INPUTS + (k % TF_N_INPUTS)];
+            res[(a * TF_N_RESIDUALS) + k] = raw[(a * TF_N_INPUTS) + (k % TF_N_INPUTS)];
         }
         for (k = 0u; k < TF_N_BANKS; ++k) {
-            status[a * TF_N_BANKS + k] = node->steps + k;
+            status[(a * TF_N_BANKS) + k] = node->steps + k;
         }
     }
 #else
@@ -49,7 +50,7 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
 void tf_node_init(tf_node_t *node)
 {
     uint32_t k;
-    memset(node, 0, sizeof *node);
+    (void)memset(node, 0, sizeof *node);
     model_init(node);
     for (k = 0u; k < TF_MAX_LANES; ++k) {
         tf_serial_rx_init(&node->lane[k].rx);
@@ -69,7 +70,7 @@ const uint32_t *tf_node_stats(const tf_node_t *node)
 
 const uint32_t *tf_node_lane_stats(const tf_node_t *node, uint32_t lane)
 {
-    return node->lane[lane < TF_MAX_LANES ? lane : 0u].stats.count;
+    return node->lane[(lane < TF_MAX_LANES) ? lane : 0u].stats.count;
 }
 
 /* a serial counter: the lane's and the node's */
@@ -94,24 +95,24 @@ static uint32_t reply(tf_node_t *node, uint32_t lane, uint8_t type, const uint8_
 static uint32_t stats_reply(tf_node_t *node, uint32_t lane, uint32_t which, uint8_t *tx, uint32_t cap)
 {
     uint8_t p[TF_STATS_PAYLOAD];
-    const uint32_t *c = which < TF_MAX_LANES ? node->lane[which].stats.count : node->stats.count;
+    const uint32_t *c = (which < TF_MAX_LANES) ? node->lane[which].stats.count : node->stats.count;
     uint32_t k;
     for (k = 0u; k < (uint32_t)TF_N_STATS; ++k) {
-        tf_put_u32(p + 4u * k, c[k]);
+        tf_put_u32(&p[4u * k], c[k]);
     }
     return reply(node, lane, (uint8_t)TF_TYPE_STATS, p, TF_STATS_PAYLOAD, tx, cap);
 }
 
 int tf_node_lane_ready(const tf_node_t *node, uint32_t lane)
 {
-    return lane < TF_MAX_LANES && !node->lane[lane].held;
+    return ((lane < TF_MAX_LANES) && (node->lane[lane].held == 0u)) ? 1 : 0;
 }
 
 void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte)
 {
     tf_lane_t *l;
     tf_status_t st;
-    if (!tf_node_lane_ready(node, lane)) {
+    if (tf_node_lane_ready(node, lane) == 0) {
         return;
     }
     l = &node->lane[lane];
@@ -123,11 +124,11 @@ void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte)
         count(node, lane, (uint32_t)st, 1u);
         return;
     }
-    if (l->frame.type == TF_TYPE_OUTPUT || l->frame.type == TF_TYPE_STATS) {
+    if ((l->frame.type == TF_TYPE_OUTPUT) || (l->frame.type == TF_TYPE_STATS)) {
         count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a type this side takes */
         return;
     }
-    if (l->frame.type != TF_TYPE_RESET && (lane >= node->lanes || (l->frame.seq & (node->lanes - 1u)) != lane)) {
+    if ((l->frame.type != TF_TYPE_RESET) && ((lane >= node->lanes) || ((l->frame.seq & (node->lanes - 1u)) != lane))) {
         count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* a lane not in use, or the wrong lane */
         return;
     }
@@ -138,10 +139,10 @@ void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte)
 static uint32_t take_reset(tf_node_t *node, uint32_t lane, uint8_t *tx, uint32_t cap)
 {
     tf_serial_frame_t *f = &node->lane[lane].frame;
-    uint32_t lanes = f->len > 0u ? f->payload[0] : 1u;
+    uint32_t lanes = (f->len > 0u) ? f->payload[0] : 1u;
     uint16_t seq = f->seq;
     node->lane[lane].held = 0u;
-    if (lanes == 0u || lanes > TF_MAX_LANES || (lanes & (lanes - 1u)) != 0u) {
+    if ((lanes == 0u) || (lanes > TF_MAX_LANES) || ((lanes & (lanes - 1u)) != 0u)) {
         count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a lane count this node takes */
         return 0u;
     }
@@ -162,27 +163,27 @@ static uint32_t serve(tf_node_t *node, uint32_t lane, const tf_serial_frame_t *f
     switch (f->type) {
     case TF_TYPE_SAMPLE:
         for (k = 0u; k < TF_N_INPUTS_TOTAL; ++k) {
-            node->raw[k] = tf_get_f32(f->payload + 4u * k);
+            node->raw[k] = tf_get_f32(&f->payload[4u * k]);
         }
         tf_node_step(node, node->raw, node->res, node->status);
         node->lane[lane].stats.count[TF_STAT_SAMPLES]++;
         tf_put_u16(p, f->seq);
         for (k = 0u; k < TF_N_RESIDUALS_TOTAL; ++k) {
-            tf_put_f32(p + 2u + 4u * k, node->res[k]);
+            tf_put_f32(&p[2u + (4u * k)], node->res[k]);
         }
         for (k = 0u; k < TF_N_STATUS_TOTAL; ++k) {
-            tf_put_u32(p + 2u + 4u * (TF_N_RESIDUALS_TOTAL + k), node->status[k]);
+            tf_put_u32(&p[2u + (4u * (TF_N_RESIDUALS_TOTAL + k))], node->status[k]);
         }
         return reply(node, lane, (uint8_t)TF_TYPE_OUTPUT, p, TF_OUTPUT_PAYLOAD, tx, cap);
     case TF_TYPE_ECHO:
         return reply(node, lane, (uint8_t)TF_TYPE_ECHO, f->payload, f->len, tx, cap);
     case TF_TYPE_STATS_REQUEST:
-        return stats_reply(node, lane, f->len > 0u ? f->payload[0] : TF_MAX_LANES, tx, cap);
+        return stats_reply(node, lane, (f->len > 0u) ? f->payload[0] : TF_MAX_LANES, tx, cap);
     default:                        /* TF_TYPE_PARAMETER: index u16, 32-bit word */
 #ifndef TVCFDI_NODE_ECHO
-        if (fdi_fly_safe_update_word(&node->update, tf_get_u16(f->payload), tf_get_u32(f->payload + 2u), &k)) {
+        if (fdi_fly_safe_update_word(&node->update, tf_get_u16(f->payload), tf_get_u32(&f->payload[2]), &k) != 0u) {
             tf_put_u16(p, tf_get_u16(f->payload));
-            tf_put_u32(p + 2u, k);
+            tf_put_u32(&p[2], k);
             return reply(node, lane, (uint8_t)TF_TYPE_PARAMETER, p, TF_PARAMETER_PAYLOAD, tx, cap);
         }
 #endif
@@ -193,32 +194,33 @@ static uint32_t serve(tf_node_t *node, uint32_t lane, const tf_serial_frame_t *f
 int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_cap, uint32_t *n)
 {
     tf_lane_t *l;
-    uint32_t k, t;
+    uint32_t k;
+    uint32_t t;
     uint16_t d;
     *n = 0u;
     for (k = 0u; k < TF_MAX_LANES; ++k) {       /* a reset is taken at once, from any lane */
-        if (node->lane[k].held && node->lane[k].frame.type == TF_TYPE_RESET) {
+        if ((node->lane[k].held != 0u) && (node->lane[k].frame.type == TF_TYPE_RESET)) {
             *lane = k;
             *n = take_reset(node, k, tx, tx_cap);
             return 1;
         }
     }
     /* the lane whose turn it is; before any reference (no reset yet, 1 lane) lane 0 */
-    t = node->next.valid ? ((uint32_t)(uint16_t)(node->next.last + 1u) & (node->lanes - 1u)) : 0u;
+    t = (node->next.valid != 0u) ? ((uint32_t)(uint16_t)(node->next.last + 1u) & (node->lanes - 1u)) : 0u;
     l = &node->lane[t];
-    if (!l->held) {
+    if (l->held == 0u) {
         return 0;
     }
     *lane = t;
-    if (node->next.valid) {
+    if (node->next.valid != 0u) {
         d = (uint16_t)(l->frame.seq - (uint16_t)(node->next.last + 1u));
         if (d >= 0x7FFFu) {                     /* at or behind the last taken: dropped */
-            count(node, t, (uint32_t)((l->taken.valid && l->taken.last == l->frame.seq) ? TF_STAT_RX_DUPLICATE
-                                                                                       : TF_STAT_RX_REORDERED), 1u);
+            count(node, t, (uint32_t)(((l->taken.valid != 0u) && (l->taken.last == l->frame.seq)) ? TF_STAT_RX_DUPLICATE
+                                                                                                       : TF_STAT_RX_REORDERED), 1u);
             l->held = 0u;
             return 1;
         }
-        if (d != 0u && node->lanes > 1u) {      /* this turn's frame was lost: skip the turn, keep the frame */
+        if ((d != 0u) && (node->lanes > 1u)) {      /* this turn's frame was lost: skip the turn, keep the frame */
             count(node, t, (uint32_t)TF_STAT_RX_LOST, 1u);
             node->next.last = (uint16_t)(node->next.last + 1u);
             return 1;
@@ -236,10 +238,12 @@ int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_
 
 uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_t tx_cap)
 {
-    uint32_t lane, m, n = 0u;
+    uint32_t lane;
+    uint32_t m;
+    uint32_t n = 0u;
     tf_node_lane_byte(node, 0u, byte);
-    while (tf_node_lane_take(node, &lane, tx, tx_cap, &m)) {    /* one lane: at most one frame per byte */
-        n = m > 0u ? m : n;
+    while (tf_node_lane_take(node, &lane, tx, tx_cap, &m) != 0) {    /* one lane: at most one frame per byte */
+        n = (m > 0u) ? m : n;
     }
     return n;
 }
@@ -247,27 +251,29 @@ uint32_t tf_node_serial_byte(tf_node_t *node, uint8_t byte, uint8_t *tx, uint32_
 static uint32_t can_outputs(tf_node_t *node, uint8_t fd, uint16_t sample, tf_can_frame_t out[TF_MAX_CAN_OUT])
 {
     tf_can_msg_t m;
-    uint32_t a, k, n = 0u;
+    uint32_t a;
+    uint32_t k;
+    uint32_t n = 0u;
     int32_t idx;
     for (a = 0u; a < TF_N_AXES; ++a) {
         uint32_t vals[TF_N_OUTPUTS];
         for (k = 0u; k < TF_N_RESIDUALS; ++k) {
-            vals[k] = tf_f32_bits(node->res[a * TF_N_RESIDUALS + k]);
+            vals[k] = tf_f32_bits(node->res[(a * TF_N_RESIDUALS) + k]);
         }
         for (k = 0u; k < TF_N_BANKS; ++k) {
-            vals[TF_N_RESIDUALS + k] = node->status[a * TF_N_BANKS + k];
+            vals[TF_N_RESIDUALS + k] = node->status[(a * TF_N_BANKS) + k];
         }
-        memset(&m, 0, sizeof m);
+        (void)memset(&m, 0, sizeof m);
         m.id = tf_can_id((uint8_t)TF_CAN_KIND_OUTPUT, (uint8_t)a, fd);
         m.sample = sample;
         idx = tf_can_index(m.id);
         if (idx < 0) {
             continue;
         }
-        for (k = 0u; k < (fd ? 1u : TF_N_OUTPUTS); ++k) {
+        for (k = 0u; k < ((fd != 0u) ? 1u : TF_N_OUTPUTS); ++k) {
             m.counter = node->can_counter[idx];
-            if (fd) {
-                memcpy(m.raw, vals, sizeof vals);
+            if (fd != 0u) {
+                (void)memcpy(m.raw, vals, sizeof vals);
             } else {
                 m.mux = (uint8_t)k;
                 m.raw[0] = vals[k];
@@ -286,11 +292,12 @@ static uint32_t can_outputs(tf_node_t *node, uint8_t fd, uint16_t sample, tf_can
  * as they were before these replies, on the variant (FD or classic) asked on. */
 static uint32_t can_stats(tf_node_t *node, uint8_t fd, tf_can_frame_t out[TF_MAX_CAN_OUT])
 {
-    const tf_stats_t snap = node->stats;
+    tf_stats_t snap;
     tf_can_msg_t m;
     uint32_t k;
     int32_t idx;
-    memset(&m, 0, sizeof m);
+    snap = node->stats;
+    (void)memset(&m, 0, sizeof m);
     m.id = tf_can_id((uint8_t)TF_CAN_KIND_STATS, 0u, fd);
     idx = tf_can_index(m.id);
     if (idx < 0) {
@@ -312,19 +319,22 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
                            tf_can_frame_t out[TF_MAX_CAN_OUT])
 {
     tf_can_msg_t m;
-    uint32_t lost = 0u, k, a, bits;
+    uint32_t lost = 0u;
+    uint32_t k;
+    uint32_t a;
+    uint32_t bits;
     int32_t idx;
     tf_status_t st = tf_can_decode(id, data, len, &m);
     if (st != TF_OK) {
         node->stats.count[st]++;
         return 0u;
     }
-    if (m.kind == TF_CAN_KIND_OUTPUT || m.kind == TF_CAN_KIND_STATS) {
+    if ((m.kind == TF_CAN_KIND_OUTPUT) || (m.kind == TF_CAN_KIND_STATS)) {
         node->stats.count[TF_STAT_RX_UNKNOWN]++;        /* not a message this side takes */
         return 0u;
     }
     idx = tf_can_index(id);
-    if (m.kind == TF_CAN_KIND_CONTROL && m.sample == TF_CAN_COMMAND_RESET) {
+    if ((m.kind == TF_CAN_KIND_CONTROL) && (m.sample == TF_CAN_COMMAND_RESET)) {
         tf_node_init(node);                             /* whatever its counter: a new start */
         node->can_seq[idx].valid = 1u;
         node->can_seq[idx].last = m.counter;
@@ -353,30 +363,32 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
         return 0u;
     }
     a = m.axis;
-    if (node->have[a] != 0u && node->sample[a] != m.sample) {
+    if ((node->have[a] != 0u) && (node->sample[a] != m.sample)) {
         node->stats.count[TF_STAT_RX_INCOMPLETE]++;     /* a new sample before the last was whole */
         node->have[a] = 0u;
     }
     node->sample[a] = m.sample;
-    if (m.fd) {
+    if (m.fd != 0u) {
         for (k = 0u; k < TF_N_INPUTS; ++k) {
-            node->raw[a * TF_N_INPUTS + k] = tf_bits_f32(m.raw[k]);
+            node->raw[(a * TF_N_INPUTS) + k] = tf_bits_f32(m.raw[k]);
         }
         node->have[a] = ALL_INPUTS;
     } else {
-        node->raw[a * TF_N_INPUTS + m.mux] = tf_bits_f32(m.raw[0]);
-        node->have[a] |= 1uL << m.mux;
+        node->raw[(a * TF_N_INPUTS) + m.mux] = tf_bits_f32(m.raw[0]);
+        node->have[a] |= 1u << m.mux;
     }
     if (node->have[a] != ALL_INPUTS) {
         return 0u;
     }
     bits = 0u;
     for (k = 0u; k < TF_N_AXES; ++k) {
-        if (node->have[k] == ALL_INPUTS && node->sample[k] == m.sample) {
+        if ((node->have[k] == ALL_INPUTS) && (node->sample[k] == m.sample)) {
             bits++;
         } else if (node->have[k] == ALL_INPUTS) {
             node->stats.count[TF_STAT_RX_INCOMPLETE]++; /* another axis is on an older sample */
             node->have[k] = 0u;
+        } else {
+            /* still assembling this axis's sample */
         }
     }
     if (bits != TF_N_AXES) {

@@ -17,6 +17,8 @@
  */
 #include "fdi_fly_safe_q31.h"
 
+#include <stddef.h>
+
 /* ---- structure, shared by every axis ---------------------------------- */
 
 /* stored raw value = code * 2^IN_SHIFT (saturated) */
@@ -183,8 +185,9 @@ static inline int32_t sat32(int64_t v)
 static inline int64_t feedback(int64_t y, int32_t a, uint32_t ext)
 {
     if (ext != 0u) {
-        const int64_t lo = (int64_t)((uint64_t)y & 0xFFFFFFFFu);
-        return ((lo * (int64_t)a) >> 32) + (y >> 32) * (int64_t)a;
+        const uint64_t lo_bits = (uint64_t)y & 0xFFFFFFFFu;
+        const int64_t lo = (int64_t)lo_bits;
+        return ((lo * (int64_t)a) >> 32) + ((y >> 32) * (int64_t)a);
     }
     return y * (int64_t)a;
 }
@@ -194,18 +197,20 @@ static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int
 {
     const uint32_t shift = 31u - post;
 #if FDI_FLY_SAFE_Q31_ROUND_NEAREST
-    const int64_t half = (int64_t)1 << (shift - 1u);
+    const uint32_t below = shift - 1u;
+    const int64_t half = (int64_t)1 << below;
 #else
     const int64_t half = 0;
 #endif
     const int32_t y = sat32((acc + half) >> shift);
     *y2 = *y1;
     if (ext != 0u) {
+        const uint32_t up = post + 1u;
         const int64_t unit = (int64_t)1 << shift;
         const int64_t lo = (int64_t)INT32_MIN * unit;
-        const int64_t hi = (int64_t)INT32_MAX * unit + (unit - 1);
+        const int64_t hi = ((int64_t)INT32_MAX * unit) + (unit - 1);
         const int64_t c = (acc < lo) ? lo : ((acc > hi) ? hi : acc);
-        *y1 = c * ((int64_t)1 << (post + 1u));
+        *y1 = c * ((int64_t)1 << up);
     } else {
         *y1 = (int64_t)y;
     }
@@ -246,7 +251,7 @@ static void bank_init(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank)
 
 /* branch hint: invalid readings are the exception (code layout only) */
 #if defined(__GNUC__)
-#define UNLIKELY(x) __builtin_expect(!!(x), 0)
+#define UNLIKELY(x) (__builtin_expect(!!(x), 0) != 0)
 #else
 #define UNLIKELY(x) (x)
 #endif
@@ -277,7 +282,7 @@ static uint32_t take_reading(uint32_t j, const fdi_fly_safe_q31_axis_coefficient
     uint32_t invalid = 0u;
     int32_t x;
     shift(j, st);
-    if (UNLIKELY(code < c->range_lo[j] || code > c->range_hi[j])) {
+    if (UNLIKELY((code < c->range_lo[j]) || (code > c->range_hi[j]))) {
         invalid = 1u << j;
         x = st->sig_z1[j];  /* hold the last valid reading */
         st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES;
@@ -380,14 +385,15 @@ static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_sa
  * `persistence` samples fires it, as many samples within clear it. Returns
  * the bank's fired mask with this residual's bit updated. */
 static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
-                                uint32_t bit, int32_t r, uint32_t fired, uint32_t *inhibited)
+                                uint32_t bit, int32_t r, uint32_t fired_in, uint32_t *inhibited)
 {
+    uint32_t fired = fired_in;
     if ((st->inhibited_inputs & DEPENDS[i]) != 0u) {
         st->count[i] = 0u;
         *inhibited |= bit;
         return fired & ~bit;
     }
-    if (r > c->threshold[i] || r < -c->threshold[i]) {
+    if ((r > c->threshold[i]) || (r < -c->threshold[i])) {
         if (st->count[i] < c->persistence[i]) {
             st->count[i]++;
         }
@@ -633,10 +639,10 @@ void fdi_fly_safe_q31_batch(fdi_fly_safe_q31_t *fdi, const int32_t *raw, uint32_
     for (i = 0u; i < n; ++i) {
         fdi_fly_safe_q31_step(fdi, &raw[i * FDI_FLY_SAFE_Q31_N_INPUTS_TOTAL], &res[i * FDI_FLY_SAFE_Q31_N_RESIDUALS_TOTAL],
                               &status[i * FDI_FLY_SAFE_Q31_N_STATUS_TOTAL]);
-        if (signals != 0) {
+        if (signals != NULL) {
             for (k = 0u; k < FDI_FLY_SAFE_Q31_N_AXES; ++k) {
                 for (j = 0u; j < FDI_FLY_SAFE_Q31_N_SIGNALS; ++j) {
-                    signals[(i * FDI_FLY_SAFE_Q31_N_AXES + k) * FDI_FLY_SAFE_Q31_N_SIGNALS + j] = fdi->axis[k].sig[j];
+                    signals[(((i * FDI_FLY_SAFE_Q31_N_AXES) + k) * FDI_FLY_SAFE_Q31_N_SIGNALS) + j] = fdi->axis[k].sig[j];
                 }
             }
         }
@@ -645,7 +651,7 @@ void fdi_fly_safe_q31_batch(fdi_fly_safe_q31_t *fdi, const int32_t *raw, uint32_
 
 const char *fdi_fly_safe_q31_fault_name(uint32_t bank, uint32_t fault)
 {
-    if (bank >= FDI_FLY_SAFE_Q31_N_BANKS || fault >= N_FAULTS[bank]) {
+    if ((bank >= FDI_FLY_SAFE_Q31_N_BANKS) || (fault >= N_FAULTS[bank])) {
         return "";
     }
     return FAULT_NAMES[bank][fault];
