@@ -12,8 +12,10 @@ MODEL is ``power-stage``, ``mechanical`` (Eq. 4 augmented with Eq. 12),
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,29 @@ import sympy as sp
 
 from .config import ConfigError, load_config
 from .model import ModelError
+
+
+#: exit status after Ctrl-C: 128 + SIGINT, as a shell reports it
+EXIT_INTERRUPTED = 130
+
+
+def entry_point(prog):
+    """Decorate a console ``main(argv)``: a warning prints as one line
+    ``<prog>: warning: ...`` and Ctrl-C as ``<prog>: interrupted`` with exit
+    status :data:`EXIT_INTERRUPTED`, never as a traceback."""
+    def decorate(main):
+        @functools.wraps(main)
+        def run(argv=None):
+            with warnings.catch_warnings():
+                warnings.showwarning = lambda message, *_a, **_k: print(f"{prog}: warning: {message}",
+                                                                       file=sys.stderr)
+                try:
+                    return main(argv)
+                except KeyboardInterrupt:
+                    print(f"{prog}: interrupted", file=sys.stderr)
+                    return EXIT_INTERRUPTED
+        return run
+    return decorate
 
 
 def _load_model(name, config_path, axis):
@@ -47,6 +72,10 @@ def _spec_rows(text, mf):
         raise ValueError(f"--spec {text!r}: not a JSON list of 0/1 rows ({exc.msg})") from None
     if not (isinstance(rows, list) and rows and all(isinstance(r, list) for r in rows)):
         raise ValueError(f"--spec {text!r}: expected a list of rows such as [[1,0],[0,1]]")
+    for i, row in enumerate(rows):
+        bad = [x for x in row if type(x) is not int or x not in (0, 1)]
+        if bad:
+            raise ValueError(f"--spec {text!r}: row {i} entry {bad[0]!r} is not 0 or 1")
     return rows
 
 
@@ -194,6 +223,7 @@ def build_parser():
     return parser
 
 
+@entry_point("tvcfdi")
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -20,8 +20,49 @@ AXIS_PARAMETERS = {
 }
 
 
+#: magnitudes a physical parameter may have (SI): beyond them the synthesis's
+#: float64 evaluation overflows or loses every digit (1e300, 1e-300)
+MAGNITUDE_RANGE = (1e-12, 1e12)
+#: highest firmware sample rate (Hz): the simulator and the equivalence check
+#: hold every sample of a run in memory (40 s at 100 kHz is already 4e6 ticks)
+MAX_SAMPLE_RATE_HZ = 1e5
+#: largest finite float32: thresholds and coefficients travel as float32
+FLOAT32_MAX = 3.4028234663852886e38
+
+
 class ConfigError(ValueError):
     """A configuration file that cannot be used; the message names file and field."""
+
+
+def _config_error(key, why):
+    return ConfigError(f"{key}: {why}")
+
+
+def finite_number(value, key, positive=False, magnitude=None, error=_config_error):
+    """``value`` as a float if it is a number (not a bool), finite, above 0
+    when ``positive``, and with ``|value|`` in ``magnitude = (lo, hi)`` (0
+    allowed unless ``positive``); otherwise raise ``error(key, reason)``
+    (default :class:`ConfigError` "key: reason").
+
+    The one check every input number passes: configuration, model-file
+    parameters, command-line values (``key`` names the field or option)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(key, f"{value!r} is not a number")
+    try:
+        val = float(value)
+    except OverflowError:
+        val = math.inf
+    if not math.isfinite(val) or (positive and val <= 0):
+        raise error(key, f"{value!r} must be a finite{' positive' if positive else ''} number")
+    if magnitude is not None and val != 0 and not magnitude[0] <= abs(val) <= magnitude[1]:
+        raise error(key, f"{value!r} is outside the supported magnitude range "
+                         f"{magnitude[0]:g} .. {magnitude[1]:g}")
+    return val
+
+
+def finite_positive(value, key, magnitude=None, error=_config_error):
+    """:func:`finite_number` with ``positive=True``."""
+    return finite_number(value, key, True, magnitude, error)
 
 
 @dataclass(frozen=True)
@@ -48,15 +89,10 @@ class BenchConfig:
         return 1.0 / self.sample_rate_hz
 
 
-def _number(table, key, where, positive=True):
+def _number(table, key, where, magnitude=None):
     if key not in table:
         raise ConfigError(f"{where}: missing '{key}'")
-    val = table[key]
-    if isinstance(val, bool) or not isinstance(val, (int, float)):
-        raise ConfigError(f"{where}.{key}: {val!r} is not a number")
-    if not math.isfinite(val) or (positive and val <= 0):
-        raise ConfigError(f"{where}.{key}: {val!r} must be a finite positive number")
-    return float(val)
+    return finite_positive(table[key], f"{where}.{key}", magnitude)
 
 
 def _table(data, key, where):
@@ -76,10 +112,17 @@ def load_config(path=None) -> BenchConfig:
         raise ConfigError(f"{path}: no such configuration file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}); a configuration is TOML") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a configuration file") from None
     where = str(path)
     fw = _table(data, "firmware", where)
     pre = _table(data, "preprocessing", where)
     rate = _number(fw, "sample_rate_hz", f"{where} [firmware]")
+    if rate > MAX_SAMPLE_RATE_HZ:
+        raise ConfigError(f"{where} [firmware].sample_rate_hz: {rate:g} Hz exceeds the supported "
+                          f"maximum {MAX_SAMPLE_RATE_HZ:g} Hz")
     prep = Preprocessing(*(_number(pre, k, f"{where} [preprocessing]") for k in (
         "analog_lowpass_hz", "analog_lowpass_q",
         "encoder_derivative_lowpass_hz", "encoder_derivative_lowpass_q")))
@@ -98,7 +141,7 @@ def load_config(path=None) -> BenchConfig:
         if unknown:
             raise ConfigError(f"{loc}: unknown parameter(s) {unknown}; "
                               f"expected {sorted(AXIS_PARAMETERS)}")
-        axes[axis] = {k: _number(ident, k, loc) for k in AXIS_PARAMETERS}
+        axes[axis] = {k: _number(ident, k, loc, MAGNITUDE_RANGE) for k in AXIS_PARAMETERS}
         if axes[axis]["eta"] > 1:
             raise ConfigError(f"{loc}.eta: efficiency {axes[axis]['eta']} exceeds 1")
     if not axes:

@@ -134,6 +134,11 @@ def design_firmware(config, banks=None, settings=None):
         axes.append(AxisDesign(axis, chain, tuple(bank_designs),
                                tuple(settings.input_range[n] for n in chain.raw_inputs), program,
                                program_values(filters, program)))
+    read = {n for ax in axes for n in ax.chain.raw_inputs}
+    unknown = [n for n in settings.analog_inputs if n not in read]
+    if unknown:
+        raise ConfigError(f"{config.path} [fdi].analog_inputs: {unknown} not read by the FDI; "
+                          f"its raw readings are {sorted(read)}")
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
                           _digest(config, banks, design))

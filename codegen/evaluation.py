@@ -43,13 +43,12 @@ from __future__ import annotations
 
 import functools
 import itertools
-import math
 import operator
 from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ConfigError
+from .config import FLOAT32_MAX, ConfigError, finite_number
 from .discretize import METHODS
 
 HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED = range(5)
@@ -108,12 +107,6 @@ class FDISettings:
                 "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()}}
 
 
-def _finite(val, where, positive=False):
-    if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
-        raise ConfigError(f"{where}: {val!r} is not a finite number")
-    if positive and val <= 0:
-        raise ConfigError(f"{where}: {val!r} must be positive")
-    return float(val)
 
 
 def _count(val, where, lo, hi):
@@ -136,7 +129,7 @@ def load_fdi_settings(config):
     method = disc.get("method", "tustin")
     if method not in METHODS:
         raise ConfigError(f"{where}.discretization.method: {method!r}; choose one of {list(METHODS)}")
-    prewarp = _finite(disc.get("prewarp_hz", 0.0), f"{where}.discretization.prewarp_hz")
+    prewarp = finite_number(disc.get("prewarp_hz", 0.0), f"{where}.discretization.prewarp_hz")
     if not 0 <= prewarp < config.sample_rate_hz / 2:
         raise ConfigError(f"{where}.discretization.prewarp_hz: {prewarp} must be 0 (none) or "
                           f"below the Nyquist frequency {config.sample_rate_hz / 2} Hz")
@@ -149,7 +142,7 @@ def load_fdi_settings(config):
         loc = f"{where}.input_range.{name}"
         if not (isinstance(val, list) and len(val) == 2):
             raise ConfigError(f"{loc}: expected [low, high]")
-        lo, hi = (_finite(v, loc) for v in val)
+        lo, hi = (finite_number(v, loc) for v in val)
         if not lo < hi:
             raise ConfigError(f"{loc}: low {lo} is not below high {hi}")
         ranges[name] = (lo, hi)
@@ -160,7 +153,7 @@ def load_fdi_settings(config):
             raise ConfigError(f"{loc}: expected a table with threshold and persistence")
         if "threshold" not in tab or "persistence" not in tab:
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
-        residuals[name] = ResidualLimits(_finite(tab["threshold"], f"{loc}.threshold", positive=True),
+        residuals[name] = ResidualLimits(finite_number(tab["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
                                          _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
     return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals)
 

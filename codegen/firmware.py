@@ -27,6 +27,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .cli import entry_point
 from .config import ConfigError, load_config
 from .discretize import DiscretizationError, rounding_report
 from .emit import FLAGS, _units, render, write
@@ -260,6 +261,7 @@ def format_summary(s):
     return "\n".join(lines)
 
 
+@entry_point("generate-firmware")
 def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="generate-firmware",

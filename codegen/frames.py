@@ -230,6 +230,8 @@ def load_frame_spec(path=None):
             raw = tomllib.load(fh)
     except (FileNotFoundError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}); a configuration is TOML") from None
     return frame_spec(raw, str(path))
 
 

@@ -16,7 +16,7 @@ import math
 import re
 from pathlib import Path
 
-from .config import AXIS_PARAMETERS, DEFAULT_CONFIG, load_config
+from .config import AXIS_PARAMETERS, DEFAULT_CONFIG, MAGNITUDE_RANGE, finite_positive, load_config
 from .identify import IdentificationError, identify_current_loop, identify_mechanical
 
 
@@ -55,9 +55,13 @@ def _parse_fix(items):
         if not sep or name not in AXIS_PARAMETERS:
             raise ValueError(f"--fix {it!r}: expected NAME=VALUE with NAME in {sorted(AXIS_PARAMETERS)}")
         try:
-            out[name] = float(val)
+            num = float(val)
         except ValueError:
             raise ValueError(f"--fix {it!r}: {val!r} is not a number") from None
+        out[name] = finite_positive(num, f"--fix {name}", MAGNITUDE_RANGE,
+                                    error=lambda k, why: ValueError(f"{k}: {why}"))
+        if name == "eta" and num > 1:
+            raise ValueError(f"--fix eta: efficiency {num!r} exceeds 1")
     return out
 
 
@@ -100,6 +104,7 @@ def replace_table(text, header, new_block):
 
 def run(args) -> int:
     from sim_harness import load_log
+    from sim_harness.errors import LogError
 
     cfg_path = Path(args.config) if args.config else DEFAULT_CONFIG
     cfg = load_config(cfg_path)
@@ -113,6 +118,8 @@ def run(args) -> int:
     for path in args.logs:
         try:
             log = load_log(path)
+        except LogError as exc:
+            raise IdentificationError(f"cannot read the log {exc}") from None
         except (OSError, ValueError) as exc:
             raise IdentificationError(f"{path}: cannot read the log ({exc})") from None
         test = _detect(log, args.axis, args.test)

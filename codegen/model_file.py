@@ -31,12 +31,16 @@ from pathlib import Path
 import sympy as sp
 from sympy.parsing.sympy_parser import auto_number, parse_expr, rationalize
 
+from .config import MAGNITUDE_RANGE, finite_number
 from .model import FDIModel, ModelError, Parameter, Signal
 
 __all__ = ["load_model_file", "parse_model"]
 
 #: the Laplace variable of transfer-function models and ``source_tf``
 LAPLACE = "s"
+#: largest integer exponent in an expression: a model of higher order is refused at
+#: once (the symbolic synthesis of (s+1)^100000 would run for hours)
+MAX_EXPONENT = 64
 
 #: signal tables in file order: table name -> role word used in messages
 SIGNAL_TABLES = {"states": "state", "controls": "control", "disturbances": "disturbance",
@@ -77,6 +81,8 @@ def load_model_file(path) -> FDIModel:
         raise ModelError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ModelError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"{path}: not a UTF-8 text file (byte {exc.start}); a model file is TOML") from None
     return parse_model(data, str(path))
 
 
@@ -114,7 +120,8 @@ def parse_model(data: dict, where: str = "<model>") -> FDIModel:
     inputs = {**sig["controls"], **sig["disturbances"], **sig["faults"]}
     s = sp.Symbol(LAPLACE)
     build = _state_space if kind == "state-space" else _transfer_function
-    blocks = build(signals, sig, inputs, symbols, s, where)
+    values = {p.symbol: p.value for p in params.values() if p.value is not None}
+    blocks = build(signals, sig, inputs, symbols, s, where, values)
     _check_faults_used(blocks, signals, where)
 
     names = [n for entries in signals.values() for n in entries]
@@ -136,7 +143,7 @@ def parse_model(data: dict, where: str = "<model>") -> FDIModel:
 
 
 # ------------------------------------------------------------------ the two kinds
-def _state_space(signals, sig, inputs, symbols, s, where):
+def _state_space(signals, sig, inputs, symbols, s, where, values):
     """(A, (Bu, Bd, Bf), C, (Du, Dd, Df)) from the derivatives and output equations."""
     states = sig["states"]
     scope = {**symbols, **states, **inputs}
@@ -149,7 +156,8 @@ def _state_space(signals, sig, inputs, symbols, s, where):
         for name, entry in signals[table].items():
             loc = f"{where} [{table}.{name}].{field}"
             expr = _expression(entry, field, scope, loc, signals, {LAPLACE: hint})
-            block.append(_linear_coefficients(expr, columns, loc, states=True))
+            block.append(_nonsingular(_linear_coefficients(expr, columns, loc, states=True), columns,
+                                      values, loc))
         rows.append(sp.Matrix(block) if block else sp.zeros(0, len(columns)))
     n = len(states)
     derivs, outs = rows
@@ -157,7 +165,7 @@ def _state_space(signals, sig, inputs, symbols, s, where):
             _split_inputs(outs[:, n:], signals))
 
 
-def _transfer_function(signals, sig, inputs, symbols, s, where):
+def _transfer_function(signals, sig, inputs, symbols, s, where, values):
     """(Gu, Gd, Gf): the coefficient of each input in each output equation."""
     scope = {**symbols, **inputs, LAPLACE: s}
     columns = list(inputs.values())
@@ -165,7 +173,7 @@ def _transfer_function(signals, sig, inputs, symbols, s, where):
     for name, entry in signals["outputs"].items():
         loc = f"{where} [outputs.{name}].equation"
         expr = _expression(entry, "equation", scope, loc, signals, {})
-        coeffs = _linear_coefficients(expr, columns, loc, states=False)
+        coeffs = _nonsingular(_linear_coefficients(expr, columns, loc, states=False), columns, values, loc)
         for sym, g in zip(columns, coeffs):
             _check_proper(g, s, f"{loc}: the transfer function from '{sym}', {g},")
         block.append(coeffs)
@@ -233,6 +241,9 @@ def _check_node(node, scope, where, hints):
         if not (isinstance(exponent, ast.Constant) and type(exponent.value) is int):
             raise ModelError(f"{where}: exponent in {ast.unparse(node)!r} must be an integer "
                              f"number (coefficients are rational functions of the parameters)")
+        if abs(exponent.value) > MAX_EXPONENT:
+            raise ModelError(f"{where}: exponent {exponent.value} in {ast.unparse(node)!r} exceeds the "
+                             f"limit {MAX_EXPONENT} (model size)")
         return
     if isinstance(node, ast.Call):
         func = ast.unparse(node.func)
@@ -273,6 +284,19 @@ def _linear_coefficients(expr, columns, where, *, states):
     if rest != 0:
         raise ModelError(f"{where}: constant term {rest} (not multiplying any state or input); "
                          f"the model is linear, so model an offset as a disturbance or fault")
+    return coeffs
+
+
+def _nonsingular(coeffs, columns, values, where):
+    """``coeffs`` unchanged, unless a coefficient's denominator vanishes at
+    the parameter ``values`` {symbol: number} (e.g. ``K_p/L_m`` at ``L_m = 0``)."""
+    for c, w in zip(coeffs, columns):
+        den = sp.denom(c)
+        if den.free_symbols and den.free_symbols <= set(values) | {sp.Symbol(LAPLACE)} \
+                and sp.expand(den.subs(values)) == 0:
+            zero = sorted(str(p) for p in den.free_symbols if p in values and values[p] == 0)
+            raise ModelError(f"{where}: the coefficient of '{w}', {c}, divides by zero at the parameter "
+                             f"values ({', '.join(f'{p} = 0' for p in zero) or 'its denominator vanishes'})")
     return coeffs
 
 
@@ -398,6 +422,7 @@ def _number(value, where):
         raise ModelError(f"{where}: {_describe(value)} is not a number")
     if not math.isfinite(value):
         raise ModelError(f"{where}: {value!r} is not a finite number")
+    finite_number(value, where, magnitude=MAGNITUDE_RANGE, error=lambda k, why: ModelError(f"{k}: {why}"))
     return sp.Integer(value) if isinstance(value, int) else sp.Rational(repr(value))
 
 

@@ -16,6 +16,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+from codegen.cli import entry_point
+
 from .errors import InputFileError
 from .profiles import EXPERIMENTS
 
@@ -63,10 +65,14 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from . import plots
+    from .config import load_config
     from .simulator import simulate
 
     try:
         overrides = parse_assignments(args.overrides, "--set")
+        unknown = load_config(args.config).unknown_keys(overrides)
+        if unknown:
+            raise InputFileError("--set", unknown[0], f"no such key in {args.config or 'configs/fly_safe.toml'}")
         profile_params = {k: (tuple(v) if isinstance(v, list) else v)
                           for k, v in parse_assignments(args.profile_params, "--param").items()}
         formats = [f.strip() for f in args.format.split(",") if f.strip()]
@@ -108,6 +114,7 @@ def _residuals(config_path, log):
     return residual_traces(design_firmware(load_config(config_path)), log)
 
 
+@entry_point("tvcfdi simulate")
 def main(argv=None) -> int:
     """Stand-alone entry point: ``python -m sim_harness.cli ...``."""
     parser = add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))

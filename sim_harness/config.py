@@ -13,9 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from codegen.config import finite_positive
+
 from .errors import ConfigError, read_toml
 
 AXES = ("pitch", "yaw")
+#: values the simulator divides by or counts with: finite and above 0
+POSITIVE = ("firmware.sample_rate_hz", "firmware.log_period_s", "sensors.imu.rate_hz",
+            "simulator.substeps_per_ms", "sensors.encoder_counts_per_rev")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fly_safe.toml"
 
 
@@ -51,7 +56,23 @@ class Config:
                     return default
                 raise ConfigError(self.path, dotted, "missing")
             node = node[part]
-        return _check(self.path, dotted, node, kind)
+        value = _check(self.path, dotted, node, kind)
+        if dotted in POSITIVE:
+            finite_positive(value, dotted, error=lambda k, why: ConfigError(self.path, k, why))
+        return value
+
+    def unknown_keys(self, keys) -> list:
+        """The dotted ``keys`` that name no value of this configuration (a
+        misspelt ``--set`` key would otherwise be merged in and ignored)."""
+        missing = []
+        for key in keys:
+            node = self.data
+            for part in key.split("."):
+                if not isinstance(node, dict) or part not in node:
+                    missing.append(key)
+                    break
+                node = node[part]
+        return missing
 
     def with_overrides(self, overrides: dict | None) -> "Config":
         """A copy with ``overrides`` deep-merged; keys may be dotted."""

@@ -30,6 +30,10 @@ class ProfileError(InputFileError):
     """Invalid reference profile (CSV or parameters)."""
 
 
+class LogError(InputFileError):
+    """A simulation or bench log (``.npz``/``.csv``) that cannot be read."""
+
+
 def read_toml(path, error: type[InputFileError]) -> dict:
     """Parse a TOML file; a missing file or a syntax error raises ``error``
     naming the file (field ``<file>`` or ``<syntax>``)."""
@@ -42,3 +46,5 @@ def read_toml(path, error: type[InputFileError]) -> dict:
         raise error(path, "<file>", "is a directory") from None
     except tomllib.TOMLDecodeError as exc:
         raise error(path, "<syntax>", str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise error(path, "<file>", f"not a UTF-8 text file (byte {exc.start}); expected TOML") from None

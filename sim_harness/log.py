@@ -9,10 +9,15 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .errors import LogError
 
 FORMAT_VERSION = 1
 
@@ -156,22 +161,57 @@ class SimLog:
 
 
 def load_log(path) -> SimLog:
-    """Read a log written by :meth:`SimLog.save` (``.npz`` or ``.csv``)."""
+    """Read a log written by :meth:`SimLog.save` (``.npz`` or ``.csv``);
+    :class:`~sim_harness.errors.LogError` names the file and what is wrong
+    (not a zip archive, truncated, no ``__meta__``, no data rows, ...)."""
     path = Path(path)
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["__meta__"]))
-            cols = {k: z[k] for k in z.files if k != "__meta__"}
-        return SimLog(cols, meta)
-    with open(path) as fh:
-        first = fh.readline()
-        meta = json.loads(first.split("meta: ", 1)[1]) if "meta: " in first else {}
-        fh.readline()
-        names = next(csv.reader([fh.readline()]))
-        data = np.loadtxt(fh, delimiter=",", ndmin=2)
+        return _load_npz(path)
+    try:
+        with open(path) as fh:
+            first = fh.readline()
+            meta = json.loads(first.split("meta: ", 1)[1]) if "meta: " in first else {}
+            fh.readline()
+            names = next(csv.reader([fh.readline()]), [])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)    # "input contained no data": refused below
+                data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except UnicodeDecodeError as exc:
+        raise LogError(path, "<file>", f"not a text CSV log (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise LogError(path, "line 1", f"meta is not JSON ({exc.msg})") from None
+    except ValueError as exc:
+        raise LogError(path, "<data>", f"not numeric CSV rows ({exc})") from None
+    if not names:
+        raise LogError(path, "line 3", "no column names (a log has two comment lines, then the header)")
+    if data.shape[0] == 0:
+        raise LogError(path, "<data>", "no data rows after the header")
+    if data.shape[1] != len(names):
+        raise LogError(path, "<data>", f"{data.shape[1]} values per row for {len(names)} columns")
     cols = {}
     for j, n in enumerate(names):
         v = data[:, j]
         unit = unit_of(n)
         cols[n] = v.astype(bool) if unit == "bool" else (v.astype(np.int64) if unit == "count" else v)
+    return SimLog(cols, meta)
+
+
+def _load_npz(path) -> SimLog:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "__meta__" not in z.files:
+                raise LogError(path, "__meta__", "missing: not a log written by SimLog.save "
+                                                 "(docs/log-format.md)")
+            meta = json.loads(str(z["__meta__"]))
+            cols = {k: z[k] for k in z.files if k != "__meta__"}
+    except LogError:
+        raise
+    except (EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise LogError(path, "<file>", f"empty, truncated or not an npz archive ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise LogError(path, "__meta__", f"not JSON ({exc.msg})") from None
+    except ValueError as exc:   # numpy: object arrays, bad headers
+        raise LogError(path, "<file>", str(exc)) from None
+    if not isinstance(meta, dict):
+        raise LogError(path, "__meta__", "not a JSON object")
     return SimLog(cols, meta)

@@ -18,9 +18,28 @@ from typing import Callable
 
 import numpy as np
 
+from codegen.config import finite_positive
+
 from .errors import ProfileError
 
 DEG = math.pi / 180.0
+#: longest run in firmware ticks: a run is held in memory (~1 kB per tick
+#: over every column), so 2e7 ticks (5.6 h at 1 kHz) is ~20 GB
+MAX_TICKS = 20_000_000
+
+
+def tick_grid(duration, Ts, where="<experiment>"):
+    """``t_k = k Ts`` for the ``round(duration / Ts)`` ticks of a run (s);
+    refuses a duration that is not finite and positive, shorter than one
+    tick, or longer than :data:`MAX_TICKS` ticks, naming ``where``."""
+    T = finite_positive(duration, "duration", error=lambda k, why: ProfileError(where, k, why))
+    n = round(T / Ts)
+    if n < 1:
+        raise ProfileError(where, "duration", f"{T!r} s is shorter than one sample ({Ts:g} s)")
+    if n > MAX_TICKS:
+        raise ProfileError(where, "duration", f"{T!r} s is {n} samples of {Ts:g} s; at most {MAX_TICKS} "
+                                              "are simulated in one run")
+    return np.arange(n) * Ts
 
 
 @dataclass(frozen=True)
@@ -152,8 +171,8 @@ def make_profile(experiment: str, Ts: float = 1e-3, duration: float | None = Non
     # seeded generators give each moving axis its own variant (seed + axis index)
     seeded = "seed" in inspect.signature(exp.generator).parameters
     try:
-        T = float(duration) if duration is not None else exp.default_duration(**params)
-        t = np.arange(int(round(T / Ts))) * Ts
+        T = duration if duration is not None else exp.default_duration(**params)
+        t = tick_grid(T, Ts)
         values = {}
         for k, a in enumerate(all_axes):
             if a not in axes:
@@ -228,8 +247,7 @@ def load_csv_profile(path, Ts: float = 1e-3, duration: float | None = None,
     bad = np.nonzero(np.diff(tcol) <= 0)[0]
     if bad.size:
         raise ProfileError(path, f"line {bad[0] + 3}, column time_s", "time must increase strictly")
-    T = float(duration) if duration is not None else float(tcol[-1])
-    t = np.arange(int(round(T / Ts))) * Ts
+    t = tick_grid(duration if duration is not None else float(tcol[-1]), Ts, path)
     values = {a: np.zeros_like(t) for a in all_axes}
     for h, (axis, unit) in cols.items():
         v = np.interp(t, tcol, data[:, header.index(h)])

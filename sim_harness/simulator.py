@@ -8,6 +8,7 @@ chain -> :class:`~sim_harness.log.SimLog`.
 from __future__ import annotations
 
 import math
+import warnings
 import zlib
 
 import numpy as np
@@ -56,6 +57,8 @@ def simulate(config=None, experiment: "str | Profile | None" = None, scenario=No
     else:
         prof = make_profile(experiment, cfg.sample_period, duration, axes=tuple(axes or ("pitch",)),
                             all_axes=cfg.axes, **(profile_params or {}))
+    if scen is not None:
+        _warn_late_faults(scen, prof.time.size * cfg.sample_period)
     modes = {a: prof.kind for a in cfg.axes}
     plant = build_plant(cfg, modes)
     tm = plant.timing
@@ -86,6 +89,15 @@ def simulate(config=None, experiment: "str | Profile | None" = None, scenario=No
                    for f in (scen.faults if scen else ())],
     }
     return SimLog(cols, meta)
+
+
+def _warn_late_faults(scen: Scenario, end_s: float) -> None:
+    """Warn of each fault that starts at or after the run's end (``end_s``, s):
+    legal, but it is never injected, so the run is silently fault-free."""
+    for i, f in enumerate(scen.faults):
+        if f.start_s >= end_s:
+            warnings.warn(f"{scen.path}: fault[{i}] ({f.axis} {f.signal}) starts at {f.start_s:g} s, at or "
+                          f"after the end of the run ({end_s:g} s): it is never injected", stacklevel=3)
 
 
 def _jsonable(d: dict) -> dict:

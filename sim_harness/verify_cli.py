@@ -27,13 +27,23 @@ def add_arguments(parser):
 
 
 def run(args):
+    """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
+    import sys
+
+    from sim_harness.device import DeviceError
+    from sim_harness.transports.build import BuildError
+    from sim_harness.transports.links import TransportError
     from sim_harness.transports.verify import verify
     options = {}
     if args.transport == "can":
         options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic)
     elif args.transport == "serial":
         options = {k: v for k, v in (("port", args.port), ("lanes", args.lanes)) if v}
-    result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
-                    args.config, **options)
+    try:
+        result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
+                        args.config, **options)
+    except (TransportError, BuildError, DeviceError) as exc:
+        print(f"tvcfdi verify: error: {exc}", file=sys.stderr)
+        return 1
     print(result.report())
     return 0 if result.bit_exact else 1

@@ -7,6 +7,7 @@ statistics of the harness and, where it can report them, of the device.
 from __future__ import annotations
 
 import os
+import shutil
 import re
 import struct
 import subprocess
@@ -56,9 +57,22 @@ class DirectTransport:
     def __init__(self, spec, design, fdi_dir=build.FDI_DIR):
         from codegen.firmware import build_host
         from sim_harness.device import FirmwareLibrary
+        from sim_harness.device import DeviceError
         self.spec = spec
         self._dir = tempfile.mkdtemp(prefix="tvcfdi-direct-")
-        self.lib = FirmwareLibrary(build_host(fdi_dir, build.FDI_PREFIX, self._dir), design, build.FDI_PREFIX)
+        try:
+            self.lib = FirmwareLibrary(build_host(fdi_dir, build.FDI_PREFIX, self._dir), design,
+                                       build.FDI_PREFIX)
+        except DeviceError as exc:
+            self.close()
+            if "digest" not in str(exc):
+                raise
+            raise ValueError(f"the configuration's FDI design is not the one generated in {fdi_dir} "
+                             "(a changed parameter, threshold or filter): run `generate-firmware --config "
+                             "<the same file>` to regenerate it, then verify") from None
+        except BaseException:
+            self.close()
+            raise
 
     def run(self, inputs):
         t0 = time.perf_counter()
@@ -68,7 +82,8 @@ class DirectTransport:
                             FrameStats({"samples": n}), None, time.perf_counter() - t0)
 
     def close(self):
-        pass
+        """Remove the build directory (the library stays mapped while loaded)."""
+        shutil.rmtree(self._dir, ignore_errors=True)
 
 
 class _CanDevice(threading.Thread):
@@ -106,7 +121,11 @@ class CanTransport:
         self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
         channel = channel or f"tvcfdi-{uuid.uuid4().hex[:8]}"
         kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
-        self.bus = can.Bus(receive_own_messages=False, **kwargs)
+        try:
+            self.bus = can.Bus(receive_own_messages=False, **kwargs)
+        except (can.CanError, ImportError, OSError, ValueError) as exc:
+            raise ValueError(f"--can-interface {interface!r}: cannot open the bus on channel {channel!r} "
+                             f"({exc})") from None
         local = (interface == "virtual") if local_device is None else local_device
         self.device = _CanDevice(spec, model, kwargs) if local else None
         self.target = "host" if local else f"{interface}:{channel}"

@@ -25,7 +25,9 @@ class Verification:
 
     @property
     def bit_exact(self):
-        return self.equal_reference and self.equal_direct and bool(self.run.received.all())
+        """Every sample answered, bit-identical to both references; never on 0 samples."""
+        return (self.samples > 0 and self.equal_reference and self.equal_direct
+                and bool(self.run.received.all()))
 
     def report(self):
         r = self.run
@@ -54,23 +56,39 @@ def same_bits(res_a, st_a, res_b, st_b):
             .all(axis=1) & (np.asarray(st_a) == np.asarray(st_b)).all(axis=1))
 
 
+def check_route(transport, target):
+    """Refuse a transport the target cannot use (the direct call runs on the host only)."""
+    if transport == "direct" and target != "host":
+        raise ValueError(f"--target {target} --transport direct: the direct transport calls the host "
+                         "library; use --transport serial for the emulated Cortex-M7")
+
+
 def verify_inputs(inputs, transport="direct", target="host", config=None, **options):
-    """Run ``inputs`` (n, n_raw) through a transport and compare."""
+    """Run ``inputs`` (n, n_raw) through a transport and compare; at least one sample."""
     from codegen.firmware import build_host  # noqa: F401  (the direct path needs the generator)
     from sim_harness.reference import run_float32
 
     from .links import DirectTransport
+    check_route(transport, target)
+    if inputs.shape[0] == 0:
+        raise ValueError("no samples to verify: an empty run proves nothing")
     design = design_firmware(load_config(config))
     spec = load_frame_spec(config)
     check_against_design(spec, design)
     ref = run_float32(design, inputs)
     direct = DirectTransport(spec, design)
-    d = direct.run(inputs)
-    t = direct if transport == "direct" else open_transport(transport, spec, design, target=target, **options)
     try:
-        run = d if transport == "direct" else t.run(inputs)
+        d = direct.run(inputs)
+        if transport == "direct":
+            run = d
+        else:
+            t = open_transport(transport, spec, design, target=target, **options)
+            try:
+                run = t.run(inputs)
+            finally:
+                t.close()
     finally:
-        t.close()
+        direct.close()
     eq_ref = same_bits(run.residuals, run.status, ref.residuals, ref.status)
     eq_dir = same_bits(run.residuals, run.status, d.residuals, d.status)
     bad = ~(eq_ref & eq_dir)
@@ -83,6 +101,7 @@ def verify(experiment="sine", scenario=None, transport="direct", target="host", 
     """Simulate ``experiment`` (with ``scenario`` faults) and :func:`verify_inputs`."""
     from sim_harness.reference import firmware_inputs
     from sim_harness.simulator import simulate
+    check_route(transport, target)
     design = design_firmware(load_config(config))
     log = simulate(config, experiment=experiment, scenario=scenario, seed=seed, duration=duration, progress=False)
     return verify_inputs(firmware_inputs(design, log), transport, target, config, **options)
