@@ -34,7 +34,7 @@ CAN_HEADER = 4
 SERIAL_HEADER, SERIAL_CRC = 4, 2
 #: frame statistics counters, in the order of the C struct and the stats payload
 STAT_NAMES = ("rx_ok", "rx_crc", "rx_framing", "rx_length", "rx_oversize", "rx_version", "rx_unknown",
-              "rx_duplicate", "rx_reordered", "rx_lost", "rx_incomplete", "tx_frames", "samples")
+              "rx_duplicate", "rx_reordered", "rx_window", "rx_lost", "rx_incomplete", "tx_frames", "samples")
 #: commands of the CAN control message (bytes 2-3); both are answered by the
 #: stats messages, one counter each
 CAN_COMMANDS = {"reset": 1, "stats_request": 2}
@@ -94,6 +94,8 @@ class FrameSpec:
     baudrate: int
     serial_types: dict     # {type name: code}
     max_lanes: int = 1     # parallel serial links the node merges (docs/frames.md, Lanes)
+    sequence_window: int = 1024   # serial: sequences ahead (lost frames) or behind (late) a frame may be
+    resync_frames: int = 4        # serial: consecutive frames beyond the window that move it (a long gap)
 
     # -- sizes ---------------------------------------------------------------
     @property
@@ -201,7 +203,8 @@ def frame_spec(raw, path="config", axes=None):
         data_bitrate=_get(can, "data_bitrate", f"{w}.can", int), can_ids=ids,
         serial_version=_get(ser, "version", f"{w}.serial", int), serial_crc=crc16,
         max_payload=_get(ser, "max_payload", f"{w}.serial", int), baudrate=_get(ser, "baudrate", f"{w}.serial", int),
-        serial_types=types, max_lanes=int(ser.get("max_lanes", 1)))
+        serial_types=types, max_lanes=int(ser.get("max_lanes", 1)),
+        **{k: _get(ser, k, f"{w}.serial", int) for k in ("sequence_window", "resync_frames") if k in ser})
     _check(spec, w)
     return spec
 
@@ -217,6 +220,11 @@ def _check(spec, w):
         raise ConfigError(f"{w}.serial.max_payload: {spec.max_payload}; must be {need}..250")
     if spec.max_lanes not in (1, 2, 4, 8):
         raise ConfigError(f"{w}.serial.max_lanes: {spec.max_lanes}; must be 1, 2, 4 or 8 (a divisor of 2^16)")
+    if not 1 <= spec.sequence_window <= 0x7FFF:
+        raise ConfigError(f"{w}.serial.sequence_window: {spec.sequence_window}; must be 1..32767 (half the "
+                          "16-bit sequence)")
+    if not 2 <= spec.resync_frames <= 64:
+        raise ConfigError(f"{w}.serial.resync_frames: {spec.resync_frames}; must be 2..64")
     codes = list(spec.serial_types.values())
     if len(set(codes)) != len(codes) or not all(0 < c < 256 for c in codes):
         raise ConfigError(f"{w}.serial.types: codes must be distinct, 1..255")

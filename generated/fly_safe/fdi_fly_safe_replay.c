@@ -8,6 +8,8 @@
  * order, [axis][reading], SI units), one row per 1 ms sample.
  * OUT: per row FDI_FLY_SAFE_N_RESIDUALS_TOTAL float32 residuals, then
  * FDI_FLY_SAFE_N_STATUS_TOTAL uint32 status words.
+ * Exit 1, OUT removed, on a read or write error or a partial last row of IN
+ * (a truncated recording): no output that looks complete but is not.
  */
 #include <stdio.h>
 
@@ -21,6 +23,8 @@ int main(int argc, char **argv)
     uint32_t status[FDI_FLY_SAFE_N_STATUS_TOTAL];
     FILE *in;
     FILE *out;
+    size_t got;
+    unsigned long rows = 0u;
     int rc = 0;
     if (argc != 3) {
         fprintf(stderr, "usage: %s IN OUT\n", argv[0]);
@@ -38,17 +42,29 @@ int main(int argc, char **argv)
         return 1;
     }
     fdi_fly_safe_init(&fdi);
-    while (fread(raw, sizeof raw, 1u, in) == 1u) {
+    while ((got = fread(raw, 1u, sizeof raw, in)) == sizeof raw) {
         fdi_fly_safe_step(&fdi, raw, res, status);
+        ++rows;
         if (fwrite(res, sizeof res, 1u, out) != 1u || fwrite(status, sizeof status, 1u, out) != 1u) {
-            fprintf(stderr, "%s: write error\n", argv[0]);
+            fprintf(stderr, "%s: %s: write error\n", argv[0], argv[2]);
             rc = 1;
             break;
         }
     }
+    if (rc == 0 && ferror(in)) {
+        fprintf(stderr, "%s: %s: read error after %lu rows\n", argv[0], argv[1], rows);
+        rc = 1;
+    } else if (rc == 0 && got != 0u) {
+        fprintf(stderr, "%s: %s: partial last row (%lu of %lu bytes) after %lu rows\n", argv[0], argv[1],
+                (unsigned long)got, (unsigned long)sizeof raw, rows);
+        rc = 1;
+    }
     fclose(in);
     if (fclose(out) != 0) {
         rc = 1;
+    }
+    if (rc != 0) {
+        (void)remove(argv[2]);
     }
     return rc;
 }

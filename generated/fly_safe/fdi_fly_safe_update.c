@@ -304,19 +304,19 @@ static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
 uint32_t fdi_fly_safe_update_word(fdi_fly_safe_update_t *u, uint32_t index, uint32_t value, uint32_t *reply)
 {
     uint32_t k;
-    if (index + 1u < FDI_FLY_SAFE_RECORD_WORDS) {
+    if (index < FDI_FLY_SAFE_RECORD_WORDS - 1u) {      /* no index + 1u: 0xFFFFFFFF would wrap to 0 */
         u->record[index] = value;
         u->staged[index] = 1u;
         return 0u;
     }
-    if (index + 1u == FDI_FLY_SAFE_RECORD_WORDS) {
+    if (index == FDI_FLY_SAFE_RECORD_WORDS - 1u) {
         *reply = commit(u->record, value, u);
         for (k = 0u; k < FDI_FLY_SAFE_RECORD_WORDS; ++k) {
             u->staged[k] = 0u;      /* every update is a whole new record */
         }
         return 1u;
     }
-    if (index >= FDI_FLY_SAFE_REG_COUNTER && index < FDI_FLY_SAFE_REG_COUNTER + FDI_FLY_SAFE_UPDATE_N_RESULTS) {
+    if (index >= FDI_FLY_SAFE_REG_COUNTER && index - FDI_FLY_SAFE_REG_COUNTER < FDI_FLY_SAFE_UPDATE_N_RESULTS) {
         *reply = u->count[index - FDI_FLY_SAFE_REG_COUNTER];
         return 1u;
     }

@@ -38,6 +38,8 @@ extern "C" {
 #define TF_MAX_ENCODED 71u            /* COBS-encoded, without the delimiter */
 #define TF_MAX_SERIAL_FRAME (TF_MAX_ENCODED + 1u)
 #define TF_MAX_LANES 4u                 /* parallel serial links (lanes) the node merges */
+#define TF_SEQ_WINDOW 1024u             /* serial: sequences a frame may be ahead or behind */
+#define TF_SEQ_RESYNC 4u                /* serial: consecutive frames beyond it that move it */
 #define TF_TYPE_SAMPLE 1u
 #define TF_TYPE_OUTPUT 2u
 #define TF_TYPE_PARAMETER 3u
@@ -48,7 +50,7 @@ extern "C" {
 #define TF_SAMPLE_PAYLOAD 48u
 #define TF_OUTPUT_PAYLOAD 58u
 #define TF_PARAMETER_PAYLOAD 6u
-#define TF_STATS_PAYLOAD 52u
+#define TF_STATS_PAYLOAD 56u
 
 /* CAN */
 #define TF_CAN_ID_FDI_PARAMETER 0x0F0u
@@ -86,11 +88,12 @@ typedef enum {
     TF_STAT_RX_UNKNOWN = 6,
     TF_STAT_RX_DUPLICATE = 7,
     TF_STAT_RX_REORDERED = 8,
-    TF_STAT_RX_LOST = 9,
-    TF_STAT_RX_INCOMPLETE = 10,
-    TF_STAT_TX_FRAMES = 11,
-    TF_STAT_SAMPLES = 12,
-    TF_N_STATS = 13,
+    TF_STAT_RX_WINDOW = 9,
+    TF_STAT_RX_LOST = 10,
+    TF_STAT_RX_INCOMPLETE = 11,
+    TF_STAT_TX_FRAMES = 12,
+    TF_STAT_SAMPLES = 13,
+    TF_N_STATS = 14,
     TF_NONE = 255               /* no complete frame yet */
 } tf_status_t;
 #define TF_OK TF_STAT_RX_OK

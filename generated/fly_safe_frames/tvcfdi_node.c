@@ -154,6 +154,23 @@ static uint32_t take_reset(tf_node_t *node, uint32_t lane, uint8_t *tx, uint32_t
     return stats_reply(node, lane, TF_MAX_LANES, tx, cap);
 }
 
+/* A frame beyond the sequence window (more than TF_SEQ_WINDOW ahead of or
+ * behind its turn): 0, to drop and count it, so that one forged far-ahead
+ * sequence cannot make the node drop the genuine stream as late; 1 when it is
+ * the TF_SEQ_RESYNC-th in a row, each one lane after the last (the sender's
+ * real position after a gap longer than the window): the window moves to it. */
+static int beyond_window(tf_node_t *node, uint16_t seq)
+{
+    if (node->beyond.valid && seq == (uint16_t)(node->beyond.last + node->lanes)) {
+        node->beyond_run++;
+    } else {
+        node->beyond_run = 1u;
+    }
+    node->beyond.valid = 1u;
+    node->beyond.last = seq;
+    return node->beyond_run >= TF_SEQ_RESYNC;
+}
+
 /* a frame taken in order: the FDI step, or the answer to a request */
 static uint32_t serve(tf_node_t *node, uint32_t lane, const tf_serial_frame_t *f, uint8_t *tx, uint32_t cap)
 {
@@ -212,7 +229,16 @@ int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_
     *lane = t;
     if (node->next.valid) {
         d = (uint16_t)(l->frame.seq - (uint16_t)(node->next.last + 1u));
-        if (d >= 0x7FFFu) {                     /* at or behind the last taken: dropped */
+        if (d >= TF_SEQ_WINDOW && d <= 0xFFFFu - TF_SEQ_WINDOW) {
+            if (!beyond_window(node, l->frame.seq)) {
+                count(node, t, (uint32_t)TF_STAT_RX_WINDOW, 1u);
+                l->held = 0u;
+                return 1;
+            }
+            node->next.last = (uint16_t)(l->frame.seq - 1u);    /* resynchronised: this frame is next */
+            d = 0u;
+        }
+        if (d > 0xFFFFu - TF_SEQ_WINDOW) {      /* at or behind the last taken: dropped */
             count(node, t, (uint32_t)((l->taken.valid && l->taken.last == l->frame.seq) ? TF_STAT_RX_DUPLICATE
                                                                                        : TF_STAT_RX_REORDERED), 1u);
             l->held = 0u;
@@ -227,6 +253,7 @@ int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_
     }
     node->next.valid = 1u;
     node->next.last = l->frame.seq;
+    node->beyond.valid = 0u;
     l->taken = node->next;
     l->held = 0u;
     count(node, t, (uint32_t)TF_OK, 1u);

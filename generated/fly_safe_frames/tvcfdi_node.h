@@ -53,6 +53,8 @@ typedef struct {
     tf_lane_t lane[TF_MAX_LANES];
     uint32_t lanes;                   /* lanes in use (reset frame), 1 after init */
     tf_seq_t next;                    /* serial: last sequence taken in merge order (next = last + 1) */
+    tf_seq_t beyond;                  /* serial: last frame dropped beyond the sequence window */
+    uint32_t beyond_run;              /* consecutive such frames, one lane apart (TF_SEQ_RESYNC moves) */
     tf_seq_t can_seq[TF_CAN_N_IDS];
     uint8_t can_counter[TF_CAN_N_IDS];
     float raw[TF_N_INPUTS_TOTAL];

@@ -44,11 +44,21 @@ class FrameStats:
 
 class SequenceCheck:
     """Rolling counter of ``bits`` bits: ``check(seq)`` -> (status, frames lost);
-    status "rx_ok", "rx_duplicate" or "rx_reordered" (as ``tf_seq_check``)."""
+    status "rx_ok", "rx_duplicate" or "rx_reordered" (as ``tf_seq_check``).
 
-    def __init__(self, bits):
+    With a ``window`` W (the serial links, as the C node): with d = (seq -
+    last) mod 2^bits, 1 <= d <= W is taken (d - 1 lost), 0 and up to W - 1
+    behind are duplicate / reordered, anything else is "rx_window" and dropped, so one
+    forged far-ahead sequence cannot make every genuine frame look late;
+    ``resync`` such frames in a row, each +1, move the reference to them (the
+    sender's real position after a gap longer than W)."""
+
+    def __init__(self, bits, window=None, resync=None):
         self.mask = (1 << bits) - 1
+        self.window = window
+        self.resync = resync
         self.last = None
+        self.beyond = None          # (last sequence dropped beyond the window, run length)
 
     def check(self, seq):
         seq &= self.mask
@@ -58,9 +68,15 @@ class SequenceCheck:
         d = (seq - self.last) & self.mask
         if d == 0:
             return "rx_duplicate", 0
-        if d > self.mask >> 1:
+        if self.window is not None and self.window < d <= self.mask + 1 - self.window:
+            run = self.beyond[1] + 1 if self.beyond and seq == (self.beyond[0] + 1) & self.mask else 1
+            self.beyond = (seq, run)
+            if run < self.resync:
+                return "rx_window", 0
+            d = 1                   # resynchronised: taken, the gap is not counted lost
+        elif d > (self.mask >> 1 if self.window is None else self.mask + 1 - self.window):
             return "rx_reordered", 0
-        self.last = seq
+        self.last, self.beyond = seq, None
         return "rx_ok", d - 1
 
 

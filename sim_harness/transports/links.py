@@ -377,7 +377,8 @@ class SerialTransport:
         self.update_results, commits = [], {}
         updates = updates or {}
         streams = [SerialStream(self.codec) for _ in self.sers]
-        seqs = [SequenceCheck(16) for _ in self.sers]
+        seqs = [SequenceCheck(16, self.codec.spec.sequence_window, self.codec.spec.resync_frames)
+                for _ in self.sers]
         pending = {}
         sent = done = 0
         t0 = time.perf_counter()
