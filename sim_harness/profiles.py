@@ -33,12 +33,13 @@ def tick_grid(duration, Ts, where="<experiment>"):
     refuses a duration that is not finite and positive, shorter than one
     tick, or longer than :data:`MAX_TICKS` ticks, naming ``where``."""
     T = finite_positive(duration, "duration", error=lambda k, why: ProfileError(where, k, why))
-    n = round(T / Ts)
+    ticks = T / Ts                  # may be inf for T near the float maximum: compared before rounding
+    if not ticks < MAX_TICKS + 0.5:
+        raise ProfileError(where, "duration", f"{T!r} s is {ticks:.3g} samples of {Ts:g} s; at most "
+                                              f"{MAX_TICKS} are simulated in one run")
+    n = round(ticks)
     if n < 1:
         raise ProfileError(where, "duration", f"{T!r} s is shorter than one sample ({Ts:g} s)")
-    if n > MAX_TICKS:
-        raise ProfileError(where, "duration", f"{T!r} s is {n} samples of {Ts:g} s; at most {MAX_TICKS} "
-                                              "are simulated in one run")
     return np.arange(n) * Ts
 
 
