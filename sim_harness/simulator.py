@@ -134,14 +134,16 @@ def _run_kernel(plant, cmd, dist, kfaults, n_ticks: int, progress, chunk_s: floa
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=round(n_ticks * tm.Ts, 3), unit="sim-s", desc="simulate", leave=False)
-    for k0 in range(0, n_ticks, chunk):
-        k1 = min(n_ticks, k0 + chunk)
-        r0, r1 = k0 * tm.rows_per_tick, k1 * tm.rows_per_tick
-        k.run(plant.P, plant.G, cmd[k0:k1], dist[r0:r1], kfaults[r0:r1], xc, xd, out, r0)
+    try:
+        for k0 in range(0, n_ticks, chunk):
+            k1 = min(n_ticks, k0 + chunk)
+            r0, r1 = k0 * tm.rows_per_tick, k1 * tm.rows_per_tick
+            k.run(plant.P, plant.G, cmd[k0:k1], dist[r0:r1], kfaults[r0:r1], xc, xd, out, r0)
+            if bar is not None:
+                bar.update(round((k1 - k0) * tm.Ts, 3))
+    finally:                        # also on Ctrl-C: the bar's line is cleared before any message
         if bar is not None:
-            bar.update(round((k1 - k0) * tm.Ts, 3))
-    if bar is not None:
-        bar.close()
+            bar.close()
     return out  # (axis, output, row): contiguous columns
 
 

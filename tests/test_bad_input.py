@@ -185,15 +185,18 @@ def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch, entry, argv, patch
 
 
 def test_sigint_on_a_running_command(tmp_path):
-    """A real Ctrl-C (SIGINT) during a long simulation: one line, status 130."""
+    """A real Ctrl-C (SIGINT) during a long simulation, once its progress bar
+    shows it is running: one line, status 130, nothing written."""
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from codegen.cli import main; sys.exit(main())",
-                             "simulate", "--duration", "600", "--no-plots", "--no-progress", "--out", str(tmp_path)],
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    time.sleep(6)
+                             "simulate", "--duration", "600", "--no-plots", "--out", str(tmp_path)],
+                            stderr=subprocess.PIPE, cwd=ROOT)
+    first = proc.stderr.read(1)                     # the progress bar: the simulation is running
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    err = (first + proc.stderr.read()).decode()
+    proc.wait(timeout=60)
     assert proc.returncode == EXIT_INTERRUPTED, err
-    assert err.strip().splitlines() == ["tvcfdi: interrupted"]
+    lines = [ln.strip() for ln in re.split(r"[\r\n]", err) if ln.strip()]
+    assert "Traceback" not in err and lines[-1] == "tvcfdi: interrupted"
     assert not any(tmp_path.iterdir())
 
 
