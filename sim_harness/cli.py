@@ -24,6 +24,17 @@ from .profiles import EXPERIMENTS
 DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
 
 
+def seed_type(text: str) -> int:
+    """argparse type of ``--seed``: an integer >= 0 (numpy's seed sequences)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"{seed} is negative; a seed is an integer >= 0")
+    return seed
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.description = DESCRIPTION
     parser.add_argument("--experiment", "-e", default=None,
@@ -33,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--config", "-c", default=None, help="bench configuration TOML (default: configs/fly_safe.toml)")
     parser.add_argument("--out", "-o", default="out/sim", help="output directory (default: out/sim)")
     parser.add_argument("--name", default=None, help="base name of the log files (default: experiment[-scenario])")
-    parser.add_argument("--seed", type=int, default=0, help="seed of all noise and disturbances (default 0)")
+    parser.add_argument("--seed", type=seed_type, default=0, help="seed of all noise and disturbances (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
     parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
     parser.add_argument("--format", default="npz,csv", help="log formats, comma-separated: npz, csv (default both)")

@@ -13,12 +13,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from codegen.config import finite_positive
+from codegen.config import MAGNITUDE_RANGE, finite_positive
 
 from .errors import ConfigError, read_toml
 
 AXES = ("pitch", "yaw")
-#: values the simulator divides by or counts with: finite and above 0
+#: values the simulator divides by or counts with: finite, above 0, of magnitude
+#: within codegen.config.MAGNITUDE_RANGE (an IMU at 1e-300 Hz overflows its period)
 POSITIVE = ("firmware.sample_rate_hz", "firmware.log_period_s", "sensors.imu.rate_hz",
             "simulator.substeps_per_ms", "sensors.encoder_counts_per_rev")
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fly_safe.toml"
@@ -58,7 +59,7 @@ class Config:
             node = node[part]
         value = _check(self.path, dotted, node, kind)
         if dotted in POSITIVE:
-            finite_positive(value, dotted, error=lambda k, why: ConfigError(self.path, k, why))
+            finite_positive(value, dotted, MAGNITUDE_RANGE, lambda k, why: ConfigError(self.path, k, why))
         return value
 
     def unknown_keys(self, keys) -> list:

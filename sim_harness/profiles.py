@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from codegen.config import finite_positive
+from codegen.config import finite_number, finite_positive
 
 from .errors import ProfileError
 
@@ -166,6 +166,10 @@ def make_profile(experiment: str, Ts: float = 1e-3, duration: float | None = Non
         raise ProfileError("<experiment>", "experiment",
                            f"unknown experiment {experiment!r}; choose one of {sorted(EXPERIMENTS)} or a CSV file")
     exp = EXPERIMENTS[experiment]
+    for name, value in params.items():     # numbers of the generator (amplitude_deg=inf would run)
+        for x in (value if isinstance(value, (tuple, list)) else (value,)):
+            if isinstance(x, (int, float)) and not isinstance(x, bool):
+                finite_number(x, name, error=lambda k, why: ProfileError("<experiment>", k, why))
     for a in axes:
         if a not in all_axes:
             raise ProfileError("<experiment>", "axes", f"unknown axis {a!r}")

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 
 def add_arguments(parser):
+    from sim_harness.cli import seed_type
+
     parser.add_argument("--target", choices=("host", "m7"), default="host",
                         help="host build, or the Cortex-M7 ELF under qemu-system-arm -M mps2-an500")
     parser.add_argument("--transport", choices=("direct", "can", "serial"), default="direct")
     parser.add_argument("--experiment", choices=("step", "sine", "mission"), default="sine")
     parser.add_argument("--scenario", help="fault scenario TOML (scenarios/)")
     parser.add_argument("--duration", type=float, help="seconds (default: the experiment's)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_type, default=0, help="seed of the simulated run (default 0)")
     parser.add_argument("--config", help="bench configuration TOML (default: configs/fly_safe.toml)")
     parser.add_argument("--can-interface", default="virtual", help="python-can interface (default virtual)")
     parser.add_argument("--can-channel", help="python-can channel, e.g. can0")

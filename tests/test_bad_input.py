@@ -106,11 +106,12 @@ def test_simulate_duration_out_of_range(tmp_path, capsys, value):
     assert not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("key", ["sensors.imu.rate_hz", "firmware.sample_rate_hz"])
-def test_simulate_zero_rate_override_is_named(tmp_path, capsys, key):
-    code, _, err = run(["simulate", "--duration", "0.1", "--set", f"{key}=0", "--out", str(tmp_path),
+@pytest.mark.parametrize("key, value", [("sensors.imu.rate_hz", "0"), ("firmware.sample_rate_hz", "0"),
+                                        ("sensors.imu.rate_hz", "1e-300"), ("firmware.log_period_s", "-1e-3")])
+def test_simulate_rate_override_out_of_range_is_named(tmp_path, capsys, key, value):
+    code, _, err = run(["simulate", "--duration", "0.1", "--set", f"{key}={value}", "--out", str(tmp_path),
                         "--no-plots"], capsys)
-    assert code == 2 and key in err
+    assert code == 2 and key in err and not any(tmp_path.iterdir())
 
 
 def _npz_without_meta(path):
@@ -257,3 +258,18 @@ def test_direct_verification_leaves_no_temporary_directory(tmp_path, monkeypatch
     assert verify(duration=0.05).bit_exact
     assert not [p for p in tmp_path.iterdir() if p.name.startswith("tvcfdi-direct-")]
     assert os.environ["TMPDIR"] == str(tmp_path)
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "verify"])
+def test_negative_seed_is_an_option_error(tmp_path, capsys, cmd):
+    with pytest.raises(SystemExit) as exc:
+        main([cmd, "--seed", "-1", "--duration", "0.05"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "argument --seed: -1 is negative" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("param", ["amplitude_deg=inf", "amplitude_deg=nan"])
+def test_non_finite_experiment_parameter_is_named(tmp_path, capsys, param):
+    code, _, err = run(["simulate", "--param", param, "--duration", "0.05", "--out", str(tmp_path), "--no-plots"],
+                       capsys)
+    assert code == 2 and "amplitude_deg" in err and not any(tmp_path.iterdir())
