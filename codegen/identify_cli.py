@@ -13,6 +13,7 @@ missing for a log that cannot be used.
 from __future__ import annotations
 
 import math
+import os
 import re
 from pathlib import Path
 
@@ -139,9 +140,14 @@ def run(args) -> int:
               f"# (axis {args.axis}), starting from {cfg_path}. Everything but [axes.{args.axis}.identified]\n"
               "# is copied from that file.\n")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(header + replace_table(text, f"axes.{args.axis}.identified",
-                                          identified_table(args.axis, values, results)))
-    load_config(out)  # the file must be a valid configuration
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    try:                        # checked as a configuration before it replaces anything
+        tmp.write_text(header + replace_table(text, f"axes.{args.axis}.identified",
+                                              identified_table(args.axis, values, results)))
+        load_config(tmp)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     print(f"wrote {out}")
     for r in results:
         print(f"  {r.source}: {r.experiment} test, NRMSE "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import warnings
 import zipfile
 import zlib
@@ -142,11 +143,25 @@ class SimLog:
 
     # -- files -----------------------------------------------------------------
     def save(self, path) -> Path:
-        """Write ``.npz`` (compact, exact) or ``.csv`` by the file suffix."""
+        """Write ``.npz`` (compact, exact) or ``.csv`` by the file suffix,
+        through a temporary file renamed over ``path`` only when complete (an
+        interrupted or failed save leaves the previous file as it was)."""
         path = Path(path)
+        if path.suffix not in (".npz", ".csv"):
+            raise ValueError(f"unknown log format {path.suffix!r}: use .npz or .csv")
+        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+        try:
+            self._write(tmp)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return path
+
+    def _write(self, path):
         if path.suffix == ".npz":
             np.savez_compressed(path, __meta__=np.array(json.dumps(self.meta)), **self.columns)
-        elif path.suffix == ".csv":
+        else:
             names = list(self.columns)
             with open(path, "w", newline="") as fh:
                 fh.write(f"# tvcfdi simulation log, format {FORMAT_VERSION}; meta: {json.dumps(self.meta)}\n")
@@ -155,9 +170,6 @@ class SimLog:
                 w.writerow(names)
                 data = np.column_stack([np.asarray(self.columns[n], float) for n in names])
                 np.savetxt(fh, data, delimiter=",", fmt="%.9g")
-        else:
-            raise ValueError(f"unknown log format {path.suffix!r}: use .npz or .csv")
-        return path
 
 
 def load_log(path) -> SimLog:

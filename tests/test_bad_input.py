@@ -273,3 +273,18 @@ def test_non_finite_experiment_parameter_is_named(tmp_path, capsys, param):
     code, _, err = run(["simulate", "--param", param, "--duration", "0.05", "--out", str(tmp_path), "--no-plots"],
                        capsys)
     assert code == 2 and "amplitude_deg" in err and not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("suffix, writer", [(".csv", "savetxt"), (".npz", "savez_compressed")])
+def test_an_interrupted_log_save_keeps_the_previous_file(tmp_path, monkeypatch, suffix, writer):
+    log = sh.simulate(duration=0.02, progress=False)
+    path = log.save(tmp_path / f"run{suffix}")
+    before = path.read_bytes()
+
+    def half_then_interrupt(target, *a, **k):
+        Path(target if isinstance(target, (str, Path)) else target.name).write_bytes(b"half")
+        raise KeyboardInterrupt
+    monkeypatch.setattr(np, writer, half_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        sh.simulate(duration=0.03, progress=False).save(path)
+    assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == [path.name]
