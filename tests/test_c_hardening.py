@@ -204,3 +204,13 @@ def test_python_sequence_check_counts_as_the_c_node(node, steps, start):
         py[status] += 1
         py["rx_lost"] += lost
     assert {k: c[k] for k in py} == py
+
+
+def test_harness_sequence_check_drops_a_forged_output_and_keeps_the_stream():
+    """The harness side (output frames from the device): one forged +30000,
+    then the genuine sequence goes on being taken."""
+    check = SequenceCheck(16, SPEC.sequence_window, SPEC.resync_frames)
+    got = [check.check(s)[0] for s in (0, 1, 2, 30003, 3, 4, 5)]
+    assert got == ["rx_ok"] * 3 + ["rx_window"] + ["rx_ok"] * 3
+    unbounded = SequenceCheck(16)                     # the old check: locked out by the forgery
+    assert [unbounded.check(s)[0] for s in (0, 1, 2, 30003, 3, 4, 5)][4:] == ["rx_reordered"] * 3
