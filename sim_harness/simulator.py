@@ -131,10 +131,10 @@ def _run_kernel(plant, cmd, dist, kfaults, n_ticks: int, progress, chunk_s: floa
     if progress is None:
         progress = n_ticks * tm.Ts > 60.0
     bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=round(n_ticks * tm.Ts, 3), unit="sim-s", desc="simulate", leave=False)
     try:
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=round(n_ticks * tm.Ts, 3), unit="sim-s", desc="simulate", leave=False)
         for k0 in range(0, n_ticks, chunk):
             k1 = min(n_ticks, k0 + chunk)
             r0, r1 = k0 * tm.rows_per_tick, k1 * tm.rows_per_tick

@@ -192,6 +192,7 @@ def test_sigint_on_a_running_command(tmp_path):
                              "simulate", "--duration", "600", "--no-plots", "--out", str(tmp_path)],
                             stderr=subprocess.PIPE, cwd=ROOT)
     first = proc.stderr.read(1)                     # the progress bar: the simulation is running
+    time.sleep(2)                                   # well inside the kernel loop, past the bar's creation
     proc.send_signal(signal.SIGINT)
     err = (first + proc.stderr.read()).decode()
     proc.wait(timeout=60)
