@@ -24,6 +24,7 @@ from codegen.campaign import cli as campaign_cli
 from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
+from codegen.entry import EXIT_INTERRUPTED, entry_point
 from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
                                   performance)
 from codegen.fdi.model import ModelError
@@ -33,6 +34,7 @@ from sim_harness import cli as sim_cli
 from sim_harness import verify_cli
 
 
+#: exit status after Ctrl-C: 128 + SIGINT, as a shell reports it
 def _load_model(name, config_path, axis):
     if name in BUILTIN_MODELS:
         config = load_config(config_path)
@@ -53,6 +55,10 @@ def _spec_rows(text, mf):
         raise ValueError(f"--spec {text!r}: not a JSON list of 0/1 rows ({exc.msg})") from None
     if not (isinstance(rows, list) and rows and all(isinstance(r, list) for r in rows)):
         raise ValueError(f"--spec {text!r}: expected a list of rows such as [[1,0],[0,1]]")
+    for i, row in enumerate(rows):
+        bad = [x for x in row if type(x) is not int or x not in (0, 1)]
+        if bad:
+            raise ValueError(f"--spec {text!r}: row {i} entry {bad[0]!r} is not 0 or 1")
     return rows
 
 
@@ -275,6 +281,7 @@ def build_parser():
     return parser
 
 
+@entry_point("tvcfdi")
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)

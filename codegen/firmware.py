@@ -35,6 +35,7 @@ from codegen.firmware_fixed import DEFAULT_OUT_Q31, format_fixed_summary, genera
 from sim_harness.verify.device import FirmwareLibrary
 from sim_harness.verify.equivalence import DEFAULT_CASES, run_cases
 from codegen.c.output import OutputError, check_writable, staged_output
+from codegen.entry import entry_point
 
 DEFAULT_OUT = ROOT / "generated" / "fly_safe"
 
@@ -154,6 +155,7 @@ def format_summary(s):
     return "\n".join(lines)
 
 
+@entry_point("generate-firmware")
 def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="generate-firmware",

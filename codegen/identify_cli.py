@@ -13,14 +13,17 @@ missing for a log that cannot be used.
 from __future__ import annotations
 
 import math
+import os
+import re
 from pathlib import Path
 
 import numpy as np
 
-from codegen.config import AXIS_PARAMETERS, DEFAULT_CONFIG, load_config
+from codegen.config import AXIS_PARAMETERS, DEFAULT_CONFIG, MAGNITUDE_RANGE, finite_positive, load_config
 from codegen.identify.estimators import IdentificationError, identify_current_loop, identify_mechanical
 from codegen.identify.report import identified_table, replace_table, write_report
 from sim_harness import load_log
+from sim_harness.sim.errors import LogError
 
 
 def add_arguments(p):
@@ -56,9 +59,13 @@ def _parse_fix(items):
         if not sep or name not in AXIS_PARAMETERS:
             raise ValueError(f"--fix {it!r}: expected NAME=VALUE with NAME in {sorted(AXIS_PARAMETERS)}")
         try:
-            out[name] = float(val)
+            num = float(val)
         except ValueError:
             raise ValueError(f"--fix {it!r}: {val!r} is not a number") from None
+        out[name] = finite_positive(num, f"--fix {name}", MAGNITUDE_RANGE,
+                                    error=lambda k, why: ValueError(f"{k}: {why}"))
+        if name == "eta" and num > 1:
+            raise ValueError(f"--fix eta: efficiency {num!r} exceeds 1")
     return out
 
 
@@ -75,6 +82,8 @@ def run(args) -> int:
     for path in args.logs:
         try:
             log = load_log(path)
+        except LogError as exc:
+            raise IdentificationError(f"cannot read the log {exc}") from None
         except (OSError, ValueError) as exc:
             raise IdentificationError(f"{path}: cannot read the log ({exc})") from None
         test = _detect(log, args.axis, args.test)
@@ -94,9 +103,14 @@ def run(args) -> int:
               f"# (axis {args.axis}), starting from {cfg_path}. Everything but [axes.{args.axis}.identified]\n"
               "# is copied from that file.\n")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(header + replace_table(text, f"axes.{args.axis}.identified",
-                                          identified_table(args.axis, values, results)))
-    load_config(out)  # the file must be a valid configuration
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    try:                        # checked as a configuration before it replaces anything
+        tmp.write_text(header + replace_table(text, f"axes.{args.axis}.identified",
+                                              identified_table(args.axis, values, results)))
+        load_config(tmp)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     print(f"wrote {out}")
     for r in results:
         print(f"  {r.source}: {r.experiment} test, NRMSE "

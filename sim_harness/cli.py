@@ -22,8 +22,20 @@ from sim_harness.sim.errors import InputFileError
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import residual_traces
+from codegen.entry import entry_point
 
 DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
+
+
+def seed_type(text: str) -> int:
+    """argparse type of ``--seed``: an integer >= 0 (numpy's seed sequences)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"{seed} is negative; a seed is an integer >= 0")
+    return seed
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -35,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--config", "-c", default=None, help="bench configuration TOML (default: configs/fly_safe.toml)")
     parser.add_argument("--out", "-o", default="out/sim", help="output directory (default: out/sim)")
     parser.add_argument("--name", default=None, help="base name of the log files (default: experiment[-scenario])")
-    parser.add_argument("--seed", type=int, default=0, help="seed of all noise and disturbances (default 0)")
+    parser.add_argument("--seed", type=seed_type, default=0, help="seed of all noise and disturbances (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
     parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
     parser.add_argument("--format", default="npz,csv", help="log formats, comma-separated: npz, csv (default both)")
@@ -70,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         overrides = parse_assignments(args.overrides, "--set")
+        unknown = load_config(args.config).unknown_keys(overrides)
+        if unknown:
+            raise InputFileError("--set", unknown[0], f"no such key in {args.config or 'configs/fly_safe.toml'}")
         profile_params = {k: (tuple(v) if isinstance(v, list) else v)
                           for k, v in parse_assignments(args.profile_params, "--param").items()}
         formats = [f.strip() for f in args.format.split(",") if f.strip()]
@@ -107,6 +122,7 @@ def _residuals(config_path, log):
     return residual_traces(fly_safe_design(load_config(config_path)), log)
 
 
+@entry_point("tvcfdi simulate")
 def main(argv=None) -> int:
     """Stand-alone entry point: ``python -m sim_harness.cli ...``."""
     parser = add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))

@@ -10,13 +10,15 @@ from sim_harness.verify.transports.verify import verify
 
 
 def add_arguments(parser):
+    from sim_harness.cli import seed_type
+
     parser.add_argument("--target", choices=("host", "m7"), default="host",
                         help="host build, or the Cortex-M7 ELF under qemu-system-arm -M mps2-an500")
     parser.add_argument("--transport", choices=("direct", "can", "serial"), default="direct")
     parser.add_argument("--experiment", choices=("step", "sine", "mission"), default="sine")
     parser.add_argument("--scenario", help="fault scenario TOML (scenarios/)")
     parser.add_argument("--duration", type=float, help="seconds (default: the experiment's)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_type, default=0, help="seed of the simulated run (default 0)")
     parser.add_argument("--config", help="bench configuration TOML (default: configs/fly_safe.toml)")
     parser.add_argument("--can-interface", default="virtual", help="python-can interface (default virtual)")
     parser.add_argument("--can-channel", help="python-can channel, e.g. can0")
@@ -29,12 +31,17 @@ def add_arguments(parser):
 
 
 def run(args):
+    """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
     options = {}
     if args.transport == "can":
         options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic)
     elif args.transport == "serial":
         options = {k: v for k, v in (("port", args.port), ("lanes", args.lanes)) if v}
-    result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
-                    args.config, **options)
+    try:
+        result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
+                        args.config, **options)
+    except (TransportError, BuildError, DeviceError) as exc:
+        print(f"tvcfdi verify: error: {exc}", file=sys.stderr)
+        return 1
     print(result.report())
     return 0 if result.bit_exact else 1

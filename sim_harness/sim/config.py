@@ -13,9 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sim_harness.sim.errors import ConfigError, read_toml
+from sim_harness.sim.errors import ConfigError, checked_number, read_toml
 
 AXES = ("pitch", "yaw")
+#: values the simulator divides by or counts with: finite, above 0, of magnitude
+#: within MAGNITUDE_RANGE (an IMU at 1e-300 Hz overflows its period)
+POSITIVE = ("firmware.sample_rate_hz", "firmware.log_period_s", "sensors.imu.rate_hz",
+            "simulator.substeps_per_ms", "sensors.encoder_counts_per_rev")
+MAGNITUDE_RANGE = (1e-12, 1e12)
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "fly_safe.toml"
 
 
@@ -51,7 +56,23 @@ class Config:
                     return default
                 raise ConfigError(self.path, dotted, "missing")
             node = node[part]
-        return _check(self.path, dotted, node, kind)
+        value = _check(self.path, dotted, node, kind)
+        if dotted in POSITIVE:
+            checked_number(value, lambda why: ConfigError(self.path, dotted, why), True, MAGNITUDE_RANGE)
+        return value
+
+    def unknown_keys(self, keys) -> list:
+        """The dotted ``keys`` that name no value of this configuration (a
+        misspelt ``--set`` key would otherwise be merged in and ignored)."""
+        missing = []
+        for key in keys:
+            node = self.data
+            for part in key.split("."):
+                if not isinstance(node, dict) or part not in node:
+                    missing.append(key)
+                    break
+                node = node[part]
+        return missing
 
     def with_overrides(self, overrides: dict | None) -> "Config":
         """A copy with ``overrides`` deep-merged; keys may be dotted."""

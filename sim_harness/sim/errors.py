@@ -1,6 +1,7 @@
 """Errors for bad input files: each names the file and the offending field."""
 from __future__ import annotations
 
+import math
 import tomllib
 
 
@@ -30,6 +31,29 @@ class ProfileError(InputFileError):
     """Invalid reference profile (CSV or parameters)."""
 
 
+class LogError(InputFileError):
+    """A simulation or bench log (``.npz``/``.csv``) that cannot be read."""
+
+
+def checked_number(value, error, positive=False, magnitude=None):
+    """``value`` as a float if it is a number (not a bool), finite, above 0
+    when ``positive``, with ``|value|`` in ``magnitude = (lo, hi)`` (0 allowed
+    unless ``positive``); else raise ``error(reason)``. The twin's own check:
+    it stays independent of the generator (docs/architecture.md), whose inputs
+    pass :func:`codegen.config.finite_number` with the same rule."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(f"{value!r} is not a number")
+    try:
+        val = float(value)
+    except OverflowError:
+        val = math.inf
+    if not math.isfinite(val) or (positive and val <= 0):
+        raise error(f"{value!r} must be a finite{' positive' if positive else ''} number")
+    if magnitude is not None and val != 0 and not magnitude[0] <= abs(val) <= magnitude[1]:
+        raise error(f"{value!r} is outside the supported magnitude range {magnitude[0]:g} .. {magnitude[1]:g}")
+    return val
+
+
 def read_toml(path, error: type[InputFileError]) -> dict:
     """Parse a TOML file; a missing file or a syntax error raises ``error``
     naming the file (field ``<file>`` or ``<syntax>``)."""
@@ -42,3 +66,5 @@ def read_toml(path, error: type[InputFileError]) -> dict:
         raise error(path, "<file>", "is a directory") from None
     except tomllib.TOMLDecodeError as exc:
         raise error(path, "<syntax>", str(exc)) from None
+    except UnicodeDecodeError as exc:
+        raise error(path, "<file>", f"not a UTF-8 text file (byte {exc.start}); expected TOML") from None

@@ -18,9 +18,27 @@ from typing import Callable
 
 import numpy as np
 
-from sim_harness.sim.errors import ProfileError
+from sim_harness.sim.errors import ProfileError, checked_number
 
 DEG = math.pi / 180.0
+#: longest run in firmware ticks: a run is held in memory (~1 kB per tick
+#: over every column), so 2e7 ticks (5.6 h at 1 kHz) is ~20 GB
+MAX_TICKS = 20_000_000
+
+
+def tick_grid(duration, Ts, where="<experiment>"):
+    """``t_k = k Ts`` for the ``round(duration / Ts)`` ticks of a run (s);
+    refuses a duration that is not finite and positive, shorter than one
+    tick, or longer than :data:`MAX_TICKS` ticks, naming ``where``."""
+    T = checked_number(duration, lambda why: ProfileError(where, "duration", why), positive=True)
+    ticks = T / Ts                  # may be inf for T near the float maximum: compared before rounding
+    if not ticks < MAX_TICKS + 0.5:
+        raise ProfileError(where, "duration", f"{T!r} s is {ticks:.3g} samples of {Ts:g} s; at most "
+                                              f"{MAX_TICKS} are simulated in one run")
+    n = round(ticks)
+    if n < 1:
+        raise ProfileError(where, "duration", f"{T!r} s is shorter than one sample ({Ts:g} s)")
+    return np.arange(n) * Ts
 
 
 @dataclass(frozen=True)
@@ -146,14 +164,18 @@ def make_profile(experiment: str, Ts: float = 1e-3, duration: float | None = Non
         raise ProfileError("<experiment>", "experiment",
                            f"unknown experiment {experiment!r}; choose one of {sorted(EXPERIMENTS)} or a CSV file")
     exp = EXPERIMENTS[experiment]
+    for name, value in params.items():     # numbers of the generator (amplitude_deg=inf would run)
+        for x in (value if isinstance(value, (tuple, list)) else (value,)):
+            if isinstance(x, (int, float)) and not isinstance(x, bool):
+                checked_number(x, lambda why, name=name: ProfileError("<experiment>", name, why))
     for a in axes:
         if a not in all_axes:
             raise ProfileError("<experiment>", "axes", f"unknown axis {a!r}")
     # seeded generators give each moving axis its own variant (seed + axis index)
     seeded = "seed" in inspect.signature(exp.generator).parameters
     try:
-        T = float(duration) if duration is not None else exp.default_duration(**params)
-        t = np.arange(int(round(T / Ts))) * Ts
+        T = duration if duration is not None else exp.default_duration(**params)
+        t = tick_grid(T, Ts)
         values = {}
         for k, a in enumerate(all_axes):
             if a not in axes:
@@ -228,8 +250,7 @@ def load_csv_profile(path, Ts: float = 1e-3, duration: float | None = None,
     bad = np.nonzero(np.diff(tcol) <= 0)[0]
     if bad.size:
         raise ProfileError(path, f"line {bad[0] + 3}, column time_s", "time must increase strictly")
-    T = float(duration) if duration is not None else float(tcol[-1])
-    t = np.arange(int(round(T / Ts))) * Ts
+    t = tick_grid(duration if duration is not None else float(tcol[-1]), Ts, path)
     values = {a: np.zeros_like(t) for a in all_axes}
     for h, (axis, unit) in cols.items():
         v = np.interp(t, tcol, data[:, header.index(h)])

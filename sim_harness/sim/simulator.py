@@ -8,6 +8,7 @@ chain -> :class:`~sim_harness.sim.log.SimLog`.
 from __future__ import annotations
 
 import math
+import warnings
 import zlib
 
 import numpy as np
@@ -57,6 +58,8 @@ def simulate(config=None, experiment: "str | Profile | None" = None, scenario=No
     else:
         prof = make_profile(experiment, cfg.sample_period, duration, axes=tuple(axes or ("pitch",)),
                             all_axes=cfg.axes, **(profile_params or {}))
+    if scen is not None:
+        _warn_late_faults(scen, prof.time.size * cfg.sample_period)
     modes = {a: prof.kind for a in cfg.axes}
     plant = build_plant(cfg, modes)
     tm = plant.timing
@@ -87,6 +90,15 @@ def simulate(config=None, experiment: "str | Profile | None" = None, scenario=No
                    for f in (scen.faults if scen else ())],
     }
     return SimLog(cols, meta)
+
+
+def _warn_late_faults(scen: Scenario, end_s: float) -> None:
+    """Warn of each fault that starts at or after the run's end (``end_s``, s):
+    legal, but it is never injected, so the run is silently fault-free."""
+    for i, f in enumerate(scen.faults):
+        if f.start_s >= end_s:
+            warnings.warn(f"{scen.path}: fault[{i}] ({f.axis} {f.signal}) starts at {f.start_s:g} s, at or "
+                          f"after the end of the run ({end_s:g} s): it is never injected", stacklevel=3)
 
 
 def _jsonable(d: dict) -> dict:
@@ -120,17 +132,19 @@ def _run_kernel(plant, cmd, dist, kfaults, n_ticks: int, progress, chunk_s: floa
     if progress is None:
         progress = n_ticks * tm.Ts > 60.0
     bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=round(n_ticks * tm.Ts, 3), unit="sim-s", desc="simulate", leave=False)
-    for k0 in range(0, n_ticks, chunk):
-        k1 = min(n_ticks, k0 + chunk)
-        r0, r1 = k0 * tm.rows_per_tick, k1 * tm.rows_per_tick
-        k.run(plant.P, plant.G, cmd[k0:k1], dist[r0:r1], kfaults[r0:r1], xc, xd, out, r0)
+    try:
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=round(n_ticks * tm.Ts, 3), unit="sim-s", desc="simulate", leave=False)
+        for k0 in range(0, n_ticks, chunk):
+            k1 = min(n_ticks, k0 + chunk)
+            r0, r1 = k0 * tm.rows_per_tick, k1 * tm.rows_per_tick
+            k.run(plant.P, plant.G, cmd[k0:k1], dist[r0:r1], kfaults[r0:r1], xc, xd, out, r0)
+            if bar is not None:
+                bar.update(round((k1 - k0) * tm.Ts, 3))
+    finally:                        # also on Ctrl-C: the bar's line is cleared before any message
         if bar is not None:
-            bar.update(round((k1 - k0) * tm.Ts, 3))
-    if bar is not None:
-        bar.close()
+            bar.close()
     return out  # (axis, output, row): contiguous columns
 
 
