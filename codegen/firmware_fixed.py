@@ -12,7 +12,7 @@
    :data:`ACCURACY_LIMIT` of each threshold; the decisions (state, fault,
    fired mask of every status word) against the float32 C reference;
    no value at a saturation rail and every signal within its bound;
-4. write the report, then move the files into ``DIR`` (:mod:`codegen.output`);
+4. write the report, then move the files into ``DIR`` (:mod:`codegen.c.output`);
    any failure leaves it untouched.
 """
 from __future__ import annotations

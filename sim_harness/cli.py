@@ -18,6 +18,7 @@ from pathlib import Path
 
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.config import load_config
+from sim_harness.sim.config import load_config as load_sim_config
 from sim_harness.sim.errors import InputFileError
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         overrides = parse_assignments(args.overrides, "--set")
-        unknown = load_config(args.config).unknown_keys(overrides)
+        unknown = load_sim_config(args.config).unknown_keys(overrides)
         if unknown:
             raise InputFileError("--set", unknown[0], f"no such key in {args.config or 'configs/fly_safe.toml'}")
         profile_params = {k: (tuple(v) if isinstance(v, list) else v)

@@ -6,11 +6,16 @@ are bit-identical to the direct host call and the float32 reference.
 Prints the result and the frame statistics; exit 0 only if equivalent."""
 from __future__ import annotations
 
+import sys
+
+from sim_harness.cli import seed_type
+from sim_harness.verify.device import DeviceError
+from sim_harness.verify.transports.build import BuildError
+from sim_harness.verify.transports.links import TransportError
 from sim_harness.verify.transports.verify import verify
 
 
 def add_arguments(parser):
-    from sim_harness.cli import seed_type
 
     parser.add_argument("--target", choices=("host", "m7"), default="host",
                         help="host build, or the Cortex-M7 ELF under qemu-system-arm -M mps2-an500")

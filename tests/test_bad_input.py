@@ -55,7 +55,7 @@ def test_verify_refuses_an_empty_run(capsys, duration):
 
 
 def test_verify_inputs_refuses_zero_samples():
-    from sim_harness.transports.verify import verify_inputs
+    from sim_harness.verify.transports.verify import verify_inputs
     with pytest.raises(ValueError, match="no samples"):
         verify_inputs(np.zeros((0, 12), np.float32))
 
@@ -172,10 +172,10 @@ def _interrupt(*_a, **_k):
 
 
 @pytest.mark.parametrize("entry, argv, patch", [
-    (main, ["synthesize", "power-stage"], ("codegen.synthesis.synthesize", None)),
-    (main, ["simulate", "--no-plots"], ("sim_harness.simulator.simulate", None)),
+    (main, ["synthesize", "power-stage"], ("codegen.cli.synthesize", None)),
+    (main, ["simulate", "--no-plots"], ("sim_harness.cli.simulate", None)),
     (fw.main, [], ("codegen.firmware.generate", None)),
-    ("sim_harness.cli", ["--no-plots"], ("sim_harness.simulator.simulate", None)),
+    ("sim_harness.cli", ["--no-plots"], ("sim_harness.cli.simulate", None)),
 ])
 def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch, entry, argv, patch):
     monkeypatch.setattr(patch[0], _interrupt)
@@ -214,7 +214,7 @@ def test_spec_entries_must_be_0_or_1(capsys, spec, needle):
 
 def test_unknown_analog_input_is_named(tmp_path):
     from codegen.config import ConfigError, load_config
-    from codegen.design import design_firmware
+    from codegen.apps.fly_safe import fly_safe_design as design_firmware
     cfg = edited(tmp_path, CONFIG, r'^analog_inputs = \["i_ref"', 'analog_inputs = ["i_rfe", "i_ref"')
     with pytest.raises(ConfigError, match=r"analog_inputs: \['i_rfe'\]"):
         design_firmware(load_config(cfg))
@@ -253,7 +253,7 @@ def test_huge_model_order_is_refused_quickly(tmp_path, capsys):
 
 def test_direct_verification_leaves_no_temporary_directory(tmp_path, monkeypatch):
     import tempfile
-    from sim_harness.transports.verify import verify
+    from sim_harness.verify.transports.verify import verify
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     monkeypatch.setattr(tempfile, "tempdir", None)
     assert verify(duration=0.05).bit_exact

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from codegen.emit import FLAGS
-from codegen.frames import load_frame_spec
-from sim_harness.transports import SequenceCheck, SerialCodec, SerialStream
-from sim_harness.transports.build import FDI_DIR
-from sim_harness.transports.node import NodeLibrary
+from codegen.c.float32 import FLAGS
+from codegen.c.frames import load_frame_spec
+from sim_harness.verify.transports import SequenceCheck, SerialCodec, SerialStream
+from sim_harness.verify.transports.build import FDI_DIR
+from sim_harness.verify.transports.node import NodeLibrary
 
 SPEC = load_frame_spec()
 CODEC = SerialCodec(SPEC)
@@ -115,8 +115,8 @@ def faulty_inputs():
     """1.2 s of the sine experiment with a 3 A bias on pitch i_meas_1 from 0.4 s."""
     import sim_harness as sh
     from codegen.config import load_config
-    from codegen.design import design_firmware
-    from sim_harness.reference import firmware_inputs, run_float32
+    from codegen.apps.fly_safe import fly_safe_design as design_firmware
+    from sim_harness.verify.reference import firmware_inputs, run_float32
     design = design_firmware(load_config())
     scen = {"scenario": {"name": "i_meas_1 bias"}, "fault": [
         {"axis": "pitch", "signal": "i_meas_1", "type": "bias", "magnitude": 3.0, "start_s": 0.4}]}
@@ -144,7 +144,7 @@ def test_forged_far_ahead_sequence_is_counted_and_dropped(node, faulty_inputs):
     assert [s for s, _, _ in got] == list(range(x.shape[0]))
     assert np.array_equal(np.array([r for _, r, _ in got], np.uint32), ref.residuals.view(np.uint32))
     assert np.array_equal(np.array([w for _, _, w in got], np.uint32), ref.status)
-    from codegen.evaluation import STATE_NAMES, status_field
+    from codegen.discrete.evaluation import STATE_NAMES, status_field
     pitch_ps = ref.status[-1, 0]                    # pitch power-stage bank: faults (i_meas_1, i_meas_2, f1_PS)
     assert STATE_NAMES[int(status_field(pitch_ps, "state"))] == "isolated" and status_field(pitch_ps, "fault") == 0
 

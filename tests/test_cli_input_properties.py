@@ -12,8 +12,8 @@ from codegen.cli import _spec_rows
 from codegen.config import ConfigError, finite_number
 from codegen.identify_cli import _parse_fix
 from sim_harness.cli import parse_assignments
-from sim_harness.errors import InputFileError, ProfileError
-from sim_harness.profiles import MAX_TICKS, tick_grid
+from sim_harness.sim.errors import InputFileError, ProfileError
+from sim_harness.sim.profiles import MAX_TICKS, tick_grid
 
 JSON = st.recursive(st.none() | st.booleans() | st.integers(-3, 3) | st.floats(allow_nan=False) | st.text(max_size=3),
                     lambda inner: st.lists(inner, max_size=4), max_leaves=12)

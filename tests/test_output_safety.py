@@ -158,4 +158,4 @@ def test_ctrl_c_prints_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(fw, "generate", interrupted)
     assert fw.main(["--out", str(tmp_path / "o")]) == 130
     err = capsys.readouterr().err
-    assert err.strip() == "generate-firmware: interrupted (previous output left in place)"
+    assert err.strip() == "generate-firmware: interrupted"

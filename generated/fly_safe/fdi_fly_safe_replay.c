@@ -42,7 +42,8 @@ int main(int argc, char **argv)
         return 1;
     }
     fdi_fly_safe_init(&fdi);
-    while ((got = fread(raw, 1u, sizeof raw, in)) == sizeof raw) {
+    got = fread(raw, 1u, sizeof raw, in);
+    while (got == sizeof raw) {
         fdi_fly_safe_step(&fdi, raw, res, status);
         ++rows;
         if ((fwrite(res, sizeof res, 1u, out) != 1u) || (fwrite(status, sizeof status, 1u, out) != 1u)) {
@@ -50,6 +51,7 @@ int main(int argc, char **argv)
             rc = 1;
             break;
         }
+        got = fread(raw, 1u, sizeof raw, in);
     }
     if ((rc == 0) && (ferror(in) != 0)) {
         (void)fprintf(stderr, "%s: %s: read error after %lu rows\n", argv[0], argv[1], rows);

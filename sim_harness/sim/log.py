@@ -174,7 +174,7 @@ class SimLog:
 
 def load_log(path) -> SimLog:
     """Read a log written by :meth:`SimLog.save` (``.npz`` or ``.csv``);
-    :class:`~sim_harness.errors.LogError` names the file and what is wrong
+    :class:`~sim_harness.sim.errors.LogError` names the file and what is wrong
     (not a zip archive, truncated, no ``__meta__``, no data rows, ...)."""
     path = Path(path)
     if path.suffix == ".npz":

@@ -23,7 +23,7 @@ import numpy as np
 from codegen.c.build import build_host
 from codegen.c.frames import STAT_NAMES, render
 from codegen.c.update import RESULTS, record_words
-from sim_harness.verify.device import FirmwareLibrary
+from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.transports import build
 from sim_harness.verify.transports.codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary
