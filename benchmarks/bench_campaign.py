@@ -11,8 +11,9 @@ main process spent starting the cluster, in storage (Parquet flushes and
 reads), in the summary and the report, and the per-run means of the workers'
 simulation, C evaluation and metrics (the rows' ``timing``). Also the
 projected wall time of ``--aim`` runs at the measured steady rate, and the
-in-process loop's CPU time per run with the rate two idle cores would bound
-(the machine may be shared: wall times then say more about the load). Usage::
+CPU time per run (in-process: of the runs; Dask: of all worker processes,
+sampled with psutil) with the rate two idle cores would bound (the machine
+may be shared: wall times then say more about the load). Usage::
 
     python3 benchmarks/bench_campaign.py [--runs 100] [--modes 0,1,2] [--duration 30]
     python3 benchmarks/bench_campaign.py --runs 1000 --modes 2
@@ -77,11 +78,44 @@ class Clock:
             setattr(owner, name, self.saved[key])
 
 
+class ChildCPU:
+    """CPU seconds of this process's descendants (Dask nannies and workers), sampled
+    every ``period`` s by a thread: the last reading of each process counts."""
+
+    def __init__(self, period=0.25):
+        import threading
+        self.period, self.seen, self.stop = period, {}, threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        import psutil
+        me = psutil.Process()
+        while not self.stop.wait(self.period):
+            for child in me.children(recursive=True):
+                try:
+                    t = child.cpu_times()
+                    self.seen[child.pid] = t.user + t.system
+                except psutil.Error:
+                    pass
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join()
+
+    @property
+    def seconds(self):
+        return sum(self.seen.values())
+
+
 def measure(workers, spec, firmware):
     """One campaign from scratch with ``workers`` (0: in-process); a dict of figures."""
     with tempfile.TemporaryDirectory(prefix=f"bench_campaign_w{workers}_") as tmp:
         out = Path(tmp) / "out"
-        with Clock() as clock:
+        with Clock() as clock, ChildCPU() as children:
             t0 = time.perf_counter()
             summary = run_campaign(spec, out, workers=workers, progress=False, firmware_dir=firmware,
                                    log=lambda m: None)
@@ -92,7 +126,7 @@ def measure(workers, spec, firmware):
     runs_s = wall - clock.spent["cluster"] - clock.spent["report"]
     return {"workers": workers, "wall": wall, "runs": len(rows), "failed": len(rows) - len(ok),
             "false_alarms": summary["totals"]["false_alarms"], "rate": 60.0 * len(rows) / wall,
-            "steady": 60.0 * len(rows) / runs_s, "cpu_per_run": clock.cpu["execute"] / len(rows),
+            "steady": 60.0 * len(rows) / runs_s, "cpu_per_run": (clock.cpu["execute"] + children.seconds) / len(rows),
             **clock.spent, **mean}
 
 
@@ -136,11 +170,13 @@ def main(argv=None) -> int:
               f"{1e3 * r['evaluate_s']:>7.1f}{1e3 * r['metrics_s']:>8.0f}{r['failed']:>6}{r['false_alarms']:>4}")
     print("runs/min: over the whole run_campaign call; steady: without cluster start-up and report.")
     print("store: main-process Parquet flushes and reads; sim/C/metr: per-run means inside the workers.")
+    print("CPU time per run (in-process: the runs; Dask: all worker processes), and the bound it sets on 2 "
+          "idle cores:")
     for r in results:
-        if r["workers"] == 0:       # every run in this process: its CPU time bounds what 2 idle cores can do
-            print(f"in-process CPU time per run {1e3 * r['cpu_per_run']:.0f} ms (wall {1e3 * r['wall'] / r['runs']:.0f}"
-                  f" ms): at most {120.0 / r['cpu_per_run']:.0f} runs/min on 2 idle cores, {args.aim} runs in "
-                  f">= {args.aim * r['cpu_per_run'] / 2 / 60:.1f} min")
+        name = "in-process" if r["workers"] == 0 else f"dask x{r['workers']}"
+        print(f"  {name:<12}{1e3 * r['cpu_per_run']:6.0f} ms CPU (wall {1e3 * r['wall'] / r['runs']:.0f} ms): "
+              f"<= {120.0 / r['cpu_per_run']:.0f} runs/min, {args.aim} runs in >= "
+              f"{args.aim * r['cpu_per_run'] / 2 / 60:.1f} min")
     for r in results:
         name = "in-process" if r["workers"] == 0 else f"dask x{r['workers']}"
         fixed = r["cluster"] + r["report"]
