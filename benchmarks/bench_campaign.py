@@ -33,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from codegen.campaign import load_campaign, report, run_campaign, runner, store  # noqa: E402
+from codegen.campaign import load_campaign, run_campaign, runner, store  # noqa: E402
 from codegen.campaign.store import ResultStore  # noqa: E402
 
 
@@ -48,7 +48,7 @@ class Clock:
 
     TARGETS = {"execute": (runner, "execute"), "cluster": (runner, "_client"),
                "storage_flush": (store.ResultStore, "flush"),
-               "storage_read": (store.ResultStore, "rows"), "report": (report, "write_report")}
+               "storage_read": (store.ResultStore, "rows"), "report": (runner, "write_report")}
 
     def __init__(self):
         self.spent = dict.fromkeys(self.TARGETS, 0.0)
