@@ -255,29 +255,22 @@ def build_parser():
                        description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
     sim_cli.add_arguments(p)
     p.set_defaults(func=sim_cli.run)
-    p = sub.add_parser("verify", help="the FDI through CAN, serial or the emulated Cortex-M7",
-                       description=(verify_cli.__doc__ or "").strip())
-    verify_cli.add_arguments(p)
-    p.set_defaults(func=verify_cli.run)
-    p = sub.add_parser("identify", help="identify Eq. (2)/(4) parameters from bench logs",
-                       description=(identify_cli.__doc__ or "").strip(),
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    identify_cli.add_arguments(p)
-    p.set_defaults(func=identify_cli.run)
-    p = sub.add_parser("campaign", help="detection-performance campaign on Dask (FAR, delays, isolation)",
-                       description=(campaign_cli.__doc__ or "").strip(),
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    campaign_cli.add_campaign_arguments(p)
-    p.set_defaults(func=campaign_cli.run)
-    p = sub.add_parser("thresholds", help="thresholds and persistence from a campaign's fault-free runs",
-                       description=(campaign_cli.__doc__ or "").strip(),
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    campaign_cli.add_threshold_arguments(p)
-    p.set_defaults(func=campaign_cli.run_thresholds)
-    p = sub.add_parser("compare", help="two campaign summaries side by side (Markdown)",
-                       description=campaign_cli.COMPARE_DOC)
-    campaign_cli.add_compare_arguments(p)
-    p.set_defaults(func=campaign_cli.run_compare)
+    raw = argparse.RawDescriptionHelpFormatter
+    for name, text, doc, add, run, formatter in (
+            ("verify", "the FDI through CAN, serial or the emulated Cortex-M7", verify_cli.__doc__,
+             verify_cli.add_arguments, verify_cli.run, None),
+            ("identify", "identify Eq. (2)/(4) parameters from bench logs", identify_cli.__doc__,
+             identify_cli.add_arguments, identify_cli.run, raw),
+            ("campaign", "detection-performance campaign on Dask (FAR, delays, isolation)", campaign_cli.__doc__,
+             campaign_cli.add_campaign_arguments, campaign_cli.run, raw),
+            ("thresholds", "thresholds and persistence from a campaign's fault-free runs", campaign_cli.__doc__,
+             campaign_cli.add_threshold_arguments, campaign_cli.run_thresholds, raw),
+            ("compare", "two campaign summaries side by side (Markdown)", campaign_cli.COMPARE_DOC,
+             campaign_cli.add_compare_arguments, campaign_cli.run_compare, None)):
+        p = sub.add_parser(name, help=text, description=(doc or "").strip(),
+                           **({"formatter_class": formatter} if formatter else {}))
+        add(p)
+        p.set_defaults(func=run)
     return parser
 
 
