@@ -47,9 +47,10 @@ def compare(before, after):
                          f"{_pair(frac(x, 'isolated'), frac(y, 'isolated'))} | "
                          f"{_pair(x.get('wrong_isolations') if x else None, y.get('wrong_isolations') if y else None)} | "
                          f"{_pair(med(x), med(y), '{:.0f}')} | {_pair(cov(x), cov(y), '{:.0f} %')} |")
-    md_a, md_b = before.get("min_detectable", {}), after.get("min_detectable", {})
-    if md_a or md_b:
-        lines += ["", "| smallest detected in >= 90 % | before -> after |", "|---|---|"]
-        for k in list(md_a) + [k for k in md_b if k not in md_a]:
-            lines.append(f"| {k} | {_pair(md_a.get(k), md_b.get(k), '{:g}')} |")
+    for key, what in (("min_detectable", "detected"), ("min_isolated", "isolated")):
+        md_a, md_b = before.get(key, {}), after.get(key, {})
+        if md_a or md_b:
+            lines += ["", f"| smallest {what} in >= 90 % | before -> after |", "|---|---|"]
+            for k in list(md_a) + [k for k in md_b if k not in md_a]:
+                lines.append(f"| {k} | {_pair(md_a.get(k), md_b.get(k), '{:g}')} |")
     return "\n".join(lines)

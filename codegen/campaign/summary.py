@@ -7,7 +7,8 @@ bound (Poisson: ``chi2.ppf(0.95, 2 (n + 1)) / 2 / T``, which is ``~3 / T`` for
 no event), inhibited time (bank-seconds), and per fault label: trials,
 detected, isolated, wrong isolations, median and max delays, mean coverage.
 ``min_detectable``: for each swept fault, the smallest magnitude from which
-on every swept magnitude is detected in >= 90 % of trials.
+on every swept magnitude is detected in >= 90 % of trials (``min_isolated``:
+correctly isolated).
 """
 from __future__ import annotations
 
@@ -59,8 +60,9 @@ def case_summary(rows):
     return out
 
 
-def min_detectable(campaign, cases):
-    """``{label: magnitude}`` over the swept cases (see the module docstring)."""
+def min_detectable(campaign, cases, count="detected"):
+    """``{label: magnitude}`` over the swept cases (see the module docstring);
+    ``count="isolated"`` for the smallest correctly isolated in >= 90 %."""
     sweeps = {}
     for c in campaign.cases:
         if c.swept:
@@ -73,7 +75,7 @@ def min_detectable(campaign, cases):
         smallest = None
         for value, name in sorted(points, reverse=True):
             f = cases[name]["faults"].get(label)
-            if not f or f["trials"] == 0 or f["detected"] < DETECTION_RATE * f["trials"]:
+            if not f or f["trials"] == 0 or f[count] < DETECTION_RATE * f["trials"]:
                 break
             smallest = value
         out[key] = smallest
@@ -92,6 +94,7 @@ def summarize(campaign, rows, firmware_digest):
     return {"campaign": campaign.name, "firmware_digest": firmware_digest, "arith": campaign.arith,
             "seeds": list(campaign.seeds), "detect_window_s": campaign.detect_window_s,
             "min_detectable": min_detectable(campaign, cases),
+            "min_isolated": min_detectable(campaign, cases, "isolated"),
             "totals": {"runs": sum(c["runs"] for c in cases.values()),
                        "failed": sum(c["failed"] for c in cases.values()),
                        "fault_free_s": total_ff, "false_alarms": total_fa,
