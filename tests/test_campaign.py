@@ -233,7 +233,9 @@ def test_dask_local_cluster_equals_the_in_process_loop_and_resume_is_idempotent(
     assert beta["trials"] == 2 and beta["detected"] == 2        # 3 deg on beta: caught (Fig. 18 has 2 deg)
     assert a["cases"]["ps"]["faults"]["f1_PS"]["isolated"] == 2
     assert a["cases"]["free"]["fault_free_s"] == pytest.approx(2 * 2 * (4.0 - 0.3))
-    assert "beta" in a["min_detectable"] and a["min_isolated"]["beta"] in (1.0, 3.0, None)
+    iso = {m: a["cases"][f"beta@{m:g}"]["faults"]["beta"]["isolated"] for m in (1.0, 3.0)}
+    assert iso[3.0] == 2
+    assert a["min_isolated"]["beta"] == (1.0 if iso[1.0] == 2 else 3.0)   # >= 90 % of 2 trials: both
 
 
 def test_a_changed_spec_against_a_partial_dir_is_refused(tmp_path, firmware, capsys):
