@@ -45,11 +45,11 @@ import functools
 import itertools
 import math
 import operator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import ConfigError
+from .config import AXIS_PARAMETERS, ConfigError
 from .discretize import METHODS
 
 HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED = range(5)
@@ -99,13 +99,16 @@ class FDISettings:
     inhibit_samples: int
     input_range: dict  # raw input -> (lo, hi), SI
     residuals: dict  # residual name -> ResidualLimits
+    # parameter -> relative half-range r of a parameter record: design x (1 +- r)
+    update_limits: dict = field(default_factory=dict)
 
     def as_dict(self):
         return {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
                 "method": self.method, "prewarp_hz": self.prewarp_hz,
                 "inhibit_samples": self.inhibit_samples,
                 "input_range": {k: list(v) for k, v in self.input_range.items()},
-                "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()}}
+                "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()},
+                "update_limits": dict(self.update_limits)}
 
 
 def _finite(val, where, positive=False):
@@ -162,7 +165,20 @@ def load_fdi_settings(config):
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
         residuals[name] = ResidualLimits(_finite(tab["threshold"], f"{loc}.threshold", positive=True),
                                          _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
-    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals)
+    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals,
+                       _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"))
+
+
+def _update_limits(tab, where):
+    """``[fdi.update_limits]``: ``relative`` (default 0.5) and per-parameter
+    overrides, each > 0: a parameter record's value must lie within design x (1 +- r)."""
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table (relative = 0.5, or a parameter = its range)")
+    unknown = sorted(set(tab) - set(AXIS_PARAMETERS) - {"relative"})
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; 'relative' or parameters {sorted(AXIS_PARAMETERS)}")
+    rel = _finite(tab.get("relative", 0.5), f"{where}.relative", positive=True)
+    return {n: _finite(tab.get(n, rel), f"{where}.{n}", positive=True) for n in AXIS_PARAMETERS}
 
 
 def check_coverage(settings, residual_names, raw_inputs, where):

@@ -34,7 +34,17 @@ CAN_HEADER = 4
 SERIAL_HEADER, SERIAL_CRC = 4, 2
 #: frame statistics counters, in the order of the C struct and the stats payload
 STAT_NAMES = ("rx_ok", "rx_crc", "rx_framing", "rx_length", "rx_oversize", "rx_version", "rx_unknown",
-              "rx_duplicate", "rx_reordered", "rx_lost", "rx_incomplete", "tx_frames", "samples")
+              "rx_duplicate", "rx_reordered", "rx_lost", "rx_incomplete", "tx_frames", "samples",
+              "rx_auth", "rx_stale")
+#: MACs the specification may name: (hash, bytes kept)
+MAC_VARIANTS = {"HMAC-SHA-256/64": ("sha256", 8)}
+#: CAN message kinds that carry a secured payload [data | freshness u32 | MAC]
+#: (docs/frames.md, Authentication); classic CAN splits it into 6-byte segments
+CAN_SECURED_KINDS = ("parameter", "control")
+#: serial frame types whose payload is secured (harness -> FDI)
+SERIAL_SECURED_TYPES = ("parameter", "reset", "stats_request")
+#: bytes of data (index u16, word u32) in a secured CAN message
+CAN_SECURED_DATA = 6
 #: commands of the CAN control message (bytes 2-3); both are answered by the
 #: stats messages, one counter each
 CAN_COMMANDS = {"reset": 1, "stats_request": 2}
@@ -94,6 +104,8 @@ class FrameSpec:
     baudrate: int
     serial_types: dict     # {type name: code}
     max_lanes: int = 1     # parallel serial links the node merges (docs/frames.md, Lanes)
+    mac: str = "HMAC-SHA-256/64"   # MAC of the secured messages (docs/frames.md, Authentication)
+    auth_serial_base: int = 0x1000  # auth_id of serial type t: base + t (CAN: the message id)
 
     # -- sizes ---------------------------------------------------------------
     @property
@@ -122,7 +134,27 @@ class FrameSpec:
 
     @property
     def parameter_payload(self):
+        """Parameter reply payload (FDI -> harness): index u16, word u32."""
         return 6
+
+    @property
+    def mac_bytes(self):
+        return MAC_VARIANTS[self.mac][1]
+
+    @property
+    def auth_trailer(self):
+        """Bytes a secured payload adds after its data: freshness u32 and the MAC."""
+        return 4 + self.mac_bytes
+
+    @property
+    def secured_parameter_payload(self):
+        """Parameter request payload (harness -> FDI): index, word, freshness, MAC."""
+        return self.parameter_payload + self.auth_trailer
+
+    @property
+    def can_segments(self):
+        """Classic CAN frames (6 bytes each after crc and counter) of one secured payload."""
+        return -(-(CAN_SECURED_DATA + self.auth_trailer) // 6)
 
     @property
     def max_encoded(self):
@@ -137,8 +169,10 @@ class FrameSpec:
             ids = self.can_ids[variant]
             tag = "" if fd else "_C"
             for kind, index in (("parameter", "param_index"), ("control", "command"), ("stats", "stat_index")):
-                msgs.append(CanMessage(f"FDI_{kind.upper()}{tag}", ids[f"{kind}_id"], kind, 0, "", fd, 8,
-                                       ((index, "uint16_t"), ("value", "uint32_t")), False))
+                secured = kind in CAN_SECURED_KINDS
+                length = _fd_length(2 + CAN_SECURED_DATA + self.auth_trailer) if secured and fd else 8
+                msgs.append(CanMessage(f"FDI_{kind.upper()}{tag}", ids[f"{kind}_id"], kind, 0, "", fd, length,
+                                       ((index, "uint16_t"), ("value", "uint32_t")), secured and not fd))
             for a, axis in enumerate(self.axes):
                 ins = tuple((n, "float") for n in self.inputs)
                 for kind, values, base in (("input", ins, ids["input_id"]),
@@ -194,6 +228,13 @@ def frame_spec(raw, path="config", axes=None):
     ids = {v: {k: _get(can.get(v, {}), k, f"{w}.can.{v}", int)
                for k in CAN_ID_KEYS} for v in ("fd", "classic")}
     types = {t: _get(ser.get("types", {}), t, f"{w}.serial.types", int) for t in SERIAL_TYPES}
+    auth = fr.get("auth", {})
+    mac = _get(auth, "mac", f"{w}.auth", str)
+    if mac not in MAC_VARIANTS:
+        raise ConfigError(f"{w}.auth.mac: {mac!r}; supported: {', '.join(MAC_VARIANTS)}")
+    base = _get(auth, "serial_auth_base", f"{w}.auth", int)
+    if not 0x800 <= base <= 0xFF00:
+        raise ConfigError(f"{w}.auth.serial_auth_base: {base:#x}; must be 0x800..0xFF00 (above every CAN id)")
     spec = FrameSpec(
         name=raw.get("meta", {}).get("name", "fdi"), schema=_get(fr, "schema", w, int), axes=axes,
         inputs=inputs, units=units, residuals=_get(fr, "residuals", w, list), banks=_get(fr, "banks", w, list),
@@ -201,7 +242,7 @@ def frame_spec(raw, path="config", axes=None):
         data_bitrate=_get(can, "data_bitrate", f"{w}.can", int), can_ids=ids,
         serial_version=_get(ser, "version", f"{w}.serial", int), serial_crc=crc16,
         max_payload=_get(ser, "max_payload", f"{w}.serial", int), baudrate=_get(ser, "baudrate", f"{w}.serial", int),
-        serial_types=types, max_lanes=int(ser.get("max_lanes", 1)))
+        serial_types=types, max_lanes=int(ser.get("max_lanes", 1)), mac=mac, auth_serial_base=base)
     _check(spec, w)
     return spec
 
@@ -212,9 +253,11 @@ def _check(spec, w):
         raise ConfigError(f"{w}.can: message ids overlap or leave the 11-bit range: {sorted(all_ids)}")
     if len(spec.output_values) > 16 or len(spec.inputs) > 16:
         raise ConfigError(f"{w}: a classic CAN multiplexer (4 bits) selects at most 16 values")
-    need = max(spec.sample_payload, spec.output_payload, spec.stats_payload)
+    need = max(spec.sample_payload, spec.output_payload, spec.stats_payload, spec.secured_parameter_payload)
     if spec.max_payload < need or spec.max_payload > 250:
         raise ConfigError(f"{w}.serial.max_payload: {spec.max_payload}; must be {need}..250")
+    if spec.can_segments != 3:
+        raise ConfigError(f"{w}.auth.mac: the classic CAN layout has 3 segments; {spec.mac} needs {spec.can_segments}")
     if spec.max_lanes not in (1, 2, 4, 8):
         raise ConfigError(f"{w}.serial.max_lanes: {spec.max_lanes}; must be 1, 2, 4 or 8 (a divisor of 2^16)")
     codes = list(spec.serial_types.values())
@@ -259,6 +302,26 @@ def _crc_table(width, poly):
     return table
 
 
+def _sha256_k():
+    """SHA-256 round constants: the first 32 bits of the fractional parts of the
+    cube roots of the first 64 primes (FIPS 180-4, 4.2.2), in exact integers."""
+    primes, n = [], 2
+    while len(primes) < 64:
+        if all(n % p for p in primes):
+            primes.append(n)
+        n += 1
+    out = []
+    for p in primes:
+        x = p << 96                          # cbrt(p * 2^96) = cbrt(p) * 2^32
+        r = int(round(x ** (1.0 / 3.0)))
+        while r ** 3 > x:
+            r -= 1
+        while (r + 1) ** 3 <= x:
+            r += 1
+        out.append(r & 0xFFFFFFFF)
+    return out
+
+
 def context(spec, fdi_prefix=None):
     """Template variables (plain data) of a frame specification."""
     c8, c16 = CRC_VARIANTS[spec.can_crc], CRC_VARIANTS[spec.serial_crc]
@@ -269,22 +332,28 @@ def context(spec, fdi_prefix=None):
         "types": spec.serial_types, "can_header": CAN_HEADER, "can_commands": CAN_COMMANDS,
         "can_kinds": CAN_KINDS,
         "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)),
-        "word_kinds": CAN_WORD_KINDS, "word_notes": {
-            "parameter": " update: register index and raw 32-bit word of a parameter record (docs/update.md)",
+        "word_kinds": CAN_WORD_KINDS, "secured_kinds": CAN_SECURED_KINDS, "secured_types": SERIAL_SECURED_TYPES,
+        "auth": {"mac_bytes": spec.mac_bytes, "serial_base": spec.auth_serial_base, "mac": spec.mac,
+                 "segments": spec.can_segments, "data": CAN_SECURED_DATA},
+        "sha256_k": _sha256_k(), "word_notes": {
+            "parameter": " update: register index and raw 32-bit word of a parameter record (docs/update.md),"
+                         " freshness and MAC",
             "control": ": command (" + ", ".join(f"{v} {k}" for k, v in CAN_COMMANDS.items())
-                       + "), answered by the stats messages",
+                       + "), freshness and MAC, answered by the stats messages",
             "stats": ": one frame statistics counter (stat_index in the stats order, docs/frames.md)"},
     }
 
 
 def render(spec, fdi_prefix="fdi_fly_safe"):
     """``{file name: text}``: ``<name>.dbc``, ``tvcfdi_frames.h/.c`` (codec) and
-    ``tvcfdi_node.h/.c`` (frames to FDI steps, for host, tty and target)."""
+    ``tvcfdi_node.h/.c`` (frames to FDI steps, for host, tty and target),
+    ``tvcfdi_auth.h/.c`` (MAC and freshness; the key comes at build time)."""
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), undefined=jinja2.StrictUndefined,
                              keep_trailing_newline=True, autoescape=False)
     ctx = context(spec, fdi_prefix)
     out = {f"{spec.name}.dbc": env.get_template("database.dbc.j2").render(ctx)}
-    for name in ("tvcfdi_frames.h", "tvcfdi_frames.c", "tvcfdi_node.h", "tvcfdi_node.c"):
+    for name in ("tvcfdi_frames.h", "tvcfdi_frames.c", "tvcfdi_node.h", "tvcfdi_node.c", "tvcfdi_auth.h",
+                 "tvcfdi_auth.c"):
         out[name] = env.get_template(name + ".j2").render(ctx)
     return out
 

@@ -292,17 +292,47 @@ def canonical_sections(filters, sections, program):
 
 # --- the parameter record (frames) ---------------------------------------------
 
-RECORD_VERSION = 1
-RESULTS = ("applied", "crc", "version", "incomplete", "nonfinite", "unstable", "index")
+RECORD_VERSION = 2
+RESULTS = ("applied", "crc", "version", "incomplete", "nonfinite", "unstable", "index", "rollback", "implausible")
+#: parameters that are positive by physics (inductance, resistance, gains,
+#: torque constant, inertias, lever arms, efficiency, stiffness): a record must
+#: keep them > 0 whatever its relative range; the damping and friction terms may be 0
+POSITIVE = ("L_m", "R_m", "K_p", "K_i", "k_t", "J_a", "L_g", "eta", "k_s", "L_a", "J_e")
+#: at most 1 by physics
+AT_MOST_ONE = ("eta",)
+DEFAULT_RELATIVE = 0.5
 
 
-def record_words(axis, values, names=tuple(AXIS_PARAMETERS), version=RECORD_VERSION):
-    """32-bit words of a parameter record: ``[version | axis | n | 0]``, each
-    parameter as float64 (low word first), then CRC-32 (zlib) of the bytes before."""
-    body = struct.pack("<BBBB", version, axis, len(names), 0)
+def record_words(axis, values, names=tuple(AXIS_PARAMETERS), version=RECORD_VERSION, revision=1):
+    """32-bit words of a parameter record: ``[version | axis | n | 0]``, the
+    revision u32 (monotonic: the node refuses one not above the last it applied
+    to that axis), each parameter as float64 (low word first), then CRC-32
+    (zlib) of the bytes before."""
+    body = struct.pack("<BBBBI", version, axis, len(names), 0, revision & 0xFFFFFFFF)
     body += b"".join(struct.pack("<d", float(values[n])) for n in names)
     words = list(struct.unpack(f"<{len(body) // 4}I", body))
     return words + [zlib.crc32(body) & 0xFFFFFFFF]
+
+
+def parameter_limits(parameters, relative=None):
+    """[(name, lo, hi)] a record's parameter must lie in: design value d x (1 -+ r)
+    (r from ``relative`` {name: r}, default 0.5; |d| for a negative d), lo > 0
+    for :data:`POSITIVE` (the smallest positive double), hi <= 1 for eta."""
+    out = []
+    for name, d in parameters:
+        r = (relative or {}).get(name, DEFAULT_RELATIVE)
+        lo, hi = d - r * abs(d), d + r * abs(d)
+        if name in POSITIVE:
+            lo = max(lo, math.ulp(0.0))
+        if name in AT_MOST_ONE:
+            hi = min(hi, 1.0)
+        out.append((name, float(lo), float(hi)))
+    return out
+
+
+def plausible(limits, values):
+    """Names of the finite ``values`` outside their ``limits`` (as the C commit)."""
+    return [n for n, lo, hi in limits if math.isfinite(values[n]) and not lo <= values[n] <= hi]
 
 
 # --- C emission ---------------------------------------------------------------------
@@ -360,7 +390,12 @@ def render(design, ctx):
     term_b, res_a, words = table_layout(design)
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
                             for n in prog.inputs],
-               results=RESULTS, record_version=RECORD_VERSION, record_words=2 + 2 * len(prog.inputs),
+               results=RESULTS, record_version=RECORD_VERSION, record_words=3 + 2 * len(prog.inputs),
+               limits=[{"name": ax.name, "lo": ", ".join(_c_operand(lo) for _, lo, _ in lim),
+                        "hi": ", ".join(_c_operand(hi) for _, _, hi in lim)}
+                       for ax in design.axes
+                       for lim in [parameter_limits([(n, dict(ax.parameters)[n]) for n in prog.inputs],
+                                                    getattr(design.settings, "update_limits", None))]],
                table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs,
                n_terms=prog.n_terms, n_res=len(prog.sections),
                constants=[f"{n} = {v!r}" for n, v in prog.constants],

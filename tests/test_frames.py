@@ -13,6 +13,7 @@ from codegen.config import ConfigError, load_config
 from codegen.design import design_firmware
 from codegen.frames import check_against_design, frame_spec, load_frame_spec, render
 from sim_harness.transports import CanCodec, SerialCodec, SerialStream
+from sim_harness.transports.auth import key_header, load_key
 from sim_harness.transports.build import FRAMES_DIR, generated_files, host_library
 from sim_harness.transports.node import NodeLibrary
 
@@ -41,7 +42,11 @@ def test_dbc_loads_and_round_trips():
     assert {m.frame_id for m in db.messages} == {m.frame_id for m in SPEC.can_messages()}
     fd = db.get_message_by_frame_id(0x100)
     assert fd.is_fd and fd.length == 32 and fd.get_signal_by_name("beta").is_float
-    assert db.get_message_by_frame_id(0x0F0).length == 8      # parameter update
+    assert db.get_message_by_frame_id(0x0F0).length == 20     # parameter update: index, word, freshness, MAC
+    seg = db.get_message_by_name("FDI_PARAMETER_C")           # classic: the secured payload in 3 segments
+    assert seg.length == 8 and seg.is_multiplexed() and sorted(
+        (s.name, s.start, s.length) for s in seg.signals if s.multiplexer_ids == [1]) == [
+        ("freshness", 16, 32), ("mac_0", 48, 16)]
     control, stats = db.get_message_by_name("FDI_CONTROL"), db.get_message_by_name("FDI_STATS_C")
     assert control.senders == ["HARNESS"] and stats.senders == ["FDI"] and not stats.is_fd
     assert [(s.name, s.start, s.length) for s in stats.signals][2:] == [("stat_index", 16, 16), ("value", 32, 32)]
@@ -65,9 +70,19 @@ def test_generated_codec_builds_warning_free(tmp_path, cc, flags):
         (tmp_path / name).write_text(text)
     for header in ("fdi_fly_safe.h", "fdi_fly_safe_update.h"):   # the node applies parameter updates
         shutil.copy(FRAMES_DIR.parent / "fly_safe" / header, tmp_path)
-    for src in ("tvcfdi_frames.c", "tvcfdi_node.c"):
+    (tmp_path / "tvcfdi_key.h").write_text(key_header(load_key()))   # the build-time key (a test key)
+    for src in ("tvcfdi_frames.c", "tvcfdi_node.c", "tvcfdi_auth.c"):
         subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", *flags,
-                        "-c", str(tmp_path / src), "-o", str(tmp_path / (src + ".o"))], check=True)
+                        '-DTVCFDI_KEY_HEADER="tvcfdi_key.h"', "-c", str(tmp_path / src),
+                        "-o", str(tmp_path / (src + ".o"))], check=True)
+
+
+def test_auth_source_without_a_key_does_not_build(tmp_path):
+    (tmp_path / "a.c").write_text(FILES["tvcfdi_auth.c"])
+    (tmp_path / "tvcfdi_auth.h").write_text(FILES["tvcfdi_auth.h"])
+    proc = subprocess.run(["gcc", "-std=c99", "-c", str(tmp_path / "a.c"), "-o", str(tmp_path / "a.o")],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and "no key: build with -DTVCFDI_KEY_HEADER" in proc.stderr
 
 
 @pytest.fixture(scope="module")

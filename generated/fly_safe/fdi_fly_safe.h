@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   e5abd7333f83780fded99aae24e8ad0df2d1b63e8e9bbcb126f20a8f15ef95ac
+ *   4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "e5abd7333f83780fded99aae24e8ad0df2d1b63e8e9bbcb126f20a8f15ef95ac"
+#define FDI_FLY_SAFE_DIGEST "4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */

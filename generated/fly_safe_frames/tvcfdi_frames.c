@@ -208,13 +208,28 @@ static int32_t payload_size(uint8_t type)
     switch (type) {
     case TF_TYPE_SAMPLE: return (int32_t)TF_SAMPLE_PAYLOAD;
     case TF_TYPE_OUTPUT: return (int32_t)TF_OUTPUT_PAYLOAD;
-    case TF_TYPE_PARAMETER: return (int32_t)TF_PARAMETER_PAYLOAD;
+    case TF_TYPE_PARAMETER: return -4;          /* the reply, or the secured request */
     case TF_TYPE_ECHO: return -1;               /* any size up to TF_MAX_PAYLOAD */
-    case TF_TYPE_RESET: return -3;              /* empty, or 1 byte: the lane count */
-    case TF_TYPE_STATS_REQUEST: return -3;      /* empty (all lanes), or 1 byte: a lane */
+    case TF_TYPE_RESET: return -3;              /* [lanes u8], unsecured or secured (the node refuses the first) */
+    case TF_TYPE_STATS_REQUEST: return -3;      /* [lane u8], likewise */
     case TF_TYPE_STATS: return (int32_t)TF_STATS_PAYLOAD;
     default: return -2;
     }
+}
+
+/* a payload length the type may have (sizes above; -1: any) */
+static int size_ok(int32_t want, uint32_t len)
+{
+    if (want >= 0) {
+        return len == (uint32_t)want;
+    }
+    if (want == -4) {
+        return len == TF_PARAMETER_PAYLOAD || len == TF_SECURED_PARAMETER_PAYLOAD;
+    }
+    if (want == -3) {
+        return len <= 1u || (len >= TF_AUTH_TRAILER_BYTES && len <= TF_AUTH_TRAILER_BYTES + 1u);
+    }
+    return 1;
 }
 
 uint32_t tf_serial_encode(uint8_t type, uint16_t seq, const uint8_t *payload, uint32_t len,
@@ -268,7 +283,7 @@ tf_status_t tf_serial_decode(const uint8_t *enc, uint32_t n, tf_serial_frame_t *
     if (want == -2) {
         return TF_STAT_RX_UNKNOWN;
     }
-    if ((want >= 0 && len != (uint32_t)want) || (want == -3 && len > 1u) || len > TF_MAX_PAYLOAD) {
+    if (!size_ok(want, len) || len > TF_MAX_PAYLOAD) {
         return TF_STAT_RX_LENGTH;
     }
     frame->version = raw[0];
@@ -342,8 +357,8 @@ typedef struct {
 } can_layout_t;
 
 static const can_layout_t can_table[TF_CAN_N_IDS] = {
-    {0x0F0u, TF_CAN_KIND_PARAMETER, 0u, 1u, 8u, 2u},  /* FDI_PARAMETER */
-    {0x0F2u, TF_CAN_KIND_CONTROL, 0u, 1u, 8u, 2u},  /* FDI_CONTROL */
+    {0x0F0u, TF_CAN_KIND_PARAMETER, 0u, 1u, 20u, 2u},  /* FDI_PARAMETER */
+    {0x0F2u, TF_CAN_KIND_CONTROL, 0u, 1u, 20u, 2u},  /* FDI_CONTROL */
     {0x0F4u, TF_CAN_KIND_STATS, 0u, 1u, 8u, 2u},  /* FDI_STATS */
     {0x100u, TF_CAN_KIND_INPUT, 0u, 1u, 32u, 6u},  /* FDI_INPUT_PITCH */
     {0x180u, TF_CAN_KIND_OUTPUT, 0u, 1u, 32u, 7u},  /* FDI_OUTPUT_PITCH */
@@ -362,6 +377,12 @@ static const can_layout_t can_table[TF_CAN_N_IDS] = {
 static int is_word_kind(uint8_t kind)
 {
     return kind == TF_CAN_KIND_PARAMETER || kind == TF_CAN_KIND_CONTROL || kind == TF_CAN_KIND_STATS;
+}
+
+/* parameter and control messages: a secured payload (tvcfdi_auth.h) */
+static int is_secured_kind(uint8_t kind)
+{
+    return kind == TF_CAN_KIND_PARAMETER || kind == TF_CAN_KIND_CONTROL;
 }
 
 int32_t tf_can_index(uint32_t id)
@@ -397,6 +418,15 @@ uint32_t tf_can_encode(const tf_can_msg_t *m, uint8_t data[64])
     t = &can_table[idx];
     memset(data, 0, t->len);
     data[1] = (uint8_t)(m->counter & 0x0Fu);
+    if (is_secured_kind(t->kind)) {     /* the secured payload (classic: segment mux) from m->secured */
+        if (!t->fd && m->mux >= TF_CAN_SEGMENTS) {
+            return 0u;
+        }
+        data[1] = (uint8_t)(data[1] | (uint8_t)(t->fd ? 0u : (uint32_t)m->mux << 4));
+        memcpy(data + 2, m->secured + (t->fd ? 0u : 6u * m->mux), t->fd ? TF_CAN_SECURED_BYTES : 6u);
+        data[0] = tf_can_crc(m->id, data, t->len);
+        return t->len;
+    }
     tf_put_u16(data + 2, m->sample);
     if (is_word_kind(t->kind)) {
         tf_put_u32(data + 4, m->raw[0]);
@@ -437,6 +467,16 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
     m->counter = (uint8_t)(data[1] & 0x0Fu);
     m->mux = (uint8_t)(data[1] >> 4);
     m->sample = tf_get_u16(data + 2);
+    if (is_secured_kind(t->kind)) {     /* index, word (classic: segment 0 only), and the secured bytes */
+        if ((t->fd && m->mux != 0u) || m->mux >= TF_CAN_SEGMENTS) {
+            return TF_STAT_RX_UNKNOWN;
+        }
+        m->nvalues = 1u;
+        m->raw[0] = tf_get_u32(data + 4);
+        memset(m->secured, 0, sizeof m->secured);
+        memcpy(m->secured + (t->fd ? 0u : 6u * m->mux), data + 2, t->fd ? TF_CAN_SECURED_BYTES : 6u);
+        return TF_OK;
+    }
     if (is_word_kind(t->kind) || !t->fd) {
         if (m->mux != 0u && (t->fd || is_word_kind(t->kind) || m->mux >= t->nvalues)) {
             return TF_STAT_RX_UNKNOWN;

@@ -47,8 +47,10 @@ extern "C" {
 #define TF_TYPE_STATS 7u
 #define TF_SAMPLE_PAYLOAD 48u
 #define TF_OUTPUT_PAYLOAD 58u
-#define TF_PARAMETER_PAYLOAD 6u
-#define TF_STATS_PAYLOAD 52u
+#define TF_PARAMETER_PAYLOAD 6u     /* the FDI's reply: index u16, word u32 */
+#define TF_AUTH_TRAILER_BYTES 12u    /* a secured payload: data, freshness u32, MAC */
+#define TF_SECURED_PARAMETER_PAYLOAD 18u   /* harness -> FDI */
+#define TF_STATS_PAYLOAD 60u
 
 /* CAN */
 #define TF_CAN_ID_FDI_PARAMETER 0x0F0u
@@ -74,6 +76,11 @@ extern "C" {
 /* commands of the control message (its index field), each answered by the stats messages */
 #define TF_CAN_COMMAND_RESET 1u
 #define TF_CAN_COMMAND_STATS_REQUEST 2u
+/* secured messages (parameter, control): [index u16 | word u32 | freshness u32 | MAC],
+ * whole in CAN FD, in TF_CAN_SEGMENTS 6-byte segments (multiplexer = segment) in classic CAN */
+#define TF_CAN_SECURED_DATA 6u
+#define TF_CAN_SECURED_BYTES (TF_CAN_SECURED_DATA + TF_AUTH_TRAILER_BYTES)
+#define TF_CAN_SEGMENTS 3u
 
 /* Results of a decode; the error ones index the statistics below. */
 typedef enum {
@@ -90,7 +97,9 @@ typedef enum {
     TF_STAT_RX_INCOMPLETE = 10,
     TF_STAT_TX_FRAMES = 11,
     TF_STAT_SAMPLES = 12,
-    TF_N_STATS = 13,
+    TF_STAT_RX_AUTH = 13,
+    TF_STAT_RX_STALE = 14,
+    TF_N_STATS = 15,
     TF_NONE = 255               /* no complete frame yet */
 } tf_status_t;
 #define TF_OK TF_STAT_RX_OK
@@ -160,6 +169,9 @@ typedef struct {
     uint16_t sample;            /* the index field of a parameter, control or stats message */
     uint32_t nvalues;
     uint32_t raw[TF_MAX_VALUES];
+    /* secured messages: the secured payload (CAN FD: all of it; classic: bytes
+     * 6 mux .. 6 mux + 5, the segment this frame carries) */
+    uint8_t secured[6u * TF_CAN_SEGMENTS];
 } tf_can_msg_t;
 
 /* Index of id in the message table, or -1. */

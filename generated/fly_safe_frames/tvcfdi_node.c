@@ -51,6 +51,7 @@ void tf_node_init(tf_node_t *node)
     uint32_t k;
     memset(node, 0, sizeof *node);
     model_init(node);
+    tf_auth_init(&node->auth);
     for (k = 0u; k < TF_MAX_LANES; ++k) {
         tf_serial_rx_init(&node->lane[k].rx);
     }
@@ -70,6 +71,45 @@ const uint32_t *tf_node_stats(const tf_node_t *node)
 const uint32_t *tf_node_lane_stats(const tf_node_t *node, uint32_t lane)
 {
     return node->lane[lane < TF_MAX_LANES ? lane : 0u].stats.count;
+}
+
+/* An authenticated reset: everything starts again but the freshness (and the
+ * parameter records' revisions), so nothing taken before can be replayed. */
+static void restart(tf_node_t *node)
+{
+    const tf_auth_t auth = node->auth;
+#ifndef TVCFDI_NODE_ECHO
+    uint32_t rev[FDI_FLY_SAFE_N_AXES];
+    memcpy(rev, node->update.revision, sizeof rev);
+#endif
+    tf_node_init(node);
+    node->auth = auth;
+#ifndef TVCFDI_NODE_ECHO
+    memcpy(node->update.revision, rev, sizeof rev);
+#endif
+}
+
+static tf_status_t auth_status(tf_auth_result_t r)
+{
+    return r == TF_AUTH_OK ? TF_OK : (r == TF_AUTH_STALE ? TF_STAT_RX_STALE : TF_STAT_RX_AUTH);
+}
+
+/* Secured serial frames (parameter, reset, stats_request): TF_OK with the
+ * trailer (freshness, MAC) cut off, or why not (a frame without one is RX_AUTH). */
+static tf_status_t serial_auth(tf_node_t *node, tf_serial_frame_t *f)
+{
+    tf_status_t st;
+    if (f->type != TF_TYPE_PARAMETER && f->type != TF_TYPE_RESET && f->type != TF_TYPE_STATS_REQUEST) {
+        return TF_OK;
+    }
+    if (f->len < TF_AUTH_TRAILER_BYTES) {
+        return TF_STAT_RX_AUTH;
+    }
+    st = auth_status(tf_auth_check(&node->auth, (uint16_t)(TF_AUTH_SERIAL_BASE + f->type), f->payload, f->len));
+    if (st == TF_OK) {
+        f->len -= TF_AUTH_TRAILER_BYTES;
+    }
+    return st;
 }
 
 /* a serial counter: the lane's and the node's */
@@ -138,14 +178,19 @@ void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte)
 static uint32_t take_reset(tf_node_t *node, uint32_t lane, uint8_t *tx, uint32_t cap)
 {
     tf_serial_frame_t *f = &node->lane[lane].frame;
+    const tf_status_t st = serial_auth(node, f);
     uint32_t lanes = f->len > 0u ? f->payload[0] : 1u;
     uint16_t seq = f->seq;
     node->lane[lane].held = 0u;
+    if (st != TF_OK) {
+        count(node, lane, (uint32_t)st, 1u);                    /* only an authentic, fresh reset */
+        return 0u;
+    }
     if (lanes == 0u || lanes > TF_MAX_LANES || (lanes & (lanes - 1u)) != 0u) {
         count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a lane count this node takes */
         return 0u;
     }
-    tf_node_init(node);
+    restart(node);
     node->lanes = lanes;
     count(node, lane, (uint32_t)TF_OK, 1u);
     node->next.valid = 1u;
@@ -195,6 +240,7 @@ int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_
     tf_lane_t *l;
     uint32_t k, t;
     uint16_t d;
+    tf_status_t st;
     *n = 0u;
     for (k = 0u; k < TF_MAX_LANES; ++k) {       /* a reset is taken at once, from any lane */
         if (node->lane[k].held && node->lane[k].frame.type == TF_TYPE_RESET) {
@@ -229,8 +275,9 @@ int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_
     node->next.last = l->frame.seq;
     l->taken = node->next;
     l->held = 0u;
-    count(node, t, (uint32_t)TF_OK, 1u);
-    *n = serve(node, t, &l->frame, tx, tx_cap);
+    st = serial_auth(node, &l->frame);          /* in order, so the freshness follows the sequence */
+    count(node, t, (uint32_t)st, 1u);
+    *n = st == TF_OK ? serve(node, t, &l->frame, tx, tx_cap) : 0u;
     return 1;
 }
 
@@ -308,9 +355,70 @@ static uint32_t can_stats(tf_node_t *node, uint8_t fd, tf_can_frame_t out[TF_MAX
     return (uint32_t)TF_N_STATS;
 }
 
+/* A secured CAN message (parameter, control): its whole secured payload into
+ * s (CAN FD: this frame; classic: segments 0, 1, .. in order with consecutive
+ * rolling counters). TF_NONE while segments are missing (this one counted
+ * rx_ok), else the verdict: TF_OK (authentic and fresh), TF_STAT_RX_AUTH,
+ * TF_STAT_RX_STALE, or TF_STAT_RX_INCOMPLETE (a segment out of order). */
+static tf_status_t can_secured(tf_node_t *node, const tf_can_msg_t *m, uint8_t s[TF_CAN_SECURED_BYTES])
+{
+    tf_segments_t *g = &node->segments[m->kind == TF_CAN_KIND_CONTROL ? 1u : 0u];
+    if (m->fd) {
+        memcpy(s, m->secured, TF_CAN_SECURED_BYTES);
+    } else {
+        if (m->mux == 0u && g->next != 0u) {
+            node->stats.count[TF_STAT_RX_INCOMPLETE]++;     /* the one begun before never ended */
+        } else if (m->mux != 0u && (m->mux != g->next || m->counter != (uint8_t)((g->counter + 1u) & 0x0Fu))) {
+            g->next = 0u;
+            return TF_STAT_RX_INCOMPLETE;
+        }
+        memcpy(g->secured + 6u * m->mux, m->secured + 6u * m->mux, 6u);
+        g->counter = m->counter;
+        g->next = (uint8_t)(m->mux + 1u);
+        if (g->next < TF_CAN_SEGMENTS) {
+            node->stats.count[TF_OK]++;
+            return TF_NONE;
+        }
+        g->next = 0u;
+        memcpy(s, g->secured, TF_CAN_SECURED_BYTES);
+    }
+    return auth_status(tf_auth_check(&node->auth, (uint16_t)m->id, s, TF_CAN_SECURED_BYTES));
+}
+
+/* An authentic control or parameter message: s = [index u16 | word u32 | ...]. */
+static uint32_t can_command(tf_node_t *node, int32_t idx, const tf_can_msg_t *m, const uint8_t *s,
+                            tf_can_frame_t out[TF_MAX_CAN_OUT])
+{
+    const uint16_t index = tf_get_u16(s);
+#ifndef TVCFDI_NODE_ECHO
+    uint32_t reply;
+#endif
+    if (m->kind == TF_CAN_KIND_CONTROL && index == TF_CAN_COMMAND_RESET) {
+        restart(node);                                  /* whatever its rolling counter: a new start */
+        node->can_seq[idx].valid = 1u;
+        node->can_seq[idx].last = m->counter;
+        node->stats.count[TF_OK]++;
+        return can_stats(node, m->fd, out);
+    }
+    if (m->kind == TF_CAN_KIND_CONTROL) {
+        if (index != TF_CAN_COMMAND_STATS_REQUEST) {
+            node->stats.count[TF_STAT_RX_UNKNOWN]++;    /* not a command this node has */
+            return 0u;
+        }
+        node->stats.count[TF_OK]++;
+        return can_stats(node, m->fd, out);
+    }
+    node->stats.count[TF_OK]++;
+#ifndef TVCFDI_NODE_ECHO            /* parameter update: param_index, 32-bit word; no reply on CAN */
+    (void)fdi_fly_safe_update_word(&node->update, index, tf_get_u32(s + 2), &reply);
+#endif
+    return 0u;
+}
+
 uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, uint32_t len,
                            tf_can_frame_t out[TF_MAX_CAN_OUT])
 {
+    uint8_t secured[TF_CAN_SECURED_BYTES];
     tf_can_msg_t m;
     uint32_t lost = 0u, k, a, bits;
     int32_t idx;
@@ -324,34 +432,26 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
         return 0u;
     }
     idx = tf_can_index(id);
-    if (m.kind == TF_CAN_KIND_CONTROL && m.sample == TF_CAN_COMMAND_RESET) {
-        tf_node_init(node);                             /* whatever its counter: a new start */
-        node->can_seq[idx].valid = 1u;
-        node->can_seq[idx].last = m.counter;
-        node->stats.count[TF_OK]++;
-        return can_stats(node, m.fd, out);
-    }
-    st = tf_seq_check(&node->can_seq[idx], m.counter, 0x0Fu, &lost);
-    if (st != TF_OK) {
-        node->stats.count[st]++;
-        return 0u;
-    }
-    node->stats.count[TF_STAT_RX_LOST] += lost;
-    if (m.kind == TF_CAN_KIND_CONTROL) {
-        if (m.sample != TF_CAN_COMMAND_STATS_REQUEST) {
-            node->stats.count[TF_STAT_RX_UNKNOWN]++;    /* not a command this node has */
+    if (m.kind != TF_CAN_KIND_CONTROL) {    /* control: the freshness orders it (a reset any counter) */
+        st = tf_seq_check(&node->can_seq[idx], m.counter, 0x0Fu, &lost);
+        if (st != TF_OK) {
+            node->stats.count[st]++;
             return 0u;
         }
-        node->stats.count[TF_OK]++;
-        return can_stats(node, m.fd, out);
+        node->stats.count[TF_STAT_RX_LOST] += lost;
+    }
+    if (m.kind == TF_CAN_KIND_CONTROL || m.kind == TF_CAN_KIND_PARAMETER) {
+        st = can_secured(node, &m, secured);
+        if (st == TF_NONE) {
+            return 0u;
+        }
+        if (st != TF_OK) {
+            node->stats.count[st]++;
+            return 0u;
+        }
+        return can_command(node, idx, &m, secured, out);
     }
     node->stats.count[TF_OK]++;
-    if (m.kind != TF_CAN_KIND_INPUT) {
-#ifndef TVCFDI_NODE_ECHO            /* parameter update: param_index, 32-bit word; no reply on CAN */
-        (void)fdi_fly_safe_update_word(&node->update, m.sample, m.raw[0], &k);
-#endif
-        return 0u;
-    }
     a = m.axis;
     if (node->have[a] != 0u && node->sample[a] != m.sample) {
         node->stats.count[TF_STAT_RX_INCOMPLETE]++;     /* a new sample before the last was whole */

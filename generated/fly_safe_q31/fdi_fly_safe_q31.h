@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   e5abd7333f83780fded99aae24e8ad0df2d1b63e8e9bbcb126f20a8f15ef95ac
+ *   4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "e5abd7333f83780fded99aae24e8ad0df2d1b63e8e9bbcb126f20a8f15ef95ac"
+#define FDI_FLY_SAFE_Q31_DIGEST "4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */

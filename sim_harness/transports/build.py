@@ -8,6 +8,10 @@ frame specification, with the generated FDI (or the echo model), as
 Outputs are cached under a directory keyed by a hash of every source and
 flag, written through a temporary name and renamed, so parallel test
 workers share them safely.
+
+The authentication key (tvcfdi_auth.c) comes from the key file named by
+``TVCFDI_KEY_FILE`` (or ``key_file=``): it becomes ``tvcfdi_key.h`` in the
+build directory (outside the repository) and ``-DTVCFDI_KEY_HEADER``.
 """
 from __future__ import annotations
 
@@ -20,6 +24,8 @@ from pathlib import Path
 
 from codegen.emit import FLAGS
 from codegen.frames import load_frame_spec, render, write
+
+from .auth import key_header, load_key
 
 ROOT = Path(__file__).resolve().parents[2]
 FDI_DIR = ROOT / "generated" / "fly_safe"
@@ -40,9 +46,14 @@ def fdi_available(fdi_dir=FDI_DIR):
     return (Path(fdi_dir) / f"{FDI_PREFIX}.c").exists()
 
 
-def _sources(model, config, fdi_dir):
+KEY_HEADER = "tvcfdi_key.h"
+KEY_DEFINE = f'-DTVCFDI_KEY_HEADER="{KEY_HEADER}"'
+
+
+def _sources(model, config, fdi_dir, key_file=None):
     files = render(load_frame_spec(config), FDI_PREFIX)
     srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
+    srcs[KEY_HEADER] = key_header(load_key(key_file))      # made here, never committed
     if model == "fdi":
         for ext in (".c", ".h"):
             for name in (FDI_PREFIX, FDI_PREFIX + "_update"):     # the FDI and its coefficient update
@@ -85,33 +96,36 @@ def _defs(model):
     return ["-DTVCFDI_NODE_ECHO"] if model == "echo" else []
 
 
-def host_library(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", extra_flags=()):
+def host_library(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", extra_flags=(), key_file=None):
     """``libtvcfdi_node.so``: node + codec (+ FDI), host gcc, -ffp-contract=off."""
-    srcs = _sources(model, config, fdi_dir)
+    srcs = _sources(model, config, fdi_dir, key_file)
     return _cached("libtvcfdi_node.so", srcs, [], lambda d, out: [
-        cc, *HOST, *extra_flags, *_defs(model), "-fPIC", "-shared", "-I", str(d), "-o", str(out),
+        cc, *HOST, *extra_flags, *_defs(model), KEY_DEFINE, "-fPIC", "-shared", "-I", str(d), "-o", str(out),
         *_c_files(srcs, d), "-lm"])
 
 
-def tty_program(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc"):
+def tty_program(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", key_file=None):
     """``tty_node``: the node on a file descriptor or tty path (serial transport)."""
-    srcs = _sources(model, config, fdi_dir)
+    srcs = _sources(model, config, fdi_dir, key_file)
     main = FIRMWARE / "host" / "tty_node.c"
     return _cached("tty_node", srcs, [main], lambda d, out: [
-        cc, *HOST, *_defs(model), "-I", str(d), "-o", str(out), *_c_files(srcs, d), str(main), "-lm"])
+        cc, *HOST, *_defs(model), KEY_DEFINE, "-I", str(d), "-o", str(out), *_c_files(srcs, d), str(main), "-lm"])
 
 
-def m7_elf(model="fdi", config=None, fdi_dir=FDI_DIR, bench_steps=None, bench_updates=None):
+def m7_elf(model="fdi", config=None, fdi_dir=FDI_DIR, bench_steps=None, bench_updates=None, bench_macs=None,
+           key_file=None):
     """``tvcfdi_m7.elf`` for ``qemu-system-arm -M mps2-an500``; ``bench_steps``:
     the benchmark build (N steps on synthetic inputs, then semihosting exit);
-    ``bench_updates``: with it, also M coefficient updates (benchmarks/bench_update.py)."""
-    srcs = _sources(model, config, fdi_dir)
+    ``bench_updates``: with it, also M coefficient updates (benchmarks/bench_update.py);
+    ``bench_macs``: also M MAC checks of a secured parameter frame (benchmarks/bench_auth.py)."""
+    srcs = _sources(model, config, fdi_dir, key_file)
     m7 = FIRMWARE / "m7"
     own = [m7 / "startup.c", m7 / "uart.c", m7 / "main.c"]
     bench = [f"-DM7_BENCH={int(bench_steps)}"] if bench_steps is not None else []
     bench += [f"-DM7_BENCH_UPDATES={int(bench_updates)}"] if bench_updates is not None else []
+    bench += [f"-DM7_BENCH_MACS={int(bench_macs)}"] if bench_macs is not None else []
     return _cached("tvcfdi_m7.elf", srcs, own + [m7 / "uart.h", m7 / "link.ld"], lambda d, out: [
-        "arm-none-eabi-gcc", *M7, *_defs(model), *bench, "-I", str(d), "-I", str(m7), *M7_LINK,
+        "arm-none-eabi-gcc", *M7, *_defs(model), KEY_DEFINE, *bench, "-I", str(d), "-I", str(m7), *M7_LINK,
         "-Wl,-Map," + str(out) + ".map", "-o", str(out), *_c_files(srcs, d), *map(str, own), "-lm"])
 
 

@@ -79,8 +79,10 @@ class SerialCodec:
         self.spec = spec
         self.types = dict(spec.serial_types)
         self.names = {v: k for k, v in self.types.items()}
+        t = spec.auth_trailer           # secured requests (docs/frames.md, Authentication)
         self.sizes = {"sample": spec.sample_payload, "output": spec.output_payload,
-                      "parameter": spec.parameter_payload, "reset": (0, 1), "stats_request": (0, 1),
+                      "parameter": (spec.parameter_payload, spec.secured_parameter_payload),
+                      "reset": (0, 1, t, t + 1), "stats_request": (0, 1, t, t + 1),
                       "stats": spec.stats_payload, "echo": None}
 
     def encode(self, type_name, seq, payload=b""):
@@ -115,6 +117,16 @@ class SerialCodec:
         if bad or len(payload) > self.spec.max_payload:
             return "rx_length", None
         return "rx_ok", SerialFrame(version, code, seq, payload)
+
+    def auth_id(self, type_name):
+        """The auth_id of a serial type: the specification's base + its code."""
+        return self.spec.auth_serial_base + self.types[type_name]
+
+    def secured(self, type_name, seq, data, auth, freshness=None):
+        """A secured frame: ``data | freshness | MAC`` (``auth``: an
+        :class:`~sim_harness.transports.auth.Authenticator`; its next freshness
+        unless ``freshness`` is given)."""
+        return self.encode(type_name, seq, auth.secure(self.auth_id(type_name), data, freshness))
 
     def sample_payload(self, values):
         return np.asarray(values, dtype="<f4").tobytes()
@@ -181,20 +193,37 @@ class CanCodec:
         return bytes(data)
 
     def word_frame(self, kind, fd, index, word, counter):
-        """(id, data) of a parameter, control or stats message: ``index`` u16 and a raw
-        32-bit ``word`` (built by hand: any bit pattern travels)."""
+        """(id, data) of an 8-byte word message: ``index`` u16 and a raw 32-bit
+        ``word`` (built by hand: any bit pattern travels). The stats messages;
+        for parameter and control ones an unauthenticated frame (the node refuses it)."""
         fid = self.message_id(kind, 0, fd)
         data = bytearray(struct.pack("<BBHI", 0, counter & 0xF, index & 0xFFFF, word & 0xFFFFFFFF))
         data[0] = self.crc(fid, data)
         return fid, bytes(data)
 
-    def parameter_frame(self, fd, index, word, counter):
-        """A parameter message: register ``index``, a parameter-record word (docs/update.md)."""
-        return self.word_frame("parameter", fd, index, word, counter)
+    def secured_frames(self, kind, fd, index, word, counter, auth, freshness=None):
+        """[(id, data)] of a secured parameter or control message: ``[index u16 |
+        word u32 | freshness u32 | MAC]`` whole (CAN FD) or in 6-byte segments
+        (classic, multiplexer = segment); ``counter(id)`` gives each frame's
+        rolling counter, ``auth`` the MAC and the freshness (its next one)."""
+        fid = self.message_id(kind, 0, fd)
+        secured = auth.secure(fid, struct.pack("<HI", index & 0xFFFF, word & 0xFFFFFFFF), freshness)
+        parts = [secured] if fd else [secured[k:k + 6] for k in range(0, len(secured), 6)]
+        out = []
+        for seg, part in enumerate(parts):
+            data = bytearray([0, (counter(fid) & 0xF) | (seg << 4)]) + part
+            data += bytes(self.by_id[fid].length - len(data))
+            data[0] = self.crc(fid, data)
+            out.append((fid, bytes(data)))
+        return out
 
-    def control_frame(self, fd, command, counter):
+    def parameter_frames(self, fd, index, word, counter, auth, freshness=None):
+        """A parameter message: register ``index``, a parameter-record word (docs/update.md)."""
+        return self.secured_frames("parameter", fd, index, word, counter, auth, freshness)
+
+    def control_frames(self, fd, command, counter, auth, freshness=None):
         """A control message: ``command`` a name of :data:`codegen.frames.CAN_COMMANDS`."""
-        return self.word_frame("control", fd, CAN_COMMANDS[command], 0, counter)
+        return self.secured_frames("control", fd, CAN_COMMANDS[command], 0, counter, auth, freshness)
 
     def message_id(self, kind, axis, fd):
         return next(m.frame_id for m in self.by_id.values() if m.kind == kind and m.axis == axis and m.fd == fd)

@@ -21,6 +21,7 @@ import numpy as np
 from codegen.frames import STAT_NAMES, render
 
 from . import build
+from .auth import Authenticator, load_key
 from .codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 from .node import NodeLibrary
 
@@ -95,14 +96,18 @@ class _CanDevice(threading.Thread):
 class CanTransport:
     """python-can: ``interface``/``channel`` (default a private ``virtual``
     bus with the node library as the device in a thread); ``fd`` True for CAN
-    FD frames, False for classic multiplexed ones."""
+    FD frames, False for classic multiplexed ones. ``key_file``: the
+    authentication key (default ``$TVCFDI_KEY_FILE``); ``freshness``: the first
+    freshness value to send (above the device's last, for a device that ran
+    before; docs/frames.md, Authentication)."""
 
     name = "can"
 
     def __init__(self, spec, interface="virtual", channel=None, fd=True, model="fdi", local_device=None,
-                 timeout=1.0, **bus_options):
+                 timeout=1.0, key_file=None, freshness=1, **bus_options):
         import can
         self.spec, self.fd, self.timeout = spec, fd, timeout
+        self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
         self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
         channel = channel or f"tvcfdi-{uuid.uuid4().hex[:8]}"
         kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
@@ -127,8 +132,8 @@ class CanTransport:
     def control(self, command):
         """Send a control command (reset, stats_request); the device's counters
         from its stats messages, a :class:`FrameStats`."""
-        counter = self._counter(self.codec.message_id("control", 0, self.fd))
-        self.send(*self.codec.control_frame(self.fd, command, counter))
+        for fid, data in self.codec.control_frames(self.fd, command, self._counter, self.auth):
+            self.send(fid, data)
         got = {}
         deadline = time.perf_counter() + self.timeout
         while len(got) < len(STAT_NAMES) and time.perf_counter() < deadline:
@@ -221,12 +226,14 @@ class SerialTransport:
     tty program); the emulated M7 defaults to the spec's ``max_lanes``
     (UART0..3), since QEMU moves one byte per UART per main-loop iteration.
     ``window``: sample frames in flight before waiting for outputs (at least
-    2 lanes + 1, so that a frame lost on one lane cannot stall the others)."""
+    2 lanes + 1, so that a frame lost on one lane cannot stall the others).
+    ``key_file``, ``freshness``: as :class:`CanTransport`; ``revision``: the
+    first parameter-record revision to send (each record takes the next)."""
 
     name = "serial"
 
     def __init__(self, spec, target="host", port=None, model="fdi", window=16, timeout=5.0, baudrate=None,
-                 lanes=None):
+                 lanes=None, key_file=None, freshness=1, revision=1):
         import serial
         ports = [port] if isinstance(port, str) else list(port or [])
         if lanes is None:
@@ -236,6 +243,8 @@ class SerialTransport:
         if ports and len(ports) != lanes:
             raise ValueError(f"{len(ports)} ports for {lanes} lanes")
         self.spec, self.lanes, self.timeout = spec, lanes, timeout
+        self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
+        self.revision = revision
         self.window = max(window, 2 * lanes + 1)
         self.codec = SerialCodec(spec)
         self.proc = None
@@ -280,6 +289,16 @@ class SerialTransport:
         self.tx_seq = (self.tx_seq + 1) & 0xFFFF
         return lane
 
+    def write_secured(self, type_name, data=b""):
+        """A secured frame (``data | freshness | MAC``, the next freshness); the lane."""
+        return self.write(type_name, self.auth.secure(self.codec.auth_id(type_name), data))
+
+    def record(self, axis, values):
+        """The words of a parameter record for ``axis`` with the next revision."""
+        from codegen.update import record_words
+        self.revision += 1
+        return record_words(axis, values, revision=self.revision - 1)
+
     def _read(self):
         """[(lane, bytes)] that arrived (waits up to the port timeout for the first)."""
         if self.lanes == 1:
@@ -304,13 +323,13 @@ class SerialTransport:
         self.tx_seq = 0
         for s in self.sers:
             s.reset_input_buffer()
-        lane = self.write("reset", bytes([self.lanes]) if self.lanes > 1 else b"")
+        lane = self.write_secured("reset", bytes([self.lanes]) if self.lanes > 1 else b"")
         return self._await(lane, "stats")
 
     def register(self, index, word=0, reply=True):
         """One parameter frame (register ``index``, 32-bit ``word``); the device's
         reply word, or None when ``reply`` is False (record writes have none)."""
-        lane = self.write("parameter", struct.pack("<HI", index, word))
+        lane = self.write_secured("parameter", struct.pack("<HI", index, word))
         if not reply:
             return None
         f = self._await(lane, "parameter")
@@ -318,15 +337,15 @@ class SerialTransport:
 
     def update_parameters(self, axis, values):
         """Send a parameter record for ``axis`` (docs/update.md); the result name."""
-        from codegen.update import RESULTS, record_words
-        words = record_words(axis, values)
+        from codegen.update import RESULTS
+        words = self.record(axis, values)
         for i, w in enumerate(words[:-1]):
             self.register(i, w, reply=False)
         return RESULTS[self.register(len(words) - 1, words[-1])]
 
     def device_stats(self, lane=None):
         """The device's counters: every lane summed, or those of ``lane``."""
-        at = self.write("stats_request", b"" if lane is None else bytes([lane]))
+        at = self.write_secured("stats_request", b"" if lane is None else bytes([lane]))
         f = self._await(at, "stats")
         return self.codec.stats_values(f.payload)
 
@@ -342,7 +361,7 @@ class SerialTransport:
         their results are in ``self.update_results`` [(sample, result)].
         ``self.lane_stats``: the harness's counters per lane (the run's
         ``harness`` sums them); the run's ``device_lanes``: the device's."""
-        from codegen.update import RESULTS, record_words
+        from codegen.update import RESULTS
         s = self.spec
         x = np.asarray(inputs, np.float32)
         n = x.shape[0]
@@ -366,7 +385,7 @@ class SerialTransport:
         while done < n:
             while sent < n and len(pending) < self.window:
                 for axis, values in updates.get(sent, ()):
-                    for i, w in enumerate(record_words(axis, values)):
+                    for i, w in enumerate(self.record(axis, values)):
                         self.register(i, w, reply=False)
                     commits[len(commits)] = sent
                 pending[self.tx_seq] = sent
