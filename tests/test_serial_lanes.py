@@ -8,11 +8,13 @@ import pytest
 
 from codegen.frames import load_frame_spec
 from sim_harness.transports import SerialCodec, SerialStream
+from sim_harness.transports.auth import Authenticator, load_key
 from sim_harness.transports.node import NodeLibrary
 from sim_harness.transports.verify import verify_inputs
 
 SPEC = load_frame_spec()
 CODEC = SerialCodec(SPEC)
+AUTH = Authenticator(load_key(), SPEC.mac_bytes)    # the test key; its freshness only grows
 ROWS = np.random.default_rng(11).normal(size=(13, 12)).astype(np.float32)
 LANES = 4
 
@@ -29,7 +31,7 @@ def sample(k, seq=None):
 
 def reset_lanes(node, lanes=LANES):
     node.reset()
-    out, _ = node.lane_bytes({0: CODEC.encode("reset", 0, bytes([lanes]))})
+    out, _ = node.lane_bytes({0: CODEC.secured("reset", 0, bytes([lanes]), AUTH)})
     assert [ln for ln, _ in out] == [0]
 
 
@@ -123,15 +125,15 @@ def test_duplicate_reordered_and_misplaced_frames_counted_on_their_lane(node):
 
 def test_reset_sets_lane_count_and_rejects_bad_ones(node):
     node.reset()
-    out, _ = node.lane_bytes({0: CODEC.encode("reset", 0, bytes([3]))})
+    out, _ = node.lane_bytes({0: CODEC.secured("reset", 0, bytes([3]), AUTH)})
     assert out == [] and node.stats()["rx_unknown"] == 1
-    out, _ = node.lane_bytes({0: CODEC.encode("reset", 0, bytes([2]))})
+    out, _ = node.lane_bytes({0: CODEC.secured("reset", 0, bytes([2]), AUTH)})
     assert len(out) == 1
     # with 2 lanes, lane 1 carries the odd sequences; a frame on an unused lane is rejected
     out, _ = node.lane_bytes({2: sample(1, seq=2), 1: sample(0, seq=1)})
     assert [s for s, _, _ in outputs(out)] == [1] and node.lane_stats(2)["rx_unknown"] == 1
     # a stats request with a lane number answers that lane's counters
-    out, _ = node.lane_bytes({0: CODEC.encode("stats_request", 2, bytes([1]))})
+    out, _ = node.lane_bytes({0: CODEC.secured("stats_request", 2, bytes([1]), AUTH)})
     (_, data), = out
     (st, f), = SerialStream(CODEC).feed(data)
     assert CODEC.stats_values(f.payload)["samples"] == 1 and CODEC.stats_values(f.payload)["tx_frames"] == 1

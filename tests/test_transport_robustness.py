@@ -114,15 +114,19 @@ def test_bad_can_frames_rejected_and_counted(node):
 
 
 def test_can_control_commands_and_misdirected_stats(node):
-    """A reset is taken whatever its counter and answered by every counter; an
-    unknown command and a stats message sent to the FDI are counted as unknown."""
+    """An authentic reset is taken whatever its rolling counter and answered by
+    every counter; an unknown command and a stats message sent to the FDI are
+    counted as unknown."""
     from codegen.frames import STAT_NAMES
+    from sim_harness.transports.auth import Authenticator, load_key
     codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+    auth = Authenticator(load_key(), SPEC.mac_bytes)
     node.reset()
     (fid, good), = codec.encode_values("input", 0, True, 0, ROWS[0][:6], lambda i: 0)
     node.can_frame(fid, good)
     for counter in (5, 5):                      # the same counter twice: both resets taken
-        out = node.can_frame(*codec.control_frame(True, "reset", counter))
+        (cid, data), = codec.control_frames(True, "reset", lambda i: counter, auth)
+        out = node.can_frame(cid, data)
         assert len(out) == len(STAT_NAMES)
         got = {}
         for i, d in out:
@@ -131,10 +135,16 @@ def test_can_control_commands_and_misdirected_stats(node):
             got[STAT_NAMES[sig["stat_index"]]] = sig["value"]
         assert got == dict.fromkeys(STAT_NAMES, 0) | {"rx_ok": 1}
     cid = codec.message_id("control", 0, True)
-    assert node.can_frame(*codec.word_frame("control", True, 99, 0, 6)) == []
+    assert node.can_frame(*codec.secured_frames("control", True, 99, 0, lambda i: 6, auth)[0]) == []
     assert node.stats()["rx_unknown"] == 1
     assert node.can_frame(*codec.word_frame("stats", True, 0, 0, 0)) == []
     assert node.stats()["rx_unknown"] == 2
-    out = node.can_frame(*codec.word_frame("control", False, 2, 0, 0))   # classic stats request
+    out, n0 = [], node.stats()["rx_incomplete"]
+    for i, d in codec.control_frames(False, "stats_request", lambda i: 0, auth):   # segments, same counter
+        out += node.can_frame(i, d)
+    assert out == [] and node.stats()["rx_incomplete"] == n0 + 2
+    counters = iter(range(3))
+    for i, d in codec.control_frames(False, "stats_request", lambda i: next(counters), auth):   # classic: 3 segments
+        out += node.can_frame(i, d)
     assert len(out) == len(STAT_NAMES) and {i for i, _ in out} == {codec.message_id("stats", 0, False)}
     assert cid != codec.message_id("control", 0, False)

@@ -236,8 +236,8 @@ def test_c_refuses_and_keeps_the_old_coefficients(host, design, cfg):
 def test_record_protocol_crc_version_incomplete(host, design, cfg):
     names = design.axes[0].update.inputs
     values = perturbed(cfg, "yaw", np.random.default_rng(5))
-    words = update.record_words(1, values, names)
-    assert len(words) == 2 + 2 * len(names)
+    words = update.record_words(1, values, names, revision=7)
+    assert len(words) == 3 + 2 * len(names)
 
     def send(ws, skip=()):
         for i, w in enumerate(ws[:-1]):
@@ -248,18 +248,22 @@ def test_record_protocol_crc_version_incomplete(host, design, cfg):
     c0 = host.counters()
     before = host.table(1)
     assert send(words[:-1] + [words[-1] ^ 1]) == "crc"
-    assert send(update.record_words(1, values, names, version=2)) == "version"
+    assert send(update.record_words(1, values, names, version=1)) == "version"   # the record without revision
     assert send(update.record_words(7, values, names)) == "version"        # no such axis
     assert send(words, skip=(3,)) == "incomplete"
     host.begin_step()
     assert host.table(1)[0].tobytes() == before[0].tobytes()
     bad = dict(values, k_e=-1e6, k_s=-1e5)
-    assert send(update.record_words(1, bad, names)) == "unstable"
+    assert send(update.record_words(1, bad, names, revision=8)) == "implausible"   # k_s > 0 by physics
+    assert send(update.record_words(1, dict(values, L_g=0.0, L_a=0.0), names, revision=8)) == "implausible"
     assert host.word(0x3000) == 0xFFFFFFFF
     c1 = host.counters()
     assert {k: c1[k] - c0[k] for k in c1} == {"applied": 0, "crc": 1, "version": 2, "incomplete": 1,
-                                              "nonfinite": 0, "unstable": 1, "index": 1}
+                                              "nonfinite": 0, "unstable": 0, "index": 1, "rollback": 0,
+                                              "implausible": 2}
     assert send(words) == "applied"
+    assert send(words) == "rollback"                           # the same revision again
+    assert send(update.record_words(1, values, names, revision=6)) == "rollback"   # an older one
     assert host.table(1)[0].tobytes() == before[0].tobytes()   # not before the next step
     host.begin_step()
     tb, ta, _ = update.float32_table(design.axes[1].update, values)

@@ -17,6 +17,7 @@ from codegen.config import load_config
 from codegen.design import design_firmware
 from codegen.frames import load_frame_spec
 from sim_harness import reference
+from sim_harness.transports.auth import Authenticator, load_key
 from sim_harness.transports.codec import CanCodec, SerialCodec, SerialStream
 
 SPEC = load_frame_spec()
@@ -81,7 +82,8 @@ def switched_reference(design, x, schedule):
 
 def updates_and_schedule(design, cfg):
     """Three records: axis 0 at sample 400, axis 1 at 700, a destabilising one for
-    axis 0 at 900 (refused: axis 0 keeps the sample-400 coefficients)."""
+    axis 0 at 900 (a negative stiffness: refused as implausible before the pole
+    test could, axis 0 keeps the sample-400 coefficients)."""
     prog = design.axes[0].update
     v0 = {n: v * (1.15 if n in ("k_s", "R_m", "J_e") else 1.0) for n, v in cfg.axes["pitch"].items()}
     v1 = {n: v * (0.8 if n in ("d_s", "L_m", "b_e") else 1.0) for n, v in cfg.axes["yaw"].items()}
@@ -102,19 +104,20 @@ def test_node_applies_updates_atomically_between_steps(design, cfg):
     codec = SerialCodec(SPEC)
     x = inputs(1200)
     upd, sched = updates_and_schedule(design, cfg)
+    auth = Authenticator(load_key(), SPEC.mac_bytes)
     seq, results = 0, []
     res = np.empty((x.shape[0], 10), np.float32)
     status = np.empty((x.shape[0], 4), np.uint32)
     for k in range(x.shape[0]):
         for axis, values in upd.get(k, ()):
             out = b""
-            for i, w in enumerate(update.record_words(axis, values)):
-                out += node.serial_bytes(codec.encode("parameter", seq, struct.pack("<HI", i, w)))
+            for i, w in enumerate(update.record_words(axis, values, revision=k)):
+                out += node.serial_bytes(codec.secured("parameter", seq, struct.pack("<HI", i, w), auth))
                 seq += 1
             (_st, f), = SerialStream(codec).feed(out)
             results.append(update.RESULTS[struct.unpack("<HI", f.payload)[1]])
         res[k], status[k] = node.step(x[k])
-    assert results == ["applied", "applied", "unstable"]
+    assert results == ["applied", "applied", "implausible"]
     want_res, want_status = switched_reference(design, x, sched)
     assert res.tobytes() == want_res.tobytes()
     assert np.array_equal(status, want_status)
@@ -133,17 +136,19 @@ def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
     values = {n: v * 1.1 for n, v in cfg.axes["yaw"].items()}
     values["eta"] = min(values["eta"], 1.0)
     words = update.record_words(1, values)
+    auth = Authenticator(load_key(), SPEC.mac_bytes)
     stats0 = node.stats()
-    fid, data = can.parameter_frame(True, 0, words[0], 0)
+    (fid, data), = can.parameter_frames(True, 0, words[0], lambda i: 0, auth)
     assert node.can_frame(fid, bytes([data[0] ^ 0xFF]) + data[1:]) == []    # CAN CRC-8 wrong: dropped
     assert node.stats()["rx_crc"] == stats0["rx_crc"] + 1
     for i, w in enumerate(words):
-        assert node.can_frame(*can.parameter_frame(True, i, w, i)) == []
+        (fid, data), = can.parameter_frames(True, i, w, lambda _, i=i: i, auth)
+        assert node.can_frame(fid, data) == []
     node.step(np.zeros(12, np.float32))     # the update takes effect at this step
 
     def read(index):
-        (_st, f), = SerialStream(codec).feed(node.serial_bytes(codec.encode("parameter", read.seq,
-                                                                           struct.pack("<HI", index, 0))))
+        (_st, f), = SerialStream(codec).feed(node.serial_bytes(codec.secured("parameter", read.seq,
+                                                                            struct.pack("<HI", index, 0), auth)))
         read.seq += 1
         return struct.unpack("<HI", f.payload)[1]
     read.seq = 0
@@ -179,7 +184,7 @@ def _serial_check(target, design, cfg):
         # refusals, counted separately, old coefficients kept
         link.reset()
         v = dict(cfg.axes["pitch"])
-        words = update.record_words(0, v)
+        words = link.record(0, v)
         for i, w in enumerate(words[:-1]):
             link.register(i, w, reply=False)
         assert update.RESULTS[link.register(len(words) - 1, words[-1] ^ 0x10)] == "crc"
@@ -187,17 +192,22 @@ def _serial_check(target, design, cfg):
         for i, w in enumerate(w2[:-1]):
             link.register(i, w, reply=False)
         assert update.RESULTS[link.register(len(w2) - 1, w2[-1])] == "version"
-        assert link.update_parameters(0, dict(v, k_s=-v["k_s"])) == "unstable"
+        w3 = update.record_words(0, v, revision=1)      # axis 0 applied revision 1 before the reset
+        for i, w in enumerate(w3[:-1]):
+            link.register(i, w, reply=False)
+        assert update.RESULTS[link.register(len(w3) - 1, w3[-1])] == "rollback"
+        assert link.update_parameters(0, dict(v, k_s=-v["k_s"])) == "implausible"
+        assert link.update_parameters(0, dict(v, L_g=3 * v["L_g"])) == "implausible"
         assert link.update_parameters(0, dict(v, J_e=math.nan)) == "nonfinite"
         counts = {n: link.register(0x4000 + k) for k, n in enumerate(update.RESULTS)}
-        assert counts == {"applied": 0, "crc": 1, "version": 1, "incomplete": 0, "nonfinite": 1, "unstable": 1,
-                          "index": 0}
+        assert counts == {"applied": 0, "crc": 1, "version": 1, "incomplete": 0, "nonfinite": 1, "unstable": 0,
+                          "index": 0, "rollback": 1, "implausible": 2}
         # interleaved with steps: residuals and status bit-identical to the switched Python run
         x = inputs(1200, seed=1)
         upd, sched = updates_and_schedule(design, cfg)
         run = link.run(x, updates=upd)
         assert run.received.all()
-        assert [r for _, r in link.update_results] == ["applied", "applied", "unstable"]
+        assert [r for _, r in link.update_results] == ["applied", "applied", "implausible"]
         want_res, want_status = switched_reference(design, x, sched)
         assert run.residuals.tobytes() == want_res.tobytes()
         assert np.array_equal(run.status, want_status)

@@ -42,7 +42,7 @@ class NodeLibrary:
         lib.tf_node_lane_stats.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
         self.state = ctypes.create_string_buffer(int(lib.tf_node_size()))
         self.tx = (ctypes.c_uint8 * 512)()
-        self.out = (_CanFrame * (spec.n_axes * len(spec.output_values)))()
+        self.out = (_CanFrame * max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)))()   # TF_MAX_CAN_OUT
         self.reset()
 
     def reset(self):
