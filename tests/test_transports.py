@@ -29,7 +29,8 @@ def test_classic_can_bit_identical(inputs):
     v = verify_inputs(inputs[:800], "can", fd=False)
     assert v.bit_exact, v.report()
     # the device also took the control messages: the reset and the final stats request
-    assert v.run.device["rx_ok"] == 800 * 2 * 6 + 2 and v.run.harness["rx_ok"] == 800 * 2 * 7
+    # + the reset (taken: 1 after the counters restart) and the stats request (3 segments)
+    assert v.run.device["rx_ok"] == 800 * 2 * 6 + 4 and v.run.harness["rx_ok"] == 800 * 2 * 7
 
 
 @pytest.mark.parametrize("fd", [True, False])
@@ -51,7 +52,7 @@ def test_can_reset_over_the_bus_restarts_a_device_with_history(inputs, fd):
             assert np.array_equal(run.residuals.view(np.uint32), ref.residuals.view(np.uint32))
             assert np.array_equal(run.status, ref.status)
             per_sample = 2 if fd else 2 * 6
-            assert run.device["samples"] == 300 and run.device["rx_ok"] == 300 * per_sample + 2
+            assert run.device["samples"] == 300 and run.device["rx_ok"] == 300 * per_sample + (2 if fd else 4)
             assert not run.device.rejected
         over_bus = t.device_stats().counts
         direct = t.device.node.stats().counts       # read by ctypes: now also the reply's frames

@@ -1,0 +1,347 @@
+"""Authenticated frames (issue 15 items 2-3, docs/frames.md Authentication):
+the C MAC equals the ``cryptography`` HMAC-SHA-256/64, resets, stats requests
+and parameter records are taken only when authentic and fresh, and the
+bus attacks of the issue (reset spam, a forged record, a replayed record)
+leave a 3 A i_meas_1 fault isolated while each attack is counted."""
+from __future__ import annotations
+
+import ctypes
+import functools
+import math
+import os
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from codegen import update
+from codegen.config import load_config
+from codegen.evaluation import ISOLATED, status_field
+from codegen.frames import STAT_NAMES, load_frame_spec, render
+from sim_harness.transports.auth import Authenticator, KeyFileError, key_header, load_key, new_key_file
+from sim_harness.transports.codec import CanCodec, SerialCodec, SerialStream
+from sim_harness.transports.node import NodeLibrary
+
+SPEC = load_frame_spec()
+CODEC = SerialCodec(SPEC)
+CAN = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+KEY = load_key()
+
+
+def auth():
+    return Authenticator(KEY, SPEC.mac_bytes)
+
+
+@pytest.fixture(scope="module")
+def node():
+    return NodeLibrary(SPEC, "fdi")
+
+
+def _lib(node):
+    lib = node.lib
+    lib.tf_auth_init.argtypes = [ctypes.c_void_p]
+    lib.tf_auth_mac.argtypes = [ctypes.c_void_p, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_char_p,
+                                ctypes.c_uint32, ctypes.c_void_p]
+    lib.tf_ct_equal.restype = ctypes.c_uint32
+    lib.tf_ct_equal.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint32]
+    return lib
+
+
+def test_c_mac_is_the_cryptography_hmac_sha256_truncated(node):
+    """Every data length 0..64 (one and two SHA-256 blocks, the 55/56-byte padding edge)."""
+    lib = _lib(node)
+    state = ctypes.create_string_buffer(256)
+    lib.tf_auth_init(state)
+    rng = np.random.default_rng(4)
+    a = auth()
+    for n in range(65):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        aid, fresh = int(rng.integers(0, 1 << 16)), int(rng.integers(0, 1 << 32))
+        mac = ctypes.create_string_buffer(SPEC.mac_bytes)
+        lib.tf_auth_mac(state, aid, fresh, data, n, mac)
+        assert mac.raw == a.mac(aid, fresh, data), n
+    # a different key gives a different MAC (the build's key is the one used)
+    assert Authenticator(bytes(32), 8).mac(1, 1, b"") != a.mac(1, 1, b"")
+
+
+def test_constant_time_compare(node):
+    lib = _lib(node)
+    x = bytes(range(8))
+    assert lib.tf_ct_equal(x, x, 8) == 1 and lib.tf_ct_equal(x, x, 0) == 1
+    for i in range(8):
+        for bit in range(8):
+            y = bytearray(x)
+            y[i] ^= 1 << bit
+            assert lib.tf_ct_equal(x, bytes(y), 8) == 0
+
+
+def test_key_files(tmp_path):
+    k = new_key_file(tmp_path / "k")
+    assert oct(os.stat(k).st_mode & 0o777) == "0o600" and len(load_key(k)) == 32
+    with pytest.raises(FileExistsError):
+        new_key_file(k)
+    (tmp_path / "short").write_text("abcd")
+    with pytest.raises(KeyFileError, match=r"short: 2 bytes; a key has 16\.\.64"):
+        load_key(tmp_path / "short")
+    (tmp_path / "nothex").write_text("zz" * 16)
+    with pytest.raises(KeyFileError, match="nothex: not hex text"):
+        load_key(tmp_path / "nothex")
+    with pytest.raises(KeyFileError, match="no such file|No such file"):
+        load_key(tmp_path / "missing")
+    assert "TF_KEY_INIT" in key_header(load_key(k)) and f"0x{load_key(k)[0]:02X}u" in key_header(load_key(k))
+    proc = subprocess.run([sys.executable, "-m", "sim_harness.transports.auth", "header", str(tmp_path / "nothex"),
+                           str(tmp_path / "h.h")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "not hex text" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "h.h").exists()
+
+
+def test_no_key_is_a_clear_error(monkeypatch):
+    from sim_harness.transports.auth import key_file
+    monkeypatch.delenv("TVCFDI_KEY_FILE")
+    with pytest.raises(KeyFileError, match="no key file: set TVCFDI_KEY_FILE"):
+        key_file()
+
+
+def _stats(reply):
+    (st, f), = SerialStream(CODEC).feed(reply)
+    assert st == "rx_ok" and CODEC.names[f.type] == "stats"
+    return CODEC.stats_values(f.payload)
+
+
+def test_serial_reset_only_when_authentic_and_fresh(node):
+    node.reset()
+    a = auth()
+    assert _stats(node.serial_bytes(CODEC.secured("reset", 0, b"", a)))["rx_ok"] == 1
+    x = np.ones(12, np.float32)
+    assert node.serial_bytes(CODEC.encode("sample", 1, CODEC.sample_payload(x)))
+    good = CODEC.secured("reset", 2, b"", a)                 # taken: counters start again
+    replay = good
+    forged = bytearray(a.secure(CODEC.auth_id("reset"), b""))
+    forged[-1] ^= 1
+    assert _stats(node.serial_bytes(good))["samples"] == 0
+    assert node.serial_bytes(CODEC.encode("sample", 3, CODEC.sample_payload(x)))
+    assert node.serial_bytes(replay) == b""                  # the same frame again: stale
+    assert node.serial_bytes(CODEC.encode("reset", 3, b"")) == b""           # no MAC at all
+    assert node.serial_bytes(CODEC.encode("reset", 4, bytes(forged))) == b""  # a wrong MAC
+    other = Authenticator(bytes(range(32)), SPEC.mac_bytes, freshness=10 ** 6)
+    assert node.serial_bytes(CODEC.secured("reset", 5, b"", other)) == b""   # another key
+    s = node.stats()
+    assert s["samples"] == 1 and s["rx_stale"] == 1 and s["rx_auth"] == 3
+    # a stats request and a parameter frame are secured the same way
+    assert node.serial_bytes(CODEC.encode("stats_request", 6, b"")) == b""
+    assert node.serial_bytes(CODEC.encode("parameter", 7, struct.pack("<HI", 0x4000, 0))) == b""
+    assert _stats(node.serial_bytes(CODEC.secured("stats_request", 8, b"", a)))["rx_auth"] == 5
+
+
+def test_freshness_survives_a_reset(node):
+    """Frames taken before an authentic reset cannot be replayed after it."""
+    node.reset()
+    a = auth()
+    first = a.secure(CODEC.auth_id("stats_request"), b"")
+    assert node.serial_bytes(CODEC.encode("stats_request", 0, first))
+    assert node.serial_bytes(CODEC.secured("reset", 1, b"", a))
+    assert node.serial_bytes(CODEC.encode("stats_request", 2, first)) == b""   # re-sequenced: in order
+    assert _stats(node.serial_bytes(CODEC.secured("stats_request", 3, b"", a)))["rx_stale"] == 1
+
+
+def _counter():
+    c = {}
+
+    def next_counter(fid):
+        c[fid] = (c.get(fid, -1) + 1) & 0xF
+        return c[fid]
+    return next_counter
+
+
+def _recounted(fid, data, counter):
+    """An attacker's copy of a frame with the rolling counter the bus expects next
+    (the CRC-8 and counter are not secret; the MAC does not cover them)."""
+    d = bytearray(data)
+    d[1] = (d[1] & 0xF0) | (counter(fid) & 0xF)
+    d[0] = CAN.crc(fid, d)
+    return fid, bytes(d)
+
+
+@pytest.mark.parametrize("fd", [True, False])
+def test_can_reset_forged_replayed_unauthenticated(node, fd):
+    node.reset()
+    a, counter = auth(), _counter()
+    reset = CAN.control_frames(fd, "reset", counter, a)
+    out = []
+    for f in reset:
+        out += node.can_frame(*f)
+    assert len(out) == len(STAT_NAMES)
+    for f in reset:                                         # replayed (counters made right): stale
+        assert node.can_frame(*_recounted(*f, counter)) == []
+    forged = CAN.control_frames(fd, "reset", counter, Authenticator(bytes(32), SPEC.mac_bytes, 99))
+    for f in forged:
+        assert node.can_frame(*f) == []
+    s = node.stats()
+    assert s["rx_stale"] == 1 and s["rx_auth"] == 1 and s["rx_ok"] == (1 if fd else 1 + 2 * 2)
+    if fd:      # the old unauthenticated 8-byte layout is not a control message any more
+        assert node.can_frame(*CAN.word_frame("control", True, 1, 0, 3)) == [] and node.stats()["rx_length"] == 1
+
+
+# -- the issue's bus attacks, while a 3 A i_meas_1 fault is injected -----------------------
+
+SCENARIO = """
+[scenario]
+name = "i_meas_1_bias"
+description = "3 A bias on pitch i_meas_1 from 1 s"
+experiment = "sine"
+mode = "virtual"
+
+[[fault]]
+axis = "pitch"
+signal = "i_meas_1"
+type = "bias"
+magnitude = 3.0
+unit = "A"
+start_s = 1.0
+label = "f2_PS"
+"""
+DURATION, ONSET = 3.0, 1000
+
+
+@functools.lru_cache(maxsize=None)
+def fault_inputs():
+    import tempfile
+    from pathlib import Path
+
+    from codegen.design import design_firmware
+    from sim_harness.reference import firmware_inputs
+    from sim_harness.simulator import simulate
+    path = Path(tempfile.mkdtemp()) / "i_meas_1.toml"
+    path.write_text(SCENARIO)
+    log = simulate(None, experiment="sine", scenario=path, duration=DURATION, progress=False)
+    return firmware_inputs(design_firmware(load_config()), log)
+
+
+def run_can(node, x, attacks=None, before=()):
+    """Samples over CAN FD on a freshly reset node; ``attacks`` {sample: [frames
+    or callables returning frames]} go on the bus before that sample's inputs.
+    Returns (status (n, 4), residuals (n, 10), node stats)."""
+    node.reset()
+    counter, a = _counter(), auth()
+    for f in CAN.control_frames(True, "reset", counter, a):
+        node.can_frame(*f)
+    for make in before:
+        for f in make(counter, a):
+            node.can_frame(*f)
+    status = np.zeros((len(x), 4), np.uint32)
+    res = np.zeros((len(x), 10), np.float32)
+    for k in range(len(x)):
+        for make in (attacks or {}).get(k, ()):
+            for f in make(counter, a):
+                assert not [r for r in node.can_frame(*f) if CAN.by_id[r[0]].kind == "stats"], "attack answered"
+        out = []
+        for ax in range(SPEC.n_axes):
+            for f in CAN.encode_values("input", ax, True, k, x[k, 6 * ax:6 * ax + 6], counter):
+                out += node.can_frame(*f)
+        assert len(out) == SPEC.n_axes
+        for fid, data in out:
+            ax = CAN.by_id[fid].axis
+            vals = struct.unpack("<5f2I", data[4:32])
+            res[k, 5 * ax:5 * ax + 5] = vals[:5]
+            status[k, 2 * ax:2 * ax + 2] = vals[5:]
+    return status, res, node.stats()
+
+
+def _isolated_share(status):
+    """Share of samples from 0.3 s after the onset with pitch power_stage isolated."""
+    return float(np.mean(status_field(status[ONSET + 300:, 0], "state") == ISOLATED))
+
+
+@pytest.fixture(scope="module")
+def clean(node):
+    status, res, stats = run_can(node, fault_inputs())
+    assert _isolated_share(status) > 0.95       # the fault is isolated without an attack
+    return status, res, stats
+
+
+def record_frames(axis, values, revision):
+    """A parameter record for ``axis`` as CAN FD frames, made by ``make(counter, auth)``."""
+    words = update.record_words(axis, values, revision=revision)
+    return lambda counter, a: [f for i, w in enumerate(words) for f in CAN.parameter_frames(True, i, w, counter, a)]
+
+
+def test_reset_spam_is_refused_and_counted(node, clean):
+    """A forged and a replayed reset every 290 ms: the fault stays isolated, bit
+    for bit as without them, and every attack frame is counted."""
+    x = fault_inputs()
+    captured = CAN.control_frames(True, "reset", lambda fid: 0, auth())   # an old authentic reset
+    forger = Authenticator(os.urandom(32), SPEC.mac_bytes, freshness=1 << 30)
+
+    def forged(counter, a):
+        return CAN.control_frames(True, "reset", counter, forger)
+
+    def replayed(counter, a):
+        return [_recounted(*f, counter) for f in captured]
+    attacks = {k: [forged, replayed] for k in range(145, len(x), 290)}
+    status, res, stats = run_can(node, x, attacks)
+    assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
+    assert _isolated_share(status) > 0.95
+    n = len(attacks)
+    assert stats["rx_auth"] == n and stats["rx_stale"] == n
+    assert stats["samples"] == len(x) and stats["rx_ok"] == clean[2]["rx_ok"]
+
+
+def test_forged_record_is_refused_and_counted(node, clean):
+    """L_g x 3 and L_g = L_a = 0 signed with a wrong key: refused frame by frame."""
+    x, cfg = fault_inputs(), load_config()
+    forger = Authenticator(os.urandom(32), SPEC.mac_bytes, freshness=1 << 30)
+    nwords = 3 + 2 * 15
+    bad = [dict(cfg.axes["pitch"], L_g=3 * cfg.axes["pitch"]["L_g"]),
+           dict(cfg.axes["pitch"], L_g=0.0, L_a=0.0)]
+
+    def forged(values):
+        words = update.record_words(0, values, revision=1 << 20)
+        return lambda counter, a: [f for i, w in enumerate(words)
+                                   for f in CAN.parameter_frames(True, i, w, counter, forger)]
+    status, res, stats = run_can(node, x, {1200: [forged(bad[0])], 1500: [forged(bad[1])]})
+    assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
+    assert stats["rx_auth"] == 2 * nwords and stats["rx_stale"] == 0
+
+
+def test_replayed_record_is_refused_and_counted(node, clean):
+    """A genuine record (revision 1, the design values) applied at the start,
+    then captured and replayed at 1.2 s and 1.8 s: stale every frame."""
+    x, cfg = fault_inputs(), load_config()
+    nwords = 3 + 2 * 15
+    genuine = record_frames(0, cfg.axes["pitch"], 1)
+    captured = []
+
+    def capture(counter, a):
+        captured[:] = genuine(counter, a)
+        return captured
+
+    def replayed(counter, a):
+        return [_recounted(*f, counter) for f in captured]
+    status, res, stats = run_can(node, x, {1200: [replayed], 1800: [replayed]}, before=[capture])
+    # the design values again: the same coefficients, so the same outputs as the clean run
+    assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
+    assert stats["rx_stale"] == 2 * nwords and stats["rx_auth"] == 0
+    assert _isolated_share(status) > 0.95
+
+
+def test_authentic_but_implausible_or_rolled_back_record_is_refused(node, clean):
+    """Even with the key: L_g x 3 is implausible, an older revision a rollback;
+    the device counts both (update counters over serial) and isolates on."""
+    x, cfg = fault_inputs(), load_config()
+    p = cfg.axes["pitch"]
+    status, res, stats = run_can(node, x, {1200: [record_frames(0, dict(p, L_g=3 * p["L_g"]), 5)],
+                                           1500: [record_frames(0, p, 4)], 1600: [record_frames(0, p, 3)]})
+    a = auth()
+    a.freshness = 1 << 31          # above every freshness run_can's harness used
+    seq = [0]
+
+    def read(index):
+        seq[0] += 1
+        (_st, f), = SerialStream(CODEC).feed(node.serial_bytes(
+            CODEC.secured("parameter", seq[0], struct.pack("<HI", index, 0), a)))
+        return struct.unpack("<HI", f.payload)[1]
+    counts = {n: read(0x4000 + k) for k, n in enumerate(update.RESULTS)}
+    assert counts["implausible"] == 1 and counts["applied"] == 1 and counts["rollback"] == 1
+    assert _isolated_share(status) > 0.95 and math.isfinite(float(res[-1, 0]))
