@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from sim_harness.transports.auth import key_header, load_key
 from sim_harness.transports.build import FDI_DIR, FRAMES_DIR
 
 FUZZ = Path(__file__).resolve().parent / "fuzz" / "fuzz_decoders.c"
@@ -15,10 +16,12 @@ FUZZ = Path(__file__).resolve().parent / "fuzz" / "fuzz_decoders.c"
 @pytest.mark.skipif(shutil.which("clang") is None, reason="needs clang (.ci/run installs it)")
 def test_libfuzzer_finds_nothing_in_200k_inputs(tmp_path):
     exe = tmp_path / "fuzz_decoders"
-    srcs = [FRAMES_DIR / "tvcfdi_frames.c", FRAMES_DIR / "tvcfdi_node.c", FDI_DIR / "fdi_fly_safe.c",
-            FDI_DIR / "fdi_fly_safe_update.c", FUZZ]
+    srcs = [FRAMES_DIR / "tvcfdi_frames.c", FRAMES_DIR / "tvcfdi_node.c", FRAMES_DIR / "tvcfdi_auth.c",
+            FDI_DIR / "fdi_fly_safe.c", FDI_DIR / "fdi_fly_safe_update.c", FUZZ]
+    (tmp_path / "tvcfdi_key.h").write_text(key_header(load_key()))     # the test key, outside the repository
     subprocess.run(["clang", "-std=c99", "-g", "-O1", "-ffp-contract=off",
                     "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
+                    '-DTVCFDI_KEY_HEADER="tvcfdi_key.h"', "-I", str(tmp_path),
                     "-I", str(FRAMES_DIR), "-I", str(FDI_DIR), "-o", str(exe), *map(str, srcs), "-lm"],
                    check=True)
     proc = subprocess.run([str(exe), "-runs=500000", "-max_total_time=50", "-max_len=300", "-seed=1"],
