@@ -60,12 +60,13 @@ int main(void)
 """
 
 
-def m7_instructions(steps, updates):
+def m7_instructions(steps, updates, **bench):
+    """Executed instructions by function of the M7_BENCH firmware (``bench``: more m7_elf options)."""
     log = Path(tempfile.mkdtemp()) / "exec.log"
     subprocess.run(["qemu-system-arm", "-M", "mps2-an500", "-display", "none", "-monitor", "none",
                     "-serial", "null", "-semihosting-config", "enable=on,target=native", "-singlestep",
                     "-d", "exec,nochain", "-D", str(log),
-                    "-kernel", str(m7_elf("fdi", bench_steps=steps, bench_updates=updates))],
+                    "-kernel", str(m7_elf("fdi", bench_steps=steps, bench_updates=updates, **bench))],
                    check=True, timeout=600)
     return collections.Counter(line.split()[-1] for line in log.open() if line.startswith("Trace"))
 

@@ -4,7 +4,9 @@
  * request came on. A lane holding a frame that waits for its turn is not read
  * (its UART stays full: flow control). With -DM7_BENCH: step the FDI M7_BENCH times on synthetic
  * inputs and exit through semihosting (instruction counting, benchmarks);
- * with -DM7_BENCH_UPDATES=M also M coefficient updates (bench_update.py). */
+ * with -DM7_BENCH_UPDATES=M also M coefficient updates (bench_update.py); with
+ * -DM7_BENCH_MACS=M one secured CAN parameter payload signed, then M MAC checks
+ * of it (the first taken, the rest stale: each computes the whole MAC; bench_auth.py). */
 #include "tvcfdi_node.h"
 #include "uart.h"
 
@@ -16,6 +18,10 @@ typedef char lanes_fit_the_uarts[(TF_MAX_LANES <= UART_LANES) ? 1 : -1];
 static volatile uint32_t bench_steps = (uint32_t)(M7_BENCH);
 #ifdef M7_BENCH_UPDATES
 static volatile uint32_t bench_updates = (uint32_t)(M7_BENCH_UPDATES);
+#endif
+#ifdef M7_BENCH_MACS
+static volatile uint32_t bench_macs = (uint32_t)(M7_BENCH_MACS);
+static uint8_t secured[TF_CAN_SECURED_BYTES];
 #endif
 static float raw[TF_N_INPUTS_TOTAL];
 static float res[TF_N_RESIDUALS_TOTAL];
@@ -48,6 +54,16 @@ int main(void)
             fdi_fly_safe_params_t p = fdi_fly_safe_default_params[n % TF_N_AXES];
             p.k_s *= 1.0 + 0.001 * (double)(n % 7u);
             bench_sink += fdi_fly_safe_update_apply(&node.update, n % TF_N_AXES, &p);
+        }
+#endif
+#ifdef M7_BENCH_MACS
+        for (k = 0u; k < TF_CAN_SECURED_DATA; ++k) {
+            secured[k] = (uint8_t)(k * 37u);
+        }
+        tf_auth_sign(&node.auth, (uint16_t)TF_CAN_ID_FDI_PARAMETER, 1u, secured, TF_CAN_SECURED_DATA);
+        for (n = 0u; n < bench_macs; ++n) {
+            bench_sink += (uint32_t)tf_auth_check(&node.auth, (uint16_t)TF_CAN_ID_FDI_PARAMETER, secured,
+                                                  TF_CAN_SECURED_BYTES);
         }
 #endif
         semihost_exit();
