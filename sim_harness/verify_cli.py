@@ -24,15 +24,21 @@ def add_arguments(parser):
                              "(repeat it for several lanes, in lane order)")
     parser.add_argument("--lanes", type=int,
                         help="serial lanes (1, 2, 4): default 1, the emulated M7 4 (docs/frames.md)")
+    parser.add_argument("--key-file",
+                        help="key of the authenticated frames (default $TVCFDI_KEY_FILE; docs/frames.md, "
+                             "Authentication); never a file in the repository")
+    parser.add_argument("--freshness", type=int, default=1,
+                        help="first freshness value to send: above the last a device that ran before took")
 
 
 def run(args):
     from sim_harness.transports.verify import verify
     options = {}
+    secured = dict(key_file=args.key_file, freshness=args.freshness)
     if args.transport == "can":
-        options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic)
+        options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic, **secured)
     elif args.transport == "serial":
-        options = {k: v for k, v in (("port", args.port), ("lanes", args.lanes)) if v}
+        options = dict({k: v for k, v in (("port", args.port), ("lanes", args.lanes)) if v}, **secured)
     result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
                     args.config, **options)
     print(result.report())

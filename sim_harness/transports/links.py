@@ -75,10 +75,10 @@ class DirectTransport:
 class _CanDevice(threading.Thread):
     """The node library on its own python-can bus: the device side of a virtual bus."""
 
-    def __init__(self, spec, model, bus_kwargs):
+    def __init__(self, spec, model, bus_kwargs, key_file=None):
         import can
         super().__init__(daemon=True)
-        self.node = NodeLibrary(spec, model)
+        self.node = NodeLibrary(spec, model, key_file=key_file)
         self.bus = can.Bus(**bus_kwargs)
         self.stop = threading.Event()
 
@@ -113,7 +113,7 @@ class CanTransport:
         kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
         self.bus = can.Bus(receive_own_messages=False, **kwargs)
         local = (interface == "virtual") if local_device is None else local_device
-        self.device = _CanDevice(spec, model, kwargs) if local else None
+        self.device = _CanDevice(spec, model, kwargs, key_file) if local else None
         self.target = "host" if local else f"{interface}:{channel}"
         if self.device:
             self.device.start()
@@ -256,12 +256,13 @@ class SerialTransport:
                 master, slave = os.openpty()
                 masters.append(master)
                 self._slaves.append(slave)
-            self.proc = subprocess.Popen([str(build.tty_program(model)), *map(str, masters)], pass_fds=masters)
+            program = build.tty_program(model, key_file=key_file)
+            self.proc = subprocess.Popen([str(program), *map(str, masters)], pass_fds=masters)
             for m in masters:
                 os.close(m)
             ports = [os.ttyname(s) for s in self._slaves]
         elif not ports and target == "m7":
-            ports = self._start_qemu(build.m7_elf(model), lanes)
+            ports = self._start_qemu(build.m7_elf(model, key_file=key_file), lanes)
         elif not ports:
             raise ValueError(f"target {target!r}: host or m7 (or give a port)")
         self.sers = [serial.serial_for_url(p, baudrate=baudrate or spec.baudrate, timeout=0.05) for p in ports]

@@ -19,9 +19,9 @@ class _CanFrame(ctypes.Structure):
 class NodeLibrary:
     """One node (its own state) in a host build; ``model`` "fdi" or "echo"."""
 
-    def __init__(self, spec, model="fdi", path=None):
+    def __init__(self, spec, model="fdi", path=None, key_file=None):
         self.spec = spec
-        self.lib = ctypes.CDLL(str(path or host_library(model)))
+        self.lib = ctypes.CDLL(str(path or host_library(model, key_file=key_file)))
         lib = self.lib
         lib.tf_node_size.restype = ctypes.c_uint32
         lib.tf_node_serial_byte.restype = ctypes.c_uint32
