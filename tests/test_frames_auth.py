@@ -345,3 +345,41 @@ def test_authentic_but_implausible_or_rolled_back_record_is_refused(node, clean)
     counts = {n: read(0x4000 + k) for k, n in enumerate(update.RESULTS)}
     assert counts["implausible"] == 1 and counts["applied"] == 1 and counts["rollback"] == 1
     assert _isolated_share(status) > 0.95 and math.isfinite(float(res[-1, 0]))
+
+
+def test_python_check_mirrors_the_node():
+    a, b = auth(), auth()
+    first, second = a.secure(7, b"ab"), a.secure(7, b"cd")
+    assert b.check(7, second) == "rx_ok" and b.check(7, first) == "rx_stale" and b.check(7, second) == "rx_stale"
+    assert b.check(8, a.secure(7, b"")) == "rx_auth"            # another auth_id
+    assert b.check(7, b"short") == "rx_auth"
+    with pytest.raises(ValueError, match="freshness 0"):
+        a.secure(7, b"", freshness=0)
+
+
+def test_bad_auth_and_limit_settings_name_the_key():
+    import tomllib
+
+    from codegen.config import ConfigError
+    from codegen.evaluation import load_fdi_settings
+    from codegen.frames import frame_spec
+    cfg = load_config()
+    raw = tomllib.loads(cfg.path.read_text())
+    raw["frames"]["auth"]["mac"] = "CRC-32"
+    with pytest.raises(ConfigError, match=r"\[frames\].auth.mac: 'CRC-32'; supported: HMAC-SHA-256/64"):
+        frame_spec(raw)
+    for bad, match in (({"L_q": 0.1}, r"update_limits: unknown key\(s\) \['L_q'\]"),
+                       ({"relative": 0.0}, r"update_limits.relative: 0.0 must be positive"),
+                       ({"L_g": "x"}, r"update_limits.L_g: 'x' is not a finite number")):
+        c = type(cfg)(**{**cfg.__dict__, "raw": {**cfg.raw, "fdi": {**cfg.raw["fdi"], "update_limits": bad}}})
+        with pytest.raises(ConfigError, match=match):
+            load_fdi_settings(c)
+
+
+def test_parameter_limits():
+    lim = dict((n, (lo, hi)) for n, lo, hi in update.parameter_limits(
+        [("L_g", 0.1), ("eta", 0.9), ("b_a", 0.0), ("k_s", 1e6)], {"k_s": 2.0}))
+    assert lim["L_g"] == (0.1 - 0.05, 0.1 + 0.05) and lim["eta"] == (0.45, 1.0)
+    assert lim["b_a"] == (0.0, 0.0) and lim["k_s"][0] == math.ulp(0.0) and lim["k_s"][1] == 3e6
+    assert update.plausible(update.parameter_limits([("L_g", 0.1)]), {"L_g": 0.3}) == ["L_g"]
+    assert update.plausible(update.parameter_limits([("L_g", 0.1)]), {"L_g": math.nan}) == []
