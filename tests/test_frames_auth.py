@@ -6,7 +6,6 @@ leave a 3 A i_meas_1 fault isolated while each attack is counted."""
 from __future__ import annotations
 
 import ctypes
-import functools
 import math
 import os
 import struct
@@ -23,6 +22,7 @@ from codegen.frames import STAT_NAMES, load_frame_spec, render
 from sim_harness.transports.auth import Authenticator, KeyFileError, key_header, load_key, new_key_file
 from sim_harness.transports.codec import CanCodec, SerialCodec, SerialStream
 from sim_harness.transports.node import NodeLibrary
+from test_transport_cases import SECTION_6_3, sine_with_faults
 
 SPEC = load_frame_spec()
 CODEC = SerialCodec(SPEC)
@@ -186,37 +186,17 @@ def test_can_reset_forged_replayed_unauthenticated(node, fd):
 
 # -- the issue's bus attacks, while a 3 A i_meas_1 fault is injected -----------------------
 
-SCENARIO = """
-[scenario]
-name = "i_meas_1_bias"
-description = "3 A bias on pitch i_meas_1 from 1 s"
-experiment = "sine"
-mode = "virtual"
-
-[[fault]]
-axis = "pitch"
-signal = "i_meas_1"
-type = "bias"
-magnitude = 3.0
-unit = "A"
-start_s = 1.0
-label = "f2_PS"
-"""
-DURATION, ONSET = 3.0, 1000
+def _only(signal):
+    """The Section 6.3 scenario with only its fault on ``signal``."""
+    head, *faults = SECTION_6_3.split("[[fault]]")
+    return head + "[[fault]]" + next(f for f in faults if f'signal = "{signal}"' in f)
 
 
-@functools.lru_cache(maxsize=None)
+DURATION, ONSET = 3.5, 2000          # the 3 A i_meas_1 bias (pitch) starts at 2 s
+
+
 def fault_inputs():
-    import tempfile
-    from pathlib import Path
-
-    from codegen.design import design_firmware
-    from sim_harness.reference import firmware_inputs
-    from sim_harness.simulator import simulate
-    path = Path(tempfile.mkdtemp()) / "i_meas_1.toml"
-    path.write_text(SCENARIO)
-    log = simulate(None, experiment="sine", scenario=path, duration=DURATION, progress=False)
-    return firmware_inputs(design_firmware(load_config()), log)
+    return sine_with_faults(DURATION, scenario=_only("i_meas_1"))
 
 
 def run_can(node, x, attacks=None, before=()):
@@ -279,7 +259,7 @@ def test_reset_spam_is_refused_and_counted(node, clean):
 
     def replayed(counter, a):
         return [_recounted(*f, counter) for f in captured]
-    attacks = {k: [forged, replayed] for k in range(145, len(x), 290)}
+    attacks = {k: [forged, replayed] for k in range(145, len(x), 290)}   # before and during the fault
     status, res, stats = run_can(node, x, attacks)
     assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
     assert _isolated_share(status) > 0.95
@@ -300,14 +280,14 @@ def test_forged_record_is_refused_and_counted(node, clean):
         words = update.record_words(0, values, revision=1 << 20)
         return lambda counter, a: [f for i, w in enumerate(words)
                                    for f in CAN.parameter_frames(True, i, w, counter, forger)]
-    status, res, stats = run_can(node, x, {1200: [forged(bad[0])], 1500: [forged(bad[1])]})
+    status, res, stats = run_can(node, x, {ONSET + 200: [forged(bad[0])], ONSET + 500: [forged(bad[1])]})
     assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
     assert stats["rx_auth"] == 2 * nwords and stats["rx_stale"] == 0
 
 
 def test_replayed_record_is_refused_and_counted(node, clean):
     """A genuine record (revision 1, the design values) applied at the start,
-    then captured and replayed at 1.2 s and 1.8 s: stale every frame."""
+    then captured and replayed 0.2 s and 0.8 s into the fault: stale every frame."""
     x, cfg = fault_inputs(), load_config()
     nwords = 3 + 2 * 15
     genuine = record_frames(0, cfg.axes["pitch"], 1)
@@ -319,7 +299,7 @@ def test_replayed_record_is_refused_and_counted(node, clean):
 
     def replayed(counter, a):
         return [_recounted(*f, counter) for f in captured]
-    status, res, stats = run_can(node, x, {1200: [replayed], 1800: [replayed]}, before=[capture])
+    status, res, stats = run_can(node, x, {ONSET + 200: [replayed], ONSET + 800: [replayed]}, before=[capture])
     # the design values again: the same coefficients, so the same outputs as the clean run
     assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
     assert stats["rx_stale"] == 2 * nwords and stats["rx_auth"] == 0
@@ -331,8 +311,9 @@ def test_authentic_but_implausible_or_rolled_back_record_is_refused(node, clean)
     the device counts both (update counters over serial) and isolates on."""
     x, cfg = fault_inputs(), load_config()
     p = cfg.axes["pitch"]
-    status, res, stats = run_can(node, x, {1200: [record_frames(0, dict(p, L_g=3 * p["L_g"]), 5)],
-                                           1500: [record_frames(0, p, 4)], 1600: [record_frames(0, p, 3)]})
+    status, res, stats = run_can(node, x, {ONSET + 200: [record_frames(0, dict(p, L_g=3 * p["L_g"]), 5)],
+                                           ONSET + 500: [record_frames(0, p, 4)],
+                                           ONSET + 600: [record_frames(0, p, 3)]})
     a = auth()
     a.freshness = 1 << 31          # above every freshness run_can's harness used
     seq = [0]

@@ -50,8 +50,9 @@ label = "f3_MA"
 
 
 @functools.lru_cache(maxsize=None)
-def sine_with_faults(duration=5.0, tmpdir="/tmp"):
-    """(n, n_raw) firmware inputs of the short Section 6.3 sine run."""
+def sine_with_faults(duration=5.0, tmpdir="/tmp", scenario=SECTION_6_3):
+    """(n, n_raw) firmware inputs of the short Section 6.3 sine run (or of
+    another ``scenario`` text)."""
     import tempfile
     from pathlib import Path
 
@@ -60,7 +61,7 @@ def sine_with_faults(duration=5.0, tmpdir="/tmp"):
     from sim_harness.reference import firmware_inputs
     from sim_harness.simulator import simulate
     path = Path(tempfile.mkdtemp(dir=tmpdir)) / "section_6_3_short.toml"
-    path.write_text(SECTION_6_3)
+    path.write_text(scenario)
     design = design_firmware(load_config())
     log = simulate(None, experiment="sine", scenario=path, duration=duration, progress=False)
     return firmware_inputs(design, log)
