@@ -364,3 +364,19 @@ def test_parameter_limits():
     assert lim["b_a"] == (0.0, 0.0) and lim["k_s"][0] == math.ulp(0.0) and lim["k_s"][1] == 3e6
     assert update.plausible(update.parameter_limits([("L_g", 0.1)]), {"L_g": 0.3}) == ["L_g"]
     assert update.plausible(update.parameter_limits([("L_g", 0.1)]), {"L_g": math.nan}) == []
+
+
+@pytest.mark.skipif(not __import__("shutil").which("make"), reason="needs make")
+def test_make_with_a_key_file_builds_outside_the_repository(tmp_path):
+    from pathlib import Path
+    fw = Path(__file__).resolve().parent.parent / "firmware"
+    proc = subprocess.run(["make", "-C", str(fw), "tty"], capture_output=True, text=True)
+    assert proc.returncode != 0 and "KEY=path/to/key-file is required" in proc.stderr
+    proc = subprocess.run(["make", "-C", str(fw), f"KEY={os.environ['TVCFDI_KEY_FILE']}",
+                           f"BUILD={fw / 'build'}", "tty"], capture_output=True, text=True)
+    assert proc.returncode != 0 and "inside the repository" in proc.stderr and not (fw / "build").exists()
+    build = tmp_path / "fw"
+    subprocess.run(["make", "-C", str(fw), f"KEY={os.environ['TVCFDI_KEY_FILE']}", f"BUILD={build}", "tty"],
+                   check=True, capture_output=True)
+    assert (build / "tty_node").exists() and oct((build / "tvcfdi_key.h").stat().st_mode & 0o777) == "0o600"
+    assert key_header(KEY) == (build / "tvcfdi_key.h").read_text()

@@ -70,6 +70,21 @@ def new_key_file(path, nbytes=32):
     return path
 
 
+def write_private(path, text):
+    """``text`` into ``path``, mode 0600, whole or not at all (a temporary beside it, renamed)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
 def key_header(key):
     """C header text defining ``TF_KEY_INIT`` (the key's bytes, braced) for tvcfdi_auth.c."""
     rows = [", ".join(f"0x{b:02X}u" for b in key[i:i + 8]) for i in range(0, len(key), 8)]
@@ -122,7 +137,7 @@ def main(argv=None):
         if len(argv) == 2 and argv[0] == "new":
             new_key_file(argv[1])
         elif len(argv) == 3 and argv[0] == "header":
-            Path(argv[2]).write_text(key_header(load_key(argv[1])))
+            write_private(argv[2], key_header(load_key(argv[1])))
         else:
             print("usage: python3 -m sim_harness.transports.auth new KEY_FILE | header KEY_FILE OUT.h",
                   file=sys.stderr)
