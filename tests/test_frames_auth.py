@@ -380,3 +380,36 @@ def test_make_with_a_key_file_builds_outside_the_repository(tmp_path):
                    check=True, capture_output=True)
     assert (build / "tty_node").exists() and oct((build / "tvcfdi_key.h").stat().st_mode & 0o777) == "0o600"
     assert key_header(KEY) == (build / "tvcfdi_key.h").read_text()
+
+
+@pytest.mark.parametrize("target", ["host", pytest.param("m7", marks=pytest.mark.skipif(
+    not (__import__("shutil").which("qemu-system-arm") and __import__("shutil").which("arm-none-eabi-gcc")),
+    reason="needs qemu-system-arm and arm-none-eabi-gcc"))])
+def test_serial_device_refuses_forged_and_replayed_resets(target):
+    """The tty program and the emulated Cortex-M7 (4 lanes): after a run, an
+    attacker's replay of the run's reset and a forged one (written straight on
+    lane 0, any sequence: resets are taken from any lane) change nothing and
+    are counted; the FDI's outputs and the counters go on."""
+    from sim_harness.reference import run_float32
+    from sim_harness.transports.links import SerialTransport
+    from codegen.design import design_firmware
+    x = fault_inputs()[ONSET:ONSET + 200]
+    link = SerialTransport(SPEC, target=target, timeout=20.0)
+    try:
+        data = bytes([link.lanes]) if link.lanes > 1 else b""
+        f0 = link.auth.freshness                    # the run's reset takes this one
+        run = link.run(x)
+        ref = run_float32(design_firmware(load_config()), x)
+        assert run.residuals.tobytes() == ref.residuals.tobytes()
+        replay = link.auth.secure(CODEC.auth_id("reset"), data, freshness=f0)
+        forged = Authenticator(os.urandom(32), SPEC.mac_bytes, freshness=1 << 30).secure(CODEC.auth_id("reset"),
+                                                                                        data)
+        for payload in (replay, forged):
+            link.sers[0].write(CODEC.encode("reset", 0, payload))
+        for _ in range(20):         # lanes run in parallel: a stats request on another lane may come first
+            s = link.device_stats()
+            if s["rx_stale"] + s["rx_auth"] == 2:
+                break
+        assert s["rx_stale"] == 1 and s["rx_auth"] == 1 and s["samples"] == len(x)
+    finally:
+        link.close()
