@@ -25,6 +25,7 @@ from codegen.c.frames import STAT_NAMES, render
 from codegen.c.update import RESULTS, record_words
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.transports import build
+from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary
 
@@ -89,10 +90,10 @@ class DirectTransport:
 class _CanDevice(threading.Thread):
     """The node library on its own python-can bus: the device side of a virtual bus."""
 
-    def __init__(self, spec, model, bus_kwargs):
+    def __init__(self, spec, model, bus_kwargs, key_file=None):
         import can
         super().__init__(daemon=True)
-        self.node = NodeLibrary(spec, model)
+        self.node = NodeLibrary(spec, model, key_file=key_file)
         self.bus = can.Bus(**bus_kwargs)
         self.stop = threading.Event()
 
@@ -110,14 +111,18 @@ class _CanDevice(threading.Thread):
 class CanTransport:
     """python-can: ``interface``/``channel`` (default a private ``virtual``
     bus with the node library as the device in a thread); ``fd`` True for CAN
-    FD frames, False for classic multiplexed ones."""
+    FD frames, False for classic multiplexed ones. ``key_file``: the
+    authentication key (default ``$TVCFDI_KEY_FILE``); ``freshness``: the first
+    freshness value to send (above the device's last, for a device that ran
+    before; docs/frames.md, Authentication)."""
 
     name = "can"
 
     def __init__(self, spec, interface="virtual", channel=None, fd=True, model="fdi", local_device=None,
-                 timeout=1.0, **bus_options):
+                 timeout=1.0, key_file=None, freshness=1, **bus_options):
         import can
         self.spec, self.fd, self.timeout = spec, fd, timeout
+        self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
         self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
         channel = channel or f"tvcfdi-{uuid.uuid4().hex[:8]}"
         kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
@@ -127,7 +132,7 @@ class CanTransport:
             raise ValueError(f"--can-interface {interface!r}: cannot open the bus on channel {channel!r} "
                              f"({exc})") from None
         local = (interface == "virtual") if local_device is None else local_device
-        self.device = _CanDevice(spec, model, kwargs) if local else None
+        self.device = _CanDevice(spec, model, kwargs, key_file) if local else None
         self.target = "host" if local else f"{interface}:{channel}"
         if self.device:
             self.device.start()
@@ -146,8 +151,8 @@ class CanTransport:
     def control(self, command):
         """Send a control command (reset, stats_request); the device's counters
         from its stats messages, a :class:`FrameStats`."""
-        counter = self._counter(self.codec.message_id("control", 0, self.fd))
-        self.send(*self.codec.control_frame(self.fd, command, counter))
+        for fid, data in self.codec.control_frames(self.fd, command, self._counter, self.auth):
+            self.send(fid, data)
         got = {}
         deadline = time.perf_counter() + self.timeout
         while len(got) < len(STAT_NAMES) and time.perf_counter() < deadline:
@@ -240,12 +245,14 @@ class SerialTransport:
     tty program); the emulated M7 defaults to the spec's ``max_lanes``
     (UART0..3), since QEMU moves one byte per UART per main-loop iteration.
     ``window``: sample frames in flight before waiting for outputs (at least
-    2 lanes + 1, so that a frame lost on one lane cannot stall the others)."""
+    2 lanes + 1, so that a frame lost on one lane cannot stall the others).
+    ``key_file``, ``freshness``: as :class:`CanTransport`; ``revision``: the
+    first parameter-record revision to send (each record takes the next)."""
 
     name = "serial"
 
     def __init__(self, spec, target="host", port=None, model="fdi", window=16, timeout=5.0, baudrate=None,
-                 lanes=None):
+                 lanes=None, key_file=None, freshness=1, revision=1):
         import serial
         ports = [port] if isinstance(port, str) else list(port or [])
         if lanes is None:
@@ -255,6 +262,8 @@ class SerialTransport:
         if ports and len(ports) != lanes:
             raise ValueError(f"{len(ports)} ports for {lanes} lanes")
         self.spec, self.lanes, self.timeout = spec, lanes, timeout
+        self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
+        self.revision = revision
         self.window = max(window, 2 * lanes + 1)
         self.codec = SerialCodec(spec)
         self.proc = None
@@ -266,12 +275,13 @@ class SerialTransport:
                 master, slave = os.openpty()
                 masters.append(master)
                 self._slaves.append(slave)
-            self.proc = subprocess.Popen([str(build.tty_program(model)), *map(str, masters)], pass_fds=masters)
+            program = build.tty_program(model, key_file=key_file)
+            self.proc = subprocess.Popen([str(program), *map(str, masters)], pass_fds=masters)
             for m in masters:
                 os.close(m)
             ports = [os.ttyname(s) for s in self._slaves]
         elif not ports and target == "m7":
-            ports = self._start_qemu(build.m7_elf(model), lanes)
+            ports = self._start_qemu(build.m7_elf(model, key_file=key_file), lanes)
         elif not ports:
             raise ValueError(f"target {target!r}: host or m7 (or give a port)")
         self.sers = [serial.serial_for_url(p, baudrate=baudrate or spec.baudrate, timeout=0.05) for p in ports]
@@ -299,6 +309,15 @@ class SerialTransport:
         self.tx_seq = (self.tx_seq + 1) & 0xFFFF
         return lane
 
+    def write_secured(self, type_name, data=b""):
+        """A secured frame (``data | freshness | MAC``, the next freshness); the lane."""
+        return self.write(type_name, self.auth.secure(self.codec.auth_id(type_name), data))
+
+    def record(self, axis, values):
+        """The words of a parameter record for ``axis`` with the next revision."""
+        self.revision += 1
+        return record_words(axis, values, revision=self.revision - 1)
+
     def _read(self):
         """[(lane, bytes)] that arrived (waits up to the port timeout for the first)."""
         if self.lanes == 1:
@@ -322,13 +341,13 @@ class SerialTransport:
         self.tx_seq = 0
         for s in self.sers:
             s.reset_input_buffer()
-        lane = self.write("reset", bytes([self.lanes]) if self.lanes > 1 else b"")
+        lane = self.write_secured("reset", bytes([self.lanes]) if self.lanes > 1 else b"")
         return self._await(lane, "stats")
 
     def register(self, index, word=0, reply=True):
         """One parameter frame (register ``index``, 32-bit ``word``); the device's
         reply word, or None when ``reply`` is False (record writes have none)."""
-        lane = self.write("parameter", struct.pack("<HI", index, word))
+        lane = self.write_secured("parameter", struct.pack("<HI", index, word))
         if not reply:
             return None
         f = self._await(lane, "parameter")
@@ -336,14 +355,14 @@ class SerialTransport:
 
     def update_parameters(self, axis, values):
         """Send a parameter record for ``axis`` (docs/update.md); the result name."""
-        words = record_words(axis, values)
+        words = self.record(axis, values)
         for i, w in enumerate(words[:-1]):
             self.register(i, w, reply=False)
         return RESULTS[self.register(len(words) - 1, words[-1])]
 
     def device_stats(self, lane=None):
         """The device's counters: every lane summed, or those of ``lane``."""
-        at = self.write("stats_request", b"" if lane is None else bytes([lane]))
+        at = self.write_secured("stats_request", b"" if lane is None else bytes([lane]))
         f = self._await(at, "stats")
         return self.codec.stats_values(f.payload)
 
@@ -383,7 +402,7 @@ class SerialTransport:
         while done < n:
             while sent < n and len(pending) < self.window:
                 for axis, values in updates.get(sent, ()):
-                    for i, w in enumerate(record_words(axis, values)):
+                    for i, w in enumerate(self.record(axis, values)):
                         self.register(i, w, reply=False)
                     commits[len(commits)] = sent
                 pending[self.tx_seq] = sent

@@ -18,9 +18,9 @@ class _CanFrame(ctypes.Structure):
 class NodeLibrary:
     """One node (its own state) in a host build; ``model`` "fdi" or "echo"."""
 
-    def __init__(self, spec, model="fdi", path=None):
+    def __init__(self, spec, model="fdi", path=None, key_file=None):
         self.spec = spec
-        self.lib = ctypes.CDLL(str(path or host_library(model)))
+        self.lib = ctypes.CDLL(str(path or host_library(model, key_file=key_file)))
         lib = self.lib
         lib.tf_node_size.restype = ctypes.c_uint32
         lib.tf_node_serial_byte.restype = ctypes.c_uint32
@@ -41,7 +41,7 @@ class NodeLibrary:
         lib.tf_node_lane_stats.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
         self.state = ctypes.create_string_buffer(int(lib.tf_node_size()))
         self.tx = (ctypes.c_uint8 * 512)()
-        self.out = (_CanFrame * (spec.n_axes * len(spec.output_values)))()
+        self.out = (_CanFrame * max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)))()   # TF_MAX_CAN_OUT
         self.reset()
 
     def reset(self):
