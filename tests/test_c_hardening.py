@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from codegen.c.float32 import FLAGS
 from codegen.c.frames import load_frame_spec
 from sim_harness.verify.transports import SequenceCheck, SerialCodec, SerialStream
+from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.build import FDI_DIR
 from sim_harness.verify.transports.node import NodeLibrary
 
@@ -168,7 +169,7 @@ def test_forged_sequence_on_four_lanes(node):
     lanes = 4
     rows = np.random.default_rng(4).normal(size=(12, 2 * len(SPEC.inputs))).astype(np.float32)
     node.reset()
-    node.lane_bytes({0: CODEC.encode("reset", 0, bytes([lanes]))})
+    node.lane_bytes({0: CODEC.secured("reset", 0, bytes([lanes]), Authenticator(load_key(), SPEC.mac_bytes))})
     data = {k: b"" for k in range(lanes)}
     for k in range(12):
         seq = k + 1

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from sim_harness.verify.transports.auth import key_header, load_key
+
 ROOT = Path(__file__).resolve().parent.parent
 DEVIATIONS = ROOT / "docs" / "misra" / "deviations.txt"
 README = ROOT / "docs" / "misra" / "README.md"
@@ -37,10 +39,13 @@ def cppcheck():
 def run(cppcheck, files, includes, build_dir, extra=()):
     """cppcheck --addon=misra over ``files`` with the deviation list; (returncode, output)."""
     build_dir.mkdir(parents=True, exist_ok=True)   # the addon's dump files go here, not into generated/
+    key_dir = build_dir / "key"                     # tvcfdi_auth.c includes the build's key header
+    key_dir.mkdir(exist_ok=True)
+    (key_dir / "tvcfdi_key.h").write_text(key_header(load_key()))
     cmd = [cppcheck, "--addon=misra", "--std=c99", "--language=c", "-q", "--error-exitcode=1",
            f"--suppressions-list={DEVIATIONS}", f"--cppcheck-build-dir={build_dir}",
-           "--template={file}:{line}: {id} {message}", *extra]
-    cmd += [f"-I{d}" for d in includes] + [str(f) for f in files]
+           "--template={file}:{line}: {id} {message}", '-DTVCFDI_KEY_HEADER="tvcfdi_key.h"', *extra]
+    cmd += [f"-I{d}" for d in (*includes, key_dir)] + [str(f) for f in files]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     return proc.returncode, proc.stdout + proc.stderr
 

@@ -52,11 +52,11 @@ from __future__ import annotations
 import functools
 import itertools
 import operator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from codegen.config import FLOAT32_MAX, ConfigError, finite_number
+from codegen.config import AXIS_PARAMETERS, FLOAT32_MAX, ConfigError, finite_number, finite_positive
 from codegen.discrete.discretize import METHODS
 
 HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED = range(5)
@@ -107,13 +107,16 @@ class FDISettings:
     input_range: dict  # raw input -> (lo, hi), SI
     residuals: dict  # residual name -> ResidualLimits
     isolation_hold: int = 0  # samples a fired pattern must hold before "isolated" (0: at once)
+    # parameter -> relative half-range r of a parameter record: design x (1 +- r)
+    update_limits: dict = field(default_factory=dict)
 
     def as_dict(self):
         out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
                "method": self.method, "prewarp_hz": self.prewarp_hz,
                "inhibit_samples": self.inhibit_samples,
                "input_range": {k: list(v) for k, v in self.input_range.items()},
-               "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()}}
+               "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()},
+               "update_limits": dict(self.update_limits)}
         if self.isolation_hold:
             out["isolation_hold_samples"] = self.isolation_hold
         return out
@@ -168,7 +171,20 @@ def load_fdi_settings(config):
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
         residuals[name] = ResidualLimits(finite_number(tab["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
                                          _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
-    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals, hold)
+    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals, hold,
+                       _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"))
+
+
+def _update_limits(tab, where):
+    """``[fdi.update_limits]``: ``relative`` (default 0.5) and per-parameter
+    overrides, each > 0: a parameter record's value must lie within design x (1 +- r)."""
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table (relative = 0.5, or a parameter = its range)")
+    unknown = sorted(set(tab) - set(AXIS_PARAMETERS) - {"relative"})
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; 'relative' or parameters {sorted(AXIS_PARAMETERS)}")
+    rel = finite_positive(tab.get("relative", 0.5), f"{where}.relative")
+    return {n: finite_positive(tab.get(n, rel), f"{where}.{n}") for n in AXIS_PARAMETERS}
 
 
 def check_coverage(settings, residual_names, raw_inputs, where):
