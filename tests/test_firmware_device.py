@@ -264,10 +264,13 @@ def test_c_status_word_for_every_fired_pattern_follows_the_decision_table(built,
     design, src, _ = built
     prog = tmp_path / "patterns.c"
     prog.write_text(f'#include "{src / "fdi_fly_safe.c"}"\n#include <stdio.h>\n'
-                    "int main(void)\n{\n    fdi_fly_safe_axis_state_t st = {0};\n    uint32_t b, p;\n"
+                    "#ifndef FDI_FLY_SAFE_ISOLATION_HOLD\n#define FDI_FLY_SAFE_ISOLATION_HOLD 0u\n#endif\n"
+                    "int main(void)\n{\n    fdi_fly_safe_axis_state_t st = {0};\n    uint32_t b, p, k, w = 0u;\n"
                     "    for (b = 0u; b < FDI_FLY_SAFE_N_BANKS; ++b) {\n"
                     "        for (p = 0u; p < sizeof PATTERN_STATUS[0]; ++p) {\n"
-                    '            printf("%u %u %u\\n", (unsigned)b, (unsigned)p, (unsigned)status_word(&st, b, p, 0u));\n'
+                    "            for (k = 0u; k <= FDI_FLY_SAFE_ISOLATION_HOLD; ++k) {  /* the pattern held */\n"
+                    "                w = status_word(&st, b, p, 0u);\n            }\n"
+                    '            printf("%u %u %u\\n", (unsigned)b, (unsigned)p, (unsigned)w);\n'
                     "        }\n    }\n    return 0;\n}\n")
     exe = tmp_path / "patterns"
     subprocess.run(["gcc", *FLAGS["strict"], *FLAGS["host"], f"-I{src}", str(prog), "-o", str(exe), "-lm"],

@@ -15,20 +15,31 @@ from sim_harness.verify.reference import firmware_inputs, run_float32
 from sim_harness.sim.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
-HOLD = 20
+HOLD = 35
+
+
+def config_with_hold(directory, hold):
+    text = (ROOT / "configs" / "fly_safe.toml").read_text()
+    assert "isolation_hold_samples = 20\n" in text          # the default configuration's hold
+    path = directory / f"hold{hold}.toml"
+    path.write_text(text.replace("isolation_hold_samples = 20\n", f"isolation_hold_samples = {hold}\n"))
+    return path
 
 
 @pytest.fixture(scope="module")
 def hold_config(tmp_path_factory):
-    text = (ROOT / "configs" / "fly_safe.toml").read_text()
-    path = tmp_path_factory.mktemp("hold") / "hold.toml"
-    path.write_text(text.replace("inhibit_samples = 300", f"inhibit_samples = 300\nisolation_hold_samples = {HOLD}"))
-    return path
+    return config_with_hold(tmp_path_factory.mktemp("hold"), HOLD)
 
 
-def test_hold_turns_early_isolations_into_detections(hold_config):
+@pytest.fixture(scope="module")
+def no_hold_config(tmp_path_factory):
+    return config_with_hold(tmp_path_factory.mktemp("nohold"), 0)
+
+
+def test_hold_turns_early_isolations_into_detections(hold_config, no_hold_config):
     held = fly_safe_design(load_config(hold_config))
-    plain = fly_safe_design(load_config())
+    plain = fly_safe_design(load_config(no_hold_config))
+    assert plain.settings.isolation_hold == 0 and held.settings.isolation_hold == HOLD
     log = simulate(experiment="sine", scenario=ROOT / "scenarios/ps_second_sensor.toml", seed=3, duration=14.0,
                    progress=False)
     x = firmware_inputs(plain, log)

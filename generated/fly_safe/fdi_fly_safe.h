@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2
+ *   e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2"
+#define FDI_FLY_SAFE_DIGEST "e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -36,6 +36,8 @@ extern "C" {
 #define FDI_FLY_SAFE_N_STATUS_TOTAL (FDI_FLY_SAFE_N_AXES * FDI_FLY_SAFE_N_BANKS)
 #define FDI_FLY_SAFE_N_SIGNALS_TOTAL (FDI_FLY_SAFE_N_AXES * FDI_FLY_SAFE_N_SIGNALS)
 #define FDI_FLY_SAFE_INHIBIT_SAMPLES 300u
+/* samples a fired pattern must hold before a bank reports ISOLATED (DETECTED before) */
+#define FDI_FLY_SAFE_ISOLATION_HOLD 20u
 
 /* Axes (index of the axis in every per-axis array) */
 #define FDI_FLY_SAFE_AXIS_PITCH 0u
@@ -138,6 +140,7 @@ typedef struct {
     uint16_t count[FDI_FLY_SAFE_N_RESIDUALS];
     uint16_t inhibit[FDI_FLY_SAFE_N_RAW];
     uint8_t fired[FDI_FLY_SAFE_N_BANKS];
+    uint16_t settle[FDI_FLY_SAFE_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_axis_state_t;

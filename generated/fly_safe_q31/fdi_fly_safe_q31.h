@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2
+ *   e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "4ddb022b807095b9904216cb378b53ebb6fe2211a404b9739d8bda9762e5a4f2"
+#define FDI_FLY_SAFE_Q31_DIGEST "e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -41,6 +41,8 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_N_STATUS_TOTAL (FDI_FLY_SAFE_Q31_N_AXES * FDI_FLY_SAFE_Q31_N_BANKS)
 #define FDI_FLY_SAFE_Q31_N_SIGNALS_TOTAL (FDI_FLY_SAFE_Q31_N_AXES * FDI_FLY_SAFE_Q31_N_SIGNALS)
 #define FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES 300u
+/* samples a fired pattern must hold before a bank reports ISOLATED (DETECTED before) */
+#define FDI_FLY_SAFE_Q31_ISOLATION_HOLD 20u
 
 /* Axes (index of the axis in every per-axis array) */
 #define FDI_FLY_SAFE_Q31_AXIS_PITCH 0u
@@ -158,6 +160,7 @@ typedef struct {
     uint16_t count[FDI_FLY_SAFE_Q31_N_RESIDUALS];
     uint16_t inhibit[FDI_FLY_SAFE_Q31_N_RAW];
     uint8_t fired[FDI_FLY_SAFE_Q31_N_BANKS];
+    uint16_t settle[FDI_FLY_SAFE_Q31_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_q31_axis_state_t;
