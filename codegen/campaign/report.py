@@ -35,7 +35,7 @@ from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status
 
 from codegen.campaign.execution import evaluator, run_inputs
 from codegen.campaign.metrics import bank_views, fault_target
-from codegen.campaign.store import _write_atomic
+from codegen.campaign.store import write_atomic
 from codegen.campaign.summary import DETECTION_RATE
 
 MAX_EPISODES = 100          # false-alarm episodes listed
@@ -550,5 +550,5 @@ def render_report(campaign, summary, rows, fw, config_path):
 def write_report(out, campaign, summary, rows, fw, config_path):
     """Write ``out/report.html`` (atomically); returns its path."""
     path = Path(out) / "report.html"
-    _write_atomic(path, render_report(campaign, summary, rows, fw, config_path).encode("utf-8"))
+    write_atomic(path, render_report(campaign, summary, rows, fw, config_path).encode("utf-8"))
     return path

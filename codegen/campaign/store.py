@@ -58,14 +58,14 @@ def _read_rows(parts):
     return out
 
 
-def _write_atomic(path, data: bytes):
+def write_atomic(path, data: bytes):
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_bytes(data)
     os.replace(tmp, path)
 
 
 def write_json(path, obj):
-    _write_atomic(Path(path), (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    write_atomic(Path(path), (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 class ResultStore:
@@ -129,5 +129,5 @@ class ResultStore:
         table = pa.Table.from_pylist(self.buffer, schema=SCHEMA)
         sink = pa.BufferOutputStream()
         pq.write_table(table, sink)
-        _write_atomic(self.runs_dir / f"part-{number:05d}.parquet", sink.getvalue().to_pybytes())
+        write_atomic(self.runs_dir / f"part-{number:05d}.parquet", sink.getvalue().to_pybytes())
         self.buffer = []

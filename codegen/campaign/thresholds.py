@@ -22,6 +22,7 @@ import math
 import re
 from pathlib import Path
 
+from codegen.campaign.store import write_atomic
 from sim_harness.sim.config import DEFAULT_CONFIG
 
 PROVENANCE = "# tvcfdi-thresholds:"
@@ -97,7 +98,7 @@ def write_config(config_path, out_path, designed, campaign, margin):
             "# [fdi.residuals.*] below were designed by `tvcfdi thresholds` from that campaign's fault-free\n"
             "# time (docs/campaign-format.md); evaluate with other seeds.\n")
     text = re.sub(rf"^{re.escape(PROVENANCE)}.*\n(#.*\n){{0,2}}", "", text, flags=re.M)
-    Path(out_path).write_text(line + text)
+    write_atomic(Path(out_path), (line + text).encode())   # whole or not at all
 
 
 def training_seeds(config_path):
