@@ -24,7 +24,7 @@ from codegen.campaign import cli as campaign_cli
 from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
-from codegen.entry import EXIT_INTERRUPTED, entry_point
+from codegen.entry import entry_point
 from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
                                   performance)
 from codegen.fdi.model import ModelError

@@ -4,7 +4,6 @@ campaigns end to end (Dask local cluster, a real scheduler, resume after
 SIGKILL, a raising run, thresholds)."""
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys

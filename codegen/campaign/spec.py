@@ -22,7 +22,7 @@ from pathlib import Path
 
 from sim_harness.sim.config import load_config as load_sim_config
 from sim_harness.sim.errors import InputFileError, ProfileError, ScenarioError, read_toml
-from sim_harness.sim.faults import MODES, Fault, Scenario, load_scenario, parse_fault
+from sim_harness.sim.faults import MODES, Scenario, load_scenario, parse_fault
 from sim_harness.sim.profiles import EXPERIMENTS, load_csv_profile
 
 ARITHS = ("float32", "q31")

@@ -12,7 +12,6 @@ correctly isolated).
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from scipy.stats import chi2
