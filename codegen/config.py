@@ -105,17 +105,7 @@ def _table(data, key, where):
 def load_config(path=None) -> BenchConfig:
     """Read and check a bench configuration (default: the Fly Safe bench)."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such configuration file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}); a configuration is TOML") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory, not a configuration file") from None
+    data = _read_toml(path)
     where = str(path)
     fw = _table(data, "firmware", where)
     pre = _table(data, "preprocessing", where)
@@ -149,3 +139,131 @@ def load_config(path=None) -> BenchConfig:
     meta = data.get("meta", {})
     return BenchConfig(name=str(meta.get("name", path.stem)), path=path, sample_rate_hz=rate,
                        preprocessing=prep, axes=axes, raw=data)
+
+
+# --- the FDI configuration of a user's model (``tvcfdi generate --config``) -------------
+
+#: tables an FDI configuration may have (docs/fdi-config.md)
+MODEL_CONFIG_TABLES = ("meta", "firmware", "preprocessing", "fdi", "fixedpoint", "simulation")
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """``[simulation]``: the linear simulation of the model that verifies the
+    generated C and, without configured thresholds, sizes them.
+
+    ``duration_s``/``sample_rate_hz``: None = derived from the model's
+    dynamics; ``amplitude``: peak of each control/disturbance's multisine
+    (SI, default 1); ``fault_size``: each fault's test step (SI, default 1);
+    ``noise_sigma``: standard deviation of each noise input (SI, default 0)."""
+
+    duration_s: float | None
+    seed: int
+    amplitude: dict
+    fault_size: dict
+    noise_sigma: dict
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """A user's model configuration in the shape :func:`design_firmware` reads
+    (``name``, ``path``, ``sample_rate_hz``, ``preprocessing``, ``axes``,
+    ``raw``) plus its ``simulation`` section. ``given``: the ``[fdi]`` keys
+    the file set (the rest are derived by a stated rule)."""
+
+    name: str
+    path: Path | str
+    sample_rate_hz: float | None
+    preprocessing: Preprocessing
+    axes: dict
+    raw: dict
+    simulation: SimulationSettings
+    given: frozenset
+
+    @property
+    def sample_time(self):
+        return 1.0 / self.sample_rate_hz
+
+
+def _read_toml(path):
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}); a configuration is TOML") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a configuration file") from None
+
+
+def _signal_numbers(tab, names, where, role, positive):
+    """``{signal: value}`` of a ``[simulation.<role>]`` table, names checked."""
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table of {role} names to numbers")
+    unknown = sorted(set(tab) - set(names))
+    if unknown:
+        raise ConfigError(f"{where}: {unknown} are not {role} of the model; its {role}: {list(names)}")
+    return {k: finite_number(v, f"{where}.{k}", positive=positive) for k, v in tab.items()}
+
+
+def load_model_config(path, model):
+    """Read and check the FDI configuration of ``model`` (None: every value derived).
+
+    Same tables as the bench configuration where they mean the same:
+    ``[firmware] sample_rate_hz``, ``[preprocessing] analog_lowpass_hz/q``,
+    ``[fdi]`` (as docs/codegen.md), ``[fixedpoint]``; plus ``[simulation]``."""
+    data = _read_toml(path) if path is not None else {}
+    where = str(path) if path is not None else "(defaults)"
+    unknown = sorted(set(data) - set(MODEL_CONFIG_TABLES))
+    if unknown:
+        raise ConfigError(f"{where}: unknown table(s) {unknown}; expected {list(MODEL_CONFIG_TABLES)}")
+    for key in MODEL_CONFIG_TABLES:
+        if key in data and not isinstance(data[key], dict):
+            raise ConfigError(f"{where}: [{key}] must be a table")
+    fw = data.get("firmware", {})
+    rate = None
+    if "sample_rate_hz" in fw:
+        rate = finite_positive(fw["sample_rate_hz"], f"{where} [firmware].sample_rate_hz")
+        if rate > MAX_SAMPLE_RATE_HZ:
+            raise ConfigError(f"{where} [firmware].sample_rate_hz: {rate:g} Hz exceeds the supported "
+                              f"maximum {MAX_SAMPLE_RATE_HZ:g} Hz")
+    fdi = dict(data.get("fdi", {}))
+    pre = data.get("preprocessing", {})
+    if fdi.get("analog_inputs") and not {"analog_lowpass_hz", "analog_lowpass_q"} <= set(pre):
+        raise ConfigError(f"{where} [preprocessing]: [fdi].analog_inputs needs analog_lowpass_hz "
+                          "and analog_lowpass_q")
+    lp = [finite_positive(pre[k], f"{where} [preprocessing].{k}") if k in pre else 0.0
+          for k in ("analog_lowpass_hz", "analog_lowpass_q")]
+    if rate is not None and lp[0] >= rate / 2:
+        raise ConfigError(f"{where} [preprocessing].analog_lowpass_hz: {lp[0]} Hz is not below the "
+                          f"Nyquist frequency {rate / 2} Hz")
+    sim = data.get("simulation", {})
+    sloc = f"{where} [simulation]"
+    known = {"duration_s", "seed", "amplitude", "fault_size", "noise_sigma"}
+    if set(sim) - known:
+        raise ConfigError(f"{sloc}: unknown key(s) {sorted(set(sim) - known)}; expected {sorted(known)}")
+    seed = sim.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"{sloc}.seed: {seed!r} must be a non-negative integer")
+    excited = [s.name for s in model.controls + model.disturbances]
+    simulation = SimulationSettings(
+        finite_positive(sim["duration_s"], f"{sloc}.duration_s") if "duration_s" in sim else None, seed,
+        _signal_numbers(sim.get("amplitude", {}), excited, f"{sloc}.amplitude",
+                        "controls or disturbances", False),
+        _signal_numbers(sim.get("fault_size", {}), model.fault_names, f"{sloc}.fault_size", "faults", False),
+        _signal_numbers(sim.get("noise_sigma", {}), model.noise_names, f"{sloc}.noise_sigma", "noise inputs",
+                        False))
+    if any(v < 0 for v in simulation.noise_sigma.values()):
+        raise ConfigError(f"{sloc}.noise_sigma: a standard deviation must not be negative")
+    if any(v == 0 for v in simulation.fault_size.values()):
+        raise ConfigError(f"{sloc}.fault_size: a test fault of size 0 shows nothing")
+    params = {str(sym): float(model.parameters[sym].value) for sym in model.symbols
+              if model.parameters[sym].value is not None}
+    meta = data.get("meta", {})
+    return ModelConfig(name=str(meta.get("name", model.name)), path=path if path is not None else where,
+                       sample_rate_hz=rate, preprocessing=Preprocessing(lp[0], lp[1], 0.0, 0.0),
+                       axes={model.name: params}, raw=dict(data, fdi=fdi), simulation=simulation,
+                       given=frozenset(fdi) | frozenset(f"residuals.{k}" for k in fdi.get("residuals", {})))

@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("codegen", "sim_harness")
 
 COMPOSITION = {"codegen.cli", "codegen.entry", "codegen.firmware", "codegen.firmware_fixed", "codegen.identify_cli",
+               "codegen.pipeline", "codegen.generate",
                "sim_harness.cli", "sim_harness.verify_cli"}
 #: project modules that may be imported inside a function, and why
 LAZY = {"sim_harness.sim.plots": "imports matplotlib"}

@@ -106,8 +106,9 @@ def _pattern_status(logic, n_patterns):
     return rows
 
 
-def context(design, config_file="configs/fly_safe.toml", units=None):
-    """The template variables of a design (plain data, deterministic order)."""
+def context(design, config_file="configs/fly_safe.toml", units=None, tool="generate-firmware"):
+    """The template variables of a design (plain data, deterministic order);
+    ``tool``: the command the generated files name as their author."""
     _check_uniform(design)
     units = units or {}
     prefix = f"fdi_{c_identifier(design.name).lower()}"
@@ -183,7 +184,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
     rate = design.sample_rate_hz
     return {
-        "prefix": prefix, "PREFIX": PREFIX, "name": design.name, "config_file": config_file,
+        "prefix": prefix, "PREFIX": PREFIX, "name": design.name, "config_file": config_file, "tool": tool,
         "schema": design.schema_version, "digest": design.digest,
         "sample_time": c_float(design.sample_time), "sample_rate": c_float(rate),
         "sample_time_text": "%.9g" % design.sample_time, "rate_text": "%.9g" % rate,
@@ -202,10 +203,12 @@ def context(design, config_file="configs/fly_safe.toml", units=None):
     }
 
 
-def render(design, config_file="configs/fly_safe.toml", units=None, report=None):
+def render(design, config_file="configs/fly_safe.toml", units=None, report=None, sketch=True,
+           tool="generate-firmware"):
     """``{file name: text}`` of the generated project. ``report``: extra
-    template variables for ``report.md`` (build and verification figures)."""
-    ctx = context(design, config_file, units)
+    template variables for ``report.md`` (build and verification figures);
+    ``sketch``: with the Teensy 4.1 sketch (the Fly Safe bench's pins)."""
+    ctx = context(design, config_file, units, tool)
     env = environment()
     p = ctx["prefix"]
     update_files = render_update(design, ctx)
@@ -215,8 +218,9 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None)
         f"{p}.c": env.get_template("fdi.c.j2").render(ctx),
         f"{p}_replay.c": env.get_template("replay.c.j2").render(ctx),
         "Makefile": env.get_template("Makefile.j2").render(ctx),
-        f"{ctx['sketch_name']}.ino": env.get_template("sketch.ino.j2").render(ctx),
     }
+    if sketch:
+        files[f"{ctx['sketch_name']}.ino"] = env.get_template("sketch.ino.j2").render(ctx)
     files.update(update_files)
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))

@@ -14,11 +14,11 @@ def c_scale(value):
     return text if any(ch in text for ch in ".e") else text + ".0"
 
 
-def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=None):
+def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=None, tool="generate-firmware"):
     """``{file name: text}`` of the q31 project: ``<prefix>.h/.c``, Makefile and
     (with ``report``, extra template variables) ``report.md``."""
     design = fixed.design
-    base = context(design, config_file, units)
+    base = context(design, config_file, units, tool)
     prefix = base["prefix"] + "_q31"
     ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", rounding=fixed.settings.rounding,
                round_nearest=int(fixed.settings.rounding == "nearest"),

@@ -96,12 +96,14 @@ class FirmwareDesign:
         raise KeyError((axis, residual))
 
 
-def design_firmware(config, banks, settings=None):
+def design_firmware(config, banks, settings=None, raw_inputs=()):
     """Discretise and assemble the firmware design of ``config``.
 
     ``banks``: ``{axis: {bank name: FDIBank}}`` (Fly Safe's:
     :func:`codegen.apps.fly_safe.fly_safe_design`); ``settings``:
-    :class:`~codegen.discrete.evaluation.FDISettings` (default: the config's ``[fdi]``).
+    :class:`~codegen.discrete.evaluation.FDISettings` (default: the config's ``[fdi]``);
+    ``raw_inputs``: readings every axis takes first, in this order
+    (:func:`~codegen.discrete.signal_chain.build_signal_chain`).
     """
     if settings is None:
         settings = load_fdi_settings(config)
@@ -110,7 +112,7 @@ def design_firmware(config, banks, settings=None):
     axes = []
     for axis, axis_banks in banks.items():
         chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
-                                   settings.align_prefilters, K, settings.method)
+                                   settings.align_prefilters, K, settings.method, raw_inputs)
         if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
             raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
                               f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")

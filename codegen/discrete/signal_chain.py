@@ -68,16 +68,19 @@ class SignalChain:
 
 
 def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=None,
-                       method="tustin"):
+                       method="tustin", raw_inputs=()):
     """The chain of one axis for ``banks`` (iterable of FDIBank).
 
     ``preprocessing``: :class:`~codegen.config.Preprocessing` (analog low-pass
     cut-off/Q); ``analog_inputs``: names of the readings that go through it;
     ``align``: route the unfiltered inputs of a residual with prefiltered ones
-    through alignment copies; ``K``/``method``: the residuals' discretisation.
+    through alignment copies; ``K``/``method``: the residuals' discretisation;
+    ``raw_inputs``: readings the chain takes first, in this order, read or not
+    (a user model's C takes all its outputs and controls); the banks' other
+    sensors follow in the order the residuals need them.
     """
     analog = set(analog_inputs)
-    raw, derived, model_signal = [], {}, {}
+    raw, derived, model_signal = list(raw_inputs), {}, {}
 
     def add_raw(name):
         if name not in raw:

@@ -103,11 +103,24 @@ def transitions(design, status, limit=6):
     return out
 
 
-def run_cases(design, library, cases=DEFAULT_CASES, seed=0, config=None, duration=None):
-    """:func:`compare` on each simulated case (``duration`` s overrides the experiments')."""
+def bench_inputs(design, cases=DEFAULT_CASES, seed=0, config=None, duration=None):
+    """``[(case name, (n, n_raw) SI readings)]`` of each case simulated on the
+    bench twin (``duration`` s overrides the experiments')."""
     out = []
     for name, experiment, scenario in cases:
         log = simulate(config, experiment=experiment, scenario=(SCENARIOS / scenario) if scenario else None,
                        seed=seed, duration=duration, progress=False)
-        out.append(compare(design, library, firmware_inputs(design, log), name))
+        out.append((name, firmware_inputs(design, log)))
     return out
+
+
+def bench_cases(config=None, cases=None):
+    """``cases(design)`` as the generation pipeline takes it: ``cases``
+    (default :data:`DEFAULT_CASES`) simulated on the bench twin of ``config``."""
+    return lambda design: bench_inputs(design, DEFAULT_CASES if cases is None else cases, config=config)
+
+
+def run_cases(design, library, cases=DEFAULT_CASES, seed=0, config=None, duration=None):
+    """:func:`compare` on each simulated case (``duration`` s overrides the experiments')."""
+    return [compare(design, library, inputs, name)
+            for name, inputs in bench_inputs(design, cases, seed, config, duration)]
