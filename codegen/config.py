@@ -154,7 +154,8 @@ class SimulationSettings:
 
     ``duration_s``/``sample_rate_hz``: None = derived from the model's
     dynamics; ``amplitude``: peak of each control/disturbance's multisine
-    (SI, default 1); ``fault_size``: each fault's test step (SI, default 1);
+    (SI, default 1); ``fault_size``: each fault's test step (SI; default: sized
+    by ``tvcfdi generate``'s rule, docs/fdi-config.md);
     ``noise_sigma``: standard deviation of each noise input (SI, default 0)."""
 
     duration_s: float | None

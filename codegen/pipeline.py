@@ -91,8 +91,8 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
     ``banks``: ``{axis: {bank: FDIBank}}``; ``settings``/``raw_inputs``: as
     :func:`~codegen.discrete.design.design_firmware`; ``sketch``: render the
     Teensy sketch (float32); ``tool``: the command the files name;
-    ``check(design, case_inputs)``: extra verification, returns report
-    variables or raises :class:`~codegen.c.build.FirmwareError`."""
+    ``check(summary, case_inputs)``: extra verification after the equivalence,
+    returns report variables or raises :class:`~codegen.c.build.FirmwareError`."""
     if arith not in ARITHMETICS:
         raise FirmwareError(f"--arith {arith}: not generated; choose one of {list(ARITHMETICS)} "
                             "(q15: docs/fixedpoint.md)")
@@ -120,7 +120,7 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
             log("equivalence check: C vs float32 reference vs float64 on simulated runs")
             _verify_float32(summary, FirmwareLibrary(lib, design, prefix), inputs)
         if check is not None:
-            summary.checked = check(design, inputs) or {}
+            summary.checked = check(summary, inputs) or {}
         if arith == "q31":
             files = render_fixed(fixed, cfg_name, units, report=dict(_fixed_report_vars(summary), **summary.checked),
                                  tool=tool)

@@ -95,13 +95,15 @@ def table_layout(design):
 
 def render(design, ctx):
     """``{fdi_<name>_update.h, .c}`` for a design whose axes carry an update
-    program (Tustin), else ``{}``; ``ctx``: the emitter's template variables."""
+    program (Tustin) over at least one parameter, else ``{}``; ``ctx``: the emitter's template variables."""
     programs = [getattr(ax, "update", None) for ax in design.axes]
     if any(p is None for p in programs):
         return {}
     if any(p != programs[0] for p in programs[1:]):
         raise ValueError("the axes' update programs differ; the generated update needs one per design")
     prog = programs[0]
+    if not prog.inputs:     # coefficients that depend on no parameter: nothing to update
+        return {}
     for ax in design.axes:
         names = [s.name for b in ax.banks for s in b.sections]
         if names != [s[0] for s in prog.sections]:

@@ -365,6 +365,10 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
     res = tuple(secs[nd:])
     lims = [lim for b in ax.banks for lim in b.limits]
     thr = tuple(int(math.floor(lim.threshold / q.scale)) for lim, q in zip(lims, res))
+    small = [q.name for q, t in zip(res, thr) if t < 1]
+    if small:
+        raise FixedPointError(f"axis {ax.name}: thresholds of {small} are below one LSB of their Q31 format "
+                              "(the input ranges are too wide for them: narrow [fdi.input_range])")
     return FixedAxis(ax.name, tuple(secs[:nd]), res, thr)
 
 

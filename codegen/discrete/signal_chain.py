@@ -75,8 +75,9 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
     cut-off/Q); ``analog_inputs``: names of the readings that go through it;
     ``align``: route the unfiltered inputs of a residual with prefiltered ones
     through alignment copies; ``K``/``method``: the residuals' discretisation;
-    ``raw_inputs``: readings the chain takes first, in this order, read or not
-    (a user model's C takes all its outputs and controls); the banks' other
+    ``raw_inputs``: readings the chain takes first, in this order (a user
+    model's C takes all its outputs and controls); a model signal named there
+    is read as given, not derived from its ``source``; the banks' other
     sensors follow in the order the residuals need them.
     """
     analog = set(analog_inputs)
@@ -102,9 +103,10 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
                 if name in model_signal:
                     continue
                 sig = sigs[name]
-                add_raw(sig.sensor)
-                src = lowpass(sig.sensor, "prefilter") if sig.sensor in analog else sig.sensor
-                if sig.source is not None:
+                sensor = name if name in raw_inputs else sig.sensor
+                add_raw(sensor)
+                src = lowpass(sensor, "prefilter") if sensor in analog else sensor
+                if sig.source is not None and sensor != name:
                     if name not in derived:
                         section = discretize_tf(name, src, sig.source_tf, filt.s, parameter_values(m),
                                                 Ts, method, K)

@@ -1,0 +1,389 @@
+"""``tvcfdi generate``: a user's model -> verified C, by the same pipeline as
+the Fly Safe firmware (:func:`codegen.pipeline.generate`).
+
+    tvcfdi generate --model MODEL.toml --spec ROWS [--weak | --freqs F,...]
+                    [--poles P] [--config FDI.toml] [--arith float32|q31] --out DIR
+
+1. load the model (docs/model-format.md), synthesise one bank with a
+   residual per spec row (:func:`codegen.fdi.synthesis.synthesize`);
+2. the FDI configuration (docs/fdi-config.md); what it leaves out is derived
+   by the rules below, and the report says which;
+3. simulate the model itself (:mod:`codegen.fdi.simulation`): controls and
+   disturbances excited by seeded multisines, one run fault-free and one per
+   fault with that fault stepping on half-way;
+4. the pipeline: design, render, build, C bit-exact against the float32
+   Python reference on those runs; then the observed fault signature (which
+   residuals fire after each fault's onset) must equal the spec and the
+   fault-free run must raise no alarm.
+
+The C contract: inputs are the model's outputs, then its controls, in file
+order, SI, float32 (``FDI_<NAME>_N_INPUTS_TOTAL`` per step), each read as
+given (an output's ``source``/``source_tf`` document where it comes from; the
+C does not recompute it). One axis, named after the model, and one bank
+(:data:`BANK`): one status word (``FDI_<NAME>_N_STATUS_TOTAL``).
+
+Derivation rules (each used only when the configuration is silent):
+
+* sample rate: the 1-2-5 rate at least :data:`RATE_FACTOR` x the fastest pole
+  frequency of the model and of the residual filters (|p| / 2 pi);
+* warm-up (``inhibit_samples``): 5 slowest filter time constants;
+* simulation: 2 x (warm-up + 10 slowest time constants of the model's stable
+  poles and the filters), :data:`MIN_SAMPLES` to :data:`MAX_SAMPLES` samples;
+  with an unstable mode, short enough that it grows at most
+  :data:`MAX_GROWTH`-fold, at a rate raised to keep :data:`MIN_SAMPLES`; multisine amplitude 1 SI; each
+  test fault sized so that its largest effect on an output is
+  :data:`FAULT_EFFECT` (10 %) of that output's fault-free peak (2 digits);
+* persistence: 5 ms (at least one sample);
+* threshold of residual i: half the smallest level |r_i| holds for a
+  persistence window after the onset of a fault it must detect (fault part
+  only: the faulty run minus the fault-free one), provided that is at least
+  :data:`MARGIN` x the fault-free peak (fault-free run and the runs of the
+  faults it decouples, after the warm-up); else the error names the residual;
+* input ranges: any finite float32; for q31, +-2 x the simulated peak rounded
+  up to 1-2-5, and a 16-bit LSB over that range (``[fixedpoint.inputs]``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d
+
+from codegen import pipeline
+from codegen.c.build import ACCURACY_LIMIT, FirmwareError
+from codegen.c.output import check_writable
+from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config
+from codegen.discrete.design import design_firmware
+from codegen.discrete.evaluation import (MAX_FAULTS_PER_BANK, MAX_PERSISTENCE, MAX_RAW_INPUTS_PER_AXIS,
+                                         MAX_RESIDUALS_PER_BANK, ResidualLimits, load_fdi_settings, status_field)
+from codegen.fdi.model import ModelError
+from codegen.fdi.model_file import load_model_file
+from codegen.fdi.simulation import (excitation, numeric_state_space, simulate_linear, step_fault,
+                                    unstable_rate)
+from codegen.fdi.synthesis import synthesize
+from sim_harness.verify.reference import run_float32, run_float64
+
+BANK = "bank"
+RATE_FACTOR = 20
+MAX_SAMPLES = 200_000
+MIN_SAMPLES = 4000
+#: largest growth of an unstable mode over a verification run
+MAX_GROWTH = 1e6
+MARGIN = 2.0
+PERSISTENCE_S = 0.005
+#: default test-fault size: its largest effect on an output, as a fraction of that output's fault-free peak
+FAULT_EFFECT = 0.1
+TOOL = "tvcfdi generate"
+
+
+def _nice_up(x):
+    """Smallest 1-2-5 x 10^k >= x."""
+    k = math.floor(math.log10(x))
+    for m in (1, 2, 5, 10):
+        if m * 10**k >= x * (1 - 1e-12):
+            return float(m * 10**k)
+    return float(10 ** (k + 1))
+
+
+def _pole_magnitudes(model, bank):
+    """(|p| of the model's nonzero poles, Re(p) of its stable ones, |p| of the filter poles), rad/s."""
+    A = numeric_state_space(model)[0]
+    plant = np.linalg.eigvals(A) if A.size else np.array([])
+    filt = np.concatenate([np.roots(f.numeric()[1]) for f in bank] or [np.array([])])
+    mags = np.abs(np.concatenate([plant, filt]))
+    stable = np.concatenate([-plant.real[plant.real < -1e-12], -filt.real[filt.real < -1e-12]])
+    return mags[mags > 1e-12], stable
+
+
+def default_rate(model, bank):
+    """Sample rate (Hz) by the rule of the module docstring (1 kHz for a static model)."""
+    mags, _ = _pole_magnitudes(model, bank)
+    if not mags.size:
+        return 1000.0
+    return min(_nice_up(RATE_FACTOR * mags.max() / (2 * math.pi)), MAX_SAMPLE_RATE_HZ)
+
+
+def plan(model, bank, rate, duration):
+    """``(rate Hz, warm-up samples, samples, fault onset sample)`` of the
+    verification runs by the rules of the module docstring (``rate`` and
+    ``duration`` s: the configuration's, or None)."""
+    rate = rate or default_rate(model, bank)
+    _, stable = _pole_magnitudes(model, bank)
+    filt_slow = min((-r.real for f in bank for r in np.roots(f.numeric()[1]) if r.real < 0), default=None)
+    tau_f = 1 / filt_slow if filt_slow else 0.0
+    grow = unstable_rate(model)
+    if duration is None:
+        tau = 1 / stable.min() if stable.size else 1.0
+        duration = 2 * (5 * tau_f + 10 * tau)
+        if grow > 0:
+            cap = math.log(MAX_GROWTH) / grow
+            duration = min(duration, cap)
+            if duration * rate < MIN_SAMPLES:     # an unstable plant: a faster rate, not a longer run
+                rate = min(_nice_up(MIN_SAMPLES / duration), MAX_SAMPLE_RATE_HZ)
+    warm = int(min(max(1, math.ceil(5 * tau_f * rate)), MAX_PERSISTENCE))
+    n = int(min(max(round(duration * rate), MIN_SAMPLES if grow <= 0 else 0), MAX_SAMPLES))
+    if n < 2 * warm + 4:
+        raise ConfigError(f"simulation of {n} samples is too short for a warm-up of {warm} samples; "
+                          "set [simulation].duration_s or [firmware].sample_rate_hz")
+    return rate, warm, n, warm + (n - warm) // 2
+
+
+def _check_model(model, spec):
+    where = f"model {model.name!r}"
+    if len(model.filter_inputs) > MAX_RAW_INPUTS_PER_AXIS:
+        raise ModelError(f"{where}: {len(model.filter_inputs)} outputs and controls; the status word's "
+                         f"invalid-input mask holds {MAX_RAW_INPUTS_PER_AXIS}")
+    if len(spec) > MAX_RESIDUALS_PER_BANK:
+        raise ModelError(f"{where}: {len(spec)} spec rows; a bank's status word holds "
+                         f"{MAX_RESIDUALS_PER_BANK} residuals")
+    if model.mf > MAX_FAULTS_PER_BANK:
+        raise ModelError(f"{where}: {model.mf} faults; the status word names at most {MAX_FAULTS_PER_BANK}")
+
+
+class Runs:
+    """The verification runs of a model: one excitation (controls and
+    disturbances by seeded multisines, noise by seeded white noise) shared by
+    a fault-free run and one run per fault stepping on at sample ``onset``."""
+
+    def __init__(self, model, rate, n, onset, sim):
+        self.model, self.Ts, self.n, self.onset = model, 1.0 / rate, n, onset
+        amp = [sim.amplitude.get(s.name, 1.0) for s in model.controls + model.disturbances]
+        ud = excitation(n, self.Ts, model.mu + model.md, sim.seed, amp)
+        self.u, self.d = ud[:, :model.mu], ud[:, model.mu:]
+        rng = np.random.default_rng(sim.seed + 1)
+        self.w = rng.standard_normal((n, model.mw)) * np.array([sim.noise_sigma.get(x, 0.0)
+                                                                for x in model.noise_names])
+        self.free = self.fault(None, 0.0)
+
+    def fault(self, index, size):
+        """The run with fault ``index`` (None: none) stepping to ``size`` at the onset."""
+        f = step_fault(self.n, self.Ts, self.model.mf, index, size, self.onset * self.Ts)
+        return simulate_linear(self.model, self.Ts, self.u, self.d, f, self.w)
+
+    def cases(self, sizes):
+        """``[(case name, LinearRun)]``: fault-free, then each fault at ``sizes[name]``."""
+        return [("fault-free", self.free)] + [(f"{name} step", self.fault(j, sizes[name]))
+                                              for j, name in enumerate(self.model.fault_names)]
+
+
+def _effect_size(effect, peak):
+    """Size of a fault whose unit step moves the outputs by ``|effect|`` (n, p)
+    that makes its effect :data:`FAULT_EFFECT` of the fault-free ``peak`` on the
+    output it moves most: by the steady effect (the last quarter of the run),
+    or by the peak effect for a fault with only a transient one."""
+    ok = peak > 0
+    if not ok.any():
+        return 1.0
+    tail = effect[-max(1, effect.shape[0] // 4):].min(axis=0)
+    rel = (tail[ok] / peak[ok]).max()
+    if not rel > 1e-9:
+        rel = (effect.max(axis=0)[ok] / peak[ok]).max()
+    return FAULT_EFFECT / float(rel) if rel > 0 else 1.0
+
+
+def _held_level(x, width):
+    """Largest level |x| stays at or above for ``width`` consecutive samples."""
+    if x.size < width:
+        return 0.0
+    return float(minimum_filter1d(np.abs(x), width, mode="constant", cval=0.0).max())
+
+
+def _residuals(design, model, run):
+    return run_float64(design, run.inputs(model, design_raw(design))).residuals
+
+
+def required_threshold(design, model, run, warm):
+    """Per residual, the least threshold a fault-free run allows: :data:`MARGIN`
+    x its float64 peak after the warm-up, and at least twice the float32
+    rounding error over :data:`~codegen.c.build.ACCURACY_LIMIT` (so that the
+    pipeline's accuracy check holds with room)."""
+    x = run.inputs(model, design_raw(design))
+    r64 = run_float64(design, x).residuals[warm:]
+    r32 = run_float32(design, x, status=False).residuals[warm:].astype(np.float64)
+    if not r64.size:
+        return np.zeros(len(design.residuals))
+    return np.maximum(MARGIN * np.abs(r64).max(axis=0), 2 * np.abs(r32 - r64).max(axis=0) / ACCURACY_LIMIT)
+
+
+def test_fault_sizes(design, bank, runs, given, warm):
+    """``{fault: test size}``: the configured one, else the larger of the
+    :data:`FAULT_EFFECT` output rule and the size at which every residual that
+    must detect the fault holds at least 2.5 x its :func:`required_threshold`
+    for a persistence window (so that half of it, the threshold, clears the
+    requirement by 25 %)."""
+    model = runs.model
+    free = _residuals(design, model, runs.free)
+    floor = required_threshold(design, model, runs.free, warm)
+    peak = np.abs(runs.free.y).max(axis=0)
+    limits = design.axes[0].banks[0].limits
+    sizes = {}
+    for j, name in enumerate(model.fault_names):
+        if name in given:
+            sizes[name] = given[name]
+            continue
+        unit = runs.fault(j, 1.0)
+        size = _effect_size(np.abs(unit.y - runs.free.y), peak)
+        delta = _residuals(design, model, unit) - free
+        for i, filt in enumerate(bank):
+            held = _held_level(delta[runs.onset:, i], limits[i].persistence)
+            if filt.spec[j] and held > 0:
+                size = max(size, 2 * 1.25 * floor[i] / held)
+        sizes[name] = float(f"{size:.2g}") if size < 1e300 else size
+    return sizes
+
+
+def _fdi_defaults(cfg, raw_names, residuals, warm, rate):
+    """The ``[fdi]`` table with the derived values filled in where the
+    configuration is silent (ranges: any finite float32; placeholder limits for
+    the residuals whose thresholds are derived later) and those residuals' names."""
+    fdi = dict(cfg.raw.get("fdi", {}))
+    fdi.setdefault("inhibit_samples", warm)
+    ranges = dict(fdi.get("input_range") or {})
+    fdi["input_range"] = {n: ranges.get(n, [-FLOAT32_MAX, FLOAT32_MAX]) for n in raw_names} | ranges
+    given = dict(fdi.get("residuals") or {})
+    persistence = max(1, round(PERSISTENCE_S * rate))
+    fdi["residuals"] = {r: given.get(r, {"threshold": 1.0, "persistence": persistence}) for r in residuals} | given
+    return dict(cfg.raw, fdi=fdi), [r for r in residuals if r not in given]
+
+
+def _fixed_defaults(cfg, raw_names, cases, model, given):
+    """For q31: each raw input's range (not in ``given``, the configured ranges:
+    +-2 x its simulated peak, 1-2-5) and LSB (not configured: a 16-bit
+    converter over the range)."""
+    fdi = dict(cfg.raw["fdi"])
+    ranges = dict(fdi["input_range"])
+    fx = dict(cfg.raw.get("fixedpoint", {}))
+    lsb = dict(fx.get("inputs") or {})
+    for n in raw_names:
+        if n not in given:
+            peak = max(float(np.abs(run.inputs(model, [n])).max()) for _, run in cases)
+            hi = _nice_up(2 * peak) if peak > 0 else 1.0
+            ranges[n] = [-hi, hi]
+        lo, hi = ranges[n]
+        lsb.setdefault(n, (hi - lo) / 2**16)
+    fdi["input_range"] = ranges
+    fx["inputs"] = lsb
+    return dict(cfg.raw, fdi=fdi, fixedpoint=fx)
+
+
+def derive_thresholds(design, bank, runs, model, names, warm, onset):
+    """``{residual: threshold}`` for the residuals ``names`` by the rule of the
+    module docstring, from the float64 reference of ``design`` on ``runs``
+    (``[(case, LinearRun)]``, fault-free first, one ``"<fault> step"`` each)."""
+    res = {name: _residuals(design, model, run) for name, run in runs}
+    free = res["fault-free"]
+    need = required_threshold(design, model, runs[0][1], warm)
+    limits = design.axes[0].banks[0].limits
+    out = {}
+    for i, filt in enumerate(bank):
+        if filt.name not in names:
+            continue
+        least, held = float(need[i]), []
+        for j, fault in enumerate(model.fault_names):
+            r = res[f"{fault} step"][:, i]
+            if filt.spec[j]:
+                held.append((_held_level(r[onset:] - free[onset:, i], limits[i].persistence), fault))
+            else:       # a decoupled fault must stay below too
+                least = max(least, MARGIN * float(np.abs(r[warm:]).max()))
+        level, weakest = min(held)
+        threshold = 0.5 * level
+        if not least < threshold < FLOAT32_MAX:
+            raise ConfigError(
+                f"residual {filt.name}: cannot derive a threshold: half the smallest held response to a test "
+                f"fault ({threshold:.3g}, {weakest}) is not above the least the fault-free run allows "
+                f"({least:.3g}: {MARGIN:g} x its peak, float32 rounding, decoupled faults); give "
+                f"[fdi.residuals.{filt.name}] threshold and persistence, or [simulation.fault_size]")
+        out[filt.name] = threshold
+    return out
+
+
+def design_raw(design):
+    return [n for _, n in design.raw_inputs]
+
+
+def observed_signature(design, runs, model, status_of, onset, warm):
+    """``(observed rows, false alarms)``: per residual and fault, 1 if the
+    residual fired (its FIRED bit) after the fault's onset; false alarms:
+    samples of the fault-free run with any residual fired after the warm-up."""
+    names = [r for _, _, r in design.residuals]
+    obs = [[0] * model.mf for _ in names]
+    false_alarms = 0
+    for case, run in runs:
+        fired = status_field(status_of(case)[:, 0], "fired").astype(np.int64)
+        if case == "fault-free":
+            false_alarms = int((fired[warm:] != 0).sum())
+            continue
+        j = model.fault_names.index(case[:-len(" step")])
+        after = np.bitwise_or.reduce(fired[onset:]) if fired[onset:].size else 0
+        for i in range(len(names)):
+            obs[i][j] = int(after >> i & 1)
+    return obs, false_alarms
+
+
+def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path=None, arith="float32",
+                   log=print):
+    """Synthesise, configure, simulate, generate and verify; returns the pipeline's summary
+    with ``summary.checked`` carrying the signature and the derivations."""
+    check_writable(out)
+    model = load_model_file(model_path)
+    _check_model(model, spec)
+    bank = synthesize(model, spec, poles, freqs=freqs)
+    cfg = load_model_config(config_path, model)
+    rate, warm, n, onset = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s)
+    cfg = dataclasses.replace(cfg, sample_rate_hz=rate)
+    fdi_inhibit = cfg.raw.get("fdi", {}).get("inhibit_samples")
+    if isinstance(fdi_inhibit, int) and not isinstance(fdi_inhibit, bool) and fdi_inhibit > warm:
+        warm = fdi_inhibit
+        if n < 2 * warm + 4:
+            raise ConfigError(f"{cfg.path} [fdi].inhibit_samples: {warm} leaves no room in a {n}-sample simulation")
+        onset = warm + (n - warm) // 2
+    raw_names = list(model.filter_inputs)
+    given_ranges = dict(cfg.raw.get("fdi", {}).get("input_range") or {})
+    raw, derived = _fdi_defaults(cfg, raw_names, [f.name for f in bank], warm, rate)
+    cfg = dataclasses.replace(cfg, raw=raw)
+    banks = {model.name: {BANK: bank}}
+    settings = load_fdi_settings(cfg)
+    design0 = design_firmware(cfg, banks, settings, raw_names)
+    runs = Runs(model, rate, n, onset, cfg.simulation)
+    sizes = test_fault_sizes(design0, bank, runs, cfg.simulation.fault_size, settings.inhibit_samples)
+    cases = runs.cases(sizes)
+    rule = "from the configuration"
+    if derived:
+        thresholds = derive_thresholds(design0, bank, cases, model, derived, settings.inhibit_samples, onset)
+        limits = dict(settings.residuals)
+        limits.update({r: ResidualLimits(float(np.float32(t)), limits[r].persistence) for r, t in thresholds.items()})
+        settings = dataclasses.replace(settings, residuals=limits)
+        rule = (f"derived for {', '.join(derived)}: half the smallest level a detected test fault holds for the "
+                f"persistence window, at least {MARGIN:g} x the fault-free peak (tvcfdi generate, "
+                "codegen/generate.py)")
+    if arith == "q31":
+        cfg = dataclasses.replace(cfg, raw=_fixed_defaults(cfg, raw_names, cases, model, given_ranges))
+        settings = dataclasses.replace(settings, input_range=load_fdi_settings(cfg).input_range)
+    spec_rows = [list(map(int, f.spec)) for f in bank]
+
+    def check(summary, inputs):
+        by_name = dict(inputs)
+        if arith == "q31":
+            statuses = {c.name: c.run.status for c in summary.cases}
+            status_of = statuses.__getitem__
+        else:
+            def status_of(case):
+                return run_float32(summary.design, by_name[case]).status
+        obs, fa = observed_signature(summary.design, cases, model, status_of, onset, settings.inhibit_samples)
+        if fa:
+            raise FirmwareError(f"the fault-free simulation of {model.name} raises {fa} samples of alarms "
+                                "after the warm-up; raise the thresholds")
+        if obs != spec_rows:
+            raise FirmwareError(f"observed fault signature {obs} differs from the spec {spec_rows} "
+                                f"(faults {model.fault_names}); check the thresholds and [simulation.fault_size]")
+        return {"model_check": {
+            "faults": model.fault_names, "residuals": [f.name for f in bank],
+            "rows": [{"name": f.name, "spec": s, "observed": o} for f, s, o in zip(bank, spec_rows, obs)],
+            "rule": rule, "samples": n, "rate": f"{rate:g}", "onset": f"{onset / rate:g}",
+            "warm": settings.inhibit_samples, "seed": cfg.simulation.seed, "sizes": sizes,
+            "derived_rate": cfg.raw.get("firmware", {}).get("sample_rate_hz") is None}}
+
+    return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],
+                             arith=arith, settings=settings, raw_inputs=raw_names, sketch=False, tool=TOOL,
+                             check=check, log=log)
