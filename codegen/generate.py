@@ -104,10 +104,11 @@ def default_rate(model, bank):
     return min(_nice_up(RATE_FACTOR * mags.max() / (2 * math.pi)), MAX_SAMPLE_RATE_HZ)
 
 
-def plan(model, bank, rate, duration):
+def plan(model, bank, rate, duration, warm=None):
     """``(rate Hz, warm-up samples, samples, fault onset sample)`` of the
-    verification runs by the rules of the module docstring (``rate`` and
-    ``duration`` s: the configuration's, or None)."""
+    verification runs by the rules of the module docstring (``rate``,
+    ``duration`` s, ``warm`` samples: the configuration's, or None; a ``warm``
+    that is not a valid count is left to the ``[fdi]`` check to report)."""
     rate = rate or default_rate(model, bank)
     _, stable = _pole_magnitudes(model, bank)
     filt_slow = min((-r.real for f in bank for r in np.roots(f.numeric()[1]) if r.real < 0), default=None)
@@ -121,7 +122,8 @@ def plan(model, bank, rate, duration):
             duration = min(duration, cap)
             if duration * rate < MIN_SAMPLES:     # an unstable plant: a faster rate, not a longer run
                 rate = min(_nice_up(MIN_SAMPLES / duration), MAX_SAMPLE_RATE_HZ)
-    warm = int(min(max(1, math.ceil(5 * tau_f * rate)), MAX_PERSISTENCE))
+    if isinstance(warm, bool) or not isinstance(warm, int) or not 1 <= warm <= MAX_PERSISTENCE:
+        warm = int(min(max(1, math.ceil(5 * tau_f * rate)), MAX_PERSISTENCE))
     n = int(min(max(round(duration * rate), MIN_SAMPLES if grow <= 0 else 0), MAX_SAMPLES))
     if n < 2 * warm + 4:
         raise ConfigError(f"simulation of {n} samples is too short for a warm-up of {warm} samples; "
@@ -330,14 +332,9 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     _check_model(model, spec)
     bank = synthesize(model, spec, poles, freqs=freqs)
     cfg = load_model_config(config_path, model)
-    rate, warm, n, onset = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s)
+    rate, warm, n, onset = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s,
+                                cfg.raw["fdi"].get("inhibit_samples"))
     cfg = dataclasses.replace(cfg, sample_rate_hz=rate)
-    fdi_inhibit = cfg.raw.get("fdi", {}).get("inhibit_samples")
-    if isinstance(fdi_inhibit, int) and not isinstance(fdi_inhibit, bool) and fdi_inhibit > warm:
-        warm = fdi_inhibit
-        if n < 2 * warm + 4:
-            raise ConfigError(f"{cfg.path} [fdi].inhibit_samples: {warm} leaves no room in a {n}-sample simulation")
-        onset = warm + (n - warm) // 2
     raw_names = list(model.filter_inputs)
     given_ranges = dict(cfg.raw.get("fdi", {}).get("input_range") or {})
     raw, derived = _fdi_defaults(cfg, raw_names, [f.name for f in bank], warm, rate)

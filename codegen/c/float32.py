@@ -189,6 +189,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "sample_time": c_float(design.sample_time), "sample_rate": c_float(rate),
         "sample_time_text": "%.9g" % design.sample_time, "rate_text": "%.9g" % rate,
         "period_us": int(round(design.sample_time * 1e6)),
+        "period_text": "%.6g ms" % (design.sample_time * 1e3),
         "inhibit": design.settings.inhibit_samples,
         "isolation_hold": design.settings.isolation_hold,
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,

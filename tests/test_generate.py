@@ -1,0 +1,154 @@
+"""``tvcfdi generate``: every model in examples/models/ to C, bit-exact, with
+the signature its spec asks for, built for the Cortex-M7, and the C contract
+held-out checks rely on (input order, header macros, ``make replay``)."""
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from codegen.cli import main as tvcfdi
+from codegen.fdi.model_file import load_model_file
+from codegen.generate import generate_model
+from sim_harness.verify.reference import run_float32
+
+ROOT = Path(__file__).resolve().parent.parent
+MODELS = sorted((ROOT / "examples" / "models").glob("*.toml"))
+
+
+def recommended(path):
+    """The ``# tvcfdi generate ...`` line of a model file's header: (spec rows, weak, freqs)."""
+    line = next((ln[1:].strip() for ln in path.read_text().splitlines()
+                 if ln.startswith("# tvcfdi generate")), None)
+    assert line, f"{path.name}: its header names no `tvcfdi generate` command"
+    argv = shlex.split(line)
+    spec = eval(argv[argv.index("--spec") + 1])  # noqa: S307 - a literal list from our own file
+    freqs = None if "--weak" in argv else (
+        [float(x) for x in argv[argv.index("--freqs") + 1].split(",")] if "--freqs" in argv else (0,))
+    return spec, freqs
+
+
+def test_every_example_model_names_its_command():
+    assert len(MODELS) >= 4
+    for path in MODELS:
+        recommended(path)
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    """{model file name: (summary, out dir)} of every example model, float32."""
+    out = {}
+    for path in MODELS:
+        spec, freqs = recommended(path)
+        d = tmp_path_factory.mktemp(path.stem)
+        out[path.name] = (generate_model(path, spec, d / "c", freqs=freqs, log=lambda m: None), d / "c")
+    return out
+
+
+@pytest.mark.parametrize("name", [p.name for p in MODELS])
+def test_generated_is_bit_exact_with_the_spec_signature(generated, name):
+    summary, out = generated[name]
+    spec, _ = recommended(ROOT / "examples" / "models" / name)
+    assert summary.bit_exact and len(summary.cases) == 1 + load_model_file(ROOT / "examples" / "models" / name).mf
+    check = summary.checked["model_check"]
+    assert [r["observed"] for r in check["rows"]] == [r["spec"] for r in check["rows"]]
+    assert [r["spec"] for r in check["rows"]] == spec
+    assert summary.m7_size is not None and summary.m7_size["text"] > 0   # CI installs arm-none-eabi
+    report = (out / "report.md").read_text()
+    assert "Verification on the model's own simulation" in report and "tvcfdi generate" in report
+    assert not any(p.suffix == ".ino" for p in out.iterdir())          # the sketch is Fly Safe's
+
+
+@pytest.mark.parametrize("name", [p.name for p in MODELS])
+def test_c_contract_inputs_macros_and_replay(generated, name, tmp_path):
+    """Inputs = outputs then controls in file order; the header's totals; the
+    replay tool's rows equal the float32 reference bit for bit."""
+    summary, out = generated[name]
+    model = load_model_file(ROOT / "examples" / "models" / name)
+    d = summary.design
+    names = [s.name for s in model.outputs] + [s.name for s in model.controls]
+    assert [n for _, n in d.raw_inputs] == names
+    upper = re.sub(r"\W+", "_", d.name).upper()
+    header = next(out.glob("fdi_*.h"))
+    probe = tmp_path / "probe.c"
+    probe.write_text(f'#include <stdio.h>\n#include "{header.name}"\nint main(void) {{ printf("%u %u %u", '
+                     f"(unsigned)FDI_{upper}_N_INPUTS_TOTAL, (unsigned)FDI_{upper}_N_RESIDUALS_TOTAL, "
+                     f"(unsigned)FDI_{upper}_N_STATUS_TOTAL); return 0; }}\n")
+    exe = tmp_path / "probe"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I", str(out), "-o", str(exe),
+                    str(probe)], check=True)
+    totals = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    assert [int(x) for x in totals] == [len(names), len(d.residuals), 1]
+    subprocess.run(["make", "-s", "-C", str(out), "replay"], check=True, capture_output=True)
+    replay = out / "build" / f"fdi_{upper.lower()}_replay"
+    rng = np.random.default_rng(7)
+    rows = np.cumsum(rng.standard_normal((500, len(names))), axis=0).astype(np.float32)
+    (tmp_path / "in.bin").write_bytes(rows.tobytes())
+    subprocess.run([str(replay), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
+    raw = np.frombuffer((tmp_path / "out.bin").read_bytes(), np.uint8).reshape(500, -1)
+    nres = len(d.residuals)
+    res = raw[:, :4 * nres].copy().view(np.float32)
+    status = raw[:, 4 * nres:].copy().view(np.uint32)
+    ref = run_float32(d, rows)
+    assert (res.view(np.uint32) == ref.residuals.view(np.uint32)).all()
+    assert (status == ref.status).all()
+
+
+def test_q31_of_a_model_is_bit_exact(tmp_path):
+    path = ROOT / "examples" / "models" / "mechanical.toml"
+    spec, freqs = recommended(path)
+    summary = generate_model(path, spec, tmp_path / "q", freqs=freqs, arith="q31", log=lambda m: None)
+    assert summary.bit_exact and summary.worst < 0.01
+    check = summary.checked["model_check"]
+    assert [r["observed"] for r in check["rows"]] == spec
+    subprocess.run(["make", "-s", "-C", str(tmp_path / "q"), "all", "m7"], check=True, capture_output=True)
+
+
+def test_configured_thresholds_are_used_and_a_failed_check_keeps_the_old_output(tmp_path, capsys):
+    model = ROOT / "examples" / "models" / "unstable_tf.toml"
+    out = tmp_path / "c"
+    assert tvcfdi(["generate", "--model", str(model), "--spec", "[[1,0],[0,1]]", "--out", str(out), "--quiet"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    thr = float(re.search(r"\| unstable_plant\.r_f1 \| \d+ \| [^|]+ \| ([^ |]+) \|", (out / "report.md").read_text())[1])
+    cfg = tmp_path / "fdi.toml"
+    cfg.write_text("[fdi.residuals.r_f1]\nthreshold = %r\npersistence = 3\n" % (thr * 1e6))
+    code = tvcfdi(["generate", "--model", str(model), "--spec", "[[1,0],[0,1]]", "--config", str(cfg),
+                   "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and "observed fault signature" in err and "previous output left in place" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    cfg.write_text("[fdi.residuals.r_f1]\nthreshold = %r\npersistence = 3\n" % (thr * 1.5))
+    assert tvcfdi(["generate", "--model", str(model), "--spec", "[[1,0],[0,1]]", "--config", str(cfg),
+                   "--out", str(out), "--quiet"]) == 0
+    report = (out / "report.md").read_text()
+    assert f"| {thr * 1.5:g} | 3 |" in report and "derived for r_f2" in report
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--model", "nope.toml", "--spec", "[[1]]"], ["nope.toml"]),
+    (["--model", "{m}", "--spec", "[[1,0,1]]"], ["3 columns", "2 faults"]),
+    (["--model", "{m}", "--spec", "[[2,0]]"], ["row 0", "2"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--freqs", "x"], ["--freqs"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_table}"], ["unknown table", "fdl"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_sim}"], ["fault_size", "f9"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_thr}"], ["residuals.r_f1.threshold"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_rate}"], ["sample_rate_hz"]),
+])
+def test_bad_input_exits_2_naming_what(tmp_path, capsys, argv, words):
+    files = {"bad_table": "[fdl]\nx = 1\n", "bad_sim": "[simulation.fault_size]\nf9 = 1.0\n",
+             "bad_thr": "[fdi.residuals.r_f1]\nthreshold = -1\npersistence = 3\n",
+             "bad_rate": "[firmware]\nsample_rate_hz = 'fast'\n"}
+    subst = {"m": str(ROOT / "examples" / "models" / "unstable_tf.toml")}
+    for k, text in files.items():
+        (tmp_path / f"{k}.toml").write_text(text)
+        subst[k] = str(tmp_path / f"{k}.toml")
+    out = tmp_path / "c"
+    code = tvcfdi(["generate", *[a.format(**subst) for a in argv], "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "Traceback" not in err and all(w in err for w in words), err
+    assert not out.exists()
