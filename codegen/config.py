@@ -143,7 +143,7 @@ def load_config(path=None) -> BenchConfig:
 
 # --- the FDI configuration of a user's model (``tvcfdi generate --config``) -------------
 
-#: tables an FDI configuration may have (docs/fdi-config.md)
+#: tables an FDI configuration may have (docs/generate.md)
 MODEL_CONFIG_TABLES = ("meta", "firmware", "preprocessing", "fdi", "fixedpoint", "simulation")
 
 
@@ -155,7 +155,7 @@ class SimulationSettings:
     ``duration_s``/``sample_rate_hz``: None = derived from the model's
     dynamics; ``amplitude``: peak of each control/disturbance's multisine
     (SI, default 1); ``fault_size``: each fault's test step (SI; default: sized
-    by ``tvcfdi generate``'s rule, docs/fdi-config.md);
+    by ``tvcfdi generate``'s rule, docs/generate.md);
     ``noise_sigma``: standard deviation of each noise input (SI, default 0)."""
 
     duration_s: float | None
@@ -224,6 +224,10 @@ def load_model_config(path, model):
     for key in MODEL_CONFIG_TABLES:
         if key in data and not isinstance(data[key], dict):
             raise ConfigError(f"{where}: [{key}] must be a table")
+    for table, keys in (("firmware", ("sample_rate_hz",)), ("preprocessing", ("analog_lowpass_hz", "analog_lowpass_q"))):
+        extra = sorted(set(data.get(table, {})) - set(keys))
+        if extra:
+            raise ConfigError(f"{where} [{table}]: unknown key(s) {extra}; expected {list(keys)}")
     fw = data.get("firmware", {})
     rate = None
     if "sample_rate_hz" in fw:

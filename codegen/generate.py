@@ -6,7 +6,7 @@ the Fly Safe firmware (:func:`codegen.pipeline.generate`).
 
 1. load the model (docs/model-format.md), synthesise one bank with a
    residual per spec row (:func:`codegen.fdi.synthesis.synthesize`);
-2. the FDI configuration (docs/fdi-config.md); what it leaves out is derived
+2. the FDI configuration (docs/generate.md); what it leaves out is derived
    by the rules below, and the report says which;
 3. simulate the model itself (:mod:`codegen.fdi.simulation`): controls and
    disturbances excited by seeded multisines, one run fault-free and one per
@@ -22,23 +22,27 @@ given (an output's ``source``/``source_tf`` document where it comes from; the
 C does not recompute it). One axis, named after the model, and one bank
 (:data:`BANK`): one status word (``FDI_<NAME>_N_STATUS_TOTAL``).
 
-Derivation rules (each used only when the configuration is silent):
+Derivation rules (each used only when the configuration is silent; the
+table in docs/generate.md):
 
 * sample rate: the 1-2-5 rate at least :data:`RATE_FACTOR` x the fastest pole
   frequency of the model and of the residual filters (|p| / 2 pi);
 * warm-up (``inhibit_samples``): 5 slowest filter time constants;
-* simulation: 2 x (warm-up + 10 slowest time constants of the model's stable
-  poles and the filters), :data:`MIN_SAMPLES` to :data:`MAX_SAMPLES` samples;
-  with an unstable mode, short enough that it grows at most
-  :data:`MAX_GROWTH`-fold, at a rate raised to keep :data:`MIN_SAMPLES`; multisine amplitude 1 SI; each
-  test fault sized so that its largest effect on an output is
-  :data:`FAULT_EFFECT` (10 %) of that output's fault-free peak (2 digits);
+* simulation: 2 x (5 filter + 10 model time constants of the slowest stable
+  poles), :data:`MIN_SAMPLES` to :data:`MAX_SAMPLES` samples; with an unstable
+  mode, short enough that it grows at most :data:`MAX_GROWTH`-fold, at a rate
+  raised to keep :data:`MIN_SAMPLES`; multisine amplitude 1 SI;
+* test fault size: its largest effect on an output :data:`FAULT_EFFECT` of that
+  output's fault-free peak, raised until every residual that must detect it
+  holds 2.5 x its least threshold (:func:`test_fault_sizes`);
+* least threshold: :data:`MARGIN` x the fault-free float64 peak after the
+  warm-up, at least 2 x the float32 rounding / 1 %, and :data:`MARGIN` x the
+  leakage of the faults it decouples (:func:`required_threshold`);
+* threshold: half the smallest level the residual holds for a persistence
+  window after the onset of a fault it must detect (the fault part: faulty
+  run minus fault-free run); an error naming the residual if that is not
+  above the least threshold;
 * persistence: 5 ms (at least one sample);
-* threshold of residual i: half the smallest level |r_i| holds for a
-  persistence window after the onset of a fault it must detect (fault part
-  only: the faulty run minus the fault-free one), provided that is at least
-  :data:`MARGIN` x the fault-free peak (fault-free run and the runs of the
-  faults it decouples, after the warm-up); else the error names the residual;
 * input ranges: any finite float32; for q31, +-2 x the simulated peak rounded
   up to 1-2-5, and a 16-bit LSB over that range (``[fixedpoint.inputs]``).
 """
@@ -352,8 +356,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
         limits.update({r: ResidualLimits(float(np.float32(t)), limits[r].persistence) for r, t in thresholds.items()})
         settings = dataclasses.replace(settings, residuals=limits)
         rule = (f"derived for {', '.join(derived)}: half the smallest level a detected test fault holds for the "
-                f"persistence window, at least {MARGIN:g} x the fault-free peak (tvcfdi generate, "
-                "codegen/generate.py)")
+                "persistence window, above the least threshold the fault-free run allows (docs/generate.md)")
     if arith == "q31":
         cfg = dataclasses.replace(cfg, raw=_fixed_defaults(cfg, raw_names, cases, model, given_ranges))
         settings = dataclasses.replace(settings, input_range=load_fdi_settings(cfg).input_range)

@@ -130,6 +130,11 @@ def _count(val, where, lo, hi):
     return int(val)
 
 
+#: the keys of ``[fdi]``
+FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
+            "input_range", "residuals", "update_limits")
+
+
 def load_fdi_settings(config):
     """Read and check ``[fdi]`` of a :class:`~codegen.config.BenchConfig`."""
     where = f"{config.path} [fdi]"
@@ -137,6 +142,9 @@ def load_fdi_settings(config):
     if not isinstance(fdi, dict):
         raise ConfigError(f"{where}: missing table [fdi] (thresholds, persistence, input ranges; "
                           "see configs/fly_safe.toml)")
+    unknown = sorted(set(fdi) - set(FDI_KEYS))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; expected {list(FDI_KEYS)}")
     analog = fdi.get("analog_inputs", [])
     if not isinstance(analog, list) or not all(isinstance(a, str) for a in analog):
         raise ConfigError(f"{where}.analog_inputs: expected a list of signal names")
