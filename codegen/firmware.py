@@ -18,7 +18,7 @@ import argparse
 import sys
 
 from codegen import pipeline
-from codegen.apps.fly_safe import fly_safe_banks
+from codegen.apps.fly_safe import fly_safe_banks, sketch_files
 from codegen.c.build import ACCURACY_LIMIT, ROOT, FirmwareError
 from codegen.c.output import OutputError, check_writable
 from codegen.config import ConfigError, load_config
@@ -34,7 +34,8 @@ def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
     """Design, render, build, verify, then replace ``out``. Returns a :class:`~codegen.pipeline.Summary`."""
     check_writable(out)                  # refuse a user's directory before any work
     config = load_config(config_path)
-    return pipeline.generate(config, fly_safe_banks(config), out, cases=bench_cases(config.path, cases), log=log)
+    return pipeline.generate(config, fly_safe_banks(config), out, cases=bench_cases(config.path, cases),
+                             app_files=sketch_files, log=log)
 
 
 def format_summary(s):

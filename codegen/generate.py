@@ -385,5 +385,5 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
             "derived_rate": cfg.raw.get("firmware", {}).get("sample_rate_hz") is None}}
 
     return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],
-                             arith=arith, settings=settings, raw_inputs=raw_names, sketch=False, tool=TOOL,
+                             arith=arith, settings=settings, raw_inputs=raw_names, tool=TOOL,
                              check=check, log=log)

@@ -83,14 +83,15 @@ class FixedSummary:
         return max((c.worst for c in self.cases), default=0.0)
 
 
-def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_inputs=(), sketch=True,
+def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_inputs=(), app_files=None,
              tool="generate-firmware", check=None, log=print):
     """Design, render, build, verify, then replace ``out`` (see the module
     docstring); returns a :class:`Summary` or :class:`FixedSummary`.
 
     ``banks``: ``{axis: {bank: FDIBank}}``; ``settings``/``raw_inputs``: as
-    :func:`~codegen.discrete.design.design_firmware`; ``sketch``: render the
-    Teensy sketch (float32); ``tool``: the command the files name;
+    :func:`~codegen.discrete.design.design_firmware`; ``app_files``: the
+    application's own files (float32; :func:`codegen.c.float32.render`);
+    ``tool``: the command the files name;
     ``check(summary, case_inputs)``: extra verification after the equivalence,
     returns report variables or raises :class:`~codegen.c.build.FirmwareError`."""
     if arith not in ARITHMETICS:
@@ -103,7 +104,7 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
         fixed = design_fixed(design, config)
         files = render_fixed(fixed, cfg_name, units, tool=tool)
     else:
-        files = render(design, cfg_name, units, sketch=sketch, tool=tool)
+        files = render(design, cfg_name, units, app_files=app_files, tool=tool)
     prefix = next(n for n in files if n.endswith(".c") and not n.endswith(("_replay.c", "_update.c")))[:-2]
     with staged_output(out) as tmp:
         write(files, tmp)
@@ -126,7 +127,7 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
                                  tool=tool)
         else:
             files = render(design, cfg_name, units, report=dict(_report_vars(summary), **summary.checked),
-                           sketch=sketch, tool=tool)
+                           app_files=app_files, tool=tool)
         (tmp / "report.md").write_text(files["report.md"])
         summary.files = files
     return summary

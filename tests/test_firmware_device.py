@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
-from codegen.apps.fly_safe import fly_safe_banks
+from codegen.apps.fly_safe import fly_safe_banks, sketch_files
 from codegen.c.build import ACCURACY_LIMIT, build_host
 from codegen.c.common import write
 from codegen.c.float32 import FLAGS, render
@@ -39,7 +39,7 @@ def banks():
 def built(tmp_path_factory):
     cfg, b = banks()
     design = design_firmware(cfg, banks=b)
-    src = write(render(design), tmp_path_factory.mktemp("fdi"))
+    src = write(render(design, app_files=sketch_files), tmp_path_factory.mktemp("fdi"))
     return design, src, FirmwareLibrary(build_host(src, "fdi_fly_safe"), design)
 
 

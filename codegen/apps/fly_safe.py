@@ -30,6 +30,7 @@ import math
 
 import sympy as sp
 
+from codegen.c.float32 import c_float, c_identifier
 from codegen.config import AXIS_PARAMETERS
 from codegen.discrete.design import design_firmware
 from codegen.fdi.model import FDIModel, Parameter, Signal
@@ -194,6 +195,29 @@ def fly_safe_banks(config, axes=None):
                                                       name=f"mechanical_{axis}"),
         }
     return out
+
+
+#: placeholder analog conversions of the sketch (volts -> SI), per unit [assumed]
+ANALOG_CONVERSION = {"A": (24.0 / 1.65, -24.0), "m": (0.064 / 3.3, -0.032)}
+#: the Teensy pin of the first analog reading; the axes' readings follow in order
+FIRST_ANALOG_PIN = 14
+
+
+def sketch_files(ctx, env):
+    """``{<name>.ino: text}``: the Teensy 4.1 sketch of the bench (its analog
+    pins and the placeholder volts -> SI conversions), from the emitter's
+    template variables ``ctx`` and jinja2 environment ``env``."""
+    analog = [r for r in ctx["raw_inputs"] if r["analog"]]
+    n_axes = len(ctx["axes"])
+    raw = [dict(r, pins=[FIRST_ANALOG_PIN + k * len(analog) + analog.index(r) for k in range(n_axes)]
+                if r["analog"] else []) for r in ctx["raw_inputs"]]
+
+    def conversion(i):
+        return [c_float(ANALOG_CONVERSION.get(r["unit"], (0.0, 0.0))[i] if r["analog"] else 0.0) for r in raw]
+
+    name = c_identifier(ctx["name"]).lower()
+    sketch = dict(ctx, raw_inputs=raw, analog_scale=conversion(0), analog_offset=conversion(1), sketch_name=name)
+    return {f"{name}.ino": env.get_template("sketch.ino.j2").render(sketch)}
 
 
 def fly_safe_design(config, settings=None):

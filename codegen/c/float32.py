@@ -1,6 +1,6 @@
 """Render a :class:`~codegen.discrete.design.FirmwareDesign` into C sources through the
 jinja2 templates in ``templates/``: ``fdi_<name>.h/.c``, a replay tool, a
-Makefile, the Teensy 4.1 sketch and a short report.
+Makefile, an application's own files (the Fly Safe sketch) and a short report.
 
 Output is deterministic: no timestamps, dictionaries in design order, and
 every float32 printed by :func:`c_float` (``%.9g``, which round-trips a
@@ -26,10 +26,6 @@ FLAGS = {
     "sanitize": ["-O1", "-g", "-ffp-contract=off", "-fsanitize=address,undefined",
                  "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"],
 }
-
-#: placeholder analog conversions of the sketch (volts -> SI), per unit [assumed]
-ANALOG_CONVERSION = {"A": (24.0 / 1.65, -24.0), "m": (0.064 / 3.3, -0.032)}
-
 
 def c_float(value):
     """A float32 as a C literal that parses back to the same float32."""
@@ -118,19 +114,10 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     analog = set(design.settings.analog_inputs)
     desc = signal_descriptions(chain)
     raw = []
-    n_analog = 0
-    for j, name in enumerate(chain.raw_inputs):
+    for name in chain.raw_inputs:
         unit, what = units.get(name, ("", ""))
-        pins = []
-        if name in analog:
-            pins = [14 + k * len(analog) + n_analog for k in range(len(design.axes))]
-            n_analog += 1
         raw.append({"name": name, "NAME": c_identifier(name).upper(), "analog": name in analog,
-                    "pins": pins, "unit_note": f"{unit} {what}".strip() or name})
-    scale = [c_float(ANALOG_CONVERSION.get(units.get(n, ("",))[0], (0.0, 0.0))[0] if n in analog else 0.0)
-             for n in chain.raw_inputs]
-    offset = [c_float(ANALOG_CONVERSION.get(units.get(n, ("",))[0], (0.0, 0.0))[1] if n in analog else 0.0)
-              for n in chain.raw_inputs]
+                    "unit": unit, "unit_note": f"{unit} {what}".strip() or name})
     signals = [{"NAME": c_identifier(n).upper(), "description": desc[n]} for n in chain.signals]
     n_raw = len(chain.raw_inputs)
     derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
@@ -194,8 +181,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "isolation_hold": design.settings.isolation_hold,
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
-        "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS, "analog_scale": scale, "analog_offset": offset,
-        "sketch_name": c_identifier(design.name).lower(),
+        "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,
         "step_indent": " " * len(f"void {prefix}_step("),
         "sample_t": "float",
         "step_with_indent": " " * len(f"void {prefix}_step_with("),
@@ -204,11 +190,11 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     }
 
 
-def render(design, config_file="configs/fly_safe.toml", units=None, report=None, sketch=True,
+def render(design, config_file="configs/fly_safe.toml", units=None, report=None, app_files=None,
            tool="generate-firmware"):
     """``{file name: text}`` of the generated project. ``report``: extra
     template variables for ``report.md`` (build and verification figures);
-    ``sketch``: with the Teensy 4.1 sketch (the Fly Safe bench's pins)."""
+    ``app_files(ctx, env)``: an application's own files (the Fly Safe sketch)."""
     ctx = context(design, config_file, units, tool)
     env = environment()
     p = ctx["prefix"]
@@ -220,8 +206,8 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None,
         f"{p}_replay.c": env.get_template("replay.c.j2").render(ctx),
         "Makefile": env.get_template("Makefile.j2").render(ctx),
     }
-    if sketch:
-        files[f"{ctx['sketch_name']}.ino"] = env.get_template("sketch.ino.j2").render(ctx)
+    if app_files is not None:
+        files.update(app_files(ctx, env))
     files.update(update_files)
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))
