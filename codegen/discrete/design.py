@@ -112,7 +112,8 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     axes = []
     for axis, axis_banks in banks.items():
         chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
-                                   settings.align_prefilters, K, settings.method, raw_inputs)
+                                   settings.align_prefilters, K, settings.method, raw_inputs,
+                                   settings.sensor_dynamics)
         if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
             raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
                               f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
@@ -134,10 +135,11 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
                                tuple(settings.input_range[n] for n in chain.raw_inputs), program,
                                program_values(filters, program)))
     read = {n for ax in axes for n in ax.chain.raw_inputs}
-    unknown = [n for n in settings.analog_inputs if n not in read]
-    if unknown:
-        raise ConfigError(f"{config.path} [fdi].analog_inputs: {unknown} not read by the FDI; "
-                          f"its raw readings are {sorted(read)}")
+    for key, names in (("analog_inputs", settings.analog_inputs), ("sensor_dynamics", settings.sensor_dynamics)):
+        unknown = [n for n in names if n not in read]
+        if unknown:
+            raise ConfigError(f"{config.path} [fdi].{key}: {unknown} not read by the FDI; "
+                              f"its raw readings are {sorted(read)}")
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
                           _digest(config, banks, design))

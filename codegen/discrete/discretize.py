@@ -240,6 +240,23 @@ def lowpass_section(name, source, fc_hz, q, Ts):
                           tustin_constant(Ts, float(wc)))
 
 
+def lag_section(name, source, lag_s, delay_s, Ts, method="tustin", K=None):
+    """A sensor's dynamics as a biquad: first-order lag ``lag_s`` and a delay
+    ``delay_s`` by its first-order Pade approximant (s),
+
+        H(s) = (1 - s d/2) / ((1 + s lag) (1 + s d/2)),   H(0) = 1,
+
+    discretised as the residuals are (``method``, ``K``)."""
+    lag, d = Fraction(repr(float(lag_s))), Fraction(repr(float(delay_s))) / 2
+    den = [lag * d, lag + d, Fraction(1)]
+    num = [-d, Fraction(1)]
+    while den[0] == 0:
+        den = den[1:]
+    if num[0] == 0:
+        num = num[1:]
+    return discretize_row(name, [source], [num], den, Ts, method, K)
+
+
 # --- float32 rounding report ---------------------------------------------------
 
 def _roots_asc(c):

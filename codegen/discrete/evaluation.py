@@ -109,6 +109,8 @@ class FDISettings:
     isolation_hold: int = 0  # samples a fired pattern must hold before "isolated" (0: at once)
     # parameter -> relative half-range r of a parameter record: design x (1 +- r)
     update_limits: dict = field(default_factory=dict)
+    # raw reading -> (lag s, delay s) of a sensor that lags (signal_chain: sensor dynamics)
+    sensor_dynamics: dict = field(default_factory=dict)
 
     def as_dict(self):
         out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
@@ -119,6 +121,8 @@ class FDISettings:
                "update_limits": dict(self.update_limits)}
         if self.isolation_hold:
             out["isolation_hold_samples"] = self.isolation_hold
+        if self.sensor_dynamics:
+            out["sensor_dynamics"] = {k: list(v) for k, v in self.sensor_dynamics.items()}
         return out
 
 
@@ -132,7 +136,7 @@ def _count(val, where, lo, hi):
 
 #: the keys of ``[fdi]``
 FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
-            "input_range", "residuals", "update_limits")
+            "input_range", "residuals", "update_limits", "sensor_dynamics")
 
 
 def load_fdi_settings(config):
@@ -180,7 +184,28 @@ def load_fdi_settings(config):
         residuals[name] = ResidualLimits(finite_number(tab["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
                                          _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
     return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals, hold,
-                       _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"))
+                       _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
+                       _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics",
+                                        1.0 / config.sample_rate_hz))
+
+
+def _sensor_dynamics(tab, where, Ts):
+    """``{reading: (lag s, delay s)}`` of ``[fdi.sensor_dynamics]``: each lag and
+    delay >= 0 and below 1 s, not both 0."""
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table of readings to {{ lag_s, delay_s }}")
+    out = {}
+    for name, val in tab.items():
+        loc = f"{where}.{name}"
+        if not isinstance(val, dict) or set(val) - {"lag_s", "delay_s"}:
+            raise ConfigError(f"{loc}: expected {{ lag_s = ..., delay_s = ... }} (seconds)")
+        lag, delay = (finite_number(val.get(k, 0.0), f"{loc}.{k}") for k in ("lag_s", "delay_s"))
+        if not (0 <= lag < 1 and 0 <= delay < 1) or lag == delay == 0:
+            raise ConfigError(f"{loc}: lag_s {lag} and delay_s {delay} must be in [0, 1) s, not both 0")
+        if delay and delay < Ts:
+            raise ConfigError(f"{loc}.delay_s: {delay} s is below one sample ({Ts} s)")
+        out[name] = (lag, delay)
+    return out
 
 
 def _update_limits(tab, where):

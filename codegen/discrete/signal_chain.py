@@ -14,14 +14,21 @@
   every input of that residual through the same ``H`` gives
   ``sum_k Q_k H x_k = H r``, exactly decoupled, DC fault gain kept. The
   unfiltered inputs of such a residual read an alignment copy ``<name>_lp``.
+* sensor dynamics: a sensor whose reading lags the physical signal (the
+  IMU's estimate of beta: ``y = D(s) beta``, lag and delay) is modelled as
+  ``D`` on that reading. By the same argument, passing the residual's other
+  inputs through ``D`` gives ``sum_k Q_k D x_k = D r``: the lag no longer
+  leaves a motion-proportional term in the residual. The other inputs read
+  a copy ``<name>_as_<sensor>``; the DC gains are kept (``D(0) = 1``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from codegen.discrete.discretize import discretize_tf, lowpass_section, parameter_values
+from codegen.discrete.discretize import discretize_tf, lag_section, lowpass_section, parameter_values
 
 LOWPASS_SUFFIX = "_lp"
+SENSOR_ALIGNMENT = "_as_"
 
 
 @dataclass(frozen=True)
@@ -68,7 +75,7 @@ class SignalChain:
 
 
 def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=None,
-                       method="tustin", raw_inputs=()):
+                       method="tustin", raw_inputs=(), sensor_dynamics=None):
     """The chain of one axis for ``banks`` (iterable of FDIBank).
 
     ``preprocessing``: :class:`~codegen.config.Preprocessing` (analog low-pass
@@ -78,7 +85,8 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
     ``raw_inputs``: readings the chain takes first, in this order (a user
     model's C takes all its outputs and controls); a model signal named there
     is read as given, not derived from its ``source``; the banks' other
-    sensors follow in the order the residuals need them.
+    sensors follow in the order the residuals need them; ``sensor_dynamics``:
+    ``{raw reading: (lag s, delay s)}`` of the sensors that lag (see above).
     """
     analog = set(analog_inputs)
     raw, derived, model_signal = list(raw_inputs), {}, {}
@@ -120,9 +128,40 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
             filtered = [_is_prefiltered(s, derived) for s in sigs]
             if align and any(filtered) and not all(filtered):
                 sigs = [s if f else lowpass(s, "alignment") for s, f in zip(sigs, filtered)]
-            routes[filt.name] = tuple(sigs)
+            routes[filt.name] = tuple(_sensor_aligned(filt.name, sigs, derived, sensor_dynamics or {},
+                                                      Ts, method, K))
     order = _topological(raw, derived)
     return SignalChain(tuple(raw), tuple(derived[n] for n in order), routes)
+
+
+def _raw_of(signal, derived):
+    while signal in derived:
+        signal = derived[signal].source
+    return signal
+
+
+def _sensor_aligned(residual, sigs, derived, dynamics, Ts, method, K):
+    """The route of one residual with its inputs aligned to the dynamics of
+    the lagging sensor it reads (at most one such sensor per residual)."""
+    lagging = sorted({_raw_of(x, derived) for x in sigs} & set(dynamics))
+    if not lagging:
+        return sigs
+    if len(lagging) > 1:
+        raise ValueError(f"residual {residual} reads several sensors with dynamics {lagging}; "
+                         "their alignment is not defined")
+    sensor = lagging[0]
+    out = []
+    for x in sigs:
+        if _raw_of(x, derived) == sensor:
+            out.append(x)
+            continue
+        name = f"{x}{SENSOR_ALIGNMENT}{sensor}"
+        if name not in derived:
+            lag, delay = dynamics[sensor]
+            derived[name] = DerivedSignal(name, x, lag_section(name, x, lag, delay, Ts, method, K),
+                                          "sensor_alignment")
+        out.append(name)
+    return out
 
 
 def _is_prefiltered(signal, derived):
@@ -152,7 +191,8 @@ def signal_descriptions(chain):
     out = {n: "raw reading (SI)" for n in chain.raw_inputs}
     for d in chain.derived:
         what = {"prefilter": "analog low-pass of", "model": "model signal (Eq. 12 filter) of",
-                "alignment": "alignment low-pass of"}[d.role]
+                "alignment": "alignment low-pass of",
+                "sensor_alignment": f"{d.name.rsplit(SENSOR_ALIGNMENT, 1)[-1]} sensor dynamics applied to"}[d.role]
         out[d.name] = f"{what} {d.source}"
     return out
 
