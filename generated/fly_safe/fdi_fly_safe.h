@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999
+ *   33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,12 +22,12 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999"
+#define FDI_FLY_SAFE_DIGEST "33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
-#define FDI_FLY_SAFE_N_SIGNALS 13u    /* chain signals per axis (raw first) */
-#define FDI_FLY_SAFE_N_DERIVED 7u    /* derived signals per axis */
+#define FDI_FLY_SAFE_N_SIGNALS 15u    /* chain signals per axis (raw first) */
+#define FDI_FLY_SAFE_N_DERIVED 9u    /* derived signals per axis */
 #define FDI_FLY_SAFE_N_TERMS 10u      /* residual terms per axis */
 #define FDI_FLY_SAFE_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_N_BANKS 2u      /* banks per axis, one status word each */
@@ -63,15 +63,17 @@ extern "C" {
 #define FDI_FLY_SAFE_SIG_I_REF_LP 8u  /* analog low-pass of i_ref */
 #define FDI_FLY_SAFE_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
 #define FDI_FLY_SAFE_SIG_Y_A_LP 10u  /* analog low-pass of y_a */
-#define FDI_FLY_SAFE_SIG_THETA_LP 11u  /* alignment low-pass of theta */
-#define FDI_FLY_SAFE_SIG_BETA_LP 12u  /* alignment low-pass of beta */
+#define FDI_FLY_SAFE_SIG_THETA_AS_BETA 11u  /* beta sensor dynamics applied to theta */
+#define FDI_FLY_SAFE_SIG_THETA_LP 12u  /* alignment low-pass of theta */
+#define FDI_FLY_SAFE_SIG_BETA_LP 13u  /* alignment low-pass of beta */
+#define FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
 
 /* Residuals of one axis, index into res[] (bank by bank) */
 #define FDI_FLY_SAFE_RES_R1_PS 0u  /* bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
 #define FDI_FLY_SAFE_RES_R2_PS 1u  /* bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
-#define FDI_FLY_SAFE_RES_R2_MA 2u  /* bank mechanical, order 2: Q(theta) + Q(beta) */
+#define FDI_FLY_SAFE_RES_R2_MA 2u  /* bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
 #define FDI_FLY_SAFE_RES_R3_MA 3u  /* bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
-#define FDI_FLY_SAFE_RES_R1P_MA 4u  /* bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp) */
+#define FDI_FLY_SAFE_RES_R1P_MA 4u  /* bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
 
 /* Banks of one axis, index into status[] */
 #define FDI_FLY_SAFE_BANK_POWER_STAGE 0u

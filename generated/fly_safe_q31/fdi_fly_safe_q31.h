@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999
+ *   33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "e5446c7b842f3d6bb7df14f7406113d8aa99d389f261abaf84da71662e881999"
+#define FDI_FLY_SAFE_Q31_DIGEST "33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -31,8 +31,8 @@ extern "C" {
 
 #define FDI_FLY_SAFE_Q31_N_AXES 2u
 #define FDI_FLY_SAFE_Q31_N_RAW 6u        /* raw readings per axis */
-#define FDI_FLY_SAFE_Q31_N_SIGNALS 13u    /* chain signals per axis (raw first) */
-#define FDI_FLY_SAFE_Q31_N_DERIVED 7u    /* derived signals per axis */
+#define FDI_FLY_SAFE_Q31_N_SIGNALS 15u    /* chain signals per axis (raw first) */
+#define FDI_FLY_SAFE_Q31_N_DERIVED 9u    /* derived signals per axis */
 #define FDI_FLY_SAFE_Q31_N_TERMS 10u      /* residual terms per axis */
 #define FDI_FLY_SAFE_Q31_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_Q31_N_BANKS 2u      /* banks per axis, one status word each */
@@ -85,21 +85,25 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_DOT_F 4.908738521234052e-05
 #define FDI_FLY_SAFE_Q31_SIG_Y_A_LP 10u  /* analog low-pass of y_a */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP 5.9604644775390626e-11
-#define FDI_FLY_SAFE_Q31_SIG_THETA_LP 11u  /* alignment low-pass of theta */
+#define FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA 11u  /* beta sensor dynamics applied to theta */
+#define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_AS_BETA 3.8349519697141032e-07
+#define FDI_FLY_SAFE_Q31_SIG_THETA_LP 12u  /* alignment low-pass of theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_LP 3.8349519697141032e-07
-#define FDI_FLY_SAFE_Q31_SIG_BETA_LP 12u  /* alignment low-pass of beta */
+#define FDI_FLY_SAFE_Q31_SIG_BETA_LP 13u  /* alignment low-pass of beta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_LP 6.1035156250000005e-10
+#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
+#define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP_AS_BETA 5.9604644775390626e-11
 
 /* Residuals of one axis: index into res[] (bank by bank), residual units per integer */
 #define FDI_FLY_SAFE_Q31_RES_R1_PS 0u  /* bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R1_PS 5.9604644775390625e-08
 #define FDI_FLY_SAFE_Q31_RES_R2_PS 1u  /* bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R2_PS 5.9604644775390625e-08
-#define FDI_FLY_SAFE_Q31_RES_R2_MA 2u  /* bank mechanical, order 2: Q(theta) + Q(beta) */
+#define FDI_FLY_SAFE_Q31_RES_R2_MA 2u  /* bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R2_MA 2.9802322387695312e-08
 #define FDI_FLY_SAFE_Q31_RES_R3_MA 3u  /* bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R3_MA 9.3132257461547852e-10
-#define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp) */
+#define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R1P_MA 3.7252902984619141e-09
 
 /* Banks of one axis, index into status[] */
