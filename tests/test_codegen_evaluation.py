@@ -91,8 +91,10 @@ def test_alignment_routes_every_input_of_a_prefiltered_residual_through_the_pref
     _, _, design = default()
     chain = design.axes[0].chain
     assert chain.routes["r3_MA"] == ("theta_lp", "y_a_lp")
-    assert chain.routes["r1p_MA"] == ("beta_lp", "y_a_lp")
-    assert chain.routes["r2_MA"] == ("theta", "beta")          # no analog input: unfiltered
+    # r1p_MA and r2_MA read beta: their other inputs also pass the IMU's dynamics
+    # ([fdi.sensor_dynamics], tests/test_sensor_dynamics.py)
+    assert chain.routes["r1p_MA"] == ("beta_lp", "y_a_lp_as_beta")
+    assert chain.routes["r2_MA"] == ("theta_as_beta", "beta")  # no analog input: no prefilter
     assert chain.routes["r1_PS"] == ("i_meas_2_lp", "i_ref_lp")
     roles = {d.name: d.role for d in chain.derived}
     assert roles["theta_lp"] == roles["beta_lp"] == "alignment"

@@ -139,16 +139,30 @@ def _rms_std(design, x, residual):
 def test_prefilter_alignment_matters():
     """Feeding theta through the same 50 Hz biquad as the potentiometer
     removes the spurious lag term of r3_MA = y_a - L_g theta (fault-free
-    spread 5x smaller); for r1p_MA it helps only with an ideal IMU (the
-    bench IMU's own 15 ms lag dominates, docs/codegen.md)."""
+    spread 5x smaller); for r1p_MA it is seen with an ideal IMU (a prompt
+    beta, so no sensor dynamics in the design either; docs/codegen.md)."""
     cfg, b = banks()
     aligned = design_firmware(cfg, banks=b)
+    aligned = design_firmware(cfg, banks=b, settings=replace(aligned.settings, sensor_dynamics={}))
     raw = design_firmware(cfg, banks=b, settings=replace(aligned.settings, align_prefilters=False))
     x = firmware_inputs(aligned, run_log("sine", duration=30.0))
     assert _rms_std(aligned, x, "pitch.r3_MA") * 3 < _rms_std(raw, x, "pitch.r3_MA")
     ideal = (("sensors.imu.lag_s", 0.0), ("sensors.imu.latency_s", 0.0), ("sensors.imu.rate_hz", 1000.0))
     xi = firmware_inputs(aligned, run_log("sine", duration=30.0, overrides=ideal))
     assert _rms_std(aligned, xi, "pitch.r1p_MA") * 1.5 < _rms_std(raw, xi, "pitch.r1p_MA")
+
+
+def test_sensor_dynamics_matter_on_the_bench():
+    """With the bench IMU (lag, latency, 100 Hz hold), the residuals that read
+    beta spread less when their other inputs pass the IMU's dynamics: the
+    default design against the same design without them (sine, 30 s)."""
+    cfg, b = banks()
+    lagged = design_firmware(cfg, banks=b)
+    assert lagged.settings.sensor_dynamics
+    prompt = design_firmware(cfg, banks=b, settings=replace(lagged.settings, sensor_dynamics={}))
+    x = firmware_inputs(lagged, run_log("sine", duration=30.0))
+    for res in ("pitch.r2_MA", "pitch.r1p_MA"):
+        assert _rms_std(lagged, x, res) * 1.2 < _rms_std(prompt, x, res), res
 
 
 def corrupted_inputs(design, n=6000):

@@ -123,7 +123,10 @@ def test_inputs_at_twice_the_range_are_invalid_and_held(fixed, library):
     assert (dev.residuals == model.residuals).all() and (dev.status == model.status).all()
     invalid = (dev.status[:, 0] >> 16) & 0xFF
     assert (invalid[200:260] == (1 << len(fixed.inputs)) - 1).all() and (invalid[:200] == 0).all()
-    assert (dev.signals[200:260] == dev.signals[199]).all()  # held
+    nsig = len(fixed.design.axes[0].chain.signals)
+    raw_cols = [k * nsig + j for k in range(len(fixed.axes)) for j in range(len(fixed.inputs))]
+    assert (dev.signals[200:260, raw_cols] == dev.signals[199, raw_cols]).all()  # the readings held
+    assert (dev.signals == model.signals).all()   # the filters of held readings go on settling, as modelled
 
 
 def test_inputs_at_twice_the_range_saturate_cleanly(fixed, tmp_path):
