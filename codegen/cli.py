@@ -222,7 +222,9 @@ def _freqs_arg(text):
 def cmd_generate(args):
     model = load_model_file(args.model)
     rows = _spec_rows(args.spec, model.mf)
-    freqs = None if args.weak else (_freqs_arg(args.freqs) if args.freqs else (0,))
+    if args.weak and args.freqs is not None:
+        raise ValueError("--weak and --freqs exclude each other (weak: any nonzero response; --freqs: strong there)")
+    freqs = None if args.weak else (_freqs_arg(args.freqs) if args.freqs is not None else (0,))
     poles = _poles_arg(args.poles) if args.poles else None
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     try:
@@ -260,8 +262,8 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog="tvcfdi",
         description="Nullspace FDI for EMA-driven TVC: analyse, synthesise, simulate, verify, identify, "
-                    "measure detection performance (campaign, thresholds). "
-                    "C generation is the companion command generate-firmware.")
+                    "measure detection performance (campaign, thresholds), and generate verified C for any "
+                    "model (generate); the Fly Safe firmware is the companion command generate-firmware.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def model_args(p, optional=False):

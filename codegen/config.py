@@ -224,7 +224,8 @@ def load_model_config(path, model):
     for key in MODEL_CONFIG_TABLES:
         if key in data and not isinstance(data[key], dict):
             raise ConfigError(f"{where}: [{key}] must be a table")
-    for table, keys in (("firmware", ("sample_rate_hz",)), ("preprocessing", ("analog_lowpass_hz", "analog_lowpass_q"))):
+    for table, keys in (("firmware", ("sample_rate_hz",)), ("preprocessing", ("analog_lowpass_hz", "analog_lowpass_q")),
+                        ("meta", ("name", "description"))):
         extra = sorted(set(data.get(table, {})) - set(keys))
         if extra:
             raise ConfigError(f"{where} [{table}]: unknown key(s) {extra}; expected {list(keys)}")
@@ -261,6 +262,8 @@ def load_model_config(path, model):
         _signal_numbers(sim.get("fault_size", {}), model.fault_names, f"{sloc}.fault_size", "faults", False),
         _signal_numbers(sim.get("noise_sigma", {}), model.noise_names, f"{sloc}.noise_sigma", "noise inputs",
                         False))
+    if any(v < 0 for v in simulation.amplitude.values()):
+        raise ConfigError(f"{sloc}.amplitude: a peak must not be negative")
     if any(v < 0 for v in simulation.noise_sigma.values()):
         raise ConfigError(f"{sloc}.noise_sigma: a standard deviation must not be negative")
     if any(v == 0 for v in simulation.fault_size.values()):

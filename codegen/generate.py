@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d
@@ -100,20 +101,22 @@ def _pole_magnitudes(model, bank):
     return mags[mags > 1e-12], stable
 
 
-def default_rate(model, bank):
-    """Sample rate (Hz) by the rule of the module docstring (1 kHz for a static model)."""
+def default_rate(model, bank, lowpass_hz=0.0):
+    """Sample rate (Hz) by the rule of the module docstring (1 kHz for a static
+    model); ``lowpass_hz``: the analog prefilter's cut-off, one more pole."""
     mags, _ = _pole_magnitudes(model, bank)
-    if not mags.size:
+    fastest = max(mags.max() / (2 * math.pi) if mags.size else 0.0, lowpass_hz)
+    if not fastest:
         return 1000.0
-    return min(_nice_up(RATE_FACTOR * mags.max() / (2 * math.pi)), MAX_SAMPLE_RATE_HZ)
+    return min(_nice_up(RATE_FACTOR * fastest), MAX_SAMPLE_RATE_HZ)
 
 
-def plan(model, bank, rate, duration, warm=None):
+def plan(model, bank, rate, duration, warm=None, lowpass_hz=0.0):
     """``(rate Hz, warm-up samples, samples, fault onset sample)`` of the
     verification runs by the rules of the module docstring (``rate``,
     ``duration`` s, ``warm`` samples: the configuration's, or None; a ``warm``
     that is not a valid count is left to the ``[fdi]`` check to report)."""
-    rate = rate or default_rate(model, bank)
+    rate = rate or default_rate(model, bank, lowpass_hz)
     _, stable = _pole_magnitudes(model, bank)
     filt_slow = min((-r.real for f in bank for r in np.roots(f.numeric()[1]) if r.real < 0), default=None)
     tau_f = 1 / filt_slow if filt_slow else 0.0
@@ -145,6 +148,42 @@ def _check_model(model, spec):
                          f"{MAX_RESIDUALS_PER_BANK} residuals")
     if model.mf > MAX_FAULTS_PER_BANK:
         raise ModelError(f"{where}: {model.mf} faults; the status word names at most {MAX_FAULTS_PER_BANK}")
+    rows = [tuple(r) for r in spec]
+    dup = sorted({i for i, r in enumerate(rows) if rows.index(r) != i})
+    if dup:
+        raise ModelError(f"{where}: spec rows {[rows.index(rows[i]) for i in dup]} and {dup} are the same; "
+                         "each residual needs a row of its own")
+
+
+def _check_names(cfg, model, bank):
+    """``[fdi.residuals]`` and ``[fdi.input_range]`` name residuals and readings of this design."""
+    fdi = cfg.raw.get("fdi", {})
+    for key, known in (("residuals", [f.name for f in bank]), ("input_range", model.filter_inputs)):
+        unknown = sorted(set(fdi.get(key) or {}) - set(known))
+        if unknown:
+            raise ConfigError(f"{cfg.path} [fdi.{key}]: {unknown} are not "
+                              f"{'residuals' if key == 'residuals' else 'outputs or controls'} of this design; "
+                              f"its {'residuals' if key == 'residuals' else 'readings'}: {list(known)}")
+
+
+def _check_ranges(cfg, settings, cases, model, given):
+    """The fault-free simulated readings stay within the configured validity
+    ranges (else the C would inhibit them and the derivations would be
+    meaningless); a faulty reading may leave its range."""
+    for name in given:
+        lo, hi = settings.input_range[name]
+        x = cases[0][1].inputs(model, [name])[:, 0]
+        if x.min() < lo or x.max() > hi:
+            raise ConfigError(f"{cfg.path} [fdi.input_range].{name}: the fault-free simulated {name} spans "
+                              f"{x.min():.4g} .. {x.max():.4g}, outside [{lo:g}, {hi:g}]; widen the range or "
+                              "lower [simulation.amplitude] / [simulation.fault_size]")
+
+
+def _check_name(name, where):
+    """The C prefix ``fdi_<name>``: a C identifier, short enough for C99's 63 significant characters."""
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,39}", name):
+        raise ConfigError(f"{where}: name {name!r} must be a C identifier of at most 40 characters "
+                          "(letters, digits, _; a letter first): the generated C is named fdi_<name>")
 
 
 class Runs:
@@ -176,12 +215,13 @@ class Runs:
 def _effect_size(effect, peak):
     """Size of a fault whose unit step moves the outputs by ``|effect|`` (n, p)
     that makes its effect :data:`FAULT_EFFECT` of the fault-free ``peak`` on the
-    output it moves most: by the steady effect (the last quarter of the run),
-    or by the peak effect for a fault with only a transient one."""
+    output it moves most: by the steady effect (the median over the last
+    quarter of the run), or by the peak effect for a fault with only a
+    transient one."""
     ok = peak > 0
     if not ok.any():
         return 1.0
-    tail = effect[-max(1, effect.shape[0] // 4):].min(axis=0)
+    tail = np.median(effect[-max(1, effect.shape[0] // 4):], axis=0)   # an oscillating effect too
     rel = (tail[ok] / peak[ok]).max()
     if not rel > 1e-9:
         rel = (effect.max(axis=0)[ok] / peak[ok]).max()
@@ -199,28 +239,39 @@ def _residuals(design, model, run):
     return run_float64(design, run.inputs(model, design_raw(design))).residuals
 
 
-def required_threshold(design, model, run, warm):
-    """Per residual, the least threshold a fault-free run allows: :data:`MARGIN`
-    x its float64 peak after the warm-up, and at least twice the float32
-    rounding error over :data:`~codegen.c.build.ACCURACY_LIMIT` (so that the
-    pipeline's accuracy check holds with room)."""
+def _float32_floor(design, model, run, warm):
+    """Per residual, twice the float32 rounding over
+    :data:`~codegen.c.build.ACCURACY_LIMIT`: the least threshold for which the
+    pipeline's float32-vs-float64 check holds with room on ``run``."""
     x = run.inputs(model, design_raw(design))
     r64 = run_float64(design, x).residuals[warm:]
     r32 = run_float32(design, x, status=False).residuals[warm:].astype(np.float64)
     if not r64.size:
-        return np.zeros(len(design.residuals))
-    return np.maximum(MARGIN * np.abs(r64).max(axis=0), 2 * np.abs(r32 - r64).max(axis=0) / ACCURACY_LIMIT)
+        return np.zeros(len(design.residuals)), r64
+    return 2 * np.abs(r32 - r64).max(axis=0) / ACCURACY_LIMIT, r64
 
 
-def test_fault_sizes(design, bank, runs, given, warm):
+def required_threshold(design, model, run, warm):
+    """Per residual, the least threshold a fault-free run allows: :data:`MARGIN`
+    x its float64 peak after the warm-up, and at least :func:`_float32_floor`."""
+    f32, r64 = _float32_floor(design, model, run, warm)
+    if not r64.size:
+        return f32
+    return np.maximum(MARGIN * np.abs(r64).max(axis=0), f32)
+
+
+def test_fault_sizes(design, bank, runs, given, warm, thresholds=None):
     """``{fault: test size}``: the configured one, else the larger of the
     :data:`FAULT_EFFECT` output rule and the size at which every residual that
     must detect the fault holds at least 2.5 x its :func:`required_threshold`
     for a persistence window (so that half of it, the threshold, clears the
-    requirement by 25 %)."""
+    requirement by 25 %), or twice its configured threshold (``thresholds``)."""
     model = runs.model
     free = _residuals(design, model, runs.free)
     floor = required_threshold(design, model, runs.free, warm)
+    for i, filt in enumerate(bank):
+        if filt.name in (thresholds or {}):
+            floor[i] = max(floor[i], 0.8 * thresholds[filt.name])
     peak = np.abs(runs.free.y).max(axis=0)
     limits = design.axes[0].banks[0].limits
     sizes = {}
@@ -280,6 +331,8 @@ def derive_thresholds(design, bank, runs, model, names, warm, onset):
     res = {name: _residuals(design, model, run) for name, run in runs}
     free = res["fault-free"]
     need = required_threshold(design, model, runs[0][1], warm)
+    for _, run in runs[1:]:     # float32 rounding is larger on a run with a large test fault
+        need = np.maximum(need, _float32_floor(design, model, run, warm)[0])
     limits = design.axes[0].banks[0].limits
     out = {}
     for i, filt in enumerate(bank):
@@ -298,7 +351,7 @@ def derive_thresholds(design, bank, runs, model, names, warm, onset):
             raise ConfigError(
                 f"residual {filt.name}: cannot derive a threshold: half the smallest held response to a test "
                 f"fault ({threshold:.3g}, {weakest}) is not above the least the fault-free run allows "
-                f"({least:.3g}: {MARGIN:g} x its peak, float32 rounding, decoupled faults); give "
+                f"({least:.3g}: {MARGIN:g} x its fault-free peak, float32 rounding, decoupled faults); give "
                 f"[fdi.residuals.{filt.name}] threshold and persistence, or [simulation.fault_size]")
         out[filt.name] = threshold
     return out
@@ -336,8 +389,13 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     _check_model(model, spec)
     bank = synthesize(model, spec, poles, freqs=freqs)
     cfg = load_model_config(config_path, model)
+    _check_name(cfg.name, f"{cfg.path} [meta]" if cfg.name != model.name else f"{model_path} [model]")
+    _check_names(cfg, model, bank)
     rate, warm, n, onset = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s,
-                                cfg.raw["fdi"].get("inhibit_samples"))
+                                cfg.raw["fdi"].get("inhibit_samples"), cfg.preprocessing.analog_lowpass_hz)
+    if cfg.preprocessing.analog_lowpass_hz >= rate / 2:
+        raise ConfigError(f"{cfg.path} [preprocessing].analog_lowpass_hz: {cfg.preprocessing.analog_lowpass_hz} Hz "
+                          f"is not below the Nyquist frequency {rate / 2:g} Hz")
     cfg = dataclasses.replace(cfg, sample_rate_hz=rate)
     raw_names = list(model.filter_inputs)
     given_ranges = dict(cfg.raw.get("fdi", {}).get("input_range") or {})
@@ -347,8 +405,10 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     settings = load_fdi_settings(cfg)
     design0 = design_firmware(cfg, banks, settings, raw_names)
     runs = Runs(model, rate, n, onset, cfg.simulation)
-    sizes = test_fault_sizes(design0, bank, runs, cfg.simulation.fault_size, settings.inhibit_samples)
+    given_thr = {r: lim.threshold for r, lim in settings.residuals.items() if r not in derived}
+    sizes = test_fault_sizes(design0, bank, runs, cfg.simulation.fault_size, settings.inhibit_samples, given_thr)
     cases = runs.cases(sizes)
+    _check_ranges(cfg, settings, cases, model, given_ranges)
     rule = "from the configuration"
     if derived:
         thresholds = derive_thresholds(design0, bank, cases, model, derived, settings.inhibit_samples, onset)
@@ -382,6 +442,11 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
             "rows": [{"name": f.name, "spec": s, "observed": o} for f, s, o in zip(bank, spec_rows, obs)],
             "rule": rule, "samples": n, "rate": f"{rate:g}", "onset": f"{onset / rate:g}",
             "warm": settings.inhibit_samples, "seed": cfg.simulation.seed, "sizes": sizes,
+            "amplitudes": {s.name: cfg.simulation.amplitude.get(s.name, 1.0)
+                           for s in model.controls + model.disturbances},
+            "default_amplitude": any(s.name not in cfg.simulation.amplitude
+                                     for s in model.controls + model.disturbances),
+            "noise": dict(cfg.simulation.noise_sigma),
             "derived_rate": cfg.raw.get("firmware", {}).get("sample_rate_hz") is None}}
 
     return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],

@@ -19,6 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from codegen.c.build import ACCURACY_LIMIT, FirmwareError, build_host, build_m7, config_name
 from codegen.c.common import write
 from codegen.c.float32 import render, signal_units
@@ -133,15 +135,43 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
     return summary
 
 
+def _check_rounding(design, samples):
+    """A filter whose float32 coefficients move a term's DC gain by more than
+    :data:`~codegen.c.build.ACCURACY_LIMIT` and that does not settle within the
+    shortest verification run (``samples``; 5 time constants of its slowest
+    pole) is refused: the runs cannot show what float32 does to it (a stiff
+    filter whose poles crowd z = 1). Filters that settle are judged by the
+    runs themselves."""
+    Ts = design.sample_time
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for ax in design.axes:
+            sections = [s for b in ax.banks for s in b.sections] + [x.section for x in ax.chain.derived]
+            for sec in sections:
+                rep = rounding_report(sec, Ts)
+                radius = max((abs(p) for p in rep.poles), default=0.0)
+                tau = -Ts / np.log(radius) if 0 < radius < 1 else (np.inf if radius >= 1 else 0.0)
+                rel = [v for v in rep.dc_gain_rel.values() if np.isfinite(v)]
+                if rel and max(rel) > ACCURACY_LIMIT and 5 * tau > samples * Ts:
+                    raise FirmwareError(
+                        f"{ax.name}.{sec.name}: float32 coefficients change a term's DC gain by {100 * max(rel):.3g} % "
+                        f"and its slowest pole (time constant {tau:.3g} s) does not settle within the {samples * Ts:g} s "
+                        "verification runs: the filter is too stiff for float32 at this rate (faster filter poles, "
+                        "--poles, or a lower sample rate)")
+
+
 def _verify_float32(summary, library, inputs):
+    _check_rounding(summary.design, min((x.shape[0] for _, x in inputs), default=0))
     summary.cases = [compare(summary.design, library, x, name) for name, x in inputs]
     bad = [c.name for c in summary.cases if not c.bit_exact]
     if bad:
         raise FirmwareError(f"C and float32 reference differ on {bad} "
                             f"(first sample {[c.first_mismatch for c in summary.cases if not c.bit_exact]})")
     if summary.worst_f32_f64 >= ACCURACY_LIMIT:
+        case = max(summary.cases, key=lambda c: c.worst_f32_f64)
+        res = max(case.f32_f64, key=case.f32_f64.get)
         raise FirmwareError(f"float32 vs float64 residual difference {100 * summary.worst_f32_f64:.3g} % "
-                            f"of a threshold exceeds {100 * ACCURACY_LIMIT:g} %")
+                            f"of a threshold exceeds {100 * ACCURACY_LIMIT:g} % ({res}, run {case.name!r}): "
+                            "that threshold is too small for float32 arithmetic")
 
 
 def _verify_fixed(summary, library, inputs):

@@ -3,6 +3,7 @@ the signature its spec asks for, built for the Cortex-M7, and the C contract
 held-out checks rely on (input order, header macros, ``make replay``)."""
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -21,19 +22,21 @@ MODELS = sorted((ROOT / "examples" / "models").glob("*.toml"))
 
 
 def recommended(path):
-    """The ``# tvcfdi generate ...`` line of a model file's header: (spec rows, weak, freqs)."""
+    """The ``# tvcfdi generate ...`` line of a model file's header:
+    (spec rows, freqs, configuration path or None)."""
     line = next((ln[1:].strip() for ln in path.read_text().splitlines()
                  if ln.startswith("# tvcfdi generate")), None)
     assert line, f"{path.name}: its header names no `tvcfdi generate` command"
     argv = shlex.split(line)
-    spec = eval(argv[argv.index("--spec") + 1])  # noqa: S307 - a literal list from our own file
+    spec = json.loads(argv[argv.index("--spec") + 1])
     freqs = None if "--weak" in argv else (
         [float(x) for x in argv[argv.index("--freqs") + 1].split(",")] if "--freqs" in argv else (0,))
-    return spec, freqs
+    config = ROOT / argv[argv.index("--config") + 1] if "--config" in argv else None
+    return spec, freqs, config
 
 
 def test_every_example_model_names_its_command():
-    assert len(MODELS) >= 4
+    assert len(MODELS) >= 7    # the Fly Safe stages, three of other domains and more
     for path in MODELS:
         recommended(path)
 
@@ -43,16 +46,17 @@ def generated(tmp_path_factory):
     """{model file name: (summary, out dir)} of every example model, float32."""
     out = {}
     for path in MODELS:
-        spec, freqs = recommended(path)
+        spec, freqs, config = recommended(path)
         d = tmp_path_factory.mktemp(path.stem)
-        out[path.name] = (generate_model(path, spec, d / "c", freqs=freqs, log=lambda m: None), d / "c")
+        out[path.name] = (generate_model(path, spec, d / "c", freqs=freqs, config_path=config,
+                                         log=lambda m: None), d / "c")
     return out
 
 
 @pytest.mark.parametrize("name", [p.name for p in MODELS])
 def test_generated_is_bit_exact_with_the_spec_signature(generated, name):
     summary, out = generated[name]
-    spec, _ = recommended(ROOT / "examples" / "models" / name)
+    spec, _, _ = recommended(ROOT / "examples" / "models" / name)
     assert summary.bit_exact and len(summary.cases) == 1 + load_model_file(ROOT / "examples" / "models" / name).mf
     check = summary.checked["model_check"]
     assert [r["observed"] for r in check["rows"]] == [r["spec"] for r in check["rows"]]
@@ -98,10 +102,12 @@ def test_c_contract_inputs_macros_and_replay(generated, name, tmp_path):
     assert (status == ref.status).all()
 
 
-def test_q31_of_a_model_is_bit_exact(tmp_path):
-    path = ROOT / "examples" / "models" / "mechanical.toml"
-    spec, freqs = recommended(path)
-    summary = generate_model(path, spec, tmp_path / "q", freqs=freqs, arith="q31", log=lambda m: None)
+@pytest.mark.parametrize("name", ["mechanical.toml", "aircraft_short_period.toml"])
+def test_q31_of_a_model_is_bit_exact(tmp_path, name):
+    path = ROOT / "examples" / "models" / name
+    spec, freqs, config = recommended(path)
+    summary = generate_model(path, spec, tmp_path / "q", freqs=freqs, config_path=config, arith="q31",
+                             log=lambda m: None)
     assert summary.bit_exact and summary.worst < 0.01
     check = summary.checked["model_check"]
     assert [r["observed"] for r in check["rows"]] == spec
@@ -115,7 +121,9 @@ def test_configured_thresholds_are_used_and_a_failed_check_keeps_the_old_output(
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     thr = float(re.search(r"\| unstable_plant\.r_f1 \| \d+ \| [^|]+ \| ([^ |]+) \|", (out / "report.md").read_text())[1])
     cfg = tmp_path / "fdi.toml"
-    cfg.write_text("[fdi.residuals.r_f1]\nthreshold = %r\npersistence = 3\n" % (thr * 1e6))
+    # a configured test fault far below a configured threshold: the signature check fails
+    cfg.write_text("[fdi.residuals.r_f1]\nthreshold = %r\npersistence = 3\n"
+                   "[simulation.fault_size]\nf1 = 1e-9\n" % (thr * 10))
     code = tvcfdi(["generate", "--model", str(model), "--spec", "[[1,0],[0,1]]", "--config", str(cfg),
                    "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
@@ -152,3 +160,56 @@ def test_bad_input_exits_2_naming_what(tmp_path, capsys, argv, words):
     assert code == 2, err
     assert "Traceback" not in err and all(w in err for w in words), err
     assert not out.exists()
+
+
+BASE = """[model]
+name = "base"
+[parameters]
+a = { value = 2.0, unit = "1/s" }
+[states]
+x = { unit = "-", derivative = "-a*x + u + d + f1" }
+[controls]
+u = {}
+[disturbances]
+d = {}
+[faults]
+f1 = {}
+f2 = {}
+f3 = {}
+[outputs]
+y1 = { equation = "x + f2" }
+y2 = { equation = "x + f3" }
+y3 = { equation = "u + f1" }
+"""
+
+
+@pytest.mark.parametrize("model, spec, extra, config, code, words", [
+    (BASE, "[[1,0,0],[1,0,0]]", [], None, 2, ["spec rows", "same"]),
+    (BASE.replace('y2 = {', 'Y1 = {'), "[[1,0,0],[0,1,1]]", [], None, 2, ["'y1'", "'Y1'", "C identifier"]),
+    ("[model]\nname = \"third\"\n[controls]\nu = {}\n[faults]\nf1 = {}\nf2 = {}\n[outputs]\n"
+     "y1 = { equation = \"u/(s+1)^3 + f1\" }\ny2 = { equation = \"u + f2\" }\n", "[[1,0]]", [], None, 2,
+     ["order 3", "biquad"]),
+    ("[model]\nname = \"stiff\"\n[controls]\nu = {}\n[faults]\nf1 = {}\nf2 = {}\n[outputs]\n"
+     "y1 = { equation = \"u/((s+1e-3)*(s+1e4)) + f1\" }\ny2 = { equation = \"u/(s+1e-3) + f2\" }\n",
+     "[[1,0],[0,1]]", [], None, 1, ["too stiff for float32", "does not settle"]),
+    (BASE, "[[1,0,0],[0,1,1]]", [], "[fdi.residuals.r_nope]\nthreshold = 1.0\npersistence = 2\n", 2,
+     ["r_nope", "not residuals"]),
+    (BASE, "[[1,0,0],[0,1,1]]", [], "[fdi.input_range]\ny1 = [-1e-9, 1e-9]\n", 2,
+     ["input_range].y1", "fault-free simulated y1"]),
+    (BASE, "[[1,0,0],[0,1,1]]", [], "[meta]\nname = \"x y\"\n", 2, ["[meta]", "C identifier"]),
+    (BASE, "[[1,0,0],[0,1,1]]", [], "[simulation.amplitude]\nu = -1.0\n", 2, ["amplitude", "negative"]),
+    (BASE, "[[1,0,0],[0,1,1]]", ["--weak", "--freqs", "1"], None, 2, ["--weak", "--freqs"]),
+    (BASE, "[[1,0,0],[0,1,1]]", [], "[fixedpoint]\nbogus = 1\n", 2, ["[fixedpoint]", "bogus"]),
+])
+def test_a_model_or_configuration_the_c_cannot_serve_is_refused(tmp_path, capsys, model, spec, extra, config,
+                                                               code, words):
+    (tmp_path / "m.toml").write_text(model)
+    argv = ["generate", "--model", str(tmp_path / "m.toml"), "--spec", spec, *extra, "--out", str(tmp_path / "c"),
+            "--quiet"]
+    if config is not None:
+        (tmp_path / "fdi.toml").write_text(config)
+        argv += ["--config", str(tmp_path / "fdi.toml")] + (["--arith", "q31"] if "fixedpoint" in config else [])
+    assert tvcfdi(argv) == code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and all(w in err for w in words), err
+    assert not (tmp_path / "c").exists()

@@ -102,10 +102,28 @@ def _pattern_status(logic, n_patterns):
     return rows
 
 
+def _check_identifiers(design):
+    """Every name that becomes a C macro is distinct as a C identifier (``Y1``
+    and ``y1``, or ``a b`` and ``a_b``, would define one macro twice)."""
+    ax = design.axes[0]
+    groups = {"axis": [a.name for a in design.axes], "reading or signal": list(ax.chain.signals),
+              "residual": [s.name for b in ax.banks for s in b.sections], "bank": [b.name for b in ax.banks]}
+    groups.update({f"fault of bank {b.name}": list(b.logic.faults) for b in ax.banks})
+    for what, names in groups.items():
+        seen = {}
+        for n in names:
+            key = c_identifier(n).upper()
+            if key in seen and seen[key] != n:
+                raise ValueError(f"{what} names {seen[key]!r} and {n!r} are the same C identifier {key}; "
+                                 "rename one")
+            seen[key] = n
+
+
 def context(design, config_file="configs/fly_safe.toml", units=None, tool="generate-firmware"):
     """The template variables of a design (plain data, deterministic order);
     ``tool``: the command the generated files name as their author."""
     _check_uniform(design)
+    _check_identifiers(design)
     units = units or {}
     prefix = f"fdi_{c_identifier(design.name).lower()}"
     PREFIX = prefix.upper()

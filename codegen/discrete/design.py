@@ -19,13 +19,15 @@ import numpy as np
 
 from codegen.config import ConfigError
 from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
-from codegen.discrete.discretize import discretize_filter, tustin_constant
+from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
 from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_coverage, decision_logic,
                                          load_fdi_settings)
 from codegen.discrete.signal_chain import build_signal_chain
 from codegen.fdi.analysis import decision_table
 
 SCHEMA_VERSION = 1
+#: highest residual order the generated C realises (one Direct-Form-I biquad)
+MAX_SECTION_ORDER = 2
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,12 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
         check_coverage(settings, names, chain.raw_inputs, config.path)
         bank_designs = []
         filters = [f for bank in axis_banks.values() for f in bank]
+        for f in filters:
+            if f.order > MAX_SECTION_ORDER:
+                raise DiscretizationError(
+                    f"residual {f.name} (spec {list(f.spec)} over {f.model.fault_names}) has order {f.order}; the "
+                    f"generated C runs one biquad per residual (order <= {MAX_SECTION_ORDER}): choose a row that "
+                    "decouples fewer signals, or a model of lower order")
         program = axis_program(filters, K) if settings.method == "tustin" else None
         for bname, bank in axis_banks.items():
             sections = tuple(discretize_filter(f, Ts, settings.method, K) for f in bank)

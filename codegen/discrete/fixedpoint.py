@@ -190,6 +190,9 @@ def load_fixed_settings(config):
     fx = config.raw.get("fixedpoint")
     if not isinstance(fx, dict):
         raise ConfigError(f"{where}: missing table [fixedpoint] (input LSBs, rounding; see configs/fly_safe.toml)")
+    keys = ("rounding", "headroom_bits", "pole_margin", "extended_noise_gain", "inputs")
+    if set(fx) - set(keys):
+        raise ConfigError(f"{where}: unknown key(s) {sorted(set(fx) - set(keys))}; expected {list(keys)}")
     rounding = fx.get("rounding", "nearest")
     if rounding not in ROUNDING:
         raise ConfigError(f"{where}.rounding: {rounding!r}; choose one of {list(ROUNDING)}")
