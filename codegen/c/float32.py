@@ -135,27 +135,34 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     for name in chain.raw_inputs:
         unit, what = units.get(name, ("", ""))
         raw.append({"name": name, "NAME": c_identifier(name).upper(), "analog": name in analog,
-                    "unit": unit, "unit_note": f"{unit} {what}".strip() or name})
+                    "unit": unit, "unit_note": f"{unit} {what}".strip() or name, "unit_text": unit or "SI",
+                    "id": f"IN_{c_identifier(name).upper()}"})
     signals = [{"NAME": c_identifier(n).upper(), "description": desc[n]} for n in chain.signals]
+    sig_id = [f"SIG_{s['NAME']}" for s in signals]  # the header's index macro (after PREFIX_) of each signal
     n_raw = len(chain.raw_inputs)
     derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
-                "order": _order(d.section)} for j, d in enumerate(chain.derived)]
+                "order": _order(d.section), "src_id": sig_id[chain.index(d.source)], "sig_id": sig_id[n_raw + j]}
+               for j, d in enumerate(chain.derived)]
     terms, residuals, banks, bank_res = [], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
     max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
     for b in ax0.banks:
         first = len(residuals)
-        for sec, dep, order in zip(b.sections, b.depends, b.orders):
+        for sec, dep, order, unit in zip(b.sections, b.depends, b.orders, b.units or ("",) * len(b.sections)):
             route = chain.routes[sec.name]
-            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig} for k, sig in enumerate(route)]
+            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig, "sig_id": sig_id[chain.index(sig)]}
+                    for k, sig in enumerate(route)]
             terms.extend(mine)
             residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
                               "order": order, "feedback": _order(sec), "depends": dep,
                               "formula": " + ".join(f"Q({s})" for s in route), "index": len(residuals),
-                              "bit": 1 << (len(residuals) - first), "terms": mine})
+                              "bit": 1 << (len(residuals) - first), "terms": mine,
+                              "unit": unit or "residual units", "id": f"RES_{c_identifier(sec.name).upper()}",
+                              "depends_ids": [raw[j]["id"] for j in range(n_raw) if dep >> j & 1]})
         bank_res.append(len(residuals))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
+            "id": f"BANK_{c_identifier(b.name).upper()}",
             "index": len(banks), "first": first, "residuals": residuals[first:],
             "patterns": _pattern_status(b.logic, max_patterns),
             "table_rows": [f"{f}: must {{{_fired(b.logic, m)}}}, may {{{_fired(b.logic, y)}}}"
@@ -208,6 +215,14 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     }
 
 
+def design_json(design):
+    """``design.json``: the canonical description the digest hashes
+    (:func:`codegen.discrete.design.canonical_json`), so two generations diff by number."""
+    if not design.description:
+        raise ValueError(f"design {design.name}: no canonical description to write as design.json")
+    return design.description
+
+
 def render(design, config_file="configs/fly_safe.toml", units=None, report=None, app_files=None,
            tool="generate-firmware"):
     """``{file name: text}`` of the generated project. ``report``: extra
@@ -227,6 +242,7 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None,
     if app_files is not None:
         files.update(app_files(ctx, env))
     files.update(update_files)
+    files["design.json"] = design_json(design)
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))
     return files

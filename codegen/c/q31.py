@@ -4,7 +4,7 @@ Q formats, shifts and integer coefficients of the fixed-point realisation."""
 from __future__ import annotations
 
 from codegen.c.common import environment
-from codegen.c.float32 import context
+from codegen.c.float32 import context, design_json
 from codegen.discrete.fixedpoint import section_table
 
 
@@ -12,6 +12,12 @@ def c_scale(value):
     """An SI scale as a C double literal (``%.17g`` round-trips a float64)."""
     text = "%.17g" % float(value)
     return text if any(ch in text for ch in ".e") else text + ".0"
+
+
+def real_values(mantissas, post, gain=1.0):
+    """``"v0, v1, ..."``: the real value ``m 2^post / 2^31 * gain`` of each Q31
+    mantissa (``gain`` = output scale / input scale: the SI coefficient it realises)."""
+    return ", ".join("%.9g" % (m * 2.0 ** (post - 31) * gain) for m in mantissas)
 
 
 def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=None, tool="generate-firmware"):
@@ -32,23 +38,34 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                         for r, q in zip(base["residuals"], ax0.residuals)]
     ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
     axes = []
+    sig_scale = dict(zip(design.axes[0].chain.signals, fixed.signal_scales()))  # SI per integer
     for k, (ax, fax, a) in enumerate(zip(design.axes, fixed.axes, base["axes"])):
         terms = []
         for q in fax.residuals:
             for row, sig in zip(q.b, ax.chain.routes[q.name]):
-                terms.append({"coef": list(row), "residual": q.name, "signal": sig})
+                terms.append({"coef": list(row), "residual": q.name, "signal": sig,
+                              "real": real_values(row, q.postshift, q.scale / sig_scale[sig])})
         axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
                          derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
-                                   "post": q.postshift} for d, q in zip(ax.chain.derived, fax.derived)],
+                                   "post": q.postshift, "b_real": real_values(q.b[0], q.postshift,
+                                                                              q.scale / sig_scale[d.source]),
+                                   "a_real": real_values(q.a, q.postshift)}
+                                  for d, q in zip(ax.chain.derived, fax.derived)],
                          terms=terms,
-                         residuals=[{"name": q.name, "a": list(q.a), "post": q.postshift} for q in fax.residuals],
+                         residuals=[{"name": q.name, "a": list(q.a), "post": q.postshift,
+                                     "a_real": real_values(q.a, q.postshift),
+                                     "threshold_real": "%.9g" % (t * q.scale)}
+                                    for q, t in zip(fax.residuals, fax.thresholds)],
+                         range_lo_real=["%.9g" % (i.lo_code[k] * i.lsb) for i in fixed.inputs],
+                         range_hi_real=["%.9g" % (i.hi_code[k] * i.lsb) for i in fixed.inputs],
                          thresholds=list(fax.thresholds)))
     ctx["axes"] = axes
     ctx["sections"] = section_table(fixed)
     env = environment()
     files = {f"{prefix}.h": env.get_template("fixed/fdi_q31.h.j2").render(ctx),
              f"{prefix}.c": env.get_template("fixed/fdi_q31.c.j2").render(ctx),
-             "Makefile": env.get_template("fixed/Makefile.j2").render(ctx)}
+             "Makefile": env.get_template("fixed/Makefile.j2").render(ctx),
+             "design.json": design_json(design)}
     if report is not None:
         files["report.md"] = env.get_template("fixed/report_q31.md.j2").render(dict(ctx, **report))
     return files

@@ -67,19 +67,37 @@ def _c_operand(v):
     return v if v.startswith("t") and v[1:].isdigit() else f"p->{v}"
 
 
-def _c_lines(program):
+def _decimals(values):
+    """``"; 2000.0, 0.5"``: the decimal (shortest round-trip) form of every
+    float among ``values``, for the comment beside their hex literals; "" if none."""
+    floats = [repr(v) for v in values if isinstance(v, float)]
+    return f"; {', '.join(floats)}" if floats else ""
+
+
+def _c_lines(program, res_ids):
+    """The program's C lines: ``ops`` (one double operation each) and ``outs``
+    (the b and a tables; ``res_ids``: the header's index macro of each residual)."""
     ops = []
     for dest, op, a, b in program.ops:
         rhs = f"-{_c_operand(a)}" if op == "neg" else f"{_c_operand(a)} {op} {_c_operand(b)}"
-        ops.append(f"const double {dest} = {rhs};")
+        note = _decimals((a,) if op == "neg" else (a, b))
+        ops.append(f"const double {dest} = {rhs};" + (f"  /* {note[2:]} */" if note else ""))
     outs, t = [], 0
     for i, (name, ins, bs, a, _) in enumerate(program.sections):
         for sig, row in zip(ins, bs):
             outs.append(" ".join(f"b[{t}][{m}] = {_c_operand(v)};" for m, v in enumerate(row))
-                        + f"  /* {name}: {sig} */")
+                        + f"  /* {name}: {sig}{_decimals(row)} */")
             t += 1
-        outs.append(" ".join(f"a[{i}][{m}] = {_c_operand(v)};" for m, v in enumerate(a)) + f"  /* {name} */")
+        outs.append(" ".join(f"a[{res_ids[i]}][{m}] = {_c_operand(v)};" for m, v in enumerate(a))
+                    + f"  /* {name}{_decimals(a)} */")
     return ops, outs
+
+
+def _c_value(name, value):
+    """One parameter value of a table: its hex literal and, for the comment, its
+    decimal form and unit."""
+    return {"name": name, "hex": _c_operand(float(value)), "dec": repr(float(value)),
+            "unit": AXIS_PARAMETERS.get(name, "")}
 
 
 def table_layout(design):
@@ -108,15 +126,15 @@ def render(design, ctx):
         names = [s.name for b in ax.banks for s in b.sections]
         if names != [s[0] for s in prog.sections]:
             raise ValueError(f"axis {ax.name}: residuals {names} differ from the update program's")
-    ops, outs = _c_lines(prog)
+    ops, outs = _c_lines(prog, [f"{ctx['PREFIX']}_{r['id']}" for r in ctx["residuals"]])
     width = max(len(n) for n in prog.inputs)
     term_b, res_a, words = table_layout(design)
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
                             for n in prog.inputs],
                results=RESULTS, record_version=RECORD_VERSION, record_words=3 + 2 * len(prog.inputs),
-               limits=[{"name": ax.name, "lo": ", ".join(_c_operand(lo) for _, lo, _ in lim),
-                        "hi": ", ".join(_c_operand(hi) for _, _, hi in lim)}
-                       for ax in design.axes
+               limits=[{"name": ax.name, "NAME": c_ax["NAME"],
+                        "lo": [_c_value(n, lo) for n, lo, _ in lim], "hi": [_c_value(n, hi) for n, _, hi in lim]}
+                       for ax, c_ax in zip(design.axes, ctx["axes"])
                        for lim in [parameter_limits([(n, dict(ax.parameters)[n]) for n in prog.inputs],
                                                     getattr(design.settings, "update_limits", None))]],
                table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs,
@@ -124,9 +142,12 @@ def render(design, ctx):
                constants=[f"{n} = {v!r}" for n, v in prog.constants],
                K_text=repr(prog.K), radius_text=repr(POLE_RADIUS),
                radius=POLE_RADIUS.hex(), radius2=(POLE_RADIUS * POLE_RADIUS).hex(),
-               defaults=[{"name": ax.name, "vals": ", ".join(_c_operand(float(v)) for _, v in ax.parameters)}
-                         for ax in design.axes],
-               flt_max=FLT_MAX.hex(), dbl_max=(1.7976931348623157e308).hex())
+               radius_dec=repr(POLE_RADIUS), radius2_dec=repr(POLE_RADIUS * POLE_RADIUS),
+               defaults=[{"name": ax.name, "NAME": c_ax["NAME"],
+                          "vals": [_c_value(n, float(dict(ax.parameters)[n])) for n in prog.inputs]}
+                         for ax, c_ax in zip(design.axes, ctx["axes"])],
+               flt_max=FLT_MAX.hex(), dbl_max=(1.7976931348623157e308).hex(),
+               flt_max_dec=repr(FLT_MAX), dbl_max_dec=repr(1.7976931348623157e308))
     env = environment()
     p = ctx["prefix"]
     return {f"{p}_update.h": env.get_template("update/fdi_update.h.j2").render(ctx),

@@ -5,14 +5,16 @@ reference execute, as plain data.
 prefilters, Eq. 12 derivative, alignment copies), per bank the discretised
 residual sections, their limits and the decision logic (Table 2), and the
 raw-input validity ranges; plus the sample time and a SHA-256 digest of the
-model structure, the parameter values, the settings and the coefficients.
+model structure, the parameter values, the settings and the coefficients:
+the digest is the SHA-256 of ``description``, the canonical JSON text that the
+generators write beside the C as ``design.json`` (two versions diff by number).
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
@@ -36,7 +38,9 @@ class BankDesign:
 
     ``sections``: discretised residuals (bank order); ``limits``: their
     :class:`~codegen.discrete.evaluation.ResidualLimits`; ``logic``: Table 2 masks;
-    ``depends``: per residual, bit mask of the axis's raw inputs it reads.
+    ``depends``: per residual, bit mask of the axis's raw inputs it reads;
+    ``units``: per residual its unit (:attr:`~codegen.fdi.bank.ResidualFilter.unit`,
+    "" when the filter is not DC-normalised to a fault), the threshold's too.
     """
 
     name: str
@@ -45,6 +49,7 @@ class BankDesign:
     logic: object
     depends: tuple
     orders: tuple
+    units: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,7 @@ class FirmwareDesign:
     settings: object
     digest: str
     schema_version: int = SCHEMA_VERSION
+    description: str = field(default="", repr=False)  # canonical JSON text, SHA-256 = digest
 
     @property
     def raw_inputs(self):
@@ -138,7 +144,7 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
                                 for r in chain.depends_on(sig)) for f in bank)
             bank_designs.append(BankDesign(bname, sections, tuple(settings.residuals[f.name] for f in bank),
                                            decision_logic(decision_table(bank)), depends,
-                                           tuple(f.order for f in bank)))
+                                           tuple(f.order for f in bank), tuple(f.unit for f in bank)))
         axes.append(AxisDesign(axis, chain, tuple(bank_designs),
                                tuple(settings.input_range[n] for n in chain.raw_inputs), program,
                                program_values(filters, program)))
@@ -149,8 +155,9 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
             raise ConfigError(f"{config.path} [fdi].{key}: {unknown} not read by the FDI; "
                               f"its raw readings are {sorted(read)}")
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
+    text = canonical_json(config, banks, design)
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
-                          _digest(config, banks, design))
+                          hashlib.sha256(text.encode()).hexdigest(), description=text)
 
 
 def _exact_period(rate_hz):
@@ -183,9 +190,12 @@ def canonical_description(config, banks, design):
     return out
 
 
-def _digest(config, banks, design):
-    text = json.dumps(canonical_description(config, banks, design), sort_keys=True, default=_json_default)
-    return hashlib.sha256(text.encode()).hexdigest()
+def canonical_json(config, banks, design):
+    """:func:`canonical_description` as the text the digest hashes and
+    ``design.json`` holds: sorted keys, one value a line (indent 1), floats in
+    Python's shortest round-trip form (``repr``), ASCII, a final newline."""
+    return json.dumps(canonical_description(config, banks, design), sort_keys=True, indent=1,
+                      default=_json_default) + "\n"
 
 
 def _json_default(obj):

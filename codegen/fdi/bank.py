@@ -79,6 +79,21 @@ class ResidualFilter:
         """Inputs with a nonzero numerator."""
         return tuple(n for n, num in zip(self.inputs, self.numerators) if any(c != 0 for c in num))
 
+    @property
+    def unit(self):
+        """The residual's unit: that of the first fault of its row with DC gain
+        ``Rf_j(0) = 1`` at the configured parameter values (the synthesis scales
+        each residual so; a unit constant fault then gives a unit residual), or
+        "" when no fault of the row has unit DC gain."""
+        subs = {sym: par.value for sym, par in self.model.parameters.items() if par.value is not None}
+        den0 = sp.sympify(self.denominator[-1]).subs(subs)
+        for fault, flag, num in zip(self.model.faults, self.spec, self.fault_numerators):
+            if flag and den0 != 0:
+                gain = complex(sp.sympify(num[-1]).subs(subs) / den0)
+                if abs(gain - 1) <= 1e-9:
+                    return fault.unit
+        return ""
+
     def numeric(self, values=None):
         """(numerators, denominator) as float arrays at parameter values
         (dict Symbol/name -> number; default the model's configured values)."""

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72
+ *   58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72"
+#define FDI_FLY_SAFE_DIGEST "58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -69,11 +69,11 @@ extern "C" {
 #define FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
 
 /* Residuals of one axis, index into res[] (bank by bank) */
-#define FDI_FLY_SAFE_RES_R1_PS 0u  /* bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
-#define FDI_FLY_SAFE_RES_R2_PS 1u  /* bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
-#define FDI_FLY_SAFE_RES_R2_MA 2u  /* bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
-#define FDI_FLY_SAFE_RES_R3_MA 3u  /* bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
-#define FDI_FLY_SAFE_RES_R1P_MA 4u  /* bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
+#define FDI_FLY_SAFE_RES_R1_PS 0u  /* A, bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
+#define FDI_FLY_SAFE_RES_R2_PS 1u  /* A, bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
+#define FDI_FLY_SAFE_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
+#define FDI_FLY_SAFE_RES_R3_MA 3u  /* m, bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
+#define FDI_FLY_SAFE_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
 
 /* Banks of one axis, index into status[] */
 #define FDI_FLY_SAFE_BANK_POWER_STAGE 0u
@@ -118,7 +118,7 @@ typedef struct {
     float derived[FDI_FLY_SAFE_N_DERIVED][5];         /* derived signal biquads */
     float term_b[FDI_FLY_SAFE_N_TERMS][3];            /* residual term numerators b0, b1, b2 */
     float res_a[FDI_FLY_SAFE_N_RESIDUALS][2];         /* residual denominators a1, a2 */
-    float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up */
+    float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up (unit of the residual) */
     uint16_t persistence[FDI_FLY_SAFE_N_RESIDUALS];   /* counter limit: fires at, releases from */
 } fdi_fly_safe_axis_coefficients_t;
 

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72
+ *   58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "33b83c2e2d7f849dca73c907d2f4e0ed0a3f831683260caa1aa66c5eb842fd72"
+#define FDI_FLY_SAFE_Q31_DIGEST "58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -95,16 +95,16 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP_AS_BETA 5.9604644775390626e-11
 
 /* Residuals of one axis: index into res[] (bank by bank), residual units per integer */
-#define FDI_FLY_SAFE_Q31_RES_R1_PS 0u  /* bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
-#define FDI_FLY_SAFE_Q31_SCALE_RES_R1_PS 5.9604644775390625e-08
-#define FDI_FLY_SAFE_Q31_RES_R2_PS 1u  /* bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
-#define FDI_FLY_SAFE_Q31_SCALE_RES_R2_PS 5.9604644775390625e-08
-#define FDI_FLY_SAFE_Q31_RES_R2_MA 2u  /* bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
-#define FDI_FLY_SAFE_Q31_SCALE_RES_R2_MA 2.9802322387695312e-08
-#define FDI_FLY_SAFE_Q31_RES_R3_MA 3u  /* bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
-#define FDI_FLY_SAFE_Q31_SCALE_RES_R3_MA 9.3132257461547852e-10
-#define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
-#define FDI_FLY_SAFE_Q31_SCALE_RES_R1P_MA 3.7252902984619141e-09
+#define FDI_FLY_SAFE_Q31_RES_R1_PS 0u  /* A, bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
+#define FDI_FLY_SAFE_Q31_SCALE_RES_R1_PS 5.9604644775390625e-08  /* A per integer */
+#define FDI_FLY_SAFE_Q31_RES_R2_PS 1u  /* A, bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
+#define FDI_FLY_SAFE_Q31_SCALE_RES_R2_PS 5.9604644775390625e-08  /* A per integer */
+#define FDI_FLY_SAFE_Q31_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
+#define FDI_FLY_SAFE_Q31_SCALE_RES_R2_MA 2.9802322387695312e-08  /* rad per integer */
+#define FDI_FLY_SAFE_Q31_RES_R3_MA 3u  /* m, bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
+#define FDI_FLY_SAFE_Q31_SCALE_RES_R3_MA 9.3132257461547852e-10  /* m per integer */
+#define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
+#define FDI_FLY_SAFE_Q31_SCALE_RES_R1P_MA 3.7252902984619141e-09  /* rad per integer */
 
 /* Banks of one axis, index into status[] */
 #define FDI_FLY_SAFE_Q31_BANK_POWER_STAGE 0u
