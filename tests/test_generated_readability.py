@@ -180,7 +180,7 @@ def test_residual_units_are_those_of_the_fault_each_is_normalised_to():
 
 def test_float32_thresholds_carry_their_units():
     found = threshold_comments((F32 / "fdi_fly_safe.c").read_text())
-    assert {k: {n[0] for _, n in v} for k, v in found.items()} == {k: {u} for k, u in EXPECTED_UNITS.items()}
+    assert {k: {note[-1] for _, note in v} for k, v in found.items()} == {k: {u} for k, u in EXPECTED_UNITS.items()}
 
 
 def test_q31_thresholds_and_mantissas_carry_their_real_values():
@@ -220,3 +220,21 @@ def test_every_hex_float_of_the_update_has_its_decimal_beside_it():
         assert all(any(v == d for d in decimals) for v in values), f"line {n}: {line}"
         checked += len(values)
     assert checked > 100
+
+
+@pytest.mark.parametrize("arith", ["float32", "q31"])
+def test_a_users_model_gets_the_same_readable_c_and_design_json(tmp_path, arith):
+    """tvcfdi generate (another model, one bank, no Fly Safe names): macros
+    only, units from the model's faults, design.json hashing to the digest."""
+    from codegen.generate import generate_model
+    out = tmp_path / "out"
+    generate_model(ROOT / "examples" / "models" / "mechanical.toml", [[0, 1, 0], [0, 0, 1]], out, arith=arith,
+                   log=lambda m: None)
+    prefix = "fdi_mechanical_pitch" + ("_q31" if arith == "q31" else "")
+    header = (out / f"{prefix}.h").read_text()
+    c_text = (out / f"{prefix}.c").read_text()
+    assert index_problems(c_text, header) == []
+    assert hashlib.sha256((out / "design.json").read_bytes()).hexdigest() == header_digest(header)
+    assert "design.json" in (out / MARKER).read_text().splitlines()
+    units = [note[-1] for rows in threshold_comments(c_text).values() for _, note in rows]
+    assert units == ["rad", "m"]  # r_f2_MA: beta fault (rad), r_f3_MA: y_a fault (m)
