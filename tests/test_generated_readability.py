@@ -178,6 +178,14 @@ def test_residual_units_are_those_of_the_fault_each_is_normalised_to():
     assert "#define FDI_FLY_SAFE_RES_R3_MA 3u  /* m, bank mechanical" in header
 
 
+def test_a_residual_not_normalised_to_a_fault_claims_no_unit():
+    import dataclasses
+    _, banks, _ = default()
+    f = banks["pitch"]["mechanical"][1]                      # r3_MA: y_a fault, DC gain 1 (m)
+    doubled = dataclasses.replace(f, fault_numerators=tuple(tuple(2 * c for c in n) for n in f.fault_numerators))
+    assert f.unit == "m" and doubled.unit == ""
+
+
 def test_float32_thresholds_carry_their_units():
     found = threshold_comments((F32 / "fdi_fly_safe.c").read_text())
     assert {k: {note[-1] for _, note in v} for k, v in found.items()} == {k: {u} for k, u in EXPECTED_UNITS.items()}
