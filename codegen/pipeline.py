@@ -108,7 +108,7 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
     else:
         files = render(design, cfg_name, units, app_files=app_files, tool=tool)
     prefix = next(n for n in files if n.endswith(".c") and not n.endswith(("_replay.c", "_update.c")))[:-2]
-    with staged_output(out) as tmp:
+    with staged_output(out, tool) as tmp:
         write(files, tmp)
         log(f"rendered {len(files)} files; building")
         lib = build_host(tmp, prefix)
