@@ -29,6 +29,7 @@ from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPEC
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
 from codegen.entry import entry_point
+from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
                                   performance)
 from codegen.fdi.model import ModelError
@@ -109,6 +110,8 @@ def _filter_json(f):
         "inputs": list(f.inputs),
         "numerators": {n: [str(c) for c in num] for n, num in zip(f.inputs, f.numerators)},
         "denominator": [str(c) for c in f.denominator],
+        "method": f.method,
+        "closed_form": f.closed_form,
         "Rf": [str(sp.cancel(e)) for e in f.Rf],
         **({"Rw": [str(e) for e in f.Rw]} if f.model.mw else {}),
     }
@@ -116,9 +119,11 @@ def _filter_json(f):
 
 def cmd_analyze(args):
     model = _load_model(args.model, args.config, args.axis)
-    freqs = None if args.weak else [0]
+    freqs = _design_freqs(args)
     if args.spec and not args.performance:
         raise ValueError("--spec with analyze needs --performance (the rows to measure)")
+    if (args.approximate or args.gap_target is not None) and not args.performance:
+        raise ValueError("--approximate/--gap-target with analyze need --performance")
     specs = achievable_specs(model, freqs)
     perf = _performance(model, args, specs, freqs) if args.performance else None
     if args.json:
@@ -134,6 +139,7 @@ def cmd_analyze(args):
         }
         if perf is not None:
             data["performance"] = [{"name": p.name, "spec": list(f.spec), "order": f.order,
+                                    "method": f.method, "closed_form": f.closed_form,
                                     "beta": p.beta, "gamma": p.gamma,
                                     "gap": None if p.gap == float("inf") else p.gap,
                                     "scond": p.scond, "fault_gains": p.fault_gains,
@@ -149,10 +155,11 @@ def cmd_analyze(args):
     if perf is not None:
         print("\nperformance (numeric at the parameter values; beta: H- index of the detected "
               "faults, gamma: H-inf of [decoupled faults, noise], gap = beta/gamma):")
-        print(f"  {'residual':<24} {'order':>5} {'beta':>10} {'gamma':>10} {'gap':>10} {'scond':>7}")
+        print(f"  {'residual':<24} {'order':>5} {'beta':>10} {'gamma':>10} {'gap':>10} {'scond':>7}"
+              "  design")
         for f, p in perf:
             print(f"  {p.name:<24} {f.order:>5} {p.beta:10.4g} {p.gamma:10.4g} {p.gap:10.4g} "
-                  f"{p.scond:7.3f}")
+                  f"{p.scond:7.3f}  {_design_text(f)}")
     return 0
 
 
@@ -172,16 +179,48 @@ def _performance(model, args, specs, freqs):
     rows, names = _rows_and_names(args, model, specs.tolist())
     if not rows:
         raise ValueError(f"{model.name}: no achievable spec row to measure the performance of")
-    bank = synthesize(model, rows, freqs=freqs, names=names)
+    bank = _bank(model, rows, args, None, freqs, names)
     return list(zip(bank, performance(bank, freqs)))
+
+
+def _design_freqs(args):
+    """Detection frequencies: --weak (None), --freqs, else DC."""
+    if args.weak and args.freqs:
+        raise ValueError("--weak and --freqs exclude each other")
+    return None if args.weak else (_freqs_arg(args.freqs) if args.freqs else [0])
+
+
+def _approximate_options(args, poles):
+    """None (exact synthesis), or the afd_synthesize options of --approximate."""
+    if not args.approximate:
+        if args.gap_target is not None or args.max_order is not None or args.extra_pole is not None:
+            raise ValueError("--gap-target, --max-order and --extra-pole need --approximate")
+        return None
+    if poles is not None:
+        raise ValueError("--poles does not apply to --approximate (the noise whitening sets the "
+                         "poles; --extra-pole places any it does not supply)")
+    return {"gap_target": args.gap_target, "max_order": args.max_order, "extra_pole": args.extra_pole}
+
+
+def _bank(model, rows, args, poles, freqs, names):
+    """Exact synthesis, or with --approximate the gap-maximising one."""
+    options = _approximate_options(args, poles)
+    if options is None:
+        return synthesize(model, rows, poles, freqs=freqs, names=names)
+    return afd_synthesize(model, rows, freqs=freqs, names=names, **options)
+
+
+def _design_text(f):
+    return f.method if f.closed_form else f"{f.method}, numeric at the parameter values"
 
 
 def cmd_synthesize(args):
     poles = _poles_arg(args.poles) if args.poles else None
-    freqs = None if args.weak else (0,)
+    freqs = _design_freqs(args)
     if args.model in (None, "fly-safe"):
-        if poles is not None or args.weak:
-            raise ValueError("--poles and --weak need a MODEL (the Fly Safe bank has its own design)")
+        if poles is not None or args.weak or args.approximate or args.freqs:
+            raise ValueError("--poles, --weak, --freqs and --approximate need a MODEL (the Fly Safe "
+                             "bank has its own design)")
         config = load_config(args.config)
         banks = fly_safe_banks(config)
         groups = [(f"{axis}/{kind}", bank) for axis, kinds in banks.items()
@@ -189,7 +228,7 @@ def cmd_synthesize(args):
     else:
         model = _load_model(args.model, args.config, args.axis)
         rows, names = _rows_and_names(args, model, np.eye(model.mf, dtype=int).tolist())
-        groups = [(model.name, synthesize(model, rows, poles, freqs=freqs, names=names))]
+        groups = [(model.name, _bank(model, rows, args, poles, freqs, names))]
     if args.json:
         print(json.dumps({name: {"filters": [_filter_json(f) for f in bank],
                                  "signature": fault_signature(bank).tolist(),
@@ -200,6 +239,10 @@ def cmd_synthesize(args):
         print(f"== {name}: {len(bank)} residual filters, total order {bank.order}")
         for f in bank:
             print(f.describe())
+        perf = performance(bank, freqs) if any(f.model.mw for f in bank) else []
+        for f, p in zip(bank, perf):
+            print(f"{f.name}: fault-to-noise gap {p.gap:.6g} (beta {p.beta:.6g}, gamma {p.gamma:.6g}; "
+                  f"{_design_text(f)})")
         print("fault signature (Eq. 8):")
         print(_matrix_text(fault_signature(bank), _faults(bank)))
         print("decision table:")
@@ -224,10 +267,11 @@ def cmd_generate(args):
     rows = _spec_rows(args.spec, model.mf)
     freqs = None if args.weak else (_freqs_arg(args.freqs) if args.freqs else (0,))
     poles = _poles_arg(args.poles) if args.poles else None
+    approximate = _approximate_options(args, poles)
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     try:
         summary = generate_model(args.model, rows, args.out, freqs=freqs, poles=poles, config_path=args.config,
-                                 arith=args.arith, log=log)
+                                 arith=args.arith, log=log, approximate=approximate)
     except OutputError as exc:
         print(f"tvcfdi generate: {exc}", file=sys.stderr)
         return 2
@@ -264,6 +308,21 @@ def build_parser():
                     "C generation is the companion command generate-firmware.")
     sub = parser.add_subparsers(dest="command", required=True)
 
+    def approximate_args(p, freqs=True):
+        if freqs:
+            p.add_argument("--freqs", help="strong detection at these frequencies (rad/s, comma-separated; "
+                                           "default 0); with --approximate also where the gap's fault "
+                                           "side is measured (--weak: the whole axis)")
+        p.add_argument("--approximate", action="store_true",
+                       help="approximate FDI: decouple exactly, then maximise the fault-to-noise gap "
+                            "(numeric at the parameter values; docs/synthesis.md)")
+        p.add_argument("--gap-target", type=float, help="with --approximate: the least order whose gap "
+                                                        "reaches this value (error if none does)")
+        p.add_argument("--max-order", type=int, help="with --approximate: highest filter degree searched")
+        p.add_argument("--extra-pole", type=float,
+                       help="with --approximate: rad/s of the poles the noise whitening does not supply "
+                            "(default: ten times the fastest dynamics)")
+
     def model_args(p, optional=False):
         p.add_argument("model", nargs="?" if optional else None,
                        help="power-stage | mechanical | mechanical-eq15 | a TOML model file"
@@ -281,6 +340,7 @@ def build_parser():
                    help="synthesise the rows (--spec, else the paper's or every achievable row) and "
                         "print each residual's fault sensitivity and fault-to-noise gap")
     p.add_argument("--spec", help="with --performance: spec rows as JSON, e.g. '[[1,0],[0,1]]'")
+    approximate_args(p)
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("synthesize", help="residual filters by the nullspace method",
@@ -294,6 +354,7 @@ def build_parser():
                                    "'[\"-1+2j\", \"-1-2j\"]'), or one list per spec row")
     p.add_argument("--weak", action="store_true",
                    help="weak detection (nonzero transfer) instead of strong at DC")
+    approximate_args(p)
     p.set_defaults(func=cmd_synthesize)
 
     p = sub.add_parser("generate", help="verified C for any model (synthesise, generate, prove bit-exact)",
@@ -305,6 +366,7 @@ def build_parser():
     p.add_argument("--weak", action="store_true", help="weak detection (nonzero transfer) instead of strong at DC")
     p.add_argument("--freqs", help="strong detection at these frequencies (rad/s, comma-separated; default 0)")
     p.add_argument("--poles", help="filter poles as JSON (as synthesize --poles)")
+    approximate_args(p, freqs=False)
     p.add_argument("--config", help="FDI configuration TOML (docs/generate.md); default: every value derived")
     p.add_argument("--arith", choices=("float32", "q31"), default="float32", help="arithmetic of the C")
     p.add_argument("--out", required=True, help="output directory (new, empty or generated by tvc-fdi)")

@@ -65,6 +65,7 @@ from codegen.fdi.model import ModelError
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.simulation import (excitation, numeric_state_space, simulate_linear, step_fault,
                                     unstable_rate)
+from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.synthesis import synthesize
 from sim_harness.verify.reference import run_float32, run_float64
 
@@ -328,13 +329,15 @@ def observed_signature(design, runs, model, status_of, onset, warm):
 
 
 def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path=None, arith="float32",
-                   log=print):
+                   log=print, approximate=None):
     """Synthesise, configure, simulate, generate and verify; returns the pipeline's summary
-    with ``summary.checked`` carrying the signature and the derivations."""
+    with ``summary.checked`` carrying the signature and the derivations. ``approximate``:
+    None (exact synthesis) or the options of :func:`codegen.fdi.approximate.afd_synthesize`."""
     check_writable(out)
     model = load_model_file(model_path)
     _check_model(model, spec)
-    bank = synthesize(model, spec, poles, freqs=freqs)
+    bank = (synthesize(model, spec, poles, freqs=freqs) if approximate is None
+            else afd_synthesize(model, spec, freqs=freqs, **approximate))
     cfg = load_model_config(config_path, model)
     rate, warm, n, onset = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s,
                                 cfg.raw["fdi"].get("inhibit_samples"))

@@ -23,7 +23,11 @@ class ResidualFilter:
     (signal names, ordered [y; u]); ``numerators`` (per input, descending
     coefficient tuples of sympy expressions); ``denominator`` (monic,
     descending); ``fault_numerators`` (per model fault, the numerator of
-    ``Rf_j`` over the same denominator); ``order`` (McMillan degree).
+    ``Rf_j`` over the same denominator); ``order`` (McMillan degree);
+    ``method`` (``"exact"``; ``"approximate"``: fault-to-noise gap
+    maximised; ``"model-matching"``); ``closed_form`` (True: coefficients
+    are expressions of the model's parameters; False: numbers, valid only
+    at the parameter values the design was computed at).
     """
 
     name: str
@@ -35,6 +39,8 @@ class ResidualFilter:
     fault_numerators: tuple
     order: int
     s: sp.Symbol = sp.Symbol("s")
+    method: str = "exact"
+    closed_form: bool = True
 
     def _row(self, nums):
         den = sp.Poly(self.denominator, self.s).as_expr()
@@ -92,14 +98,17 @@ class ResidualFilter:
 
     def describe(self):
         """Readable multi-line form of r = Q(s)[y; u]."""
+        show = (lambda c: c) if self.closed_form else (lambda c: f"{float(c):.10g}")
         poly = lambda cs: " + ".join(
-            f"({c})*s^{len(cs) - 1 - k}" if k < len(cs) - 1 else f"({c})"
+            f"({show(c)})*s^{len(cs) - 1 - k}" if k < len(cs) - 1 else f"({show(c)})"
             for k, c in enumerate(cs) if c != 0).replace("*s^1 ", "*s ") or "0"
         den = poly(self.denominator)
         terms = [f"  + [{poly(num)}] * {name}" for name, num in zip(self.inputs, self.numerators)
                  if any(c != 0 for c in num)]
+        how = "" if self.method == "exact" else f", {self.method}" + (
+            "" if self.closed_form else ", numeric at the parameter values")
         return (f"{self.name} (order {self.order}, signature {list(self.spec)} over "
-                f"{self.model.fault_names}):\n  r = 1/({den}) *\n" + "\n".join(terms))
+                f"{self.model.fault_names}{how}):\n  r = 1/({den}) *\n" + "\n".join(terms))
 
 
 @dataclass(frozen=True)

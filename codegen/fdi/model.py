@@ -419,6 +419,26 @@ class FDIModel:
                 clone.__dict__[k] = self.__dict__[k]
         return clone
 
+    def noise_as_disturbances(self):
+        """The same plant with the noise inputs appended to the disturbances
+        (to be decoupled exactly), on the same realisation; None without noise."""
+        if not self.mw:
+            return None
+        mu, md = self.mu, self.md
+        keep = dict(name=self.name, outputs=self.outputs, controls=self.controls,
+                    disturbances=self.disturbances + self.noise, faults=self.faults,
+                    parameters=self.parameters, description=self.description)
+        if self._noise_ss is not None:
+            A, B, C, D = self.ss
+            Bw, Dw = self._noise_ss
+            cols = lambda M, a, b: M[:, a:b]
+            return FDIModel.from_ss(A, cols(B, 0, mu), cols(B, mu, mu + md).row_join(Bw),
+                                    cols(B, mu + md, B.shape[1]), C, cols(D, 0, mu),
+                                    cols(D, mu, mu + md).row_join(Dw), cols(D, mu + md, D.shape[1]),
+                                    states=self.states, s=self.s, **keep)
+        return FDIModel.from_tf(self.Gu if mu else None, self.Gd.row_join(self.Gw), self.Gf, self.s,
+                                **keep)
+
     def __repr__(self):
         return (f"FDIModel({self.name!r}: {self.p} outputs, {self.mu} controls, "
                 f"{self.md} disturbances, {self.mf} faults"

@@ -173,18 +173,24 @@ def explain_infeasible(model, detect, decouple, freqs):
                      f"every proper residual filter that decouples those {how}")
 
 
+def least_degree(model, numeric, row, freqs):
+    """Least degree of a kernel vector (of the QQ kernel ``numeric`` for
+    ``row``) responding to every detected fault; SynthesisError with the
+    reason when none of degree <= n does."""
+    detect = [j for j, x in enumerate(row) if x]
+    for delta in range(model.degree_bound + 1):
+        if all(detectable(numeric, j, freqs, delta) for j in detect):
+            return delta
+    decouple = [j for j, x in enumerate(row) if not x]
+    _, message = explain_infeasible(model, detect, decouple, freqs)
+    raise SynthesisError(f"{model.name}: spec row {list(row)} over {model.fault_names}: {message}")
+
+
 def _synthesize_row(model, row, poles, freqs, stability_degree, name, row_index=0):
     detect = [j for j, x in enumerate(row) if x]
     decouple = [j for j, x in enumerate(row) if not x]
     numeric = ResidualKernel(model, detect, decouple, numeric=True)
-    degree = None
-    for delta in range(model.degree_bound + 1):
-        if all(detectable(numeric, j, freqs, delta) for j in detect):
-            degree = delta
-            break
-    if degree is None:
-        _, message = explain_infeasible(model, detect, decouple, freqs)
-        raise SynthesisError(f"{model.name}: spec row {list(row)} over {model.fault_names}: {message}")
+    degree = least_degree(model, numeric, row, freqs)
     symbolic = numeric if model.domain == numeric.domain else ResidualKernel(
         model, detect, decouple, numeric=False)
     polys = _choose_vector(symbolic, degree, detect, freqs, model)
