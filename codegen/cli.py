@@ -193,13 +193,13 @@ def _design_freqs(args):
 def _approximate_options(args, poles):
     """None (exact synthesis), or the afd_synthesize options of --approximate."""
     if not args.approximate:
-        if args.gap_target is not None or args.max_order is not None or args.extra_pole is not None:
-            raise ValueError("--gap-target, --max-order and --extra-pole need --approximate")
+        if args.gap_target is not None or args.max_order is not None or args.fastest_pole is not None:
+            raise ValueError("--gap-target, --max-order and --fastest-pole need --approximate")
         return None
     if poles is not None:
         raise ValueError("--poles does not apply to --approximate (the noise whitening sets the "
-                         "poles; --extra-pole places any it does not supply)")
-    return {"gap_target": args.gap_target, "max_order": args.max_order, "extra_pole": args.extra_pole}
+                         "poles; --fastest-pole places any it does not supply)")
+    return {"gap_target": args.gap_target, "max_order": args.max_order, "fastest_pole": args.fastest_pole}
 
 
 def _bank(model, rows, args, poles, freqs, names):
@@ -319,7 +319,7 @@ def build_parser():
         p.add_argument("--gap-target", type=float, help="with --approximate: the least order whose gap "
                                                         "reaches this value (error if none does)")
         p.add_argument("--max-order", type=int, help="with --approximate: highest filter degree searched")
-        p.add_argument("--extra-pole", type=float,
+        p.add_argument("--fastest-pole", type=float,
                        help="with --approximate: rad/s of the poles the noise whitening does not supply "
                             "(default: ten times the fastest dynamics)")
 

@@ -27,12 +27,17 @@ then ``|Rw(iw)| = 1`` at every frequency. ``x`` is chosen to maximise
 Rayleigh quotient, else a multi-start search), the filter is realised with
 ``phi``, and its gap is measured exactly (critical points, no grid) against
 the exact-synthesis filter of the row, of which it keeps the better.
-Non-standard cases (noise that does not reach a frequency: ``phi`` with
-roots on the imaginary axis, or of lower degree than the filter's
-numerators) get the nearest stable completion: axis roots moved to real
-part ``-0.1 |root|`` (``-stability_degree`` at the origin), missing poles
-placed at ``-extra_pole`` (default: ten times the fastest dynamics); the
-measured gap says what that costs.
+Non-standard cases get the nearest stable completion, and every design
+keeps its poles within a speed limit ``fastest_pole`` (default ten times
+the fastest dynamics of the model, rad/s): noise that does not reach some
+frequency lets ``g`` grow there without bound (a resonance where the noise
+vanishes, or a gain rising beyond the model's bandwidth), so whitening
+roots get a damping ratio of at least ``MIN_DAMPING`` (a root on the axis
+moves there; one at the origin to ``-stability_degree``), roots faster
+than the limit are moved onto it, and poles the whitening factor does not
+supply (noise of lower degree than the filter) are placed at
+``-fastest_pole``. The measured gap says what this costs, and the search
+keeps the filter whose *measured* gap is largest.
 
 The coefficients are numbers at the model's parameter values (configured,
 seeded generic where unset): ``ResidualFilter.closed_form`` is False, the
@@ -59,9 +64,10 @@ from codegen.fdi.synthesis import (DEFAULT_STABILITY_DEGREE, SynthesisError, _de
 GRID_POINTS = 400  # frequency grid of the search (the chosen filter's gap is measured exactly)
 RANDOM_STARTS = 8  # seeded random starting points of the multi-start search
 IMPROVEMENT = 1e-6  # relative gap gain below which the lower-order / exact candidate is kept
+MIN_DAMPING = 0.1  # least damping ratio of a whitening pole (an axis zero of the noise is moved there)
 
 
-def afd_synthesize(model, spec, *, freqs=None, gap_target=None, max_order=None, extra_pole=None,
+def afd_synthesize(model, spec, *, freqs=None, gap_target=None, max_order=None, fastest_pole=None,
                    stability_degree=DEFAULT_STABILITY_DEGREE, names=None, seed=0):
     """Solve the approximate FDI problem for every row of ``spec``; an :class:`FDIBank`.
 
@@ -73,22 +79,24 @@ def afd_synthesize(model, spec, *, freqs=None, gap_target=None, max_order=None, 
     reaches it; SynthesisError when none does. Without a target the order
     is the row's least order (``max_order`` raises it: the best gap over
     the orders searched, lower order kept unless strictly better).
-    ``extra_pole`` (rad/s, > 0): where a non-standard design places the
-    poles the whitening factor does not supply.
+    ``fastest_pole`` (rad/s, > 0): the speed limit of the filter's poles
+    and where the poles the whitening factor does not supply go (default
+    ten times the fastest dynamics). ``stability_degree`` (rad/s): where a
+    whitening root at the origin is moved.
     """
     rows = _normalise_spec(model, spec)
     freqs = _check_freqs(freqs)
     if gap_target is not None and not (np.isfinite(float(gap_target)) and float(gap_target) > 0):
         raise SynthesisError(f"gap_target {gap_target!r}: expected a positive finite number")
-    if extra_pole is not None and not (np.isfinite(float(extra_pole)) and float(extra_pole) > 0):
-        raise SynthesisError(f"extra_pole {extra_pole!r}: expected a positive number (rad/s)")
+    if fastest_pole is not None and not (np.isfinite(float(fastest_pole)) and float(fastest_pole) > 0):
+        raise SynthesisError(f"fastest_pole {fastest_pole!r}: expected a positive number (rad/s)")
     if max_order is not None and (int(max_order) != max_order or max_order < 0):
         raise SynthesisError(f"max_order {max_order!r}: expected a non-negative integer")
     filters = []
     for i, row in enumerate(rows):
         row = tuple(int(x) for x in row)
         name = names[i] if names else _default_name(model, row)
-        design = _RowDesign(model, row, name, freqs, stability_degree, extra_pole, seed)
+        design = _RowDesign(model, row, name, freqs, stability_degree, fastest_pole, seed)
         filters.append(design.solve(gap_target, max_order))
     return FDIBank(tuple(filters), name=model.name)
 
@@ -119,7 +127,7 @@ class _RowDesign:
     """One spec row: the exact reference, the noise-decoupled alternative,
     and the gap-maximising filter per degree."""
 
-    def __init__(self, model, row, name, freqs, stability_degree, extra_pole, seed):
+    def __init__(self, model, row, name, freqs, stability_degree, fastest_pole, seed):
         self.model, self.row, self.name, self.freqs = model, row, name, freqs
         self.stability_degree = stability_degree
         self.rng = np.random.default_rng(seed)
@@ -135,9 +143,9 @@ class _RowDesign:
         ref += [abs(z) for z in np.roots([float(c) for c in self.dw.all_coeffs()])] if self.dw.degree() > 0 else []
         ref += [float(w) for w in freqs or ()]
         ref = [r for r in ref if r > 1e-9] or [1.0]
-        self.grid = np.concatenate([[0.0], np.logspace(np.log10(min(ref)) - 2, np.log10(max(ref)) + 2,
-                                                       GRID_POINTS)])
-        self.extra_pole = float(extra_pole) if extra_pole is not None else 10 * max(ref)
+        self.fastest_pole = float(fastest_pole) if fastest_pole is not None else 10 * max(ref)
+        self.grid = np.concatenate([[0.0], np.logspace(np.log10(min(ref)) - 2,
+                                                       np.log10(self.fastest_pole), GRID_POINTS)])
 
     def _noise_transfer(self, subs):
         """``Gw = Ghat / dw`` at the parameter values: ``dw`` the monic lcm of the
@@ -335,7 +343,7 @@ class _RowDesign:
         top = max(q.degree() for q in nums + fnums)
         den = phi
         if top > phi.degree():
-            den = den * sp.Poly((s + sp.Rational(f"{self.extra_pole:.12g}")) ** (top - phi.degree()), s,
+            den = den * sp.Poly((s + sp.Rational(f"{self.fastest_pole:.12g}")) ** (top - phi.degree()), s,
                                 domain=QQ)
         den = den.monic()
         scale = sp.Integer(1)
@@ -369,8 +377,12 @@ class _RowDesign:
         moved = []
         for r in roots:
             size = abs(r)
-            if r.real > -1e-7 * max(size, 1.0):
-                r = complex(-self.stability_degree if size < 1e-9 else -0.1 * size, r.imag)
+            if size < 1e-9:
+                r = complex(-self.stability_degree, 0)
+            elif -r.real < MIN_DAMPING * size:
+                r = size * complex(-MIN_DAMPING, np.copysign(np.sqrt(1 - MIN_DAMPING ** 2), r.imag))
+            if abs(r) > self.fastest_pole:
+                r = r * self.fastest_pole / abs(r)
             moved.append(r)
         phi = np.real(np.poly(moved))
         return sp.Poly([sp.Rational(f"{c:.12g}") for c in phi], s, domain=QQ)
