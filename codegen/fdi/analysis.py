@@ -424,12 +424,18 @@ def _gain(num, den, freqs):
 
 
 def _stacked_norm(filt, subs):
-    """``||[Rf_0 Rw]||_inf`` for a 1 x k row: the peak of the sum of the
-    squared gains, over a common denominator."""
+    """``||[Rf_0 Rw]||_inf`` of a residual at the substitutions ``subs``."""
     s = filt.s
     parts = [sp.Poly(filt.fault_numerators[j], s).as_expr() / sp.Poly(filt.denominator, s).as_expr()
              for j, x in enumerate(filt.spec) if x == 0] + list(filt.Rw)
-    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs))) for e in parts]
+    return row_norm(parts, s, subs)
+
+
+def row_norm(parts, s, subs=None):
+    """``||[H_1 ... H_k]||_inf`` of a 1 x k row of stable rational functions of
+    ``s`` (numeric once ``subs`` are applied): the peak of the sum of the
+    squared gains over a common denominator, at exact critical points."""
+    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs or {}))) for e in parts]
     parts = [e for e in parts if e != 0]
     if not parts:
         return 0.0

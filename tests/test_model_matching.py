@@ -1,0 +1,114 @@
+"""Exact model matching (codegen.fdi.model_matching): Q [Gu Gd Gf; I 0 0] =
+[0 0 Mr], proper, stable, least order; SynthesisError when impossible.
+Book examples (Varga 2017, Examples 5.12 and 5.13, as in FaultDetectionTools.jl
+Examples/Ex5_12.jl, Ex5_13.jl); every check here is ours."""
+import random
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from codegen import FDIModel, SynthesisError, synthesize
+from codegen.fdi.model_matching import emm_synthesize, matching_distance
+from fdi_checks import assert_proper_stable, numeric_subs
+
+s = sp.Symbol("s")
+
+
+def assert_matches(filt, row):
+    """Rf = Mr row and u, d decoupled, exactly (transfer matrices at the values)."""
+    m = filt.model
+    subs = numeric_subs(m)
+    G = m.G.subs(subs)
+    Q = filt.Q
+    Qy, Qu = Q[:, :m.p], Q[:, m.p:]
+    if m.mu:
+        assert all(sp.cancel(e) == 0 for e in Qy * G[:, :m.mu] + Qu)
+    if m.md:
+        assert all(sp.cancel(e) == 0 for e in Qy * G[:, m.mu:m.mu + m.md])
+    Rf = Qy * G[:, m.mu + m.md:]
+    assert all(sp.cancel(a - sp.sympify(b)) == 0 for a, b in zip(Rf, row)), (Rf, row)
+    assert all(sp.cancel(a - b) == 0 for a, b in zip(filt.Rf, Rf))
+    assert_proper_stable(filt)
+
+
+def test_example_5_12_triplex_sensors():
+    """Example 5.12: Gu = 1 gu, Gd = 1 gd (triplex sensor redundancy), Gf = I,
+    Mr = [[0 1 -1], [-1 0 1], [1 -1 0]]: the solution is Q = [Mr 0], order 0
+    (unique: Qy Gf = Mr fixes Qy, and Mr 1 = 0 makes Qu = 0)."""
+    rng = random.Random(7)
+    r = lambda: sp.Rational(rng.randint(1, 9), rng.randint(1, 4))
+    gu = (r() * s + r()) / (s**2 + 3 * s + r())
+    gd = r() / (s + 2)
+    ones = sp.ones(3, 1)
+    m = FDIModel.from_tf(ones * gu, ones * gd, sp.eye(3), s)
+    Mr = sp.Matrix([[0, 1, -1], [-1, 0, 1], [1, -1, 0]])
+    bank = emm_synthesize(m, Mr)
+    for i, f in enumerate(bank):
+        assert f.order == 0 and f.method == "model-matching" and not f.closed_form
+        assert list(f.Q) == list(Mr[i, :]) + [0]
+        assert_matches(f, Mr[i, :])
+    assert matching_distance(bank, Mr) == [0, 0, 0]
+
+
+def ex5_13():
+    """Example 5.13: Gu = Gf as printed (zeros at infinity and at the origin)."""
+    G = sp.Matrix([[s / (s**2 + 3 * s + 2), 1 / (s + 2)], [s / (s + 1), 0], [0, 1 / (s + 2)]])
+    return FDIModel.from_tf(G, None, G, s)
+
+
+def test_example_5_13_needs_the_plant_zeros():
+    """Example 5.13: Mr = I has no proper stable solution (the book updates Mr
+    by a factor M); a reference that keeps the zero at the origin and rolls
+    off at infinity is matched exactly with first-order filters."""
+    m = ex5_13()
+    with pytest.raises(SynthesisError, match=r"Mr row 0 .*at s = 0"):
+        emm_synthesize(m, sp.eye(2))
+    with pytest.raises(SynthesisError, match="Mr row 0 = \\[0, 1\\].*no proper filter"):
+        emm_synthesize(m, [[0, 1]])
+    Mr = sp.Matrix([[s / (s + 1), 0], [0, 3 / (s + 3)]])
+    bank = emm_synthesize(m, Mr)
+    assert [f.order for f in bank] == [1, 1]
+    for i, f in enumerate(bank):
+        assert_matches(f, Mr[i, :])
+    assert matching_distance(bank, Mr) == pytest.approx([0, 0], abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_reference_from_an_exact_filter_is_matched_at_least_order(seed):
+    """Mr = Rf of an exact-synthesis filter is achievable: matched exactly,
+    with no more states than that filter."""
+    rng = random.Random(seed)
+    R = lambda: sp.Rational(rng.randint(-9, 9), rng.randint(1, 5))
+    n = 3
+    A = sp.Matrix(n, n, lambda i, j: R()) - 6 * sp.eye(n)
+    M = lambda r, c: sp.Matrix(r, c, lambda i, j: R())
+    m = FDIModel.from_ss(A, M(n, 1), M(n, 1), M(n, 2), M(3, n), Df=M(3, 2))
+    exact = synthesize(m, [[1, 0], [1, 1]], freqs=None)
+    Mr = sp.Matrix([list(f.Rf) for f in exact])
+    bank = emm_synthesize(m, Mr, poles=[-2, -3, -4, -5])
+    for f, e, i in zip(bank, exact, range(2)):
+        assert_matches(f, Mr[i, :])
+        assert f.order <= e.order
+
+
+def test_noise_counts_in_the_distance():
+    Gw = sp.Matrix([[1 / (s + 2)]])
+    m = FDIModel.from_tf(sp.Matrix([1 / (s + 1)]), None, sp.Matrix([[1 / (s + 1)]]), s, Gw=Gw)
+    Mr = [[1 / (s + 1)]]
+    bank = emm_synthesize(m, Mr)
+    assert_matches(bank[0], Mr[0])
+    # Q = [1, -1]: Rw = 1/(s+2), peak 1/2 at DC
+    assert matching_distance(bank, Mr) == pytest.approx([0.5])
+
+
+@pytest.mark.parametrize("Mr, words", [
+    ([[1, 0, 0]], "one column per fault"),
+    ([[1 / (s - 1), 0]], "not stable"),
+    ([[s, 0]], "not proper"),
+    ([[0, 0]], "row 0 is zero"),
+    ([[sp.Symbol("q"), 0]], "not parameters"),
+])
+def test_bad_references(Mr, words):
+    with pytest.raises(SynthesisError, match=words):
+        emm_synthesize(ex5_13(), Mr)
