@@ -34,6 +34,7 @@ from codegen.fdi.analysis import (achievable_specs, decision_table, detectabilit
                                   performance)
 from codegen.fdi.model import ModelError
 from codegen.fdi.model_file import load_model_file
+from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
 from sim_harness import cli as sim_cli
 from sim_harness import verify_cli
@@ -183,6 +184,33 @@ def _performance(model, args, specs, freqs):
     return list(zip(bank, performance(bank, freqs)))
 
 
+def _reference_arg(text, model):
+    """--reference: a JSON list of rows (one entry per fault) of numbers or
+    expressions in s and the model's parameters, e.g. '[["s/(s+1)", 0]]'."""
+    try:
+        rows = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--reference {text!r}: not JSON ({exc.msg}); e.g. '[[\"1/(s+1)\", 0]]'") from None
+    if not (isinstance(rows, list) and rows and all(isinstance(r, list) for r in rows)):
+        raise ValueError(f"--reference {text!r}: expected a list of rows such as '[[\"1/(s+1)\", 0]]'")
+    names = {str(sym): sym for sym in model.parameters}
+    names[str(model.s)] = model.s
+    out = []
+    for i, row in enumerate(rows):
+        entries = []
+        for j, x in enumerate(row):
+            if isinstance(x, bool) or not isinstance(x, (int, float, str)):
+                raise ValueError(f"--reference row {i} entry {j}: {x!r} is not a number or expression")
+            try:
+                entries.append(sp.sympify(str(x), locals=names))
+            except (sp.SympifyError, TypeError, SyntaxError):
+                raise ValueError(f"--reference row {i} entry {j}: cannot read {x!r}") from None
+        out.append(entries)
+    if len({len(r) for r in out}) != 1:
+        raise ValueError(f"--reference {text!r}: rows of different lengths")
+    return sp.Matrix(out)
+
+
 def _design_freqs(args):
     """Detection frequencies: --weak (None), --freqs, else DC."""
     if args.weak and args.freqs:
@@ -225,12 +253,22 @@ def cmd_synthesize(args):
         banks = fly_safe_banks(config)
         groups = [(f"{axis}/{kind}", bank) for axis, kinds in banks.items()
                   for kind, bank in kinds.items()]
+    elif args.reference:
+        if args.spec or args.approximate or args.weak or args.freqs:
+            raise ValueError("--reference sets the rows itself: no --spec, --approximate, --weak or --freqs")
+        model = _load_model(args.model, args.config, args.axis)
+        reference = _reference_arg(args.reference, model)
+        bank = emm_synthesize(model, reference, poles=poles)
+        groups = [(model.name, bank)]
+        distance = dict(zip((f.name for f in bank), matching_distance(bank, reference)))
     else:
         model = _load_model(args.model, args.config, args.axis)
         rows, names = _rows_and_names(args, model, np.eye(model.mf, dtype=int).tolist())
         groups = [(model.name, _bank(model, rows, args, poles, freqs, names))]
     if args.json:
-        print(json.dumps({name: {"filters": [_filter_json(f) for f in bank],
+        print(json.dumps({name: {"filters": [_filter_json(f) | ({"distance": distance[f.name]}
+                                                                if args.reference else {})
+                                             for f in bank],
                                  "signature": fault_signature(bank).tolist(),
                                  "faults": _faults(bank)}
                           for name, bank in groups}, indent=2))
@@ -243,6 +281,8 @@ def cmd_synthesize(args):
         for f, p in zip(bank, perf):
             print(f"{f.name}: fault-to-noise gap {p.gap:.6g} (beta {p.beta:.6g}, gamma {p.gamma:.6g}; "
                   f"{_design_text(f)})")
+        for f in bank if args.reference else ():
+            print(f"{f.name}: model-matching distance ||[Rf - Mr, Rw]||_inf = {distance[f.name]:.6g}")
         print("fault signature (Eq. 8):")
         print(_matrix_text(fault_signature(bank), _faults(bank)))
         print("decision table:")
@@ -355,6 +395,9 @@ def build_parser():
     p.add_argument("--weak", action="store_true",
                    help="weak detection (nonzero transfer) instead of strong at DC")
     approximate_args(p)
+    p.add_argument("--reference", help="exact model matching: the reference Mr as JSON rows, one entry "
+                                       "per fault, numbers or expressions in s, e.g. "
+                                       "'[[\"1/(s+1)\", 0], [0, \"2/(s+2)\"]]'")
     p.set_defaults(func=cmd_synthesize)
 
     p = sub.add_parser("generate", help="verified C for any model (synthesise, generate, prove bit-exact)",

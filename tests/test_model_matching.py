@@ -112,3 +112,41 @@ def test_noise_counts_in_the_distance():
 def test_bad_references(Mr, words):
     with pytest.raises(SynthesisError, match=words):
         emm_synthesize(ex5_13(), Mr)
+
+
+EX513 = '''
+[model]
+name = "ex513"
+[controls]
+u1 = {}
+u2 = {}
+[faults]
+f1 = {}
+f2 = {}
+[outputs]
+y1 = { equation = "s/(s^2+3*s+2)*(u1 + f1) + (u2 + f2)/(s+2)" }
+y2 = { equation = "s/(s+1)*(u1 + f1)" }
+y3 = { equation = "(u2 + f2)/(s+2)" }
+'''
+
+
+def test_cli_reference(tmp_path, capsys):
+    import json
+
+    from codegen.cli import main
+
+    path = tmp_path / "ex513.toml"
+    path.write_text(EX513)
+    assert main(["synthesize", str(path), "--reference", '[["s/(s+1)", 0], [0, "3/(s+3)"]]',
+                 "--json"]) == 0
+    (bank,) = json.loads(capsys.readouterr().out).values()
+    assert [f["distance"] for f in bank["filters"]] == [0, 0]
+    assert [f["method"] for f in bank["filters"]] == ["model-matching"] * 2
+    assert bank["filters"][1]["Rf"] == ["0", "3/(s + 3)"]
+    for argv, words in ((["--reference", "[[1, 0]]"], "at s = 0"),
+                        (["--reference", '[["1/(", 0]]'], "cannot read"),
+                        (["--reference", "[[1, 0]]", "--spec", "[[1, 0]]"], "no --spec"),
+                        (["--reference", "{}"], "expected a list of rows")):
+        code = main(["synthesize", str(path)] + argv)
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err, (argv, err)
