@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 
 from codegen import FDIModel, SynthesisError, synthesize
-from codegen.fdi.model_matching import emm_synthesize, matching_distance
+from codegen.fdi.model_matching import amm_synthesize, emm_synthesize, matching_distance
 from fdi_checks import assert_proper_stable, numeric_subs
 
 s = sp.Symbol("s")
@@ -150,3 +150,43 @@ def test_cli_reference(tmp_path, capsys):
         code = main(["synthesize", str(path)] + argv)
         err = capsys.readouterr().err
         assert code == 2 and words in err and "Traceback" not in err, (argv, err)
+
+
+# ------------------------------------------------------- approximate matching
+def test_amm_noise_trade_off_reaches_the_lower_bound():
+    """y = (u + f)/(s+1) + w/(s+2), Mr = 1/(s+1): any decoupling filter has
+    Rf = c(s)/(s+1), Rw = c(s)/(s+2), so at DC the distance is at least
+    min_c sqrt((c-1)^2 + c^2/4) = 1/sqrt(5) (c = 4/5); the exact match (c = 1)
+    has 1/2."""
+    m = FDIModel.from_tf(sp.Matrix([1 / (s + 1)]), None, sp.Matrix([[1 / (s + 1)]]), s,
+                         Gw=sp.Matrix([[1 / (s + 2)]]))
+    Mr = [[1 / (s + 1)]]
+    assert matching_distance(emm_synthesize(m, Mr), Mr) == pytest.approx([0.5])
+    bank = amm_synthesize(m, Mr)
+    assert bank[0].method == "approximate-model-matching" and not bank[0].closed_form
+    assert matching_distance(bank, Mr) == pytest.approx([1 / np.sqrt(5)], rel=1e-6)
+    assert_proper_stable(bank[0])
+
+
+def test_amm_example_5_13_identity_reference():
+    """Example 5.13 with Mr = I (no exact solution): every decoupling filter
+    has Rf_1(0) = 0 (f1 enters with u1 through a zero at s = 0) and Rf_2(inf)
+    = 0 (f2 only through strictly proper channels), so each row's distance
+    is at least 1; the approximate filters attain 1, first order, with u
+    decoupled exactly."""
+    m = ex5_13()
+    bank = amm_synthesize(m, sp.eye(2))
+    assert matching_distance(bank, sp.eye(2)) == pytest.approx([1, 1], rel=1e-6)
+    subs = numeric_subs(m)
+    for f in bank:
+        assert f.order == 1
+        assert all(sp.cancel(e) == 0 for e in f.Q[:, :m.p] * m.Gu.subs(subs) + f.Q[:, m.p:])
+        assert_proper_stable(f)
+
+
+def test_amm_keeps_an_exact_match():
+    m = ex5_13()
+    Mr = sp.Matrix([[s / (s + 1), 0], [0, 3 / (s + 3)]])
+    bank = amm_synthesize(m, Mr)
+    assert matching_distance(bank, Mr) == pytest.approx([0, 0], abs=1e-12)
+    assert [f.method for f in bank] == ["model-matching"] * 2

@@ -27,6 +27,8 @@ performance measure is :func:`matching_distance`, ``||[Rf - Mr, Rw]||_inf``.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import sympy as sp
 from sympy.polys.domains import QQ
@@ -204,7 +206,7 @@ def _pad(coeffs, width):
 def _filter(model, kernel, basis, x, d, name, index):
     """``Q = (x B) / d`` with ``d`` monic; its Rf equals the row exactly."""
     s = model.s
-    xq = [QQ.from_sympy(sp.nsimplify(c)) for c in x]
+    xq = [QQ.from_sympy(sp.Rational(c)) for c in x]
     vec = [[sum((c * b[j][i] for c, b in zip(xq, basis)), QQ.zero) for i in range(model.p)]
            for j in range(len(basis[0]))]
     vy, vu, _ = kernel.residual_polynomials(vec)
@@ -240,3 +242,107 @@ def matching_distance(bank, Mr, values=None):
         parts = [filt.Rf[0, j] - ref[0, j] for j in range(m.mf)] + list(filt.Rw)
         out.append(row_norm(parts, filt.s, subs))
     return out
+
+
+def amm_synthesize(model, Mr, *, order=None, poles=None, stability_degree=DEFAULT_STABILITY_DEGREE,
+                   names=None):
+    """Approximate model matching (AMMP; FaultDetectionTools.jl ``ammsyn``):
+    per row of ``Mr``, a proper stable filter decoupling u and d that
+    minimises ``||[Rf - Mr_i, Rw]||_inf`` (:func:`matching_distance`).
+
+    The denominator is fixed, ``d = e t`` (``e`` the row's denominator,
+    ``t`` of degree ``order`` from ``poles``, else ``(s +
+    stability_degree)^order``); the distance is then a convex function of
+    the kernel coordinates ``x`` of the numerator (``Rf`` and ``Rw`` are
+    linear in ``x``), minimised on a frequency grid as ``min gamma`` subject
+    to ``gamma^2 >= |x Z(iw)/d - Mr(iw)|^2 + |x W(iw)/d|^2`` (SLSQP), then
+    measured exactly. ``order`` None tries 0..n and keeps the lowest order
+    within 1 % of the best distance. The exact solution
+    (:func:`emm_synthesize`) competes where it exists. Numeric at the
+    parameter values (``method`` "approximate-model-matching")."""
+    ref = _reference(model, Mr)
+    per_row = _poles_per_row(poles, ref.shape[0])
+    kernel = ResidualKernel(model, range(model.mf), (), numeric=True)
+    orders = range(model.degree_bound + 1) if order is None else [int(order)]
+    filters = []
+    for i in range(ref.shape[0]):
+        name = names[i] if names else f"r_mm{i + 1}"
+        row = ref[i, :]
+        found = []
+        try:
+            exact = _match_row(model, kernel, row, per_row[i], stability_degree, name, i,
+                               model.degree_bound)
+            found.append((matching_distance(FDIBank((exact,)), row)[0], exact.order, exact))
+        except SynthesisError:
+            pass
+        for k in orders:
+            filt = _amm_row(model, kernel, row, k, per_row[i], stability_degree, name, i)
+            if filt is not None:
+                found.append((matching_distance(FDIBank((filt,)), row)[0], filt.order, filt))
+        if not found:
+            raise SynthesisError(f"{model.name}: Mr row {i}: no proper stable filter of the orders "
+                                 f"{list(orders)} decouples the controls and disturbances")
+        best = min(d for d, _, _ in found)
+        filters.append(min((f for f in found if f[0] <= best * 1.01 + 1e-12), key=lambda f: f[1])[2])
+    return FDIBank(tuple(filters), name=model.name)
+
+
+def _amm_row(model, kernel, row, k, poles, stability_degree, name, index):
+    """The best filter with denominator ``e t``, ``deg t = k``; None without
+    a kernel vector of the degree a proper filter allows."""
+    from scipy.optimize import minimize
+
+    s = model.s
+    e = sp.Poly(sp.lcm_list([sp.fraction(x)[1] for x in row]), s, domain=QQ).monic()
+    if poles is not None:
+        factors = [s - re if size == 1 else (s - re) ** 2 + im ** 2
+                   for re, im, size in _first_poles(poles, k, name, index)]
+        t = sp.Poly(sp.Mul(*factors), s, domain=QQ)
+    else:
+        t = sp.Poly((s + sp.nsimplify(stability_degree)) ** k, s, domain=QQ)
+    d = e * t
+    basis = kernel.basis(d.degree())
+    if not basis:
+        return None
+    subs = dict(zip(model.symbols, model.generic_values()))
+    A = np.array(model.ss[0].subs(subs).evalf(), dtype=float) if model.degree_bound else np.zeros((0, 0))
+    ref = [abs(z) for z in np.linalg.eigvals(A)] if A.size else []
+    ref += [abs(z) for z in np.roots([float(c) for c in d.all_coeffs()])] if d.degree() else []
+    ref = [r for r in ref if r > 1e-9] or [1.0]
+    w = np.concatenate([[0.0], np.logspace(np.log10(min(ref)) - 2, np.log10(max(ref)) + 2, 300)])
+    at = lambda coeffs: np.polyval([float(c) for c in reversed(coeffs)], 1j * w) if coeffs else 0 * w
+    dw = np.polyval([float(c) for c in d.all_coeffs()], 1j * w)
+    Z = np.array([[at(zj) / dw for zj in kernel._apply(vec, kernel.Bs, kernel.Ds)] for vec in basis])
+    M = np.array([np.asarray(sp.lambdify(s, x, "numpy")(1j * w), dtype=complex) * np.ones(len(w))
+                  for x in row])  # (mf, nw)
+    if model.mw:
+        Gw = sp.lambdify(s, model.Gw.subs(subs), "numpy")
+        G = np.array([np.atleast_2d(np.asarray(Gw(1j * wk), dtype=complex)) for wk in w])  # (nw, p, mw)
+        vy = np.array([[at([v[i] for v in vec]) / dw for i in range(model.p)] for vec in basis])
+        W = np.einsum("bpw,wpk->bkw", vy, G)  # (m, mw, nw)
+    else:
+        W = np.zeros((len(basis), 0, len(w)))
+    # stacked real least-squares form: residual(x) = x @ P - q, per frequency blocks
+    P = np.concatenate([Z, W], axis=1)  # (m, mf + mw, nw)
+    q = np.concatenate([M, np.zeros((W.shape[1], len(w)))], axis=0)  # (mf + mw, nw)
+    Pr = np.concatenate([P.real, P.imag], axis=1)
+    qr = np.concatenate([q.real, q.imag], axis=0)
+    m = len(basis)
+    x0 = np.linalg.lstsq(Pr.reshape(m, -1).T, qr.reshape(-1), rcond=None)[0]
+    resid = lambda x: np.einsum("a,acw->cw", x, Pr) - qr
+    err = lambda x: np.sum(resid(x) ** 2, axis=0)
+
+    def jac(z):  # d/dz of gamma^2 - err_w(x), one row per frequency
+        grad = -2 * np.einsum("cw,acw->wa", resid(z[:-1]), Pr)
+        return np.hstack([grad, np.full((len(w), 1), 2 * z[-1])])
+
+    g0 = float(np.sqrt(err(x0).max()))
+    res = minimize(lambda z: z[-1], np.append(x0, g0 * 1.01 + 1e-12), method="SLSQP",
+                   jac=lambda z: np.eye(len(z))[-1],
+                   constraints=[{"type": "ineq", "fun": lambda z: z[-1] ** 2 - err(z[:-1]), "jac": jac}],
+                   options={"maxiter": 300, "ftol": 1e-12})
+    x = res.x[:-1] if res.success and np.sqrt(err(res.x[:-1]).max()) <= g0 else x0
+    scale = np.max(np.abs(x)) or 1.0
+    xq = [sp.Rational(f"{v:.12g}") for v in np.round(x / scale, 9) * scale]
+    filt = _filter(model, kernel, basis, xq, d, name, index)
+    return dataclasses.replace(filt, method="approximate-model-matching")
