@@ -407,6 +407,11 @@ def _peak(P, Q):
     P, Q = np.trim_zeros(P, "f"), np.trim_zeros(Q, "f")
     if len(P) == 0:
         return 0.0
+    scale_p, scale_q = np.max(np.abs(P)), np.max(np.abs(Q))  # exact coefficients can be huge
+    return float(_peak_scaled(P / scale_p, Q / scale_q) * (scale_p / scale_q))
+
+
+def _peak_scaled(P, Q):
     crit = np.roots(np.polysub(np.polymul(np.polyder(P), Q), np.polymul(P, np.polyder(Q)))) \
         if len(P) + len(Q) > 2 else np.array([])
     xs = [0.0] + [z.real for z in crit if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real > 0]
@@ -419,7 +424,8 @@ def _peak(P, Q):
 def _gain(num, den, freqs):
     """``||num/den||_inf`` (freqs None) or ``min_w |num/den(iw)|`` over freqs."""
     if freqs is None:
-        return float(np.sqrt(_peak(_abs2(num), _abs2(den))))
+        scale = np.max(np.abs(den))
+        return float(np.sqrt(_peak(_abs2(np.asarray(num) / scale), _abs2(np.asarray(den) / scale))))
     return float(min(abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w)) for w in freqs))
 
 

@@ -299,8 +299,7 @@ class FDIModel:
         Bw, Dw = self._noise_ss
         if A.shape[0] == 0:
             return Dw
-        X = (self.s * sp.eye(A.shape[0]) - A).LUsolve(Bw)
-        return (C * X + Dw).applyfunc(lambda e: sp.cancel(sp.together(e)))
+        return _rational_matrix(*_ss_polynomial_form(A, Bw, C, Dw, self.domain), self.domain, self.s)
 
     @property
     def fault_names(self):
@@ -365,13 +364,7 @@ class FDIModel:
         """The transfer matrix [Gu Gd Gf] as a sympy Matrix of rational functions of s."""
         if self._G is not None:
             return self._G
-        den, N = self.polynomial_form
-        dom = self.domain
-        den_expr = sp.Add(*[dom.to_sympy(c) * self.s**k for k, c in enumerate(den)])
-        p, m = N.shape
-        lists = [c.to_list() for c in N.coeffs]
-        return sp.Matrix(p, m, lambda i, j: sp.cancel(
-            sp.Add(*[dom.to_sympy(L[i][j]) * self.s**k for k, L in enumerate(lists)]) / den_expr))
+        return _rational_matrix(*self.polynomial_form, self.domain, self.s)
 
     def block(self, role):
         """Gu, Gd or Gf as a sympy Matrix."""
@@ -490,6 +483,15 @@ def _ss_polynomial_form(A, B, C, D, domain):
             term = term + Cm * Ms[n - 1 - j] * Bm
         coeffs.append(term)
     return c, PolynomialMatrix(tuple(coeffs), domain)
+
+
+def _rational_matrix(den, N, dom, s):
+    """``N(s) / den(s)`` (ascending coefficients over ``dom``) as a sympy Matrix, entries cancelled."""
+    den_expr = sp.Add(*[dom.to_sympy(c) * s**k for k, c in enumerate(den)])
+    p, m = N.shape
+    lists = [c.to_list() for c in N.coeffs]
+    return sp.Matrix(p, m, lambda i, j: sp.cancel(
+        sp.Add(*[dom.to_sympy(L[i][j]) * s**k for k, L in enumerate(lists)]) / den_expr))
 
 
 def _trace(M, domain):
