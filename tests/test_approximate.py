@@ -316,3 +316,15 @@ def test_generate_takes_the_approximate_bank(noisy, tmp_path, capsys):
                  "--gap-target", "1e6", "--out", str(tmp_path / "none"), "--quiet"])
     assert code == 2 and "below the target" in capsys.readouterr().err
     assert not (tmp_path / "none").exists()
+
+
+def test_norms_survive_huge_exact_coefficients():
+    """performance scales coefficients before squaring them: a filter whose
+    numerators and denominator are all multiplied by 1e150 has the same gap."""
+    (f,) = afd_synthesize(ex5_11_model(), [[1, 0]], fastest_pole=3)
+    big = sp.Integer(10) ** 150
+    scaled = ResidualFilter(f.name, f.model, f.spec, f.inputs,
+                            tuple(tuple(c * big for c in n) for n in f.numerators),
+                            tuple(c * big for c in f.denominator),
+                            tuple(tuple(c * big for c in n) for n in f.fault_numerators), f.order, s)
+    assert gap(FDIBank((scaled,))) == pytest.approx(gap(FDIBank((f,))))
