@@ -328,3 +328,25 @@ def test_norms_survive_huge_exact_coefficients():
                             tuple(c * big for c in f.denominator),
                             tuple(tuple(c * big for c in n) for n in f.fault_numerators), f.order, s)
     assert gap(FDIBank((scaled,))) == pytest.approx(gap(FDIBank((f,))))
+
+
+def test_cli_noise_like_the_fault_exits_2(tmp_path, capsys):
+    path = tmp_path / "alike.toml"
+    path.write_text('''
+[model]
+name = "alike"
+[states]
+x = { derivative = "-x + u + f + w" }
+[controls]
+u = {}
+[faults]
+f = {}
+[noise]
+w = {}
+[outputs]
+y = { equation = "x" }
+''')
+    code = main(["synthesize", str(path), "--spec", "[[1]]", "--approximate"])
+    err = capsys.readouterr().err
+    assert code == 2 and "fault f reaches every decoupling residual exactly as a combination of " \
+                         "the noise inputs (w" in err and "Traceback" not in err
