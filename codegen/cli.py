@@ -54,13 +54,19 @@ def _load_model(name, config_path, axis):
                      "or a TOML model file")
 
 
-def _spec_rows(text, mf):
+def _json_rows(flag, text, what, example):
+    """A non-empty JSON list of lists, else ValueError naming the flag."""
     try:
         rows = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"--spec {text!r}: not a JSON list of 0/1 rows ({exc.msg})") from None
+        raise ValueError(f"{flag} {text!r}: not a JSON list of {what} ({exc.msg})") from None
     if not (isinstance(rows, list) and rows and all(isinstance(r, list) for r in rows)):
-        raise ValueError(f"--spec {text!r}: expected a list of rows such as [[1,0],[0,1]]")
+        raise ValueError(f"{flag} {text!r}: expected a list of rows such as {example}")
+    return rows
+
+
+def _spec_rows(text, mf):
+    rows = _json_rows("--spec", text, "0/1 rows", "[[1,0],[0,1]]")
     for i, row in enumerate(rows):
         bad = [x for x in row if type(x) is not int or x not in (0, 1)]
         if bad:
@@ -187,12 +193,7 @@ def _performance(model, args, specs, freqs):
 def _reference_arg(text, model):
     """--reference: a JSON list of rows (one entry per fault) of numbers or
     expressions in s and the model's parameters, e.g. '[["s/(s+1)", 0]]'."""
-    try:
-        rows = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--reference {text!r}: not JSON ({exc.msg}); e.g. '[[\"1/(s+1)\", 0]]'") from None
-    if not (isinstance(rows, list) and rows and all(isinstance(r, list) for r in rows)):
-        raise ValueError(f"--reference {text!r}: expected a list of rows such as '[[\"1/(s+1)\", 0]]'")
+    rows = _json_rows("--reference", text, "rows", "'[[\"1/(s+1)\", 0]]'")
     names = {str(sym): sym for sym in model.parameters}
     names[str(model.s)] = model.s
     out = []
