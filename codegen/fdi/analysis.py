@@ -407,6 +407,11 @@ def _peak(P, Q):
     P, Q = np.trim_zeros(P, "f"), np.trim_zeros(Q, "f")
     if len(P) == 0:
         return 0.0
+    scale_p, scale_q = np.max(np.abs(P)), np.max(np.abs(Q))  # exact coefficients can be huge
+    return float(_peak_scaled(P / scale_p, Q / scale_q) * (scale_p / scale_q))
+
+
+def _peak_scaled(P, Q):
     crit = np.roots(np.polysub(np.polymul(np.polyder(P), Q), np.polymul(P, np.polyder(Q)))) \
         if len(P) + len(Q) > 2 else np.array([])
     xs = [0.0] + [z.real for z in crit if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real > 0]
@@ -419,17 +424,24 @@ def _peak(P, Q):
 def _gain(num, den, freqs):
     """``||num/den||_inf`` (freqs None) or ``min_w |num/den(iw)|`` over freqs."""
     if freqs is None:
-        return float(np.sqrt(_peak(_abs2(num), _abs2(den))))
+        scale = np.max(np.abs(den))
+        return float(np.sqrt(_peak(_abs2(np.asarray(num) / scale), _abs2(np.asarray(den) / scale))))
     return float(min(abs(np.polyval(num, 1j * w) / np.polyval(den, 1j * w)) for w in freqs))
 
 
 def _stacked_norm(filt, subs):
-    """``||[Rf_0 Rw]||_inf`` for a 1 x k row: the peak of the sum of the
-    squared gains, over a common denominator."""
+    """``||[Rf_0 Rw]||_inf`` of a residual at the substitutions ``subs``."""
     s = filt.s
     parts = [sp.Poly(filt.fault_numerators[j], s).as_expr() / sp.Poly(filt.denominator, s).as_expr()
              for j, x in enumerate(filt.spec) if x == 0] + list(filt.Rw)
-    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs))) for e in parts]
+    return row_norm(parts, s, subs)
+
+
+def row_norm(parts, s, subs=None):
+    """``||[H_1 ... H_k]||_inf`` of a 1 x k row of stable rational functions of
+    ``s`` (numeric once ``subs`` are applied): the peak of the sum of the
+    squared gains over a common denominator, at exact critical points."""
+    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs or {}))) for e in parts]
     parts = [e for e in parts if e != 0]
     if not parts:
         return 0.0

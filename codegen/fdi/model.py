@@ -299,8 +299,7 @@ class FDIModel:
         Bw, Dw = self._noise_ss
         if A.shape[0] == 0:
             return Dw
-        X = (self.s * sp.eye(A.shape[0]) - A).LUsolve(Bw)
-        return (C * X + Dw).applyfunc(lambda e: sp.cancel(sp.together(e)))
+        return _rational_matrix(*_ss_polynomial_form(A, Bw, C, Dw, self.domain), self.domain, self.s)
 
     @property
     def fault_names(self):
@@ -365,13 +364,7 @@ class FDIModel:
         """The transfer matrix [Gu Gd Gf] as a sympy Matrix of rational functions of s."""
         if self._G is not None:
             return self._G
-        den, N = self.polynomial_form
-        dom = self.domain
-        den_expr = sp.Add(*[dom.to_sympy(c) * self.s**k for k, c in enumerate(den)])
-        p, m = N.shape
-        lists = [c.to_list() for c in N.coeffs]
-        return sp.Matrix(p, m, lambda i, j: sp.cancel(
-            sp.Add(*[dom.to_sympy(L[i][j]) * self.s**k for k, L in enumerate(lists)]) / den_expr))
+        return _rational_matrix(*self.polynomial_form, self.domain, self.s)
 
     def block(self, role):
         """Gu, Gd or Gf as a sympy Matrix."""
@@ -418,6 +411,26 @@ class FDIModel:
             if k in self.__dict__:
                 clone.__dict__[k] = self.__dict__[k]
         return clone
+
+    def noise_as_disturbances(self):
+        """The same plant with the noise inputs appended to the disturbances
+        (to be decoupled exactly), on the same realisation; None without noise."""
+        if not self.mw:
+            return None
+        mu, md = self.mu, self.md
+        keep = dict(name=self.name, outputs=self.outputs, controls=self.controls,
+                    disturbances=self.disturbances + self.noise, faults=self.faults,
+                    parameters=self.parameters, description=self.description)
+        if self._noise_ss is not None:
+            A, B, C, D = self.ss
+            Bw, Dw = self._noise_ss
+            cols = lambda M, a, b: M[:, a:b]
+            return FDIModel.from_ss(A, cols(B, 0, mu), cols(B, mu, mu + md).row_join(Bw),
+                                    cols(B, mu + md, B.shape[1]), C, cols(D, 0, mu),
+                                    cols(D, mu, mu + md).row_join(Dw), cols(D, mu + md, D.shape[1]),
+                                    states=self.states, s=self.s, **keep)
+        return FDIModel.from_tf(self.Gu if mu else None, self.Gd.row_join(self.Gw), self.Gf, self.s,
+                                **keep)
 
     def __repr__(self):
         return (f"FDIModel({self.name!r}: {self.p} outputs, {self.mu} controls, "
@@ -470,6 +483,15 @@ def _ss_polynomial_form(A, B, C, D, domain):
             term = term + Cm * Ms[n - 1 - j] * Bm
         coeffs.append(term)
     return c, PolynomialMatrix(tuple(coeffs), domain)
+
+
+def _rational_matrix(den, N, dom, s):
+    """``N(s) / den(s)`` (ascending coefficients over ``dom``) as a sympy Matrix, entries cancelled."""
+    den_expr = sp.Add(*[dom.to_sympy(c) * s**k for k, c in enumerate(den)])
+    p, m = N.shape
+    lists = [c.to_list() for c in N.coeffs]
+    return sp.Matrix(p, m, lambda i, j: sp.cancel(
+        sp.Add(*[dom.to_sympy(L[i][j]) * s**k for k, L in enumerate(lists)]) / den_expr))
 
 
 def _trace(M, domain):
