@@ -312,6 +312,8 @@ def test_generate_takes_the_approximate_bank(noisy, tmp_path, capsys):
                  "--out", str(out), "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "equivalence: PASS" in text and "spec [1, 0] observed [1, 0]" in text
+    # rows numeric at the parameter values: no on-target coefficient update (docs/update.md)
+    assert not list(out.glob("*_update.c")) and "UPDATE_SRC =" not in (out / "Makefile").read_text()
     code = main(["generate", "--model", str(noisy), "--spec", "[[1,0]]", "--approximate",
                  "--gap-target", "1e6", "--out", str(tmp_path / "none"), "--quiet"])
     assert code == 2 and "below the target" in capsys.readouterr().err

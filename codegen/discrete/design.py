@@ -135,7 +135,10 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
                     f"residual {f.name} (spec {list(f.spec)} over {f.model.fault_names}) has order {f.order}; the "
                     f"generated C runs one biquad per residual (order <= {MAX_SECTION_ORDER}): choose a row that "
                     "decouples fewer signals, or a model of lower order")
-        program = axis_program(filters, K) if settings.method == "tustin" else None
+        # the on-target update recomputes coefficients from the parameters: only for a bank whose
+        # every row is closed form in them (a numeric row, approximate synthesis, would stay fixed)
+        closed = all(getattr(f, "closed_form", True) for f in filters)
+        program = axis_program(filters, K) if settings.method == "tustin" and closed else None
         for bname, bank in axis_banks.items():
             sections = tuple(discretize_filter(f, Ts, settings.method, K) for f in bank)
             if program is not None:     # the emitted table = the on-target update's computation
