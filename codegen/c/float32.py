@@ -119,6 +119,14 @@ def _check_identifiers(design):
             seen[key] = n
 
 
+def _adaptive_note(adaptive, chain):
+    """Template data of a residual's adaptive threshold (None when fixed)."""
+    if adaptive is None:
+        return None
+    return {"signal": adaptive.signal, "sig": chain.index(adaptive.signal),
+            "note": f"gain {adaptive.gain:g}, low-pass {adaptive.lowpass_hz:g} Hz"}
+
+
 def context(design, config_file="configs/fly_safe.toml", units=None, tool="generate-firmware"):
     """The template variables of a design (plain data, deterministic order);
     ``tool``: the command the generated files name as their author."""
@@ -145,14 +153,15 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     max_patterns = 1 << max(len(b.sections) for b in ax0.banks)
     for b in ax0.banks:
         first = len(residuals)
-        for sec, dep, order in zip(b.sections, b.depends, b.orders):
+        for sec, dep, order, lim in zip(b.sections, b.depends, b.orders, b.limits):
             route = chain.routes[sec.name]
             mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig} for k, sig in enumerate(route)]
             terms.extend(mine)
             residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
                               "order": order, "feedback": _order(sec), "depends": dep,
                               "formula": " + ".join(f"Q({s})" for s in route), "index": len(residuals),
-                              "bit": 1 << (len(residuals) - first), "terms": mine})
+                              "bit": 1 << (len(residuals) - first), "terms": mine,
+                              "adaptive": _adaptive_note(lim.adaptive, chain)})
         bank_res.append(len(residuals))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
@@ -166,7 +175,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []
     for ax in design.axes:
-        a_terms, a_res, thr, per = [], [], [], []
+        a_terms, a_res, thr, per, adapt = [], [], [], [], []
         for b in ax.banks:
             for sec, lim in zip(b.sections, b.limits):
                 b32, a32 = sec.float32()
@@ -175,6 +184,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                 a_res.append({"name": sec.name, "a": [c_float(v) for v in a32]})
                 thr.append(c_float(lim.threshold))
                 per.append(f"{lim.persistence}u")
+                adapt.append([c_float(v) for v in (lim.adaptive.coefficients(design.sample_time)
+                                                   if lim.adaptive is not None else (0.0, 0.0))])
         der = []
         for d in ax.chain.derived:
             b32, a32 = d.section.float32()
@@ -185,7 +196,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                      "range_lo": [c_float(lo) for lo, _ in ax.input_range],
                      "range_hi": [c_float(hi) for _, hi in ax.input_range],
                      "derived": der, "terms": a_terms, "residuals": a_res, "thresholds": thr,
-                     "persistence": per,
+                     "persistence": per, "adapt": adapt,
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
     rate = design.sample_rate_hz
     return {
@@ -197,6 +208,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "period_text": "%.6g ms" % (design.sample_time * 1e3),
         "inhibit": design.settings.inhibit_samples,
         "isolation_hold": design.settings.isolation_hold,
+        "adaptive": any(r["adaptive"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

@@ -28,8 +28,9 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     ctx["raw_inputs"] = [dict(r, name=i.name, shift=i.shift, lsb=c_scale(i.lsb)) for r, i in zip(base["raw_inputs"], fixed.inputs)]
     ctx["signals"] = [dict(s, scale=c_scale(v)) for s, v in zip(base["signals"], fixed.signal_scales())]
     ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64")) for d, q in zip(base["derived"], ax0.derived)]
-    ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale))
-                        for r, q in zip(base["residuals"], ax0.residuals)]
+    ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
+                             adapt_ext=int(u is not None and u.kernel == "32x64"))
+                        for r, q, u in zip(base["residuals"], ax0.residuals, ax0.adaptive)]
     ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
     axes = []
     for k, (ax, fax, a) in enumerate(zip(design.axes, fixed.axes, base["axes"])):
@@ -42,7 +43,9 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                                    "post": q.postshift} for d, q in zip(ax.chain.derived, fax.derived)],
                          terms=terms,
                          residuals=[{"name": q.name, "a": list(q.a), "post": q.postshift} for q in fax.residuals],
-                         thresholds=list(fax.thresholds)))
+                         thresholds=list(fax.thresholds),
+                         adapt=[[0, 0] if u is None else [u.b[0][0], u.a[0]] for u in fax.adaptive],
+                         adapt_post=[0 if u is None else u.postshift for u in fax.adaptive]))
     ctx["axes"] = axes
     ctx["sections"] = section_table(fixed)
     env = environment()

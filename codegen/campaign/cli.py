@@ -133,8 +133,10 @@ def run_thresholds(args):
                      progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
                      firmware_dir=args.firmware)
         rows = ResultStore.read(runs)
-        current = {name: lim.threshold for name, lim in load_fdi_settings(config).residuals.items()}
-        designed = design_thresholds(rows, campaign.thresholds, current)
+        limits = load_fdi_settings(config).residuals
+        current = {name: lim.threshold for name, lim in limits.items()}
+        gains = {name: lim.adaptive.gain for name, lim in limits.items() if lim.adaptive is not None}
+        designed = design_thresholds(rows, campaign.thresholds, current, gains)
         write_config(config.path, out, designed, campaign, campaign.thresholds.margin)
     except KeyboardInterrupt:
         print("tvcfdi thresholds: interrupted; rerun the same command to resume", file=sys.stderr)
@@ -144,6 +146,7 @@ def run_thresholds(args):
     print(f"thresholds from campaign {campaign.name} (seeds {campaign.seeds[0]}..{campaign.seeds[-1]}, "
           f"margin {campaign.thresholds.margin:g}):")
     for name, (thr, pers, detail) in designed.items():
-        print(f"  {name:<8} threshold {thr:<10.4g} persistence {pers:<5} (critical level {detail['level']:.4g})")
+        gain = f", adaptive gain {detail['gain']:.4g}" if "gain" in detail else ""
+        print(f"  {name:<8} threshold {thr:<10.4g} persistence {pers:<5} (critical level {detail['level']:.4g}{gain})")
     print(f"  wrote {out}")
     return 0

@@ -16,6 +16,8 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.campaign.metrics import bank_views, evaluate_run
 from codegen.config import load_config
@@ -26,8 +28,8 @@ from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import FirmwareLibrary
-from sim_harness.verify.fixed_reference import FixedLibrary
-from sim_harness.verify.reference import firmware_inputs
+from sim_harness.verify.fixed_reference import FixedLibrary, fixed_threshold_traces
+from sim_harness.verify.reference import firmware_inputs, threshold_traces
 
 
 @dataclass(frozen=True)
@@ -99,24 +101,34 @@ _EVALUATORS = {}
 
 
 def evaluator(fw):
-    """``inputs (n, n_raw) SI -> (residuals SI, status)`` through the library (cached per process)."""
+    """``inputs (n, n_raw) SI -> (residuals SI, status, thresholds)`` through the
+    library (cached per process); ``thresholds``: per residual column the one the
+    C compared with, in residual units (an ``(n,)`` trace for an adaptive one,
+    from the C's own chain signals by the bit-exact reference), or None when
+    every threshold is fixed."""
     ev = _EVALUATORS.get(fw.library)
     if ev is not None:
         return ev
     if not Path(fw.library).exists():
         raise FileNotFoundError(fw.library)
+    adaptive = any(lim.adaptive is not None for ax in fw.design.axes for b in ax.banks for lim in b.limits)
     if fw.arith == "q31":
         lib = FixedLibrary(fw.library, fw.fixed, fw.prefix)
+        scales = np.tile(fw.fixed.residual_scales(), len(fw.fixed.axes))
 
         def ev(x):
             run = lib.run(fw.fixed.codes(x))
-            return run.residuals_si(fw.fixed), run.status
+            thr = None
+            if adaptive:
+                thr = [np.asarray(t, np.float64) * s
+                       for t, s in zip(fixed_threshold_traces(fw.fixed, run.signals), scales)]
+            return run.residuals_si(fw.fixed), run.status, thr
     else:
         lib = FirmwareLibrary(fw.library, fw.design, fw.prefix)
 
         def ev(x):
-            run = lib.run(x, signals=False)
-            return run.residuals, run.status
+            run = lib.run(x, signals=adaptive)
+            return run.residuals, run.status, threshold_traces(fw.design, run.signals) if adaptive else None
     _EVALUATORS[fw.library] = ev
     return ev
 
@@ -149,11 +161,11 @@ def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates
         t0 = time.perf_counter()
         x = run_inputs(case, seed, fw, config_path)
         t1 = time.perf_counter()
-        residuals, status = evaluator(fw)(x)
+        residuals, status, thresholds = evaluator(fw)(x)
         t2 = time.perf_counter()
         m = evaluate_run(bank_views(fw.design), residuals, status, case.scenario.faults,
                          fw.design.sample_time, fw.design.settings.inhibit_samples,
-                         detect_window_s, recovery_s, candidates)
+                         detect_window_s, recovery_s, candidates, thresholds)
         t3 = time.perf_counter()
         row.update(m, ok=True, timing={"simulate_s": t1 - t0, "evaluate_s": t2 - t1, "metrics_s": t3 - t2})
     except Exception as exc:  # recorded with the run; the campaign goes on

@@ -23,6 +23,12 @@ alarms. ``critical levels``: per residual and candidate persistence ``N``,
 the smallest threshold at which the firmware's up/down counter (see
 :mod:`codegen.discrete.evaluation`) never fires on the fault-free samples (the
 counter reset outside them): a threshold must exceed it.
+
+With adaptive thresholds (``thresholds``: the trace ``t_i[k]`` the firmware
+compared with) every ratio is of ``|r_i[k]| / t_i[k]``, and a critical level is
+``lambda t_i`` (``t_i`` the configured floor): the whole trace, floor and
+gain, scaled by ``lambda`` just does not fire. For a fixed threshold both
+readings are the ones above.
 """
 from __future__ import annotations
 
@@ -133,15 +139,28 @@ def _verdict(bank, state, fault, multiple):
     return name
 
 
+def normalised(banks, residuals, thresholds=None):
+    """``|r| / t`` (n, n_res) float64: ``thresholds`` one per residual column, a
+    scalar or an ``(n,)`` adaptive trace (default: each bank's fixed ones)."""
+    a = np.abs(np.asarray(residuals, float))
+    out = np.zeros_like(a)
+    for b in banks:
+        for c, th in zip(b.residual_cols, b.thresholds):
+            out[:, c] = a[:, c] / np.asarray(th if thresholds is None else thresholds[c], float)
+    return out
+
+
 def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1.0, recovery_s=1.0,
-                 candidates=None):
+                 candidates=None, thresholds=None):
     """The metrics of one run (see the module docstring) as a JSON-able dict.
 
     ``residuals`` (n, n_res) in residual units, ``status`` (n, n_banks) uint32,
     ``faults`` the injected :class:`sim_harness.sim.faults.Fault` list (SI),
     ``warmup`` samples excluded at the start, ``candidates`` residual name ->
-    persistences for which to report critical levels (default: the configured one).
+    persistences for which to report critical levels (default: the configured one),
+    ``thresholds`` the per-column thresholds the firmware used (:func:`normalised`).
     """
+    ratio = normalised(banks, residuals, thresholds)
     n = status.shape[0]
     t = np.arange(n) * dt
     status = np.asarray(status, np.uint32)
@@ -208,8 +227,7 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
             if iso.size:
                 rec["isolate_ms"] = 1000.0 * int(iso[0]) * dt
             rec["coverage"] = float(alarm[idx, col].mean())
-            ratios = [np.abs(residuals[idx, c]).max() / th for c, th in zip(b.residual_cols, b.thresholds)]
-            rec["peak_ratio"] = float(max(ratios))
+            rec["peak_ratio"] = float(ratio[np.ix_(idx, list(b.residual_cols))].max())
         wrong = set()
         for bi, b in enumerate(banks):
             if b.axis != f.axis:
@@ -226,11 +244,13 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
     for b in banks:
         reset = ~free[b.axis] | (state[:, b.status_col] == INHIBITED)
         for c, name, th, N in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence):
-            a = np.abs(np.asarray(residuals[:, c], float))
+            fixed = thresholds is None or np.ndim(thresholds[c]) == 0
+            # levels in residual units: of |r| (fixed threshold), or lambda t_i (adaptive)
+            a, unit = (np.abs(np.asarray(residuals[:, c], float)), 1.0) if fixed else (ratio[:, c], th)
             ok = ~reset
-            level = {m: critical_level(a, reset, m) for m in {N, *(candidates or {}).get(name, ())}}
+            level = {m: critical_level(a, reset, m) * unit for m in {N, *(candidates or {}).get(name, ())}}
             peaks.append({"axis": b.axis, "residual": name,
-                          "peak_ratio": float(a[ok].max() / th) if ok.any() else 0.0,
+                          "peak_ratio": float(ratio[ok, c].max()) if ok.any() else 0.0,
                           "critical_ratio": level[N] / th})
             levels += [{"axis": b.axis, "residual": name, "persistence": int(m), "level": level[m]}
                        for m in sorted((candidates or {}).get(name, ()))]

@@ -34,7 +34,7 @@ import numpy as np
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status_field
 
 from codegen.campaign.execution import evaluator, run_inputs
-from codegen.campaign.metrics import bank_views, fault_target
+from codegen.campaign.metrics import bank_views, fault_target, normalised
 from codegen.campaign.store import write_atomic
 from codegen.campaign.summary import DETECTION_RATE
 
@@ -468,9 +468,11 @@ def _envelope(t, a, points=None):
     return t[::step][:head.shape[0]], head
 
 
-def run_figure(case, residuals, status, banks, dt, title):
-    """``|r_i| / t_i`` per bank of one run, fault windows shaded, alarms marked (a Figure).
+def run_figure(case, residuals, status, banks, dt, title, thresholds=None):
+    """``|r_i| / t_i`` per bank of one run (``thresholds``: adaptive traces, see
+    :func:`~codegen.campaign.metrics.normalised`), fault windows shaded, alarms marked (a Figure).
     Banks shown: those of the axes the case moves or faults, or where a bank alarms."""
+    ratios = normalised(banks, residuals, thresholds)
     state = status_field(np.asarray(status, np.uint32), "state")
     alarms = (state == DETECTED) | (state == ISOLATED) | (state == NOT_ISOLABLE)
     shown = set(case.axes) | {f.axis for f in case.scenario.faults}
@@ -481,7 +483,7 @@ def run_figure(case, residuals, status, banks, dt, title):
     fig = _figure(11, 1.9 * len(banks) + 0.6)
     axs = np.atleast_1d(fig.subplots(len(banks), 1, sharex=True))
     for ax, b in zip(axs, banks):
-        ratio = np.abs(np.asarray(residuals[:, list(b.residual_cols)], float)) / np.asarray(b.thresholds, float)
+        ratio = ratios[:, list(b.residual_cols)]
         td, rd = _envelope(t, ratio)
         for j, name in enumerate(b.residuals):
             ax.plot(td, rd[:, j], lw=0.7, color=COLOURS[j % len(COLOURS)], label=name)
@@ -523,12 +525,12 @@ def _worst_section(campaign, rows, fw, config_path):
         case = cases[r["case"]]
         title = f"{case.name}, seed {r['seed']}: {why}"
         try:
-            residuals, status = evaluator(fw)(run_inputs(case, r["seed"], fw, config_path))
+            residuals, status, thresholds = evaluator(fw)(run_inputs(case, r["seed"], fw, config_path))
         except Exception as exc:  # the report still shows everything else
             out.append(f"<p>{_e(title)}: could not be re-simulated ({_e(type(exc).__name__)}: {_e(exc)})</p>")
             continue
         out.append(f"<h3>{_e(title)}</h3>")
-        out.append(_img(run_figure(case, residuals, status, banks, fw.design.sample_time, title),
+        out.append(_img(run_figure(case, residuals, status, banks, fw.design.sample_time, title, thresholds),
                         f"residuals of {case.name} seed {r['seed']}"))
     return "\n".join(out)
 

@@ -10,7 +10,10 @@ training campaign (the profiles, moving axes and bench spread it states)::
     N_i    = the shortest candidate with t_i(N) <= (1 + tolerance) * min_N t_i(N)
 
 A residual that never fires at any level keeps ``margin`` x its largest
-fault-free ``|r|``. The configuration written is the input one with
+fault-free ``|r|``. An adaptive threshold (floor ``t_i``, gain ``g_i``) is
+scaled as a whole: its stored level is ``lambda t_i``
+(:mod:`codegen.campaign.metrics`), so the new floor ``t_i(N)`` above comes
+with the gain ``g_i t_i(N) / t_i`` (3 significant digits, rounded up). The configuration written is the input one with
 ``[fdi.residuals.*]`` replaced and a provenance line naming the campaign,
 its seeds and the margin; a campaign evaluated with seeds it was trained on
 is refused (:func:`training_seeds`).
@@ -40,11 +43,12 @@ def round_up(x, digits=2):
     return math.ceil(x / 10**e - 1e-9) * 10**e
 
 
-def design_thresholds(rows, rule, thresholds):
+def design_thresholds(rows, rule, thresholds, gains=None):
     """``{residual: (threshold, persistence, detail)}`` from stored campaign rows.
 
     ``thresholds``: the configuration's current threshold per residual (to
-    turn the stored ratios back into residual units)."""
+    turn the stored ratios back into residual units); ``gains``: the current
+    adaptive gain of the residuals that have one (``detail["gain"]``: the new one)."""
     ok = [r for r in rows if r["ok"]]
     if not ok or sum(r["fault_free_s"] for r in ok) <= 0:
         raise ThresholdError("the campaign has no fault-free time to design thresholds from")
@@ -69,6 +73,8 @@ def design_thresholds(rows, rule, thresholds):
             raise ThresholdError(f"{name}: the residual is identically zero in fault-free time")
         N = next(n for n in cands if t[n] <= (1 + rule.tolerance) * best)
         out[name] = (t[N], N, {"level": levels[(name, N)], "candidates": {n: t[n] for n in cands}})
+        if (gains or {}).get(name) is not None:
+            out[name][2]["gain"] = round_up(gains[name] * t[N] / thresholds[name], 3)
     return out
 
 
@@ -92,6 +98,12 @@ def write_config(config_path, out_path, designed, campaign, margin):
             body, hits = re.subn(rf"^{key}\s*=.*$", line, body, count=1, flags=re.M)
             if not hits:
                 body = line + "\n" + body
+        if "gain" in detail:
+            body, hits = re.subn(r"^(adaptive\s*=\s*\{[^}\n]*\bgain\s*=\s*)[^,}\s]+", rf"\g<1>{detail['gain']:.6g}",
+                                 body, count=1, flags=re.M)
+            if not hits:
+                raise ThresholdError(f"{config_path}: [fdi.residuals.{name}] has no one-line "
+                                     "'adaptive = {{ ..., gain = ... }}' to update")
         text = text[:start] + body + text[end:]
     seeds = list(campaign.seeds)
     line = (f"{PROVENANCE} {json.dumps({'campaign': campaign.name, 'spec': str(campaign.path), 'seeds': seeds, 'margin': margin})}\n"

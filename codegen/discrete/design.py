@@ -20,8 +20,8 @@ import numpy as np
 from codegen.config import ConfigError
 from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
 from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
-from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_coverage, decision_logic,
-                                         load_fdi_settings)
+from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_adaptive, check_coverage,
+                                         decision_logic, load_fdi_settings)
 from codegen.discrete.signal_chain import build_signal_chain
 from codegen.fdi.analysis import decision_table
 
@@ -121,6 +121,7 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
                               f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
         names = [f.name for b in axis_banks.values() for f in b]
         check_coverage(settings, names, chain.raw_inputs, config.path)
+        check_adaptive(settings, names, chain.signals, config.path)
         bank_designs = []
         filters = [f for bank in axis_banks.values() for f in bank]
         for f in filters:

@@ -9,7 +9,20 @@ threshold ``t_i``)::
     otherwise   : c_i = max(c_i - 1, 0);   fired_i = 0 if c_i == 0
 
 an up/down counter: a residual fires after ``N_i`` net samples over its
-threshold and releases after as many under it. A residual is inhibited for
+threshold and releases after as many under it.
+
+Adaptive threshold (``[fdi.residuals.<name>] adaptive = {signal, gain,
+lowpass_hz}``, optional): for model error that grows with the motion the
+threshold is a floor plus a term proportional to a filtered magnitude of a
+chain signal ``s`` (same axis)::
+
+    m_n = p m_{n-1} + (1 - p) |s_n|,   p = exp(-2 pi f_c T)   (m_{-1} = 0)
+    t_n = t_i + g m_n
+
+(one pole, DC gain 1, the matched discretisation of ``w_c/(s + w_c)``); the
+C keeps ``g m_n`` as its state (coefficients ``b = g (1 - p)``, ``a = p``).
+Without ``adaptive`` the threshold is the fixed ``t_i`` and the C is the same
+as before the option existed. A residual is inhibited for
 ``inhibit_samples`` samples after init and after any invalid sample of a raw
 input it depends on (the held value's step must settle).
 
@@ -51,6 +64,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 import operator
 from dataclasses import dataclass, field
 
@@ -88,11 +102,41 @@ def pack_status(state, fault, fired, invalid, inhibited, multiple=0):
 
 
 @dataclass(frozen=True)
+class AdaptiveThreshold:
+    """``t_n = threshold + gain * m_n``, ``m_n`` the one-pole low-pass
+    (``lowpass_hz``, Hz) of ``|signal|`` (a chain signal of the same axis);
+    ``gain`` in residual units per signal unit (SI)."""
+
+    signal: str
+    gain: float
+    lowpass_hz: float
+
+    def pole(self, sample_time):
+        """``p = exp(-2 pi f_c T)`` (float64)."""
+        return math.exp(-2.0 * math.pi * self.lowpass_hz * float(sample_time))
+
+    def coefficients(self, sample_time):
+        """``(b, a) = (g (1 - p), p)`` of ``g m_n = b |s_n| + a g m_{n-1}`` (float64)."""
+        p = self.pole(sample_time)
+        return self.gain * (1.0 - p), p
+
+    def as_dict(self):
+        return {"signal": self.signal, "gain": self.gain, "lowpass_hz": self.lowpass_hz}
+
+
+@dataclass(frozen=True)
 class ResidualLimits:
-    """Threshold (residual units) and persistence (samples) of one residual."""
+    """Threshold (residual units) and persistence (samples) of one residual;
+    ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None."""
 
     threshold: float
     persistence: int
+    adaptive: AdaptiveThreshold | None = None
+
+    def as_list(self):
+        """``[threshold, persistence]`` (+ the adaptive table when set): the digest's view."""
+        out = [self.threshold, self.persistence]
+        return out + [self.adaptive.as_dict()] if self.adaptive is not None else out
 
 
 @dataclass(frozen=True)
@@ -117,7 +161,7 @@ class FDISettings:
                "method": self.method, "prewarp_hz": self.prewarp_hz,
                "inhibit_samples": self.inhibit_samples,
                "input_range": {k: list(v) for k, v in self.input_range.items()},
-               "residuals": {k: [v.threshold, v.persistence] for k, v in self.residuals.items()},
+               "residuals": {k: v.as_list() for k, v in self.residuals.items()},
                "update_limits": dict(self.update_limits)}
         if self.isolation_hold:
             out["isolation_hold_samples"] = self.isolation_hold
@@ -181,8 +225,12 @@ def load_fdi_settings(config):
             raise ConfigError(f"{loc}: expected a table with threshold and persistence")
         if "threshold" not in tab or "persistence" not in tab:
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
+        unknown = sorted(set(tab) - {"threshold", "persistence", "adaptive"})
+        if unknown:
+            raise ConfigError(f"{loc}: unknown key(s) {unknown}; expected threshold, persistence, adaptive")
         residuals[name] = ResidualLimits(finite_number(tab["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
-                                         _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE))
+                                         _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE),
+                                         _adaptive(tab.get("adaptive"), f"{loc}.adaptive", config.sample_rate_hz))
     return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals, hold,
                        _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
                        _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics",
@@ -208,6 +256,30 @@ def _sensor_dynamics(tab, where, Ts):
     return out
 
 
+def _adaptive(tab, where, rate_hz):
+    """``adaptive = {signal, gain, lowpass_hz}`` of a residual (None when absent);
+    the signal's existence is checked against the chain by :func:`check_coverage`."""
+    if tab is None:
+        return None
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ signal = \"<chain signal>\", gain = g, lowpass_hz = f }}")
+    keys = ("signal", "gain", "lowpass_hz")
+    unknown = sorted(set(tab) - set(keys))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; expected {list(keys)}")
+    missing = [k for k in keys if k not in tab]
+    if missing:
+        raise ConfigError(f"{where}: missing {missing} (all of {list(keys)} are needed)")
+    signal = tab["signal"]
+    if not isinstance(signal, str) or not signal:
+        raise ConfigError(f"{where}.signal: {signal!r} is not a signal name")
+    gain = finite_number(tab["gain"], f"{where}.gain", True, (1e-12, FLOAT32_MAX))
+    fc = finite_number(tab["lowpass_hz"], f"{where}.lowpass_hz", True)
+    if not fc < rate_hz / 2:
+        raise ConfigError(f"{where}.lowpass_hz: {fc} Hz is not below the Nyquist frequency {rate_hz / 2} Hz")
+    return AdaptiveThreshold(signal, gain, fc)
+
+
 def _update_limits(tab, where):
     """``[fdi.update_limits]``: ``relative`` (default 0.5) and per-parameter
     overrides, each > 0: a parameter record's value must lie within design x (1 +- r)."""
@@ -228,6 +300,15 @@ def check_coverage(settings, residual_names, raw_inputs, where):
     missing = [n for n in raw_inputs if n not in settings.input_range]
     if missing:
         raise ConfigError(f"{where} [fdi.input_range]: no validity range for {missing}")
+
+
+def check_adaptive(settings, residual_names, signals, where):
+    """The signal of every adaptive threshold is a chain signal of the axis."""
+    for name in residual_names:
+        ad = settings.residuals[name].adaptive
+        if ad is not None and ad.signal not in signals:
+            raise ConfigError(f"{where} [fdi.residuals.{name}].adaptive.signal: {ad.signal!r} is not a "
+                              f"signal of the chain; choose one of {list(signals)}")
 
 
 @dataclass(frozen=True)

@@ -124,6 +124,7 @@ class FixedAxis:
     derived: tuple  # QSection per chain.derived
     residuals: tuple  # QSection per residual (bank order)
     thresholds: tuple  # integer thresholds per residual
+    adaptive: tuple = ()  # per residual: QSection of its adaptive threshold term, or None
 
 
 @dataclass(frozen=True)
@@ -362,6 +363,44 @@ def _axis_sections(design, ax, inputs, settings, fracs, kernels):
     return out
 
 
+@dataclass(frozen=True)
+class _OnePole:
+    """An adaptive threshold's low-pass as a one-input section: ``u = b |s| + a u[n-1]``."""
+
+    inputs: tuple
+    b: tuple
+    a: tuple
+
+
+#: largest relative error of an adaptive threshold's quantised coefficients
+ADAPTIVE_COEF_ERROR = 1e-3
+
+
+def _adaptive(design, ax, secs, inputs, lim, res, settings):
+    """The q31 section of ``lim.adaptive`` of residual section ``res``: input
+    ``|s|`` in the signal's format (bound ``max|s|``), output in the residual's
+    format (an increment beyond int32 saturates: the threshold is then at the
+    rail). The pole alone sets the kernel, so every axis gets the same one."""
+    ad = lim.adaptive
+    derived = {q.name: q for q in secs}
+    if ad.signal in derived:
+        src = derived[ad.signal]
+        scale, bound, ibound = src.scale, src.bound, Q31_MAX
+    else:
+        fmt = next(i for i in inputs if i.name == ad.signal)
+        scale = fmt.scale
+        bound = max(max(abs(v) for v in fmt.lo_code), max(abs(v) for v in fmt.hi_code)) * fmt.lsb
+        ibound = min(Q31_MAX, int(round(bound / scale)))
+    b, a = ad.coefficients(design.sample_time)
+    q = _section(f"{res.name}.adaptive", "adaptive", _OnePole((ad.signal,), ((b, 0.0, 0.0),), (a, 0.0)),
+                 [scale], [bound], [ibound], 1.0, settings, res.frac)
+    if q.coef_error > ADAPTIVE_COEF_ERROR:
+        raise FixedPointError(f"{ax.name}.{res.name}: the adaptive threshold's coefficients lose "
+                              f"{q.coef_error:.2g} (relative) in q31 (gain {ad.gain:g} on {ad.signal}); "
+                              f"limit {ADAPTIVE_COEF_ERROR:g}")
+    return q
+
+
 def _axis(design, ax, inputs, settings, fracs, kernels):
     secs = _axis_sections(design, ax, inputs, settings, fracs, kernels)
     nd = len(ax.chain.derived)
@@ -372,7 +411,9 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
     if small:
         raise FixedPointError(f"axis {ax.name}: thresholds of {small} are below one LSB of their Q31 format "
                               "(the input ranges are too wide for them: narrow [fdi.input_range])")
-    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr)
+    adaptive = tuple(None if lim.adaptive is None else _adaptive(design, ax, secs[:nd], inputs, lim, q, settings)
+                     for lim, q in zip(lims, res))
+    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive)
 
 
 def observed_headroom(fixed, runs):

@@ -21,7 +21,10 @@ by a power of two). Per sample and axis:
    output range before the shift);
 3. evaluation: ``|r| > t`` with the integer threshold ``t = floor(thr /
    scale)``, then the persistence counter and Table 2 as in
-   :mod:`codegen.discrete.evaluation`.
+   :mod:`codegen.discrete.evaluation`. An adaptive threshold adds
+   ``u = sat32((m_b |s| + A(U1) + R) >> s)``, a one-input section of step 2 on
+   the magnitude ``|s|`` (int64) of its chain signal, output in the
+   residual's format: ``t[n] = sat32(t + u[n])``.
 """
 from __future__ import annotations
 
@@ -156,12 +159,33 @@ def run_fixed(fixed, codes, status=True, rounding=None):
             ins.append([sig[(ax.name, s)] for s in ax.chain.routes[q.name]])
     res = run_sections(secs, ins, rounding)
     signals = np.column_stack([sig[key] for key in design.signals]).astype(np.int32)
-    return FixedRun(res.astype(np.int32), _status(fixed, res, valid) if status else None, signals)
+    return FixedRun(res.astype(np.int32), _status(fixed, res, valid, signals, rounding) if status else None,
+                    signals)
 
 
-def _status(fixed, residuals, valid):
-    thresholds = [t for fax in fixed.axes for t in fax.thresholds]
-    return status_words(fixed.design, residuals, valid, thresholds)
+def fixed_threshold_traces(fixed, signals, rounding=None):
+    """Integer threshold of every residual column (batch order): a scalar, or
+    an ``(n,)`` int64 array for an adaptive one; ``signals`` (n, n_signals
+    total) integers in the batch layout."""
+    rounding = rounding or fixed.settings.rounding
+    col = {key: j for j, key in enumerate(fixed.design.signals)}
+    out, secs, ins, where = [], [], [], []
+    for fax in fixed.axes:
+        for t, q in zip(fax.thresholds, fax.adaptive or (None,) * len(fax.thresholds)):
+            out.append(t)
+            if q is not None:
+                secs.append(q)
+                ins.append([np.abs(np.asarray(signals[:, col[(fax.name, q.inputs[0])]], np.int64))])
+                where.append(len(out) - 1)
+    if secs:
+        u = run_sections(secs, ins, rounding)
+        for k, i in enumerate(where):
+            out[i] = np.clip(out[i] + u[:, k], I32_MIN, I32_MAX)
+    return out
+
+
+def _status(fixed, residuals, valid, signals, rounding):
+    return status_words(fixed.design, residuals, valid, fixed_threshold_traces(fixed, signals, rounding))
 
 
 # --- the C side ------------------------------------------------------------------

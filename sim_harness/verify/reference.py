@@ -24,6 +24,13 @@ section computes::
 with the taps beyond the filter's order left out (a section of order m uses
 b0..bm and a1..am; the rest are the biquad's zero padding, and adding a zero
 product could still turn a -0 into +0).
+
+An adaptive threshold (:class:`codegen.discrete.evaluation.AdaptiveThreshold`)
+is, per sample, after the preprocessing and in float32::
+
+    u[n] = b |s[n]|;  u[n] = u[n] + a u[n-1];  t[n] = t0 + u[n]
+
+(``b = g (1 - p)``, ``a = p``, ``u[-1] = 0``), and ``|r| > t[n]`` counts up.
 """
 from __future__ import annotations
 
@@ -194,7 +201,8 @@ def _persistence(over, inhibited, N):
 
 def status_words(design, residuals, valid, thresholds):
     """Status words (n, n_banks total) of residual columns against ``thresholds``
-    (one per residual column, in the residuals' own type: float32 for the float
+    (one per residual column, a scalar or an ``(n,)`` array of adaptive
+    thresholds, in the residuals' own type: float32 for the float
     build, integers for the fixed-point one): persistence, inhibition after init
     and invalid inputs, the decision table, packed as the C packs them."""
     M = design.settings.inhibit_samples
@@ -233,9 +241,37 @@ def status_words(design, residuals, valid, thresholds):
     return np.column_stack(words)
 
 
-def _status(design, residuals, valid):
-    thresholds = [np.float32(lim.threshold) for ax in design.axes for b in ax.banks for lim in b.limits]
-    return status_words(design, residuals, valid, thresholds)
+def threshold_traces(design, signals, dtype=np.float32):
+    """The threshold of every residual column (batch order) as the C compares
+    it: a scalar for a fixed one, an ``(n,)`` array for an adaptive one (the
+    module docstring; float32 bit-exact, or float64 through lfilter), from the
+    chain signals ``signals`` ``(n, n_signals total)`` in the batch layout."""
+    signals = np.asarray(signals, dtype)
+    col = {key: j for j, key in enumerate(design.signals)}
+    out, items = [], []
+    for ax in design.axes:
+        for b in ax.banks:
+            for lim in b.limits:
+                out.append(dtype(lim.threshold))
+                if lim.adaptive is not None:
+                    gb, ga = lim.adaptive.coefficients(design.sample_time)
+                    items.append((len(out) - 1, np.abs(signals[:, col[(ax.name, lim.adaptive.signal)]]), gb, ga))
+    if not items:
+        return out
+    if dtype is np.float64:
+        for i, mag, gb, ga in items:
+            out[i] = out[i] + lfilter([gb], [1.0, -ga], mag)
+        return out
+    acc = np.column_stack([np.float32(gb) * mag for _, mag, gb, _ in items])
+    a = np.array([[ga, 0.0] for *_, ga in items], np.float32)
+    u = _recursion_f32(acc, a, [1] * len(items))
+    for k, (i, *_) in enumerate(items):
+        out[i] = out[i] + u[:, k]
+    return out
+
+
+def _status(design, residuals, valid, signals):
+    return status_words(design, residuals, valid, threshold_traces(design, signals))
 
 
 def run_float32(design, inputs, status=True):
@@ -244,7 +280,7 @@ def run_float32(design, inputs, status=True):
     sig = _signals(design, held, np.float32)
     res = _residuals(design, sig, np.float32)
     signals = np.column_stack([sig[k] for k in design.signals])
-    return ReferenceRun(res, _status(design, res, valid) if status else None, signals)
+    return ReferenceRun(res, _status(design, res, valid, signals) if status else None, signals)
 
 
 def run_float64(design, inputs):
