@@ -15,6 +15,7 @@
   and every reading invalid (NaN: held, every residual inhibited).
 
     python3 benchmarks/bench_fixedpoint.py [--steps 1000] [--skip 400]
+        [--config FILE --float32 DIR --q31 DIR]   # another configuration's generated outputs
 
 Instruction counts are not cycles: the M7's dual issue, the FPU latency and
 the memory wait states are not modelled (unicorn executes, it does not time).
@@ -45,6 +46,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--skip", type=int, default=400, help="warm-up steps not counted (inhibit: 300)")
+    parser.add_argument("--config", default=None, help="configuration of --float32/--q31 (default: the built-in)")
+    parser.add_argument("--float32", type=Path, default=ROOT / "generated" / "fly_safe",
+                        help="generate-firmware output of --config")
+    parser.add_argument("--q31", type=Path, default=ROOT / "generated" / "fly_safe_q31",
+                        help="generate-firmware --arith q31 output of --config")
     args = parser.parse_args(argv)
     from codegen.config import load_config
     from codegen.apps.fly_safe import fly_safe_design
@@ -52,14 +58,13 @@ def main(argv=None):
     from sim_harness.sim.simulator import simulate
     from sim_harness.verify.reference import firmware_inputs
 
-    config = load_config(None)
+    config = load_config(args.config)
     design = fly_safe_design(config)
     fixed = design_fixed(design, config)
     log = simulate(None, experiment="sine", duration=(args.steps + 10) / 1000.0, seed=0, progress=False)
     x = firmware_inputs(design, log)[:args.steps]
-    variants = [("float32", ROOT / "generated" / "fly_safe", "fdi_fly_safe", x.astype(np.float32)),
-                ("q31", ROOT / "generated" / "fly_safe_q31", "fdi_fly_safe_q31",
-                 fixed.codes(x).astype(np.int32))]
+    variants = [("float32", args.float32, "fdi_fly_safe", x.astype(np.float32)),
+                ("q31", args.q31, "fdi_fly_safe_q31", fixed.codes(x).astype(np.int32))]
     n_res = sum(len(b.sections) for a in design.axes for b in a.banks)
     n_status = sum(len(a.banks) for a in design.axes)
     results = {k: measure(d, p, rows, args.skip, n_res, n_status) for k, d, p, rows in variants}

@@ -307,7 +307,7 @@ def check_adaptive(settings, residual_names, signals, where):
     for name in residual_names:
         ad = settings.residuals[name].adaptive
         if ad is not None and ad.signal not in signals:
-            raise ConfigError(f"{where} [fdi.residuals.{name}].adaptive.signal: {ad.signal!r} is not a "
+            raise ConfigError(f"{where} [fdi].residuals.{name}.adaptive.signal: {ad.signal!r} is not a "
                               f"signal of the chain; choose one of {list(signals)}")
 
 

@@ -380,7 +380,9 @@ def _adaptive(design, ax, secs, inputs, lim, res, settings):
     """The q31 section of ``lim.adaptive`` of residual section ``res``: input
     ``|s|`` in the signal's format (bound ``max|s|``), output in the residual's
     format (an increment beyond int32 saturates: the threshold is then at the
-    rail). The pole alone sets the kernel, so every axis gets the same one."""
+    rail). Always the q31 kernel: its own rounding, amplified by
+    ``||1/A||_1 = 1/(1 - p)`` (16 at 10 Hz), stays a few LSBs of the
+    residual's format, far below any floor, and it costs a third of the 32x64 one."""
     ad = lim.adaptive
     derived = {q.name: q for q in secs}
     if ad.signal in derived:
@@ -393,7 +395,7 @@ def _adaptive(design, ax, secs, inputs, lim, res, settings):
         ibound = min(Q31_MAX, int(round(bound / scale)))
     b, a = ad.coefficients(design.sample_time)
     q = _section(f"{res.name}.adaptive", "adaptive", _OnePole((ad.signal,), ((b, 0.0, 0.0),), (a, 0.0)),
-                 [scale], [bound], [ibound], 1.0, settings, res.frac)
+                 [scale], [bound], [ibound], 1.0, settings, res.frac, "q31")
     if q.coef_error > ADAPTIVE_COEF_ERROR:
         raise FixedPointError(f"{ax.name}.{res.name}: the adaptive threshold's coefficients lose "
                               f"{q.coef_error:.2g} (relative) in q31 (gain {ad.gain:g} on {ad.signal}); "
