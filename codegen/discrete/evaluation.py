@@ -258,7 +258,7 @@ def _sensor_dynamics(tab, where, Ts):
 
 def _adaptive(tab, where, rate_hz):
     """``adaptive = {signal, gain, lowpass_hz}`` of a residual (None when absent);
-    the signal's existence is checked against the chain by :func:`check_coverage`."""
+    the signal's existence is checked against the chain by :func:`check_adaptive`."""
     if tab is None:
         return None
     if not isinstance(tab, dict):
