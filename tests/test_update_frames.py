@@ -78,7 +78,7 @@ def switched_reference(design, x, schedule):
                 y[m], y2, y1 = r, y1, r
             cols.append(y)
     res = np.column_stack(cols)
-    return res, reference._status(design, res, valid)
+    return res, reference._status(design, res, valid, np.column_stack([sig[k] for k in design.signals]))
 
 
 def updates_and_schedule(design, cfg):

@@ -245,8 +245,8 @@ def threshold_traces(design, signals, dtype=np.float32):
     """The threshold of every residual column (batch order) as the C compares
     it: a scalar for a fixed one, an ``(n,)`` array for an adaptive one (the
     module docstring; float32 bit-exact, or float64 through lfilter), from the
-    chain signals ``signals`` ``(n, n_signals total)`` in the batch layout."""
-    signals = np.asarray(signals, dtype)
+    chain signals ``signals`` ``(n, n_signals total)`` in the batch layout
+    (None: every threshold must be fixed)."""
     col = {key: j for j, key in enumerate(design.signals)}
     out, items = [], []
     for ax in design.axes:
@@ -254,8 +254,11 @@ def threshold_traces(design, signals, dtype=np.float32):
             for lim in b.limits:
                 out.append(dtype(lim.threshold))
                 if lim.adaptive is not None:
+                    if signals is None:
+                        raise ValueError(f"{ax.name}.{b.name}: an adaptive threshold needs the chain signals")
                     gb, ga = lim.adaptive.coefficients(design.sample_time)
-                    items.append((len(out) - 1, np.abs(signals[:, col[(ax.name, lim.adaptive.signal)]]), gb, ga))
+                    mag = np.abs(np.asarray(signals[:, col[(ax.name, lim.adaptive.signal)]], dtype))
+                    items.append((len(out) - 1, mag, gb, ga))
     if not items:
         return out
     if dtype is np.float64:
@@ -270,7 +273,7 @@ def threshold_traces(design, signals, dtype=np.float32):
     return out
 
 
-def _status(design, residuals, valid, signals):
+def _status(design, residuals, valid, signals=None):
     return status_words(design, residuals, valid, threshold_traces(design, signals))
 
 
