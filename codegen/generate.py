@@ -34,7 +34,7 @@ table in docs/generate.md):
   raised to keep :data:`MIN_SAMPLES`; multisine amplitude 1 SI;
 * test fault size: its largest effect on an output :data:`FAULT_EFFECT` of that
   output's fault-free peak, raised until every residual that must detect it
-  holds 2.5 x its least threshold (:func:`test_fault_sizes`);
+  holds 2.5 x its least threshold (:func:`size_test_faults`);
 * least threshold: :data:`MARGIN` x the fault-free float64 peak after the
   warm-up, at least 2 x the float32 rounding / 1 %, and :data:`MARGIN` x the
   leakage of the faults it decouples (:func:`required_threshold`);
@@ -261,7 +261,7 @@ def required_threshold(design, model, run, warm):
     return np.maximum(MARGIN * np.abs(r64).max(axis=0), f32)
 
 
-def test_fault_sizes(design, bank, runs, given, warm, thresholds=None):
+def size_test_faults(design, bank, runs, given, warm, thresholds=None):
     """``{fault: test size}``: the configured one, else the larger of the
     :data:`FAULT_EFFECT` output rule and the size at which every residual that
     must detect the fault holds at least 2.5 x its :func:`required_threshold`
@@ -409,7 +409,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     design0 = design_firmware(cfg, banks, settings, raw_names)
     runs = Runs(model, rate, n, onset, cfg.simulation)
     given_thr = {r: lim.threshold for r, lim in settings.residuals.items() if r not in derived}
-    sizes = test_fault_sizes(design0, bank, runs, cfg.simulation.fault_size, settings.inhibit_samples, given_thr)
+    sizes = size_test_faults(design0, bank, runs, cfg.simulation.fault_size, settings.inhibit_samples, given_thr)
     cases = runs.cases(sizes)
     _check_ranges(cfg, settings, cases, model, given_ranges)
     rule = "from the configuration"
