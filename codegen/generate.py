@@ -113,11 +113,16 @@ def default_rate(model, bank, lowpass_hz=0.0):
 
 
 def plan(model, bank, rate, duration, warm=None, lowpass_hz=0.0):
-    """``(rate Hz, warm-up samples, samples, fault onset sample)`` of the
+    """``(rate Hz, warm-up samples, samples, fault onset sample, notes)`` of the
     verification runs by the rules of the module docstring (``rate``,
     ``duration`` s, ``warm`` samples: the configuration's, or None; a ``warm``
-    that is not a valid count is left to the ``[fdi]`` check to report)."""
+    that is not a valid count is left to the ``[fdi]`` check to report);
+    ``notes``: where a limit changed what was asked or derived (for the report)."""
+    notes = []
+    given_rate, given_duration = rate, duration
     rate = rate or default_rate(model, bank, lowpass_hz)
+    if not given_rate and rate >= MAX_SAMPLE_RATE_HZ:
+        notes.append(f"the derived rate is capped at the supported maximum {MAX_SAMPLE_RATE_HZ:g} Hz")
     _, stable = _pole_magnitudes(model, bank)
     filt_slow = min((-r.real for f in bank for r in np.roots(f.numeric()[1]) if r.real < 0), default=None)
     tau_f = 1 / filt_slow if filt_slow else 0.0
@@ -128,7 +133,7 @@ def plan(model, bank, rate, duration, warm=None, lowpass_hz=0.0):
         if grow > 0:
             cap = math.log(MAX_GROWTH) / grow
             duration = min(duration, cap)
-            if duration * rate < MIN_SAMPLES:     # an unstable plant: a faster rate, not a longer run
+            if duration * rate < MIN_SAMPLES and not given_rate:   # unstable: a faster rate, not a longer run
                 rate = min(_nice_up(MIN_SAMPLES / duration), MAX_SAMPLE_RATE_HZ)
     if isinstance(warm, bool) or not isinstance(warm, int) or not 1 <= warm <= MAX_PERSISTENCE:
         warm = int(min(max(1, math.ceil(5 * tau_f * rate)), MAX_PERSISTENCE))
@@ -136,7 +141,10 @@ def plan(model, bank, rate, duration, warm=None, lowpass_hz=0.0):
     if n < 2 * warm + 4:
         raise ConfigError(f"simulation of {n} samples is too short for a warm-up of {warm} samples; "
                           "set [simulation].duration_s or [firmware].sample_rate_hz")
-    return rate, warm, n, warm + (n - warm) // 2
+    if abs(n / rate - duration) > 0.5 / rate:
+        notes.append(f"the {'configured' if given_duration else 'derived'} run of {duration:g} s is "
+                     f"{n / rate:g} s ({MIN_SAMPLES} to {MAX_SAMPLES} samples)")
+    return rate, warm, n, warm + (n - warm) // 2, notes
 
 
 def _check_model(model, spec):
@@ -394,7 +402,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     cfg = load_model_config(config_path, model)
     _check_name(cfg.name, f"{cfg.path} [meta]" if cfg.name != model.name else f"{model_path} [model]")
     _check_names(cfg, model, bank)
-    rate, warm, n, onset = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s,
+    rate, warm, n, onset, notes = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s,
                                 cfg.raw["fdi"].get("inhibit_samples"), cfg.preprocessing.analog_lowpass_hz)
     if cfg.preprocessing.analog_lowpass_hz >= rate / 2:
         raise ConfigError(f"{cfg.path} [preprocessing].analog_lowpass_hz: {cfg.preprocessing.analog_lowpass_hz} Hz "
@@ -449,7 +457,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
                            for s in model.controls + model.disturbances},
             "default_amplitude": any(s.name not in cfg.simulation.amplitude
                                      for s in model.controls + model.disturbances),
-            "noise": dict(cfg.simulation.noise_sigma),
+            "noise": dict(cfg.simulation.noise_sigma), "notes": notes,
             "derived_rate": cfg.raw.get("firmware", {}).get("sample_rate_hz") is None}}
 
     return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],

@@ -213,3 +213,10 @@ def test_a_model_or_configuration_the_c_cannot_serve_is_refused(tmp_path, capsys
     err = capsys.readouterr().err
     assert "Traceback" not in err and all(w in err for w in words), err
     assert not (tmp_path / "c").exists()
+
+
+def test_an_out_that_cannot_be_written_exits_2(capsys):
+    code = tvcfdi(["generate", "--model", str(ROOT / "examples" / "models" / "unstable_tf.toml"),
+                   "--spec", "[[1,0],[0,1]]", "--out", "/proc/tvcfdi-out", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot write beside it" in err and "Traceback" not in err

@@ -124,10 +124,13 @@ def staged_output(out, tool="generate-firmware"):
     """
     out = Path(out).absolute()
     check_writable(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _remove_stale_stages(out.parent, out.name)
-    with _sigterm_raises():
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _remove_stale_stages(out.parent, out.name)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.stage-{os.getpid()}-", dir=out.parent))
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot write beside it in {out.parent} ({exc.strerror or exc})") from None
+    with _sigterm_raises():
         try:
             (tmp / _STAGE_MARKER).write_text("")
             yield tmp
