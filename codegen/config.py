@@ -169,8 +169,8 @@ class SimulationSettings:
 class ModelConfig:
     """A user's model configuration in the shape :func:`design_firmware` reads
     (``name``, ``path``, ``sample_rate_hz``, ``preprocessing``, ``axes``,
-    ``raw``) plus its ``simulation`` section. ``given``: the ``[fdi]`` keys
-    the file set (the rest are derived by a stated rule)."""
+    ``raw``) plus its ``simulation`` section; what the file leaves out
+    ``tvcfdi generate`` derives by stated rules."""
 
     name: str
     path: Path | str
@@ -179,7 +179,6 @@ class ModelConfig:
     axes: dict
     raw: dict
     simulation: SimulationSettings
-    given: frozenset
 
     @property
     def sample_time(self):
@@ -273,5 +272,4 @@ def load_model_config(path, model):
     meta = data.get("meta", {})
     return ModelConfig(name=str(meta.get("name", model.name)), path=path if path is not None else where,
                        sample_rate_hz=rate, preprocessing=Preprocessing(lp[0], lp[1], 0.0, 0.0),
-                       axes={model.name: params}, raw=dict(data, fdi=fdi), simulation=simulation,
-                       given=frozenset(fdi) | frozenset(f"residuals.{k}" for k in fdi.get("residuals", {})))
+                       axes={model.name: params}, raw=dict(data, fdi=fdi), simulation=simulation)

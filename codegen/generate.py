@@ -248,12 +248,13 @@ def _residuals(design, model, run):
     return run_float64(design, run.inputs(model, design_raw(design))).residuals
 
 
-def _float32_floor(design, model, run, warm):
+def _float32_floor(design, model, run, warm, r64=None):
     """Per residual, twice the float32 rounding over
     :data:`~codegen.c.build.ACCURACY_LIMIT`: the least threshold for which the
-    pipeline's float32-vs-float64 check holds with room on ``run``."""
+    pipeline's float32-vs-float64 check holds with room on ``run`` (``r64``:
+    its float64 residuals when already computed)."""
     x = run.inputs(model, design_raw(design))
-    r64 = run_float64(design, x).residuals[warm:]
+    r64 = (run_float64(design, x).residuals if r64 is None else r64)[warm:]
     r32 = run_float32(design, x, status=False).residuals[warm:].astype(np.float64)
     if not r64.size:
         return np.zeros(len(design.residuals)), r64
@@ -340,8 +341,8 @@ def derive_thresholds(design, bank, runs, model, names, warm, onset):
     res = {name: _residuals(design, model, run) for name, run in runs}
     free = res["fault-free"]
     need = required_threshold(design, model, runs[0][1], warm)
-    for _, run in runs[1:]:     # float32 rounding is larger on a run with a large test fault
-        need = np.maximum(need, _float32_floor(design, model, run, warm)[0])
+    for name, run in runs[1:]:  # float32 rounding is larger on a run with a large test fault
+        need = np.maximum(need, _float32_floor(design, model, run, warm, res[name])[0])
     limits = design.axes[0].banks[0].limits
     out = {}
     for i, filt in enumerate(bank):
