@@ -79,9 +79,9 @@ def main(argv=None):
     v = verify("sine", ROOT / "scenarios" / "ma_beta_then_ya.toml", "serial", "m7", duration=args.duration,
                lanes=args.lanes)
     total = time.perf_counter() - t0
-    from codegen.c.frames import load_frame_spec
+    from codegen.config import load_config
     from sim_harness.verify.transports import SerialCodec
-    codec = SerialCodec(load_frame_spec())
+    codec = SerialCodec(load_config().frames)
     down = len(codec.encode("sample", 0x1234, bytes(range(1, 49))))
     up = len(codec.encode("output", 0x1234, bytes(range(1, 59))))
     print(f"{args.duration:.0f} s sine through serial on the emulated M7, {args.lanes} lane(s): "

@@ -59,9 +59,11 @@ from codegen import pipeline
 from codegen.c.build import ACCURACY_LIMIT, FirmwareError
 from codegen.c.output import check_writable
 from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config
+from codegen.config.fdi import MAX_PERSISTENCE, ResidualLimits, check_rate
+from codegen.config.values import below_nyquist
 from codegen.discrete.design import design_firmware
-from codegen.discrete.evaluation import (MAX_FAULTS_PER_BANK, MAX_PERSISTENCE, MAX_RAW_INPUTS_PER_AXIS,
-                                         MAX_RESIDUALS_PER_BANK, ResidualLimits, load_fdi_settings, status_field)
+from codegen.discrete.evaluation import (MAX_FAULTS_PER_BANK, MAX_RAW_INPUTS_PER_AXIS, MAX_RESIDUALS_PER_BANK,
+                                         status_field)
 from codegen.fdi.model import ModelError
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.simulation import (excitation, numeric_state_space, simulate_linear, step_fault,
@@ -166,9 +168,8 @@ def _check_model(model, spec):
 
 def _check_names(cfg, model, bank):
     """``[fdi.residuals]`` and ``[fdi.input_range]`` name residuals and readings of this design."""
-    fdi = cfg.raw.get("fdi", {})
     for key, known in (("residuals", [f.name for f in bank]), ("input_range", model.filter_inputs)):
-        unknown = sorted(set(fdi.get(key) or {}) - set(known))
+        unknown = sorted(set(getattr(cfg.fdi, key)) - set(known))
         if unknown:
             raise ConfigError(f"{cfg.path} [fdi.{key}]: {unknown} are not "
                               f"{'residuals' if key == 'residuals' else 'outputs or controls'} of this design; "
@@ -300,38 +301,33 @@ def size_test_faults(design, bank, runs, given, warm, thresholds=None):
     return sizes
 
 
-def _fdi_defaults(cfg, raw_names, residuals, warm, rate):
-    """The ``[fdi]`` table with the derived values filled in where the
-    configuration is silent (ranges: any finite float32; placeholder limits for
-    the residuals whose thresholds are derived later) and those residuals' names."""
-    fdi = dict(cfg.raw.get("fdi", {}))
-    fdi.setdefault("inhibit_samples", warm)
-    ranges = dict(fdi.get("input_range") or {})
-    fdi["input_range"] = {n: ranges.get(n, [-FLOAT32_MAX, FLOAT32_MAX]) for n in raw_names} | ranges
-    given = dict(fdi.get("residuals") or {})
+def _fdi_defaults(fdi, raw_names, residuals, warm, rate):
+    """``fdi`` (:class:`~codegen.config.fdi.FDISettings`) with the derived
+    values filled in where the configuration is silent (warm-up; ranges: any
+    finite float32; placeholder limits for the residuals whose thresholds are
+    derived later) and those residuals' names."""
+    ranges = {n: fdi.input_range.get(n, (-FLOAT32_MAX, FLOAT32_MAX)) for n in raw_names} | fdi.input_range
     persistence = max(1, round(PERSISTENCE_S * rate))
-    fdi["residuals"] = {r: given.get(r, {"threshold": 1.0, "persistence": persistence}) for r in residuals} | given
-    return dict(cfg.raw, fdi=fdi), [r for r in residuals if r not in given]
+    limits = {r: fdi.residuals.get(r, ResidualLimits(1.0, persistence)) for r in residuals} | fdi.residuals
+    filled = dataclasses.replace(fdi, inhibit_samples=fdi.inhibit_samples or warm, input_range=ranges,
+                                 residuals=limits)
+    return filled, [r for r in residuals if r not in fdi.residuals]
 
 
-def _fixed_defaults(cfg, raw_names, cases, model, given):
-    """For q31: each raw input's range (not in ``given``, the configured ranges:
-    +-2 x its simulated peak, 1-2-5) and LSB (not configured: a 16-bit
-    converter over the range)."""
-    fdi = dict(cfg.raw["fdi"])
-    ranges = dict(fdi["input_range"])
-    fx = dict(cfg.raw.get("fixedpoint", {}))
-    lsb = dict(fx.get("inputs") or {})
+def _fixed_defaults(settings, fixed, raw_names, cases, model, given):
+    """For q31: ``(settings, fixed)`` with each raw input's range (not in
+    ``given``, the configured ranges: +-2 x its simulated peak, 1-2-5) and LSB
+    (not configured: a 16-bit converter over the range)."""
+    ranges = dict(settings.input_range)
+    lsb = dict(fixed.lsb)
     for n in raw_names:
         if n not in given:
             peak = max(float(np.abs(run.inputs(model, [n])).max()) for _, run in cases)
             hi = _nice_up(2 * peak) if peak > 0 else 1.0
-            ranges[n] = [-hi, hi]
+            ranges[n] = (-float(hi), float(hi))
         lo, hi = ranges[n]
         lsb.setdefault(n, (hi - lo) / 2**16)
-    fdi["input_range"] = ranges
-    fx["inputs"] = lsb
-    return dict(cfg.raw, fdi=fdi, fixedpoint=fx)
+    return dataclasses.replace(settings, input_range=ranges), dataclasses.replace(fixed, lsb=lsb)
 
 
 def derive_thresholds(design, bank, runs, model, names, warm, onset):
@@ -404,17 +400,15 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     _check_name(cfg.name, f"{cfg.path} [meta]" if cfg.name != model.name else f"{model_path} [model]")
     _check_names(cfg, model, bank)
     rate, warm, n, onset, notes = plan(model, bank, cfg.sample_rate_hz, cfg.simulation.duration_s,
-                                cfg.raw["fdi"].get("inhibit_samples"), cfg.preprocessing.analog_lowpass_hz)
-    if cfg.preprocessing.analog_lowpass_hz >= rate / 2:
-        raise ConfigError(f"{cfg.path} [preprocessing].analog_lowpass_hz: {cfg.preprocessing.analog_lowpass_hz} Hz "
-                          f"is not below the Nyquist frequency {rate / 2:g} Hz")
-    cfg = dataclasses.replace(cfg, sample_rate_hz=rate)
+                                       cfg.fdi.inhibit_samples, cfg.preprocessing.analog_lowpass_hz)
+    below_nyquist(cfg.preprocessing.analog_lowpass_hz, rate, f"{cfg.path} [preprocessing].analog_lowpass_hz")
+    derived_rate = cfg.sample_rate_hz is None
+    check_rate(cfg.fdi, rate, f"{cfg.path} [fdi]")
     raw_names = list(model.filter_inputs)
-    given_ranges = dict(cfg.raw.get("fdi", {}).get("input_range") or {})
-    raw, derived = _fdi_defaults(cfg, raw_names, [f.name for f in bank], warm, rate)
-    cfg = dataclasses.replace(cfg, raw=raw)
+    given_ranges = dict(cfg.fdi.input_range)
+    settings, derived = _fdi_defaults(cfg.fdi, raw_names, [f.name for f in bank], warm, rate)
+    cfg = dataclasses.replace(cfg, sample_rate_hz=rate, fdi=settings)
     banks = {model.name: {BANK: bank}}
-    settings = load_fdi_settings(cfg)
     design0 = design_firmware(cfg, banks, settings, raw_names)
     runs = Runs(model, rate, n, onset, cfg.simulation)
     given_thr = {r: lim.threshold for r, lim in settings.residuals.items() if r not in derived}
@@ -427,11 +421,12 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
         limits = dict(settings.residuals)
         limits.update({r: ResidualLimits(float(np.float32(t)), limits[r].persistence) for r, t in thresholds.items()})
         settings = dataclasses.replace(settings, residuals=limits)
+        cfg = dataclasses.replace(cfg, fdi=settings)
         rule = (f"derived for {', '.join(derived)}: half the smallest level a detected test fault holds for the "
                 "persistence window, above the least threshold the fault-free run allows (docs/generate.md)")
     if arith == "q31":
-        cfg = dataclasses.replace(cfg, raw=_fixed_defaults(cfg, raw_names, cases, model, given_ranges))
-        settings = dataclasses.replace(settings, input_range=load_fdi_settings(cfg).input_range)
+        settings, fixed = _fixed_defaults(settings, cfg.fixedpoint, raw_names, cases, model, given_ranges)
+        cfg = dataclasses.replace(cfg, fdi=settings, fixedpoint=fixed)
     spec_rows = [list(map(int, f.spec)) for f in bank]
 
     def check(summary, inputs):
@@ -459,7 +454,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
             "default_amplitude": any(s.name not in cfg.simulation.amplitude
                                      for s in model.controls + model.disturbances),
             "noise": dict(cfg.simulation.noise_sigma), "notes": notes,
-            "derived_rate": cfg.raw.get("firmware", {}).get("sample_rate_hz") is None}}
+            "derived_rate": derived_rate}}
 
     return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],
                              arith=arith, settings=settings, raw_inputs=raw_names, tool=TOOL,

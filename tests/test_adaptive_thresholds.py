@@ -18,7 +18,7 @@ from codegen.campaign.metrics import BankView, evaluate_run
 from codegen.campaign.spec import ThresholdRule
 from codegen.campaign.thresholds import design_thresholds, write_config
 from codegen.config import load_config
-from codegen.discrete.evaluation import HEALTHY, NO_FAULT, load_fdi_settings, pack_status, status_field
+from codegen.discrete.evaluation import HEALTHY, NO_FAULT, pack_status, status_field
 from codegen.discrete.fixedpoint import design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
@@ -64,12 +64,12 @@ def step_run(configs):
 
 
 def test_settings_read_the_adaptive_table(configs):
-    lim = load_fdi_settings(load_config(configs[0])).residuals["r2_MA"]
+    lim = load_config(configs[0]).fdi.residuals["r2_MA"]
     assert (lim.threshold, lim.adaptive.signal, lim.adaptive.gain, lim.adaptive.lowpass_hz) == \
         (FLOOR, "theta_dot_f", GAIN, FC)
     b, a = lim.adaptive.coefficients(1e-3)
     assert a == pytest.approx(math.exp(-2 * math.pi * FC * 1e-3)) and b == pytest.approx(GAIN * (1 - a))
-    assert load_fdi_settings(load_config(configs[1])).residuals["r2_MA"].adaptive is None
+    assert load_config(configs[1]).fdi.residuals["r2_MA"].adaptive is None
 
 
 def test_reference_threshold_is_the_floor_plus_the_filtered_magnitude(step_run):
@@ -176,6 +176,6 @@ def test_thresholds_tool_scales_floor_and_gain_together(tmp_path, configs):
         name, path, seeds = "train", tmp_path / "c.toml", [1000]
 
     write_config(configs[0], out, designed, Campaign, 1.25)
-    lim = load_fdi_settings(load_config(out)).residuals["r2_MA"]
+    lim = load_config(out).fdi.residuals["r2_MA"]
     assert lim.threshold == pytest.approx(0.0075) and lim.adaptive.gain == pytest.approx(detail["gain"])
     assert (lim.adaptive.signal, lim.adaptive.lowpass_hz) == ("theta_dot_f", FC)

@@ -10,13 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen.c.float32 import FLAGS
-from codegen.c.frames import load_frame_spec
+from codegen.config import load_config
 from sim_harness.verify.transports import SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.build import FDI_DIR
 from sim_harness.verify.transports.node import NodeLibrary
 
-SPEC = load_frame_spec()
+SPEC = load_config().frames
 CODEC = SerialCodec(SPEC)
 P = "fdi_fly_safe"
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g"]

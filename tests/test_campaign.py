@@ -337,7 +337,6 @@ def test_a_real_dask_scheduler_and_worker_give_the_local_result(tmp_path, firmwa
 
 def test_thresholds_from_a_campaign_make_a_configuration_generate_firmware_takes(tmp_path, firmware, capsys):
     from codegen.config import load_config
-    from codegen.discrete.evaluation import load_fdi_settings
     spec = write(tmp_path, """
         [campaign]
         name = "train"
@@ -354,7 +353,7 @@ def test_thresholds_from_a_campaign_make_a_configuration_generate_firmware_takes
     out = tmp_path / "trained.toml"
     assert tvcfdi(["thresholds", str(spec), "--out", str(out), "--workers", "0", "--no-progress",
                    "--firmware", str(firmware)]) == 0
-    settings_ = load_fdi_settings(load_config(out))
+    settings_ = load_config(out).fdi
     rows = ResultStore.read(tmp_path / "trained.toml.runs")
     for name, lim in settings_.residuals.items():
         level = max(lv["level"] for r in rows for lv in r["levels"]

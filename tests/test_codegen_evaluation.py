@@ -1,6 +1,7 @@
 """Residual evaluation settings, decision logic, signal chain alignment,
 design digest and the emitter's number formatting."""
 import copy
+import dataclasses
 import tomllib
 from functools import lru_cache
 from pathlib import Path
@@ -11,9 +12,10 @@ import pytest
 from codegen.apps.fly_safe import fly_safe_banks
 from codegen.c.float32 import c_float, c_identifier, render
 from codegen.config import ConfigError, load_config
+from codegen.config.fdi import parse_fdi
 from codegen.discrete.design import design_firmware
 from codegen.discrete.evaluation import (DETECTED, HEALTHY, ISOLATED, NO_FAULT, NOT_ISOLABLE, decision_logic,
-                                         load_fdi_settings, pack_status, status_field)
+                                         pack_status, status_field)
 from codegen.fdi.analysis import decision_table
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "fly_safe.toml"
@@ -116,12 +118,12 @@ def test_bank_dependencies_cover_the_raw_inputs_of_each_route():
 def test_digest_follows_parameters_and_settings():
     cfg, banks, design = default()
     assert design_firmware(cfg, banks=banks).digest == design.digest
-    settings = load_fdi_settings(cfg)
-    changed = type(settings)(**{**settings.__dict__, "inhibit_samples": settings.inhibit_samples + 1})
+    settings = cfg.fdi
+    changed = dataclasses.replace(settings, inhibit_samples=settings.inhibit_samples + 1)
     assert design_firmware(cfg, banks=banks, settings=changed).digest != design.digest
     raw = copy.deepcopy(cfg.raw)
     raw["fdi"]["residuals"]["r2_MA"]["threshold"] *= 2
-    cfg2 = type(cfg)(cfg.name, cfg.path, cfg.sample_rate_hz, cfg.preprocessing, cfg.axes, raw)
+    cfg2 = dataclasses.replace(cfg, fdi=parse_fdi(raw["fdi"], "cfg [fdi]", cfg.sample_rate_hz))
     assert design_firmware(cfg2, banks=banks).digest != design.digest
 
 
@@ -134,9 +136,9 @@ def test_digest_follows_parameters_and_settings():
     (lambda t: t.replace("inhibit_samples = 300", "inhibit_samples = 300.5"), "integer"),
 ])
 def test_bad_fdi_tables_are_refused_with_the_field_named(tmp_path, edit, message):
-    cfg = load_config(write_config(tmp_path, edit))
+    path = write_config(tmp_path, edit)
     with pytest.raises(ConfigError, match=message):
-        load_fdi_settings(cfg)
+        design_firmware(load_config(path), banks=default()[1])
 
 
 def test_missing_residual_limits_are_refused(tmp_path):

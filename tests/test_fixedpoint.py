@@ -17,7 +17,8 @@ from codegen.c.common import write
 from codegen.c.float32 import FLAGS
 from codegen.c.q31 import render_fixed
 from codegen.config import ConfigError, load_config
-from codegen.discrete.fixedpoint import FixedPointError, design_fixed, l1_norm, load_fixed_settings
+from codegen.config.fixedpoint import parse_fixedpoint
+from codegen.discrete.fixedpoint import FixedPointError, design_fixed, l1_norm
 from codegen.firmware_fixed import generate_fixed, run_fixed_cases
 from sim_harness.verify.equivalence import DEFAULT_CASES
 from sim_harness.verify.fixed_reference import I32_MAX, I32_MIN, FixedLibrary, run_fixed, run_sections
@@ -166,9 +167,9 @@ def test_input_lsbs_must_agree_with_the_sensor_tables():
     config = load_config(None)
     bad = copy.deepcopy(config.raw)
     bad["fixedpoint"]["inputs"]["theta"] = 0.001
-    with pytest.raises(ConfigError, match="disagrees with"):
-        load_fixed_settings(dataclasses.replace(config, raw=bad))
-    assert load_fixed_settings(config).lsb["y_a"] == 0.064 / 4096
+    with pytest.raises(ConfigError, match=r"\[fixedpoint\].inputs.theta: LSB 0.001 disagrees with"):
+        parse_fixedpoint(bad["fixedpoint"], "cfg [fixedpoint]", bad["sensors"])
+    assert config.fixedpoint.lsb["y_a"] == 0.064 / 4096
 
 
 def test_q15_is_refused_with_the_reason():

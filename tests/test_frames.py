@@ -10,14 +10,15 @@ import pytest
 from crccheck.crc import Crc8SaeJ1850, Crc16CcittFalse
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.c.frames import check_against_design, frame_spec, load_frame_spec, render
+from codegen.c.frames import check_against_design, render
+from codegen.config.frames import parse_frames
 from codegen.config import ConfigError, load_config
 from sim_harness.verify.transports import CanCodec, SerialCodec, SerialStream
 from sim_harness.verify.transports.auth import key_header, load_key
 from sim_harness.verify.transports.build import FRAMES_DIR, generated_files, host_library
 from sim_harness.verify.transports.node import NodeLibrary
 
-SPEC = load_frame_spec()
+SPEC = load_config().frames
 FILES = render(SPEC)
 
 
@@ -57,7 +58,7 @@ def test_bad_crc_name_is_refused():
     raw = tomllib.loads(open(load_config().path, "rb").read().decode())
     raw["frames"]["serial"]["crc"] = "CRC-16/KERMIT"
     with pytest.raises(ConfigError, match="CRC-16/CCITT-FALSE"):
-        frame_spec(raw)
+        parse_frames(raw)
 
 
 @pytest.mark.parametrize("cc, flags", [

@@ -19,9 +19,11 @@ import pytest
 
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c import update
-from codegen.c.frames import STAT_NAMES, frame_spec, load_frame_spec, render
+from codegen.c.frames import render
+from codegen.config.fdi import parse_fdi
+from codegen.config.frames import STAT_NAMES, parse_frames
 from codegen.config import ConfigError, load_config
-from codegen.discrete.evaluation import ISOLATED, load_fdi_settings, status_field
+from codegen.discrete.evaluation import ISOLATED, status_field
 from sim_harness.verify.reference import run_float32
 from sim_harness.verify.transports.auth import (Authenticator, KeyFileError, key_file, key_header, load_key,
                                                 new_key_file)
@@ -30,7 +32,7 @@ from sim_harness.verify.transports.links import SerialTransport
 from sim_harness.verify.transports.node import NodeLibrary
 from test_transport_cases import SECTION_6_3, sine_with_faults
 
-SPEC = load_frame_spec()
+SPEC = load_config().frames
 CODEC = SerialCodec(SPEC)
 CAN = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
 KEY = load_key()
@@ -348,13 +350,12 @@ def test_bad_auth_and_limit_settings_name_the_key():
     raw = tomllib.loads(cfg.path.read_text())
     raw["frames"]["auth"]["mac"] = "CRC-32"
     with pytest.raises(ConfigError, match=r"\[frames\].auth.mac: 'CRC-32'; supported: HMAC-SHA-256/64"):
-        frame_spec(raw)
+        parse_frames(raw)
     for bad, match in (({"L_q": 0.1}, r"update_limits: unknown key\(s\) \['L_q'\]"),
                        ({"relative": 0.0}, r"update_limits.relative: 0.0 must be a finite positive number"),
                        ({"L_g": "x"}, r"update_limits.L_g: 'x' is not a number")):
-        c = type(cfg)(**{**cfg.__dict__, "raw": {**cfg.raw, "fdi": {**cfg.raw["fdi"], "update_limits": bad}}})
         with pytest.raises(ConfigError, match=match):
-            load_fdi_settings(c)
+            parse_fdi({**cfg.raw["fdi"], "update_limits": bad}, "cfg [fdi]", cfg.sample_rate_hz)
 
 
 def test_parameter_limits():

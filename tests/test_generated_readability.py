@@ -18,7 +18,6 @@ from codegen.c.output import MARKER
 from codegen.c.q31 import render_fixed
 from codegen.config import load_config
 from codegen.discrete.design import design_firmware
-from codegen.discrete.evaluation import load_fdi_settings
 from codegen.discrete.fixedpoint import design_fixed
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -64,7 +63,7 @@ def test_rendered_design_json_is_the_digested_description():
 def test_a_changed_threshold_shows_as_one_changed_number_in_design_json():
     """Two versions diff by number: doubling one threshold changes one line."""
     cfg, banks, design = default()
-    settings = load_fdi_settings(cfg)
+    settings = cfg.fdi
     lim = settings.residuals["r3_MA"]
     residuals = dict(settings.residuals, r3_MA=type(lim)(**{**lim.__dict__, "threshold": 2 * lim.threshold}))
     changed = design_firmware(cfg, banks=banks, settings=type(settings)(**{**settings.__dict__,

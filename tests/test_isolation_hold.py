@@ -10,7 +10,7 @@ import codegen.firmware as fw
 import codegen.firmware_fixed as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.config import ConfigError, load_config
-from codegen.discrete.evaluation import DETECTED, ISOLATED, load_fdi_settings, status_field
+from codegen.discrete.evaluation import DETECTED, ISOLATED, status_field
 from sim_harness.verify.reference import firmware_inputs, run_float32
 from sim_harness.sim.simulator import simulate
 
@@ -67,5 +67,5 @@ def test_c_with_a_hold_is_bit_exact(tmp_path, hold_config, generate):
 def test_bad_hold_names_the_key(tmp_path, hold_config):
     bad = tmp_path / "bad.toml"
     bad.write_text(hold_config.read_text().replace(f"isolation_hold_samples = {HOLD}", "isolation_hold_samples = -3"))
-    with pytest.raises(ConfigError, match="isolation_hold_samples"):
-        load_fdi_settings(load_config(bad))
+    with pytest.raises(ConfigError, match=r"\[fdi\].isolation_hold_samples: -3"):
+        load_config(bad)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_transport_cases import sine_with_faults
 
-from codegen.c.frames import load_frame_spec
+from codegen.config import load_config
 from sim_harness.verify.transports import SerialTransport
 from sim_harness.verify.transports.build import m7_elf, m7_size
 from sim_harness.verify.transports.verify import verify_inputs
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.skipif(shutil.which("qemu-system-arm") is None or
 def test_echo_firmware_loops_frames_back(lanes):
     """One UART (a real port's case) or several in parallel (the default, 4)."""
     x = np.random.default_rng(5).normal(size=(200, 12)).astype(np.float32)
-    t = SerialTransport(load_frame_spec(), target="m7", model="echo", lanes=lanes)
+    t = SerialTransport(load_config().frames, target="m7", model="echo", lanes=lanes)
     try:
         run = t.run(x)
     finally:

@@ -12,7 +12,7 @@ from scipy.signal import lfilter
 from codegen.apps.fly_safe import fly_safe_banks
 from codegen.config import ConfigError, load_config
 from codegen.discrete.design import design_firmware
-from codegen.discrete.evaluation import load_fdi_settings
+from codegen.config.fdi import parse_fdi
 from sim_harness.verify.reference import run_float64
 
 LAG, DELAY = 0.01, 0.01
@@ -20,8 +20,8 @@ LAG, DELAY = 0.01, 0.01
 
 def _config(dynamics):
     cfg = load_config()
-    fdi = dict(cfg.raw["fdi"], sensor_dynamics=dynamics)
-    return dataclasses.replace(cfg, raw=dict(cfg.raw, fdi=fdi))
+    fdi = parse_fdi(dict(cfg.raw["fdi"], sensor_dynamics=dynamics), f"{cfg.path} [fdi]", cfg.sample_rate_hz)
+    return dataclasses.replace(cfg, fdi=fdi)
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,7 @@ def test_the_lag_section_has_unit_dc_gain(designs):
 ])
 def test_bad_sensor_dynamics_name_the_key(value, words):
     with pytest.raises(ConfigError) as err:
-        load_fdi_settings(_config(value))
+        _config(value)
     assert all(w in str(err.value) for w in words), str(err.value)
 
 

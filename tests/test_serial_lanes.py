@@ -6,13 +6,13 @@ arrived."""
 import numpy as np
 import pytest
 
-from codegen.c.frames import load_frame_spec
+from codegen.config import load_config
 from sim_harness.verify.transports import SerialCodec, SerialStream
 from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.node import NodeLibrary
 from sim_harness.verify.transports.verify import verify_inputs
 
-SPEC = load_frame_spec()
+SPEC = load_config().frames
 CODEC = SerialCodec(SPEC)
 AUTH = Authenticator(load_key(), SPEC.mac_bytes)    # the test key; its freshness only grows
 ROWS = np.random.default_rng(11).normal(size=(13, 12)).astype(np.float32)

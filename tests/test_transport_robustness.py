@@ -4,11 +4,12 @@ FDI state is left as if they never arrived."""
 import numpy as np
 import pytest
 
-from codegen.c.frames import load_frame_spec, render
+from codegen.c.frames import render
+from codegen.config import load_config
 from sim_harness.verify.transports import CanCodec, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary
 
-SPEC = load_frame_spec()
+SPEC = load_config().frames
 CODEC = SerialCodec(SPEC)
 ROWS = np.random.default_rng(3).normal(size=(6, 12)).astype(np.float32)
 
@@ -117,7 +118,7 @@ def test_can_control_commands_and_misdirected_stats(node):
     """An authentic reset is taken whatever its rolling counter and answered by
     every counter; an unknown command and a stats message sent to the FDI are
     counted as unknown."""
-    from codegen.c.frames import STAT_NAMES
+    from codegen.config.frames import STAT_NAMES
     from sim_harness.verify.transports.auth import Authenticator, load_key
     codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
     auth = Authenticator(load_key(), SPEC.mac_bytes)

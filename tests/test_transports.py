@@ -38,14 +38,13 @@ def test_can_reset_over_the_bus_restarts_a_device_with_history(inputs, fd):
     """Two runs on one CAN device, nothing but frames between: the control
     message's reset makes the second run start from the initial FDI state
     (bit-exact again), and the stats messages report the device's counters."""
-    from codegen.c.frames import load_frame_spec
     from codegen.config import load_config
     from codegen.apps.fly_safe import fly_safe_design
     from sim_harness.verify.reference import run_float32
     from sim_harness.verify.transports.links import CanTransport
     x = inputs[:300]
     ref = run_float32(fly_safe_design(load_config()), x)
-    t = CanTransport(load_frame_spec(), fd=fd)
+    t = CanTransport(load_config().frames, fd=fd)
     try:
         for _ in range(2):
             run = t.run(x)

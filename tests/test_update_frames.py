@@ -15,13 +15,12 @@ import pytest
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c import update
 from codegen.discrete import coefficients
-from codegen.c.frames import load_frame_spec
 from codegen.config import load_config
 from sim_harness.verify import reference
 from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.codec import CanCodec, SerialCodec, SerialStream
 
-SPEC = load_frame_spec()
+SPEC = load_config().frames
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 from codegen.config import load_config
-from codegen.discrete.evaluation import load_fdi_settings
 from sim_harness.verify.device import DeviceError
 
 from codegen.campaign import compare as compare_module
@@ -133,7 +132,7 @@ def run_thresholds(args):
                      progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
                      firmware_dir=args.firmware)
         rows = ResultStore.read(runs)
-        limits = load_fdi_settings(config).residuals
+        limits = config.required("fdi").residuals
         current = {name: lim.threshold for name, lim in limits.items()}
         gains = {name: lim.adaptive.gain for name, lim in limits.items() if lim.adaptive is not None}
         designed = design_thresholds(rows, campaign.thresholds, current, gains)

@@ -23,7 +23,7 @@ from codegen.config import ConfigError
 from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
 from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
 from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_adaptive, check_coverage,
-                                         decision_logic, load_fdi_settings)
+                                         decision_logic)
 from codegen.discrete.signal_chain import build_signal_chain
 from codegen.fdi.analysis import decision_table
 
@@ -114,7 +114,7 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     (:func:`~codegen.discrete.signal_chain.build_signal_chain`).
     """
     if settings is None:
-        settings = load_fdi_settings(config)
+        settings = config.required("fdi")
     Ts = _exact_period(config.sample_rate_hz)
     K = tustin_constant(Ts, 2 * math.pi * settings.prewarp_hz if settings.prewarp_hz else None)
     axes = []

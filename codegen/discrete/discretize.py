@@ -30,7 +30,9 @@ from fractions import Fraction
 import numpy as np
 import sympy as sp
 
-METHODS = ("tustin", "zoh")
+from codegen.config.fdi import DISCRETIZATION_METHODS
+
+METHODS = DISCRETIZATION_METHODS
 MAX_ORDER = 2
 
 

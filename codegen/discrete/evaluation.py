@@ -1,4 +1,4 @@
-"""Residual evaluation: the ``[fdi]`` settings of a configuration, the
+"""Residual evaluation (the ``[fdi]`` settings it reads: :mod:`codegen.config.fdi`): the
 decision logic of a bank (Table 2 as bit masks), and the status word.
 
 Per residual ``i`` and sample ``n`` (persistence counter ``c_i``, limit ``N_i``,
@@ -64,14 +64,12 @@ from __future__ import annotations
 
 import functools
 import itertools
-import math
 import operator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.config import AXIS_PARAMETERS, FLOAT32_MAX, ConfigError, finite_number, finite_positive
-from codegen.discrete.discretize import METHODS
+from codegen.config import ConfigError
 
 HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED = range(5)
 STATE_NAMES = ("healthy", "detected", "isolated", "not_isolable", "inhibited")
@@ -79,7 +77,6 @@ NO_FAULT = 15
 MAX_RESIDUALS_PER_BANK = 8
 MAX_RAW_INPUTS_PER_AXIS = 8
 MAX_FAULTS_PER_BANK = 15
-MAX_PERSISTENCE = 65535
 STATUS_FIELDS = {  # name -> (shift, width)
     "state": (0, 3), "multiple": (3, 1), "fault": (4, 4), "fired": (8, 8), "invalid": (16, 8), "inhibited": (24, 8),
 }
@@ -99,197 +96,6 @@ def pack_status(state, fault, fired, invalid, inhibited, multiple=0):
                       ("inhibited", inhibited), ("multiple", multiple)):
         out |= np.asarray(val, dtype=np.uint64) << STATUS_FIELDS[name][0]
     return out.astype(np.uint32)
-
-
-@dataclass(frozen=True)
-class AdaptiveThreshold:
-    """``t_n = threshold + gain * m_n``, ``m_n`` the one-pole low-pass
-    (``lowpass_hz``, Hz) of ``|signal|`` (a chain signal of the same axis);
-    ``gain`` in residual units per signal unit (SI)."""
-
-    signal: str
-    gain: float
-    lowpass_hz: float
-
-    def pole(self, sample_time):
-        """``p = exp(-2 pi f_c T)`` (float64)."""
-        return math.exp(-2.0 * math.pi * self.lowpass_hz * float(sample_time))
-
-    def coefficients(self, sample_time):
-        """``(b, a) = (g (1 - p), p)`` of ``g m_n = b |s_n| + a g m_{n-1}`` (float64)."""
-        p = self.pole(sample_time)
-        return self.gain * (1.0 - p), p
-
-    def as_dict(self):
-        return {"signal": self.signal, "gain": self.gain, "lowpass_hz": self.lowpass_hz}
-
-
-@dataclass(frozen=True)
-class ResidualLimits:
-    """Threshold (residual units) and persistence (samples) of one residual;
-    ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None."""
-
-    threshold: float
-    persistence: int
-    adaptive: AdaptiveThreshold | None = None
-
-    def as_list(self):
-        """``[threshold, persistence]`` (+ the adaptive table when set): the digest's view."""
-        out = [self.threshold, self.persistence]
-        return out + [self.adaptive.as_dict()] if self.adaptive is not None else out
-
-
-@dataclass(frozen=True)
-class FDISettings:
-    """The ``[fdi]`` table: code generation and residual evaluation settings."""
-
-    analog_inputs: tuple
-    align_prefilters: bool
-    method: str
-    prewarp_hz: float
-    inhibit_samples: int
-    input_range: dict  # raw input -> (lo, hi), SI
-    residuals: dict  # residual name -> ResidualLimits
-    isolation_hold: int = 0  # samples a fired pattern must hold before "isolated" (0: at once)
-    # parameter -> relative half-range r of a parameter record: design x (1 +- r)
-    update_limits: dict = field(default_factory=dict)
-    # raw reading -> (lag s, delay s) of a sensor that lags (signal_chain: sensor dynamics)
-    sensor_dynamics: dict = field(default_factory=dict)
-
-    def as_dict(self):
-        out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
-               "method": self.method, "prewarp_hz": self.prewarp_hz,
-               "inhibit_samples": self.inhibit_samples,
-               "input_range": {k: list(v) for k, v in self.input_range.items()},
-               "residuals": {k: v.as_list() for k, v in self.residuals.items()},
-               "update_limits": dict(self.update_limits)}
-        if self.isolation_hold:
-            out["isolation_hold_samples"] = self.isolation_hold
-        if self.sensor_dynamics:
-            out["sensor_dynamics"] = {k: list(v) for k, v in self.sensor_dynamics.items()}
-        return out
-
-
-
-
-def _count(val, where, lo, hi):
-    if isinstance(val, bool) or not isinstance(val, int) or not lo <= val <= hi:
-        raise ConfigError(f"{where}: {val!r} must be an integer in [{lo}, {hi}]")
-    return int(val)
-
-
-#: the keys of ``[fdi]``
-FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
-            "input_range", "residuals", "update_limits", "sensor_dynamics")
-
-
-def load_fdi_settings(config):
-    """Read and check ``[fdi]`` of a :class:`~codegen.config.BenchConfig`."""
-    where = f"{config.path} [fdi]"
-    fdi = config.raw.get("fdi")
-    if not isinstance(fdi, dict):
-        raise ConfigError(f"{where}: missing table [fdi] (thresholds, persistence, input ranges; "
-                          "see configs/fly_safe.toml)")
-    unknown = sorted(set(fdi) - set(FDI_KEYS))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; expected {list(FDI_KEYS)}")
-    analog = fdi.get("analog_inputs", [])
-    if not isinstance(analog, list) or not all(isinstance(a, str) for a in analog):
-        raise ConfigError(f"{where}.analog_inputs: expected a list of signal names")
-    disc = fdi.get("discretization", {})
-    method = disc.get("method", "tustin")
-    if method not in METHODS:
-        raise ConfigError(f"{where}.discretization.method: {method!r}; choose one of {list(METHODS)}")
-    prewarp = finite_number(disc.get("prewarp_hz", 0.0), f"{where}.discretization.prewarp_hz")
-    if not 0 <= prewarp < config.sample_rate_hz / 2:
-        raise ConfigError(f"{where}.discretization.prewarp_hz: {prewarp} must be 0 (none) or "
-                          f"below the Nyquist frequency {config.sample_rate_hz / 2} Hz")
-    align = fdi.get("align_prefilters", True)
-    if not isinstance(align, bool):
-        raise ConfigError(f"{where}.align_prefilters: {align!r} is not true/false")
-    inhibit = _count(fdi.get("inhibit_samples"), f"{where}.inhibit_samples", 1, MAX_PERSISTENCE)
-    hold = _count(fdi.get("isolation_hold_samples", 0), f"{where}.isolation_hold_samples", 0, MAX_PERSISTENCE)
-    ranges = {}
-    for name, val in (fdi.get("input_range") or {}).items():
-        loc = f"{where}.input_range.{name}"
-        if not (isinstance(val, list) and len(val) == 2):
-            raise ConfigError(f"{loc}: expected [low, high]")
-        lo, hi = (finite_number(v, loc) for v in val)
-        if not lo < hi:
-            raise ConfigError(f"{loc}: low {lo} is not below high {hi}")
-        ranges[name] = (lo, hi)
-    residuals = {}
-    for name, tab in (fdi.get("residuals") or {}).items():
-        loc = f"{where}.residuals.{name}"
-        if not isinstance(tab, dict):
-            raise ConfigError(f"{loc}: expected a table with threshold and persistence")
-        if "threshold" not in tab or "persistence" not in tab:
-            raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
-        unknown = sorted(set(tab) - {"threshold", "persistence", "adaptive"})
-        if unknown:
-            raise ConfigError(f"{loc}: unknown key(s) {unknown}; expected threshold, persistence, adaptive")
-        residuals[name] = ResidualLimits(finite_number(tab["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
-                                         _count(tab["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE),
-                                         _adaptive(tab.get("adaptive"), f"{loc}.adaptive", config.sample_rate_hz))
-    return FDISettings(tuple(analog), align, method, prewarp, inhibit, ranges, residuals, hold,
-                       _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
-                       _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics",
-                                        1.0 / config.sample_rate_hz))
-
-
-def _sensor_dynamics(tab, where, Ts):
-    """``{reading: (lag s, delay s)}`` of ``[fdi.sensor_dynamics]``: each lag and
-    delay >= 0 and below 1 s, not both 0."""
-    if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table of readings to {{ lag_s, delay_s }}")
-    out = {}
-    for name, val in tab.items():
-        loc = f"{where}.{name}"
-        if not isinstance(val, dict) or set(val) - {"lag_s", "delay_s"}:
-            raise ConfigError(f"{loc}: expected {{ lag_s = ..., delay_s = ... }} (seconds)")
-        lag, delay = (finite_number(val.get(k, 0.0), f"{loc}.{k}") for k in ("lag_s", "delay_s"))
-        if not (0 <= lag < 1 and 0 <= delay < 1) or lag == delay == 0:
-            raise ConfigError(f"{loc}: lag_s {lag} and delay_s {delay} must be in [0, 1) s, not both 0")
-        if delay and delay < Ts:
-            raise ConfigError(f"{loc}.delay_s: {delay} s is below one sample ({Ts} s)")
-        out[name] = (lag, delay)
-    return out
-
-
-def _adaptive(tab, where, rate_hz):
-    """``adaptive = {signal, gain, lowpass_hz}`` of a residual (None when absent);
-    the signal's existence is checked against the chain by :func:`check_adaptive`."""
-    if tab is None:
-        return None
-    if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table {{ signal = \"<chain signal>\", gain = g, lowpass_hz = f }}")
-    keys = ("signal", "gain", "lowpass_hz")
-    unknown = sorted(set(tab) - set(keys))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; expected {list(keys)}")
-    missing = [k for k in keys if k not in tab]
-    if missing:
-        raise ConfigError(f"{where}: missing {missing} (all of {list(keys)} are needed)")
-    signal = tab["signal"]
-    if not isinstance(signal, str) or not signal:
-        raise ConfigError(f"{where}.signal: {signal!r} is not a signal name")
-    gain = finite_number(tab["gain"], f"{where}.gain", True, (1e-12, FLOAT32_MAX))
-    fc = finite_number(tab["lowpass_hz"], f"{where}.lowpass_hz", True)
-    if not fc < rate_hz / 2:
-        raise ConfigError(f"{where}.lowpass_hz: {fc} Hz is not below the Nyquist frequency {rate_hz / 2} Hz")
-    return AdaptiveThreshold(signal, gain, fc)
-
-
-def _update_limits(tab, where):
-    """``[fdi.update_limits]``: ``relative`` (default 0.5) and per-parameter
-    overrides, each > 0: a parameter record's value must lie within design x (1 +- r)."""
-    if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table (relative = 0.5, or a parameter = its range)")
-    unknown = sorted(set(tab) - set(AXIS_PARAMETERS) - {"relative"})
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; 'relative' or parameters {sorted(AXIS_PARAMETERS)}")
-    rel = finite_positive(tab.get("relative", 0.5), f"{where}.relative")
-    return {n: finite_positive(tab.get(n, rel), f"{where}.{n}") for n in AXIS_PARAMETERS}
 
 
 def check_coverage(settings, residual_names, raw_inputs, where):

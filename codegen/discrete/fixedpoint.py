@@ -48,28 +48,14 @@ import numpy as np
 from scipy.signal import lfilter
 
 from codegen.config import ConfigError
+from codegen.config.fixedpoint import FixedSettings
 
 ARITHMETICS = ("float32", "q31", "q15")
-ROUNDING = ("nearest", "floor")
 Q31_MAX = 2**31 - 1
-#: sensor table and the LSB a raw input's code is derived from (for the check)
-SENSOR_SOURCES = {"i_ref": "current", "i_meas_1": "current", "theta": "encoder", "y_a": "potentiometer"}
 
 
 class FixedPointError(ValueError):
     """The design cannot be realised in the requested fixed-point format."""
-
-
-@dataclass(frozen=True)
-class FixedSettings:
-    """``[fixedpoint]``: rounding, headroom (bits), pole margin (fraction),
-    32x64 threshold on ``||1/A||_1``, LSB (SI per code) of each raw input."""
-
-    rounding: str
-    headroom_bits: int
-    pole_margin: float
-    extended_noise_gain: float
-    lsb: dict
 
 
 @dataclass(frozen=True)
@@ -169,56 +155,6 @@ class FixedDesign:
         return np.asarray(codes, float) * lsb
 
 
-# --- configuration ---------------------------------------------------------------
-
-def sensor_lsb(config):
-    """LSB (SI per code) implied by the simulator's ``[sensors]`` tables:
-    ADC ``2 full_scale / 2^bits``, encoder ``2 pi / counts_per_rev``."""
-    s = config.raw.get("sensors", {})
-    out = {}
-    if "current" in s:
-        out["current"] = 2 * float(s["current"]["adc_range_a"]) / 2 ** int(s["current"]["adc_bits"])
-    if "encoder_counts_per_rev" in s:
-        out["encoder"] = 2 * math.pi / int(s["encoder_counts_per_rev"])
-    if "potentiometer" in s and "potentiometer_travel_m" in s:
-        out["potentiometer"] = 2 * float(s["potentiometer_travel_m"]) / 2 ** int(s["potentiometer"]["adc_bits"])
-    return out
-
-
-def load_fixed_settings(config):
-    """Read and check ``[fixedpoint]`` (LSBs against ``[sensors]`` where derived)."""
-    where = f"{config.path} [fixedpoint]"
-    fx = config.raw.get("fixedpoint")
-    if not isinstance(fx, dict):
-        raise ConfigError(f"{where}: missing table [fixedpoint] (input LSBs, rounding; see configs/fly_safe.toml)")
-    keys = ("rounding", "headroom_bits", "pole_margin", "extended_noise_gain", "inputs")
-    if set(fx) - set(keys):
-        raise ConfigError(f"{where}: unknown key(s) {sorted(set(fx) - set(keys))}; expected {list(keys)}")
-    rounding = fx.get("rounding", "nearest")
-    if rounding not in ROUNDING:
-        raise ConfigError(f"{where}.rounding: {rounding!r}; choose one of {list(ROUNDING)}")
-    head = fx.get("headroom_bits", 1)
-    if isinstance(head, bool) or not isinstance(head, int) or not 0 <= head <= 8:
-        raise ConfigError(f"{where}.headroom_bits: {head!r} must be an integer in [0, 8]")
-    margin = float(fx.get("pole_margin", 0.5))
-    if not 0 < margin < 1:
-        raise ConfigError(f"{where}.pole_margin: {margin!r} must be in (0, 1)")
-    gain = float(fx.get("extended_noise_gain", 16.0))
-    if not gain >= 1:
-        raise ConfigError(f"{where}.extended_noise_gain: {gain!r} must be >= 1")
-    lsb = {}
-    expected = sensor_lsb(config)
-    for name, val in (fx.get("inputs") or {}).items():
-        if isinstance(val, bool) or not isinstance(val, (int, float)) or not val > 0:
-            raise ConfigError(f"{where}.inputs.{name}: {val!r} must be a positive LSB (SI per code)")
-        src = SENSOR_SOURCES.get(name)
-        if src in expected and not math.isclose(val, expected[src], rel_tol=1e-12):
-            raise ConfigError(f"{where}.inputs.{name}: LSB {val!r} disagrees with [sensors] "
-                              f"({expected[src]!r} from the {src} resolution)")
-        lsb[name] = float(val)
-    return FixedSettings(rounding, head, margin, gain, lsb)
-
-
 # --- filter figures --------------------------------------------------------------
 
 def _den(a):
@@ -314,7 +250,7 @@ def _section(name, kind, sec, in_scales, in_bounds, in_int_bounds, unit, setting
 
 def design_fixed(design, config):
     """Q31 formats and mantissas of ``design`` under ``config``'s ``[fixedpoint]``."""
-    settings = load_fixed_settings(config)
+    settings = config.required("fixedpoint")
     ax0 = design.axes[0]
     missing = [n for n in ax0.chain.raw_inputs if n not in settings.lsb]
     if missing:

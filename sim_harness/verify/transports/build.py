@@ -24,7 +24,8 @@ from pathlib import Path
 
 from codegen.c.common import write
 from codegen.c.float32 import FLAGS
-from codegen.c.frames import load_frame_spec, render
+from codegen.c.frames import render
+from codegen.config import load_config
 
 from sim_harness.verify.transports.auth import key_header, load_key
 
@@ -52,7 +53,7 @@ KEY_DEFINE = f'-DTVCFDI_KEY_HEADER="{KEY_HEADER}"'
 
 
 def _sources(model, config, fdi_dir, key_file=None):
-    files = render(load_frame_spec(config), FDI_PREFIX)
+    files = render(load_config(config).required("frames"), FDI_PREFIX)
     srcs = {k: v for k, v in files.items() if k.endswith((".c", ".h"))}
     srcs[KEY_HEADER] = key_header(load_key(key_file))      # made here, never committed
     if model == "fdi":
@@ -139,7 +140,7 @@ def m7_size(elf):
 
 def generated_files(config=None):
     """The committed frame files (generated/fly_safe_frames/): DBC, codec, node."""
-    return render(load_frame_spec(config), FDI_PREFIX)
+    return render(load_config(config).required("frames"), FDI_PREFIX)
 
 
 FRAMES_DIR = ROOT / "generated" / "fly_safe_frames"

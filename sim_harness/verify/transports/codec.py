@@ -13,7 +13,7 @@ import numpy as np
 from cobs import cobs
 from crccheck.crc import Crc8SaeJ1850, Crc16CcittFalse
 
-from codegen.c.frames import CAN_COMMANDS, SERIAL_CRC, SERIAL_HEADER, STAT_NAMES
+from codegen.config.frames import CAN_COMMANDS, SERIAL_CRC, SERIAL_HEADER, STAT_NAMES
 
 
 class FrameStats:

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.c.build import build_host
-from codegen.c.frames import STAT_NAMES, render
+from codegen.c.frames import render
+from codegen.config.frames import STAT_NAMES
 from codegen.c.update import RESULTS, record_words
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.transports import build

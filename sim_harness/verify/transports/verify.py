@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.c.frames import check_against_design, load_frame_spec
+from codegen.c.frames import check_against_design
 from codegen.config import load_config
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs, run_float32
@@ -69,8 +69,9 @@ def verify_inputs(inputs, transport="direct", target="host", config=None, **opti
     check_route(transport, target)
     if inputs.shape[0] == 0:
         raise ValueError("no samples to verify: an empty run proves nothing")
-    design = fly_safe_design(load_config(config))
-    spec = load_frame_spec(config)
+    cfg = load_config(config)
+    design = fly_safe_design(cfg)
+    spec = cfg.required("frames")
     check_against_design(spec, design)
     ref = run_float32(design, inputs)
     direct = DirectTransport(spec, design)

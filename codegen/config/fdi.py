@@ -1,0 +1,229 @@
+"""``[fdi]``: how the residuals are discretised and evaluated.
+
+Discretisation (``discretization = {method, prewarp_hz}``), analog
+prefilters, the warm-up/inhibit window (samples), each raw input's validity
+range (SI), each residual's threshold (residual units) and persistence
+(samples) with an optional adaptive term, the isolation hold, the sensor
+dynamics the residuals are aligned to, and the on-target update's parameter
+ranges. What they mean: :mod:`codegen.discrete.evaluation`, docs/codegen.md.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from codegen.config.axes import AXIS_PARAMETERS
+from codegen.config.values import (FLOAT32_MAX, ConfigError, below_nyquist, count, finite_number, finite_positive,
+                                   known_keys)
+
+#: discretisation methods of the residual filters (codegen.discrete.discretize)
+DISCRETIZATION_METHODS = ("tustin", "zoh")
+#: largest persistence, inhibit and hold count (the C keeps them in uint16)
+MAX_PERSISTENCE = 65535
+#: the keys of ``[fdi]``
+FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
+            "input_range", "residuals", "update_limits", "sensor_dynamics")
+
+
+@dataclass(frozen=True)
+class AdaptiveThreshold:
+    """``t_n = threshold + gain * m_n``, ``m_n`` the one-pole low-pass
+    (``lowpass_hz``, Hz) of ``|signal|`` (a chain signal of the same axis);
+    ``gain`` in residual units per signal unit (SI)."""
+
+    signal: str
+    gain: float
+    lowpass_hz: float
+
+    def pole(self, sample_time):
+        """``p = exp(-2 pi f_c T)`` (float64)."""
+        return math.exp(-2.0 * math.pi * self.lowpass_hz * float(sample_time))
+
+    def coefficients(self, sample_time):
+        """``(b, a) = (g (1 - p), p)`` of ``g m_n = b |s_n| + a g m_{n-1}`` (float64)."""
+        p = self.pole(sample_time)
+        return self.gain * (1.0 - p), p
+
+    def as_dict(self):
+        return {"signal": self.signal, "gain": self.gain, "lowpass_hz": self.lowpass_hz}
+
+
+@dataclass(frozen=True)
+class ResidualLimits:
+    """Threshold (residual units) and persistence (samples) of one residual;
+    ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None."""
+
+    threshold: float
+    persistence: int
+    adaptive: AdaptiveThreshold | None = None
+
+    def as_list(self):
+        """``[threshold, persistence]`` (+ the adaptive table when set): the digest's view."""
+        out = [self.threshold, self.persistence]
+        return out + [self.adaptive.as_dict()] if self.adaptive is not None else out
+
+
+@dataclass(frozen=True)
+class FDISettings:
+    """The ``[fdi]`` table: code generation and residual evaluation settings."""
+
+    analog_inputs: tuple
+    align_prefilters: bool
+    method: str
+    prewarp_hz: float
+    inhibit_samples: int | None  # None: not configured (tvcfdi generate derives it)
+    input_range: dict  # raw input -> (lo, hi), SI
+    residuals: dict  # residual name -> ResidualLimits
+    isolation_hold: int = 0  # samples a fired pattern must hold before "isolated" (0: at once)
+    # parameter -> relative half-range r of a parameter record: design x (1 +- r)
+    update_limits: dict = field(default_factory=dict)
+    # raw reading -> (lag s, delay s) of a sensor that lags (signal_chain: sensor dynamics)
+    sensor_dynamics: dict = field(default_factory=dict)
+
+    def as_dict(self):
+        out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
+               "method": self.method, "prewarp_hz": self.prewarp_hz,
+               "inhibit_samples": self.inhibit_samples,
+               "input_range": {k: list(v) for k, v in self.input_range.items()},
+               "residuals": {k: v.as_list() for k, v in self.residuals.items()},
+               "update_limits": dict(self.update_limits)}
+        if self.isolation_hold:
+            out["isolation_hold_samples"] = self.isolation_hold
+        if self.sensor_dynamics:
+            out["sensor_dynamics"] = {k: list(v) for k, v in self.sensor_dynamics.items()}
+        return out
+
+
+def parse_fdi(fdi, where, rate_hz=None, inhibit_required=True):
+    """The :class:`FDISettings` of an ``[fdi]`` table (``where``: "file [fdi]").
+
+    ``rate_hz``: the firmware rate the frequencies are checked against
+    (:func:`check_rate`); None when it is derived later. ``inhibit_samples``
+    may be left out only when not ``inhibit_required``."""
+    if not isinstance(fdi, dict):
+        raise ConfigError(f"{where}: expected a table")
+    known_keys(fdi, FDI_KEYS, where)
+    analog = fdi.get("analog_inputs", [])
+    if not isinstance(analog, list) or not all(isinstance(a, str) for a in analog):
+        raise ConfigError(f"{where}.analog_inputs: expected a list of signal names")
+    disc = fdi.get("discretization", {})
+    if not isinstance(disc, dict):
+        raise ConfigError(f"{where}.discretization: expected a table {{ method, prewarp_hz }}")
+    known_keys(disc, ("method", "prewarp_hz"), f"{where}.discretization")
+    method = disc.get("method", "tustin")
+    if method not in DISCRETIZATION_METHODS:
+        raise ConfigError(f"{where}.discretization.method: {method!r}; choose one of {list(DISCRETIZATION_METHODS)}")
+    prewarp = finite_number(disc.get("prewarp_hz", 0.0), f"{where}.discretization.prewarp_hz")
+    if prewarp < 0:
+        raise ConfigError(f"{where}.discretization.prewarp_hz: {prewarp} must be 0 (none) or positive")
+    align = fdi.get("align_prefilters", True)
+    if not isinstance(align, bool):
+        raise ConfigError(f"{where}.align_prefilters: {align!r} is not true/false")
+    inhibit = fdi.get("inhibit_samples")
+    if inhibit is not None or inhibit_required:
+        inhibit = count(inhibit, f"{where}.inhibit_samples", 1, MAX_PERSISTENCE)
+    hold = count(fdi.get("isolation_hold_samples", 0), f"{where}.isolation_hold_samples", 0, MAX_PERSISTENCE)
+    settings = FDISettings(tuple(analog), align, method, prewarp, inhibit,
+                           _input_ranges(fdi.get("input_range") or {}, f"{where}.input_range"),
+                           _residuals(fdi.get("residuals") or {}, f"{where}.residuals"), hold,
+                           _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
+                           _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics"))
+    if rate_hz is not None:
+        check_rate(settings, rate_hz, where)
+    return settings
+
+
+def check_rate(settings, rate_hz, where):
+    """The frequencies of ``settings`` below the Nyquist frequency of ``rate_hz``
+    (Hz) and every sensor delay at least one sample."""
+    if settings.prewarp_hz:
+        below_nyquist(settings.prewarp_hz, rate_hz, f"{where}.discretization.prewarp_hz")
+    for name, lim in settings.residuals.items():
+        if lim.adaptive is not None:
+            below_nyquist(lim.adaptive.lowpass_hz, rate_hz, f"{where}.residuals.{name}.adaptive.lowpass_hz")
+    for name, (_, delay) in settings.sensor_dynamics.items():
+        if delay and delay < 1.0 / rate_hz:
+            raise ConfigError(f"{where}.sensor_dynamics.{name}.delay_s: {delay} s is below one sample "
+                              f"({1.0 / rate_hz} s)")
+
+
+def _table_of(tab, where, what):
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table of {what}")
+    return tab
+
+
+def _input_ranges(tab, where):
+    """``{raw input: (lo, hi)}`` (SI), ``lo < hi``."""
+    ranges = {}
+    for name, val in _table_of(tab, where, "readings to [low, high]").items():
+        loc = f"{where}.{name}"
+        if not (isinstance(val, list) and len(val) == 2):
+            raise ConfigError(f"{loc}: expected [low, high]")
+        lo, hi = (finite_number(v, loc) for v in val)
+        if not lo < hi:
+            raise ConfigError(f"{loc}: low {lo} is not below high {hi}")
+        ranges[name] = (lo, hi)
+    return ranges
+
+
+def _residuals(tab, where):
+    """``{residual: ResidualLimits}``: threshold > 0 (float32), persistence >= 1."""
+    residuals = {}
+    for name, lim in _table_of(tab, where, "residuals to { threshold, persistence }").items():
+        loc = f"{where}.{name}"
+        if not isinstance(lim, dict):
+            raise ConfigError(f"{loc}: expected a table with threshold and persistence")
+        if "threshold" not in lim or "persistence" not in lim:
+            raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
+        known_keys(lim, ("threshold", "persistence", "adaptive"), loc)
+        residuals[name] = ResidualLimits(finite_number(lim["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
+                                         count(lim["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE),
+                                         _adaptive(lim.get("adaptive"), f"{loc}.adaptive"))
+    return residuals
+
+
+def _sensor_dynamics(tab, where):
+    """``{reading: (lag s, delay s)}`` of ``[fdi.sensor_dynamics]``: each lag and
+    delay >= 0 and below 1 s, not both 0."""
+    out = {}
+    for name, val in _table_of(tab, where, "readings to { lag_s, delay_s }").items():
+        loc = f"{where}.{name}"
+        if not isinstance(val, dict) or set(val) - {"lag_s", "delay_s"}:
+            raise ConfigError(f"{loc}: expected {{ lag_s = ..., delay_s = ... }} (seconds)")
+        lag, delay = (finite_number(val.get(k, 0.0), f"{loc}.{k}") for k in ("lag_s", "delay_s"))
+        if not (0 <= lag < 1 and 0 <= delay < 1) or lag == delay == 0:
+            raise ConfigError(f"{loc}: lag_s {lag} and delay_s {delay} must be in [0, 1) s, not both 0")
+        out[name] = (lag, delay)
+    return out
+
+
+def _adaptive(tab, where):
+    """``adaptive = {signal, gain, lowpass_hz}`` of a residual (None when absent);
+    the signal's existence is checked against the chain by
+    :func:`codegen.discrete.evaluation.check_adaptive`."""
+    if tab is None:
+        return None
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ signal = \"<chain signal>\", gain = g, lowpass_hz = f }}")
+    keys = ("signal", "gain", "lowpass_hz")
+    known_keys(tab, keys, where)
+    missing = [k for k in keys if k not in tab]
+    if missing:
+        raise ConfigError(f"{where}: missing {missing} (all of {list(keys)} are needed)")
+    signal = tab["signal"]
+    if not isinstance(signal, str) or not signal:
+        raise ConfigError(f"{where}.signal: {signal!r} is not a signal name")
+    return AdaptiveThreshold(signal, finite_number(tab["gain"], f"{where}.gain", True, (1e-12, FLOAT32_MAX)),
+                             finite_number(tab["lowpass_hz"], f"{where}.lowpass_hz", True))
+
+
+def _update_limits(tab, where):
+    """``[fdi.update_limits]``: ``relative`` (default 0.5) and per-parameter
+    overrides, each > 0: a parameter record's value must lie within design x (1 +- r)."""
+    _table_of(tab, where, "(relative = 0.5, or a parameter = its range)")
+    unknown = sorted(set(tab) - set(AXIS_PARAMETERS) - {"relative"})
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; 'relative' or parameters {sorted(AXIS_PARAMETERS)}")
+    rel = finite_positive(tab.get("relative", 0.5), f"{where}.relative")
+    return {n: finite_positive(tab.get(n, rel), f"{where}.{n}") for n in AXIS_PARAMETERS}
