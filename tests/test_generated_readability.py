@@ -5,6 +5,7 @@ beside every q31 integer, and ``design.json`` next to the C: the canonical
 description whose SHA-256 is the digest in the header."""
 import difflib
 import hashlib
+import importlib
 import json
 import re
 from functools import lru_cache
@@ -245,3 +246,39 @@ def test_a_users_model_gets_the_same_readable_c_and_design_json(tmp_path, arith)
     assert "design.json" in (out / MARKER).read_text().splitlines()
     units = [note[-1] for rows in threshold_comments(c_text).values() for _, note in rows]
     assert units == ["rad", "m"]  # r_f2_MA: beta fault (rad), r_f3_MA: y_a fault (m)
+
+
+#: a dotted project name cited in a comment: a module, then attributes
+CITED = re.compile(r"\b(?:codegen|sim_harness)(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
+
+
+def _resolves(dotted):
+    """True if ``dotted`` is a project module, or attributes of one."""
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attr in parts[cut:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return cut >= 2 or len(parts) == 1
+    return False
+
+
+def test_the_checker_refuses_a_module_of_the_old_flat_layout():
+    assert _resolves("codegen.discrete.evaluation.DecisionLogic.table")
+    assert not _resolves("codegen.evaluation.DecisionLogic.table")
+    assert not _resolves("sim_harness.reference")
+
+
+@pytest.mark.parametrize("root", ["templates", "generated"])
+def test_every_python_name_the_c_cites_exists(root):
+    """A reviewer follows a comment's module name to the Python that mirrors the C."""
+    base = Path(__file__).resolve().parent.parent / root
+    cited = {m.group(0).rstrip(".") for p in sorted(base.rglob("*")) if p.is_file()
+             for m in CITED.finditer(p.read_text(errors="replace"))}
+    assert cited, f"no module cited under {root}/"
+    assert [c for c in sorted(cited) if not _resolves(c)] == []

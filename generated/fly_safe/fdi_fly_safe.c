@@ -7,7 +7,7 @@
  *   acc = b0_0 x_0[n]; acc += b1_0 x_0[n-1]; acc += b2_0 x_0[n-2]; ... (next input)
  *   y[n] = acc + a1 y[n-1]; y[n] += a2 y[n-2]
  * evaluated in exactly this order; build with -ffp-contract=off for results
- * bit-identical to the Python reference (sim_harness.reference).
+ * bit-identical to the Python reference (sim_harness.verify.reference).
  */
 #include "fdi_fly_safe.h"
 
@@ -44,7 +44,7 @@ static const uint8_t DEPENDS[FDI_FLY_SAFE_N_RESIDUALS] = {
  *     beta (f2_MA): must {r2_MA, r1p_MA}, may {r2_MA, r1p_MA}
  *     y_a (f3_MA): must {r3_MA, r1p_MA}, may {r3_MA, r1p_MA}
  * and the low byte of the status word for every fired pattern (state, MULTIPLE,
- * fault; codegen.evaluation.DecisionLogic.table), one load per bank and step. */
+ * fault; codegen.discrete.evaluation.DecisionLogic.table), one load per bank and step. */
 #define MAX_FAULTS 3u
 static const uint8_t N_FAULTS[FDI_FLY_SAFE_N_BANKS] = {
     [FDI_FLY_SAFE_BANK_POWER_STAGE] = 3u,

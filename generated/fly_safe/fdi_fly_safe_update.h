@@ -6,7 +6,7 @@
  * fdi_fly_safe_update_axis() recomputes every residual coefficient of one axis
  * (term_b, res_a; the preprocessing biquads, limits and thresholds are kept)
  * by the same sequence of IEEE double operations as the generator
- * (codegen.update), then rounds each to float32: bit-identical to the Python
+ * (codegen.discrete.coefficients), then rounds each to float32: bit-identical to the Python
  * generator when built with -ffp-contract=off. It refuses non-finite
  * parameters or coefficients and residual poles with |z| >= 0.999.
  *

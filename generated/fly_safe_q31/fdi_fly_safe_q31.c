@@ -13,7 +13,7 @@
  * overflow whatever the int32 operands; every narrowing store saturates.
  * Signed right shifts are arithmetic (gcc and arm-none-eabi-gcc define >> of
  * a negative value so); no negative value is shifted left (products by 2^k
- * instead). Bit-true Python model: sim_harness.fixed_reference.
+ * instead). Bit-true Python model: sim_harness.verify.fixed_reference.
  */
 #include "fdi_fly_safe_q31.h"
 
@@ -54,7 +54,7 @@ static const uint8_t DEPENDS[FDI_FLY_SAFE_Q31_N_RESIDUALS] = {
  *     beta (f2_MA): must {r2_MA, r1p_MA}, may {r2_MA, r1p_MA}
  *     y_a (f3_MA): must {r3_MA, r1p_MA}, may {r3_MA, r1p_MA}
  * and the low byte of the status word for every fired pattern (state, MULTIPLE,
- * fault; codegen.evaluation.DecisionLogic.table), one load per bank and step. */
+ * fault; codegen.discrete.evaluation.DecisionLogic.table), one load per bank and step. */
 #define MAX_FAULTS 3u
 static const uint8_t N_FAULTS[FDI_FLY_SAFE_Q31_N_BANKS] = {
     [FDI_FLY_SAFE_Q31_BANK_POWER_STAGE] = 3u,
