@@ -9,7 +9,10 @@ vector [vy, vu, z] with
 found from the block Toeplitz matrix of the numerator polynomials after
 multiplying through by the common denominator. This shares no code with
 codegen's parity-space kernel (it uses the transfer matrix computed here by
-matrix inversion, not the state space), so agreement is evidence.
+matrix inversion, not the state space), so agreement is evidence. A
+descriptor model's transfer matrix is ``C (sE - A)^-1 B + D`` from the
+matrices as given (sympy's own inverse); an improper transfer-matrix
+model adds its polynomial part ``sum_k D_k s^k`` to the realisation's.
 """
 import itertools
 
@@ -22,8 +25,14 @@ def numeric_state_space(model):
 
 
 def transfer_matrix(model):
-    A, B, C, D = numeric_state_space(model)
     s = model.s
+    subs = {sym: val for sym, val in zip(model.symbols, model.generic_values())}
+    if model.descriptor is not None:
+        E, A, B, C, D = (M.subs(subs) for M in model.descriptor)
+        return (C * (s * E - A).inv() * B + D).applyfunc(sp.cancel)
+    A, B, C, D = numeric_state_space(model)
+    D = D + sum((F.subs(subs) * s**k for k, F in enumerate(model.feedthrough, start=1)),
+                sp.zeros(*D.shape))
     n = A.shape[0]
     if n == 0:
         return D

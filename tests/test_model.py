@@ -66,9 +66,9 @@ def test_bad_state_space_is_refused_with_the_field(kwargs, message):
         FDIModel.from_ss(args.pop("A"), args.pop("Bu"), args.pop("Bd"), args.pop("Bf"), args.pop("C"))
 
 
-def test_improper_and_duplicate_and_faultless_models_are_refused():
+def test_improper_noise_and_duplicate_and_faultless_models_are_refused():
     with pytest.raises(ModelError, match="not proper"):
-        FDIModel.from_tf(None, None, sp.Matrix([[s]]), s)
+        FDIModel.from_tf(None, None, sp.Matrix([[1]]), s, Gw=sp.Matrix([[s]]))
     with pytest.raises(ModelError, match="used twice"):
         FDIModel.from_ss([[-1]], [[1]], None, [[1]], [[1]], controls=["x"], outputs=["x"])
     with pytest.raises(ModelError, match="no fault"):

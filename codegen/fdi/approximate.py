@@ -59,6 +59,7 @@ from codegen.fdi.analysis import performance
 from codegen.fdi.bank import FDIBank, ResidualFilter
 from codegen.fdi.nullspace import ResidualKernel, responds
 from codegen.fdi.synthesis import (DEFAULT_STABILITY_DEGREE, SynthesisError, _default_name,
+                                   require_proper,
                                    _normalise_spec, least_degree, synthesize)
 
 GRID_POINTS = 400  # frequency grid of the search (the chosen filter's gap is measured exactly)
@@ -85,6 +86,7 @@ def afd_synthesize(model, spec, *, freqs=None, gap_target=None, max_order=None, 
     whitening root at the origin is moved.
     """
     rows = _normalise_spec(model, spec)
+    require_proper(model, "the approximate synthesis")
     freqs = _check_freqs(freqs)
     if gap_target is not None and not (np.isfinite(float(gap_target)) and float(gap_target) > 0):
         raise SynthesisError(f"gap_target {gap_target!r}: expected a positive finite number")

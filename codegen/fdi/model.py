@@ -3,10 +3,17 @@ and output signals,
 
     y(s) = Gu(s) u(s) + Gd(s) d(s) + Gf(s) f(s),
 
-given as a state space (A, [Bu Bd Bf], C, [Du Dd Df]) or as a transfer
-matrix, with entries that are numbers or sympy expressions of named physical
+given as a state space (A, [Bu Bd Bf], C, [Du Dd Df]), a descriptor state
+space (``E x' = A x + B v`` with ``E`` singular: algebraic equations), or
+as a transfer matrix, with entries that are numbers or sympy expressions of named physical
 parameters. Floats are taken as the exact rationals their decimal text says
 (0.1 is 1/10), so every later computation is exact.
+
+A descriptor model, or a transfer matrix with improper entries, is held
+as ``G(s) = C (sI - A)^-1 B + D + D_1 s + ... + D_q s^q``: a controllable
+realisation of its proper part plus the polynomial feedthrough
+:attr:`FDIModel.feedthrough` ``(D_1, ..., D_q)`` (empty for a proper model,
+whose path is unchanged).
 """
 from __future__ import annotations
 
@@ -121,7 +128,7 @@ class FDIModel:
 
     def __init__(self, *, name, s, outputs, controls, disturbances, faults,
                  parameters, G=None, ss=None, states=(), description="", noise=(),
-                 Gw=None, noise_ss=None):
+                 Gw=None, noise_ss=None, feedthrough=(), descriptor=None):
         self.name = name
         self.description = description
         self.s = s
@@ -136,8 +143,14 @@ class FDIModel:
         self.parameters = dict(parameters)  # Symbol -> Parameter
         self._G = G
         # (A, B, C, D) with B, D columns [u d f]; a transfer matrix gets a
-        # controllable realisation, which the parity-space synthesis needs
-        self.ss = ss if ss is not None else controllable_realisation(G, s)
+        # controllable realisation (of its proper part), which the
+        # parity-space synthesis needs; the polynomial part rides along
+        if ss is None:
+            ss, feedthrough = realisation(G, s)
+        self.ss = ss
+        self.feedthrough = tuple(feedthrough)  # (D_1, ..., D_q): G += sum D_k s^k
+        # (E, A, B, C, D) as given for a descriptor model (B, D columns [u d f]), else None
+        self.descriptor = descriptor
         names = [sig.name for sig in self.outputs + self.controls + self.disturbances + self.faults
                  + self.noise]
         dup = {n for n in names if names.count(n) > 1}
@@ -156,13 +169,18 @@ class FDIModel:
     @classmethod
     def from_ss(cls, A, Bu, Bd, Bf, C, Du=None, Dd=None, Df=None, *, name="model",
                 states=None, outputs=None, controls=None, disturbances=None, faults=None,
-                parameters=None, s=None, description="", Bw=None, Dw=None, noise=None):
-        """State-space model ``x' = A x + Bu u + Bd d + Bf f + Bw w``,
+                parameters=None, s=None, description="", Bw=None, Dw=None, noise=None, E=None):
+        """State-space model ``E x' = A x + Bu u + Bd d + Bf f + Bw w``,
         ``y = C x + Du u + Dd d + Df f + Dw w``.
 
         Entries are numbers or sympy expressions; ``Bu``/``Bd``/``Bw`` may be
         None when there are no controls/disturbances/noise inputs (then
-        their D blocks too).
+        their D blocks too). ``E`` None is the identity. A singular ``E``
+        (a descriptor model: its zero rows are algebraic equations) must
+        give a regular pencil, ``det(sE - A)`` not identically zero, else
+        :class:`ModelError`; the model then holds the exact transfer matrix
+        ``C (sE - A)^-1 B + D``, which may be improper (a polynomial part).
+        The noise part ``Gw`` must be proper.
         """
         A = _matrix(A, *sp.Matrix(A).shape, "A") if A is not None and sp.Matrix(A).shape[0] else sp.zeros(0, 0)
         n = A.shape[0]
@@ -185,14 +203,53 @@ class FDIModel:
         s = s or sp.Symbol("s")
         B = Bu.row_join(Bd).row_join(Bf) if n else sp.zeros(0, mu + md + mf)
         D = Du.row_join(Dd).row_join(Df)
+        states = _signals(states, n, "x", "states")
+        if E is not None:
+            Em = _matrix(E, n, n, "E")
+            if Em != sp.eye(n):
+                return cls._from_descriptor(Em, A, B, Cm, D, noise_ss, s, states=states, name=name,
+                                            description=description, outputs=outputs,
+                                            controls=controls, disturbances=disturbances,
+                                            faults=faults, noise=noise, parameters=parameters,
+                                            mu=mu, md=md)
         return cls(name=name, s=s, description=description,
-                   states=_signals(states, n, "x", "states"),
+                   states=states,
                    outputs=_signals(outputs, p, "y", "outputs"),
                    controls=_signals(controls, mu, "u", "controls"),
                    disturbances=_signals(disturbances, md, "d", "disturbances"),
                    faults=_signals(faults, mf, "f", "faults"),
                    noise=_signals(noise, mw, "w", "noise"), noise_ss=noise_ss,
                    parameters=_parameters(parameters), ss=(A, B, Cm, D))
+
+    @classmethod
+    def _from_descriptor(cls, E, A, B, C, D, noise_ss, s, *, states, mu, md, parameters, **names):
+        """The model of a singular-E descriptor: its exact transfer matrix
+        ``C (sE - A)^-1 B + D`` (proper part realised, polynomial part kept)."""
+        params = _parameters(parameters)
+        values = {sym: par.value for sym, par in params.items() if par.value is not None}
+        Bw, Dw = noise_ss if noise_ss is not None else (sp.zeros(A.shape[0], 0), sp.zeros(D.shape[0], 0))
+        m, mw = B.shape[1], Bw.shape[1]
+        G_all = descriptor_transfer(E, A, B.row_join(Bw), C, D.row_join(Dw), s, values,
+                                    [x.name for x in states])
+        G, Gw = G_all[:, :m], G_all[:, m:]
+        for i, j in ((i, j) for i in range(Gw.shape[0]) for j in range(mw)):
+            num, den = sp.fraction(sp.cancel(Gw[i, j]))
+            if sp.degree(num, s) > sp.degree(den, s):
+                raise ModelError(f"noise input {j} reaches output {i} through the improper "
+                                 f"{Gw[i, j]}: noise inputs must enter through proper transfer functions")
+        (Ar, Br, Cr, Dr), feed = realisation(G_all if mw else G, s)
+        ss = (Ar, Br[:, :m], Cr, Dr[:, :m])
+        feed = tuple(F[:, :m] for F in feed)
+        noise_r = (Br[:, m:], Dr[:, m:]) if mw else None
+        p = C.shape[0]
+        return cls(name=names["name"], s=s, description=names["description"],
+                   outputs=_signals(names["outputs"], p, "y", "outputs"),
+                   controls=_signals(names["controls"], mu, "u", "controls"),
+                   disturbances=_signals(names["disturbances"], md, "d", "disturbances"),
+                   faults=_signals(names["faults"], m - mu - md, "f", "faults"),
+                   noise=_signals(names["noise"], mw, "w", "noise"), noise_ss=noise_r,
+                   parameters=params, G=G, ss=ss, feedthrough=feed,
+                   descriptor=(E, A, B, C, D))
 
     @classmethod
     def from_tf(cls, Gu, Gd, Gf, s, *, name="model", outputs=None, controls=None,
@@ -212,11 +269,12 @@ class FDIModel:
                 raise ModelError(f"{label}: {M.shape[0]} rows, but Gf has {p} outputs")
             blocks.append(_matrix(M, p, M.shape[1], label))
         G = blocks[0].row_join(blocks[1]).row_join(blocks[2])
-        for label, M in (("G", G), ("Gw", blocks[3])):
-            for i, j in ((i, j) for i in range(p) for j in range(M.shape[1])):
-                num, den = sp.fraction(sp.cancel(sp.together(M[i, j])))
-                if sp.degree(num, s) > sp.degree(den, s):
-                    raise ModelError(f"{label}[{i},{j}] = {M[i, j]} is not proper in {s}")
+        M = blocks[3]
+        for i, j in ((i, j) for i in range(p) for j in range(M.shape[1])):
+            num, den = sp.fraction(sp.cancel(sp.together(M[i, j])))
+            if sp.degree(num, s) > sp.degree(den, s):
+                raise ModelError(f"Gw[{i},{j}] = {M[i, j]} is not proper in {s}: noise inputs "
+                                 "must reach the outputs through proper transfer functions")
         mu, md = blocks[0].shape[1], blocks[1].shape[1]
         return cls(name=name, s=s, description=description,
                    outputs=_signals(outputs, p, "y", "outputs"),
@@ -355,16 +413,39 @@ class FDIModel:
         return tuple(_domain_matrix(M, self.domain) for M in self.ss)
 
     @property
+    def is_proper(self):
+        """False when [Gu Gd Gf] has a polynomial part of degree >= 1 (improper)."""
+        return not self.feedthrough
+
+    @cached_property
+    def feedthrough_domain(self):
+        """``(D_0, D_1, ..., D_q)`` as DomainMatrix: ``D(s) = sum_k D_k s^k``."""
+        return (self.state_space_domain[3],) + tuple(_domain_matrix(M, self.domain)
+                                                    for M in self.feedthrough)
+
+    @property
     def degree_bound(self):
-        """Upper bound of the McMillan degree of [Gu Gd Gf]: the state dimension."""
-        return self.ss[0].shape[0]
+        """Upper bound of the least order of a residual filter: the state
+        dimension, plus for an improper model the McMillan degree bound of
+        the polynomial part (sum of its column degrees) and its degree q
+        (a proper filter's denominator must also cover ``Q [Gf; 0]``)."""
+        n = self.ss[0].shape[0]
+        if not self.feedthrough:
+            return n
+        q = len(self.feedthrough)
+        cols = sum(max((k + 1 for k, F in enumerate(self.feedthrough) if any(F[:, j])), default=0)
+                   for j in range(self.feedthrough[0].shape[1]))
+        return n + cols + q
 
     @cached_property
     def G(self):
         """The transfer matrix [Gu Gd Gf] as a sympy Matrix of rational functions of s."""
         if self._G is not None:
             return self._G
-        return _rational_matrix(*self.polynomial_form, self.domain, self.s)
+        G = _rational_matrix(*self.polynomial_form, self.domain, self.s)
+        for k, F in enumerate(self.feedthrough, start=1):
+            G = (G + F * self.s**k).applyfunc(sp.cancel)
+        return G
 
     def block(self, role):
         """Gu, Gd or Gf as a sympy Matrix."""
@@ -405,7 +486,8 @@ class FDIModel:
             params[sym] = Parameter(sym, exact(val, f"parameter {key}"), old.unit, old.description)
         clone = object.__new__(FDIModel)
         clone.__dict__.update({k: v for k, v in self.__dict__.items()
-                               if k not in ("domain", "polynomial_form", "G", "degree_bound", "Gw")})
+                               if k not in ("domain", "polynomial_form", "G", "degree_bound", "Gw",
+                                            "feedthrough_domain")})
         clone.parameters = params
         for k in ("polynomial_form", "G", "degree_bound", "domain", "Gw"):
             if k in self.__dict__:
@@ -421,7 +503,7 @@ class FDIModel:
         keep = dict(name=self.name, outputs=self.outputs, controls=self.controls,
                     disturbances=self.disturbances + self.noise, faults=self.faults,
                     parameters=self.parameters, description=self.description)
-        if self._noise_ss is not None:
+        if self._noise_ss is not None and self.descriptor is None:
             A, B, C, D = self.ss
             Bw, Dw = self._noise_ss
             cols = lambda M, a, b: M[:, a:b]
@@ -503,6 +585,62 @@ def _domain_matrix(M, domain):
     if 0 in M.shape:
         return DomainMatrix.zeros(M.shape, domain)
     return DomainMatrix([[domain.from_sympy(e) for e in row] for row in M.tolist()], M.shape, domain)
+
+
+def realisation(G, s):
+    """``((A, B, C, D), (D_1, ..., D_q))``: a controllable realisation of the
+    proper part of ``G`` and its polynomial part ``sum_k D_k s^k`` (k >= 1;
+    empty for a proper ``G``). Each improper entry is split by polynomial
+    division, ``n/d = quo + rem/d``; the constant term of ``quo`` stays in D."""
+    p, m = G.shape
+    quotients = {}
+    for i, j in ((i, j) for i in range(p) for j in range(m)):
+        num, den = sp.fraction(sp.cancel(sp.together(G[i, j])))
+        if sp.degree(num, s) > sp.degree(den, s):
+            quo, _ = sp.div(num, den, s)
+            quotients[(i, j)] = sp.Poly(quo, s)
+    if not quotients:
+        return controllable_realisation(G, s), ()
+    q = max(P.degree() for P in quotients.values())
+    feed = [sp.zeros(p, m) for _ in range(q)]
+    proper = sp.Matrix(G)
+    for (i, j), P in quotients.items():
+        high = sp.Integer(0)
+        for (k,), c in P.terms():
+            if k:
+                feed[k - 1][i, j] = sp.cancel(c)
+                high += c * s**k
+        proper[i, j] = sp.cancel(sp.together(G[i, j] - high))
+    return controllable_realisation(proper, s), tuple(feed)
+
+
+def descriptor_transfer(E, A, B, C, D, s, values=None, states=()):
+    """``C (sE - A)^-1 B + D`` exactly, over QQ(parameters, s).
+
+    Raises :class:`ModelError` when the pencil ``A - sE`` is not regular,
+    ``det(sE - A)`` identically zero in ``s`` (symbolically, or at the
+    parameter ``values`` {Symbol: number}): the equations then do not
+    determine the states from the inputs."""
+    n = A.shape[0]
+    symbols = sorted((E.free_symbols | A.free_symbols | B.free_symbols | C.free_symbols
+                      | D.free_symbols) - {s}, key=str)
+    domain = sp.QQ.frac_field(*symbols, s)
+    pencil = _domain_matrix(s * E - A, domain)
+    det = domain.to_sympy(pencil.det())
+    what = f"states {list(states)}" if states else "the states"
+    if det == 0:
+        raise ModelError(f"the descriptor pencil A - sE is not regular: det(sE - A) = 0 for every s, "
+                         f"so the equations do not determine {what} from the inputs "
+                         "(an algebraic equation repeats or contradicts the others)")
+    num = sp.fraction(sp.cancel(det))[0]
+    if values and sp.expand(num.subs(values)) == 0:
+        raise ModelError(f"the descriptor pencil A - sE is not regular at the parameter values "
+                         f"{ {str(k): v for k, v in values.items()} }: det(sE - A) = {sp.factor(det)} "
+                         f"vanishes for every s there, so the equations do not determine {what}")
+    X = pencil.lu_solve(_domain_matrix(B, domain))
+    G = _domain_matrix(C, domain) * X + _domain_matrix(D, domain)
+    rows = G.to_list()
+    return sp.Matrix(len(rows), B.shape[1], lambda i, j: sp.cancel(domain.to_sympy(rows[i][j])))
 
 
 def controllable_realisation(G, s):

@@ -4,12 +4,14 @@ A model file names the signals of ``y = Gu u + Gd d + Gf f`` by role and
 writes the plant as linear equations over them, either
 
 * a *state-space* model: a ``[states]`` table, each state with its
-  derivative ``x_i' = sum_j a_ij x_j + sum_k b_ik w_k`` and each output with
-  ``y_i = sum_j c_ij x_j + sum_k d_ik w_k`` (``w`` = controls, disturbances,
-  faults), giving :meth:`FDIModel.from_ss`; or
+  derivative ``x_i' = sum_j a_ij x_j + sum_k b_ik w_k`` (or, for an
+  algebraic variable, an ``algebraic`` equation ``0 = sum_j a_ij x_j +
+  sum_k b_ik w_k``: a descriptor model, ``E`` diagonal with 0 there) and
+  each output with ``y_i = sum_j c_ij x_j + sum_k d_ik w_k`` (``w`` =
+  controls, disturbances, faults), giving :meth:`FDIModel.from_ss`; or
 * a *transfer-function* model: no ``[states]``; each output equation is
-  ``y_i = sum_k G_ik(s) w_k`` with ``G_ik`` proper rational in ``s``,
-  giving :meth:`FDIModel.from_tf`.
+  ``y_i = sum_k G_ik(s) w_k`` with ``G_ik`` rational in ``s`` (proper for
+  noise inputs; improper allowed otherwise), giving :meth:`FDIModel.from_tf`.
 
 Coefficients are rational functions of the declared parameters (and of
 ``s`` in a transfer-function model). Expressions are checked against a
@@ -38,6 +40,9 @@ __all__ = ["load_model_file", "parse_model"]
 
 #: the Laplace variable of transfer-function models and ``source_tf``
 LAPLACE = "s"
+#: the field of a state that is an algebraic variable: ``0 = <expression>``
+ALGEBRAIC = "algebraic"
+DERIVATIVE = "derivative"
 #: largest integer exponent in an expression: a model of higher order is refused at
 #: once (the symbolic synthesis of (s+1)^100000 would run for hours)
 MAX_EXPONENT = 64
@@ -50,7 +55,7 @@ TOP_LEVEL = ("model", "parameters", *SIGNAL_TABLES)
 _FIELDS = {
     "model": {"name", "description"},
     "parameters": {"value", "unit", "description"},
-    "states": {"unit", "description", "derivative"},
+    "states": {"unit", "description", "derivative", "algebraic"},
     "controls": {"unit", "description"},
     "disturbances": {"unit", "description"},
     "faults": {"unit", "description"},
@@ -135,9 +140,11 @@ def parse_model(data: dict, where: str = "<model>") -> FDIModel:
     try:
         if kind == "state-space":
             A, (Bu, Bd, Bf, Bw), C, (Du, Dd, Df, Dw) = blocks
+            algebraic = [ALGEBRAIC in e for e in signals["states"].values()]
+            E = sp.diag(*[0 if a else 1 for a in algebraic]) if any(algebraic) else None
             return FDIModel.from_ss(A, _or_none(Bu), _or_none(Bd), Bf, C, _or_none(Du),
                                     _or_none(Dd), Df, states=named["states"], s=s,
-                                    Bw=_or_none(Bw), Dw=_or_none(Dw), **common)
+                                    Bw=_or_none(Bw), Dw=_or_none(Dw), E=E, **common)
         Gu, Gd, Gf, Gw = blocks
         return FDIModel.from_tf(_or_none(Gu), _or_none(Gd), Gf, s, Gw=_or_none(Gw), **common)
     except ModelError as exc:
@@ -156,6 +163,8 @@ def _state_space(signals, sig, inputs, symbols, s, where, values):
     for table, field in (("states", "derivative"), ("outputs", "equation")):
         block = []
         for name, entry in signals[table].items():
+            if table == "states":
+                field = _state_field(entry, f"{where} [states.{name}]")
             loc = f"{where} [{table}.{name}].{field}"
             expr = _expression(entry, field, scope, loc, signals, {LAPLACE: hint})
             block.append(_nonsingular(_linear_coefficients(expr, columns, loc, states=True), columns,
@@ -165,6 +174,14 @@ def _state_space(signals, sig, inputs, symbols, s, where, values):
     derivs, outs = rows
     return (derivs[:, :n], _split_inputs(derivs[:, n:], signals), outs[:, :n],
             _split_inputs(outs[:, n:], signals))
+
+
+def _state_field(entry, where):
+    """'derivative' (``x' = ...``) or 'algebraic' (``0 = ...``): exactly one per state."""
+    if DERIVATIVE in entry and ALGEBRAIC in entry:
+        raise ModelError(f"{where}: both 'derivative' and 'algebraic'; a state is either "
+                         f"differential (x' = derivative) or algebraic (0 = algebraic)")
+    return ALGEBRAIC if ALGEBRAIC in entry else DERIVATIVE
 
 
 def _transfer_function(signals, sig, inputs, symbols, s, where, values):
@@ -177,7 +194,8 @@ def _transfer_function(signals, sig, inputs, symbols, s, where, values):
         expr = _expression(entry, "equation", scope, loc, signals, {})
         coeffs = _nonsingular(_linear_coefficients(expr, columns, loc, states=False), columns, values, loc)
         for sym, g in zip(columns, coeffs):
-            _check_proper(g, s, f"{loc}: the transfer function from '{sym}', {g},")
+            if str(sym) in signals["noise"]:
+                _check_proper(g, s, f"{loc}: the transfer function from noise input '{sym}', {g},")
         block.append(coeffs)
     return _split_inputs(sp.Matrix(block), signals)
 
@@ -314,7 +332,8 @@ def _expression(entry, field, scope, where, signals, hints):
     if field not in entry:
         what = "derivative" if field == "derivative" else "equation"
         raise ModelError(f"{where}: missing; every {'state' if what == 'derivative' else 'output'} "
-                         f"needs its {what}")
+                         f"needs its {what}" + (" (or, for an algebraic variable, 'algebraic')"
+                                                if what == "derivative" else ""))
     outputs_only = {n: f"'{n}' is an output; expressions may use only parameters, states "
                        f"and inputs" for n in signals["outputs"] if n not in scope}
     return parse_expression(entry[field], scope, where, {**outputs_only, **hints})

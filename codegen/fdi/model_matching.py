@@ -38,7 +38,7 @@ from codegen.fdi.analysis import row_norm
 from codegen.fdi.bank import FDIBank, ResidualFilter
 from codegen.fdi.nullspace import ResidualKernel
 from codegen.fdi.synthesis import (DEFAULT_STABILITY_DEGREE, SynthesisError, _first_poles,
-                                   _poles_per_row)
+                                   _poles_per_row, require_proper)
 
 
 def emm_synthesize(model, Mr, *, poles=None, stability_degree=DEFAULT_STABILITY_DEGREE, names=None,
@@ -49,6 +49,7 @@ def emm_synthesize(model, Mr, *, poles=None, stability_degree=DEFAULT_STABILITY_
     for :func:`~codegen.fdi.synthesis.synthesize`, for the filter poles the
     reference does not fix. Returns an :class:`FDIBank`; raises
     :class:`SynthesisError` when a row has no proper stable solution."""
+    require_proper(model, "exact model matching")
     Mr = _reference(model, Mr)
     per_row = _poles_per_row(poles, Mr.shape[0])
     kernel = ResidualKernel(model, range(model.mf), (), numeric=True)
@@ -260,6 +261,7 @@ def amm_synthesize(model, Mr, *, order=None, poles=None, stability_degree=DEFAUL
     within 1 % of the best distance. The exact solution
     (:func:`emm_synthesize`) competes where it exists. Numeric at the
     parameter values (``method`` "approximate-model-matching")."""
+    require_proper(model, "approximate model matching")
     ref = _reference(model, Mr)
     per_row = _poles_per_row(poles, ref.shape[0])
     kernel = ResidualKernel(model, range(model.mf), (), numeric=True)

@@ -24,6 +24,16 @@ state space controllable from [u d f] this kernel equals the left kernel of
 at most the state dimension n, so searching delta = 0..n is exhaustive, and
 "some kernel vector of degree <= n has z_j(lambda) != 0" is exactly strong
 detectability of f_j at lambda.
+
+An improper model (descriptor, or improper transfer matrix) adds a
+polynomial feedthrough, ``D(s) = D_0 + D_1 s + ... + D_q s^q``: the s^k
+coefficient of ``w B_w + vy D_w(s)`` gains ``sum_i v_(k-i) D_w,i``, the
+equations run to k = delta + q, and so that ``[vy vu] / d`` and its
+internal form ``z / d`` are proper with ``deg d = delta`` the coefficients
+of ``vu`` and ``z`` above s^delta must vanish (extra equations
+``sum_i v_(k-i) D_x,i = 0``, k = delta+1..delta+q). A degree-delta kernel
+vector is then a proper filter of order delta, so the least degree is the
+least order; for a proper model (q = 0) nothing changes.
 """
 from __future__ import annotations
 
@@ -78,11 +88,13 @@ class ResidualKernel:
         self.model = model
         self.detect = tuple(detect)
         self.decouple = tuple(decouple)
-        A, B, C, D = model.state_space_domain
+        A, B, C, _ = model.state_space_domain
+        D = model.feedthrough_domain  # (D_0, ..., D_q)
         domain = model.domain
         if numeric and domain != QQ:
             values = values if values is not None else model.generic_values()
-            A, B, C, D = (matrix_at_values(M, values) for M in (A, B, C, D))
+            A, B, C = (matrix_at_values(M, values) for M in (A, B, C))
+            D = tuple(matrix_at_values(M, values) for M in D)
             domain = QQ
         self.domain = domain
         self.A, self.C = A, C
@@ -90,8 +102,9 @@ class ResidualKernel:
         self.p = C.shape[0]
         mu, md = model.mu, model.md
         self.mu = mu
+        self.q = len(D) - 1
         f0 = mu + md
-        cols = lambda idx: (_columns(B, idx), _columns(D, idx))
+        cols = lambda idx: (_columns(B, idx), tuple(_columns(Dk, idx) for Dk in D))
         w_idx = list(range(mu, f0)) + [f0 + j for j in self.decouple]
         self.Bw, self.Dw = cols(w_idx)
         self.Bu, self.Du = cols(list(range(mu)))
@@ -104,25 +117,36 @@ class ResidualKernel:
         return self._CA[k]
 
     def _markov(self, j, k, Bx, Dx):
-        """Coefficient block of v_j in the s^k coefficient of ``w Bx + vy Dx``."""
+        """Coefficient block of v_j in the s^k coefficient of ``w Bx + vy Dx(s)``
+        (``Dx`` the tuple of feedthrough coefficients ``D_0..D_q``)."""
         if j == k:
-            return Dx
+            return Dx[0]
         if j > k:
             return self.CA(j - k - 1) * Bx
+        if k - j < len(Dx):
+            return Dx[k - j]
         return None
 
     def basis(self, delta):
         """Basis of the degree-<=delta kernel: each vector a list of delta+1
         coefficient rows ``v_j`` (length p), ascending powers of s."""
-        p, dom = self.p, self.domain
+        p, dom, q = self.p, self.domain, self.q
         blocks_per_row = []
+        # (Bx, Dx, powers k): decoupled inputs at every power, then (improper
+        # models only) the powers above delta of vu and z, which must vanish
+        groups = [(self.Bw, self.Dw, range(delta + q + 1))]
+        if q:
+            high = range(delta + 1, delta + q + 1)
+            groups += [(self.Bu, self.Du, high), (self.Bs, self.Ds, high)]
         for j in range(delta + 1):
             line = [self.CA(j)] if self.n else []
-            if self.Bw.shape[1]:
-                for k in range(delta + 1):
-                    blk = self._markov(j, k, self.Bw, self.Dw)
+            for Bx, Dx, powers in groups:
+                if not Bx.shape[1]:
+                    continue
+                for k in powers:
+                    blk = self._markov(j, k, Bx, Dx)
                     line.append(blk if blk is not None else
-                                DomainMatrix.zeros((p, self.Bw.shape[1]), dom))
+                                DomainMatrix.zeros((p, Bx.shape[1]), dom))
             blocks_per_row.append(line)
         rows = []
         for line in blocks_per_row:
@@ -134,16 +158,17 @@ class ResidualKernel:
         return [[vec[j * p:(j + 1) * p] for j in range(delta + 1)] for vec in flat]
 
     def _apply(self, vector, Bx, Dx):
-        """Ascending coefficient lists of ``w Bx + vy Dx`` (one per column)."""
+        """Ascending coefficient lists of ``w Bx + vy Dx(s)`` (one per column;
+        degree delta + q, the top q zero for a kernel vector)."""
         delta = len(vector) - 1
         m = Bx.shape[1]
         dom = self.domain
-        out = [[dom.zero] * (delta + 1) for _ in range(m)]
+        out = [[dom.zero] * (delta + self.q + 1) for _ in range(m)]
         for j, vj in enumerate(vector):
             if not any(vj):
                 continue
             row = DomainMatrix([list(vj)], (1, self.p), dom)
-            for k in range(j + 1):
+            for k in range(j + len(Dx)):
                 blk = self._markov(j, k, Bx, Dx)
                 vals = (row * blk).to_list()[0]
                 for c in range(m):
@@ -161,7 +186,8 @@ class ResidualKernel:
     def z_polynomial(self, vector, fault_index):
         """Ascending coefficients of the internal form's numerator for one detected fault."""
         col = [self.detect.index(fault_index)]
-        return self._apply(vector, _columns(self.Bs, col), _columns(self.Ds, col))[0]
+        return self._apply(vector, _columns(self.Bs, col),
+                           tuple(_columns(Dk, col) for Dk in self.Ds))[0]
 
 
 def _columns(M, idx):

@@ -58,7 +58,15 @@ def _numeric(M, model, where):
 
 
 def numeric_state_space(model):
-    """``(A, B, C, D)`` float64 with ``B``/``D`` columns ``[u d f w]``."""
+    """``(A, B, C, D)`` float64 with ``B``/``D`` columns ``[u d f w]``; a
+    descriptor model with a proper transfer matrix is simulated on the
+    controllable realisation of that transfer matrix; an improper one
+    (outputs responding to input derivatives) is refused."""
+    if not model.is_proper:
+        raise ModelError(
+            f"model {model.name!r} is improper: [Gu Gd Gf] has a polynomial part of degree "
+            f"{len(model.feedthrough)} (outputs respond to derivatives of the inputs), so it has "
+            "no state-space realisation to simulate; a filter can still be synthesised for it")
     A, B, C, D = model.ss
     Bw, Dw = sp.zeros(A.shape[0], 0), sp.zeros(model.p, 0)
     if model.mw:

@@ -37,6 +37,15 @@ class SynthesisError(ValueError):
 DEFAULT_STABILITY_DEGREE = 1  # rad/s: default filter pole at s = -1 when no natural pole fits
 
 
+def require_proper(model, what):
+    """SynthesisError unless [Gu Gd Gf] is proper (no polynomial part)."""
+    if not model.is_proper:
+        raise SynthesisError(
+            f"{model.name}: {what} needs a proper plant, but [Gu Gd Gf] has a polynomial part "
+            f"of degree {len(model.feedthrough)} (an improper descriptor or transfer matrix); "
+            "the exact synthesis handles improper models")
+
+
 def _normalise_spec(model, spec):
     rows = np.atleast_2d(np.asarray(spec, dtype=int))
     if rows.shape[1] != model.mf:
