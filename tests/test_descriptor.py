@@ -324,3 +324,26 @@ def test_improper_model_synthesises_and_generate_refuses_it(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "improper" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_descriptor_with_noise_matches_its_transfer_matrix_model():
+    """Varga (2017) Example 5.5's plant (Gu, Gf, Gw = [1/(s+2); 0]) entered
+    once as transfer matrices and once as a descriptor (algebraic outputs):
+    the same Gw, and the approximate synthesis finds the same gap."""
+    from codegen.fdi.analysis import performance
+    from codegen.fdi.model import controllable_realisation
+    Gu = sp.Matrix([(s + 1) / (s + 2), (s + 2) / (s + 3)])
+    Gf = sp.Matrix([[(s + 1) / (s + 2), 0], [0, 1]])
+    Gw = sp.Matrix([1 / (s + 2), 0])
+    tf = FDIModel.from_tf(Gu, None, Gf, s, Gw=Gw)
+    A, B, C, D = controllable_realisation(Gu.row_join(Gf).row_join(Gw), s)
+    n, p = A.shape[0], 2
+    E = sp.diag(sp.eye(n), sp.zeros(p, p))
+    Ad = sp.Matrix(sp.BlockMatrix([[A, sp.zeros(n, p)], [C, -sp.eye(p)]]))
+    Bd, Cd = B.col_join(D), sp.zeros(p, n).row_join(sp.eye(p))
+    m = FDIModel.from_ss(Ad, Bd[:, :1], None, Bd[:, 1:3], Cd, None, None, sp.zeros(2, 2), E=E,
+                         Bw=Bd[:, 3:], Dw=sp.zeros(2, 1))
+    assert (m.Gw - tf.Gw).applyfunc(sp.cancel) == sp.zeros(2, 1)
+    assert (m.G - tf.G).applyfunc(sp.cancel) == sp.zeros(2, 3)
+    gaps = [performance(afd_synthesize(model, [[1, 1]]), None)[0].gap for model in (m, tf)]
+    assert gaps[0] == pytest.approx(gaps[1], rel=1e-9) and np.isfinite(gaps[0])
