@@ -347,3 +347,17 @@ def test_descriptor_with_noise_matches_its_transfer_matrix_model():
     assert (m.G - tf.G).applyfunc(sp.cancel) == sp.zeros(2, 3)
     gaps = [performance(afd_synthesize(model, [[1, 1]]), None)[0].gap for model in (m, tf)]
     assert gaps[0] == pytest.approx(gaps[1], rel=1e-9) and np.isfinite(gaps[0])
+
+
+def test_varga_example_5_2_as_a_descriptor_has_no_solution():
+    """Book Example 5.2: the EFDP for [1 1] has no solution (efdsyn errors);
+    entered as a descriptor the refusal names the hidden fault."""
+    Gu = sp.Matrix([(s + 1) / (s + 2), (s + 2) / (s + 3)])
+    Gd = sp.Matrix([1 / (s + 2), 0])
+    Gf = sp.Matrix([[(s + 1) / (s + 2), 0], [0, 1]])
+    A, B, C, D = FDIModel.from_tf(Gu, Gd, Gf, s).ss
+    m = wrap_as_descriptor(A, B, C, D, seed=5, mu=1, md=1)
+    assert fdi_oracle.min_degree(m, (1, 1)) is None
+    with pytest.raises(SynthesisError, match="cannot detect f1"):
+        synthesize(m, [[1, 1]])
+    assert {tuple(r) for r in achievable_specs(m).tolist()} == fdi_oracle.achievable(m) == {(0, 1)}
