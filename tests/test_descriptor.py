@@ -57,7 +57,6 @@ def _unimodular(k, seed):
 
 def _split(E, A, B, C, D, mu=0, md=0):
     cols = lambda M, a, b: M[:, a:b] if b > a else None
-    m = B.shape[1]
     return FDIModel.from_ss(A, cols(B, 0, mu), cols(B, mu, mu + md), B[:, mu + md:], C,
                             cols(D, 0, mu), cols(D, mu, mu + md), D[:, mu + md:], E=E)
 

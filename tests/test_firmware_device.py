@@ -19,7 +19,7 @@ from codegen.c.common import write
 from codegen.c.float32 import FLAGS, render
 from codegen.config import load_config
 from codegen.discrete.design import design_firmware
-from codegen.discrete.evaluation import INHIBITED, ISOLATED, NO_FAULT, status_field
+from codegen.discrete.evaluation import INHIBITED, ISOLATED, status_field
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.equivalence import SCENARIOS, compare
 from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64

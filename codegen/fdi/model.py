@@ -621,7 +621,6 @@ def descriptor_transfer(E, A, B, C, D, s, values=None, states=()):
     ``det(sE - A)`` identically zero in ``s`` (symbolically, or at the
     parameter ``values`` {Symbol: number}): the equations then do not
     determine the states from the inputs."""
-    n = A.shape[0]
     symbols = sorted((E.free_symbols | A.free_symbols | B.free_symbols | C.free_symbols
                       | D.free_symbols) - {s}, key=str)
     domain = sp.QQ.frac_field(*symbols, s)
