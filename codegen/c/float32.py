@@ -14,7 +14,7 @@ import numpy as np
 
 from codegen.c.common import environment
 from codegen.c.update import render as render_update
-from codegen.discrete.evaluation import ISOLATED, STATE_NAMES, pack_status
+from codegen.discrete.evaluation import ISOLATED, STATE_NAMES, pack_status, quiet_q31
 from codegen.discrete.signal_chain import signal_descriptions
 
 #: compiler flags, one definition for the Makefile and generate-firmware
@@ -93,12 +93,14 @@ def _pattern_status(logic, n_patterns):
     rows = []
     for p in range(n_patterns):
         if p >= 1 << n:
-            rows.append({"value": "0u", "note": "unreachable"})
+            rows.append({"value": "0u", "note": "unreachable", "doubt": "0u", "doubt_note": "unreachable"})
             continue
         word = int(pack_status(state[p], fault[p], 0, 0, 0, multiple[p]))
         note = STATE_NAMES[state[p]] + (f" {logic.faults[fault[p]]}" if state[p] == ISOLATED else "")
         note += ", or several faults" if multiple[p] else ""
-        rows.append({"value": f"0x{word:02X}u", "note": f"{_fired(logic, p) or 'none'}: {note}"})
+        doubt = logic.doubt_mask(p)
+        rows.append({"value": f"0x{word:02X}u", "note": f"{_fired(logic, p) or 'none'}: {note}",
+                     "doubt": f"0x{doubt:02X}u", "doubt_note": _fired(logic, doubt) or "none"})
     return rows
 
 
@@ -217,6 +219,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "period_text": "%.6g ms" % (design.sample_time * 1e3),
         "inhibit": design.settings.inhibit_samples,
         "isolation_hold": design.settings.isolation_hold,
+        "quiet": design.settings.quiet_fraction > 0, "quiet_fraction": c_float(design.settings.quiet_fraction),
+        "quiet_q31": quiet_q31(design.settings.quiet_fraction),
         "adaptive": any(r["adaptive"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,

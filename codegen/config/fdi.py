@@ -22,7 +22,7 @@ DISCRETIZATION_METHODS = ("tustin", "zoh")
 MAX_PERSISTENCE = 65535
 #: the keys of ``[fdi]``
 FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
-            "input_range", "residuals", "update_limits", "sensor_dynamics")
+            "input_range", "residuals", "update_limits", "sensor_dynamics", "quiet_fraction")
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,8 @@ class FDISettings:
     update_limits: dict = field(default_factory=dict)
     # raw reading -> (lag s, delay s) of a sensor that lags (signal_chain: sensor dynamics)
     sensor_dynamics: dict = field(default_factory=dict)
+    # q of the quiet test: "isolated" also needs every residual outside may_k quiet (0: no test)
+    quiet_fraction: float = 0.0
 
     def as_dict(self):
         out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
@@ -91,6 +93,8 @@ class FDISettings:
             out["isolation_hold_samples"] = self.isolation_hold
         if self.sensor_dynamics:
             out["sensor_dynamics"] = {k: list(v) for k, v in self.sensor_dynamics.items()}
+        if self.quiet_fraction:
+            out["quiet_fraction"] = self.quiet_fraction
         return out
 
 
@@ -123,11 +127,15 @@ def parse_fdi(fdi, where, rate_hz=None, inhibit_required=True):
     if inhibit is not None or inhibit_required:
         inhibit = count(inhibit, f"{where}.inhibit_samples", 1, MAX_PERSISTENCE)
     hold = count(fdi.get("isolation_hold_samples", 0), f"{where}.isolation_hold_samples", 0, MAX_PERSISTENCE)
+    quiet = finite_number(fdi.get("quiet_fraction", 0.0), f"{where}.quiet_fraction")
+    if not 0 <= quiet < 1:
+        raise ConfigError(f"{where}.quiet_fraction: {quiet} must be in [0, 1) (0: no quiet test; "
+                          "0.5: quiet below half the threshold)")
     settings = FDISettings(tuple(analog), align, method, prewarp, inhibit,
                            _input_ranges(fdi.get("input_range") or {}, f"{where}.input_range"),
                            _residuals(fdi.get("residuals") or {}, f"{where}.residuals"), hold,
                            _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
-                           _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics"))
+                           _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics"), quiet)
     if rate_hz is not None:
         check_rate(settings, rate_hz, where)
     return settings

@@ -139,6 +139,15 @@ class DecisionLogic:
             return DETECTED, NO_FAULT
         return NOT_ISOLABLE, NO_FAULT
 
+    def doubt_mask(self, pattern):
+        """The residuals that must be quiet for ``pattern`` to read "isolated":
+        those outside ``may_k`` of the one fault ``k`` it matches (0 if the
+        pattern isolates nothing)."""
+        state, k = self.classify(pattern)
+        if state != ISOLATED:
+            return 0
+        return ((1 << len(self.residuals)) - 1) & ~self.may[k]
+
     def multiple(self, pattern):
         """1 if two or more modelled faults together explain the pattern, else 0."""
         faults = [k for k, m in enumerate(self.modelled) if m and self.must[k]]
@@ -156,6 +165,22 @@ class DecisionLogic:
         return (np.array([s for s, _ in pairs], dtype=np.uint32),
                 np.array([f for _, f in pairs], dtype=np.uint32),
                 np.array([self.multiple(p) for p in range(1 << len(self.residuals))], dtype=np.uint32))
+
+
+def quiet_q31(fraction):
+    """``round(q 2^31)``: the Q31 mantissa of ``[fdi] quiet_fraction`` (q in [0, 1))."""
+    return min(int(round(fraction * 2.0**31)), 2**31 - 1)
+
+
+def quiet_level(threshold, fraction):
+    """``q t``, the level a residual must stay under to be quiet, as the C
+    computes it: the float32 product ``q * t`` for a float32 threshold, and
+    ``(t m) >> 31`` (``m`` = :func:`quiet_q31`) for an integer one (q31
+    build); ``threshold`` a scalar or an ``(n,)`` trace."""
+    t = np.asarray(threshold)
+    if t.dtype.kind in "iu":
+        return (t.astype(np.int64) * quiet_q31(fraction)) >> 31
+    return np.float32(fraction) * t.astype(np.float32)
 
 
 def decision_logic(table):

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, pack_status
+from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, pack_status, quiet_level
 
 #: simulator firmware-view column of each raw reading the firmware takes
 LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
@@ -183,8 +183,9 @@ def _inhibited(invalid, M):
 
 
 def _persistence(over, inhibited, N):
-    """Up/down persistence counter of one residual -> fired flags."""
+    """Up/down persistence counter of one residual -> (fired flags, counter > 0)."""
     fired = np.zeros(over.size, bool)
+    counting = np.zeros(over.size, bool)
     c, f = 0, False
     for k, (o, inh) in enumerate(zip(over.tolist(), inhibited.tolist())):
         if inh:
@@ -196,7 +197,8 @@ def _persistence(over, inhibited, N):
             c = max(c - 1, 0)
             f = f and c > 0
         fired[k] = f
-    return fired
+        counting[k] = c > 0
+    return fired, counting
 
 
 def status_words(design, residuals, valid, thresholds):
@@ -204,8 +206,16 @@ def status_words(design, residuals, valid, thresholds):
     (one per residual column, a scalar or an ``(n,)`` array of adaptive
     thresholds, in the residuals' own type: float32 for the float
     build, integers for the fixed-point one): persistence, inhibition after init
-    and invalid inputs, the decision table, packed as the C packs them."""
+    and invalid inputs, the decision table, the isolation hold and the quiet
+    test, packed as the C packs them.
+
+    Quiet test (``q = quiet_fraction > 0``): residual ``i`` is *loud* when it
+    is inhibited, its counter is above 0, or not ``|r| < q t`` (:func:`quiet_level`); an
+    "isolated" pattern with a loud residual in its doubt mask
+    (:meth:`~codegen.discrete.evaluation.DecisionLogic.doubt_mask`) reads
+    "detected", and restarts the hold count like a change of pattern."""
     M = design.settings.inhibit_samples
+    q = design.settings.quiet_fraction
     inhibited_in = _inhibited(~valid, M)
     words, col, rcol = [], 0, 0
     for ax in design.axes:
@@ -216,23 +226,31 @@ def status_words(design, residuals, valid, thresholds):
         for b in ax.banks:
             fired_mask = np.zeros(residuals.shape[0], np.int64)
             inh_mask = np.zeros(residuals.shape[0], np.int64)
+            loud_mask = np.zeros(residuals.shape[0], np.int64)
             for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
                 r = residuals[:, rcol]
                 t = thresholds[rcol]
                 inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
-                fired = _persistence((r > t) | (r < -t), inh, lim.persistence)
+                fired, counting = _persistence((r > t) | (r < -t), inh, lim.persistence)
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
+                if q:
+                    level = quiet_level(t, q)
+                    loud = inh | counting | ~((r < level) & (r > -level))
+                    loud_mask |= loud.astype(np.int64) << i
                 rcol += 1
             states, faults, multiple = b.logic.table()
             state, fault = states[fired_mask], faults[fired_mask]
+            doubt = np.array([b.logic.doubt_mask(p) for p in range(len(states))], np.int64)[fired_mask] & loud_mask
             hold = design.settings.isolation_hold
-            if hold:        # samples since the fired pattern last changed (from 0 before sample 0)
-                n = np.arange(fired_mask.size)
-                change = fired_mask != np.concatenate([[0], fired_mask[:-1]])
+            n = np.arange(fired_mask.size)
+            if hold:        # samples since the fired pattern last changed or was doubted (from 0 before sample 0)
+                change = (fired_mask != np.concatenate([[0], fired_mask[:-1]])) | (doubt != 0)
                 settling = (n - np.maximum.accumulate(np.where(change, n, -1))) < hold
-                early = (state == ISOLATED) & settling
-                state, fault = np.where(early, DETECTED, state), np.where(early, NO_FAULT, fault)
+            else:
+                settling = doubt != 0
+            early = (state == ISOLATED) & settling
+            state, fault = np.where(early, DETECTED, state), np.where(early, NO_FAULT, fault)
             state = np.where(inh_mask != 0, INHIBITED, state)
             fault = np.where(inh_mask != 0, NO_FAULT, fault)
             multi = np.where(inh_mask != 0, 0, multiple[fired_mask])
