@@ -1,6 +1,7 @@
 """Quiet test ([fdi] quiet_fraction = q): a bank says "isolated: k" only while
 every residual outside fault k's may-set is quiet (not inhibited, persistence
-counter 0, |r| < q t), "detected" otherwise; the reference agrees with a
+counter 0, |r| < q t, not fired since the bank last had nothing fired),
+"detected" otherwise; the reference agrees with a
 sample-by-sample model of the rule, and the generated C (float32 and q31)
 with the reference, bit for bit."""
 import dataclasses
@@ -81,7 +82,8 @@ def test_quiet_level_float32_and_q31():
 
 def loop_status(design, residuals, valid, thresholds):
     """The rule sample by sample (docs/c-api.md), for one axis's banks: the
-    up/down counter, loud, doubt, the hold count; returns (state, fault) per bank."""
+    up/down counter, loud, the residuals seen fired in the episode, doubt, the
+    hold count; returns (state, fault) per bank."""
     s = design.settings
     q, H, M = s.quiet_fraction, s.isolation_hold, s.inhibit_samples
     out, rcol = [], 0
@@ -95,7 +97,7 @@ def loop_status(design, residuals, valid, thresholds):
     for b in ax.banks:
         states, faults, _ = b.logic.table()
         count = [0] * len(b.limits)
-        fired, last, settle = 0, 0, 0
+        fired, last, settle, seen = 0, 0, 0, 0
         st, fa = [], []
         for n in range(residuals.shape[0]):
             loud = inhibited = 0
@@ -112,7 +114,8 @@ def loop_status(design, residuals, valid, thresholds):
                     fired &= ~(1 << i) if count[i] == 0 else ~0
                 if count[i] != 0 or not abs(r) < float(quiet_level(np.float32(t), q)):
                     loud |= 1 << i
-            doubt = b.logic.doubt_mask(fired) & loud
+            seen = (seen | fired) if fired else 0
+            doubt = b.logic.doubt_mask(fired) & (loud | seen)
             settle = 0 if (fired != last or doubt) else min(settle + 1, H)
             last = fired
             state, fault = int(states[fired]), int(faults[fired])

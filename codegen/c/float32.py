@@ -221,6 +221,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "isolation_hold": design.settings.isolation_hold,
         "quiet": design.settings.quiet_fraction > 0, "quiet_fraction": c_float(design.settings.quiet_fraction),
         "quiet_q31": quiet_q31(design.settings.quiet_fraction),
+        "quiet_text": "%.9g" % design.settings.quiet_fraction,
         "adaptive": any(r["adaptive"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,

@@ -35,7 +35,8 @@ state         value  when
 ============  =====  =========================================================
 HEALTHY       0      nothing fired
 DETECTED      1      fired, no row matches, but ``p <= may_k`` for some fault
-                     (consistent with one fault still developing)
+                     (consistent with one fault still developing); or one row
+                     matches but is not yet confident (isolation hold, quiet test)
 ISOLATED      2      exactly one row matches: the fault index is set
 NOT_ISOLABLE  3      several rows match, or ``p`` fits no single fault
                      (several faults: weak isolation, Table 2)
@@ -46,9 +47,35 @@ Isolation hold (``[fdi] isolation_hold_samples`` = ``H``, default 0): a bank
 reports "isolated" only once its fired pattern has been unchanged for ``H``
 samples; before, the state is "detected" (fault index 15, MULTIPLE kept).
 Residuals of one fault cross their thresholds at different times, so a
-pattern seen on its way to the final one names no fault. Nothing latches:
-the status follows the counters, and a fault that clears releases its
-residuals after their persistence.
+pattern seen on its way to the final one names no fault.
+
+Quiet test (``[fdi] quiet_fraction`` = ``q`` in [0, 1), default 0: off): a
+pattern that isolates fault ``k`` reads "isolated" only while every residual
+outside ``may_k`` (its *doubt mask*, :meth:`DecisionLogic.doubt_mask`) is
+quiet::
+
+    quiet_i : not inhibited, c_i = 0, |r_i| < q t_i, and residual i has not
+              fired since the bank last had nothing fired (the episode)
+
+A residual under its threshold but above ``q t_i``, or whose counter is
+still above 0, is about to fire or has just released: the pattern may be
+on its way to another fault's row (a fault that fires every residual of a
+bank but hovers at the thresholds fires them one at a time), so the bank
+says "detected" (fault 15, MULTIPLE kept) instead of naming ``k``. A
+residual that fired earlier in the episode and that ``k`` cannot explain
+says the same: two faults whose effects cancel in one residual (y_a drift +
+beta stuck in r1p_MA) leave, once it releases, the pattern of a third.
+The episode memory (``seen``, a mask per bank) clears when no residual of
+the bank is fired. A doubt
+also restarts the hold count: "isolated" needs ``H`` samples of an unchanged
+pattern *and* quiet doubted residuals. ``q t`` is the float32 product
+``q * t`` in the float build and ``(t round(q 2^31)) >> 31`` in the q31 one
+(:func:`quiet_level`), of the same threshold (fixed or adaptive) the counter
+compares with. The test depends on the decision table only (any model's
+``must``/``may`` masks); with ``q = 0`` the C is the same as before it existed.
+
+Nothing latches: the status follows the counters, and a fault that clears
+releases its residuals after their persistence.
 
 Status word (uint32): bits 0-2 state, bit 3 MULTIPLE, bits 4-7 fault index
 (15: none), bits 8-15 fired mask, bits 16-23 invalid raw inputs of the axis

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43
+ *   7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43"
+#define FDI_FLY_SAFE_DIGEST "7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -38,6 +38,9 @@ extern "C" {
 #define FDI_FLY_SAFE_INHIBIT_SAMPLES 300u
 /* samples a fired pattern must hold before a bank reports ISOLATED (DETECTED before) */
 #define FDI_FLY_SAFE_ISOLATION_HOLD 20u
+/* quiet test: ISOLATED also needs every residual outside the fault's may-set quiet
+ * (persistence counter 0 and |r| < q x threshold); DETECTED otherwise */
+#define FDI_FLY_SAFE_QUIET_FRACTION 0.600000024f
 
 /* Axes (index of the axis in every per-axis array) */
 #define FDI_FLY_SAFE_AXIS_PITCH 0u
@@ -143,6 +146,7 @@ typedef struct {
     uint16_t inhibit[FDI_FLY_SAFE_N_RAW];
     uint8_t fired[FDI_FLY_SAFE_N_BANKS];
     uint16_t settle[FDI_FLY_SAFE_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
+    uint8_t seen[FDI_FLY_SAFE_N_BANKS];      /* residuals fired since the bank last had none fired */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_axis_state_t;

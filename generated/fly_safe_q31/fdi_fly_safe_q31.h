@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43
+ *   7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43"
+#define FDI_FLY_SAFE_Q31_DIGEST "7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -43,6 +43,9 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES 300u
 /* samples a fired pattern must hold before a bank reports ISOLATED (DETECTED before) */
 #define FDI_FLY_SAFE_Q31_ISOLATION_HOLD 20u
+/* quiet test: ISOLATED also needs every residual outside the fault's may-set quiet
+ * (persistence counter 0 and |r| < q x threshold); DETECTED otherwise */
+#define FDI_FLY_SAFE_Q31_QUIET_FRACTION_Q31 1288490189  /* round(q 2^31), q = 0.6 */
 
 /* Axes (index of the axis in every per-axis array) */
 #define FDI_FLY_SAFE_Q31_AXIS_PITCH 0u
@@ -165,6 +168,7 @@ typedef struct {
     uint16_t inhibit[FDI_FLY_SAFE_Q31_N_RAW];
     uint8_t fired[FDI_FLY_SAFE_Q31_N_BANKS];
     uint16_t settle[FDI_FLY_SAFE_Q31_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
+    uint8_t seen[FDI_FLY_SAFE_Q31_N_BANKS];      /* residuals fired since the bank last had none fired */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_q31_axis_state_t;

@@ -201,6 +201,16 @@ def _persistence(over, inhibited, N):
     return fired, counting
 
 
+def _episode(fired_mask):
+    """Per sample, the OR of the fired masks since the bank last had nothing fired."""
+    out = np.zeros_like(fired_mask)
+    seen = 0
+    for k, p in enumerate(fired_mask.tolist()):
+        seen = (seen | p) if p else 0
+        out[k] = seen
+    return out
+
+
 def status_words(design, residuals, valid, thresholds):
     """Status words (n, n_banks total) of residual columns against ``thresholds``
     (one per residual column, a scalar or an ``(n,)`` array of adaptive
@@ -210,7 +220,8 @@ def status_words(design, residuals, valid, thresholds):
     test, packed as the C packs them.
 
     Quiet test (``q = quiet_fraction > 0``): residual ``i`` is *loud* when it
-    is inhibited, its counter is above 0, or not ``|r| < q t`` (:func:`quiet_level`); an
+    is inhibited, its counter is above 0, not ``|r| < q t`` (:func:`quiet_level`),
+    or it fired since the bank last had nothing fired (:func:`_episode`); an
     "isolated" pattern with a loud residual in its doubt mask
     (:meth:`~codegen.discrete.evaluation.DecisionLogic.doubt_mask`) reads
     "detected", and restarts the hold count like a change of pattern."""
@@ -241,6 +252,8 @@ def status_words(design, residuals, valid, thresholds):
                 rcol += 1
             states, faults, multiple = b.logic.table()
             state, fault = states[fired_mask], faults[fired_mask]
+            if q:
+                loud_mask |= _episode(fired_mask)
             doubt = np.array([b.logic.doubt_mask(p) for p in range(len(states))], np.int64)[fired_mask] & loud_mask
             hold = design.settings.isolation_hold
             n = np.arange(fired_mask.size)
