@@ -19,7 +19,7 @@ from codegen.c.common import write
 from codegen.c.float32 import FLAGS, render
 from codegen.config import load_config
 from codegen.discrete.design import design_firmware
-from codegen.discrete.evaluation import INHIBITED, ISOLATED, status_field
+from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, status_field
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.equivalence import SCENARIOS, compare
 from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
@@ -117,7 +117,11 @@ def test_section_6_3_faults_fire_the_residuals_of_table_2(built, scenario, bank,
     if fault is None:
         assert (state == 3).mean() > 0.99
     else:
-        assert (state == ISOLATED).mean() > 0.99 and (idx == logic.faults.index(fault)).mean() > 0.99
+        # the quiet test ([fdi] quiet_fraction) says "detected" for ~30 ms whenever a residual
+        # outside the fault's row nears q t (beta 2 deg: r3_MA touches 0.6 t, 97 % isolated)
+        iso = state == ISOLATED
+        assert iso.mean() > 0.95 and (idx[iso] == logic.faults.index(fault)).all()
+        assert ((state == ISOLATED) | (state == DETECTED)).all()
     other = design.banks.index(("pitch", "mechanical" if bank == "power_stage" else "power_stage"))
     assert (status_field(status[300:, other], "fired") == 0).all()
 
@@ -279,11 +283,14 @@ def test_c_status_word_for_every_fired_pattern_follows_the_decision_table(built,
     prog = tmp_path / "patterns.c"
     prog.write_text(f'#include "{src / "fdi_fly_safe.c"}"\n#include <stdio.h>\n'
                     "#ifndef FDI_FLY_SAFE_ISOLATION_HOLD\n#define FDI_FLY_SAFE_ISOLATION_HOLD 0u\n#endif\n"
+                    "#ifdef FDI_FLY_SAFE_QUIET_FRACTION\n#define QUIET , 0u  /* every residual quiet */\n"
+                    "#else\n#define QUIET\n#endif\n"
                     "int main(void)\n{\n    fdi_fly_safe_axis_state_t st = {0};\n    uint32_t b, p, k, w = 0u;\n"
                     "    for (b = 0u; b < FDI_FLY_SAFE_N_BANKS; ++b) {\n"
                     "        for (p = 0u; p < sizeof PATTERN_STATUS[0]; ++p) {\n"
+                    "            (void)status_word(&st, b, 0u, 0u QUIET);  /* healthy between patterns */\n"
                     "            for (k = 0u; k <= FDI_FLY_SAFE_ISOLATION_HOLD; ++k) {  /* the pattern held */\n"
-                    "                w = status_word(&st, b, p, 0u);\n            }\n"
+                    "                w = status_word(&st, b, p, 0u QUIET);\n            }\n"
                     '            printf("%u %u %u\\n", (unsigned)b, (unsigned)p, (unsigned)w);\n'
                     "        }\n    }\n    return 0;\n}\n")
     exe = tmp_path / "patterns"
