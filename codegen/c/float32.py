@@ -169,7 +169,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                               "bit": 1 << (len(residuals) - first), "terms": mine,
                               "unit": unit or "residual units", "id": f"RES_{c_identifier(sec.name).upper()}",
                               "depends_ids": [raw[j]["id"] for j in range(n_raw) if dep >> j & 1],
-                              "adaptive": _adaptive_note(lim.adaptive, chain)})
+                              "adaptive": _adaptive_note(lim.adaptive, chain),
+                              "fast": lim.fast.as_dict() if lim.fast is not None else None})
         bank_res.append(len(residuals))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
@@ -218,6 +219,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "inhibit": design.settings.inhibit_samples,
         "isolation_hold": design.settings.isolation_hold,
         "adaptive": any(r["adaptive"] for r in residuals),
+        "fast": any(r["fast"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

@@ -56,6 +56,7 @@ class BankView:
     thresholds: tuple         # residual units
     persistence: tuple        # samples
     faults: tuple             # decision-table row names, index = status fault field
+    fast: tuple = ()          # per residual: its FastCount, or None (empty: none has one)
 
 
 def bank_views(design):
@@ -66,7 +67,8 @@ def bank_views(design):
             n = len(b.sections)
             out.append(BankView(ax.name, b.name, scol, tuple(range(rcol, rcol + n)),
                                 tuple(s.name for s in b.sections), tuple(l.threshold for l in b.limits),
-                                tuple(l.persistence for l in b.limits), tuple(b.logic.faults)))
+                                tuple(l.persistence for l in b.limits), tuple(b.logic.faults),
+                                tuple(l.fast for l in b.limits)))
             rcol += n
             scol += 1
     return out
@@ -91,12 +93,16 @@ def fault_target(banks, axis, signal):
     return None
 
 
-def critical_level(a, reset, n):
+def critical_level(a, reset, n, fast=None):
     """Smallest ``t`` such that the up/down counter with persistence ``n`` on
     ``|r| > t`` never fires; ``a = |r|``, ``reset`` marks samples where the
-    counter is held at 0. The counter fires iff some stretch has ``n`` more
-    samples over ``t`` than under it (Kadane's maximum subarray of +-1)."""
+    counter is held at 0. The counter fires iff some stretch has its steps sum
+    to ``n`` (Kadane's maximum subarray of the steps: +1 over ``t``, -1 under;
+    with a ``fast`` count (:class:`~codegen.config.fdi.FastCount`), ``step``
+    over ``ratio * t``)."""
     vals = np.unique(a[~reset])
+    if fast is not None:        # the steps also change where t crosses |r| / ratio
+        vals = np.unique(np.concatenate([vals, vals / fast.ratio]))
     if vals.size == 0:
         return 0.0
     big = np.int32(a.size + 1)
@@ -105,6 +111,8 @@ def critical_level(a, reset, n):
 
     def fires(t):
         x = (a > t).astype(np.int32) * 2 - 1
+        if fast is not None:
+            x[a > fast.ratio * t] = min(fast.step, n)
         x[reset] = -big
         s = np.cumsum(x, dtype=np.int32)
         low[1:] = s
@@ -243,12 +251,13 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
     levels, peaks = [], []
     for b in banks:
         reset = ~free[b.axis] | (state[:, b.status_col] == INHIBITED)
-        for c, name, th, N in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence):
+        for c, name, th, N, fast in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence,
+                                        b.fast or (None,) * len(b.residuals)):
             fixed = thresholds is None or np.ndim(thresholds[c]) == 0
             # levels in residual units: of |r| (fixed threshold), or lambda t_i (adaptive)
             a, unit = (np.abs(np.asarray(residuals[:, c], float)), 1.0) if fixed else (ratio[:, c], th)
             ok = ~reset
-            level = {m: critical_level(a, reset, m) * unit for m in {N, *(candidates or {}).get(name, ())}}
+            level = {m: critical_level(a, reset, m, fast) * unit for m in {N, *(candidates or {}).get(name, ())}}
             peaks.append({"axis": b.axis, "residual": name,
                           "peak_ratio": float(ratio[ok, c].max()) if ok.any() else 0.0,
                           "critical_ratio": level[N] / th})

@@ -48,19 +48,44 @@ class AdaptiveThreshold:
         return {"signal": self.signal, "gain": self.gain, "lowpass_hz": self.lowpass_hz}
 
 
+#: ratios a fast count may take: powers of two keep ``ratio * t`` exact in float32 and q31
+FAST_RATIOS = (2, 4, 8, 16)
+
+
+@dataclass(frozen=True)
+class FastCount:
+    """A sample with ``|r| > ratio * t`` advances the persistence counter by
+    ``step`` instead of 1: a large fault reaches the persistence ``N`` in
+    ``ceil(N / step)`` samples while a residual hovering near ``t`` still
+    needs ``N`` net samples (``ratio`` in :data:`FAST_RATIOS`, ``2 <= step <= N``)."""
+
+    ratio: int
+    step: int
+
+    def as_dict(self):
+        return {"ratio": self.ratio, "step": self.step}
+
+
 @dataclass(frozen=True)
 class ResidualLimits:
     """Threshold (residual units) and persistence (samples) of one residual;
-    ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None."""
+    ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None;
+    ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1)."""
 
     threshold: float
     persistence: int
     adaptive: AdaptiveThreshold | None = None
+    fast: FastCount | None = None
 
     def as_list(self):
-        """``[threshold, persistence]`` (+ the adaptive table when set): the digest's view."""
+        """``[threshold, persistence]`` (+ the adaptive table, + ``{"fast": ...}``,
+        when set): the digest's view."""
         out = [self.threshold, self.persistence]
-        return out + [self.adaptive.as_dict()] if self.adaptive is not None else out
+        if self.adaptive is not None:
+            out.append(self.adaptive.as_dict())
+        if self.fast is not None:
+            out.append({"fast": self.fast.as_dict()})
+        return out
 
 
 @dataclass(frozen=True)
@@ -176,11 +201,30 @@ def _residuals(tab, where):
             raise ConfigError(f"{loc}: expected a table with threshold and persistence")
         if "threshold" not in lim or "persistence" not in lim:
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
-        known_keys(lim, ("threshold", "persistence", "adaptive"), loc)
+        known_keys(lim, ("threshold", "persistence", "adaptive", "fast"), loc)
+        persistence = count(lim["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE)
         residuals[name] = ResidualLimits(finite_number(lim["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
-                                         count(lim["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE),
-                                         _adaptive(lim.get("adaptive"), f"{loc}.adaptive"))
+                                         persistence, _adaptive(lim.get("adaptive"), f"{loc}.adaptive"),
+                                         _fast(lim.get("fast"), f"{loc}.fast", persistence))
     return residuals
+
+
+def _fast(tab, where, persistence):
+    """``fast = {ratio, step}`` of a residual (None when absent)."""
+    if tab is None:
+        return None
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ ratio = 2, step = 3 }}")
+    known_keys(tab, ("ratio", "step"), where)
+    if set(tab) != {"ratio", "step"}:
+        raise ConfigError(f"{where}: needs both 'ratio' and 'step'")
+    ratio = tab["ratio"]
+    if isinstance(ratio, bool) or ratio not in FAST_RATIOS:
+        raise ConfigError(f"{where}.ratio: {ratio!r} must be one of {list(FAST_RATIOS)} (a power of two keeps "
+                          "ratio x threshold exact in float32 and q31)")
+    if persistence < 2:
+        raise ConfigError(f"{where}: a persistence of {persistence} fires at the first sample already")
+    return FastCount(int(ratio), count(tab["step"], f"{where}.step", 2, persistence))
 
 
 def _sensor_dynamics(tab, where):

@@ -11,6 +11,11 @@ threshold ``t_i``)::
 an up/down counter: a residual fires after ``N_i`` net samples over its
 threshold and releases after as many under it.
 
+Fast count (``[fdi.residuals.<name>] fast = {ratio, step}`` = ``R, K``,
+optional): a sample with ``|r_i| > R t_i`` steps ``c_i`` up by ``K``
+instead of 1 (``R`` a power of two: ``R t_i`` is exact in float32 and q31),
+so a large fault fires in ``ceil(N_i / K)`` samples.
+
 Adaptive threshold (``[fdi.residuals.<name>] adaptive = {signal, gain,
 lowpass_hz}``, optional): for model error that grows with the motion the
 threshold is a floor plus a term proportional to a filtered magnitude of a

@@ -182,15 +182,17 @@ def _inhibited(invalid, M):
     return (n - last) < M
 
 
-def _persistence(over, inhibited, N):
-    """Up/down persistence counter of one residual -> fired flags."""
+def _persistence(over, inhibited, N, strong=None, step=1):
+    """Up/down persistence counter of one residual -> fired flags; a sample
+    ``strong`` (over the fast count's level) steps it up by ``step``."""
     fired = np.zeros(over.size, bool)
+    up = np.where(strong, step, 1).tolist() if strong is not None else [1] * over.size
     c, f = 0, False
-    for k, (o, inh) in enumerate(zip(over.tolist(), inhibited.tolist())):
+    for k, (o, inh, u) in enumerate(zip(over.tolist(), inhibited.tolist(), up)):
         if inh:
             c, f = 0, False
         elif o:
-            c = min(c + 1, N)
+            c = min(c + u, N)
             f = f or c == N
         else:
             c = max(c - 1, 0)
@@ -220,7 +222,15 @@ def status_words(design, residuals, valid, thresholds):
                 r = residuals[:, rcol]
                 t = thresholds[rcol]
                 inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
-                fired = _persistence((r > t) | (r < -t), inh, lim.persistence)
+                if lim.fast is None:
+                    fired = _persistence((r > t) | (r < -t), inh, lim.persistence)
+                else:       # ratio * t is exact: a power of two in float32, an integer product in q31
+                    if r.dtype.kind == "f":
+                        rf, ft = r, r.dtype.type(lim.fast.ratio) * t
+                    else:
+                        rf, ft = r.astype(np.int64), np.int64(lim.fast.ratio) * np.asarray(t, np.int64)
+                    fired = _persistence((r > t) | (r < -t), inh, lim.persistence, (rf > ft) | (rf < -ft),
+                                         lim.fast.step)
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
                 rcol += 1

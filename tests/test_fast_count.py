@@ -1,0 +1,149 @@
+"""Fast count ([fdi.residuals.<name>] fast = {ratio, step}): a sample with
+|r| > ratio * t steps the persistence counter by `step` instead of 1, so a
+large fault fires in ceil(N / step) samples while a residual hovering near
+its threshold still needs N net samples. The reference follows the rule, the
+generated C (float32 and q31) is bit-exact with it, the campaign's critical
+level is the counter's, and bad values exit 2 naming the key."""
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import codegen.firmware as fw
+import codegen.firmware_fixed as fwq
+from codegen.campaign.metrics import critical_level
+from codegen.firmware import main as generate_firmware
+from codegen.config import ConfigError, load_config
+from codegen.config.fdi import FastCount
+from sim_harness.verify.reference import _persistence, firmware_inputs, run_float32
+from sim_harness.sim.simulator import simulate
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.discrete.evaluation import status_field
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "configs" / "fly_safe.toml"
+
+
+def with_fast(text, residual, fast):
+    """The configuration text with ``fast = ...`` (None: no fast line) in ``[fdi.residuals.<residual>]``."""
+    head = re.search(rf"^\[fdi\.residuals\.{residual}\]\n", text, re.M)
+    end = head.end() + re.search(r"^\[|\Z", text[head.end():], re.M).start()
+    body = re.sub(r"^fast\s*=.*\n", "", text[head.end():end], flags=re.M)
+    return text[:head.end()] + body + (f"fast = {fast}\n" if fast else "") + text[end:]
+
+
+@pytest.fixture(scope="module")
+def fast_config(tmp_path_factory):
+    text = CONFIG.read_text()
+    for r in ("r1_PS", "r2_PS", "r2_MA"):
+        text = with_fast(text, r, "{ ratio = 2, step = 4 }")
+    path = tmp_path_factory.mktemp("fast") / "fast.toml"
+    path.write_text(text)
+    return path
+
+
+def counter(over, strong, step, N):
+    """The rule, sample by sample: (counter, fired) after each sample."""
+    c, f, out = 0, False, []
+    for o, s in zip(over, strong):
+        c = min(c + (step if s else 1), N) if o else max(c - 1, 0)
+        f = (f or c == N) and c > 0
+        out.append((c, f))
+    return out
+
+
+def test_a_large_exceedance_fires_in_n_over_step_samples_a_small_one_in_n():
+    N, step = 50, 4
+    none = np.zeros(200, bool)
+    big = np.ones(200, bool)
+    fired_big = _persistence(big, none, N, big, step)
+    fired_small = _persistence(big, none, N, none, step)
+    assert np.argmax(fired_big) == math.ceil(N / step) - 1
+    assert np.argmax(fired_small) == N - 1
+    # release: one per sample under the threshold, whatever the step that got there
+    over = np.r_[np.ones(20, bool), np.zeros(100, bool)]
+    fired = _persistence(over, np.zeros(120, bool), N, over, step)
+    assert fired[19] and fired[19 + N - 1] and not fired[19 + N]
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(0, 2), min_size=1, max_size=150), st.integers(2, 20), st.integers(2, 6))
+def test_reference_counter_is_the_rule(levels, N, step):
+    step = min(step, N)
+    lv = np.array(levels)
+    over, strong = lv >= 1, lv >= 2
+    fired = _persistence(over, np.zeros(lv.size, bool), N, strong, step)
+    assert fired.tolist() == [f for _, f in counter(over, strong, step, N)]
+
+
+def counter_fires(a, reset, t, N, fast):
+    c = 0
+    for x, r in zip(a, reset):
+        if r:
+            c = 0
+            continue
+        c = min(c + (min(fast.step, N) if x > fast.ratio * t else 1), N) if x > t else max(c - 1, 0)
+        if c == N:
+            return True
+    return False
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0, 10, allow_nan=False), min_size=1, max_size=120),
+       st.integers(2, 12), st.sampled_from([2, 4]), st.integers(2, 8), st.integers(0, 2**31))
+def test_critical_level_is_the_fast_counters(values, N, ratio, step, seed):
+    a = np.array(values)
+    reset = np.random.default_rng(seed).random(a.size) < 0.1
+    fast = FastCount(ratio, step)
+    L = critical_level(a, reset, N, fast)
+    assert not counter_fires(a, reset, L, N, fast)
+    if L > 0:
+        assert counter_fires(a, reset, np.nextafter(L, -1.0), N, fast)
+    assert L >= critical_level(a, reset, N)      # a fast count can only fire earlier
+
+
+def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config):
+    """Fig. 16's 3 A fault fires r1_PS sooner, and nothing fires where the default fires nothing."""
+    fast, plain = fly_safe_design(load_config(fast_config)), fly_safe_design(load_config())
+    log = simulate(experiment="sine", seed=5, progress=False, axes=["pitch"], duration=12.0,
+                   scenario=ROOT / "scenarios" / "ps_unit_then_sensor1.toml")
+    x = firmware_inputs(plain, log)
+    j = plain.banks.index(("pitch", "power_stage"))
+    fired = {name: status_field(run_float32(d, x).status[:, j], "fired") for name, d in
+             (("fast", fast), ("plain", plain))}
+    first = {k: int(np.argmax(v != 0)) for k, v in fired.items()}
+    assert fired["plain"].any() and first["fast"] < first["plain"]
+
+
+@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+def test_c_with_fast_counts_is_bit_exact(tmp_path, fast_config, generate):
+    s = generate(fast_config, tmp_path / "out", cases=[("sine + f1_PS, f2_PS (Fig. 16)", "sine",
+                                                        "ps_unit_then_sensor1.toml"),
+                                                       ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],
+                 log=lambda m: None)
+    source = next(p for p in (tmp_path / "out").glob("fdi_*.c") if "replay" not in p.name and "update" not in p.name)
+    assert "fast_step(" in source.read_text()
+    assert all(c.bit_exact for c in s.cases)
+
+
+@pytest.mark.parametrize("fast, words", [
+    ("{ ratio = 3, step = 4 }", ["r1_PS.fast.ratio", "power of two"]),
+    ("{ ratio = 2, step = 1 }", ["r1_PS.fast.step"]),
+    ("{ ratio = 2, step = 51 }", ["r1_PS.fast.step", "[2, 50]"]),
+    ("{ ratio = 2 }", ["r1_PS.fast", "both"]),
+    ("{ ratio = 2, step = 4, level = 1 }", ["r1_PS.fast", "unknown key"]),
+    ("3", ["r1_PS.fast", "expected a table"]),
+])
+def test_bad_fast_counts_name_the_key(tmp_path, capsys, fast, words):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(with_fast(CONFIG.read_text(), "r1_PS", fast))
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    assert all(w in str(err.value) for w in words), str(err.value)
+    out = tmp_path / "out"
+    assert generate_firmware(["--config", str(bad), "--out", str(out)]) == 2
+    assert "Traceback" not in capsys.readouterr().err and not out.exists()
