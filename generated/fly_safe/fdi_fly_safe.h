@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43
+ *   09eb667af5afc7e78c1b7a17e0d5c8fd09b9d9b4519204ef65cb8747e3127c97
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43"
+#define FDI_FLY_SAFE_DIGEST "09eb667af5afc7e78c1b7a17e0d5c8fd09b9d9b4519204ef65cb8747e3127c97"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */

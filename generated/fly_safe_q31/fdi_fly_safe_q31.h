@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43
+ *   09eb667af5afc7e78c1b7a17e0d5c8fd09b9d9b4519204ef65cb8747e3127c97
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "58ef77455ff292963d4ccd251bbe4e880de8714b0fe023170649c857201e4a43"
+#define FDI_FLY_SAFE_Q31_DIGEST "09eb667af5afc7e78c1b7a17e0d5c8fd09b9d9b4519204ef65cb8747e3127c97"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
