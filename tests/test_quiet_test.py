@@ -17,7 +17,7 @@ from codegen.campaign.execution import design_firmware_for, run_inputs
 from codegen.campaign.spec import load_campaign
 from codegen.config import load_config
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NO_FAULT, DecisionLogic, quiet_level, quiet_q31, status_field
-from sim_harness.verify.reference import _validated, run_float32, status_words, threshold_traces
+from sim_harness.verify.reference import _validated, run_float32, threshold_traces
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"

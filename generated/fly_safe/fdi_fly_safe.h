@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39
+ *   9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39"
+#define FDI_FLY_SAFE_DIGEST "9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */

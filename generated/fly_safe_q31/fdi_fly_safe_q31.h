@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39
+ *   9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "7368451d243e41e0d349ade940b65757db0df8e81eb803bed272df793d11dd39"
+#define FDI_FLY_SAFE_Q31_DIGEST "9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
