@@ -60,13 +60,13 @@ def test_a_large_exceedance_fires_in_n_over_step_samples_a_small_one_in_n():
     N, step = 50, 4
     none = np.zeros(200, bool)
     big = np.ones(200, bool)
-    fired_big = _persistence(big, none, N, big, step)
-    fired_small = _persistence(big, none, N, none, step)
+    fired_big, _ = _persistence(big, none, N, big, step)
+    fired_small, _ = _persistence(big, none, N, none, step)
     assert np.argmax(fired_big) == math.ceil(N / step) - 1
     assert np.argmax(fired_small) == N - 1
     # release: one per sample under the threshold, whatever the step that got there
     over = np.r_[np.ones(20, bool), np.zeros(100, bool)]
-    fired = _persistence(over, np.zeros(120, bool), N, over, step)
+    fired, _ = _persistence(over, np.zeros(120, bool), N, over, step)
     assert fired[19] and fired[19 + N - 1] and not fired[19 + N]
 
 
@@ -76,8 +76,9 @@ def test_reference_counter_is_the_rule(levels, N, step):
     step = min(step, N)
     lv = np.array(levels)
     over, strong = lv >= 1, lv >= 2
-    fired = _persistence(over, np.zeros(lv.size, bool), N, strong, step)
+    fired, counting = _persistence(over, np.zeros(lv.size, bool), N, strong, step)
     assert fired.tolist() == [f for _, f in counter(over, strong, step, N)]
+    assert counting.tolist() == [c > 0 for c, _ in counter(over, strong, step, N)]
 
 
 def counter_fires(a, reset, t, N, fast):
