@@ -215,6 +215,16 @@ def quiet_level(threshold, fraction):
     return np.float32(fraction) * t.astype(np.float32)
 
 
+def fast_level(threshold, ratio):
+    """``R t``, the level over which a sample takes a fast count's step, as the C
+    computes it: exact, since ``R`` is a power of two (the float product in the
+    threshold's float type, an int64 product of an integer threshold)."""
+    t = np.asarray(threshold)
+    if t.dtype.kind in "iu":
+        return t.astype(np.int64) * np.int64(ratio)
+    return t.dtype.type(ratio) * t
+
+
 def decision_logic(table):
     """Bit masks from a :class:`~codegen.fdi.analysis.DecisionTable`."""
     n = len(table.residuals)

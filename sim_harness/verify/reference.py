@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, pack_status, quiet_level
+from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, pack_status,
+                                         quiet_level)
 
 #: simulator firmware-view column of each raw reading the firmware takes
 LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
@@ -244,15 +245,11 @@ def status_words(design, residuals, valid, thresholds):
                 r = residuals[:, rcol]
                 t = thresholds[rcol]
                 inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
-                if lim.fast is None:
-                    fired, counting = _persistence((r > t) | (r < -t), inh, lim.persistence)
-                else:       # ratio * t is exact: a power of two in float32, an integer product in q31
-                    if r.dtype.kind == "f":
-                        rf, ft = r, r.dtype.type(lim.fast.ratio) * t
-                    else:
-                        rf, ft = r.astype(np.int64), np.int64(lim.fast.ratio) * np.asarray(t, np.int64)
-                    fired, counting = _persistence((r > t) | (r < -t), inh, lim.persistence,
-                                                   (rf > ft) | (rf < -ft), lim.fast.step)
+                strong, step = None, 1
+                if lim.fast is not None:
+                    ft = fast_level(t, lim.fast.ratio)     # int64 for q31: compared without overflow
+                    strong, step = (r > ft) | (r < -ft), lim.fast.step
+                fired, counting = _persistence((r > t) | (r < -t), inh, lim.persistence, strong, step)
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
                 if q:
