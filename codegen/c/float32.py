@@ -14,7 +14,7 @@ import numpy as np
 
 from codegen.c.common import environment
 from codegen.c.update import render as render_update
-from codegen.discrete.evaluation import ISOLATED, STATE_NAMES, pack_status, quiet_q31
+from codegen.discrete.evaluation import ISOLATED, STATE_NAMES, noise_level, pack_status, quiet_q31
 from codegen.discrete.signal_chain import signal_descriptions
 
 #: compiler flags, one definition for the Makefile and generate-firmware
@@ -121,6 +121,13 @@ def _check_identifiers(design):
             seen[key] = n
 
 
+def noise_note(noise, unit):
+    """The C comment of a residual's noise level."""
+    if noise is None:
+        return "no noise test"
+    return f"({noise.level:g} {unit or 'residual units'} rms change)^2, over {noise.window} samples"
+
+
 def _adaptive_note(adaptive, chain):
     """Template data of a residual's adaptive threshold (None when fixed)."""
     if adaptive is None:
@@ -172,7 +179,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                               "unit": unit or "residual units", "id": f"RES_{c_identifier(sec.name).upper()}",
                               "depends_ids": [raw[j]["id"] for j in range(n_raw) if dep >> j & 1],
                               "adaptive": _adaptive_note(lim.adaptive, chain),
-                              "fast": lim.fast.as_dict() if lim.fast is not None else None})
+                              "fast": lim.fast.as_dict() if lim.fast is not None else None,
+                              "noise": ({"arg": c_float(2.0 ** -lim.noise.shift), "shift": lim.noise.shift}
+                                        if lim.noise is not None else None)})
         bank_res.append(len(residuals))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
@@ -187,9 +196,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []
     for ax in design.axes:
-        a_terms, a_res, thr, per, adapt = [], [], [], [], []
+        a_terms, a_res, thr, per, adapt, nlev, nnote = [], [], [], [], [], [], []
         for b in ax.banks:
-            for sec, lim in zip(b.sections, b.limits):
+            for sec, lim, unit in zip(b.sections, b.limits, b.units or ("",) * len(b.sections)):
                 b32, a32 = sec.float32()
                 for k, sig in enumerate(ax.chain.routes[sec.name]):
                     a_terms.append({"coef": [c_float(v) for v in b32[k]], "residual": sec.name, "signal": sig})
@@ -198,6 +207,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                 per.append(f"{lim.persistence}u")
                 adapt.append([c_float(v) for v in (lim.adaptive.coefficients(design.sample_time)
                                                    if lim.adaptive is not None else (0.0, 0.0))])
+                nlev.append(c_float(noise_level(lim.noise.level)) if lim.noise is not None else c_float(0.0))
+                nnote.append(noise_note(lim.noise, unit))
         der = []
         for d in ax.chain.derived:
             b32, a32 = d.section.float32()
@@ -208,7 +219,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                      "range_lo": [c_float(lo) for lo, _ in ax.input_range],
                      "range_hi": [c_float(hi) for _, hi in ax.input_range],
                      "derived": der, "terms": a_terms, "residuals": a_res, "thresholds": thr,
-                     "persistence": per, "adapt": adapt,
+                     "persistence": per, "adapt": adapt, "noise_level": nlev, "noise_note": nnote,
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
     rate = design.sample_rate_hz
     return {
@@ -225,6 +236,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "quiet_text": "%.9g" % design.settings.quiet_fraction,
         "adaptive": any(r["adaptive"] for r in residuals),
         "fast": any(r["fast"] for r in residuals),
+        "noise": any(r["noise"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

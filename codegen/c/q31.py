@@ -35,7 +35,8 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     ctx["signals"] = [dict(s, scale=c_scale(v)) for s, v in zip(base["signals"], fixed.signal_scales())]
     ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64")) for d, q in zip(base["derived"], ax0.derived)]
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
-                             adapt_ext=int(u is not None and u.kernel == "32x64"))
+                             adapt_ext=int(u is not None and u.kernel == "32x64"),
+                             noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u"))
                         for r, q, u in zip(base["residuals"], ax0.residuals, ax0.adaptive)]
     ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
     axes = []
@@ -60,6 +61,8 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                          range_lo_real=["%.9g" % (i.lo_code[k] * i.lsb) for i in fixed.inputs],
                          range_hi_real=["%.9g" % (i.hi_code[k] * i.lsb) for i in fixed.inputs],
                          thresholds=list(fax.thresholds),
+                         noise_level=[f"UINT64_C({0 if v is None else v})"
+                                      for v in (fax.noise_levels or (None,) * len(fax.residuals))],
                          adapt=[[0, 0] if u is None else [u.b[0][0], u.a[0]] for u in fax.adaptive],
                          adapt_post=[0 if u is None else u.postshift for u in fax.adaptive]))
     ctx["axes"] = axes

@@ -72,6 +72,11 @@ def format_summary(summary):
             lines.append(f"    {label}: detected {f['detected']}/{f['trials']}, isolated {f['isolated']}, "
                          f"wrong {f['wrong_isolations']}, median delay "
                          f"{'-' if d is None else f'{d:.0f} ms'}, coverage {100 * f['coverage']:.0f} %")
+    for key, what in (("worst_critical_ratio", "critical ratio"), ("worst_noise_ratio", "noise ratio")):
+        w = summary["totals"].get(key)
+        if w is not None:
+            lines.append(f"  largest fault-free {what} {w['ratio']:.3f} ({w['axis']} {w['residual']}, {w['case']}; "
+                         "a false alarm at 1)")
     if summary["min_detectable"]:
         lines.append("  smallest detected in >= 90 %: " + ", ".join(
             f"{k} {'-' if v is None else f'{v:g}'}" for k, v in summary["min_detectable"].items()))
@@ -135,7 +140,8 @@ def run_thresholds(args):
         limits = config.required("fdi").residuals
         current = {name: lim.threshold for name, lim in limits.items()}
         gains = {name: lim.adaptive.gain for name, lim in limits.items() if lim.adaptive is not None}
-        designed = design_thresholds(rows, campaign.thresholds, current, gains)
+        noise = {name for name, lim in limits.items() if lim.noise is not None}
+        designed = design_thresholds(rows, campaign.thresholds, current, gains, noise)
         write_config(config.path, out, designed, campaign, campaign.thresholds.margin)
     except KeyboardInterrupt:
         print("tvcfdi thresholds: interrupted; rerun the same command to resume", file=sys.stderr)
@@ -146,6 +152,7 @@ def run_thresholds(args):
           f"margin {campaign.thresholds.margin:g}):")
     for name, (thr, pers, detail) in designed.items():
         gain = f", adaptive gain {detail['gain']:.4g}" if "gain" in detail else ""
+        gain += f", noise level {detail['noise_level']:.4g}" if "noise_level" in detail else ""
         print(f"  {name:<8} threshold {thr:<10.4g} persistence {pers:<5} (critical level {detail['level']:.4g}{gain})")
     print(f"  wrote {out}")
     return 0

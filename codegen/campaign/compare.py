@@ -3,7 +3,8 @@
 One table per campaign: per case the false alarms and fault-free time,
 per fault label detected / isolated / wrong isolations out of the trials,
 median detection delay and coverage, each as ``before -> after``; then
-the smallest detectable faults. Cases or labels present in only one
+the smallest detectable faults and the margins (largest fault-free critical
+and noise ratios, when both summaries have them). Cases or labels present in only one
 summary show ``-`` on the other side.
 """
 from __future__ import annotations
@@ -53,4 +54,11 @@ def compare(before, after):
             lines += ["", f"| smallest {what} in >= 90 % | before -> after |", "|---|---|"]
             for k in list(md_a) + [k for k in md_b if k not in md_a]:
                 lines.append(f"| {k} | {_pair(md_a.get(k), md_b.get(k), '{:g}')} |")
+    worst = [(what, before["totals"].get(key), after["totals"].get(key))
+             for key, what in (("worst_critical_ratio", "critical ratio"), ("worst_noise_ratio", "noise ratio"))]
+    worst = [w for w in worst if w[1] or w[2]]
+    if worst:
+        lines += ["", "| largest fault-free | before -> after |", "|---|---|"]
+        show = lambda w: None if not w else f"{w['ratio']:.3f} ({w['axis']} {w['residual']}, {w['case']})"
+        lines += [f"| {what} | {_pair(show(a), show(b))} |" for what, a, b in worst]
     return "\n".join(lines)

@@ -16,6 +16,12 @@ Per injected fault ``f`` (onset sample ``k0``, active samples ``A_f``, bank
 * coverage: the fraction of ``A_f`` in which bank ``b`` alarms;
 * peak ratio: ``max |r_i| / t_i`` over ``A_f`` and the residuals of ``b``.
 
+Per residual, on fault-free time: the peak and critical ratios (below), and
+``noise_rms``, the largest ``sqrt(v)`` of the noise test's statistic
+(:func:`rms_change`: its window, or :data:`NOISE_WINDOW` for a residual without
+one); ``noise_ratio`` = ``noise_rms / w`` for a residual with a noise test:
+below 1, the test never counts a fault-free sample.
+
 Fault-free time of an axis: the samples after the warm-up with no fault of
 that axis active and none stopped within ``recovery_s``. A false alarm is
 an episode (a maximal run of samples) of fault-free time in which a bank
@@ -36,6 +42,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, STATE_NAMES, status_field
 
@@ -57,6 +64,7 @@ class BankView:
     persistence: tuple        # samples
     faults: tuple             # decision-table row names, index = status fault field
     fast: tuple = ()          # per residual: its FastCount, or None (empty: none has one)
+    noise: tuple = ()         # per residual: its NoiseTest, or None (empty: none has one)
 
 
 def bank_views(design):
@@ -68,7 +76,7 @@ def bank_views(design):
             out.append(BankView(ax.name, b.name, scol, tuple(range(rcol, rcol + n)),
                                 tuple(s.name for s in b.sections), tuple(l.threshold for l in b.limits),
                                 tuple(l.persistence for l in b.limits), tuple(b.logic.faults),
-                                tuple(l.fast for l in b.limits)))
+                                tuple(l.fast for l in b.limits), tuple(l.noise for l in b.limits)))
             rcol += n
             scol += 1
     return out
@@ -131,6 +139,23 @@ def critical_level(a, reset, n, fast=None):
         else:
             hi = mid
     return float(vals[hi])
+
+
+#: window (samples) of the noise statistic reported for a residual without a noise test
+NOISE_WINDOW = 1024
+
+
+def rms_change(r, reset, window):
+    """``sqrt(v_n)`` of the noise test (:mod:`codegen.discrete.evaluation`) in
+    float64: the exponentially weighted mean square of ``r_n - r_{n-1}`` over
+    ``window`` samples, restarted from 0 after every ``reset`` stretch."""
+    r = np.asarray(r, float)
+    d2 = np.diff(r, prepend=0.0) ** 2
+    v = np.zeros(r.size)
+    p = 1.0 - 1.0 / window
+    for k0, k1 in _episodes(~np.asarray(reset, bool)):
+        v[k0:k1] = lfilter([1.0 / window], [1.0, -p], d2[k0:k1])
+    return np.sqrt(v)
 
 
 def _episodes(mask):
@@ -251,16 +276,21 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
     levels, peaks = [], []
     for b in banks:
         reset = ~free[b.axis] | (state[:, b.status_col] == INHIBITED)
-        for c, name, th, N, fast in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence,
-                                        b.fast or (None,) * len(b.residuals)):
+        none = (None,) * len(b.residuals)
+        for c, name, th, N, fast, noise in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence,
+                                               b.fast or none, b.noise or none):
             fixed = thresholds is None or np.ndim(thresholds[c]) == 0
             # levels in residual units: of |r| (fixed threshold), or lambda t_i (adaptive)
             a, unit = (np.abs(np.asarray(residuals[:, c], float)), 1.0) if fixed else (ratio[:, c], th)
             ok = ~reset
             level = {m: critical_level(a, reset, m, fast) * unit for m in {N, *(candidates or {}).get(name, ())}}
+            rms = rms_change(residuals[:, c], state[:, b.status_col] == INHIBITED,
+                             noise.window if noise else NOISE_WINDOW)
+            noise_rms = float(rms[ok].max()) if ok.any() else 0.0
             peaks.append({"axis": b.axis, "residual": name,
                           "peak_ratio": float(ratio[ok, c].max()) if ok.any() else 0.0,
-                          "critical_ratio": level[N] / th})
+                          "critical_ratio": level[N] / th, "noise_rms": noise_rms,
+                          "noise_ratio": noise_rms / noise.level if noise else None})
             levels += [{"axis": b.axis, "residual": name, "persistence": int(m), "level": level[m]}
                        for m in sorted((candidates or {}).get(name, ()))]
 

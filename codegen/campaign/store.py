@@ -32,7 +32,7 @@ _FAULT = pa.struct([("label", pa.string()), ("axis", pa.string()), ("signal", pa
                     ("wrong_names", pa.list_(pa.string())), ("coverage", pa.float64()),
                     ("peak_ratio", pa.float64())])
 _PEAK = pa.struct([("axis", pa.string()), ("residual", pa.string()), ("peak_ratio", pa.float64()),
-                   ("critical_ratio", pa.float64())])
+                   ("critical_ratio", pa.float64()), ("noise_rms", pa.float64()), ("noise_ratio", pa.float64())])
 _LEVEL = pa.struct([("axis", pa.string()), ("residual", pa.string()), ("persistence", pa.int64()),
                     ("level", pa.float64())])
 _TIMING = pa.struct([("simulate_s", pa.float64()), ("evaluate_s", pa.float64()), ("metrics_s", pa.float64())])

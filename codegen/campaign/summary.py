@@ -5,7 +5,11 @@ Per case: runs, failed, fault-free time (axis-seconds, after warm-up),
 false-alarm episodes and their rate per hour with its one-sided 95 % upper
 bound (Poisson: ``chi2.ppf(0.95, 2 (n + 1)) / 2 / T``, which is ``~3 / T`` for
 no event), inhibited time (bank-seconds), and per fault label: trials,
-detected, isolated, wrong isolations, median and max delays, mean coverage.
+detected, isolated, wrong isolations, median and max delays, mean coverage;
+and the margins: per residual the largest fault-free critical ratio (critical
+level / threshold: a false alarm at 1) and noise ratio (noise rms / the noise
+test's level), over runs and axes, with the worst of each over all cases in
+``totals`` (``{"ratio", "case", "axis", "residual"}``).
 ``min_detectable``: for each swept fault, the smallest magnitude from which
 on every swept magnitude is detected in >= 90 % of trials (``min_isolated``:
 correctly isolated).
@@ -56,7 +60,34 @@ def case_summary(rows):
             "coverage": float(np.mean([t["coverage"] for t in trials])),
             "peak_ratio": _stats(t["peak_ratio"] for t in trials),
         }
+    out["margins"] = _margins(ok)
     return out
+
+
+def _margins(rows):
+    """``{"critical_ratio": {residual: max}, "noise_ratio": {residual: max}}`` of rows' fault-free peaks."""
+    out = {"critical_ratio": {}, "noise_ratio": {}}
+    for r in rows:
+        for p in r["peaks"]:
+            for key in out:
+                v = p.get(key)
+                if v is not None:
+                    out[key][p["residual"]] = max(out[key].get(p["residual"], 0.0), float(v))
+    return out
+
+
+def _worst(rows_by_case, key):
+    """The largest ``key`` peak of any case, run and axis: ``{ratio, case, axis, residual}`` (None if none)."""
+    best = None
+    for case, rows in rows_by_case.items():
+        for r in rows:
+            if not r["ok"]:
+                continue
+            for p in r["peaks"]:
+                v = p.get(key)
+                if v is not None and (best is None or v > best["ratio"]):
+                    best = {"ratio": float(v), "case": case, "axis": p["axis"], "residual": p["residual"]}
+    return best
 
 
 def min_detectable(campaign, cases, count="detected"):
@@ -98,5 +129,7 @@ def summarize(campaign, rows, firmware_digest):
                        "failed": sum(c["failed"] for c in cases.values()),
                        "fault_free_s": total_ff, "false_alarms": total_fa,
                        "far_per_h": total_fa / total_ff * 3600.0 if total_ff > 0 else None,
-                       "far_upper_95_per_h": far_upper_per_h(total_fa, total_ff)},
+                       "far_upper_95_per_h": far_upper_per_h(total_fa, total_ff),
+                       "worst_critical_ratio": _worst(by_case, "critical_ratio"),
+                       "worst_noise_ratio": _worst(by_case, "noise_ratio")},
             "cases": cases}

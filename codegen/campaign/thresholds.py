@@ -10,7 +10,9 @@ training campaign (the profiles, moving axes and bench spread it states)::
     N_i    = the shortest candidate with t_i(N) <= (1 + tolerance) * min_N t_i(N)
 
 A residual that never fires at any level keeps ``margin`` x its largest
-fault-free ``|r|``. An adaptive threshold (floor ``t_i``, gain ``g_i``) is
+fault-free ``|r|``. A residual with a noise test gets the rms change
+``w_i = round_up(margin * max noise_rms_i)``, the largest fault-free
+``sqrt(v)`` of its statistic (:func:`codegen.campaign.metrics.rms_change`). An adaptive threshold (floor ``t_i``, gain ``g_i``) is
 scaled as a whole: its stored level is ``lambda t_i``
 (:mod:`codegen.campaign.metrics`), so the new floor ``t_i(N)`` above comes
 with the gain ``g_i t_i(N) / t_i`` (3 significant digits, rounded up). The configuration written is the input one with
@@ -43,16 +45,18 @@ def round_up(x, digits=2):
     return math.ceil(x / 10**e - 1e-9) * 10**e
 
 
-def design_thresholds(rows, rule, thresholds, gains=None):
+def design_thresholds(rows, rule, thresholds, gains=None, noise=None):
     """``{residual: (threshold, persistence, detail)}`` from stored campaign rows.
 
     ``thresholds``: the configuration's current threshold per residual (to
     turn the stored ratios back into residual units); ``gains``: the current
-    adaptive gain of the residuals that have one (``detail["gain"]``: the new one)."""
+    adaptive gain of the residuals that have one (``detail["gain"]``: the new one);
+    ``noise``: the residuals with a noise test (``detail["noise_level"]``:
+    ``round_up(margin * max noise_rms)``, its new rms change ``w``)."""
     ok = [r for r in rows if r["ok"]]
     if not ok or sum(r["fault_free_s"] for r in ok) <= 0:
         raise ThresholdError("the campaign has no fault-free time to design thresholds from")
-    levels, peaks = {}, {}
+    levels, peaks, rms = {}, {}, {}
     for r in ok:
         for lv in r["levels"]:
             key = (lv["residual"], lv["persistence"])
@@ -60,6 +64,7 @@ def design_thresholds(rows, rule, thresholds, gains=None):
         for p in r["peaks"]:
             name = p["residual"]
             peaks[name] = max(peaks.get(name, 0.0), p["peak_ratio"] * thresholds[name])
+            rms[name] = max(rms.get(name, 0.0), p.get("noise_rms", 0.0))
     out = {}
     for name in thresholds:
         cands = sorted(n for (res, n) in levels if res == name)
@@ -75,6 +80,11 @@ def design_thresholds(rows, rule, thresholds, gains=None):
         out[name] = (t[N], N, {"level": levels[(name, N)], "candidates": {n: t[n] for n in cands}})
         if (gains or {}).get(name) is not None:
             out[name][2]["gain"] = round_up(gains[name] * t[N] / thresholds[name], 3)
+        if name in (noise or ()):
+            if rms.get(name, 0.0) <= 0:
+                raise ThresholdError(f"{name}: no fault-free noise statistic stored (runs of an older campaign?)")
+            out[name][2]["noise_level"] = round_up(rule.margin * rms[name])
+            out[name][2]["noise_rms"] = rms[name]
     return out
 
 
@@ -98,6 +108,12 @@ def write_config(config_path, out_path, designed, campaign, margin):
             body, hits = re.subn(rf"^{key}\s*=.*$", line, body, count=1, flags=re.M)
             if not hits:
                 body = line + "\n" + body
+        if "noise_level" in detail:
+            body, hits = re.subn(r"^(noise\s*=\s*\{[^}\n]*\blevel\s*=\s*)[^,}\s]+",
+                                 rf"\g<1>{detail['noise_level']:.6g}", body, count=1, flags=re.M)
+            if not hits:
+                raise ThresholdError(f"{config_path}: [fdi.residuals.{name}] has no one-line "
+                                     "'noise = {{ level = ..., window = ... }}' to update")
         if "gain" in detail:
             body, hits = re.subn(r"^(adaptive\s*=\s*\{[^}\n]*\bgain\s*=\s*)[^,}\s]+", rf"\g<1>{detail['gain']:.6g}",
                                  body, count=1, flags=re.M)

@@ -66,25 +66,57 @@ class FastCount:
         return {"ratio": self.ratio, "step": self.step}
 
 
+#: window lengths (samples) a noise test may take: a power of two is an exact
+#: weight 2^-k in float32 and a shift in q31
+NOISE_WINDOWS = tuple(2**k for k in range(1, 16))
+
+
+@dataclass(frozen=True)
+class NoiseTest:
+    """A variance test for noise faults: the exponentially weighted mean
+    square of the residual's sample-to-sample change, over about ``window``
+    samples (a power of two, :data:`NOISE_WINDOWS`)::
+
+        v_n = v_{n-1} - v_{n-1} / W + (r_n - r_{n-1})^2 / W,   v = 0 at init
+
+    counts a sample as over the threshold while ``v_n > level^2``;
+    ``level`` is the rms change (residual units per sample)."""
+
+    level: float
+    window: int
+
+    @property
+    def shift(self):
+        """``k`` with ``window = 2^k``."""
+        return self.window.bit_length() - 1
+
+    def as_dict(self):
+        return {"level": self.level, "window": self.window}
+
+
 @dataclass(frozen=True)
 class ResidualLimits:
     """Threshold (residual units) and persistence (samples) of one residual;
     ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None;
-    ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1)."""
+    ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1);
+    ``noise``: a :class:`NoiseTest`, or None (no variance test)."""
 
     threshold: float
     persistence: int
     adaptive: AdaptiveThreshold | None = None
     fast: FastCount | None = None
+    noise: NoiseTest | None = None
 
     def as_list(self):
         """``[threshold, persistence]`` (+ the adaptive table, + ``{"fast": ...}``,
-        when set): the digest's view."""
+        + ``{"noise": ...}``, when set): the digest's view."""
         out = [self.threshold, self.persistence]
         if self.adaptive is not None:
             out.append(self.adaptive.as_dict())
         if self.fast is not None:
             out.append({"fast": self.fast.as_dict()})
+        if self.noise is not None:
+            out.append({"noise": self.noise.as_dict()})
         return out
 
 
@@ -209,12 +241,31 @@ def _residuals(tab, where):
             raise ConfigError(f"{loc}: expected a table with threshold and persistence")
         if "threshold" not in lim or "persistence" not in lim:
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
-        known_keys(lim, ("threshold", "persistence", "adaptive", "fast"), loc)
+        known_keys(lim, ("threshold", "persistence", "adaptive", "fast", "noise"), loc)
         persistence = count(lim["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE)
         residuals[name] = ResidualLimits(finite_number(lim["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
                                          persistence, _adaptive(lim.get("adaptive"), f"{loc}.adaptive"),
-                                         _fast(lim.get("fast"), f"{loc}.fast", persistence))
+                                         _fast(lim.get("fast"), f"{loc}.fast", persistence),
+                                         _noise(lim.get("noise"), f"{loc}.noise"))
     return residuals
+
+
+def _noise(tab, where):
+    """``noise = {level, window}`` of a residual (None when absent)."""
+    if tab is None:
+        return None
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ level = rms change per sample, window = 1024 }}")
+    known_keys(tab, ("level", "window"), where)
+    if set(tab) != {"level", "window"}:
+        raise ConfigError(f"{where}: needs both 'level' and 'window'")
+    window = tab["window"]
+    if isinstance(window, bool) or window not in NOISE_WINDOWS:
+        raise ConfigError(f"{where}.window: {window!r} must be a power of two from {NOISE_WINDOWS[0]} to "
+                          f"{NOISE_WINDOWS[-1]} samples (an exact weight 2^-k in float32, a shift in q31)")
+    # level^2 stays a normal float32 (> 2^-126) and below its maximum
+    level = finite_number(tab["level"], f"{where}.level", True, (1e-18, 1e18))
+    return NoiseTest(level, int(window))
 
 
 def _fast(tab, where, persistence):

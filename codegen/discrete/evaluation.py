@@ -16,6 +16,23 @@ optional): a sample with ``|r_i| > R t_i`` steps ``c_i`` up by ``K``
 instead of 1 (``R`` a power of two: ``R t_i`` is exact in float32 and q31),
 so a large fault fires in ``ceil(N_i / K)`` samples.
 
+Noise test (``[fdi.residuals.<name>] noise = {level, window}`` = ``w, W``,
+optional; :class:`~codegen.config.fdi.NoiseTest`): a variance test for noise
+faults, which leave a residual's mean alone but not the spread of its
+sample-to-sample change. With ``d_n = r_n - r_{n-1}`` (``r_{-1} = 0``)::
+
+    v_n = (v_{n-1} - v_{n-1} / W) + d_n^2 / W     (v = 0 at init and while inhibited)
+
+(``W = 2^k``: an exact scaling in float32, a right shift of the unsigned
+64-bit ``v`` and ``d^2`` in q31, :func:`noise_statistic`), and a sample with
+``v_n > w^2`` counts as over the threshold: the persistence counter then
+treats it like ``|r_i| > t_i``, so a noise fault fires the residuals a bias
+on the same signal fires (the decision table holds for any fault signal
+shape) and releases ``N_i`` samples after ``v`` falls back under ``w^2``.
+``W`` sets the delay (``v`` follows a step in the noise variance with the
+time constant ``W T``); the rms change ``w`` is designed, like ``t_i``,
+from fault-free time (:mod:`codegen.campaign.thresholds`).
+
 Adaptive threshold (``[fdi.residuals.<name>] adaptive = {signal, gain,
 lowpass_hz}``, optional): for model error that grows with the motion the
 threshold is a floor plus a term proportional to a filtered magnitude of a
@@ -96,6 +113,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 import operator
 from dataclasses import dataclass
 
@@ -223,6 +241,43 @@ def fast_level(threshold, ratio):
     if t.dtype.kind in "iu":
         return t.astype(np.int64) * np.int64(ratio)
     return t.dtype.type(ratio) * t
+
+
+def noise_level(level, scale=None):
+    """``w^2``, the level the C compares ``v`` with: the float32 of ``w^2``
+    (float build), or ``floor((w / scale)^2)`` of a residual in integer units
+    of ``scale`` (q31 build)."""
+    if scale is None:
+        return np.float32(level * level)
+    return int(math.floor((level / scale) ** 2))
+
+
+def noise_statistic(r, inhibited, shift):
+    """``v_n`` of the noise test (module docstring) as the C computes it, for a
+    residual trace ``r`` (float32, or integers of the q31 build) with
+    ``W = 2^shift``; reset to 0 on ``inhibited`` samples (after the update, as
+    the C does: the previous sample is kept). float32 trace, or uint64 for an
+    integer residual (``d^2 >> k`` on the exact square, which is below 2^64)."""
+    r = np.asarray(r)
+    out = np.empty(r.size, np.uint64 if r.dtype.kind in "iu" else np.float32)
+    inh = np.asarray(inhibited, bool).tolist()
+    if r.dtype.kind in "iu":
+        prev, v = 0, 0
+        for n, x in enumerate(r.tolist()):
+            d = x - prev
+            prev = x
+            v = 0 if inh[n] else (v - (v >> shift)) + ((d * d) >> shift)
+            out[n] = v
+        return out
+    w = np.float32(2.0 ** -shift)
+    prev, v = np.float32(0), np.float32(0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for n, x in enumerate(r.astype(np.float32)):
+            d = x - prev
+            prev = x
+            v = np.float32(0) if inh[n] else (v - v * w) + (d * d) * w
+            out[n] = v
+    return out
 
 
 def decision_logic(table):

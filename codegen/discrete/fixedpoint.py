@@ -49,6 +49,7 @@ from scipy.signal import lfilter
 
 from codegen.config import ConfigError
 from codegen.config.fixedpoint import FixedSettings
+from codegen.discrete.evaluation import noise_level
 
 ARITHMETICS = ("float32", "q31", "q15")
 Q31_MAX = 2**31 - 1
@@ -111,6 +112,7 @@ class FixedAxis:
     residuals: tuple  # QSection per residual (bank order)
     thresholds: tuple  # integer thresholds per residual
     adaptive: tuple = ()  # per residual: QSection of its adaptive threshold term, or None
+    noise_levels: tuple = ()  # per residual: the noise test's w^2 in integer units squared, or None
 
 
 @dataclass(frozen=True)
@@ -351,7 +353,12 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
                               "(the input ranges are too wide for them: narrow [fdi.input_range])")
     adaptive = tuple(None if lim.adaptive is None else _adaptive(design, ax, secs[:nd], inputs, lim, q, settings)
                      for lim, q in zip(lims, res))
-    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive)
+    levels = tuple(None if lim.noise is None else noise_level(lim.noise.level, q.scale) for lim, q in zip(lims, res))
+    small = [q.name for q, v in zip(res, levels) if v is not None and v < 1]
+    if small:
+        raise FixedPointError(f"axis {ax.name}: the noise levels of {small} are below one LSB of their Q31 format "
+                              "(narrow [fdi.input_range] or raise [fdi.residuals.*.noise].level)")
+    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive, levels)
 
 
 def observed_headroom(fixed, runs):

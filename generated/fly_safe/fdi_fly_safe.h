@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0
+ *   f56f8601b3bb4d360a0bc7b03e8dedc420e17ca42dd739cd751fed421ac4d776
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0"
+#define FDI_FLY_SAFE_DIGEST "f56f8601b3bb4d360a0bc7b03e8dedc420e17ca42dd739cd751fed421ac4d776"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -123,6 +123,7 @@ typedef struct {
     float res_a[FDI_FLY_SAFE_N_RESIDUALS][2];         /* residual denominators a1, a2 */
     float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up (unit of the residual) */
     uint16_t persistence[FDI_FLY_SAFE_N_RESIDUALS];   /* counter limit: fires at, releases from */
+    float noise_level[FDI_FLY_SAFE_N_RESIDUALS];        /* noise test: fires while v > noise_level (0: no test) */
 } fdi_fly_safe_axis_coefficients_t;
 
 typedef struct {
@@ -143,6 +144,8 @@ typedef struct {
     float res_z1[FDI_FLY_SAFE_N_RESIDUALS];
     float res_z2[FDI_FLY_SAFE_N_RESIDUALS];
     uint16_t count[FDI_FLY_SAFE_N_RESIDUALS];
+    float noise_prev[FDI_FLY_SAFE_N_RESIDUALS];   /* noise test: the previous residual */
+    float noise_var[FDI_FLY_SAFE_N_RESIDUALS];    /* noise test: mean square change v (0 without a test) */
     uint16_t inhibit[FDI_FLY_SAFE_N_RAW];
     uint8_t fired[FDI_FLY_SAFE_N_BANKS];
     uint16_t settle[FDI_FLY_SAFE_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0
+ *   f56f8601b3bb4d360a0bc7b03e8dedc420e17ca42dd739cd751fed421ac4d776
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0"
+#define FDI_FLY_SAFE_Q31_DIGEST "f56f8601b3bb4d360a0bc7b03e8dedc420e17ca42dd739cd751fed421ac4d776"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -144,6 +144,7 @@ typedef struct {
     uint8_t res_post[FDI_FLY_SAFE_Q31_N_RESIDUALS];         /* post-shifts */
     int32_t threshold[FDI_FLY_SAFE_Q31_N_RESIDUALS];        /* |r| > threshold counts up (integer units) */
     uint16_t persistence[FDI_FLY_SAFE_Q31_N_RESIDUALS];     /* counter limit: fires at, releases from */
+    uint64_t noise_level[FDI_FLY_SAFE_Q31_N_RESIDUALS];     /* noise test: fires while v > noise_level (0: no test) */
 } fdi_fly_safe_q31_axis_coefficients_t;
 
 typedef struct {
@@ -165,6 +166,8 @@ typedef struct {
     int64_t res_y1[FDI_FLY_SAFE_Q31_N_RESIDUALS];
     int64_t res_y2[FDI_FLY_SAFE_Q31_N_RESIDUALS];
     uint16_t count[FDI_FLY_SAFE_Q31_N_RESIDUALS];
+    int32_t noise_prev[FDI_FLY_SAFE_Q31_N_RESIDUALS];   /* noise test: the previous residual */
+    uint64_t noise_var[FDI_FLY_SAFE_Q31_N_RESIDUALS];    /* noise test: mean square change v (0 without a test) */
     uint16_t inhibit[FDI_FLY_SAFE_Q31_N_RAW];
     uint8_t fired[FDI_FLY_SAFE_Q31_N_BANKS];
     uint16_t settle[FDI_FLY_SAFE_Q31_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */

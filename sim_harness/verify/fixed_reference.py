@@ -184,8 +184,15 @@ def fixed_threshold_traces(fixed, signals, rounding=None):
     return out
 
 
+def fixed_noise_levels(fixed):
+    """Per residual column the noise test's ``w^2`` in the residual's integer
+    units (:func:`~codegen.discrete.evaluation.noise_level`), None without one."""
+    return [v for fax in fixed.axes for v in (fax.noise_levels or (None,) * len(fax.residuals))]
+
+
 def _status(fixed, residuals, valid, signals, rounding):
-    return status_words(fixed.design, residuals, valid, fixed_threshold_traces(fixed, signals, rounding))
+    return status_words(fixed.design, residuals, valid, fixed_threshold_traces(fixed, signals, rounding),
+                        fixed_noise_levels(fixed))
 
 
 # --- the C side ------------------------------------------------------------------

@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, pack_status,
+from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, noise_level,
+                                         noise_statistic, pack_status,
                                          quiet_level)
 
 #: simulator firmware-view column of each raw reading the firmware takes
@@ -214,13 +215,23 @@ def _episode(fired_mask):
     return out
 
 
-def status_words(design, residuals, valid, thresholds):
+def noise_levels(design):
+    """``w^2`` (float32) of every residual column's noise test, None without one."""
+    return [noise_level(lim.noise.level) if lim.noise is not None else None
+            for ax in design.axes for b in ax.banks for lim in b.limits]
+
+
+def status_words(design, residuals, valid, thresholds, levels=None):
     """Status words (n, n_banks total) of residual columns against ``thresholds``
     (one per residual column, a scalar or an ``(n,)`` array of adaptive
     thresholds, in the residuals' own type: float32 for the float
     build, integers for the fixed-point one): persistence, inhibition after init
     and invalid inputs, the decision table, the isolation hold and the quiet
-    test, packed as the C packs them.
+    test, packed as the C packs them. ``levels``: per residual column the
+    noise test's ``w^2`` in the residuals' type (:func:`noise_levels` for the
+    float build, the default), None where it has none; a sample with
+    ``v > w^2`` (:func:`~codegen.discrete.evaluation.noise_statistic`) counts
+    as over the threshold.
 
     Quiet test (``q = quiet_fraction > 0``): residual ``i`` is *loud* when it
     is inhibited, its counter is above 0, not ``|r| < q t`` (:func:`quiet_level`),
@@ -230,6 +241,7 @@ def status_words(design, residuals, valid, thresholds):
     "detected", and restarts the hold count like a change of pattern."""
     M = design.settings.inhibit_samples
     q = design.settings.quiet_fraction
+    levels = noise_levels(design) if levels is None else levels
     inhibited_in = _inhibited(~valid, M)
     words, col, rcol = [], 0, 0
     for ax in design.axes:
@@ -249,7 +261,10 @@ def status_words(design, residuals, valid, thresholds):
                 if lim.fast is not None:
                     ft = fast_level(t, lim.fast.ratio)     # int64 for q31: compared without overflow
                     strong, step = (r > ft) | (r < -ft), lim.fast.step
-                fired, counting = _persistence((r > t) | (r < -t), inh, lim.persistence, strong, step)
+                over = (r > t) | (r < -t)
+                if lim.noise is not None:
+                    over |= noise_statistic(r, inh, lim.noise.shift) > levels[rcol]
+                fired, counting = _persistence(over, inh, lim.persistence, strong, step)
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
                 if q:

@@ -1,0 +1,173 @@
+"""Noise test ([fdi.residuals.<name>] noise = {level, window}): the mean
+square of a residual's sample-to-sample change over about `window` samples,
+v = (v - v/W) + d^2/W; a sample with v > level^2 counts as over the
+threshold. Its statistic converges to the change's variance, the integer
+(q31) statistic tracks the exact one, a noise fault fires the residuals of
+its row while the fault-free run fires nothing, the generated C (float32 and
+q31) is bit-exact with the references, the threshold tool designs its level,
+and bad values exit 2 naming the key."""
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import codegen.firmware as fw
+import codegen.firmware_fixed as fwq
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.c.float32 import render
+from codegen.campaign.metrics import rms_change
+from codegen.campaign.spec import ThresholdRule
+from codegen.campaign.thresholds import design_thresholds, write_config
+from codegen.config import ConfigError, load_config
+from codegen.config.fdi import NoiseTest
+from codegen.discrete.evaluation import noise_level, noise_statistic, status_field
+from codegen.firmware import main as generate_firmware
+from sim_harness.sim.simulator import simulate
+from sim_harness.verify.reference import firmware_inputs, run_float32
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "configs" / "fly_safe.toml"
+SCENARIO = ROOT / "scenarios" / "noise_faults.toml"
+
+
+def with_noise(text, residual, noise):
+    """The configuration text with ``noise = ...`` (None: no noise line) in ``[fdi.residuals.<residual>]``."""
+    head = re.search(rf"^\[fdi\.residuals\.{residual}\]\n", text, re.M)
+    end = head.end() + re.search(r"^\[|\Z", text[head.end():], re.M).start()
+    body = re.sub(r"^noise\s*=.*\n", "", text[head.end():end], flags=re.M)
+    return text[:head.end()] + body + (f"noise = {noise}\n" if noise else "") + text[end:]
+
+
+def without_noise(text):
+    for name in load_config(CONFIG).fdi.residuals:
+        text = with_noise(text, name, None)
+    return text
+
+
+def test_settings_read_the_noise_test():
+    lim = load_config(CONFIG).fdi.residuals
+    tests = {name: l.noise for name, l in lim.items() if l.noise is not None}
+    assert tests, "the default configuration has noise tests"
+    for t in tests.values():
+        assert isinstance(t, NoiseTest) and t.level > 0 and 2 ** t.shift == t.window
+
+
+def test_statistic_converges_to_the_variance_of_the_change():
+    """White noise of variance s^2: d = r_n - r_{n-1} has variance 2 s^2, and so does v."""
+    s, W = 0.3, 256
+    r = np.random.default_rng(3).normal(0.0, s, 40 * W).astype(np.float32) + np.float32(5.0)  # an offset is not noise
+    v = noise_statistic(r, np.arange(r.size) < 10, 8)
+    assert v.dtype == np.float32 and v[0] == 0
+    assert abs(float(v[10 * W:].mean()) / (2 * s * s) - 1) < 0.05
+    assert np.allclose(np.sqrt(v[100:].astype(float)), rms_change(r, np.arange(r.size) < 10, W)[100:],
+                       rtol=1e-4, atol=1e-6)
+
+
+def test_integer_statistic_tracks_the_exact_one():
+    """q31: (v - (v >> k)) + (d^2 >> k) on the exact square stays within 2^(k+1) of the real recursion."""
+    k = 6
+    r = np.random.default_rng(4).integers(-2**30, 2**30, 3000).astype(np.int32)
+    r[1000:1100] = 2**31 - 1          # saturated stretch: d^2 still below 2^64
+    r[1100] = -2**31
+    v = noise_statistic(r, np.zeros(r.size, bool), k)
+    assert v.dtype == np.uint64
+    exact, p, e = 0.0, 0, []
+    for x, got in zip(r.tolist(), v.tolist()):
+        exact = exact * (1 - 2.0**-k) + (x - p) ** 2 * 2.0**-k
+        p = x
+        e.append(abs(got - exact) / max(exact, 1.0))
+    assert max(e) < 1e-6
+
+
+def test_inhibited_samples_clear_the_statistic():
+    r = np.random.default_rng(5).normal(0, 1, 500).astype(np.float32)
+    inh = np.zeros(500, bool)
+    inh[200:210] = True
+    v = noise_statistic(r, inh, 4)
+    assert (v[200:210] == 0).all() and v[199] > 0 and v[210] > 0
+
+
+@pytest.fixture(scope="module")
+def noise_run():
+    """The default design on the noise-fault scenario (pitch moving): status words per bank."""
+    design = fly_safe_design(load_config(CONFIG))
+    log = simulate(experiment="sine", seed=11, progress=False, axes=["pitch", "yaw"], duration=22.0,
+                   scenario=SCENARIO)
+    return design, run_float32(design, firmware_inputs(design, log)).status
+
+
+def test_a_noise_fault_fires_its_rows_residuals_and_nothing_before(noise_run):
+    design, status = noise_run
+    fired = {bank: status_field(status[:, j], "fired") for j, bank in enumerate(design.banks)}
+    before = slice(1000, 6000)
+    assert all((f[before] == 0).all() for f in fired.values())
+    ps, ma = fired[("pitch", "power_stage")], fired[("pitch", "mechanical")]
+    assert (ps[7000:10000] != 0).mean() > 0.9           # sigma 0.5 A on i_meas_1 (6-10 s)
+    assert (ma[13000:16000] != 0).mean() > 0.9          # 0.5 deg on beta (12-16 s)
+    assert (fired[("yaw", "power_stage")] == 0).all() and (fired[("yaw", "mechanical")] == 0).all()
+    logic = {b.name: b.logic for b in design.axes[0].banks}
+    # the patterns seen are the rows of the noisy signals (the decision table holds for noise)
+    for mask, bank, row in ((ps[7000:10000], "power_stage", "i_meas_1"), (ma[13000:16000], "mechanical", "beta")):
+        k = next(i for i, f in enumerate(logic[bank].faults) if f.startswith(row))
+        top = np.bincount(mask[mask != 0].astype(np.int64)).argmax()
+        assert top & logic[bank].must[k] == logic[bank].must[k] and top & ~logic[bank].may[k] == 0
+
+
+def test_without_noise_keys_the_c_has_no_noise_test(tmp_path):
+    cfg = tmp_path / "plain.toml"
+    cfg.write_text(without_noise(CONFIG.read_text()))
+    config = load_config(cfg)
+    assert all(l.noise is None for l in config.fdi.residuals.values())
+    files = render(fly_safe_design(config))
+    assert not any("noise" in text for name, text in files.items() if name.endswith((".c", ".h")))
+
+
+@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+def test_c_with_noise_tests_is_bit_exact(tmp_path, generate):
+    s = generate(CONFIG, tmp_path / "out", cases=[("noise faults", "sine", SCENARIO.name),
+                                                  ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],
+                 log=lambda m: None)
+    source = next(p for p in (tmp_path / "out").glob("fdi_*.c") if "replay" not in p.name and "update" not in p.name)
+    assert "noise_test(" in source.read_text()
+    assert all(c.bit_exact for c in s.cases)
+
+
+def test_threshold_tool_designs_the_level(tmp_path):
+    rows = [{"ok": True, "fault_free_s": 10.0, "levels": [{"residual": "r2_MA", "persistence": 30, "level": 0.01}],
+             "peaks": [{"residual": "r2_MA", "peak_ratio": 0.5, "critical_ratio": 0.7, "noise_rms": 0.0011}]},
+            {"ok": True, "fault_free_s": 10.0, "levels": [{"residual": "r2_MA", "persistence": 30, "level": 0.008}],
+             "peaks": [{"residual": "r2_MA", "peak_ratio": 0.4, "critical_ratio": 0.6, "noise_rms": 0.0014}]}]
+    rule = ThresholdRule(margin=1.25, persistence={"*": (30,)}, tolerance=0.1)
+    designed = design_thresholds(rows, rule, {"r2_MA": 0.014}, noise={"r2_MA"})
+    assert designed["r2_MA"][2]["noise_level"] == pytest.approx(0.0018)   # round_up(1.25 x 0.0014, 2 digits)
+    assert "noise_level" not in design_thresholds(rows, rule, {"r2_MA": 0.014})["r2_MA"][2]
+
+    class Campaign:
+        name, path, seeds = "probe", "probe.toml", [1, 2]
+    out = tmp_path / "trained.toml"
+    write_config(CONFIG, out, designed, Campaign, 1.25)
+    assert load_config(out).fdi.residuals["r2_MA"].noise.level == pytest.approx(0.0018)
+
+
+@pytest.mark.parametrize("noise, words", [
+    ("{ level = 0.01, window = 1000 }", ["r2_MA.noise.window", "power of two"]),
+    ("{ level = 0.01, window = 1 }", ["r2_MA.noise.window"]),
+    ("{ level = -0.01, window = 1024 }", ["r2_MA.noise.level", "positive"]),
+    ("{ level = 0.01 }", ["r2_MA.noise", "both"]),
+    ("{ level = 0.01, window = 1024, gain = 2 }", ["r2_MA.noise", "unknown key"]),
+    ('"loud"', ["r2_MA.noise", "expected a table"]),
+])
+def test_bad_noise_tests_name_the_key(tmp_path, capsys, noise, words):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(with_noise(CONFIG.read_text(), "r2_MA", noise))
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    assert all(w in str(err.value) for w in words), str(err.value)
+    out = tmp_path / "out"
+    assert generate_firmware(["--config", str(bad), "--out", str(out)]) == 2
+    assert "Traceback" not in capsys.readouterr().err and not out.exists()
+
+
+def test_q31_level_is_the_square_in_integer_units():
+    assert noise_level(0.5, 2.0**-10) == 2**18 and noise_level(0.5) == np.float32(0.25)
