@@ -5,7 +5,6 @@ its threshold still needs N net samples. The reference follows the rule, the
 generated C (float32 and q31) is bit-exact with it, the campaign's critical
 level is the counter's, and bad values exit 2 naming the key."""
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +15,8 @@ from hypothesis import strategies as st
 import codegen.firmware as fw
 import codegen.firmware_fixed as fwq
 from codegen.campaign.metrics import critical_level
-from codegen.firmware import main as generate_firmware
-from codegen.config import ConfigError, load_config
+from config_edits import assert_config_refused, with_residual_option
+from codegen.config import load_config
 from codegen.config.fdi import FastCount
 from sim_harness.verify.reference import _persistence, firmware_inputs, run_float32
 from sim_harness.sim.simulator import simulate
@@ -30,10 +29,7 @@ CONFIG = ROOT / "configs" / "fly_safe.toml"
 
 def with_fast(text, residual, fast):
     """The configuration text with ``fast = ...`` (None: no fast line) in ``[fdi.residuals.<residual>]``."""
-    head = re.search(rf"^\[fdi\.residuals\.{residual}\]\n", text, re.M)
-    end = head.end() + re.search(r"^\[|\Z", text[head.end():], re.M).start()
-    body = re.sub(r"^fast\s*=.*\n", "", text[head.end():end], flags=re.M)
-    return text[:head.end()] + body + (f"fast = {fast}\n" if fast else "") + text[end:]
+    return with_residual_option(text, residual, "fast", fast)
 
 
 @pytest.fixture(scope="module")
@@ -140,11 +136,4 @@ def test_c_with_fast_counts_is_bit_exact(tmp_path, fast_config, generate):
     ("3", ["r1_PS.fast", "expected a table"]),
 ])
 def test_bad_fast_counts_name_the_key(tmp_path, capsys, fast, words):
-    bad = tmp_path / "bad.toml"
-    bad.write_text(with_fast(CONFIG.read_text(), "r1_PS", fast))
-    with pytest.raises(ConfigError) as err:
-        load_config(bad)
-    assert all(w in str(err.value) for w in words), str(err.value)
-    out = tmp_path / "out"
-    assert generate_firmware(["--config", str(bad), "--out", str(out)]) == 2
-    assert "Traceback" not in capsys.readouterr().err and not out.exists()
+    assert_config_refused(tmp_path, capsys, with_fast(CONFIG.read_text(), "r1_PS", fast), words)

@@ -6,7 +6,6 @@ threshold. Its statistic converges to the change's variance, the integer
 its row while the fault-free run fires nothing, the generated C (float32 and
 q31) is bit-exact with the references, the threshold tool designs its level,
 and bad values exit 2 naming the key."""
-import re
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +18,10 @@ from codegen.c.float32 import render
 from codegen.campaign.metrics import rms_change
 from codegen.campaign.spec import ThresholdRule
 from codegen.campaign.thresholds import design_thresholds, write_config
-from codegen.config import ConfigError, load_config
+from config_edits import assert_config_refused, with_residual_option
+from codegen.config import load_config
 from codegen.config.fdi import NoiseTest
 from codegen.discrete.evaluation import noise_level, noise_statistic, status_field
-from codegen.firmware import main as generate_firmware
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs, run_float32
 
@@ -33,10 +32,7 @@ SCENARIO = ROOT / "scenarios" / "noise_faults.toml"
 
 def with_noise(text, residual, noise):
     """The configuration text with ``noise = ...`` (None: no noise line) in ``[fdi.residuals.<residual>]``."""
-    head = re.search(rf"^\[fdi\.residuals\.{residual}\]\n", text, re.M)
-    end = head.end() + re.search(r"^\[|\Z", text[head.end():], re.M).start()
-    body = re.sub(r"^noise\s*=.*\n", "", text[head.end():end], flags=re.M)
-    return text[:head.end()] + body + (f"noise = {noise}\n" if noise else "") + text[end:]
+    return with_residual_option(text, residual, "noise", noise)
 
 
 def without_noise(text):
@@ -159,14 +155,7 @@ def test_threshold_tool_designs_the_level(tmp_path):
     ('"loud"', ["r2_MA.noise", "expected a table"]),
 ])
 def test_bad_noise_tests_name_the_key(tmp_path, capsys, noise, words):
-    bad = tmp_path / "bad.toml"
-    bad.write_text(with_noise(CONFIG.read_text(), "r2_MA", noise))
-    with pytest.raises(ConfigError) as err:
-        load_config(bad)
-    assert all(w in str(err.value) for w in words), str(err.value)
-    out = tmp_path / "out"
-    assert generate_firmware(["--config", str(bad), "--out", str(out)]) == 2
-    assert "Traceback" not in capsys.readouterr().err and not out.exists()
+    assert_config_refused(tmp_path, capsys, with_noise(CONFIG.read_text(), "r2_MA", noise), words)
 
 
 def test_q31_level_is_the_square_in_integer_units():
