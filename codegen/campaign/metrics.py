@@ -44,7 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, STATE_NAMES, status_field
+from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOISE_CLIP, NOT_ISOLABLE, STATE_NAMES,
+                                         status_field)
 
 #: simulator fault signals that no sensor row names: the faults they stand for
 #: (a fault of the current-demand reading enters Eq. 3 where f1_PS does)
@@ -113,16 +114,17 @@ def critical_level(a, reset, n, fast=None):
         vals = np.unique(np.concatenate([vals, vals / fast.ratio]))
     if vals.size == 0:
         return 0.0
-    big = np.int32(a.size + 1)
-    low = np.empty(a.size + 1, np.int32)
+    up = min(fast.step, n) if fast is not None else 1
+    big = np.int64(up * (a.size + 1))   # a reset outweighs every step after it
+    low = np.empty(a.size + 1, np.int64)
     low[0] = 0
 
     def fires(t):
-        x = (a > t).astype(np.int32) * 2 - 1
+        x = (a > t).astype(np.int64) * 2 - 1
         if fast is not None:
-            x[a > fast.ratio * t] = min(fast.step, n)
+            x[a > fast.ratio * t] = up
         x[reset] = -big
-        s = np.cumsum(x, dtype=np.int32)
+        s = np.cumsum(x, dtype=np.int64)
         low[1:] = s
         np.minimum.accumulate(low, out=low)
         return bool((s - low[:-1]).max() >= n)
@@ -145,12 +147,16 @@ def critical_level(a, reset, n, fast=None):
 NOISE_WINDOW = 1024
 
 
-def rms_change(r, reset, window):
+def rms_change(r, reset, window, level=None):
     """``sqrt(v_n)`` of the noise test (:mod:`codegen.discrete.evaluation`) in
     float64: the exponentially weighted mean square of ``r_n - r_{n-1}`` over
-    ``window`` samples, restarted from 0 after every ``reset`` stretch."""
+    ``window`` samples (each squared change clipped at ``NOISE_CLIP level^2``
+    when the test's ``level`` is given), restarted from 0 after every ``reset``
+    stretch."""
     r = np.asarray(r, float)
     d2 = np.diff(r, prepend=0.0) ** 2
+    if level is not None:
+        d2 = np.minimum(d2, NOISE_CLIP * level * level)
     v = np.zeros(r.size)
     p = 1.0 - 1.0 / window
     for k0, k1 in _episodes(~np.asarray(reset, bool)):
@@ -285,7 +291,7 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
             ok = ~reset
             level = {m: critical_level(a, reset, m, fast) * unit for m in {N, *(candidates or {}).get(name, ())}}
             rms = rms_change(residuals[:, c], state[:, b.status_col] == INHIBITED,
-                             noise.window if noise else NOISE_WINDOW)
+                             noise.window if noise else NOISE_WINDOW, noise.level if noise else None)
             noise_rms = float(rms[ok].max()) if ok.any() else 0.0
             peaks.append({"axis": b.axis, "residual": name,
                           "peak_ratio": float(ratio[ok, c].max()) if ok.any() else 0.0,
