@@ -21,7 +21,7 @@ from codegen.campaign.thresholds import design_thresholds, write_config
 from config_edits import assert_config_refused, with_residual_option
 from codegen.config import load_config
 from codegen.config.fdi import NoiseTest
-from codegen.discrete.evaluation import noise_level, noise_statistic, status_field
+from codegen.discrete.evaluation import HEALTHY, ISOLATED, NOISE_CLIP, noise_level, noise_statistic, status_field
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs, run_float32
 
@@ -53,24 +53,34 @@ def test_statistic_converges_to_the_variance_of_the_change():
     """White noise of variance s^2: d = r_n - r_{n-1} has variance 2 s^2, and so does v."""
     s, W = 0.3, 256
     r = np.random.default_rng(3).normal(0.0, s, 40 * W).astype(np.float32) + np.float32(5.0)  # an offset is not noise
-    v = noise_statistic(r, np.arange(r.size) < 10, 8)
+    level = noise_level(0.3)              # clip 16 x 0.09: |d| > 2.8 sd, 0.5 % of the changes
+    v = noise_statistic(r, np.arange(r.size) < 10, 8, level)
     assert v.dtype == np.float32 and v[0] == 0
     assert abs(float(v[10 * W:].mean()) / (2 * s * s) - 1) < 0.05
-    assert np.allclose(np.sqrt(v[100:].astype(float)), rms_change(r, np.arange(r.size) < 10, W)[100:],
+    assert np.allclose(np.sqrt(v[100:].astype(float)), rms_change(r, np.arange(r.size) < 10, W, 0.3)[100:],
                        rtol=1e-4, atol=1e-6)
 
 
+def test_one_step_of_the_residual_is_not_noise():
+    """A bias that appears (or clears) moves v by at most NOISE_CLIP w^2 / W, not by its square."""
+    r = np.zeros(3000, np.float32)
+    r[1000:] = 100.0
+    v = noise_statistic(r, np.zeros(r.size, bool), 10, noise_level(0.01))
+    assert float(v.max()) == pytest.approx(NOISE_CLIP * 1e-4 / 1024, rel=1e-5) and v.max() < noise_level(0.01)
+
+
 def test_integer_statistic_tracks_the_exact_one():
-    """q31: (v - (v >> k)) + (d^2 >> k) on the exact square stays within 2^(k+1) of the real recursion."""
+    """q31: (v - (v >> k)) + (d^2 >> k) on the exact square stays within 1e-6 (relative) of the real recursion, the clip included."""
     k = 6
     r = np.random.default_rng(4).integers(-2**30, 2**30, 3000).astype(np.int32)
     r[1000:1100] = 2**31 - 1          # saturated stretch: d^2 still below 2^64
     r[1100] = -2**31
-    v = noise_statistic(r, np.zeros(r.size, bool), k)
+    level = 2**59                     # clip 2^63: the saturated swing (2^32 - 1)^2 is clipped
+    v = noise_statistic(r, np.zeros(r.size, bool), k, level)
     assert v.dtype == np.uint64
     exact, p, e = 0.0, 0, []
     for x, got in zip(r.tolist(), v.tolist()):
-        exact = exact * (1 - 2.0**-k) + (x - p) ** 2 * 2.0**-k
+        exact = exact * (1 - 2.0**-k) + min((x - p) ** 2, NOISE_CLIP * level) * 2.0**-k
         p = x
         e.append(abs(got - exact) / max(exact, 1.0))
     assert max(e) < 1e-6
@@ -80,7 +90,7 @@ def test_inhibited_samples_clear_the_statistic():
     r = np.random.default_rng(5).normal(0, 1, 500).astype(np.float32)
     inh = np.zeros(500, bool)
     inh[200:210] = True
-    v = noise_statistic(r, inh, 4)
+    v = noise_statistic(r, inh, 4, noise_level(1.0))
     assert (v[200:210] == 0).all() and v[199] > 0 and v[210] > 0
 
 
@@ -88,7 +98,7 @@ def test_inhibited_samples_clear_the_statistic():
 def noise_run():
     """The default design on the noise-fault scenario (pitch moving): status words per bank."""
     design = fly_safe_design(load_config(CONFIG))
-    log = simulate(experiment="sine", seed=11, progress=False, axes=["pitch", "yaw"], duration=22.0,
+    log = simulate(experiment="sine", seed=11, progress=False, axes=["pitch", "yaw"], duration=31.0,
                    scenario=SCENARIO)
     return design, run_float32(design, firmware_inputs(design, log)).status
 
@@ -108,6 +118,18 @@ def test_a_noise_fault_fires_its_rows_residuals_and_nothing_before(noise_run):
         k = next(i for i, f in enumerate(logic[bank].faults) if f.startswith(row))
         top = np.bincount(mask[mask != 0].astype(np.int64)).argmax()
         assert top & logic[bank].must[k] == logic[bank].must[k] and top & ~logic[bank].may[k] == 0
+
+
+def test_noise_the_other_residual_nearly_counts_is_not_a_confident_wrong_verdict(noise_run):
+    """Noise on i_meas_2 (row: r1_PS and r2_PS) that r2_PS counts first must not read "isolated: i_meas_1"."""
+    design, status = noise_run
+    j = design.banks.index(("pitch", "power_stage"))
+    logic = design.axes[0].banks[0].logic
+    wrong = next(k for k, f in enumerate(logic.faults) if f.startswith("i_meas_1"))
+    seg = slice(25000, 30000)
+    state, fault = status_field(status[seg, j], "state"), status_field(status[seg, j], "fault")
+    assert (state != HEALTHY).mean() > 0.5                # detected
+    assert not ((state == ISOLATED) & (fault == wrong)).any()
 
 
 def test_without_noise_keys_the_c_has_no_noise_test(tmp_path):

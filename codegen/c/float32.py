@@ -14,7 +14,7 @@ import numpy as np
 
 from codegen.c.common import environment
 from codegen.c.update import render as render_update
-from codegen.discrete.evaluation import ISOLATED, STATE_NAMES, noise_level, pack_status, quiet_q31
+from codegen.discrete.evaluation import ISOLATED, NOISE_CLIP, STATE_NAMES, noise_level, pack_status, quiet_q31
 from codegen.discrete.signal_chain import signal_descriptions
 
 #: compiler flags, one definition for the Makefile and generate-firmware
@@ -236,7 +236,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "quiet_text": "%.9g" % design.settings.quiet_fraction,
         "adaptive": any(r["adaptive"] for r in residuals),
         "fast": any(r["fast"] for r in residuals),
-        "noise": any(r["noise"] for r in residuals),
+        "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

@@ -21,7 +21,8 @@ optional; :class:`~codegen.config.fdi.NoiseTest`): a variance test for noise
 faults, which leave a residual's mean alone but not the spread of its
 sample-to-sample change. With ``d_n = r_n - r_{n-1}`` (``r_{-1} = 0``)::
 
-    v_n = (v_{n-1} - v_{n-1} / W) + d_n^2 / W     (v = 0 at init and while inhibited)
+    e_n = min(d_n^2, 16 w^2)                        (one step counts at most 16 w^2)
+    v_n = (v_{n-1} - v_{n-1} / W) + e_n / W         (v = 0 at init and while inhibited)
 
 (``W = 2^k``: an exact scaling in float32, a right shift of the unsigned
 64-bit ``v`` and ``d^2`` in q31, :func:`noise_statistic`), and a sample with
@@ -29,9 +30,15 @@ sample-to-sample change. With ``d_n = r_n - r_{n-1}`` (``r_{-1} = 0``)::
 treats it like ``|r_i| > t_i``, so a noise fault fires the residuals a bias
 on the same signal fires (the decision table holds for any fault signal
 shape) and releases ``N_i`` samples after ``v`` falls back under ``w^2``.
-``W`` sets the delay (``v`` follows a step in the noise variance with the
-time constant ``W T``); the rms change ``w`` is designed, like ``t_i``,
-from fault-free time (:mod:`codegen.campaign.thresholds`).
+The clip keeps one step of the residual (a bias that appears or clears)
+from holding ``v`` up for seconds, and bounds the release after a strong
+noise fault to ``ln(16) W T``. ``W`` sets the delay (``v`` follows a step in
+the noise variance with the time constant ``W T``); ``w`` is designed, like
+``t_i``, from fault-free time (:mod:`codegen.campaign.thresholds`). With the
+quiet test, a residual whose ``v`` is above ``w^2 / 4`` (rms change over
+half its level, :func:`noise_quiet_level`) is not quiet: noise statistics
+rise slowly and together, so a residual half-way to its level is on its way
+to fire.
 
 Adaptive threshold (``[fdi.residuals.<name>] adaptive = {signal, gain,
 lowpass_hz}``, optional): for model error that grows with the motion the
@@ -76,8 +83,9 @@ pattern that isolates fault ``k`` reads "isolated" only while every residual
 outside ``may_k`` (its *doubt mask*, :meth:`DecisionLogic.doubt_mask`) is
 quiet::
 
-    quiet_i : not inhibited, c_i = 0, |r_i| < q t_i, and residual i has not
-              fired since the bank last had nothing fired (the episode)
+    quiet_i : not inhibited, c_i = 0, |r_i| < q t_i, v_i <= w_i^2 / 4 (with a
+              noise test), and residual i has not fired since the bank last
+              had nothing fired (the episode)
 
 A residual under its threshold but above ``q t_i``, or whose counter is
 still above 0, is about to fire or has just released: the pattern may be
@@ -243,6 +251,10 @@ def fast_level(threshold, ratio):
     return t.dtype.type(ratio) * t
 
 
+#: one sample's squared change counts at most NOISE_CLIP w^2 in the noise test
+NOISE_CLIP = 16
+
+
 def noise_level(level, scale=None):
     """``w^2``, the level the C compares ``v`` with: the float32 of ``w^2``
     (float build), or ``floor((w / scale)^2)`` of a residual in integer units
@@ -252,30 +264,44 @@ def noise_level(level, scale=None):
     return int(math.floor((level / scale) ** 2))
 
 
-def noise_statistic(r, inhibited, shift):
+def noise_quiet_level(level):
+    """``w^2 / 4``, over which the quiet test counts a residual's noise statistic
+    loud, as the C computes it from :func:`noise_level`: exact (``0.25 * w^2``
+    in float32, ``w^2 >> 2`` of the integer level)."""
+    if isinstance(level, (int, np.integer)):
+        return int(level) >> 2
+    return np.float32(0.25) * np.float32(level)
+
+
+def noise_statistic(r, inhibited, shift, level):
     """``v_n`` of the noise test (module docstring) as the C computes it, for a
     residual trace ``r`` (float32, or integers of the q31 build) with
-    ``W = 2^shift``; reset to 0 on ``inhibited`` samples (after the update, as
-    the C does: the previous sample is kept). float32 trace, or uint64 for an
-    integer residual (``d^2 >> k`` on the exact square, which is below 2^64)."""
+    ``W = 2^shift`` and ``level`` = :func:`noise_level` (``w^2`` in the same
+    arithmetic; the clip is ``NOISE_CLIP`` times it, exact); reset to 0 on
+    ``inhibited`` samples (after the update, as the C does: the previous
+    sample is kept). float32 trace, or uint64 for an integer residual
+    (``min(d^2, clip) >> k`` on the exact square, which is below 2^64)."""
     r = np.asarray(r)
     out = np.empty(r.size, np.uint64 if r.dtype.kind in "iu" else np.float32)
     inh = np.asarray(inhibited, bool).tolist()
     if r.dtype.kind in "iu":
+        clip = int(level) * NOISE_CLIP
         prev, v = 0, 0
         for n, x in enumerate(r.tolist()):
             d = x - prev
             prev = x
-            v = 0 if inh[n] else (v - (v >> shift)) + ((d * d) >> shift)
+            v = 0 if inh[n] else (v - (v >> shift)) + (min(d * d, clip) >> shift)
             out[n] = v
         return out
     w = np.float32(2.0 ** -shift)
+    clip = np.float32(NOISE_CLIP) * np.float32(level)
     prev, v = np.float32(0), np.float32(0)
     with np.errstate(over="ignore", invalid="ignore"):
         for n, x in enumerate(r.astype(np.float32)):
             d = x - prev
             prev = x
-            v = np.float32(0) if inh[n] else (v - v * w) + (d * d) * w
+            e = d * d
+            v = np.float32(0) if inh[n] else (v - v * w) + (e if e < clip else clip) * w
             out[n] = v
     return out
 

@@ -49,7 +49,7 @@ from scipy.signal import lfilter
 
 from codegen.config import ConfigError
 from codegen.config.fixedpoint import FixedSettings
-from codegen.discrete.evaluation import noise_level
+from codegen.discrete.evaluation import NOISE_CLIP, noise_level
 
 ARITHMETICS = ("float32", "q31", "q15")
 Q31_MAX = 2**31 - 1
@@ -355,6 +355,10 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
                      for lim, q in zip(lims, res))
     levels = tuple(None if lim.noise is None else noise_level(lim.noise.level, q.scale) for lim, q in zip(lims, res))
     small = [q.name for q, v in zip(res, levels) if v is not None and v < 1]
+    big = [q.name for q, v in zip(res, levels) if v is not None and v * NOISE_CLIP >= 2**64]
+    if big:
+        raise FixedPointError(f"axis {ax.name}: the noise levels of {big} exceed the 64-bit statistic "
+                              f"({NOISE_CLIP} w^2 must stay below 2^64 in the residual's integer units)")
     if small:
         raise FixedPointError(f"axis {ax.name}: the noise levels of {small} are below one LSB of their Q31 format "
                               "(narrow [fdi.input_range] or raise [fdi.residuals.*.noise].level)")

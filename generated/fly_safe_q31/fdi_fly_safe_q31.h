@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   f56f8601b3bb4d360a0bc7b03e8dedc420e17ca42dd739cd751fed421ac4d776
+ *   d613d7b0f857981e576e238768842574b79b101e52c706234d9b886734fce8aa
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "f56f8601b3bb4d360a0bc7b03e8dedc420e17ca42dd739cd751fed421ac4d776"
+#define FDI_FLY_SAFE_Q31_DIGEST "d613d7b0f857981e576e238768842574b79b101e52c706234d9b886734fce8aa"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */

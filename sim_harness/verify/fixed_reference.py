@@ -186,7 +186,7 @@ def fixed_threshold_traces(fixed, signals, rounding=None):
 
 def fixed_noise_levels(fixed):
     """Per residual column the noise test's ``w^2`` in the residual's integer
-    units (:func:`~codegen.discrete.evaluation.noise_level`), None without one."""
+    units (:attr:`FixedAxis.noise_levels`), None without one."""
     return [v for fax in fixed.axes for v in (fax.noise_levels or (None,) * len(fax.residuals))]
 
 

@@ -40,7 +40,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, noise_level,
-                                         noise_statistic, pack_status,
+                                         noise_quiet_level, noise_statistic, pack_status,
                                          quiet_level)
 
 #: simulator firmware-view column of each raw reading the firmware takes
@@ -231,7 +231,7 @@ def status_words(design, residuals, valid, thresholds, levels=None):
     noise test's ``w^2`` in the residuals' type (:func:`noise_levels` for the
     float build, the default), None where it has none; a sample with
     ``v > w^2`` (:func:`~codegen.discrete.evaluation.noise_statistic`) counts
-    as over the threshold.
+    as over the threshold, and ``v > w^2 / 4`` makes the residual loud.
 
     Quiet test (``q = quiet_fraction > 0``): residual ``i`` is *loud* when it
     is inhibited, its counter is above 0, not ``|r| < q t`` (:func:`quiet_level`),
@@ -262,14 +262,17 @@ def status_words(design, residuals, valid, thresholds, levels=None):
                     ft = fast_level(t, lim.fast.ratio)     # int64 for q31: compared without overflow
                     strong, step = (r > ft) | (r < -ft), lim.fast.step
                 over = (r > t) | (r < -t)
+                noisy = False
                 if lim.noise is not None:
-                    over |= noise_statistic(r, inh, lim.noise.shift) > levels[rcol]
+                    v = noise_statistic(r, inh, lim.noise.shift, levels[rcol])
+                    over |= v > levels[rcol]
+                    noisy = v > noise_quiet_level(levels[rcol])
                 fired, counting = _persistence(over, inh, lim.persistence, strong, step)
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
                 if q:
                     level = quiet_level(t, q)
-                    loud = inh | counting | ~((r < level) & (r > -level))
+                    loud = inh | counting | ~((r < level) & (r > -level)) | noisy
                     loud_mask |= loud.astype(np.int64) << i
                 rcol += 1
             states, faults, multiple = b.logic.table()
