@@ -160,6 +160,9 @@ def test_threshold_tool_designs_the_level(tmp_path):
     designed = design_thresholds(rows, rule, {"r2_MA": 0.014}, noise={"r2_MA"})
     assert designed["r2_MA"][2]["noise_level"] == pytest.approx(0.0018)   # round_up(1.25 x 0.0014, 2 digits)
     assert "noise_level" not in design_thresholds(rows, rule, {"r2_MA": 0.014})["r2_MA"][2]
+    wide = ThresholdRule(margin=1.25, persistence={"*": (30,)}, tolerance=0.1, noise_margin={"*": 1.25, "r2_MA": 2.0})
+    assert design_thresholds(rows, wide, {"r2_MA": 0.014}, noise={"r2_MA"})["r2_MA"][2]["noise_level"] == \
+        pytest.approx(0.0028)
 
     class Campaign:
         name, path, seeds = "probe", "probe.toml", [1, 2]

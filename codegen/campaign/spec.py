@@ -30,7 +30,7 @@ IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 CAMPAIGN_KEYS = {"name", "description", "seeds", "detect_window_s", "recovery_s", "arith"}
 CASE_KEYS = {"name", "experiment", "axes", "duration_s", "mode", "profile", "overrides", "fault",
              "scenario", "disturbances"}
-THRESHOLD_KEYS = {"margin", "persistence", "persistence_tolerance"}
+THRESHOLD_KEYS = {"margin", "persistence", "persistence_tolerance", "noise_margin"}
 MAX_SEEDS = 100_000
 
 
@@ -70,6 +70,12 @@ class ThresholdRule:
     margin: float = 1.25
     persistence: dict | None = None        # residual name (or "*") -> tuple of candidates
     tolerance: float = 0.1
+    noise_margin: dict | None = None       # residual name (or "*") -> margin of its noise level (default: margin)
+
+    def noise_margin_of(self, name):
+        """The margin on the fault-free noise rms of residual ``name``."""
+        table = self.noise_margin or {}
+        return table.get(name, table.get("*", self.margin))
 
 
 @dataclass(frozen=True)
@@ -336,7 +342,17 @@ def _threshold_rule(path, raw):
                 raise _err(path, f"thresholds.persistence{'' if name == '*' else '.' + name}",
                            f"expected an integer in [1, 65535] or a list of them, got {val!r}")
             table[name] = tuple(sorted(set(vals)))
-    return ThresholdRule(margin, table, tol)
+    noise = raw.get("noise_margin")
+    noise_table = None
+    if noise is not None:
+        items = noise.items() if isinstance(noise, dict) else [("*", noise)]
+        noise_table = {}
+        for name, val in items:
+            key = f"thresholds.noise_margin{'' if name == '*' else '.' + name}"
+            noise_table[name] = _number(path, key, val, positive=True)
+            if noise_table[name] < 1:
+                raise _err(path, key, f"{val} < 1 would place a noise level below the fault-free level")
+    return ThresholdRule(margin, table, tol, noise_table)
 
 
 def load_campaign(source, config=None):

@@ -11,7 +11,9 @@ training campaign (the profiles, moving axes and bench spread it states)::
 
 A residual that never fires at any level keeps ``margin`` x its largest
 fault-free ``|r|``. A residual with a noise test gets the rms change
-``w_i = round_up(margin * max noise_rms_i)``, the largest fault-free
+``w_i = round_up(noise_margin_i * max noise_rms_i)`` (``[thresholds]
+noise_margin``: a number or a table of residual -> margin with ``"*"`` the
+default; ``margin`` when absent), ``noise_rms_i`` the largest fault-free
 ``sqrt(v)`` of its statistic (:func:`codegen.campaign.metrics.rms_change`). An adaptive threshold (floor ``t_i``, gain ``g_i``) is
 scaled as a whole: its stored level is ``lambda t_i``
 (:mod:`codegen.campaign.metrics`), so the new floor ``t_i(N)`` above comes
@@ -83,7 +85,7 @@ def design_thresholds(rows, rule, thresholds, gains=None, noise=None):
         if name in (noise or ()):
             if rms.get(name, 0.0) <= 0:
                 raise ThresholdError(f"{name}: no fault-free noise statistic stored (runs of an older campaign?)")
-            out[name][2]["noise_level"] = round_up(rule.margin * rms[name])
+            out[name][2]["noise_level"] = round_up(rule.noise_margin_of(name) * rms[name])
             out[name][2]["noise_rms"] = rms[name]
     return out
 

@@ -22,10 +22,11 @@ faults, which leave a residual's mean alone but not the spread of its
 sample-to-sample change. With ``d_n = r_n - r_{n-1}`` (``r_{-1} = 0``)::
 
     e_n = min(d_n^2, 16 w^2)                        (one step counts at most 16 w^2)
-    v_n = (v_{n-1} - v_{n-1} / W) + e_n / W         (v = 0 at init and while inhibited)
+    v_n = v_{n-1} + (e_n - v_{n-1}) / W             (float32; q31: (v - (v >> k)) + (e >> k))
+                                                    (v = 0 at init and while inhibited)
 
 (``W = 2^k``: an exact scaling in float32, a right shift of the unsigned
-64-bit ``v`` and ``d^2`` in q31, :func:`noise_statistic`), and a sample with
+64-bit ``v`` and ``e`` in q31, where ``e - v`` could be negative; :func:`noise_statistic`), and a sample with
 ``v_n > w^2`` counts as over the threshold: the persistence counter then
 treats it like ``|r_i| > t_i``, so a noise fault fires the residuals a bias
 on the same signal fires (the decision table holds for any fault signal
@@ -300,8 +301,7 @@ def noise_statistic(r, inhibited, shift, level):
         for n, x in enumerate(r.astype(np.float32)):
             d = x - prev
             prev = x
-            e = d * d
-            v = np.float32(0) if inh[n] else (v - v * w) + (e if e < clip else clip) * w
+            v = np.float32(0) if inh[n] else v + (np.fmin(d * d, clip) - v) * w   # fmin: C's fminf
             out[n] = v
     return out
 

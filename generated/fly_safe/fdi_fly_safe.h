@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   d613d7b0f857981e576e238768842574b79b101e52c706234d9b886734fce8aa
+ *   7a6f9db89ceea3019a5c65eb9c4e4c108d7798e925a205c037fd8aa99d3ee36c
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "d613d7b0f857981e576e238768842574b79b101e52c706234d9b886734fce8aa"
+#define FDI_FLY_SAFE_DIGEST "7a6f9db89ceea3019a5c65eb9c4e4c108d7798e925a205c037fd8aa99d3ee36c"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */

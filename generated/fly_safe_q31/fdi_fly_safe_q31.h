@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   d613d7b0f857981e576e238768842574b79b101e52c706234d9b886734fce8aa
+ *   7a6f9db89ceea3019a5c65eb9c4e4c108d7798e925a205c037fd8aa99d3ee36c
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "d613d7b0f857981e576e238768842574b79b101e52c706234d9b886734fce8aa"
+#define FDI_FLY_SAFE_Q31_DIGEST "7a6f9db89ceea3019a5c65eb9c4e4c108d7798e925a205c037fd8aa99d3ee36c"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
