@@ -83,8 +83,9 @@ def test_reference_threshold_is_the_floor_plus_the_filtered_magnitude(step_run):
     assert t32.dtype == np.float32 and np.allclose(t32, expect, rtol=1e-5, atol=1e-9)
     assert np.allclose(t64, expect, rtol=1e-12)
     assert t32.max() > 2 * FLOOR                   # the steps move the threshold
-    others = [t for j, t in enumerate(threshold_traces(da, ra.signals)) if j != col]
-    assert all(np.ndim(t) == 0 for t in others[:2])  # power stage: fixed thresholds
+    limits = [lim for ax in da.axes for b in ax.banks for lim in b.limits]
+    assert all((np.ndim(t) == 0) == (lim.adaptive is None)      # a trace exactly where one is configured
+               for t, lim in zip(threshold_traces(da, ra.signals), limits))
     # |r| > t counts against the trace: a higher threshold can only fire less
     bit = 1 << 0                                   # r2_MA, bit 0 of the mechanical bank
     j = da.banks.index(("pitch", "mechanical"))

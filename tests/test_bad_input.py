@@ -86,7 +86,7 @@ def test_huge_model_parameter_is_named(tmp_path, capsys):
 @pytest.mark.parametrize("old, new, key", [
     (r"^J_e = 0.85 ", "J_e = 1e300 ", "J_e"),
     (r"^J_e = 0.85 ", "J_e = 1e-300 ", "J_e"),
-    (r"^threshold = 0.79 ", "threshold = 1e39 ", "r1_PS.threshold"),
+    (r"^threshold = 0.29 ", "threshold = 1e39 ", "r1_PS.threshold"),
     (r"^sample_rate_hz = .*$", "sample_rate_hz = 1e12", "sample_rate_hz"),
 ])
 def test_extreme_configuration_values_are_named(tmp_path, capsys, old, new, key):
@@ -151,7 +151,7 @@ def test_verify_unknown_can_interface(capsys):
 
 
 def test_verify_with_a_config_the_committed_c_was_not_made_from(tmp_path, capsys):
-    cfg = edited(tmp_path, CONFIG, r"^threshold = 0.79 ", "threshold = 0.80 ")
+    cfg = edited(tmp_path, CONFIG, r"^threshold = 0.29 ", "threshold = 0.30 ")
     code, out, err = run(["verify", "--config", str(cfg), "--duration", "0.05"], capsys)
     assert code == 2 and "generate-firmware --config" in err and "EQUIVALENT" not in out
 

@@ -129,7 +129,7 @@ def test_digest_follows_parameters_and_settings():
 
 @pytest.mark.parametrize("edit, message", [
     (lambda t: t[:t.index("[fdi]")], "missing table \\[fdi\\]"),
-    (lambda t: t.replace("threshold = 0.79", "threshold = -0.79"), "must be a finite positive number"),
+    (lambda t: t.replace("threshold = 0.29", "threshold = -0.29"), "must be a finite positive number"),
     (lambda t: t.replace("persistence = 50", "persistence = 0", 1), "integer in"),
     (lambda t: t.replace('method = "tustin"', 'method = "euler"'), "choose one of"),
     (lambda t: t.replace("y_a = [-0.04, 0.04]", "y_a = [0.04, -0.04]"), "not below"),

@@ -107,9 +107,12 @@ def test_critical_level_is_the_fast_counters(values, N, ratio, step, seed):
     assert L >= critical_level(a, reset, N)      # a fast count can only fire earlier
 
 
-def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config):
-    """Fig. 16's 3 A fault fires r1_PS sooner, and nothing fires where the default fires nothing."""
-    fast, plain = fly_safe_design(load_config(fast_config)), fly_safe_design(load_config())
+def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config, tmp_path):
+    """Fig. 16's 3 A fault fires r1_PS sooner than without the power stage's fast counts."""
+    plain_config = tmp_path / "plain.toml"
+    plain_config.write_text(with_fast(with_fast(CONFIG.read_text(), "r1_PS", None), "r2_PS", None))
+    fast, plain = fly_safe_design(load_config(fast_config)), fly_safe_design(load_config(plain_config))
+    assert plain.settings.residuals["r1_PS"].fast is None and fast.settings.residuals["r1_PS"].fast is not None
     log = simulate(experiment="sine", seed=5, progress=False, axes=["pitch"], duration=12.0,
                    scenario=ROOT / "scenarios" / "ps_unit_then_sensor1.toml")
     x = firmware_inputs(plain, log)
