@@ -82,7 +82,7 @@ def test_quiet_level_float32_and_q31():
 
 def loop_status(design, residuals, valid, thresholds):
     """The rule sample by sample (docs/c-api.md), for one axis's banks: the
-    up/down counter, loud, the residuals seen fired in the episode, doubt, the
+    up/down counter (fast step included, against the fixed or adaptive threshold), loud, the residuals seen fired in the episode, doubt, the
     hold count; returns (state, fault) per bank."""
     s = design.settings
     q, H, M = s.quiet_fraction, s.isolation_hold, s.inhibit_samples
@@ -102,12 +102,14 @@ def loop_status(design, residuals, valid, thresholds):
         for n in range(residuals.shape[0]):
             loud = inhibited = 0
             for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
-                r, t = float(residuals[n, rcol + i]), float(np.asarray(thresholds[rcol + i]).flat[0])
+                th = np.asarray(thresholds[rcol + i])
+                r, t = float(residuals[n, rcol + i]), float(th if th.ndim == 0 else th[n])   # fixed or adaptive
                 if any(inh_in[n, j] for j in range(nraw) if dep >> j & 1):
                     count[i], fired, inhibited, loud = 0, fired & ~(1 << i), inhibited | 1 << i, loud | 1 << i
                     continue
                 if abs(r) > t:
-                    count[i] = min(count[i] + 1, lim.persistence)
+                    fast = lim.fast is not None and abs(r) > lim.fast.ratio * t
+                    count[i] = min(count[i] + (lim.fast.step if fast else 1), lim.persistence)
                     fired |= (1 << i) if count[i] == lim.persistence else 0
                 else:
                     count[i] = max(count[i] - 1, 0)
@@ -154,7 +156,7 @@ def test_reference_follows_the_rule_and_only_demotes_isolations(configs, near_th
         doubt = ps.logic.doubt_mask(int(status_field(b[k, 0], "fired")))
         for i in range(len(ps.limits)):
             if doubt >> i & 1:
-                assert abs(run.residuals[k, i]) < Q * ps.limits[i].threshold * 1.000001
+                assert abs(run.residuals[k, i]) < Q * np.broadcast_to(thr[i], (len(x),))[k] * 1.000001
 
 
 @pytest.mark.parametrize("generate, hold", [(fw.generate, 0), (fwq.generate_fixed, 20)])
