@@ -1,5 +1,6 @@
 """The default power-stage limits (configs/fly_safe.toml, [fdi.residuals.r1_PS] and
-r2_PS): t_n = t + 0.15 lowpass_100Hz(|i_ref_lp|) with fast = {ratio 2, step 4}.
+r2_PS): t_n = t + 0.15 lowpass_100Hz(|s|), s = i_ref_lp (r1_PS) and i_meas_1_lp
+(r2_PS), with fast = {ratio 2, step 4}.
 
 Fault-free, both residuals carry the second sensor's 10 % gain error times the
 current, and a step experiment's current transients (~22 A) push them to
@@ -42,9 +43,9 @@ def designs(tmp_path_factory):
     fixed = tmp_path_factory.mktemp("ps") / "fixed_fast.toml"
     fixed.write_text(without_adaptive(CONFIG.read_text(), {"r1_PS": 0.79, "r2_PS": 0.78}))   # the former ones
     default, fixed = fly_safe_design(load_config()), fly_safe_design(load_config(fixed))
-    for name in ("r1_PS", "r2_PS"):
+    for name, signal in (("r1_PS", "i_ref_lp"), ("r2_PS", "i_meas_1_lp")):
         lim = default.settings.residuals[name]
-        assert lim.adaptive is not None and lim.adaptive.signal == "i_ref_lp" and lim.fast is not None
+        assert lim.adaptive is not None and lim.adaptive.signal == signal and lim.fast is not None
         assert fixed.settings.residuals[name].adaptive is None and fixed.settings.residuals[name].fast == lim.fast
     return default, fixed
 
@@ -94,3 +95,6 @@ def test_a_3_A_power_unit_fault_is_detected_within_20_ms_and_isolated(designs):
     state, fault = status_field(run.status[:, j], "state"), status_field(run.status[:, j], "fault")
     isolated = np.flatnonzero((state == ISOLATED) & (fault == k))
     assert isolated.size and isolated[0] <= onset + 50
+    # and it stays isolated: r2_PS, whose threshold follows the measured current (the power-unit
+    # fault moves the current away from the demand), stays quiet
+    assert (state[isolated[0]:] == ISOLATED).mean() > 0.99
