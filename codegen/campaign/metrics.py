@@ -105,16 +105,17 @@ def critical_level(a, reset, n, fast=None):
         vals = np.unique(np.concatenate([vals, vals / fast.ratio]))
     if vals.size == 0:
         return 0.0
-    big = np.int32(a.size + 1)
-    low = np.empty(a.size + 1, np.int32)
+    # a reset sample must outweigh any stretch before it: each sample adds at most its step
+    big = np.int64((min(fast.step, n) if fast is not None else 1) * a.size + 1)
+    low = np.empty(a.size + 1, np.int64)
     low[0] = 0
 
     def fires(t):
-        x = (a > t).astype(np.int32) * 2 - 1
+        x = (a > t).astype(np.int64) * 2 - 1
         if fast is not None:
             x[a > fast.ratio * t] = min(fast.step, n)
         x[reset] = -big
-        s = np.cumsum(x, dtype=np.int32)
+        s = np.cumsum(x, dtype=np.int64)
         low[1:] = s
         np.minimum.accumulate(low, out=low)
         return bool((s - low[:-1]).max() >= n)
