@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import codegen.firmware as fw
@@ -92,6 +92,7 @@ def counter_fires(a, reset, t, N, fast):
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(0, 10, allow_nan=False), min_size=1, max_size=120),
        st.integers(2, 12), st.sampled_from([2, 4]), st.integers(2, 8), st.integers(0, 2**31))
+@example(values=[0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0], N=11, ratio=2, step=5, seed=1_580_604_263)  # a reset
 def test_critical_level_is_the_fast_counters(values, N, ratio, step, seed):
     a = np.array(values)
     reset = np.random.default_rng(seed).random(a.size) < 0.1
@@ -103,9 +104,12 @@ def test_critical_level_is_the_fast_counters(values, N, ratio, step, seed):
     assert L >= critical_level(a, reset, N)      # a fast count can only fire earlier
 
 
-def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config):
-    """Fig. 16's 3 A fault fires r1_PS sooner, and nothing fires where the default fires nothing."""
-    fast, plain = fly_safe_design(load_config(fast_config)), fly_safe_design(load_config())
+def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config, tmp_path):
+    """Fig. 16's 3 A fault fires r1_PS sooner than without the power stage's fast counts."""
+    plain_config = tmp_path / "plain.toml"
+    plain_config.write_text(with_fast(with_fast(CONFIG.read_text(), "r1_PS", None), "r2_PS", None))
+    fast, plain = fly_safe_design(load_config(fast_config)), fly_safe_design(load_config(plain_config))
+    assert plain.settings.residuals["r1_PS"].fast is None and fast.settings.residuals["r1_PS"].fast is not None
     log = simulate(experiment="sine", seed=5, progress=False, axes=["pitch"], duration=12.0,
                    scenario=ROOT / "scenarios" / "ps_unit_then_sensor1.toml")
     x = firmware_inputs(plain, log)
