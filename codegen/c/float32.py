@@ -172,7 +172,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                               "unit": unit or "residual units", "id": f"RES_{c_identifier(sec.name).upper()}",
                               "depends_ids": [raw[j]["id"] for j in range(n_raw) if dep >> j & 1],
                               "adaptive": _adaptive_note(lim.adaptive, chain),
-                              "fast": lim.fast.as_dict() if lim.fast is not None else None})
+                              "fast": lim.fast.as_dict() if lim.fast is not None else None,
+                              "trim": (dict(lim.trim.as_dict(), shift=lim.trim.shift)
+                                       if lim.trim is not None else None)})
         bank_res.append(len(residuals))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
@@ -187,7 +189,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []
     for ax in design.axes:
-        a_terms, a_res, thr, per, adapt = [], [], [], [], []
+        a_terms, a_res, thr, per, adapt, trim = [], [], [], [], [], []
         for b in ax.banks:
             for sec, lim in zip(b.sections, b.limits):
                 b32, a32 = sec.float32()
@@ -198,6 +200,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                 per.append(f"{lim.persistence}u")
                 adapt.append([c_float(v) for v in (lim.adaptive.coefficients(design.sample_time)
                                                    if lim.adaptive is not None else (0.0, 0.0))])
+                trim.append(c_float(lim.trim.limit if lim.trim is not None else 0.0))
         der = []
         for d in ax.chain.derived:
             b32, a32 = d.section.float32()
@@ -208,7 +211,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                      "range_lo": [c_float(lo) for lo, _ in ax.input_range],
                      "range_hi": [c_float(hi) for _, hi in ax.input_range],
                      "derived": der, "terms": a_terms, "residuals": a_res, "thresholds": thr,
-                     "persistence": per, "adapt": adapt,
+                     "persistence": per, "adapt": adapt, "trim_limit": trim,
+                     "trim_limit_note": [r["unit"] for r in residuals],
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
     rate = design.sample_rate_hz
     return {
@@ -225,6 +229,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "quiet_text": "%.9g" % design.settings.quiet_fraction,
         "adaptive": any(r["adaptive"] for r in residuals),
         "fast": any(r["fast"] for r in residuals),
+        "trim": any(r["trim"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

@@ -61,7 +61,11 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                          range_hi_real=["%.9g" % (i.hi_code[k] * i.lsb) for i in fixed.inputs],
                          thresholds=list(fax.thresholds),
                          adapt=[[0, 0] if u is None else [u.b[0][0], u.a[0]] for u in fax.adaptive],
-                         adapt_post=[0 if u is None else u.postshift for u in fax.adaptive]))
+                         adapt_post=[0 if u is None else u.postshift for u in fax.adaptive],
+                         trim_limit=list(fax.trim_limits or (0,) * len(fax.residuals)),
+                         trim_limit_note=["%.9g %s" % (t * q.scale, r["unit"])
+                                          for t, q, r in zip(fax.trim_limits or (0,) * len(fax.residuals),
+                                                             fax.residuals, base["residuals"])]))
     ctx["axes"] = axes
     ctx["sections"] = section_table(fixed)
     env = environment()

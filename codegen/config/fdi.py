@@ -66,25 +66,54 @@ class FastCount:
         return {"ratio": self.ratio, "step": self.step}
 
 
+#: largest start-up trim window (samples): a power of two the C counts in uint16
+MAX_TRIM_SAMPLES = 32768
+
+
+@dataclass(frozen=True)
+class StartupTrim:
+    """Start-up offset trim: once the init inhibit ends, ``samples`` (``M``, a
+    power of two: the mean is an exact scaling in float32 and a shift in q31)
+    more samples of the raw residual are summed with the residual inhibited;
+    then ``offset = clamp(sum / M, -limit, +limit)`` (``limit`` in residual
+    units) and the residual is ``r - offset`` from then on
+    (:mod:`codegen.discrete.evaluation`)."""
+
+    samples: int
+    limit: float
+
+    @property
+    def shift(self):
+        """``log2 M``."""
+        return self.samples.bit_length() - 1
+
+    def as_dict(self):
+        return {"samples": self.samples, "limit": self.limit}
+
+
 @dataclass(frozen=True)
 class ResidualLimits:
     """Threshold (residual units) and persistence (samples) of one residual;
     ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None;
-    ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1)."""
+    ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1);
+    ``trim``: a :class:`StartupTrim`, or None (no offset removed)."""
 
     threshold: float
     persistence: int
     adaptive: AdaptiveThreshold | None = None
     fast: FastCount | None = None
+    trim: StartupTrim | None = None
 
     def as_list(self):
         """``[threshold, persistence]`` (+ the adaptive table, + ``{"fast": ...}``,
-        when set): the digest's view."""
+        + ``{"trim": ...}``, when set): the digest's view."""
         out = [self.threshold, self.persistence]
         if self.adaptive is not None:
             out.append(self.adaptive.as_dict())
         if self.fast is not None:
             out.append({"fast": self.fast.as_dict()})
+        if self.trim is not None:
+            out.append({"trim": self.trim.as_dict()})
         return out
 
 
@@ -209,12 +238,31 @@ def _residuals(tab, where):
             raise ConfigError(f"{loc}: expected a table with threshold and persistence")
         if "threshold" not in lim or "persistence" not in lim:
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
-        known_keys(lim, ("threshold", "persistence", "adaptive", "fast"), loc)
+        known_keys(lim, ("threshold", "persistence", "adaptive", "fast", "trim"), loc)
         persistence = count(lim["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE)
         residuals[name] = ResidualLimits(finite_number(lim["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
                                          persistence, _adaptive(lim.get("adaptive"), f"{loc}.adaptive"),
-                                         _fast(lim.get("fast"), f"{loc}.fast", persistence))
+                                         _fast(lim.get("fast"), f"{loc}.fast", persistence),
+                                         _trim(lim.get("trim"), f"{loc}.trim"))
     return residuals
+
+
+def _trim(tab, where):
+    """``trim = {samples, limit}`` of a residual (None when absent): ``samples`` a
+    power of two in [2, :data:`MAX_TRIM_SAMPLES`], ``limit`` > 0 (residual units,
+    float32)."""
+    if tab is None:
+        return None
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ samples = 256, limit = L }}")
+    known_keys(tab, ("samples", "limit"), where)
+    if set(tab) != {"samples", "limit"}:
+        raise ConfigError(f"{where}: needs both 'samples' and 'limit'")
+    m = count(tab["samples"], f"{where}.samples", 2, MAX_TRIM_SAMPLES)
+    if m & (m - 1):
+        raise ConfigError(f"{where}.samples: {m} is not a power of two (the mean sum / samples must be an "
+                          "exact scaling in float32 and a shift in q31)")
+    return StartupTrim(m, finite_number(tab["limit"], f"{where}.limit", True, (0, FLOAT32_MAX)))
 
 
 def _fast(tab, where, persistence):

@@ -31,6 +31,31 @@ as before the option existed. A residual is inhibited for
 ``inhibit_samples`` samples after init and after any invalid sample of a raw
 input it depends on (the held value's step must settle).
 
+Start-up trim (``[fdi.residuals.<name>] trim = {samples, limit}`` = ``M, L``,
+optional; :class:`~codegen.config.fdi.StartupTrim`): removes a constant
+offset of the residual measured at start-up (a sensor's systematic bias; cf.
+the IMU's start-up calibration, Remark 5 of the paper)::
+
+    window : the first M samples at which no input of residual i is inhibited,
+             counted from init (bank init, the firmware's reset); the residual
+             is inhibited (c_i = 0, its inhibited bit set) and
+             S = sum of the raw r_i[n] over the window
+    offset : o_i = clamp(S / M, -L, +L)   at the window's last sample (0 before)
+    after  : the residual reported and evaluated is r_i[n] - o_i
+
+``M`` is a power of two: ``S / M`` is exact in float32 (``S`` summed in
+float32, sample by sample) and a shift in q31 (``S`` summed exactly in int64,
+``(S + R) >> log2 M`` with ``R`` of ``[fixedpoint] rounding``,
+:func:`trim_offset`); the q31 ``L`` is ``floor(L / scale)``, ``r - o``
+saturated to int32. A NaN mean (no valid input gives one) leaves ``o = 0``.
+An inhibited input during the window (an invalid reading) restarts it
+(``S = 0``, ``M`` samples again); once ``o_i`` is set, a later invalid-input
+inhibit keeps it: the trim runs once per init. The clamp bounds what is
+absorbed: a fault already present at start-up that moves the mean beyond ``L``
+still leaves ``|mean| - L`` in the residual; one within ``L`` is absorbed (the
+residual reads it as zero) until the next init. Without ``trim`` the residual
+is the raw one and the C is the same as before the option existed.
+
 The fired pattern ``p`` (bit ``i`` = residual ``i`` of the bank) is then
 classified against the decision table: fault ``k`` matches when
 ``must_k <= p <= may_k`` (``must_k``: entries 1, ``may_k``: entries 1 or -1).
@@ -223,6 +248,26 @@ def fast_level(threshold, ratio):
     if t.dtype.kind in "iu":
         return t.astype(np.int64) * np.int64(ratio)
     return t.dtype.type(ratio) * t
+
+
+def trim_offset(total, samples, limit, rounding="nearest"):
+    """``o = clamp(S / M, -L, +L)`` of a start-up trim as the C computes it
+    (module docstring): ``total`` the window's sum ``S`` as a float32 or
+    float64 scalar (``S / M`` in that type, exact; a NaN mean gives 0) or a
+    Python/numpy integer (q31: ``(S + R) >> log2 M``, ``R = 2^(log2 M - 1)``
+    for "nearest", 0 for "floor"; ``limit`` the integer ``L`` code)."""
+    if isinstance(total, (int, np.integer)):
+        k = int(samples).bit_length() - 1
+        mean = (int(total) + ((1 << (k - 1)) if rounding == "nearest" else 0)) >> k
+        return max(-int(limit), min(int(limit), mean))
+    ftype = type(total)
+    mean = total / ftype(samples)
+    lim = ftype(limit)
+    if mean > lim:
+        return lim
+    if mean < -lim:
+        return -lim
+    return mean if abs(mean) <= lim else ftype(0.0)
 
 
 def decision_logic(table):

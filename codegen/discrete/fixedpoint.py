@@ -111,6 +111,7 @@ class FixedAxis:
     residuals: tuple  # QSection per residual (bank order)
     thresholds: tuple  # integer thresholds per residual
     adaptive: tuple = ()  # per residual: QSection of its adaptive threshold term, or None
+    trim_limits: tuple = ()  # per residual: integer start-up trim limit floor(L / scale) (0: no trim)
 
 
 @dataclass(frozen=True)
@@ -351,7 +352,13 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
                               "(the input ranges are too wide for them: narrow [fdi.input_range])")
     adaptive = tuple(None if lim.adaptive is None else _adaptive(design, ax, secs[:nd], inputs, lim, q, settings)
                      for lim, q in zip(lims, res))
-    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive)
+    trim = tuple(0 if lim.trim is None else min(int(math.floor(lim.trim.limit / q.scale)), Q31_MAX)
+                 for lim, q in zip(lims, res))
+    small = [q.name for q, lim, t in zip(res, lims, trim) if lim.trim is not None and t < 1]
+    if small:
+        raise FixedPointError(f"axis {ax.name}: start-up trim limits of {small} are below one LSB of their Q31 "
+                              "format (raise [fdi.residuals.<name>].trim.limit)")
+    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive, trim)
 
 
 def observed_headroom(fixed, runs):

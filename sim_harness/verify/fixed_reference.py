@@ -24,7 +24,10 @@ by a power of two). Per sample and axis:
    :mod:`codegen.discrete.evaluation`. An adaptive threshold adds
    ``u = sat32((m_b |s| + A(U1) + R) >> s)``, a one-input section of step 2 on
    the magnitude ``|s|`` (int64) of its chain signal, output in the
-   residual's format: ``t[n] = sat32(t + u[n])``.
+   residual's format: ``t[n] = sat32(t + u[n])``. A start-up trim
+   (:func:`sim_harness.verify.reference.trim_residuals`) sums the window's
+   residuals exactly (int64 in the C), ``o = clamp((S + R) >> log2 M, -L, L)``
+   with ``L = floor(limit / scale)``, and the residual is ``sat32(r - o)``.
 """
 from __future__ import annotations
 
@@ -34,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_harness.verify.reference import status_words
+from sim_harness.verify.reference import status_words, trim_limits, trim_residuals
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 
@@ -157,10 +160,16 @@ def run_fixed(fixed, codes, status=True, rounding=None):
         for q in fax.residuals:
             secs.append(q)
             ins.append([sig[(ax.name, s)] for s in ax.chain.routes[q.name]])
-    res = run_sections(secs, ins, rounding)
+    res, window = trim_residuals(design, run_sections(secs, ins, rounding), valid, fixed_trims(fixed), rounding)
     signals = np.column_stack([sig[key] for key in design.signals]).astype(np.int32)
-    return FixedRun(res.astype(np.int32), _status(fixed, res, valid, signals, rounding) if status else None,
-                    signals)
+    return FixedRun(res.astype(np.int32), status_words(design, res, valid, fixed_threshold_traces(fixed, signals, rounding),
+                                                       window) if status else None, signals)
+
+
+def fixed_trims(fixed):
+    """Per residual column: ``(StartupTrim, integer limit)`` or None."""
+    limits = [t for fax in fixed.axes for t in (fax.trim_limits or (0,) * len(fax.residuals))]
+    return [None if item is None else (item[0], lim) for item, lim in zip(trim_limits(fixed.design, float), limits)]
 
 
 def fixed_threshold_traces(fixed, signals, rounding=None):
@@ -182,10 +191,6 @@ def fixed_threshold_traces(fixed, signals, rounding=None):
         for k, i in enumerate(where):
             out[i] = np.clip(out[i] + u[:, k], I32_MIN, I32_MAX)
     return out
-
-
-def _status(fixed, residuals, valid, signals, rounding):
-    return status_words(fixed.design, residuals, valid, fixed_threshold_traces(fixed, signals, rounding))
 
 
 # --- the C side ------------------------------------------------------------------

@@ -31,6 +31,12 @@ is, per sample, after the preprocessing and in float32::
     u[n] = b |s[n]|;  u[n] = u[n] + a u[n-1];  t[n] = t0 + u[n]
 
 (``b = g (1 - p)``, ``a = p``, ``u[-1] = 0``), and ``|r| > t[n]`` counts up.
+
+A start-up trim (:func:`trim_residuals`) runs on the residual sections'
+outputs, before the evaluation: the window's samples summed one by one in
+the residual's type, the offset :func:`~codegen.discrete.evaluation.trim_offset`,
+then ``r - offset`` (float32: one rounded subtraction) is both the reported
+residual and the evaluated one; the window's samples are inhibited.
 """
 from __future__ import annotations
 
@@ -40,7 +46,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, pack_status,
-                                         quiet_level)
+                                         quiet_level, trim_offset)
 
 #: simulator firmware-view column of each raw reading the firmware takes
 LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
@@ -183,6 +189,64 @@ def _inhibited(invalid, M):
     return (n - last) < M
 
 
+def residual_inhibited(design, valid):
+    """``(n, n_residuals total)`` bool: residual column (batch order) inhibited by
+    an input it depends on (init or an invalid sample within ``inhibit_samples``)."""
+    inhibited_in = _inhibited(~valid, design.settings.inhibit_samples)
+    cols, col = [], 0
+    for ax in design.axes:
+        nraw = len(ax.chain.raw_inputs)
+        inh_ax = inhibited_in[:, col:col + nraw]
+        for b in ax.banks:
+            for dep in b.depends:
+                cols.append((inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1))
+        col += nraw
+    return np.column_stack(cols)
+
+
+def trim_limits(design, dtype):
+    """The start-up trim of every residual column (batch order): ``(StartupTrim,
+    limit in dtype)`` or None."""
+    return [None if lim.trim is None else (lim.trim, dtype(lim.trim.limit))
+            for ax in design.axes for b in ax.banks for lim in b.limits]
+
+
+def trim_residuals(design, residuals, valid, trims, rounding="nearest"):
+    """Start-up trim (:mod:`codegen.discrete.evaluation`) of residual columns:
+    ``(residuals - offsets, window)``, ``window`` (n, n_residuals) bool the trim
+    window's samples (inhibited). ``trims`` per column ``(StartupTrim, limit)``
+    or None (:func:`trim_limits`; the q31 model passes integer limits), the sums
+    in the residuals' type (float32, float64, or exact integers saturated to
+    int32 after the subtraction)."""
+    out = np.array(residuals, copy=True)
+    window = np.zeros(out.shape, bool)
+    if all(t is None for t in trims):
+        return out, window
+    inh = residual_inhibited(design, valid)
+    integer = out.dtype.kind in "iu"
+    for c, item in enumerate(trims):
+        if item is None:
+            continue
+        trim, limit = item
+        r = out[:, c]
+        left, total = trim.samples, (0 if integer else r.dtype.type(0.0))
+        for k, blocked in enumerate(inh[:, c].tolist()):
+            if blocked:         # an inhibited input restarts the window
+                left, total = trim.samples, (0 if integer else r.dtype.type(0.0))
+                continue
+            total = total + (int(r[k]) if integer else r[k])
+            left -= 1
+            window[k, c] = True
+            if left == 0:
+                off = trim_offset(total, trim.samples, limit, rounding)
+                if integer:
+                    out[k + 1:, c] = np.clip(r[k + 1:].astype(np.int64) - off, -(2**31), 2**31 - 1)
+                else:
+                    out[k + 1:, c] = r[k + 1:] - off
+                break
+    return out, window
+
+
 def _persistence(over, inhibited, N, strong=None, step=1):
     """Up/down persistence counter of one residual -> (fired flags, counter > 0);
     a sample ``strong`` (over the fast count's level) steps it up by ``step``."""
@@ -214,7 +278,7 @@ def _episode(fired_mask):
     return out
 
 
-def status_words(design, residuals, valid, thresholds):
+def status_words(design, residuals, valid, thresholds, window=None):
     """Status words (n, n_banks total) of residual columns against ``thresholds``
     (one per residual column, a scalar or an ``(n,)`` array of adaptive
     thresholds, in the residuals' own type: float32 for the float
@@ -227,24 +291,25 @@ def status_words(design, residuals, valid, thresholds):
     or it fired since the bank last had nothing fired (:func:`_episode`); an
     "isolated" pattern with a loud residual in its doubt mask
     (:meth:`~codegen.discrete.evaluation.DecisionLogic.doubt_mask`) reads
-    "detected", and restarts the hold count like a change of pattern."""
-    M = design.settings.inhibit_samples
+    "detected", and restarts the hold count like a change of pattern.
+    ``window``: the start-up trim windows (:func:`trim_residuals`), inhibited too."""
     q = design.settings.quiet_fraction
-    inhibited_in = _inhibited(~valid, M)
+    inhibited_res = residual_inhibited(design, valid)
+    if window is not None:
+        inhibited_res = inhibited_res | window
     words, col, rcol = [], 0, 0
     for ax in design.axes:
         nraw = len(ax.chain.raw_inputs)
         inv_ax = ~valid[:, col:col + nraw]
-        inh_ax = inhibited_in[:, col:col + nraw]
         invalid_mask = (inv_ax * (1 << np.arange(nraw))).sum(axis=1)
         for b in ax.banks:
             fired_mask = np.zeros(residuals.shape[0], np.int64)
             inh_mask = np.zeros(residuals.shape[0], np.int64)
             loud_mask = np.zeros(residuals.shape[0], np.int64)
-            for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
+            for i, lim in enumerate(b.limits):
                 r = residuals[:, rcol]
                 t = thresholds[rcol]
-                inh = (inh_ax & ((dep >> np.arange(nraw)) & 1).astype(bool)).any(axis=1)
+                inh = inhibited_res[:, rcol]
                 strong, step = None, 1
                 if lim.fast is not None:
                     ft = fast_level(t, lim.fast.ratio)     # int64 for q31: compared without overflow
@@ -311,26 +376,27 @@ def threshold_traces(design, signals, dtype=np.float32):
     return out
 
 
-def _status(design, residuals, valid, signals=None):
-    return status_words(design, residuals, valid, threshold_traces(design, signals))
+def _status(design, residuals, valid, signals=None, window=None):
+    return status_words(design, residuals, valid, threshold_traces(design, signals), window)
 
 
 def run_float32(design, inputs, status=True):
     """Bit-exact float32 execution (see the module docstring)."""
     valid, held = _validated(design, np.asarray(inputs, np.float32), np.float32)
     sig = _signals(design, held, np.float32)
-    res = _residuals(design, sig, np.float32)
+    res, window = trim_residuals(design, _residuals(design, sig, np.float32), valid, trim_limits(design, np.float32))
     signals = np.column_stack([sig[k] for k in design.signals])
-    return ReferenceRun(res, _status(design, res, valid, signals) if status else None, signals)
+    return ReferenceRun(res, _status(design, res, valid, signals, window) if status else None, signals)
 
 
 def run_float64(design, inputs):
-    """float64 execution through scipy.signal.lfilter (residuals and signals; no
-    status) of the inputs rounded to float32, as the C receives them."""
+    """float64 execution through scipy.signal.lfilter (residuals, start-up trim
+    in float64, and signals; no status) of the inputs rounded to float32, as the
+    C receives them."""
     inputs = np.asarray(inputs, np.float32).astype(np.float64)
     valid, held = _validated(design, inputs, np.float64)
     sig = _signals(design, held, np.float64)
-    res = _residuals(design, sig, np.float64)
+    res, _ = trim_residuals(design, _residuals(design, sig, np.float64), valid, trim_limits(design, np.float64))
     return ReferenceRun(res, None, np.column_stack([sig[k] for k in design.signals]))
 
 
