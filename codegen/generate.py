@@ -412,12 +412,16 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     design0 = design_firmware(cfg, banks, settings, raw_names)
     runs = Runs(model, rate, n, onset, cfg.simulation)
     given_thr = {r: lim.threshold for r, lim in settings.residuals.items() if r not in derived}
-    sizes = size_test_faults(design0, bank, runs, cfg.simulation.fault_size, settings.inhibit_samples, given_thr)
+    settle = settings.settle_samples    # inhibit + start-up trim windows: the residuals are evaluated after
+    if settle >= onset:
+        raise ConfigError(f"{cfg.path} [fdi]: the inhibit and start-up trim windows ({settle} samples) reach the "
+                          f"test faults' onset (sample {onset}); shorten the trims or lengthen the simulation")
+    sizes = size_test_faults(design0, bank, runs, cfg.simulation.fault_size, settle, given_thr)
     cases = runs.cases(sizes)
     _check_ranges(cfg, settings, cases, model, given_ranges)
     rule = "from the configuration"
     if derived:
-        thresholds = derive_thresholds(design0, bank, cases, model, derived, settings.inhibit_samples, onset)
+        thresholds = derive_thresholds(design0, bank, cases, model, derived, settle, onset)
         limits = dict(settings.residuals)
         limits.update({r: ResidualLimits(float(np.float32(t)), limits[r].persistence) for r, t in thresholds.items()})
         settings = dataclasses.replace(settings, residuals=limits)
@@ -437,7 +441,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
         else:
             def status_of(case):
                 return run_float32(summary.design, by_name[case]).status
-        obs, fa = observed_signature(summary.design, cases, model, status_of, onset, settings.inhibit_samples)
+        obs, fa = observed_signature(summary.design, cases, model, status_of, onset, settle)
         if fa:
             raise FirmwareError(f"the fault-free simulation of {model.name} raises {fa} samples of alarms "
                                 "after the warm-up; raise the thresholds")

@@ -226,3 +226,23 @@ def test_bad_trims_name_the_key(tmp_path, capsys, trim, words):
     out = tmp_path / "out"
     assert fw.main(["--config", str(bad), "--out", str(out)]) == 2
     assert "Traceback" not in capsys.readouterr().err and not out.exists()
+
+
+def test_campaign_metrics_skip_the_trim_window(designs):
+    """0.7 mm of potentiometer bias: the raw residual over the window is above
+    the threshold for 256 samples, yet the critical level (counter reset over
+    inhibited samples) and the fault-free time start after it."""
+    from codegen.campaign.metrics import bank_views, evaluate_run
+    d = designs["trim"]
+    assert d.settings.settle_samples == d.settings.inhibit_samples + M
+    x = fault_free_inputs(d, bias_m=0.0004)
+    run = run_float32(d, x)
+    c = col_of(d, "pitch", "r3_MA")
+    ma = d.axes[0].banks[1]
+    W, t = d.settings.inhibit_samples, ma.limits[[s.name for s in ma.sections].index("r3_MA")].threshold
+    assert np.abs(run.residuals[W:W + M, c]).min() > t
+    m = evaluate_run(bank_views(d), run.residuals, run.status, [], d.sample_time, d.settings.settle_samples)
+    peak = next(p for p in m["peaks"] if p["axis"] == "pitch" and p["residual"] == "r3_MA")
+    assert peak["critical_ratio"] < 0.6 and peak["peak_ratio"] < 1
+    assert m["false_alarms"] == [] and m["inhibited_s"] == 0.0
+    assert m["fault_free_s"] == pytest.approx(2 * (x.shape[0] - W - M) * d.sample_time)

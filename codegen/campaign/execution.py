@@ -164,7 +164,7 @@ def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates
         residuals, status, thresholds = evaluator(fw)(x)
         t2 = time.perf_counter()
         m = evaluate_run(bank_views(fw.design), residuals, status, case.scenario.faults,
-                         fw.design.sample_time, fw.design.settings.inhibit_samples,
+                         fw.design.sample_time, fw.design.settings.settle_samples,
                          detect_window_s, recovery_s, candidates, thresholds)
         t3 = time.perf_counter()
         row.update(m, ok=True, timing={"simulate_s": t1 - t0, "evaluate_s": t2 - t1, "metrics_s": t3 - t2})

@@ -16,6 +16,12 @@ Per injected fault ``f`` (onset sample ``k0``, active samples ``A_f``, bank
 * coverage: the fraction of ``A_f`` in which bank ``b`` alarms;
 * peak ratio: ``max |r_i| / t_i`` over ``A_f`` and the residuals of ``b``.
 
+The warm-up is the inhibit window plus the longest start-up trim window
+(:attr:`codegen.config.fdi.FDISettings.settle_samples`); a trim window that
+an invalid input pushes later is inhibited in the status words, so the bank
+reads "inhibited" there and the critical levels reset the counter over it
+like over every inhibited sample.
+
 Fault-free time of an axis: the samples after the warm-up with no fault of
 that axis active and none stopped within ``recovery_s``. A false alarm is
 an episode (a maximal run of samples) of fault-free time in which a bank

@@ -136,6 +136,13 @@ class FDISettings:
     # q of the quiet test: "isolated" also needs every residual outside may_k quiet (0: no test)
     quiet_fraction: float = 0.0
 
+    @property
+    def settle_samples(self):
+        """Samples after init before every residual is evaluated: the inhibit
+        window plus the longest start-up trim window (without invalid inputs)."""
+        trims = [lim.trim.samples for lim in self.residuals.values() if lim.trim is not None]
+        return (self.inhibit_samples or 0) + max(trims, default=0)
+
     def as_dict(self):
         out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
                "method": self.method, "prewarp_hz": self.prewarp_hz,

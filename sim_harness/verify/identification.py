@@ -254,10 +254,10 @@ def write_truth_config(path, values, config_path=None, axis="pitch"):
 def residual_rms(config_path, logs, axis="pitch"):
     """Fault-free RMS of every residual of ``axis`` with the firmware design of
     ``config_path``, float64 reference (:func:`sim_harness.verify.reference.run_float64`)
-    on each log of ``logs`` (``{name: SimLog}``), the inhibit window after
-    start-up excluded: ``{log name: {residual: rms}}``."""
+    on each log of ``logs`` (``{name: SimLog}``), the inhibit and start-up trim
+    windows excluded: ``{log name: {residual: rms}}``."""
     design = fly_safe_design(load_fdi_config(config_path))
-    skip = design.settings.inhibit_samples
+    skip = design.settings.settle_samples
     out = {}
     for name, log in logs.items():
         res = run_float64(design, firmware_inputs(design, log)).residuals[skip:]
