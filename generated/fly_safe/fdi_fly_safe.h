@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0
+ *   fd1f00e64809a4712aa13829014c0d040bd7cd0f93814b73b9627dccbdc0f3ce
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0"
+#define FDI_FLY_SAFE_DIGEST "fd1f00e64809a4712aa13829014c0d040bd7cd0f93814b73b9627dccbdc0f3ce"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -123,6 +123,7 @@ typedef struct {
     float res_a[FDI_FLY_SAFE_N_RESIDUALS][2];         /* residual denominators a1, a2 */
     float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up (unit of the residual) */
     uint16_t persistence[FDI_FLY_SAFE_N_RESIDUALS];   /* counter limit: fires at, releases from */
+    float trim_limit[FDI_FLY_SAFE_N_RESIDUALS];       /* start-up trim: offset = clamp(mean, -limit, +limit) (0: no trim) */
 } fdi_fly_safe_axis_coefficients_t;
 
 typedef struct {
@@ -147,6 +148,9 @@ typedef struct {
     uint8_t fired[FDI_FLY_SAFE_N_BANKS];
     uint16_t settle[FDI_FLY_SAFE_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
     uint8_t seen[FDI_FLY_SAFE_N_BANKS];      /* residuals fired since the bank last had none fired */
+    uint16_t trim_left[FDI_FLY_SAFE_N_RESIDUALS];  /* start-up trim: window samples still to sum (0: trimmed) */
+    float trim_sum[FDI_FLY_SAFE_N_RESIDUALS];      /* sum of the raw residual over the window so far */
+    float trim_offset[FDI_FLY_SAFE_N_RESIDUALS];   /* offset subtracted from the residual (0 until trimmed) */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_axis_state_t;

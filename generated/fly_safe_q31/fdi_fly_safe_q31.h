@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0
+ *   fd1f00e64809a4712aa13829014c0d040bd7cd0f93814b73b9627dccbdc0f3ce
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "9fd5f246304815185dcdd4fb34c261094b861677663624c39b3f6f5ece1f70f0"
+#define FDI_FLY_SAFE_Q31_DIGEST "fd1f00e64809a4712aa13829014c0d040bd7cd0f93814b73b9627dccbdc0f3ce"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -144,6 +144,7 @@ typedef struct {
     uint8_t res_post[FDI_FLY_SAFE_Q31_N_RESIDUALS];         /* post-shifts */
     int32_t threshold[FDI_FLY_SAFE_Q31_N_RESIDUALS];        /* |r| > threshold counts up (integer units) */
     uint16_t persistence[FDI_FLY_SAFE_Q31_N_RESIDUALS];     /* counter limit: fires at, releases from */
+    int32_t trim_limit[FDI_FLY_SAFE_Q31_N_RESIDUALS];       /* start-up trim: offset = clamp(mean, -limit, +limit) (0: no trim) */
 } fdi_fly_safe_q31_axis_coefficients_t;
 
 typedef struct {
@@ -169,6 +170,9 @@ typedef struct {
     uint8_t fired[FDI_FLY_SAFE_Q31_N_BANKS];
     uint16_t settle[FDI_FLY_SAFE_Q31_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
     uint8_t seen[FDI_FLY_SAFE_Q31_N_BANKS];      /* residuals fired since the bank last had none fired */
+    uint16_t trim_left[FDI_FLY_SAFE_Q31_N_RESIDUALS];  /* start-up trim: window samples still to sum (0: trimmed) */
+    int64_t trim_sum[FDI_FLY_SAFE_Q31_N_RESIDUALS];    /* exact sum of the raw residual over the window so far */
+    int32_t trim_offset[FDI_FLY_SAFE_Q31_N_RESIDUALS]; /* offset subtracted from the residual (0 until trimmed) */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_q31_axis_state_t;
