@@ -89,7 +89,8 @@ def test_fault_free_runs_stay_healthy_on_a_fresh_seed(built, experiment):
     warm = design.settings.inhibit_samples
     assert (status_field(status[:warm], "state") == INHIBITED).all()
     assert (status_field(status[warm:], "fired") == 0).all()
-    assert (status_field(status[warm:], "state") == 0).all()
+    # healthy once every start-up trim window (r3_MA: 256 samples) has passed too
+    assert (status_field(status[design.settings.settle_samples:], "state") == 0).all()
 
 
 # (scenario, bank, window s, residuals expected to fire (Table 2), isolated fault or None)

@@ -49,7 +49,8 @@ def inputs(n, seed=0):
 def switched_reference(design, x, schedule):
     """float32 run of ``design`` whose residual coefficients of each axis switch
     to ``(term_b, res_a)`` from the schedule's sample on: ``schedule`` =
-    [(sample, axis index, term_b, res_a)]. Same order of operations as the C."""
+    [(sample, axis index, term_b, res_a)]. Same order of operations as the C
+    (the start-up trims after the sections, as in the C)."""
     valid, held = reference._validated(design, x, np.float32)
     sig = reference._signals(design, held, np.float32)
     n = x.shape[0]
@@ -76,8 +77,9 @@ def switched_reference(design, x, schedule):
                 r = r + a_of[m, 1] * y2 if s.order >= 2 else r
                 y[m], y2, y1 = r, y1, r
             cols.append(y)
-    res = np.column_stack(cols)
-    return res, reference._status(design, res, valid, np.column_stack([sig[k] for k in design.signals]))
+    res, window = reference.trim_residuals(design, np.column_stack(cols), valid,
+                                           reference.trim_limits(design, np.float32))   # start-up trims
+    return res, reference._status(design, res, valid, np.column_stack([sig[k] for k in design.signals]), window)
 
 
 def updates_and_schedule(design, cfg):
