@@ -97,13 +97,19 @@ def loop_status(design, residuals, valid, thresholds):
     for b in ax.banks:
         states, faults, _ = b.logic.table()
         count = [0] * len(b.limits)
+        trim = [lim.trim.samples if lim.trim is not None else 0 for lim in b.limits]   # start-up trim windows
+        left = list(trim)
         fired, last, settle, seen = 0, 0, 0, 0
         st, fa = [], []
         for n in range(residuals.shape[0]):
             loud = inhibited = 0
             for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
                 r, t = float(residuals[n, rcol + i]), float(np.asarray(thresholds[rcol + i]).flat[0])
-                if any(inh_in[n, j] for j in range(nraw) if dep >> j & 1):
+                blocked = any(inh_in[n, j] for j in range(nraw) if dep >> j & 1)
+                if left[i]:             # in the window: inhibited; an inhibited input restarts it
+                    left[i] = trim[i] if blocked else left[i] - 1
+                    blocked = True
+                if blocked:
                     count[i], fired, inhibited, loud = 0, fired & ~(1 << i), inhibited | 1 << i, loud | 1 << i
                     continue
                 if abs(r) > t:

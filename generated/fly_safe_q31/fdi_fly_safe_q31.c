@@ -583,7 +583,8 @@ static inline int32_t trim(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fl
     if (st->trim_left[i] == 0u) {
         const uint32_t k = TRIM_SHIFT[i];
 #if FDI_FLY_SAFE_Q31_ROUND_NEAREST
-        const int64_t half = (int64_t)1 << (k - 1u);
+        const uint32_t below = k - 1u;
+        const int64_t half = (int64_t)1 << below;
 #else
         const int64_t half = 0;
 #endif
