@@ -231,7 +231,8 @@ def test_dask_local_cluster_equals_the_in_process_loop_and_resume_is_idempotent(
     beta = a["cases"]["beta@3"]["faults"]["beta"]
     assert beta["trials"] == 2 and beta["detected"] == 2        # 3 deg on beta: caught (Fig. 18 has 2 deg)
     assert a["cases"]["ps"]["faults"]["f1_PS"]["isolated"] == 2
-    assert a["cases"]["free"]["fault_free_s"] == pytest.approx(2 * 2 * (4.0 - 0.3))
+    # after the warm-up: the 300-sample inhibit and r3_MA's 256-sample start-up trim
+    assert a["cases"]["free"]["fault_free_s"] == pytest.approx(2 * 2 * (4.0 - 0.556))
     iso = {m: a["cases"][f"beta@{m:g}"]["faults"]["beta"]["isolated"] for m in (1.0, 3.0)}
     assert iso[3.0] == 2
     assert a["min_isolated"]["beta"] == (1.0 if iso[1.0] == 2 else 3.0)   # >= 90 % of 2 trials: both

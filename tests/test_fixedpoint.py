@@ -147,9 +147,10 @@ def test_inputs_at_twice_the_range_saturate_cleanly(fixed, tmp_path):
     raw = dev.signals[:, raw_cols].astype(np.int64)
     assert set(np.unique(raw)) == {I32_MIN, I32_MAX}  # clipped at entry, not wrapped
     # downstream: the float64 design on the saturated inputs (SI), within 1 % of each threshold
-    from sim_harness.verify.reference import _residuals, _signals
+    from sim_harness.verify.reference import _residuals, _signals, trim_limits, trim_residuals
     held = raw * np.tile([i.scale for i in fixed.inputs], len(fixed.axes))
-    r64 = _residuals(fixed.design, _signals(fixed.design, held, np.float64), np.float64)
+    r64, _ = trim_residuals(fixed.design, _residuals(fixed.design, _signals(fixed.design, held, np.float64), np.float64),
+                            np.ones(raw.shape, bool), trim_limits(fixed.design, np.float64))   # start-up trims
     thr = np.array([fixed.design.threshold(a, r) for a, _, r in fixed.design.residuals])
     assert (np.abs(dev.residuals * np.tile(fixed.residual_scales(), 2) - r64) / thr).max() < 0.01
 
