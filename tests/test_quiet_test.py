@@ -97,6 +97,8 @@ def loop_status(design, residuals, valid, thresholds):
     for b in ax.banks:
         states, faults, _ = b.logic.table()
         count = [0] * len(b.limits)
+        trim = [lim.trim.samples if lim.trim is not None else 0 for lim in b.limits]   # start-up trim windows
+        left = list(trim)
         fired, last, settle, seen = 0, 0, 0, 0
         st, fa = [], []
         for n in range(residuals.shape[0]):
@@ -104,7 +106,11 @@ def loop_status(design, residuals, valid, thresholds):
             for i, (lim, dep) in enumerate(zip(b.limits, b.depends)):
                 th = np.asarray(thresholds[rcol + i])
                 r, t = float(residuals[n, rcol + i]), float(th if th.ndim == 0 else th[n])   # fixed or adaptive
-                if any(inh_in[n, j] for j in range(nraw) if dep >> j & 1):
+                blocked = any(inh_in[n, j] for j in range(nraw) if dep >> j & 1)
+                if left[i]:             # in the window: inhibited; an inhibited input restarts it
+                    left[i] = trim[i] if blocked else left[i] - 1
+                    blocked = True
+                if blocked:
                     count[i], fired, inhibited, loud = 0, fired & ~(1 << i), inhibited | 1 << i, loud | 1 << i
                     continue
                 if abs(r) > t:

@@ -181,7 +181,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                               "adaptive": _adaptive_note(lim.adaptive, chain),
                               "fast": lim.fast.as_dict() if lim.fast is not None else None,
                               "noise": ({"arg": c_float(2.0 ** -lim.noise.shift), "shift": lim.noise.shift}
-                                        if lim.noise is not None else None)})
+                                        if lim.noise is not None else None),
+                              "trim": (dict(lim.trim.as_dict(), shift=lim.trim.shift)
+                                       if lim.trim is not None else None)})
         bank_res.append(len(residuals))
         banks.append({
             "name": c_identifier(b.name), "NAME": c_identifier(b.name).upper(), "size": len(b.sections),
@@ -196,7 +198,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
     axes = []
     for ax in design.axes:
-        a_terms, a_res, thr, per, adapt, nlev, nnote = [], [], [], [], [], [], []
+        a_terms, a_res, thr, per, adapt, nlev, nnote, trim = [], [], [], [], [], [], [], []
         for b in ax.banks:
             for sec, lim, unit in zip(b.sections, b.limits, b.units or ("",) * len(b.sections)):
                 b32, a32 = sec.float32()
@@ -209,6 +211,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                                                    if lim.adaptive is not None else (0.0, 0.0))])
                 nlev.append(c_float(noise_level(lim.noise.level)) if lim.noise is not None else c_float(0.0))
                 nnote.append(noise_note(lim.noise, unit))
+                trim.append(c_float(lim.trim.limit if lim.trim is not None else 0.0))
         der = []
         for d in ax.chain.derived:
             b32, a32 = d.section.float32()
@@ -220,6 +223,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                      "range_hi": [c_float(hi) for _, hi in ax.input_range],
                      "derived": der, "terms": a_terms, "residuals": a_res, "thresholds": thr,
                      "persistence": per, "adapt": adapt, "noise_level": nlev, "noise_note": nnote,
+                     "trim_limit": trim,
+                     "trim_limit_note": [r["unit"] for r in residuals],
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
     rate = design.sample_rate_hz
     return {
@@ -237,6 +242,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "adaptive": any(r["adaptive"] for r in residuals),
         "fast": any(r["fast"] for r in residuals),
         "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
+        "trim": any(r["trim"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

@@ -22,6 +22,12 @@ Per residual, on fault-free time: the peak and critical ratios (below), and
 one); ``noise_ratio`` = ``noise_rms / w`` for a residual with a noise test:
 below 1, the test never counts a fault-free sample.
 
+The warm-up is the inhibit window plus the longest start-up trim window
+(:attr:`codegen.config.fdi.FDISettings.settle_samples`); a trim window that
+an invalid input pushes later is inhibited in the status words, so the bank
+reads "inhibited" there and the critical levels reset the counter over it
+like over every inhibited sample.
+
 Fault-free time of an axis: the samples after the warm-up with no fault of
 that axis active and none stopped within ``recovery_s``. A false alarm is
 an episode (a maximal run of samples) of fault-free time in which a bank

@@ -94,22 +94,49 @@ class NoiseTest:
         return {"level": self.level, "window": self.window}
 
 
+#: largest start-up trim window (samples): a power of two the C counts in uint16
+MAX_TRIM_SAMPLES = 32768
+
+
+@dataclass(frozen=True)
+class StartupTrim:
+    """Start-up offset trim: once the init inhibit ends, ``samples`` (``M``, a
+    power of two: the mean is an exact scaling in float32 and a shift in q31)
+    more samples of the raw residual are summed with the residual inhibited;
+    then ``offset = clamp(sum / M, -limit, +limit)`` (``limit`` in residual
+    units) and the residual is ``r - offset`` from then on
+    (:mod:`codegen.discrete.evaluation`)."""
+
+    samples: int
+    limit: float
+
+    @property
+    def shift(self):
+        """``log2 M``."""
+        return self.samples.bit_length() - 1
+
+    def as_dict(self):
+        return {"samples": self.samples, "limit": self.limit}
+
+
 @dataclass(frozen=True)
 class ResidualLimits:
     """Threshold (residual units) and persistence (samples) of one residual;
     ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None;
     ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1);
-    ``noise``: a :class:`NoiseTest`, or None (no variance test)."""
+    ``noise``: a :class:`NoiseTest`, or None (no variance test);
+    ``trim``: a :class:`StartupTrim`, or None (no offset removed)."""
 
     threshold: float
     persistence: int
     adaptive: AdaptiveThreshold | None = None
     fast: FastCount | None = None
     noise: NoiseTest | None = None
+    trim: StartupTrim | None = None
 
     def as_list(self):
         """``[threshold, persistence]`` (+ the adaptive table, + ``{"fast": ...}``,
-        + ``{"noise": ...}``, when set): the digest's view."""
+        + ``{"noise": ...}``, + ``{"trim": ...}``, when set): the digest's view."""
         out = [self.threshold, self.persistence]
         if self.adaptive is not None:
             out.append(self.adaptive.as_dict())
@@ -117,6 +144,8 @@ class ResidualLimits:
             out.append({"fast": self.fast.as_dict()})
         if self.noise is not None:
             out.append({"noise": self.noise.as_dict()})
+        if self.trim is not None:
+            out.append({"trim": self.trim.as_dict()})
         return out
 
 
@@ -138,6 +167,13 @@ class FDISettings:
     sensor_dynamics: dict = field(default_factory=dict)
     # q of the quiet test: "isolated" also needs every residual outside may_k quiet (0: no test)
     quiet_fraction: float = 0.0
+
+    @property
+    def settle_samples(self):
+        """Samples after init before every residual is evaluated: the inhibit
+        window plus the longest start-up trim window (without invalid inputs)."""
+        trims = [lim.trim.samples for lim in self.residuals.values() if lim.trim is not None]
+        return (self.inhibit_samples or 0) + max(trims, default=0)
 
     def as_dict(self):
         out = {"analog_inputs": list(self.analog_inputs), "align_prefilters": self.align_prefilters,
@@ -241,12 +277,13 @@ def _residuals(tab, where):
             raise ConfigError(f"{loc}: expected a table with threshold and persistence")
         if "threshold" not in lim or "persistence" not in lim:
             raise ConfigError(f"{loc}: needs both 'threshold' and 'persistence'")
-        known_keys(lim, ("threshold", "persistence", "adaptive", "fast", "noise"), loc)
+        known_keys(lim, ("threshold", "persistence", "adaptive", "fast", "noise", "trim"), loc)
         persistence = count(lim["persistence"], f"{loc}.persistence", 1, MAX_PERSISTENCE)
         residuals[name] = ResidualLimits(finite_number(lim["threshold"], f"{loc}.threshold", True, (0, FLOAT32_MAX)),
                                          persistence, _adaptive(lim.get("adaptive"), f"{loc}.adaptive"),
                                          _fast(lim.get("fast"), f"{loc}.fast", persistence),
-                                         _noise(lim.get("noise"), f"{loc}.noise"))
+                                         _noise(lim.get("noise"), f"{loc}.noise"),
+                                         _trim(lim.get("trim"), f"{loc}.trim"))
     return residuals
 
 
@@ -266,6 +303,24 @@ def _noise(tab, where):
     # level^2 stays a normal float32 (> 2^-126) and below its maximum
     level = finite_number(tab["level"], f"{where}.level", True, (1e-18, 1e18))
     return NoiseTest(level, int(window))
+
+
+def _trim(tab, where):
+    """``trim = {samples, limit}`` of a residual (None when absent): ``samples`` a
+    power of two in [2, :data:`MAX_TRIM_SAMPLES`], ``limit`` > 0 (residual units,
+    float32)."""
+    if tab is None:
+        return None
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ samples = 256, limit = L }}")
+    known_keys(tab, ("samples", "limit"), where)
+    if set(tab) != {"samples", "limit"}:
+        raise ConfigError(f"{where}: needs both 'samples' and 'limit'")
+    m = count(tab["samples"], f"{where}.samples", 2, MAX_TRIM_SAMPLES)
+    if m & (m - 1):
+        raise ConfigError(f"{where}.samples: {m} is not a power of two (the mean sum / samples must be an "
+                          "exact scaling in float32 and a shift in q31)")
+    return StartupTrim(m, finite_number(tab["limit"], f"{where}.limit", True, (0, FLOAT32_MAX)))
 
 
 def _fast(tab, where, persistence):

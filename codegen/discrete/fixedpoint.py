@@ -113,6 +113,7 @@ class FixedAxis:
     thresholds: tuple  # integer thresholds per residual
     adaptive: tuple = ()  # per residual: QSection of its adaptive threshold term, or None
     noise_levels: tuple = ()  # per residual: the noise test's w^2 in integer units squared, or None
+    trim_limits: tuple = ()  # per residual: integer start-up trim limit floor(L / scale) (0: no trim)
 
 
 @dataclass(frozen=True)
@@ -362,7 +363,13 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
     if small:
         raise FixedPointError(f"axis {ax.name}: the noise levels of {small} are below one LSB of their Q31 format "
                               "(narrow [fdi.input_range] or raise [fdi.residuals.*.noise].level)")
-    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive, levels)
+    trim = tuple(0 if lim.trim is None else min(int(math.floor(lim.trim.limit / q.scale)), Q31_MAX)
+                 for lim, q in zip(lims, res))
+    small = [q.name for q, lim, t in zip(res, lims, trim) if lim.trim is not None and t < 1]
+    if small:
+        raise FixedPointError(f"axis {ax.name}: start-up trim limits of {small} are below one LSB of their Q31 "
+                              "format (raise [fdi.residuals.<name>].trim.limit)")
+    return FixedAxis(ax.name, tuple(secs[:nd]), res, thr, adaptive, noise_levels=levels, trim_limits=trim)
 
 
 def observed_headroom(fixed, runs):

@@ -44,13 +44,13 @@ def build(src_dir, prefix, c_type, work):
     """``(elf, sizes of the FDI object, symbol table)`` for ``float`` or ``int32_t`` inputs."""
     drv = work / f"{prefix}_bench.c"
     drv.write_text(DRIVER.format(prefix=prefix, PREFIX=prefix.upper(), type=c_type))
-    flags = [*FLAGS["strict"], *FLAGS["m7"]]
+    # freestanding (no libc at link): gcc must not turn the init loops into memcpy/memset calls
+    flags = [*FLAGS["strict"], *FLAGS["m7"], "-fno-tree-loop-distribute-patterns"]
     obj = work / f"{prefix}.o"
     _run(["arm-none-eabi-gcc", *flags, "-c", "-o", str(obj), str(Path(src_dir) / f"{prefix}.c")])
     size = _run(["arm-none-eabi-size", str(obj)]).splitlines()[1].split()
     elf = work / f"{prefix}.elf"
-    _run(["arm-none-eabi-gcc", *flags, "-I", str(src_dir), "-nostdlib", "-nostartfiles",
-          "-fno-tree-loop-distribute-patterns", "-Wl,--gc-sections",
+    _run(["arm-none-eabi-gcc", *flags, "-I", str(src_dir), "-nostdlib", "-nostartfiles", "-Wl,--gc-sections",
           f"-Wl,-Ttext={BASE:#x}", f"-Wl,-Tdata={RAM:#x}", "-Wl,-e,bench_step", "-Wl,-u,bench_init",
           "-o", str(elf), str(drv), str(obj), "-lgcc"])
     syms = {}
