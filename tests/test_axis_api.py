@@ -74,7 +74,7 @@ def test_axis_and_bank_entry_points_equal_the_whole_step(tmp_path, variant):
     main.write_text(driver(prefix, c_type, design))
     exe = tmp_path / "api"
     subprocess.run(["gcc", *FLAGS["strict"], *FLAGS["host"], "-I", str(src), "-o", str(exe), str(main),
-                    str(src / f"{prefix}.c")], check=True)
+                    str(src / f"{prefix}.c"), "-lm"], check=True)
     out = subprocess.run([str(exe)], input=np.ascontiguousarray(rows).tobytes(), capture_output=True, check=False)
     n, bad = (int(v) for v in out.stdout.split())
     assert (n, bad) == (rows.shape[0], 0) and out.returncode == 0

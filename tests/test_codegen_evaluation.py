@@ -142,7 +142,7 @@ def test_bad_fdi_tables_are_refused_with_the_field_named(tmp_path, edit, message
 
 
 def test_missing_residual_limits_are_refused(tmp_path):
-    path = write_config(tmp_path, lambda t: t.replace("[fdi.residuals.r3_MA]\nthreshold = 0.00058", "[fdi.residuals.r3_MAX]\nthreshold = 0.00058"))
+    path = write_config(tmp_path, lambda t: t.replace("[fdi.residuals.r3_MA]\n", "[fdi.residuals.r3_MAX]\n"))
     cfg = load_config(path)
     _, banks, _ = default()
     with pytest.raises(ConfigError, match="r3_MA"):

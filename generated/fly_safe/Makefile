@@ -17,6 +17,8 @@ HOST_CFLAGS = $(STRICT) -O2 -ffp-contract=off
 M7_CFLAGS = $(STRICT) -O2 -ffp-contract=off -mcpu=cortex-m7 -mfpu=fpv5-d16 -mfloat-abi=hard -mthumb -ffunction-sections -fdata-sections
 SAN_CFLAGS = $(STRICT) -O1 -g -ffp-contract=off -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 
+LDLIBS = -lm   # fabsf, fminf (the Cortex-M7 build inlines them: VABS, VMINNM)
+
 SRC = fdi_fly_safe.c
 HDR = fdi_fly_safe.h
 # on-target parameter update (docs/update.md), linked into the host library
@@ -28,17 +30,17 @@ $(BUILD):
 	mkdir -p $(BUILD)
 
 $(BUILD)/libfdi_fly_safe.so: $(SRC) $(UPDATE_SRC) $(HDR) | $(BUILD)
-	$(CC) $(HOST_CFLAGS) -fPIC -shared -o $@ $(SRC) $(UPDATE_SRC)
+	$(CC) $(HOST_CFLAGS) -fPIC -shared -o $@ $(SRC) $(UPDATE_SRC) $(LDLIBS)
 
 replay: $(BUILD)/fdi_fly_safe_replay
 
 $(BUILD)/fdi_fly_safe_replay: $(SRC) $(HDR) fdi_fly_safe_replay.c | $(BUILD)
-	$(CC) $(HOST_CFLAGS) -o $@ $(SRC) fdi_fly_safe_replay.c
+	$(CC) $(HOST_CFLAGS) -o $@ $(SRC) fdi_fly_safe_replay.c $(LDLIBS)
 
 asan: $(BUILD)/fdi_fly_safe_replay_asan
 
 $(BUILD)/fdi_fly_safe_replay_asan: $(SRC) $(HDR) fdi_fly_safe_replay.c | $(BUILD)
-	$(CC) $(SAN_CFLAGS) -o $@ $(SRC) fdi_fly_safe_replay.c
+	$(CC) $(SAN_CFLAGS) -o $@ $(SRC) fdi_fly_safe_replay.c $(LDLIBS)
 
 m7: $(BUILD)/fdi_fly_safe_m7.o
 	$(ARM_SIZE) $<
