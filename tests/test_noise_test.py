@@ -113,11 +113,14 @@ def test_a_noise_fault_fires_its_rows_residuals_and_nothing_before(noise_run):
     assert (ma[13000:16000] != 0).mean() > 0.9          # 0.5 deg on beta (12-16 s)
     assert (fired[("yaw", "power_stage")] == 0).all() and (fired[("yaw", "mechanical")] == 0).all()
     logic = {b.name: b.logic for b in design.axes[0].banks}
-    # the patterns seen are the rows of the noisy signals (the decision table holds for noise)
-    for mask, bank, row in ((ps[7000:10000], "power_stage", "i_meas_1"), (ma[13000:16000], "mechanical", "beta")):
+    # the patterns seen fit the rows of the noisy signals (the decision table holds for noise):
+    # i_meas_1's whole row; within beta's may-set (r1p_MA has no noise test: "detected")
+    for mask, bank, row, whole in ((ps[7000:10000], "power_stage", "i_meas_1", True),
+                                   (ma[13000:16000], "mechanical", "beta", False)):
         k = next(i for i, f in enumerate(logic[bank].faults) if f.startswith(row))
-        top = np.bincount(mask[mask != 0].astype(np.int64)).argmax()
-        assert top & logic[bank].must[k] == logic[bank].must[k] and top & ~logic[bank].may[k] == 0
+        top = int(np.bincount(mask[mask != 0].astype(np.int64)).argmax())
+        assert top & ~logic[bank].may[k] == 0
+        assert top & logic[bank].must[k] == logic[bank].must[k] if whole else top != 0
 
 
 def test_noise_the_other_residual_nearly_counts_is_not_a_confident_wrong_verdict(noise_run):

@@ -5,7 +5,6 @@ residual reported and evaluated is r - offset. The reference computes the
 clamped mean (restarting the window on an invalid input), the generated C
 (float32 and q31) is bit-exact with it, a bias beyond L still fires, and bad
 values exit 2 naming the key."""
-import re
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.float32 import render
 from codegen.config import ConfigError, load_config
 from codegen.discrete.evaluation import INHIBITED, status_field, trim_offset
+from config_edits import with_residual_option
 from codegen.discrete.fixedpoint import design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import FirmwareLibrary
@@ -30,19 +30,19 @@ M, LIMIT = 256, 0.0005
 
 def with_trim(text, residual, trim):
     """The configuration text with ``trim = ...`` (None: no trim line) in ``[fdi.residuals.<residual>]``."""
-    head = re.search(rf"^\[fdi\.residuals\.{residual}\]\n", text, re.M)
-    end = head.end() + re.search(r"^\[|\Z", text[head.end():], re.M).start()
-    body = re.sub(r"^trim\s*=.*\n", "", text[head.end():end], flags=re.M)
-    return text[:head.end()] + body + (f"trim = {trim}\n" if trim else "") + text[end:]
+    return with_residual_option(text, residual, "trim", trim)
 
 
 @pytest.fixture(scope="module")
 def configs(tmp_path_factory):
     d = tmp_path_factory.mktemp("trim")
     out = {}
+    # r3_MA at the threshold it had before the trim (0.58 mm / 50): the biases below are sized to it
+    text = CONFIG.read_text()
+    text = with_residual_option(with_residual_option(text, "r3_MA", "threshold", "0.00058"), "r3_MA", "persistence", "50")
     for name, trim in (("plain", None), ("trim", f"{{ samples = {M}, limit = {LIMIT} }}")):
         out[name] = d / f"{name}.toml"
-        out[name].write_text(with_trim(CONFIG.read_text(), "r3_MA", trim))
+        out[name].write_text(with_trim(text, "r3_MA", trim))
     return out
 
 
