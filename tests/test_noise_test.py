@@ -6,6 +6,8 @@ threshold. Its statistic converges to the change's variance, the integer
 its row while the fault-free run fires nothing, the generated C (float32 and
 q31) is bit-exact with the references, the threshold tool designs its level,
 and bad values exit 2 naming the key."""
+import re
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +18,7 @@ import codegen.firmware_fixed as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.float32 import render
 from codegen.campaign.metrics import rms_change
-from codegen.campaign.spec import ThresholdRule
+from codegen.campaign.spec import CampaignError, ThresholdRule, load_campaign
 from codegen.campaign.thresholds import design_thresholds, write_config
 from config_edits import assert_config_refused, with_residual_option
 from codegen.config import load_config
@@ -188,3 +190,13 @@ def test_bad_noise_tests_name_the_key(tmp_path, capsys, noise, words):
 
 def test_q31_level_is_the_square_in_integer_units():
     assert noise_level(0.5, 2.0**-10) == 2**18 and noise_level(0.5) == np.float32(0.25)
+
+
+@pytest.mark.parametrize("value, key", [("0.9", "thresholds.noise_margin"), ("{ r2_MA = 0.5 }", "thresholds.noise_margin.r2_MA"),
+                                        ('"wide"', "thresholds.noise_margin")])
+def test_bad_noise_margin_names_the_key(value, key):
+    text = (ROOT / "campaigns" / "train_thresholds.toml").read_text()
+    text = re.sub(r"^noise_margin = .*$", f"noise_margin = {value}", text, flags=re.M)
+    with pytest.raises(CampaignError) as err:
+        load_campaign(tomllib.loads(text))
+    assert key in str(err.value)

@@ -316,6 +316,15 @@ def _case(path, spec_dir, i, raw, sim_config, names):
     return cases
 
 
+def _per_residual(raw, where, parse):
+    """``{residual or "*": parse(key, value)}`` of a value for every residual or
+    a table of residual -> value (None when absent)."""
+    if raw is None:
+        return None
+    items = raw.items() if isinstance(raw, dict) else [("*", raw)]
+    return {name: parse(where + ("" if name == "*" else "." + name), val) for name, val in items}
+
+
 def _threshold_rule(path, raw):
     if raw is None:
         return ThresholdRule()
@@ -330,28 +339,21 @@ def _threshold_rule(path, raw):
     tol = _number(path, "thresholds.persistence_tolerance", raw.get("persistence_tolerance", 0.1))
     if tol < 0:
         raise _err(path, "thresholds.persistence_tolerance", "must be >= 0")
-    pers = raw.get("persistence")
-    table = None
-    if pers is not None:
-        items = pers.items() if isinstance(pers, dict) else [("*", pers)]
-        table = {}
-        for name, val in items:
-            vals = val if isinstance(val, list) else [val]
-            if not vals or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 65535
-                                   for v in vals):
-                raise _err(path, f"thresholds.persistence{'' if name == '*' else '.' + name}",
-                           f"expected an integer in [1, 65535] or a list of them, got {val!r}")
-            table[name] = tuple(sorted(set(vals)))
-    noise = raw.get("noise_margin")
-    noise_table = None
-    if noise is not None:
-        items = noise.items() if isinstance(noise, dict) else [("*", noise)]
-        noise_table = {}
-        for name, val in items:
-            key = f"thresholds.noise_margin{'' if name == '*' else '.' + name}"
-            noise_table[name] = _number(path, key, val, positive=True)
-            if noise_table[name] < 1:
-                raise _err(path, key, f"{val} < 1 would place a noise level below the fault-free level")
+
+    def candidates(key, val):
+        vals = val if isinstance(val, list) else [val]
+        if not vals or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 65535 for v in vals):
+            raise _err(path, key, f"expected an integer in [1, 65535] or a list of them, got {val!r}")
+        return tuple(sorted(set(vals)))
+
+    def noise_margin(key, val):
+        m = _number(path, key, val, positive=True)
+        if m < 1:
+            raise _err(path, key, f"{val} < 1 would place a noise level below the fault-free level")
+        return m
+
+    table = _per_residual(raw.get("persistence"), "thresholds.persistence", candidates)
+    noise_table = _per_residual(raw.get("noise_margin"), "thresholds.noise_margin", noise_margin)
     return ThresholdRule(margin, table, tol, noise_table)
 
 
