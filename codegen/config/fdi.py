@@ -77,10 +77,11 @@ class NoiseTest:
     square of the residual's sample-to-sample change, over about ``window``
     samples (a power of two, :data:`NOISE_WINDOWS`)::
 
-        v_n = v_{n-1} - v_{n-1} / W + (r_n - r_{n-1})^2 / W,   v = 0 at init
+        v_n = v_{n-1} + (min((r_n - r_{n-1})^2, 16 level^2) - v_{n-1}) / W,   v = 0 at init
 
     counts a sample as over the threshold while ``v_n > level^2``;
-    ``level`` is the rms change (residual units per sample)."""
+    ``level`` is the rms change (residual units per sample); the exact
+    arithmetic is :func:`codegen.discrete.evaluation.noise_statistic`'s."""
 
     level: float
     window: int
