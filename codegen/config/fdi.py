@@ -288,15 +288,20 @@ def _residuals(tab, where):
     return residuals
 
 
+def _pair(tab, keys, example, where):
+    """``tab`` is a table of exactly the two ``keys`` (ConfigError naming ``where`` otherwise)."""
+    if not isinstance(tab, dict):
+        raise ConfigError(f"{where}: expected a table {{ {example} }}")
+    known_keys(tab, keys, where)
+    if set(tab) != set(keys):
+        raise ConfigError(f"{where}: needs both '{keys[0]}' and '{keys[1]}'")
+
+
 def _noise(tab, where):
     """``noise = {level, window}`` of a residual (None when absent)."""
     if tab is None:
         return None
-    if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table {{ level = rms change per sample, window = 1024 }}")
-    known_keys(tab, ("level", "window"), where)
-    if set(tab) != {"level", "window"}:
-        raise ConfigError(f"{where}: needs both 'level' and 'window'")
+    _pair(tab, ("level", "window"), "level = rms change per sample, window = 1024", where)
     window = tab["window"]
     if isinstance(window, bool) or window not in NOISE_WINDOWS:
         raise ConfigError(f"{where}.window: {window!r} must be a power of two from {NOISE_WINDOWS[0]} to "
@@ -312,11 +317,7 @@ def _trim(tab, where):
     float32)."""
     if tab is None:
         return None
-    if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table {{ samples = 256, limit = L }}")
-    known_keys(tab, ("samples", "limit"), where)
-    if set(tab) != {"samples", "limit"}:
-        raise ConfigError(f"{where}: needs both 'samples' and 'limit'")
+    _pair(tab, ("samples", "limit"), "samples = 256, limit = L", where)
     m = count(tab["samples"], f"{where}.samples", 2, MAX_TRIM_SAMPLES)
     if m & (m - 1):
         raise ConfigError(f"{where}.samples: {m} is not a power of two (the mean sum / samples must be an "
@@ -328,11 +329,7 @@ def _fast(tab, where, persistence):
     """``fast = {ratio, step}`` of a residual (None when absent)."""
     if tab is None:
         return None
-    if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table {{ ratio = 2, step = 3 }}")
-    known_keys(tab, ("ratio", "step"), where)
-    if set(tab) != {"ratio", "step"}:
-        raise ConfigError(f"{where}: needs both 'ratio' and 'step'")
+    _pair(tab, ("ratio", "step"), "ratio = 2, step = 3", where)
     ratio = tab["ratio"]
     if isinstance(ratio, bool) or ratio not in FAST_RATIOS:
         raise ConfigError(f"{where}.ratio: {ratio!r} must be one of {list(FAST_RATIOS)} (a power of two keeps "
