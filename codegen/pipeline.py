@@ -145,7 +145,8 @@ def _check_rounding(design, samples):
     Ts = design.sample_time
     with np.errstate(divide="ignore", invalid="ignore"):
         for ax in design.axes:
-            sections = [s for b in ax.banks for s in b.sections] + [x.section for x in ax.chain.derived]
+            sections = ([s for b in ax.banks for s in b.sections]
+                        + [x.section for x in ax.chain.derived if x.role != "map"])
             for sec in sections:
                 rep = rounding_report(sec, Ts)
                 radius = max((abs(p) for p in rep.poles), default=0.0)
@@ -200,7 +201,7 @@ def _report_vars(summary):
     rounding = []
     for ax in d.axes:
         rounding += [rounding_row(f"{ax.name}.{sec.name}", sec) for b in ax.banks for sec in b.sections]
-        rounding += [rounding_row(f"{ax.name}.{x.name}", x.section) for x in ax.chain.derived]
+        rounding += [rounding_row(f"{ax.name}.{x.name}", x.section) for x in ax.chain.derived if x.role != "map"]
     cases = [{"name": c.name, "samples": c.samples, "bit_exact": "yes" if c.bit_exact else "NO",
               "worst": f"{100 * c.worst_f32_f64:.2g}",
               "events": "; ".join(f"{k}: " + ", ".join(f"{lab} @{t:g} s" for t, lab in ev)

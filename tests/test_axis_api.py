@@ -45,6 +45,8 @@ int main(void)
 def driver(prefix, c_type, design):
     P = prefix.upper()
     inits, steps = [], []
+    if any(d.role == "map" and d.section.cross for d in design.axes[0].chain.derived):
+        steps += [f"        {prefix}_partners(axis);", f"        {prefix}_partners(bank);"]
     for k, ax in enumerate(design.axes):
         a = ax.name
         inits.append(f"    {prefix}_{a}_init(&axis[{k}]);")

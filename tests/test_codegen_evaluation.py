@@ -94,12 +94,14 @@ def test_alignment_routes_every_input_of_a_prefiltered_residual_through_the_pref
     chain = design.axes[0].chain
     assert chain.routes["r3_MA"] == ("theta_lp", "y_a_lp")
     # r1p_MA and r2_MA read beta: their other inputs also pass the IMU's dynamics
-    # ([fdi.sensor_dynamics], tests/test_sensor_dynamics.py)
-    assert chain.routes["r1p_MA"] == ("beta_lp", "y_a_lp_as_beta")
-    assert chain.routes["r2_MA"] == ("theta_as_beta", "beta")  # no analog input: no prefilter
+    # ([fdi.sensor_dynamics], tests/test_sensor_dynamics.py), and beta is read through the gimbal's
+    # input map ([fdi.input_maps], tests/test_input_maps.py)
+    assert chain.routes["r1p_MA"] == ("beta_map_lp", "y_a_lp_as_beta")
+    assert chain.routes["r2_MA"] == ("theta_as_beta", "beta_map")  # no analog input: no prefilter
     assert chain.routes["r1_PS"] == ("i_meas_2_lp", "i_ref_lp")
     roles = {d.name: d.role for d in chain.derived}
-    assert roles["theta_lp"] == roles["beta_lp"] == "alignment"
+    assert roles["theta_lp"] == roles["beta_map_lp"] == "alignment"
+    assert roles["beta_map"] == "map"
     assert roles["theta_dot_f"] == "model"
     lp = [d.section for d in chain.derived if d.name.endswith("_lp")]
     assert all(s.b == lp[0].b and s.a == lp[0].a for s in lp)  # one and the same H(z)

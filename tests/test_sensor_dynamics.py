@@ -19,8 +19,11 @@ LAG, DELAY = 0.01, 0.01
 
 
 def _config(dynamics):
+    """The default configuration with ``dynamics`` and no input map: the map is
+    static and nonlinear, so it does not commute with D (tests/test_input_maps.py)."""
     cfg = load_config()
-    fdi = parse_fdi(dict(cfg.raw["fdi"], sensor_dynamics=dynamics), f"{cfg.path} [fdi]", cfg.sample_rate_hz)
+    fdi = parse_fdi(dict(cfg.raw["fdi"], sensor_dynamics=dynamics, input_maps={}), f"{cfg.path} [fdi]",
+                    cfg.sample_rate_hz)
     return dataclasses.replace(cfg, fdi=fdi)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from codegen.c.common import environment
 from codegen.c.update import render as render_update
 from codegen.discrete.evaluation import ISOLATED, NOISE_CLIP, STATE_NAMES, noise_level, pack_status, quiet_q31
-from codegen.discrete.signal_chain import signal_descriptions
+from codegen.discrete.signal_chain import power_product, signal_descriptions
 
 #: compiler flags, one definition for the Makefile and generate-firmware
 FLAGS = {
@@ -67,6 +67,23 @@ def signal_units(banks_by_axis):
                 for sig in list(f.model.outputs) + list(f.model.controls):
                     units.setdefault(sig.name, (sig.unit, sig.description))
     return units
+
+
+def _map_context(d, chain):
+    """Template data of an input map (None for a biquad): each term's monomial
+    as C text in the references' order (signal_chain.power_product; float and
+    Q31 products), its text for the comment and the map's partner slot (None
+    without a cross term)."""
+    if d.role != "map":
+        return None
+    crossed = [x for x in chain.derived if x.role == "map" and x.section.cross]
+    terms = d.section.terms
+    text = [" ".join(f"{v}^{k}" if k > 1 else v for v, k in (("x", p), ("o", q)) if k) for _, p, q in terms]
+    return {"monomials": [power_product("mx", "mo", p, q, lambda a, b: f"({a} * {b})") for _, p, q in terms],
+            "monomials_q31": [power_product("mx", "mo", p, q, lambda a, b: f"q31_mul({a}, {b})")
+                              for _, p, q in terms],
+            "cross": d.section.cross, "partner": crossed.index(d) if d.section.cross else None,
+            "text": " + ".join(f"c{k} {t}" for k, t in enumerate(text))}
 
 
 def _order(section):
@@ -159,7 +176,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     sig_id = [f"SIG_{s['NAME']}" for s in signals]  # the header's index macro (after PREFIX_) of each signal
     n_raw = len(chain.raw_inputs)
     derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
-                "order": _order(d.section), "src_id": sig_id[chain.index(d.source)], "sig_id": sig_id[n_raw + j]}
+                "order": 0 if d.role == "map" else _order(d.section), "src_id": sig_id[chain.index(d.source)],
+                "sig_id": sig_id[n_raw + j],
+                "map": _map_context(d, chain)}
                for j, d in enumerate(chain.derived)]
     terms, residuals, banks, bank_res = [], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
@@ -214,9 +233,12 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                 trim.append(c_float(lim.trim.limit if lim.trim is not None else 0.0))
         der = []
         for d in ax.chain.derived:
-            b32, a32 = d.section.float32()
-            der.append({"name": f"{d.name} = {d.role}({d.source})",
-                        "coef": [c_float(v) for v in list(b32[0]) + list(a32)]})
+            if d.role == "map":
+                coefs = list(d.section.coefficients32()) + [0.0] * (5 - len(d.section.terms))
+            else:
+                b32, a32 = d.section.float32()
+                coefs = list(b32[0]) + list(a32)
+            der.append({"name": f"{d.name} = {d.role}({d.source})", "coef": [c_float(v) for v in coefs]})
         name = c_identifier(ax.name)
         axes.append({"name": name, "NAME": name.upper(),
                      "range_lo": [c_float(lo) for lo, _ in ax.input_range],
@@ -244,6 +266,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
         "trim": any(r["trim"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
+        "maps": [d for d in derived if d["map"]], "partners": [d for d in derived if d["map"] and d["map"]["cross"]],
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,
         "step_indent": " " * len(f"void {prefix}_step("),

@@ -33,7 +33,8 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     ax0 = fixed.axes[0]
     ctx["raw_inputs"] = [dict(r, name=i.name, shift=i.shift, lsb=c_scale(i.lsb)) for r, i in zip(base["raw_inputs"], fixed.inputs)]
     ctx["signals"] = [dict(s, scale=c_scale(v)) for s, v in zip(base["signals"], fixed.signal_scales())]
-    ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64")) for d, q in zip(base["derived"], ax0.derived)]
+    ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64"), map_shift=q.map_shift)
+                      for d, q in zip(base["derived"], ax0.derived)]
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
                              adapt_ext=int(u is not None and u.kernel == "32x64"),
                              noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u"))
@@ -49,9 +50,11 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                               "real": real_values(row, q.postshift, q.scale / sig_scale[sig])})
         axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
                          derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
-                                   "post": q.postshift, "b_real": real_values(q.b[0], q.postshift,
-                                                                              q.scale / sig_scale[d.source]),
-                                   "a_real": real_values(q.a, q.postshift)}
+                                   "post": q.postshift,
+                                   "b_real": ("input-map term mantissas k 2^(31-post), fixedpoint.q31_map"
+                                              if q.kind == "map" else
+                                              real_values(q.b[0], q.postshift, q.scale / sig_scale[d.source])),
+                                   "a_real": "" if q.kind == "map" else real_values(q.a, q.postshift)}
                                   for d, q in zip(ax.chain.derived, fax.derived)],
                          terms=terms,
                          residuals=[{"name": q.name, "a": list(q.a), "post": q.postshift,

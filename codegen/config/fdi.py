@@ -4,8 +4,9 @@ Discretisation (``discretization = {method, prewarp_hz}``), analog
 prefilters, the warm-up/inhibit window (samples), each raw input's validity
 range (SI), each residual's threshold (residual units) and persistence
 (samples) with an optional adaptive term, the isolation hold, the sensor
-dynamics the residuals are aligned to, and the on-target update's parameter
-ranges. What they mean: :mod:`codegen.discrete.evaluation`, docs/codegen.md.
+dynamics the residuals are aligned to, the input maps (a polynomial
+correction of a reading in it and the other axis's same reading), and the
+on-target update's parameter ranges. What they mean: :mod:`codegen.discrete.evaluation`, docs/codegen.md.
 """
 from __future__ import annotations
 
@@ -22,7 +23,12 @@ DISCRETIZATION_METHODS = ("tustin", "zoh")
 MAX_PERSISTENCE = 65535
 #: the keys of ``[fdi]``
 FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
-            "input_range", "residuals", "update_limits", "sensor_dynamics", "quiet_fraction")
+            "input_range", "residuals", "update_limits", "sensor_dynamics", "quiet_fraction",
+            "input_maps")
+#: most terms of one input map (they fit a derived signal's five coefficient slots)
+MAX_MAP_TERMS = 5
+#: highest power of a reading in an input map term
+MAX_MAP_POWER = 3
 
 
 @dataclass(frozen=True)
@@ -168,6 +174,8 @@ class FDISettings:
     sensor_dynamics: dict = field(default_factory=dict)
     # q of the quiet test: "isolated" also needs every residual outside may_k quiet (0: no test)
     quiet_fraction: float = 0.0
+    # raw reading -> {axis: ((coef, p, q), ...)}: reading + sum coef x^p o^q (signal_chain: input maps)
+    input_maps: dict = field(default_factory=dict)
 
     @property
     def settle_samples(self):
@@ -189,6 +197,9 @@ class FDISettings:
             out["sensor_dynamics"] = {k: list(v) for k, v in self.sensor_dynamics.items()}
         if self.quiet_fraction:
             out["quiet_fraction"] = self.quiet_fraction
+        if self.input_maps:
+            out["input_maps"] = {k: {a: [list(t) for t in terms] for a, terms in v.items()}
+                                 for k, v in self.input_maps.items()}
         return out
 
 
@@ -229,7 +240,8 @@ def parse_fdi(fdi, where, rate_hz=None, inhibit_required=True):
                            _input_ranges(fdi.get("input_range") or {}, f"{where}.input_range"),
                            _residuals(fdi.get("residuals") or {}, f"{where}.residuals"), hold,
                            _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
-                           _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics"), quiet)
+                           _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics"), quiet,
+                           _input_maps(fdi.get("input_maps", {}), f"{where}.input_maps"))
     if rate_hz is not None:
         check_rate(settings, rate_hz, where)
     return settings
@@ -351,6 +363,37 @@ def _sensor_dynamics(tab, where):
         if not (0 <= lag < 1 and 0 <= delay < 1) or lag == delay == 0:
             raise ConfigError(f"{loc}: lag_s {lag} and delay_s {delay} must be in [0, 1) s, not both 0")
         out[name] = (lag, delay)
+    return out
+
+
+def _input_maps(tab, where):
+    """``{reading: {axis: ((coef, p, q), ...)}}`` of ``[fdi.input_maps]``: per
+    reading and axis at most MAX_MAP_TERMS terms ``[coef, p, q]``, the reading
+    ``x`` becomes ``x + sum coef x^p o^q`` (``o``: the same reading of the other
+    axis); ``p, q`` integers in 0..MAX_MAP_POWER with ``1 <= p + q <= MAX_MAP_POWER``,
+    each ``(p, q)`` once. The axis names are checked against the design
+    (:func:`codegen.discrete.design.design_firmware`)."""
+    out = {}
+    for name, axes in _table_of(tab, where, "readings to { <axis> = [[coef, p, q], ...] }").items():
+        out[name] = {}
+        for axis, terms in _table_of(axes, f"{where}.{name}", "axes to [[coef, p, q], ...]").items():
+            loc = f"{where}.{name}.{axis}"
+            if not isinstance(terms, list) or not 1 <= len(terms) <= MAX_MAP_TERMS:
+                raise ConfigError(f"{loc}: expected a list of 1 to {MAX_MAP_TERMS} terms [coef, p, q]")
+            seen, parsed = set(), []
+            for i, term in enumerate(terms):
+                tloc = f"{loc}[{i}]"
+                if not isinstance(term, list) or len(term) != 3:
+                    raise ConfigError(f"{tloc}: expected [coef, p, q] (coef x^p o^q), got {term!r}")
+                coef = finite_number(term[0], f"{tloc}[0]")
+                p, q = (count(v, f"{tloc}[{k}]", 0, MAX_MAP_POWER) for k, v in ((1, term[1]), (2, term[2])))
+                if not 1 <= p + q <= MAX_MAP_POWER:
+                    raise ConfigError(f"{tloc}: powers p = {p}, q = {q}; 1 <= p + q <= {MAX_MAP_POWER}")
+                if (p, q) in seen:
+                    raise ConfigError(f"{tloc}: the term x^{p} o^{q} appears twice")
+                seen.add((p, q))
+                parsed.append((coef, p, q))
+            out[name][axis] = tuple(parsed)
     return out
 
 

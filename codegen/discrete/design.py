@@ -20,6 +20,7 @@ from fractions import Fraction
 import numpy as np
 
 from codegen.config import ConfigError
+from codegen.config.fdi import MAX_MAP_TERMS
 from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
 from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
 from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_adaptive, check_coverage,
@@ -118,10 +119,11 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     Ts = _exact_period(config.sample_rate_hz)
     K = tustin_constant(Ts, 2 * math.pi * settings.prewarp_hz if settings.prewarp_hz else None)
     axes = []
+    maps = _input_maps(settings, list(banks), config.path)
     for axis, axis_banks in banks.items():
         chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
                                    settings.align_prefilters, K, settings.method, raw_inputs,
-                                   settings.sensor_dynamics)
+                                   settings.sensor_dynamics, maps[axis])
         if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
             raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
                               f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
@@ -153,7 +155,8 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
                                tuple(settings.input_range[n] for n in chain.raw_inputs), program,
                                program_values(filters, program)))
     read = {n for ax in axes for n in ax.chain.raw_inputs}
-    for key, names in (("analog_inputs", settings.analog_inputs), ("sensor_dynamics", settings.sensor_dynamics)):
+    for key, names in (("analog_inputs", settings.analog_inputs), ("sensor_dynamics", settings.sensor_dynamics),
+                       ("input_maps", settings.input_maps)):
         unknown = [n for n in names if n not in read]
         if unknown:
             raise ConfigError(f"{config.path} [fdi].{key}: {unknown} not read by the FDI; "
@@ -162,6 +165,28 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     text = canonical_json(config, banks, design)
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
                           hashlib.sha256(text.encode()).hexdigest(), description=text)
+
+
+def _input_maps(settings, axes, path):
+    """``{axis: {reading: ((c, p, q), ...)}}`` of ``[fdi.input_maps]``, every axis
+    on the same ``(p, q)`` sequence (sorted; a term an axis leaves out has c = 0):
+    the C evaluates one term list. A map names every axis; a term with q > 0
+    (the other axis's reading) needs exactly two axes."""
+    out = {a: {} for a in axes}
+    for reading, per_axis in settings.input_maps.items():
+        where = f"{path} [fdi.input_maps.{reading}]"
+        if sorted(per_axis) != sorted(axes):
+            raise ConfigError(f"{where}: gives axes {sorted(per_axis)}; the design's axes are {sorted(axes)}")
+        powers = sorted({(p, q) for terms in per_axis.values() for _, p, q in terms})
+        if len(powers) > MAX_MAP_TERMS:
+            raise ConfigError(f"{where}: {len(powers)} distinct terms over the axes; at most {MAX_MAP_TERMS}")
+        if any(q for _, q in powers) and len(axes) != 2:
+            raise ConfigError(f"{where}: a term with q > 0 reads the other axis; the design has {len(axes)} axes, "
+                              "not 2")
+        for axis, terms in per_axis.items():
+            coef = {(p, q): c for c, p, q in terms}
+            out[axis][reading] = tuple((float(coef.get(pq, 0.0)), pq[0], pq[1]) for pq in powers)
+    return out
 
 
 def _exact_period(rate_hz):

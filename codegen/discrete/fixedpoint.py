@@ -98,6 +98,7 @@ class QSection:
     noise_gain_l1: float  # ||1/A||_1
     noise_rms: float  # SI, own output rounding (nearest)
     observed: float = float("nan")  # filled by :func:`observed_headroom`
+    map_shift: int = 0  # input map (kind "map"): y = (x >> map_shift) + sum terms (q31_map)
 
     @property
     def headroom_db(self):
@@ -251,6 +252,34 @@ def _section(name, kind, sec, in_scales, in_bounds, in_int_bounds, unit, setting
                     max(rel, default=0.0), dc, r, pole_dz, gain1, noise)
 
 
+def q31_map(name, m, in_scale, in_bound, unit, settings, frac=None):
+    """Q31 realisation of an input map ``m`` (:class:`~codegen.discrete.signal_chain.InputMap`)
+    of a reading stored with scale ``in_scale`` (SI per integer; the partner
+    has the same format). With ``X = 2^31 in_scale`` the reading's full scale
+    and ``mul(a, b) = floor(a b / 2^31)``, a monomial ``M = X_p O_q`` built by
+    ``mul`` as the float one (signal_chain.power_product) stands for
+    ``x^p o^q = X^(p+q) M / 2^31``; its coefficient in output integers is
+    ``k = c X^(p+q) / (2^31 scale_y)``, quantised with one post-shift ``p`` for
+    all terms (mantissas in ``b`` then ``a``, zero padded to five)::
+
+        y = sat32((x >> map_shift) + sum_k floor(m_k M_k / 2^(31 - p)))
+
+    ``scale_y = unit 2^-f``, ``f`` fitted to the bound ``|x| + sum |c| |x|^p |o|^q``."""
+    bound = in_bound + sum(abs(c) * in_bound ** (p + q) for c, p, q in m.terms)
+    frac = _fit_frac(bound / unit, settings.headroom_bits) if frac is None else frac
+    scale = unit * 2.0 ** -frac
+    shift = int(round(math.log2(scale / in_scale)))
+    if shift < 0 or abs(scale / in_scale - 2.0 ** shift) > 1e-12 * 2.0 ** shift:
+        raise FixedPointError(f"{name}: the map's format (2^{frac} per {unit:g}) is finer than its reading's")
+    full = Q31_MAX * in_scale
+    ks = [c * full ** (p + q) / (2.0 ** 31 * scale) for c, p, q in m.terms]
+    post, mant = _quantise(ks)
+    mant = mant + [0] * (5 - len(mant))
+    err = max((abs(v / 2.0 ** (31 - post) - k) / abs(k) for v, k in zip(mant, ks) if k), default=0.0)
+    return QSection(name, "map", (m.reading,), (tuple(mant[:3]),), tuple(mant[3:]), post, "q31", scale, frac,
+                    bound, 0, err, 0.0, 0.0, 0.0, 0.0, scale / math.sqrt(12), map_shift=shift)
+
+
 def design_fixed(design, config):
     """Q31 formats and mantissas of ``design`` under ``config``'s ``[fixedpoint]``."""
     settings = config.required("fixedpoint")
@@ -288,8 +317,11 @@ def _axis_sections(design, ax, inputs, settings, fracs, kernels):
     out = []
     for d in chain.derived:
         src = d.source
-        q = _section(d.name, "derived", d.section, [scale[src]], [bound[src]], [ibound[src]], unit[src],
-                     settings, fracs.get(d.name), kernels.get(d.name))
+        if d.role == "map":
+            q = q31_map(d.name, d.section, scale[src], bound[src], unit[src], settings, fracs.get(d.name))
+        else:
+            q = _section(d.name, "derived", d.section, [scale[src]], [bound[src]], [ibound[src]], unit[src],
+                         settings, fracs.get(d.name), kernels.get(d.name))
         scale[d.name], bound[d.name], unit[d.name] = q.scale, q.bound, unit[src]
         ibound[d.name] = Q31_MAX
         out.append(q)

@@ -20,15 +20,70 @@
   inputs through ``D`` gives ``sum_k Q_k D x_k = D r``: the lag no longer
   leaves a motion-proportional term in the residual. The other inputs read
   a copy ``<name>_as_<sensor>``; the DC gains are kept (``D(0) = 1``).
+* input maps: a reading whose relation to the model's signal is a known
+  static nonlinearity (the IMU's beta against the stroke the linear model
+  sees as ``L_a beta``: the gimbal's kinematics, both angles) is corrected
+  first, ``<name>_map = x + sum_k c_k x^p_k o^q_k`` (``o``: the same reading
+  of the other axis at the previous sample, held): a static map, so it
+  commutes with nothing and is applied before every filter.
 """
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
+
+import numpy as np
 
 from codegen.discrete.discretize import discretize_tf, lag_section, lowpass_section, parameter_values
 
 LOWPASS_SUFFIX = "_lp"
 SENSOR_ALIGNMENT = "_as_"
+MAP_SUFFIX = "_map"
+
+
+@dataclass(frozen=True)
+class InputMap:
+    """``y = x + sum_k c_k x^p_k o^q_k`` (float64 design values; ``o``: the
+    partner, the same reading of the other axis one sample earlier).
+
+    ``terms``: ``((c, p, q), ...)``, the same ``(p, q)`` sequence on every
+    axis of a design (the C evaluates one term list). Evaluation order, in
+    the C and both references: ``y = x``, then per term ``y = y + c m``
+    with ``m = X_p O_q`` (``X_1 = x``, ``X_k = X_(k-1) x``; a power 0 leaves
+    the other factor alone)."""
+
+    name: str
+    reading: str
+    terms: tuple
+    order = 0
+
+    @property
+    def cross(self):
+        """True when a term reads the other axis."""
+        return any(q for _, _, q in self.terms)
+
+    @property
+    def b(self):
+        return tuple(tuple(t) for t in self.terms)
+
+    @property
+    def a(self):
+        return ()
+
+    def coefficients32(self):
+        """The term coefficients as float32 (the C's table, zero padded to five)."""
+        return np.array([c for c, _, _ in self.terms], np.float64).astype(np.float32)
+
+
+def power_product(x, o, p, q, mul=operator.mul):
+    """``X_p O_q`` of :class:`InputMap`, each product ``mul(a, b)`` (default
+    ``a * b`` in the dtype of ``x`` and ``o``; the q31 map passes its Q31 product)."""
+    xp = op = None
+    for _ in range(p):
+        xp = x if xp is None else mul(xp, x)
+    for _ in range(q):
+        op = o if op is None else mul(op, o)
+    return op if xp is None else (xp if op is None else mul(xp, op))
 
 
 @dataclass(frozen=True)
@@ -75,7 +130,7 @@ class SignalChain:
 
 
 def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=None,
-                       method="tustin", raw_inputs=(), sensor_dynamics=None):
+                       method="tustin", raw_inputs=(), sensor_dynamics=None, input_maps=None):
     """The chain of one axis for ``banks`` (iterable of FDIBank).
 
     ``preprocessing``: :class:`~codegen.config.Preprocessing` (analog low-pass
@@ -86,9 +141,11 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
     model's C takes all its outputs and controls); a model signal named there
     is read as given, not derived from its ``source``; the banks' other
     sensors follow in the order the residuals need them; ``sensor_dynamics``:
-    ``{raw reading: (lag s, delay s)}`` of the sensors that lag (see above).
+    ``{raw reading: (lag s, delay s)}`` of the sensors that lag (see above);
+    ``input_maps``: ``{raw reading: ((c, p, q), ...)}`` of this axis (see above).
     """
     analog = set(analog_inputs)
+    maps = input_maps or {}
     raw, derived, model_signal = list(raw_inputs), {}, {}
 
     def add_raw(name):
@@ -113,7 +170,11 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
                 sig = sigs[name]
                 sensor = name if name in raw_inputs else sig.sensor
                 add_raw(sensor)
-                src = lowpass(sensor, "prefilter") if sensor in analog else sensor
+                src = sensor
+                if sensor in maps:
+                    src = sensor + MAP_SUFFIX
+                    derived.setdefault(src, DerivedSignal(src, sensor, InputMap(src, sensor, maps[sensor]), "map"))
+                src = lowpass(src, "prefilter") if sensor in analog else src
                 if sig.source is not None and sensor != name:
                     if name not in derived:
                         section = discretize_tf(name, src, sig.source_tf, filt.s, parameter_values(m),
@@ -191,6 +252,7 @@ def signal_descriptions(chain):
     out = {n: "raw reading (SI)" for n in chain.raw_inputs}
     for d in chain.derived:
         what = {"prefilter": "analog low-pass of", "model": "model signal (Eq. 12 filter) of",
+                "map": "input map (polynomial in it and the other axis's) of",
                 "alignment": "alignment low-pass of",
                 "sensor_alignment": f"{d.name.rsplit(SENSOR_ALIGNMENT, 1)[-1]} sensor dynamics applied to"}[d.role]
         out[d.name] = f"{what} {d.source}"

@@ -30,6 +30,7 @@ DEFAULT_CASES = (
     ("sine + i_meas_2 (Fig. 17)", "sine", "ps_second_sensor.toml"),
     ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml"),
     ("sine + theta 4 rev (Fig. 19)", "sine", "ma_theta_4rev.toml"),
+    ("sine, every axis moving", "sine", None, "all"),
 )
 
 
@@ -105,11 +106,15 @@ def transitions(design, status, limit=6):
 
 def bench_inputs(design, cases=DEFAULT_CASES, seed=0, config=None, duration=None):
     """``[(case name, (n, n_raw) SI readings)]`` of each case simulated on the
-    bench twin (``duration`` s overrides the experiments')."""
+    bench twin (``duration`` s overrides the experiments'). A case is
+    ``(name, experiment, scenario)``, the experiment moving the first axis, or
+    ``(name, experiment, scenario, "all")``: every axis of the design moving
+    (what exercises the cross-axis input maps)."""
     out = []
-    for name, experiment, scenario in cases:
+    for name, experiment, scenario, *moving in cases:
+        axes = tuple(a.name for a in design.axes) if moving == ["all"] else None
         log = simulate(config, experiment=experiment, scenario=(SCENARIOS / scenario) if scenario else None,
-                       seed=seed, duration=duration, progress=False)
+                       seed=seed, duration=duration, progress=False, axes=axes)
         out.append((name, firmware_inputs(design, log)))
     return out
 

@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_harness.verify.reference import status_words, trim_limits, trim_residuals
+from codegen.discrete.signal_chain import power_product
+from sim_harness.verify.reference import partner_reading, status_words, trim_limits, trim_residuals
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 
@@ -129,6 +130,19 @@ def _validated(fixed, codes):
     return valid, stored
 
 
+def fixed_input_map(m, q, x, o):
+    """Bit-true q31 input map (:func:`codegen.discrete.fixedpoint.q31_map`) of the
+    stored reading ``x`` with partner ``o`` (int64 arrays): ``mul(a, b) =
+    floor(a b / 2^31)`` builds each monomial (signal_chain.power_product)."""
+    x, o = np.asarray(x, np.int64), np.asarray(o, np.int64)
+    mul = lambda a, b: (a * b) >> 31  # noqa: E731
+    mant = list(q.b[0]) + list(q.a)
+    y = x >> q.map_shift
+    for mk, (_, p, qq) in zip(mant, m.terms):
+        y = y + ((mk * power_product(x, o, p, qq, mul)) >> (31 - q.postshift))
+    return np.clip(y, I32_MIN, I32_MAX)
+
+
 def run_fixed(fixed, codes, status=True, rounding=None):
     """Bit-true execution of the q31 firmware on integer codes ``(n, n_raw_total)``."""
     rounding = rounding or fixed.settings.rounding
@@ -149,6 +163,10 @@ def run_fixed(fixed, codes, status=True, rounding=None):
             q_of = {q.name: q for q in fax.derived}
             levels = ax.chain.levels()
             for d in (levels[lev] if lev < len(levels) else ()):
+                if d.role == "map":
+                    sig[(ax.name, d.name)] = fixed_input_map(d.section, q_of[d.name], sig[(ax.name, d.source)],
+                                                             partner_reading(design, ax.name, d.source, sig))
+                    continue
                 secs.append(q_of[d.name])
                 ins.append([sig[(ax.name, d.source)]])
                 keys.append((ax.name, d.name))

@@ -48,6 +48,7 @@ from scipy.signal import lfilter
 from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, noise_level,
                                          noise_quiet_level, noise_statistic, pack_status,
                                          quiet_level, trim_offset)
+from codegen.discrete.signal_chain import power_product
 
 #: simulator firmware-view column of each raw reading the firmware takes
 LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
@@ -154,6 +155,26 @@ def _run_sections(items, dtype):
     return [y[:, i] for i in range(y.shape[1])]
 
 
+def partner_reading(design, axis, reading, sig):
+    """The partner of an input map on ``axis``: ``reading`` of the other axis,
+    held, one sample earlier (0 at the first sample, as after init); zeros
+    for a one-axis design (its maps have no cross term)."""
+    others = [a.name for a in design.axes if a.name != axis]
+    x = sig[(axis, reading)]
+    return _delayed(sig[(others[0], reading)], 1) if others else np.zeros_like(x)
+
+
+def input_map(m, x, o, dtype):
+    """:class:`~codegen.discrete.signal_chain.InputMap` ``m`` of reading ``x``
+    with partner ``o``, in the C's order (float32: each product and sum rounded)."""
+    x, o = np.asarray(x, dtype), np.asarray(o, dtype)
+    coefs = m.coefficients32() if dtype is np.float32 else np.array([c for c, _, _ in m.terms], float)
+    y = x.copy()
+    for c, (_, p, q) in zip(coefs, m.terms):
+        y = y + dtype(c) * power_product(x, o, p, q)
+    return y
+
+
 def _signals(design, held, dtype):
     """Every chain signal of every axis: {(axis, signal): array}."""
     sig, col = {}, 0
@@ -167,6 +188,10 @@ def _signals(design, held, dtype):
         for ax in design.axes:
             levels = ax.chain.levels()
             for d in (levels[lev] if lev < len(levels) else ()):
+                if d.role == "map":
+                    sig[(ax.name, d.name)] = input_map(d.section, sig[(ax.name, d.source)],
+                                                       partner_reading(design, ax.name, d.source, sig), dtype)
+                    continue
                 items.append((d.section, [sig[(ax.name, d.source)]]))
                 keys.append((ax.name, d.name))
         sig.update(zip(keys, _run_sections(items, dtype)))
