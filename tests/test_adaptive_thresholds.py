@@ -26,7 +26,7 @@ from sim_harness.verify.reference import firmware_inputs, run_float32, threshold
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
-FLOOR, GAIN, FC = 0.008, 4.0e-4, 10.0   # a low floor: the fixed one alone would fire on motion
+FLOOR, GAIN, FC = 0.0015, 4.0e-4, 10.0   # a low floor: the fixed one alone would fire on motion
 
 
 def with_r2_ma(text, body):
@@ -103,7 +103,7 @@ def test_q31_threshold_trace_agrees_with_the_float_one(configs, step_run):
     col = da.residuals.index(("pitch", "mechanical", "r2_MA"))
     tq = fixed_threshold_traces(fixed, run.signals)[col] * fixed.residual_scales()[col]   # pitch: the first axis
     t64 = threshold_traces(da, run_float32(da, fixed.dequantised(fixed.codes(x))).signals, np.float64)[col]
-    assert np.abs(tq - t64).max() < 1e-4 * FLOOR
+    assert np.abs(tq - t64).max() < 5e-7        # rad: the q31 trace's rounding, 0.03 % of the floor
 
 
 @pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])

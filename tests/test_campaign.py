@@ -388,3 +388,43 @@ def test_a_fault_starting_while_its_bank_alarms_is_detected_when_the_pattern_cha
     assert a["detect_ms"] == pytest.approx(50.0) and a["isolate_ms"] == pytest.approx(50.0)
     assert b["detect_ms"] == pytest.approx(80.0) and b["isolate_ms"] is None
     assert not b["wrong_isolation"]        # "i_meas_2 or several" with MULTIPLE is not a wrong verdict
+
+
+Q31_SPEC = """
+[campaign]
+name = "q31"
+seeds = [5]
+detect_window_s = 1.0
+[[case]]
+name = "beta"
+experiment = "sine"
+axes = ["pitch", "yaw"]
+duration_s = 4.0
+[[case.fault]]
+axis = "pitch"
+signal = "beta"
+type = "bias"
+magnitudes = [0.5]
+unit = "deg"
+start_s = 2.0
+"""
+
+
+def test_arith_option_runs_the_q31_build_with_the_float32_verdicts(tmp_path, firmware):
+    """--arith q31 evaluates the q31 C (its own generate-firmware output): the same
+    detections, isolations and fault-free time as the float32 build on the same runs."""
+    from codegen.firmware_fixed import generate_fixed
+    q31 = tmp_path / "fly_safe_q31"
+    generate_fixed(out=q31, cases=[("short sine", "sine", None)], log=lambda m: None)
+    spec = write(tmp_path, Q31_SPEC)
+    base = ["campaign", str(spec), "--workers", "0", "--no-progress"]
+    assert tvcfdi(base + ["--out", str(tmp_path / "f"), "--firmware", str(firmware)]) == 0
+    assert tvcfdi(base + ["--out", str(tmp_path / "q"), "--firmware", str(q31), "--arith", "q31"]) == 0
+    f, q = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("f", "q"))
+    assert (f["arith"], q["arith"]) == ("float32", "q31")
+    fb, qb = f["cases"]["beta@0.5"], q["cases"]["beta@0.5"]
+    assert qb["faults"]["beta"]["isolated"] == fb["faults"]["beta"]["isolated"] == 1
+    assert qb["fault_free_s"] == fb["fault_free_s"] and qb["false_alarms"] == fb["false_alarms"] == 0
+    with pytest.raises(SystemExit) as bad:         # argparse: usage and exit status 2
+        tvcfdi(base + ["--out", str(tmp_path / "x"), "--arith", "q15"])
+    assert bad.value.code == 2 and not (tmp_path / "x").exists()

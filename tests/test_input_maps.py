@@ -75,7 +75,7 @@ def test_map_lowers_the_envelope_floor_of_the_beta_residuals(tmp_path):
     start = text.index("[fdi.input_maps.beta]")
     end = text.index("\n[", start + 1)
     plain = tmp_path / "no_map.toml"
-    plain.write_text(text[:start] + text[end + 1:])
+    plain.write_text((text[:start] + text[end + 1:]).replace('signal = "beta_map"', 'signal = "beta"'))
     log = simulate(None, experiment="step", seed=7, progress=False, axes=("pitch", "yaw"),
                    profile_params={"amplitudes_deg": [8.5, 9.0]})
     peaks = []

@@ -3,6 +3,7 @@ a residual that reads a lagging sensor reads its other inputs through the same
 dynamics D, so that it computes D r exactly: the lag leaves no term of its own."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -22,8 +23,13 @@ def _config(dynamics):
     """The default configuration with ``dynamics`` and no input map: the map is
     static and nonlinear, so it does not commute with D (tests/test_input_maps.py)."""
     cfg = load_config()
-    fdi = parse_fdi(dict(cfg.raw["fdi"], sensor_dynamics=dynamics, input_maps={}), f"{cfg.path} [fdi]",
-                    cfg.sample_rate_hz)
+    residuals = copy.deepcopy(cfg.raw["fdi"]["residuals"])
+    for limits in residuals.values():   # the adaptive thresholds read the plain beta then, and no
+        limits.pop("trim", None)        # start-up trim (an offset taken after D is not D's)
+        if limits.get("adaptive", {}).get("signal") == "beta_map":
+            limits["adaptive"]["signal"] = "beta"
+    fdi = parse_fdi(dict(cfg.raw["fdi"], sensor_dynamics=dynamics, input_maps={}, residuals=residuals),
+                    f"{cfg.path} [fdi]", cfg.sample_rate_hz)
     return dataclasses.replace(cfg, fdi=fdi)
 
 

@@ -37,9 +37,13 @@ def with_trim(text, residual, trim):
 def configs(tmp_path_factory):
     d = tmp_path_factory.mktemp("trim")
     out = {}
-    # r3_MA at the threshold it had before the trim (0.58 mm / 50): the biases below are sized to it
+    # r3_MA at the threshold it had before the trim (0.58 mm / 50): the biases below are sized to it;
+    # r2_MA and r1p_MA as before their trims (fixed 14 / 16 mrad), so that r3_MA's is the only trim
     text = CONFIG.read_text()
     text = with_residual_option(with_residual_option(text, "r3_MA", "threshold", "0.00058"), "r3_MA", "persistence", "50")
+    for other, threshold in (("r2_MA", "0.014"), ("r1p_MA", "0.016")):
+        text = with_residual_option(with_residual_option(with_trim(text, other, None), other, "adaptive", None),
+                                    other, "threshold", threshold)
     for name, trim in (("plain", None), ("trim", f"{{ samples = {M}, limit = {LIMIT} }}")):
         out[name] = d / f"{name}.toml"
         out[name].write_text(with_trim(text, "r3_MA", trim))

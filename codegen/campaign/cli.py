@@ -1,6 +1,6 @@
 """``tvcfdi campaign`` and ``tvcfdi thresholds``.
 
-    tvcfdi campaign SPEC.toml --out DIR [--scheduler ADDRESS] [--workers N] [--config FILE]
+    tvcfdi campaign SPEC.toml --out DIR [--scheduler ADDRESS] [--workers N] [--config FILE] [--arith q31]
     tvcfdi thresholds SPEC.toml --out FILE.toml [--runs DIR] [--config FILE] [--workers N] [--scheduler ADDRESS]
 
 campaign: every case of SPEC once per seed, simulated by the bench twin and
@@ -13,6 +13,7 @@ Bad input exits 2 naming the file, the case and the key.
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from sim_harness.verify.device import DeviceError
 from codegen.campaign import compare as compare_module
 from codegen.campaign.compare import compare, load_summary
 from codegen.campaign.runner import run_campaign
-from codegen.campaign.spec import CampaignError, load_campaign
+from codegen.campaign.spec import ARITHS, CampaignError, load_campaign
 from codegen.campaign.store import ResultStore, StoreError
 from codegen.campaign.thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
 
@@ -41,6 +42,8 @@ def _common(p):
 def add_campaign_arguments(p):
     _common(p)
     p.add_argument("--out", required=True, help="results directory (new, empty, or this campaign's to resume)")
+    p.add_argument("--arith", choices=ARITHS, help="arithmetic of the generated C the runs evaluate "
+                                                   "(default: the spec's [campaign] arith, else float32)")
 
 
 def add_threshold_arguments(p):
@@ -52,7 +55,9 @@ def add_threshold_arguments(p):
 def _load(args):
     if args.workers < 0:
         raise CampaignError("<command line>", "--workers", f"must be >= 0, got {args.workers}")
-    return load_campaign(args.spec, args.config)
+    campaign = load_campaign(args.spec, args.config)
+    arith = getattr(args, "arith", None)
+    return dataclasses.replace(campaign, arith=arith) if arith else campaign
 
 
 def _fail(command, exc):
@@ -77,9 +82,10 @@ def format_summary(summary):
         if w is not None:
             lines.append(f"  largest fault-free {what} {w['ratio']:.3f} ({w['axis']} {w['residual']}, {w['case']}; "
                          "a false alarm at 1)")
-    if summary["min_detectable"]:
-        lines.append("  smallest detected in >= 90 %: " + ", ".join(
-            f"{k} {'-' if v is None else f'{v:g}'}" for k, v in summary["min_detectable"].items()))
+    for key, what in (("min_detectable", "detected"), ("min_isolated", "isolated")):
+        if summary.get(key):
+            lines.append(f"  smallest {what} in >= 90 %: " + ", ".join(
+                f"{k} {'-' if v is None else f'{v:g}'}" for k, v in summary[key].items()))
     return "\n".join(lines)
 
 
