@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   ccf9d9faa47ad718756b3384a5f6b449fbb73fd355e6da274219733543553c62
+ *   18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,12 +22,12 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "ccf9d9faa47ad718756b3384a5f6b449fbb73fd355e6da274219733543553c62"
+#define FDI_FLY_SAFE_DIGEST "18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
-#define FDI_FLY_SAFE_N_SIGNALS 15u    /* chain signals per axis (raw first) */
-#define FDI_FLY_SAFE_N_DERIVED 9u    /* derived signals per axis */
+#define FDI_FLY_SAFE_N_SIGNALS 16u    /* chain signals per axis (raw first) */
+#define FDI_FLY_SAFE_N_DERIVED 10u    /* derived signals per axis */
 #define FDI_FLY_SAFE_N_TERMS 10u      /* residual terms per axis */
 #define FDI_FLY_SAFE_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_N_BANKS 2u      /* banks per axis, one status word each */
@@ -65,18 +65,19 @@ extern "C" {
 #define FDI_FLY_SAFE_SIG_I_MEAS_2_LP 7u  /* analog low-pass of i_meas_2 */
 #define FDI_FLY_SAFE_SIG_I_REF_LP 8u  /* analog low-pass of i_ref */
 #define FDI_FLY_SAFE_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
-#define FDI_FLY_SAFE_SIG_Y_A_LP 10u  /* analog low-pass of y_a */
-#define FDI_FLY_SAFE_SIG_THETA_AS_BETA 11u  /* beta sensor dynamics applied to theta */
-#define FDI_FLY_SAFE_SIG_THETA_LP 12u  /* alignment low-pass of theta */
-#define FDI_FLY_SAFE_SIG_BETA_LP 13u  /* alignment low-pass of beta */
-#define FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
+#define FDI_FLY_SAFE_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's) of beta */
+#define FDI_FLY_SAFE_SIG_Y_A_LP 11u  /* analog low-pass of y_a */
+#define FDI_FLY_SAFE_SIG_THETA_AS_BETA 12u  /* beta sensor dynamics applied to theta */
+#define FDI_FLY_SAFE_SIG_THETA_LP 13u  /* alignment low-pass of theta */
+#define FDI_FLY_SAFE_SIG_BETA_MAP_LP 14u  /* alignment low-pass of beta_map */
+#define FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA 15u  /* beta sensor dynamics applied to y_a_lp */
 
 /* Residuals of one axis, index into res[] (bank by bank) */
 #define FDI_FLY_SAFE_RES_R1_PS 0u  /* A, bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */
 #define FDI_FLY_SAFE_RES_R2_PS 1u  /* A, bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
-#define FDI_FLY_SAFE_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
+#define FDI_FLY_SAFE_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta_map) */
 #define FDI_FLY_SAFE_RES_R3_MA 3u  /* m, bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
-#define FDI_FLY_SAFE_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
+#define FDI_FLY_SAFE_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_map_lp) + Q(y_a_lp_as_beta) */
 
 /* Banks of one axis, index into status[] */
 #define FDI_FLY_SAFE_BANK_POWER_STAGE 0u
@@ -118,7 +119,7 @@ extern "C" {
 typedef struct {
     float range_lo[FDI_FLY_SAFE_N_RAW];               /* validity range of each raw reading */
     float range_hi[FDI_FLY_SAFE_N_RAW];
-    float derived[FDI_FLY_SAFE_N_DERIVED][5];         /* derived signal biquads */
+    float derived[FDI_FLY_SAFE_N_DERIVED][5];         /* derived signal biquads (input maps: term coefficients) */
     float term_b[FDI_FLY_SAFE_N_TERMS][3];            /* residual term numerators b0, b1, b2 */
     float res_a[FDI_FLY_SAFE_N_RESIDUALS][2];         /* residual denominators a1, a2 */
     float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up (unit of the residual) */
@@ -156,6 +157,7 @@ typedef struct {
     uint16_t trim_left[FDI_FLY_SAFE_N_RESIDUALS];  /* start-up trim: window samples still to sum (0: trimmed) */
     float trim_sum[FDI_FLY_SAFE_N_RESIDUALS];      /* sum of the raw residual over the window so far */
     float trim_offset[FDI_FLY_SAFE_N_RESIDUALS];   /* offset subtracted from the residual (0 until trimmed) */
+    float partner[1];   /* input maps: the other axis's reading (held, previous sample); fdi_fly_safe_step sets it */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_axis_state_t;
@@ -200,6 +202,10 @@ uint32_t fdi_fly_safe_yaw_mechanical_step(fdi_fly_safe_axis_state_t *st, float r
 /* Preprocess and every bank: res [N_RESIDUALS], status [N_BANKS]. */
 void fdi_fly_safe_yaw_step(fdi_fly_safe_axis_state_t *st, const float raw[FDI_FLY_SAFE_N_RAW],
                            float res[FDI_FLY_SAFE_N_RESIDUALS], uint32_t status[FDI_FLY_SAFE_N_BANKS]);
+
+/* Input maps read the other axis's held reading of the previous sample: call before
+ * the per-axis entry points of a sample (fdi_fly_safe_step calls it itself). */
+void fdi_fly_safe_partners(fdi_fly_safe_axis_state_t axis[FDI_FLY_SAFE_N_AXES]);
 
 /* Name of fault index `fault` of bank `bank` ("" if out of range). */
 const char *fdi_fly_safe_fault_name(uint32_t bank, uint32_t fault);

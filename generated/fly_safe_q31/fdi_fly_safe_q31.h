@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   ccf9d9faa47ad718756b3384a5f6b449fbb73fd355e6da274219733543553c62
+ *   18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "ccf9d9faa47ad718756b3384a5f6b449fbb73fd355e6da274219733543553c62"
+#define FDI_FLY_SAFE_Q31_DIGEST "18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -31,8 +31,8 @@ extern "C" {
 
 #define FDI_FLY_SAFE_Q31_N_AXES 2u
 #define FDI_FLY_SAFE_Q31_N_RAW 6u        /* raw readings per axis */
-#define FDI_FLY_SAFE_Q31_N_SIGNALS 15u    /* chain signals per axis (raw first) */
-#define FDI_FLY_SAFE_Q31_N_DERIVED 9u    /* derived signals per axis */
+#define FDI_FLY_SAFE_Q31_N_SIGNALS 16u    /* chain signals per axis (raw first) */
+#define FDI_FLY_SAFE_Q31_N_DERIVED 10u    /* derived signals per axis */
 #define FDI_FLY_SAFE_Q31_N_TERMS 10u      /* residual terms per axis */
 #define FDI_FLY_SAFE_Q31_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_Q31_N_BANKS 2u      /* banks per axis, one status word each */
@@ -86,15 +86,17 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_I_REF_LP 4.4703483581542969e-08
 #define FDI_FLY_SAFE_Q31_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_DOT_F 4.908738521234052e-05
-#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP 10u  /* analog low-pass of y_a */
+#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's) of beta */
+#define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_MAP 6.1035156250000005e-10
+#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP 11u  /* analog low-pass of y_a */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP 5.9604644775390626e-11
-#define FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA 11u  /* beta sensor dynamics applied to theta */
+#define FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA 12u  /* beta sensor dynamics applied to theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_AS_BETA 3.8349519697141032e-07
-#define FDI_FLY_SAFE_Q31_SIG_THETA_LP 12u  /* alignment low-pass of theta */
+#define FDI_FLY_SAFE_Q31_SIG_THETA_LP 13u  /* alignment low-pass of theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_LP 3.8349519697141032e-07
-#define FDI_FLY_SAFE_Q31_SIG_BETA_LP 13u  /* alignment low-pass of beta */
-#define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_LP 6.1035156250000005e-10
-#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
+#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP 14u  /* alignment low-pass of beta_map */
+#define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_MAP_LP 1.2207031250000001e-09
+#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA 15u  /* beta sensor dynamics applied to y_a_lp */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP_AS_BETA 5.9604644775390626e-11
 
 /* Residuals of one axis: index into res[] (bank by bank), residual units per integer */
@@ -102,11 +104,11 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R1_PS 5.9604644775390625e-08  /* A per integer */
 #define FDI_FLY_SAFE_Q31_RES_R2_PS 1u  /* A, bank power_stage, order 0: Q(i_meas_1_lp) + Q(i_meas_2_lp) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R2_PS 5.9604644775390625e-08  /* A per integer */
-#define FDI_FLY_SAFE_Q31_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta) */
+#define FDI_FLY_SAFE_Q31_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta_map) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R2_MA 2.9802322387695312e-08  /* rad per integer */
 #define FDI_FLY_SAFE_Q31_RES_R3_MA 3u  /* m, bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R3_MA 9.3132257461547852e-10  /* m per integer */
-#define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_lp) + Q(y_a_lp_as_beta) */
+#define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_map_lp) + Q(y_a_lp_as_beta) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R1P_MA 3.7252902984619141e-09  /* rad per integer */
 
 /* Banks of one axis, index into status[] */
@@ -180,6 +182,7 @@ typedef struct {
     uint16_t trim_left[FDI_FLY_SAFE_Q31_N_RESIDUALS];  /* start-up trim: window samples still to sum (0: trimmed) */
     int64_t trim_sum[FDI_FLY_SAFE_Q31_N_RESIDUALS];    /* exact sum of the raw residual over the window so far */
     int32_t trim_offset[FDI_FLY_SAFE_Q31_N_RESIDUALS]; /* offset subtracted from the residual (0 until trimmed) */
+    int32_t partner[1];   /* input maps: the other axis's stored reading (held, previous sample); fdi_fly_safe_q31_step sets it */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_q31_axis_state_t;
@@ -219,6 +222,10 @@ uint32_t fdi_fly_safe_q31_yaw_mechanical_step(fdi_fly_safe_q31_axis_state_t *st,
 /* Preprocess and every bank: res [N_RESIDUALS], status [N_BANKS]. */
 void fdi_fly_safe_q31_yaw_step(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW],
                                int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS], uint32_t status[FDI_FLY_SAFE_Q31_N_BANKS]);
+
+/* Input maps read the other axis's held reading of the previous sample: call before
+ * the per-axis entry points of a sample (fdi_fly_safe_q31_step calls it itself). */
+void fdi_fly_safe_q31_partners(fdi_fly_safe_q31_axis_state_t axis[FDI_FLY_SAFE_Q31_N_AXES]);
 
 
 /* Name of fault index `fault` of bank `bank` ("" if out of range). */
