@@ -535,22 +535,18 @@ static inline float trim(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe
  * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
  * `persistence` samples fires it, as many samples within clear it (a sample
  * over threshold counts `up`: 1, or a fast count's step). A sample
- * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Sets
- * its bit in *loud unless it is quiet: not inhibited, count 0 and
- * |r| < QUIET_FRACTION x threshold, and the noise statistic at most a
- * quarter of its level (rms change at most half of it). Returns
+ * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
  * the bank's fired mask with this residual's bit updated. `threshold`: the
  * fixed one, or the adaptive one of this sample. */
 static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st, uint32_t i,
                                 uint32_t bit, float r, float threshold, uint32_t up, uint32_t window, uint32_t noisy, uint32_t fired_in,
-                                uint32_t *inhibited, uint32_t *loud)
+                                uint32_t *inhibited)
 {
     uint32_t fired = fired_in;
     if (((st->inhibited_inputs & DEPENDS[i]) != 0u) || (window != 0u)) {  /* window: start-up trim */
         st->count[i] = 0u;
         st->noise_var[i] = 0.0f;
         *inhibited |= bit;
-        *loud |= bit;
         return fired & ~bit;
     }
     if ((fabsf(r) > threshold) || (noisy != 0u)) {  /* = (r > t || r < -t), false for NaN */
@@ -569,12 +565,25 @@ static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_f
             fired &= ~bit;
         }
     }
-    if ((st->count[i] != 0u) || !(fabsf(r) < (FDI_FLY_SAFE_QUIET_FRACTION * threshold))
-        || (st->noise_var[i] > (0.25f * c->noise_level[i]))) {
-        *loud |= bit;
-    }
     return fired;
 }
+
+/* Quiet test of residual i, bit `bit`, after evaluate() of this sample and
+ * not inhibited: 0u when it is quiet (count 0 and |r| < QUIET_FRACTION x
+ * threshold, and the noise statistic at most a quarter of its level: rms
+ * change at most half of it), else `bit` (loud). The bank runs it only
+ * for the residuals its fired pattern's DOUBT names (status_word). */
+static inline uint32_t loud_bit(const fdi_fly_safe_axis_coefficients_t *c, const fdi_fly_safe_axis_state_t *st, uint32_t i,
+                                uint32_t bit, float r, float threshold)
+{
+    uint32_t loud = 0u;
+    if ((st->count[i] != 0u) || !(fabsf(r) < (FDI_FLY_SAFE_QUIET_FRACTION * threshold))
+        || (st->noise_var[i] > (0.25f * c->noise_level[i]))) {
+        loud = bit;
+    }
+    return loud;
+}
+
 
 /* Status word of a bank from its fired and inhibited residual masks: the
  * low byte from PATTERN_STATUS (or INHIBITED), then the masks (docs/c-api.md).
@@ -613,7 +622,8 @@ static uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_BANK_POWER_STAGE];
     uint32_t inhibited = 0u;
-    uint32_t loud = 0u;
+    uint32_t loud;  /* inhibited, or failed its quiet test */
+    uint32_t ask;  /* residuals whose quiet test status_word reads */
     float r0;
     float r1;
     float t0;  /* threshold of r1_PS */
@@ -645,11 +655,23 @@ static uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_
     fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1_PS, 1u, r0, t0, fast_step(r0, t0, 2.0f, 4u), 0u,
                      noise_test(st, FDI_FLY_SAFE_RES_R1_PS, r0, 0.0009765625f /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R1_PS]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
     fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_PS, 2u, r1, t1, fast_step(r1, t1, 2.0f, 4u), 0u,
                      noise_test(st, FDI_FLY_SAFE_RES_R2_PS, r1, 0.0009765625f /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R2_PS]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
+    /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
+     * isolates a fault: not on the fault-free path); an inhibited residual is loud */
+    loud = inhibited;
+    ask = (uint32_t)DOUBT[FDI_FLY_SAFE_BANK_POWER_STAGE][fired] & ~inhibited;
+    if (ask != 0u) {
+        if ((ask & 1u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R1_PS, 1u, r0, t0);
+        }
+        if ((ask & 2u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R2_PS, 2u, r1, t1);
+        }
+    }
     res[0] = r0;
     res[1] = r1;
     return status_word(st, FDI_FLY_SAFE_BANK_POWER_STAGE, fired, inhibited, loud);
@@ -661,7 +683,8 @@ static uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_f
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_BANK_MECHANICAL];
     uint32_t inhibited = 0u;
-    uint32_t loud = 0u;
+    uint32_t loud;  /* inhibited, or failed its quiet test */
+    uint32_t ask;  /* residuals whose quiet test status_word reads */
     float r0;
     float r1;
     float r2;
@@ -699,12 +722,27 @@ static uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_f
     fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_RES_R2_MA], fast_step(r0, c->threshold[FDI_FLY_SAFE_RES_R2_MA], 2.0f, 4u), 0u,
                      noise_test(st, FDI_FLY_SAFE_RES_R2_MA, r0, 0.00390625f /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R2_MA]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
     fired = evaluate(c, st, FDI_FLY_SAFE_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], fast_step(r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], 2.0f, 4u), w3,
                      noise_test(st, FDI_FLY_SAFE_RES_R3_MA, r1, 0.00390625f /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R3_MA]),
-                     fired, &inhibited, &loud);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], fast_step(r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], 2.0f, 4u), 0u, 0u, fired, &inhibited, &loud);
+                     fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], fast_step(r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], 2.0f, 4u), 0u, 0u, fired, &inhibited);
+    /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
+     * isolates a fault: not on the fault-free path); an inhibited residual is loud */
+    loud = inhibited;
+    ask = (uint32_t)DOUBT[FDI_FLY_SAFE_BANK_MECHANICAL][fired] & ~inhibited;
+    if (ask != 0u) {
+        if ((ask & 1u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_RES_R2_MA]);
+        }
+        if ((ask & 2u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA]);
+        }
+        if ((ask & 4u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA]);
+        }
+    }
     res[0] = r0;
     res[1] = r1;
     res[2] = r2;

@@ -673,22 +673,18 @@ static inline int32_t trim(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fl
  * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
  * `persistence` samples fires it, as many samples within clear it (a sample
  * over threshold counts `up`: 1, or a fast count's step). A sample
- * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Sets
- * its bit in *loud unless it is quiet: not inhibited, count 0 and
- * |r| < QUIET_FRACTION x threshold, and the noise statistic at most a
- * quarter of its level (rms change at most half of it). Returns
+ * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
  * the bank's fired mask with this residual's bit updated. `threshold`: the
  * fixed one, or the adaptive one of this sample. */
 static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
                                 uint32_t bit, int32_t r, int32_t threshold, uint32_t up, uint32_t window, uint32_t noisy, uint32_t fired_in,
-                                uint32_t *inhibited, uint32_t *loud)
+                                uint32_t *inhibited)
 {
     uint32_t fired = fired_in;
     if (((st->inhibited_inputs & DEPENDS[i]) != 0u) || (window != 0u)) {  /* window: start-up trim */
         st->count[i] = 0u;
         st->noise_var[i] = 0u;
         *inhibited |= bit;
-        *loud |= bit;
         return fired & ~bit;
     }
     if ((r > threshold) || (r < -threshold) || (noisy != 0u)) {
@@ -707,13 +703,26 @@ static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, f
             fired &= ~bit;
         }
     }
+    return fired;
+}
+
+/* Quiet test of residual i, bit `bit`, after evaluate() of this sample and
+ * not inhibited: 0u when it is quiet (count 0 and |r| < QUIET_FRACTION x
+ * threshold, and the noise statistic at most a quarter of its level: rms
+ * change at most half of it), else `bit` (loud). The bank runs it only
+ * for the residuals its fired pattern's DOUBT names (status_word). */
+static inline uint32_t loud_bit(const fdi_fly_safe_q31_axis_coefficients_t *c, const fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
+                                uint32_t bit, int32_t r, int32_t threshold)
+{
+    uint32_t loud = 0u;
     const int32_t level = (int32_t)(((int64_t)threshold * FDI_FLY_SAFE_Q31_QUIET_FRACTION_Q31) >> 31);  /* q t */
     if ((st->count[i] != 0u) || !((r < level) && (r > -level))
         || (st->noise_var[i] > (c->noise_level[i] >> 2))) {
-        *loud |= bit;
+        loud = bit;
     }
-    return fired;
+    return loud;
 }
+
 
 /* Status word of a bank from its fired and inhibited residual masks: the
  * low byte from PATTERN_STATUS (or INHIBITED), then the masks (docs/c-api.md).
@@ -752,7 +761,8 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_Q31_BANK_POWER_STAGE];
     uint32_t inhibited = 0u;
-    uint32_t loud = 0u;
+    uint32_t loud;  /* inhibited, or failed its quiet test */
+    uint32_t ask;  /* residuals whose quiet test status_word reads */
     int64_t acc;
     int32_t r0;
     int32_t r1;
@@ -791,11 +801,23 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
     fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0, fast_step(r0, t0, 2, 4u), 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R1_PS, r0, 10u /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R1_PS]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
     fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1, fast_step(r1, t1, 2, 4u), 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_PS, r1, 10u /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_PS]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
+    /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
+     * isolates a fault: not on the fault-free path); an inhibited residual is loud */
+    loud = inhibited;
+    ask = (uint32_t)DOUBT[FDI_FLY_SAFE_Q31_BANK_POWER_STAGE][fired] & ~inhibited;
+    if (ask != 0u) {
+        if ((ask & 1u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0);
+        }
+        if ((ask & 2u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1);
+        }
+    }
     res[0] = r0;
     res[1] = r1;
     return status_word(st, FDI_FLY_SAFE_Q31_BANK_POWER_STAGE, fired, inhibited, loud);
@@ -807,7 +829,8 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_Q31_BANK_MECHANICAL];
     uint32_t inhibited = 0u;
-    uint32_t loud = 0u;
+    uint32_t loud;  /* inhibited, or failed its quiet test */
+    uint32_t ask;  /* residuals whose quiet test status_word reads */
     int64_t acc;
     int32_t r0;
     int32_t r1;
@@ -845,12 +868,27 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA], fast_step(r0, c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA], 2, 4u), 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, 8u /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_MA]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
     fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], fast_step(r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], 2, 4u), w3,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, 8u /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R3_MA]),
-                     fired, &inhibited, &loud);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], fast_step(r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], 2, 4u), 0u, 0u, fired, &inhibited, &loud);
+                     fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], fast_step(r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], 2, 4u), 0u, 0u, fired, &inhibited);
+    /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
+     * isolates a fault: not on the fault-free path); an inhibited residual is loud */
+    loud = inhibited;
+    ask = (uint32_t)DOUBT[FDI_FLY_SAFE_Q31_BANK_MECHANICAL][fired] & ~inhibited;
+    if (ask != 0u) {
+        if ((ask & 1u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA]);
+        }
+        if ((ask & 2u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA]);
+        }
+        if ((ask & 4u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA]);
+        }
+    }
     res[0] = r0;
     res[1] = r1;
     res[2] = r2;
