@@ -534,12 +534,13 @@ static inline float trim(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe
 /* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
  * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
  * `persistence` samples fires it, as many samples within clear it (a sample
- * over threshold counts `up`: 1, or a fast count's step). A sample
+ * over threshold counts fast_step(r, threshold, ratio, step): 1, or a fast
+ * count's step; step 1u: no fast count). A sample
  * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
  * the bank's fired mask with this residual's bit updated. `threshold`: the
  * fixed one, or the adaptive one of this sample. */
 static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st, uint32_t i,
-                                uint32_t bit, float r, float threshold, uint32_t up, uint32_t window, uint32_t noisy, uint32_t fired_in,
+                                uint32_t bit, float r, float threshold, float ratio, uint32_t step, uint32_t window, uint32_t noisy, uint32_t fired_in,
                                 uint32_t *inhibited)
 {
     uint32_t fired = fired_in;
@@ -551,6 +552,7 @@ static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_f
     }
     if ((fabsf(r) > threshold) || (noisy != 0u)) {  /* = (r > t || r < -t), false for NaN */
         if (st->count[i] < c->persistence[i]) {
+            const uint32_t up = fast_step(r, threshold, ratio, step);  /* only while counting up */
             const uint32_t room = (uint32_t)c->persistence[i] - (uint32_t)st->count[i];
             st->count[i] = (up < room) ? (uint16_t)((uint32_t)st->count[i] + up) : c->persistence[i];
         }
@@ -652,11 +654,11 @@ static uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_
     /* r2_PS: adaptive threshold, low-pass of |i_meas_1_lp|, gain 0.15, low-pass 100 Hz */
     st->adapt[FDI_FLY_SAFE_RES_R2_PS] = (c->adapt[FDI_FLY_SAFE_RES_R2_PS][0] * fabsf(st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1_LP])) + (c->adapt[FDI_FLY_SAFE_RES_R2_PS][1] * st->adapt[FDI_FLY_SAFE_RES_R2_PS]);
     t1 = c->threshold[FDI_FLY_SAFE_RES_R2_PS] + st->adapt[FDI_FLY_SAFE_RES_R2_PS];
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1_PS, 1u, r0, t0, fast_step(r0, t0, 2.0f, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1_PS, 1u, r0, t0, 2.0f, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_RES_R1_PS, r0, 0.0009765625f /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R1_PS]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_PS, 2u, r1, t1, fast_step(r1, t1, 2.0f, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_PS, 2u, r1, t1, 2.0f, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_RES_R2_PS, r1, 0.0009765625f /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R2_PS]),
                      fired, &inhibited);
@@ -719,15 +721,15 @@ static uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_f
     st->res_z1[FDI_FLY_SAFE_RES_R1P_MA] = r2;
 
     r1 = trim(c, st, FDI_FLY_SAFE_RES_R3_MA, r1, &w3);  /* start-up trim, 256 samples */
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_RES_R2_MA], fast_step(r0, c->threshold[FDI_FLY_SAFE_RES_R2_MA], 2.0f, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_RES_R2_MA], 2.0f, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_RES_R2_MA, r0, 0.00390625f /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R2_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], fast_step(r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], 2.0f, 4u), w3,
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], 2.0f, 4u /* fast count */, w3,
                      noise_test(st, FDI_FLY_SAFE_RES_R3_MA, r1, 0.00390625f /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_RES_R3_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], fast_step(r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], 2.0f, 4u), 0u, 0u, fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_RES_R1P_MA], 2.0f, 4u /* fast count */, 0u, 0u, fired, &inhibited);
     /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
      * isolates a fault: not on the fault-free path); an inhibited residual is loud */
     loud = inhibited;

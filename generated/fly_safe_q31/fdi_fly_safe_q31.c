@@ -672,12 +672,13 @@ static inline int32_t trim(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fl
 /* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
  * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
  * `persistence` samples fires it, as many samples within clear it (a sample
- * over threshold counts `up`: 1, or a fast count's step). A sample
+ * over threshold counts fast_step(r, threshold, ratio, step): 1, or a fast
+ * count's step; step 1u: no fast count). A sample
  * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
  * the bank's fired mask with this residual's bit updated. `threshold`: the
  * fixed one, or the adaptive one of this sample. */
 static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
-                                uint32_t bit, int32_t r, int32_t threshold, uint32_t up, uint32_t window, uint32_t noisy, uint32_t fired_in,
+                                uint32_t bit, int32_t r, int32_t threshold, int64_t ratio, uint32_t step, uint32_t window, uint32_t noisy, uint32_t fired_in,
                                 uint32_t *inhibited)
 {
     uint32_t fired = fired_in;
@@ -689,6 +690,7 @@ static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     }
     if ((r > threshold) || (r < -threshold) || (noisy != 0u)) {
         if (st->count[i] < c->persistence[i]) {
+            const uint32_t up = fast_step(r, threshold, ratio, step);  /* only while counting up */
             const uint32_t room = (uint32_t)c->persistence[i] - (uint32_t)st->count[i];
             st->count[i] = (up < room) ? (uint16_t)((uint32_t)st->count[i] + up) : c->persistence[i];
         }
@@ -798,11 +800,11 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
     t1 = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R2_PS]
                  + (int64_t)finish(acc, c->adapt_post[FDI_FLY_SAFE_Q31_RES_R2_PS], 0u, &st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R2_PS],
                                    &st->adapt_y2[FDI_FLY_SAFE_Q31_RES_R2_PS]));
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0, fast_step(r0, t0, 2, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0, 2, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R1_PS, r0, 10u /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R1_PS]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1, fast_step(r1, t1, 2, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1, 2, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_PS, r1, 10u /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_PS]),
                      fired, &inhibited);
@@ -865,15 +867,15 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     r2 = finish(acc, c->res_post[FDI_FLY_SAFE_Q31_RES_R1P_MA], 1u, &st->res_y1[FDI_FLY_SAFE_Q31_RES_R1P_MA], &st->res_y2[FDI_FLY_SAFE_Q31_RES_R1P_MA]);
 
     r1 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, &w3);  /* start-up trim, 256 samples */
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA], fast_step(r0, c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA], 2, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA], 2, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, 8u /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], fast_step(r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], 2, 4u), w3,
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], 2, 4u /* fast count */, w3,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, 8u /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R3_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], fast_step(r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], 2, 4u), 0u, 0u, fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA], 2, 4u /* fast count */, 0u, 0u, fired, &inhibited);
     /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
      * isolates a fault: not on the fault-free path); an inhibited residual is loud */
     loud = inhibited;
