@@ -734,8 +734,8 @@ static inline uint32_t loud_bit(const fdi_fly_safe_q31_axis_coefficients_t *c, c
  * fault the pattern isolates) that is loud or has fired since the bank last
  * had nothing fired (seen[bank]) demotes "isolated" to "detected" and
  * restarts the hold. */
-static uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
-                            uint32_t loud)
+static inline uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
+                                   uint32_t loud)
 {
     const uint32_t seen = (fired != 0u) ? ((uint32_t)st->seen[bank] | fired) : 0u;
     const uint32_t doubt = (uint32_t)DOUBT[bank][fired] & (loud | seen);
