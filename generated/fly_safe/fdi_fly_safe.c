@@ -595,26 +595,35 @@ static inline uint32_t loud_bit(const fdi_fly_safe_axis_coefficients_t *c, const
  * fault the pattern isolates) that is loud or has fired since the bank last
  * had nothing fired (seen[bank]) demotes "isolated" to "detected" and
  * restarts the hold. */
+/* Fast path, nothing fired at this sample nor at the last one (fault-free):
+ * pattern 0 isolates no fault, so nothing can be demoted; seen is 0 and the
+ * hold counts on. */
 static inline uint32_t status_word(fdi_fly_safe_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
                                    uint32_t loud)
 {
-    const uint32_t seen = (fired != 0u) ? ((uint32_t)st->seen[bank] | fired) : 0u;
-    const uint32_t doubt = (uint32_t)DOUBT[bank][fired] & (loud | seen);
-
     uint32_t low = (inhibited != 0u) ? (FDI_FLY_SAFE_STATE_INHIBITED | (FDI_FLY_SAFE_NO_FAULT << 4))
                                      : (uint32_t)PATTERN_STATUS[bank][fired];
-    if ((fired != (uint32_t)st->fired[bank]) || (doubt != 0u)) {
-        st->settle[bank] = 0u;
-    } else if (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD) {
-        st->settle[bank]++;
+    if ((fired | (uint32_t)st->fired[bank]) == 0u) {
+        if (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD) {
+            st->settle[bank]++;
+        }
+        st->seen[bank] = 0u;
     } else {
-        /* held long enough: settle stays at ISOLATION_HOLD */
+        const uint32_t seen = (fired != 0u) ? ((uint32_t)st->seen[bank] | fired) : 0u;
+        const uint32_t doubt = (uint32_t)DOUBT[bank][fired] & (loud | seen);
+        if ((fired != (uint32_t)st->fired[bank]) || (doubt != 0u)) {
+            st->settle[bank] = 0u;
+        } else if (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD) {
+            st->settle[bank]++;
+        } else {
+            /* held long enough: settle stays at ISOLATION_HOLD */
+        }
+        if (((low & 7u) == FDI_FLY_SAFE_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD)) {
+            low = FDI_FLY_SAFE_STATE_DETECTED | (low & 8u) | (FDI_FLY_SAFE_NO_FAULT << 4);
+        }
+        st->fired[bank] = (uint8_t)fired;
+        st->seen[bank] = (uint8_t)seen;
     }
-    if (((low & 7u) == FDI_FLY_SAFE_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD)) {
-        low = FDI_FLY_SAFE_STATE_DETECTED | (low & 8u) | (FDI_FLY_SAFE_NO_FAULT << 4);
-    }
-    st->fired[bank] = (uint8_t)fired;
-    st->seen[bank] = (uint8_t)seen;
     return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
 }
 
