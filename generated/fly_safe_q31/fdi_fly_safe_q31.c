@@ -388,12 +388,14 @@ static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int
 {
     const uint32_t shift = 31u - post;
 #if FDI_FLY_SAFE_Q31_ROUND_NEAREST
+    /* (acc + 2^(shift-1)) >> shift, rounded to nearest, as ((acc >> (shift-1)) + 1) >> 1:
+     * the same integer (the bits below shift-1 cannot carry into bit shift) and one
+     * variable 64-bit shift instead of two */
     const uint32_t below = shift - 1u;
-    const int64_t half = (int64_t)1 << below;
+    const int32_t y = sat32(((acc >> below) + 1) >> 1);
 #else
-    const int64_t half = 0;
+    const int32_t y = sat32(acc >> shift);
 #endif
-    const int32_t y = sat32((acc + half) >> shift);
     *y2 = *y1;
     if (ext != 0u) {
         const uint32_t up = post + 1u;
