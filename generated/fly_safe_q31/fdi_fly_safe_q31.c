@@ -398,11 +398,15 @@ static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int
 #endif
     *y2 = *y1;
     if (ext != 0u) {
+        /* Q63 state: acc clamped to [lo, hi] = [INT32_MIN 2^shift, (INT32_MAX + 1) 2^shift - 1],
+         * i.e. to where floor(acc / 2^shift) fits in int32 (the limits only when it does not) */
         const uint32_t up = post + 1u;
-        const int64_t unit = (int64_t)1 << shift;
-        const int64_t lo = (int64_t)INT32_MIN * unit;
-        const int64_t hi = ((int64_t)INT32_MAX * unit) + (unit - 1);
-        const int64_t c = (acc < lo) ? lo : ((acc > hi) ? hi : acc);
+        const int64_t q = acc >> shift;
+        int64_t c = acc;
+        if ((q > (int64_t)INT32_MAX) || (q < (int64_t)INT32_MIN)) {
+            const int64_t unit = (int64_t)1 << shift;
+            c = (q < 0) ? ((int64_t)INT32_MIN * unit) : (((int64_t)INT32_MAX * unit) + (unit - 1));
+        }
         *y1 = c * ((int64_t)1 << up);
     } else {
         *y1 = (int64_t)y;
