@@ -405,7 +405,9 @@ static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int
         int64_t c = acc;
         if ((q > (int64_t)INT32_MAX) || (q < (int64_t)INT32_MIN)) {
             const int64_t unit = (int64_t)1 << shift;
-            c = (q < 0) ? ((int64_t)INT32_MIN * unit) : (((int64_t)INT32_MAX * unit) + (unit - 1));
+            const int64_t lo = (int64_t)INT32_MIN * unit;
+            const int64_t hi = ((int64_t)INT32_MAX * unit) + (unit - 1);
+            c = (q < 0) ? lo : hi;
         }
         *y1 = c * ((int64_t)1 << up);
     } else {
