@@ -398,19 +398,27 @@ static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int
 {
     const uint32_t shift = 31u - post;
 #if FDI_FLY_SAFE_Q31_ROUND_NEAREST
+    /* (acc + 2^(shift-1)) >> shift, rounded to nearest, as ((acc >> (shift-1)) + 1) >> 1:
+     * the same integer (the bits below shift-1 cannot carry into bit shift) and one
+     * variable 64-bit shift instead of two */
     const uint32_t below = shift - 1u;
-    const int64_t half = (int64_t)1 << below;
+    const int32_t y = sat32(((acc >> below) + 1) >> 1);
 #else
-    const int64_t half = 0;
+    const int32_t y = sat32(acc >> shift);
 #endif
-    const int32_t y = sat32((acc + half) >> shift);
     *y2 = *y1;
     if (ext != 0u) {
+        /* Q63 state: acc clamped to [lo, hi] = [INT32_MIN 2^shift, (INT32_MAX + 1) 2^shift - 1],
+         * i.e. to where floor(acc / 2^shift) fits in int32 (the limits only when it does not) */
         const uint32_t up = post + 1u;
-        const int64_t unit = (int64_t)1 << shift;
-        const int64_t lo = (int64_t)INT32_MIN * unit;
-        const int64_t hi = ((int64_t)INT32_MAX * unit) + (unit - 1);
-        const int64_t c = (acc < lo) ? lo : ((acc > hi) ? hi : acc);
+        const int64_t q = acc >> shift;
+        int64_t c = acc;
+        if ((q > (int64_t)INT32_MAX) || (q < (int64_t)INT32_MIN)) {
+            const int64_t unit = (int64_t)1 << shift;
+            const int64_t lo = (int64_t)INT32_MIN * unit;
+            const int64_t hi = ((int64_t)INT32_MAX * unit) + (unit - 1);
+            c = (q < 0) ? lo : hi;
+        }
         *y1 = c * ((int64_t)1 << up);
     } else {
         *y1 = (int64_t)y;
@@ -698,27 +706,25 @@ static inline int32_t trim(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fl
 /* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
  * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
  * `persistence` samples fires it, as many samples within clear it (a sample
- * over threshold counts `up`: 1, or a fast count's step). A sample
- * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Sets
- * its bit in *loud unless it is quiet: not inhibited, count 0 and
- * |r| < QUIET_FRACTION x threshold, and the noise statistic at most a
- * quarter of its level (rms change at most half of it). Returns
+ * over threshold counts fast_step(r, threshold, ratio, step): 1, or a fast
+ * count's step; step 1u: no fast count). A sample
+ * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
  * the bank's fired mask with this residual's bit updated. `threshold`: the
  * fixed one, or the adaptive one of this sample. */
 static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
-                                uint32_t bit, int32_t r, int32_t threshold, uint32_t up, uint32_t window, uint32_t noisy, uint32_t fired_in,
-                                uint32_t *inhibited, uint32_t *loud)
+                                uint32_t bit, int32_t r, int32_t threshold, int64_t ratio, uint32_t step, uint32_t window, uint32_t noisy, uint32_t fired_in,
+                                uint32_t *inhibited)
 {
     uint32_t fired = fired_in;
     if (((st->inhibited_inputs & DEPENDS[i]) != 0u) || (window != 0u)) {  /* window: start-up trim */
         st->count[i] = 0u;
         st->noise_var[i] = 0u;
         *inhibited |= bit;
-        *loud |= bit;
         return fired & ~bit;
     }
     if ((r > threshold) || (r < -threshold) || (noisy != 0u)) {
         if (st->count[i] < c->persistence[i]) {
+            const uint32_t up = fast_step(r, threshold, ratio, step);  /* only while counting up */
             const uint32_t room = (uint32_t)c->persistence[i] - (uint32_t)st->count[i];
             st->count[i] = (up < room) ? (uint16_t)((uint32_t)st->count[i] + up) : c->persistence[i];
         }
@@ -733,13 +739,26 @@ static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, f
             fired &= ~bit;
         }
     }
+    return fired;
+}
+
+/* Quiet test of residual i, bit `bit`, after evaluate() of this sample and
+ * not inhibited: 0u when it is quiet (count 0 and |r| < QUIET_FRACTION x
+ * threshold, and the noise statistic at most a quarter of its level: rms
+ * change at most half of it), else `bit` (loud). The bank runs it only
+ * for the residuals its fired pattern's DOUBT names (status_word). */
+static inline uint32_t loud_bit(const fdi_fly_safe_q31_axis_coefficients_t *c, const fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
+                                uint32_t bit, int32_t r, int32_t threshold)
+{
+    uint32_t loud = 0u;
     const int32_t level = (int32_t)(((int64_t)threshold * FDI_FLY_SAFE_Q31_QUIET_FRACTION_Q31) >> 31);  /* q t */
     if ((st->count[i] != 0u) || !((r < level) && (r > -level))
         || (st->noise_var[i] > (c->noise_level[i] >> 2))) {
-        *loud |= bit;
+        loud = bit;
     }
-    return fired;
+    return loud;
 }
+
 
 /* Status word of a bank from its fired and inhibited residual masks: the
  * low byte from PATTERN_STATUS (or INHIBITED), then the masks (docs/c-api.md).
@@ -749,26 +768,35 @@ static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, f
  * fault the pattern isolates) that is loud or has fired since the bank last
  * had nothing fired (seen[bank]) demotes "isolated" to "detected" and
  * restarts the hold. */
-static uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
-                            uint32_t loud)
+/* Fast path, nothing fired at this sample nor at the last one (fault-free):
+ * pattern 0 isolates no fault, so nothing can be demoted; seen is 0 and the
+ * hold counts on. */
+static inline uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
+                                   uint32_t loud)
 {
-    const uint32_t seen = (fired != 0u) ? ((uint32_t)st->seen[bank] | fired) : 0u;
-    const uint32_t doubt = (uint32_t)DOUBT[bank][fired] & (loud | seen);
-
     uint32_t low = (inhibited != 0u) ? (FDI_FLY_SAFE_Q31_STATE_INHIBITED | (FDI_FLY_SAFE_Q31_NO_FAULT << 4))
                                      : (uint32_t)PATTERN_STATUS[bank][fired];
-    if ((fired != (uint32_t)st->fired[bank]) || (doubt != 0u)) {
-        st->settle[bank] = 0u;
-    } else if (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD) {
-        st->settle[bank]++;
+    if ((fired | (uint32_t)st->fired[bank]) == 0u) {
+        if (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD) {
+            st->settle[bank]++;
+        }
+        st->seen[bank] = 0u;
     } else {
-        /* held long enough: settle stays at ISOLATION_HOLD */
+        const uint32_t seen = (fired != 0u) ? ((uint32_t)st->seen[bank] | fired) : 0u;
+        const uint32_t doubt = (uint32_t)DOUBT[bank][fired] & (loud | seen);
+        if ((fired != (uint32_t)st->fired[bank]) || (doubt != 0u)) {
+            st->settle[bank] = 0u;
+        } else if (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD) {
+            st->settle[bank]++;
+        } else {
+            /* held long enough: settle stays at ISOLATION_HOLD */
+        }
+        if (((low & 7u) == FDI_FLY_SAFE_Q31_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD)) {
+            low = FDI_FLY_SAFE_Q31_STATE_DETECTED | (low & 8u) | (FDI_FLY_SAFE_Q31_NO_FAULT << 4);
+        }
+        st->fired[bank] = (uint8_t)fired;
+        st->seen[bank] = (uint8_t)seen;
     }
-    if (((low & 7u) == FDI_FLY_SAFE_Q31_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD)) {
-        low = FDI_FLY_SAFE_Q31_STATE_DETECTED | (low & 8u) | (FDI_FLY_SAFE_Q31_NO_FAULT << 4);
-    }
-    st->fired[bank] = (uint8_t)fired;
-    st->seen[bank] = (uint8_t)seen;
     return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
 }
 
@@ -778,7 +806,8 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_Q31_BANK_POWER_STAGE];
     uint32_t inhibited = 0u;
-    uint32_t loud = 0u;
+    uint32_t loud;  /* inhibited, or failed its quiet test */
+    uint32_t ask;  /* residuals whose quiet test status_word reads */
     int64_t acc;
     int32_t r0;
     int32_t r1;
@@ -814,14 +843,26 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
     t1 = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R2_PS]
                  + (int64_t)finish(acc, c->adapt_post[FDI_FLY_SAFE_Q31_RES_R2_PS], 0u, &st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R2_PS],
                                    &st->adapt_y2[FDI_FLY_SAFE_Q31_RES_R2_PS]));
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0, fast_step(r0, t0, 2, 4u), 0u,
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0, 2, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R1_PS, r0, 10u /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R1_PS]),
-                     fired, &inhibited, &loud);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1, fast_step(r1, t1, 2, 4u), 0u,
+                     fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1, 2, 4u /* fast count */, 0u,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_PS, r1, 10u /* 1024 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_PS]),
-                     fired, &inhibited, &loud);
+                     fired, &inhibited);
+    /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
+     * isolates a fault: not on the fault-free path); an inhibited residual is loud */
+    loud = inhibited;
+    ask = (uint32_t)DOUBT[FDI_FLY_SAFE_Q31_BANK_POWER_STAGE][fired] & ~inhibited;
+    if (ask != 0u) {
+        if ((ask & 1u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0);
+        }
+        if ((ask & 2u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1);
+        }
+    }
     res[0] = r0;
     res[1] = r1;
     return status_word(st, FDI_FLY_SAFE_Q31_BANK_POWER_STAGE, fired, inhibited, loud);
@@ -833,7 +874,8 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_Q31_BANK_MECHANICAL];
     uint32_t inhibited = 0u;
-    uint32_t loud = 0u;
+    uint32_t loud;  /* inhibited, or failed its quiet test */
+    uint32_t ask;  /* residuals whose quiet test status_word reads */
     int64_t acc;
     int32_t r0;
     int32_t r1;
@@ -887,15 +929,30 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     r0 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, &w2);  /* start-up trim, 256 samples */
     r1 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, &w3);  /* start-up trim, 256 samples */
     r2 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, r2, &w4);  /* start-up trim, 256 samples */
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, t2, fast_step(r0, t2, 2, 4u), w2,
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, t2, 2, 4u /* fast count */, w2,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, 8u /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_MA]),
-                     fired, &inhibited, &loud);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], fast_step(r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], 2, 4u), w3,
+                     fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], 2, 4u /* fast count */, w3,
                      noise_test(st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, 8u /* 256 samples */,
                                 c->noise_level[FDI_FLY_SAFE_Q31_RES_R3_MA]),
-                     fired, &inhibited, &loud);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, t4, fast_step(r2, t4, 2, 4u), w4, 0u, fired, &inhibited, &loud);
+                     fired, &inhibited);
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, t4, 2, 4u /* fast count */, w4, 0u, fired, &inhibited);
+    /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
+     * isolates a fault: not on the fault-free path); an inhibited residual is loud */
+    loud = inhibited;
+    ask = (uint32_t)DOUBT[FDI_FLY_SAFE_Q31_BANK_MECHANICAL][fired] & ~inhibited;
+    if (ask != 0u) {
+        if ((ask & 1u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, t2);
+        }
+        if ((ask & 2u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA]);
+        }
+        if ((ask & 4u) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, t4);
+        }
+    }
     res[0] = r0;
     res[1] = r1;
     res[2] = r2;
