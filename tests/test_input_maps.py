@@ -61,7 +61,7 @@ def test_the_map_removes_the_kinematic_error_of_the_simulated_gimbal():
 
 
 def test_default_configuration_carries_the_derived_terms():
-    maps = load_config().fdi.input_maps["beta"]
+    maps = load_config().fdi.input_maps["beta"]["terms"]
     for axis in ("pitch", "yaw"):
         derived = {(p, q): c for c, p, q in stroke_map(axis, **GEOMETRY)}
         assert {(p, q): c for c, p, q in maps[axis]} == pytest.approx(derived, rel=1e-6)
@@ -103,9 +103,9 @@ def test_bad_terms_name_the_key(tmp_path, capsys, terms, words):
 
 def test_a_map_that_leaves_out_an_axis_is_refused(tmp_path, capsys):
     text = CONFIG.read_text()
-    line = next(ln for ln in text.splitlines() if ln.startswith("yaw = [[-0.1388889"))
+    drop = [ln for ln in text.splitlines() if ln.startswith(("yaw = [[-0.1388889", "partner = { pitch"))]
     bad = tmp_path / "bad.toml"
-    bad.write_text(text.replace(line + "\n", ""))
+    bad.write_text(text.replace(drop[0] + "\n", "").replace(drop[1] + "\n", ""))
     load_config(bad)  # per-key checks pass; the design names the missing axis
     with pytest.raises(ConfigError, match=r"input_maps\.beta.*axes \['pitch'\]"):
         fly_safe_design(load_config(bad))
@@ -127,3 +127,50 @@ def test_float32_map_is_the_c_order():
         y = np.float32(y + np.float32(c) * mono)
     got = input_map(m, np.array([x]), np.array([o]), np.float32)[0]
     assert got.tobytes() == y.tobytes()
+
+
+def _cross_effect(config_path):
+    """Largest change of yaw's r2_MA / r1p_MA, in units of their floors, that a
+    5 deg bias on pitch's beta causes (both axes moving, same seed)."""
+    design = fly_safe_design(load_config(config_path))
+    fault = {"scenario": {"name": "x", "experiment": "sine", "mode": "virtual"},
+             "fault": [{"axis": "pitch", "signal": "beta", "type": "bias", "magnitude": 5.0, "unit": "deg",
+                        "start_s": 3.0}]}
+    runs = [run_float64(design, firmware_inputs(design, simulate(
+        None, experiment="sine", seed=3, progress=False, axes=("pitch", "yaw"), duration=8.0, scenario=s)))
+        .residuals for s in (None, fault)]
+    cols = [j for j, (a, _, r) in enumerate(design.residuals) if a == "yaw" and r in ("r2_MA", "r1p_MA")]
+    floors = np.array([design.threshold("yaw", design.residuals[j][2]) for j in cols])
+    return (np.abs(runs[1][:, cols] - runs[0][:, cols]).max(axis=0) / floors).max()
+
+
+def test_a_faulty_sensor_of_one_axis_does_not_reach_the_other(tmp_path):
+    """The partner is the median of the other axis's beta, y_a and theta: a pitch beta
+    bias moves yaw's residuals by < 5 % of their floors; with beta alone as the
+    partner it moves them by more than a third."""
+    text = CONFIG.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("partner = { pitch"))
+    beta_only = tmp_path / "beta_only.toml"
+    beta_only.write_text(text.replace(line + "\n", ""))
+    assert _cross_effect(CONFIG) < 0.05
+    assert _cross_effect(beta_only) > 0.33
+
+
+@pytest.mark.parametrize("partner, words", [
+    ("{ pitch = { beta = 1.0, y_a = 6.7 }, yaw = { beta = 1.0 } }", ["input_maps.beta.partner.pitch", "three"]),
+    ("{ roll = { beta = 1.0 } }", ["input_maps.beta.partner.roll", "no terms"]),
+    ("{ pitch = { beta = nan } }", ["input_maps.beta.partner.pitch.beta"]),
+])
+def test_bad_partners_name_the_key(tmp_path, capsys, partner, words):
+    text = CONFIG.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("partner = { pitch"))
+    assert_config_refused(tmp_path, capsys, text.replace(line, f"partner = {partner}"), words)
+
+
+def test_a_partner_reading_the_fdi_does_not_read_is_refused(tmp_path):
+    text = CONFIG.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("partner = { pitch"))
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(line, "partner = { pitch = { gyro = 1.0 } }"))
+    with pytest.raises(ConfigError, match=r"input_maps\.beta\]\.partner\.pitch: \['gyro'\]"):
+        fly_safe_design(load_config(bad))

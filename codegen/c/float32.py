@@ -86,6 +86,21 @@ def _map_context(d, chain):
             "text": " + ".join(f"c{k} {t}" for k, t in enumerate(text))}
 
 
+def _partners(design, derived, sig_id):
+    """Per cross-axis input map: its slot and, per axis, the other axis's
+    readings with their float32 gains (the partner's median of three, or one)."""
+    out = []
+    for d in (d for d in derived if d["map"] and d["map"]["cross"]):
+        axes = []
+        for k, ax in enumerate(design.axes):
+            m = next(x.section for x in ax.chain.derived if x.name == d["name"])
+            axes.append({"index": k, "other": 1 - k, "name": ax.name,
+                         "readings": [{"gain": c_float(g), "gain_text": "%.9g" % g, "name": r,
+                                       "sig_id": sig_id[ax.chain.index(r)]} for r, g in m.partner]})
+        out.append(dict(d, axes=axes, median=len(axes[0]["readings"]) == 3))
+    return out
+
+
 def _order(section):
     """A section's order m: the C evaluates b0..bm of every input and a1..am.
     The taps beyond are the biquad's zero padding (structurally zero), so the
@@ -266,7 +281,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
         "trim": any(r["trim"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
-        "maps": [d for d in derived if d["map"]], "partners": [d for d in derived if d["map"] and d["map"]["cross"]],
+        "maps": [d for d in derived if d["map"]], "partners": _partners(design, derived, sig_id),
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,
         "step_indent": " " * len(f"void {prefix}_step("),

@@ -35,6 +35,11 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     ctx["signals"] = [dict(s, scale=c_scale(v)) for s, v in zip(base["signals"], fixed.signal_scales())]
     ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64"), map_shift=q.map_shift)
                       for d, q in zip(base["derived"], ax0.derived)]
+    ctx["partners"] = [dict(p, axes=[dict(a, readings=[dict(r, mantissa=m, post=post)
+                                                         for r, (m, post) in zip(a["readings"], q.partner_q)])
+                                     for a, q in zip(p["axes"], (next(x for x in fax.derived if x.name == p["name"])
+                                                                 for fax in fixed.axes))])
+                       for p in base["partners"]]
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
                              adapt_ext=int(u is not None and u.kernel == "32x64"),
                              noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u"))

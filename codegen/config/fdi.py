@@ -174,7 +174,8 @@ class FDISettings:
     sensor_dynamics: dict = field(default_factory=dict)
     # q of the quiet test: "isolated" also needs every residual outside may_k quiet (0: no test)
     quiet_fraction: float = 0.0
-    # raw reading -> {axis: ((coef, p, q), ...)}: reading + sum coef x^p o^q (signal_chain: input maps)
+    # raw reading -> {"terms": {axis: ((coef, p, q), ...)}, "partner": {axis: ((reading, gain), ...)}}:
+    # reading + sum coef x^p o^q, o from the other axis's readings (signal_chain: input maps)
     input_maps: dict = field(default_factory=dict)
 
     @property
@@ -198,7 +199,8 @@ class FDISettings:
         if self.quiet_fraction:
             out["quiet_fraction"] = self.quiet_fraction
         if self.input_maps:
-            out["input_maps"] = {k: {a: [list(t) for t in terms] for a, terms in v.items()}
+            out["input_maps"] = {k: {"terms": {a: [list(t) for t in terms] for a, terms in v["terms"].items()},
+                                     "partner": {a: [list(g) for g in gains] for a, gains in v["partner"].items()}}
                                  for k, v in self.input_maps.items()}
         return out
 
@@ -367,34 +369,52 @@ def _sensor_dynamics(tab, where):
 
 
 def _input_maps(tab, where):
-    """``{reading: {axis: ((coef, p, q), ...)}}`` of ``[fdi.input_maps]``: per
-    reading and axis at most MAX_MAP_TERMS terms ``[coef, p, q]``, the reading
-    ``x`` becomes ``x + sum coef x^p o^q`` (``o``: the same reading of the other
-    axis); ``p, q`` integers in 0..MAX_MAP_POWER with ``1 <= p + q <= MAX_MAP_POWER``,
-    each ``(p, q)`` once. The axis names are checked against the design
+    """``{reading: {"terms": {axis: ((coef, p, q), ...)}, "partner": {axis: ((name, gain), ...)}}}``
+    of ``[fdi.input_maps]``. Per reading and axis at most MAX_MAP_TERMS terms
+    ``[coef, p, q]``: the reading ``x`` becomes ``x + sum coef x^p o^q``, ``p, q``
+    integers in 0..MAX_MAP_POWER with ``1 <= p + q <= MAX_MAP_POWER``, each
+    ``(p, q)`` once. ``o``, the partner, is formed from the other axis's held
+    readings: ``partner.<axis> = { name = gain, ... }`` with one reading (``o =
+    gain x``) or three (the median of the three products: one faulty sensor of
+    the other axis cannot move it); default the same reading, gain 1. The axis
+    and reading names are checked against the design
     (:func:`codegen.discrete.design.design_firmware`)."""
     out = {}
     for name, axes in _table_of(tab, where, "readings to { <axis> = [[coef, p, q], ...] }").items():
-        out[name] = {}
-        for axis, terms in _table_of(axes, f"{where}.{name}", "axes to [[coef, p, q], ...]").items():
-            loc = f"{where}.{name}.{axis}"
-            if not isinstance(terms, list) or not 1 <= len(terms) <= MAX_MAP_TERMS:
-                raise ConfigError(f"{loc}: expected a list of 1 to {MAX_MAP_TERMS} terms [coef, p, q]")
-            seen, parsed = set(), []
-            for i, term in enumerate(terms):
-                tloc = f"{loc}[{i}]"
-                if not isinstance(term, list) or len(term) != 3:
-                    raise ConfigError(f"{tloc}: expected [coef, p, q] (coef x^p o^q), got {term!r}")
-                coef = finite_number(term[0], f"{tloc}[0]")
-                p, q = (count(v, f"{tloc}[{k}]", 0, MAX_MAP_POWER) for k, v in ((1, term[1]), (2, term[2])))
-                if not 1 <= p + q <= MAX_MAP_POWER:
-                    raise ConfigError(f"{tloc}: powers p = {p}, q = {q}; 1 <= p + q <= {MAX_MAP_POWER}")
-                if (p, q) in seen:
-                    raise ConfigError(f"{tloc}: the term x^{p} o^{q} appears twice")
-                seen.add((p, q))
-                parsed.append((coef, p, q))
-            out[name][axis] = tuple(parsed)
+        axes = dict(_table_of(axes, f"{where}.{name}", "axes to [[coef, p, q], ...]"))
+        partners = _table_of(axes.pop("partner", {}), f"{where}.{name}.partner", "axes to { reading = gain }")
+        terms = {axis: _map_terms(t, f"{where}.{name}.{axis}") for axis, t in axes.items()}
+        partner = {axis: ((name, 1.0),) for axis in terms}
+        for axis, gains in partners.items():
+            loc = f"{where}.{name}.partner.{axis}"
+            if axis not in terms:
+                raise ConfigError(f"{loc}: no terms for axis {axis!r} (axes with terms: {sorted(terms)})")
+            gains = _table_of(gains, loc, "readings to gains")
+            if len(gains) not in (1, 3):
+                raise ConfigError(f"{loc}: {len(gains)} readings; one (o = gain x) or three (their median)")
+            partner[axis] = tuple((r, finite_number(g, f"{loc}.{r}")) for r, g in gains.items())
+        out[name] = {"terms": terms, "partner": partner}
     return out
+
+
+def _map_terms(terms, loc):
+    """The ``[[coef, p, q], ...]`` list of one axis's map (see :func:`_input_maps`)."""
+    if not isinstance(terms, list) or not 1 <= len(terms) <= MAX_MAP_TERMS:
+        raise ConfigError(f"{loc}: expected a list of 1 to {MAX_MAP_TERMS} terms [coef, p, q]")
+    seen, parsed = set(), []
+    for i, term in enumerate(terms):
+        tloc = f"{loc}[{i}]"
+        if not isinstance(term, list) or len(term) != 3:
+            raise ConfigError(f"{tloc}: expected [coef, p, q] (coef x^p o^q), got {term!r}")
+        coef = finite_number(term[0], f"{tloc}[0]")
+        p, q = (count(v, f"{tloc}[{k}]", 0, MAX_MAP_POWER) for k, v in ((1, term[1]), (2, term[2])))
+        if not 1 <= p + q <= MAX_MAP_POWER:
+            raise ConfigError(f"{tloc}: powers p = {p}, q = {q}; 1 <= p + q <= {MAX_MAP_POWER}")
+        if (p, q) in seen:
+            raise ConfigError(f"{tloc}: the term x^{p} o^{q} appears twice")
+        seen.add((p, q))
+        parsed.append((coef, p, q))
+    return tuple(parsed)
 
 
 def _adaptive(tab, where):

@@ -154,6 +154,7 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
         axes.append(AxisDesign(axis, chain, tuple(bank_designs),
                                tuple(settings.input_range[n] for n in chain.raw_inputs), program,
                                program_values(filters, program)))
+    _check_partners(axes, config.path)
     read = {n for ax in axes for n in ax.chain.raw_inputs}
     for key, names in (("analog_inputs", settings.analog_inputs), ("sensor_dynamics", settings.sensor_dynamics),
                        ("input_maps", settings.input_maps)):
@@ -168,13 +169,14 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
 
 
 def _input_maps(settings, axes, path):
-    """``{axis: {reading: ((c, p, q), ...)}}`` of ``[fdi.input_maps]``, every axis
-    on the same ``(p, q)`` sequence (sorted; a term an axis leaves out has c = 0):
-    the C evaluates one term list. A map names every axis; a term with q > 0
-    (the other axis's reading) needs exactly two axes."""
+    """``{axis: {reading: (terms, partner)}}`` of ``[fdi.input_maps]``, every
+    axis on the same ``(p, q)`` sequence (sorted; a term an axis leaves out has
+    c = 0): the C evaluates one term list. A map names every axis; a term with
+    q > 0 (the other axis's reading) needs exactly two axes."""
     out = {a: {} for a in axes}
-    for reading, per_axis in settings.input_maps.items():
+    for reading, spec in settings.input_maps.items():
         where = f"{path} [fdi.input_maps.{reading}]"
+        per_axis = spec["terms"]
         if sorted(per_axis) != sorted(axes):
             raise ConfigError(f"{where}: gives axes {sorted(per_axis)}; the design's axes are {sorted(axes)}")
         powers = sorted({(p, q) for terms in per_axis.values() for _, p, q in terms})
@@ -185,8 +187,20 @@ def _input_maps(settings, axes, path):
                               "not 2")
         for axis, terms in per_axis.items():
             coef = {(p, q): c for c, p, q in terms}
-            out[axis][reading] = tuple((float(coef.get(pq, 0.0)), pq[0], pq[1]) for pq in powers)
+            out[axis][reading] = (tuple((float(coef.get(pq, 0.0)), pq[0], pq[1]) for pq in powers),
+                                  spec["partner"][axis])
     return out
+
+
+def _check_partners(axes, path):
+    """Every partner reading of an input map is a raw reading of the axes."""
+    for ax in axes:
+        for d in ax.chain.derived:
+            if d.role == "map" and d.section.cross:
+                unknown = [r for r, _ in d.section.partner if r not in ax.chain.raw_inputs]
+                if unknown:
+                    raise ConfigError(f"{path} [fdi.input_maps.{d.source}].partner.{ax.name}: {unknown} not read by "
+                                      f"the FDI; its raw readings are {list(ax.chain.raw_inputs)}")
 
 
 def _exact_period(rate_hz):

@@ -99,6 +99,7 @@ class QSection:
     noise_rms: float  # SI, own output rounding (nearest)
     observed: float = float("nan")  # filled by :func:`observed_headroom`
     map_shift: int = 0  # input map (kind "map"): y = (x >> map_shift) + sum terms (q31_map)
+    partner_q: tuple = ()  # input map: per partner reading (mantissa, post-shift) into the map reading's format
 
     @property
     def headroom_db(self):
@@ -252,7 +253,7 @@ def _section(name, kind, sec, in_scales, in_bounds, in_int_bounds, unit, setting
                     max(rel, default=0.0), dc, r, pole_dz, gain1, noise)
 
 
-def q31_map(name, m, in_scale, in_bound, unit, settings, frac=None):
+def q31_map(name, m, in_scale, in_bound, unit, settings, frac=None, scales=None):
     """Q31 realisation of an input map ``m`` (:class:`~codegen.discrete.signal_chain.InputMap`)
     of a reading stored with scale ``in_scale`` (SI per integer; the partner
     has the same format). With ``X = 2^31 in_scale`` the reading's full scale
@@ -264,7 +265,10 @@ def q31_map(name, m, in_scale, in_bound, unit, settings, frac=None):
 
         y = sat32((x >> map_shift) + sum_k floor(m_k M_k / 2^(31 - p)))
 
-    ``scale_y = unit 2^-f``, ``f`` fitted to the bound ``|x| + sum |c| |x|^p |o|^q``."""
+    ``scale_y = unit 2^-f``, ``f`` fitted to the bound ``|x| + sum |c| |x|^p |o|^q``.
+    The partner readings (``scales``: SI per stored integer of each raw reading)
+    enter the reading's format as ``sat32(floor(m_j x_j / 2^(31 - p_j)))``,
+    ``m_j 2^(p_j - 31) = gain_j scale_j / in_scale`` (``partner_q``)."""
     bound = in_bound + sum(abs(c) * in_bound ** (p + q) for c, p, q in m.terms)
     frac = _fit_frac(bound / unit, settings.headroom_bits) if frac is None else frac
     scale = unit * 2.0 ** -frac
@@ -276,8 +280,13 @@ def q31_map(name, m, in_scale, in_bound, unit, settings, frac=None):
     post, mant = _quantise(ks)
     mant = mant + [0] * (5 - len(mant))
     err = max((abs(v / 2.0 ** (31 - post) - k) / abs(k) for v, k in zip(mant, ks) if k), default=0.0)
+    partner_q = []
+    for reading, gain in m.partner if m.cross else ():
+        p_j, (m_j,) = _quantise([gain * scales[reading] / in_scale])
+        partner_q.append((m_j, p_j))
     return QSection(name, "map", (m.reading,), (tuple(mant[:3]),), tuple(mant[3:]), post, "q31", scale, frac,
-                    bound, 0, err, 0.0, 0.0, 0.0, 0.0, scale / math.sqrt(12), map_shift=shift)
+                    bound, 0, err, 0.0, 0.0, 0.0, 0.0, scale / math.sqrt(12), map_shift=shift,
+                    partner_q=tuple(partner_q))
 
 
 def design_fixed(design, config):
@@ -318,7 +327,7 @@ def _axis_sections(design, ax, inputs, settings, fracs, kernels):
     for d in chain.derived:
         src = d.source
         if d.role == "map":
-            q = q31_map(d.name, d.section, scale[src], bound[src], unit[src], settings, fracs.get(d.name))
+            q = q31_map(d.name, d.section, scale[src], bound[src], unit[src], settings, fracs.get(d.name), scale)
         else:
             q = _section(d.name, "derived", d.section, [scale[src]], [bound[src]], [ibound[src]], unit[src],
                          settings, fracs.get(d.name), kernels.get(d.name))

@@ -23,9 +23,12 @@
 * input maps: a reading whose relation to the model's signal is a known
   static nonlinearity (the IMU's beta against the stroke the linear model
   sees as ``L_a beta``: the gimbal's kinematics, both angles) is corrected
-  first, ``<name>_map = x + sum_k c_k x^p_k o^q_k`` (``o``: the same reading
-  of the other axis at the previous sample, held): a static map, so it
-  commutes with nothing and is applied before every filter.
+  first, ``<name>_map = x + sum_k c_k x^p_k o^q_k``: a static map, applied
+  before every filter. ``o``, the partner, comes from the other axis's held
+  readings at the previous sample: ``g x`` of one, or the median of ``g_j x_j``
+  over three (beta, stroke and motor angle each say where the other nozzle
+  is; the median ignores one faulty sensor, which would otherwise carry a
+  fault of one axis into the other's residuals).
 """
 from __future__ import annotations
 
@@ -55,6 +58,7 @@ class InputMap:
     name: str
     reading: str
     terms: tuple
+    partner: tuple = ()  # ((reading, gain), ...) of the other axis: o = gain x, or the median of three
     order = 0
 
     @property
@@ -142,7 +146,8 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
     is read as given, not derived from its ``source``; the banks' other
     sensors follow in the order the residuals need them; ``sensor_dynamics``:
     ``{raw reading: (lag s, delay s)}`` of the sensors that lag (see above);
-    ``input_maps``: ``{raw reading: ((c, p, q), ...)}`` of this axis (see above).
+    ``input_maps``: ``{raw reading: (((c, p, q), ...), ((partner reading, gain), ...))}``
+    of this axis (see above).
     """
     analog = set(analog_inputs)
     maps = input_maps or {}
@@ -173,7 +178,8 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
                 src = sensor
                 if sensor in maps:
                     src = sensor + MAP_SUFFIX
-                    derived.setdefault(src, DerivedSignal(src, sensor, InputMap(src, sensor, maps[sensor]), "map"))
+                    terms, partner = maps[sensor]
+                    derived.setdefault(src, DerivedSignal(src, sensor, InputMap(src, sensor, terms, partner), "map"))
                 src = lowpass(src, "prefilter") if sensor in analog else src
                 if sig.source is not None and sensor != name:
                     if name not in derived:

@@ -164,8 +164,11 @@ def run_fixed(fixed, codes, status=True, rounding=None):
             levels = ax.chain.levels()
             for d in (levels[lev] if lev < len(levels) else ()):
                 if d.role == "map":
-                    sig[(ax.name, d.name)] = fixed_input_map(d.section, q_of[d.name], sig[(ax.name, d.source)],
-                                                             partner_reading(design, ax.name, d.source, sig))
+                    q = q_of[d.name]
+                    o = partner_reading(design, ax.name, d.section, sig,
+                                        lambda k, x, q=q: np.clip((q.partner_q[k][0] * x) >> (31 - q.partner_q[k][1]),
+                                                                  I32_MIN, I32_MAX))
+                    sig[(ax.name, d.name)] = fixed_input_map(d.section, q, sig[(ax.name, d.source)], o)
                     continue
                 secs.append(q_of[d.name])
                 ins.append([sig[(ax.name, d.source)]])

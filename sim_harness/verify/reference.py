@@ -155,13 +155,22 @@ def _run_sections(items, dtype):
     return [y[:, i] for i in range(y.shape[1])]
 
 
-def partner_reading(design, axis, reading, sig):
-    """The partner of an input map on ``axis``: ``reading`` of the other axis,
-    held, one sample earlier (0 at the first sample, as after init); zeros
-    for a one-axis design (its maps have no cross term)."""
+def partner_reading(design, axis, m, sig, scaled):
+    """The partner ``o`` of input map ``m`` on ``axis``: from the other axis's
+    held readings one sample earlier (0 at the first sample, as after init),
+    ``scaled(k, x)`` the k-th partner reading scaled by its gain; one reading
+    as it is, three by their median (:func:`median3`). Zeros for a map without
+    a cross term or a one-axis design."""
     others = [a.name for a in design.axes if a.name != axis]
-    x = sig[(axis, reading)]
-    return _delayed(sig[(others[0], reading)], 1) if others else np.zeros_like(x)
+    if not m.cross or not others:
+        return np.zeros_like(sig[(axis, m.reading)])
+    vals = [scaled(k, sig[(others[0], r)]) for k, (r, _) in enumerate(m.partner)]
+    return _delayed(vals[0] if len(vals) == 1 else median3(*vals), 1)
+
+
+def median3(a, b, c):
+    """``max(min(a, b), min(max(a, b), c))``: the median of three, as the C's ``med3``."""
+    return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
 
 
 def input_map(m, x, o, dtype):
@@ -189,8 +198,9 @@ def _signals(design, held, dtype):
             levels = ax.chain.levels()
             for d in (levels[lev] if lev < len(levels) else ()):
                 if d.role == "map":
-                    sig[(ax.name, d.name)] = input_map(d.section, sig[(ax.name, d.source)],
-                                                       partner_reading(design, ax.name, d.source, sig), dtype)
+                    gains = [dtype(g) for _, g in d.section.partner]
+                    o = partner_reading(design, ax.name, d.section, sig, lambda k, x: gains[k] * x)
+                    sig[(ax.name, d.name)] = input_map(d.section, sig[(ax.name, d.source)], o, dtype)
                     continue
                 items.append((d.section, [sig[(ax.name, d.source)]]))
                 keys.append((ax.name, d.name))
