@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb
+ *   e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb"
+#define FDI_FLY_SAFE_DIGEST "e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb
+ *   e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "18b59f7a34a5d175e2dd92f22791f43feb35946870fa19eb829211d33b68eaeb"
+#define FDI_FLY_SAFE_Q31_DIGEST "e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
