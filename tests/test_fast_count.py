@@ -90,7 +90,9 @@ def counter_fires(a, reset, t, N, fast):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(0, 10, allow_nan=False), min_size=1, max_size=120),
+# no float64 subnormals: there x / ratio * ratio != x (the fast-count candidate level loses bits);
+# the residuals the campaigns measure are float32, which are never subnormal as float64
+@given(st.lists(st.floats(0, 10, allow_nan=False, allow_subnormal=False), min_size=1, max_size=120),
        st.integers(2, 12), st.sampled_from([2, 4]), st.integers(2, 8), st.integers(0, 2**31))
 @example(values=[0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0], N=11, ratio=2, step=5, seed=1_580_604_263)  # a reset
 def test_critical_level_is_the_fast_counters(values, N, ratio, step, seed):

@@ -87,7 +87,7 @@ def test_a_failed_equivalence_leaves_the_previous_output(tmp_path, monkeypatch):
 @pytest.mark.parametrize("edit, message", [
     (lambda t: t.replace("sample_rate_hz = 1000.0", "sample_rate_hz = -1.0"), "sample_rate_hz"),
     (lambda t: t[:t.index("[fdi]")], "missing table \\[fdi\\]"),
-    (lambda t: t.replace("threshold = 0.014", "threshold = \"small\""), "r2_MA.threshold"),
+    (lambda t: t.replace("threshold = 0.0027 ", "threshold = \"small\" "), "r2_MA.threshold"),
     (lambda t: t.replace("theta = [-200.0, 200.0]", ""), "no validity range for \\['theta'\\]"),
     (lambda t: "not toml = = =", "not valid TOML"),
 ])

@@ -100,6 +100,8 @@ def test_matches_cmsis_dsp_on_every_single_input_section(fixed, tmp_path, cases)
     checked = 0
     for k, (ax, fax) in enumerate(zip(fixed.design.axes, fixed.axes)):
         for j, (d, q) in enumerate(zip(ax.chain.derived, fax.derived)):
+            if q.kind == "map":         # an input map is no biquad (test_input_maps checks it bit-exact)
+                continue
             x = dev.signals[:, k * nsig + ax.chain.signals.index(d.source)].astype(np.int32)
             coefs = np.array(list(q.b[0]) + list(q.a), np.int32)
             if q.kernel == "32x64":
@@ -112,7 +114,7 @@ def test_matches_cmsis_dsp_on_every_single_input_section(fixed, tmp_path, cases)
                 ref = dsp.arm_biquad_cascade_df1_q31(inst, x)
             assert np.array_equal(np.asarray(ref, np.int32), dev.signals[:, k * nsig + nraw + j]), (ax.name, d.name)
             checked += 1
-    assert checked == 2 * len(fixed.axes[0].derived)
+    assert checked == 2 * sum(q.kind != "map" for q in fixed.axes[0].derived)
 
 
 def test_inputs_at_twice_the_range_are_invalid_and_held(fixed, library):
