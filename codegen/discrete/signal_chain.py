@@ -47,7 +47,8 @@ MAP_SUFFIX = "_map"
 @dataclass(frozen=True)
 class InputMap:
     """``y = x + sum_k c_k x^p_k o^q_k`` (float64 design values; ``o``: the
-    partner, the same reading of the other axis one sample earlier).
+    partner, formed from the other axis's held readings one sample earlier:
+    ``partner`` = ``((reading, gain),)`` gives ``gain x``, three pairs the median).
 
     ``terms``: ``((c, p, q), ...)``, the same ``(p, q)`` sequence on every
     axis of a design (the C evaluates one term list). Evaluation order, in
@@ -75,7 +76,7 @@ class InputMap:
         return ()
 
     def coefficients32(self):
-        """The term coefficients as float32 (the C's table, zero padded to five)."""
+        """The term coefficients as float32, in term order (the C's table pads them to five)."""
         return np.array([c for c, _, _ in self.terms], np.float64).astype(np.float32)
 
 
@@ -258,7 +259,7 @@ def signal_descriptions(chain):
     out = {n: "raw reading (SI)" for n in chain.raw_inputs}
     for d in chain.derived:
         what = {"prefilter": "analog low-pass of", "model": "model signal (Eq. 12 filter) of",
-                "map": "input map (polynomial in it and the other axis's) of",
+                "map": "input map (polynomial in it and the other axis's partner) of",
                 "alignment": "alignment low-pass of",
                 "sensor_alignment": f"{d.name.rsplit(SENSOR_ALIGNMENT, 1)[-1]} sensor dynamics applied to"}[d.role]
         out[d.name] = f"{what} {d.source}"

@@ -65,7 +65,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SIG_I_MEAS_2_LP 7u  /* analog low-pass of i_meas_2 */
 #define FDI_FLY_SAFE_SIG_I_REF_LP 8u  /* analog low-pass of i_ref */
 #define FDI_FLY_SAFE_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
-#define FDI_FLY_SAFE_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's) of beta */
+#define FDI_FLY_SAFE_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's partner) of beta */
 #define FDI_FLY_SAFE_SIG_Y_A_LP 11u  /* analog low-pass of y_a */
 #define FDI_FLY_SAFE_SIG_THETA_AS_BETA 12u  /* beta sensor dynamics applied to theta */
 #define FDI_FLY_SAFE_SIG_THETA_LP 13u  /* alignment low-pass of theta */

@@ -86,7 +86,7 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_I_REF_LP 4.4703483581542969e-08
 #define FDI_FLY_SAFE_Q31_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_DOT_F 4.908738521234052e-05
-#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's) of beta */
+#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's partner) of beta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_MAP 6.1035156250000005e-10
 #define FDI_FLY_SAFE_Q31_SIG_Y_A_LP 11u  /* analog low-pass of y_a */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP 5.9604644775390626e-11
