@@ -431,7 +431,7 @@ static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_a
     st->sig[FDI_FLY_SAFE_SIG_THETA_DOT_F] = y;
 
     /* beta_map = x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3: input map of x = beta,
-     * o = the other axis's beta (held, previous sample: st->partner[0]) */
+     * o = st->partner[0], from the other axis's held readings of the previous sample (fdi_fly_safe_partners) */
     shift(FDI_FLY_SAFE_SIG_BETA_MAP, st);
     mx = st->sig[FDI_FLY_SAFE_SIG_BETA];
     mo = st->partner[0];

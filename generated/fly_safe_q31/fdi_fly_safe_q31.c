@@ -583,7 +583,7 @@ static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_sa
     st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_DOT_F] = finish(acc, c->derived_post[3], 1u, &st->der_y1[3], &st->der_y2[3]);
 
     /* beta_map = x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3: input map of x = beta,
-     * o = the other axis's beta (held, previous sample: st->partner[0]) */
+     * o = st->partner[0], from the other axis's held readings of the previous sample (fdi_fly_safe_q31_partners) */
     shift(FDI_FLY_SAFE_Q31_SIG_BETA_MAP, st);
     mx = (int64_t)st->sig[FDI_FLY_SAFE_Q31_SIG_BETA];
     mo = (int64_t)st->partner[0];
