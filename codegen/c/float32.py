@@ -69,19 +69,23 @@ def signal_units(banks_by_axis):
     return units
 
 
+def monomials(terms, product):
+    """C text of each term's ``X_p O_q`` over the locals ``mx``, ``mo``, with
+    ``product(a, b)`` the C of one product (signal_chain.power_product's order)."""
+    return [power_product("mx", "mo", p, q, product) for _, p, q in terms]
+
+
 def _map_context(d, chain):
     """Template data of an input map (None for a biquad): each term's monomial
-    as C text in the references' order (signal_chain.power_product; float and
-    Q31 products), its text for the comment and the map's partner slot (None
-    without a cross term)."""
+    as float C text in the references' order (signal_chain.power_product; the
+    q31 emitter swaps in its own, :func:`monomials`), its text for the comment
+    and the map's partner slot (None without a cross term)."""
     if d.role != "map":
         return None
     crossed = [x for x in chain.derived if x.role == "map" and x.section.cross]
     terms = d.section.terms
     text = [" ".join(f"{v}^{k}" if k > 1 else v for v, k in (("x", p), ("o", q)) if k) for _, p, q in terms]
-    return {"monomials": [power_product("mx", "mo", p, q, lambda a, b: f"({a} * {b})") for _, p, q in terms],
-            "monomials_q31": [power_product("mx", "mo", p, q, lambda a, b: f"q31_mul({a}, {b})")
-                              for _, p, q in terms],
+    return {"monomials": monomials(terms, lambda a, b: f"({a} * {b})"),
             "cross": d.section.cross, "partner": crossed.index(d) if d.section.cross else None,
             "text": " + ".join(f"c{k} {t}" for k, t in enumerate(text))}
 

@@ -4,7 +4,7 @@ Q formats, shifts and integer coefficients of the fixed-point realisation."""
 from __future__ import annotations
 
 from codegen.c.common import environment
-from codegen.c.float32 import context, design_json
+from codegen.c.float32 import context, design_json, monomials
 from codegen.discrete.fixedpoint import section_table
 
 
@@ -33,8 +33,10 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     ax0 = fixed.axes[0]
     ctx["raw_inputs"] = [dict(r, name=i.name, shift=i.shift, lsb=c_scale(i.lsb)) for r, i in zip(base["raw_inputs"], fixed.inputs)]
     ctx["signals"] = [dict(s, scale=c_scale(v)) for s, v in zip(base["signals"], fixed.signal_scales())]
-    ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64"), map_shift=q.map_shift)
-                      for d, q in zip(base["derived"], ax0.derived)]
+    ctx["derived"] = [dict(d, ext=int(q.kernel == "32x64"), map_shift=q.map_shift,
+                           map=d["map"] and dict(d["map"], monomials=monomials(
+                               x.section.terms, lambda a, b: f"q31_mul({a}, {b})")))
+                      for d, q, x in zip(base["derived"], ax0.derived, design.axes[0].chain.derived)]
     ctx["partners"] = [dict(p, axes=[dict(a, readings=[dict(r, mantissa=m, post=post)
                                                          for r, (m, post) in zip(a["readings"], q.partner_q)])
                                      for a, q in zip(p["axes"], (next(x for x in fax.derived if x.name == p["name"])
