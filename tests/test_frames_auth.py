@@ -191,6 +191,35 @@ def test_can_reset_forged_replayed_unauthenticated(node, fd):
         assert node.can_frame(*CAN.word_frame("control", True, 1, 0, 3)) == [] and node.stats()["rx_length"] == 1
 
 
+def test_classic_segments_are_never_stitched_across_messages(node):
+    """A stray unauthenticated segment 0 takes the rolling counter the genuine
+    message's segment 0 then repeats: that one is dropped as a duplicate, and
+    its segments 1, 2 continue the stray one in order. The stitched message is
+    refused by its MAC (rx_auth), nothing is applied; the next genuine message,
+    in sequence, is taken whole."""
+    node.reset()
+    a, counter = auth(), _counter()
+    for f in CAN.control_frames(True, "reset", counter, a):
+        node.can_frame(*f)
+    before = node.stats()
+    genuine = CAN.parameter_frames(False, 0, 0x12345678, counter, a)     # counters c, c+1, c+2
+    fid, seg0 = genuine[0]
+    stray = bytearray(seg0)
+    stray[2:8] = bytes([0x55] * 6)                                       # other data, same counter
+    stray[0] = CAN.crc(fid, stray)
+    node.can_frame(fid, bytes(stray))
+    for f in genuine:
+        assert node.can_frame(*f) == []
+    s = node.stats()
+    assert s["rx_duplicate"] - before["rx_duplicate"] == 1
+    assert s["rx_auth"] - before["rx_auth"] == 1 and s["rx_stale"] == before["rx_stale"]
+    s0 = s
+    for f in CAN.parameter_frames(False, 0, 0x12345678, counter, a):
+        node.can_frame(*f)
+    s = node.stats()
+    assert s["rx_auth"] == s0["rx_auth"] and s["rx_ok"] - s0["rx_ok"] == 3
+
+
 # -- the issue's bus attacks, while a 3 A i_meas_1 fault is injected -----------------------
 
 def _only(signal):

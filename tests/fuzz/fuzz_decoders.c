@@ -35,21 +35,27 @@ static void signed_serial(const uint8_t *data, uint32_t n, uint8_t b, uint16_t s
     }
 }
 
-/* a secured CAN message (parameter or control, FD or classic segments), valid MAC */
+/* a secured CAN message (parameter or control, FD or classic segments), valid
+ * MAC. Its rolling counters continue the node's sequence for the id (a jump of
+ * 1..7, lost frames): a counter the node had taken from a fuzzed frame would
+ * drop segment 0 as a duplicate and stitch the rest onto the fuzzed one, which
+ * the MAC rightly refuses (tests/test_frames_auth.py). */
 static void signed_can(const uint8_t *data, uint32_t n, uint8_t b)
 {
     tf_can_frame_t out[TF_MAX_CAN_OUT];
     tf_can_msg_t m;
     uint8_t d[64];
     uint32_t k, len;
+    uint8_t first;
     memset(&m, 0, sizeof m);
     m.id = tf_can_id((b & 1u) ? (uint8_t)TF_CAN_KIND_CONTROL : (uint8_t)TF_CAN_KIND_PARAMETER, 0u,
                      (uint8_t)((b >> 1) & 1u));
+    first = (uint8_t)(node.can_seq[tf_can_index(m.id)].last + 1u + ((b >> 2) % 7u));
     memcpy(m.secured, data, n < TF_CAN_SECURED_DATA ? n : TF_CAN_SECURED_DATA);
     tf_auth_sign(&node.auth, (uint16_t)m.id, ++freshness, m.secured, TF_CAN_SECURED_DATA);
     for (k = 0u; k < (((b >> 1) & 1u) ? 1u : TF_CAN_SEGMENTS); ++k) {
         m.mux = (uint8_t)k;
-        m.counter = (uint8_t)((b >> 2) + k);
+        m.counter = (uint8_t)(first + k);
         len = tf_can_encode(&m, d);
         (void)tf_node_can_frame(&node, m.id, d, len, out);
     }
