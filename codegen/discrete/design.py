@@ -121,9 +121,12 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     axes = []
     maps = _input_maps(settings, list(banks), config.path)
     for axis, axis_banks in banks.items():
+        adaptive = [settings.residuals[f.name].adaptive for b in axis_banks.values() for f in b
+                    if f.name in settings.residuals]
         chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
                                    settings.align_prefilters, K, settings.method, raw_inputs,
-                                   settings.sensor_dynamics, maps[axis])
+                                   settings.sensor_dynamics, maps[axis],
+                                   keep=[a.signal for a in adaptive if a is not None])
         if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
             raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
                               f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")

@@ -135,7 +135,7 @@ class SignalChain:
 
 
 def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=None,
-                       method="tustin", raw_inputs=(), sensor_dynamics=None, input_maps=None):
+                       method="tustin", raw_inputs=(), sensor_dynamics=None, input_maps=None, keep=()):
     """The chain of one axis for ``banks`` (iterable of FDIBank).
 
     ``preprocessing``: :class:`~codegen.config.Preprocessing` (analog low-pass
@@ -148,7 +148,10 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
     sensors follow in the order the residuals need them; ``sensor_dynamics``:
     ``{raw reading: (lag s, delay s)}`` of the sensors that lag (see above);
     ``input_maps``: ``{raw reading: (((c, p, q), ...), ((partner reading, gain), ...))}``
-    of this axis (see above).
+    of this axis (see above); ``keep``: derived signals computed even if no
+    residual reads them (the signals of adaptive thresholds). Any other derived
+    signal no residual reads (a model output outside every used row, as Fly
+    Safe's ``theta_dot_f`` in the default banks) is not computed.
     """
     analog = set(analog_inputs)
     maps = input_maps or {}
@@ -198,8 +201,19 @@ def build_signal_chain(banks, preprocessing, Ts, analog_inputs, align=True, K=No
                 sigs = [s if f else lowpass(s, "alignment") for s, f in zip(sigs, filtered)]
             routes[filt.name] = tuple(_sensor_aligned(filt.name, sigs, derived, sensor_dynamics or {},
                                                       Ts, method, K))
-    order = _topological(raw, derived)
+    read = _read_signals([s for r in routes.values() for s in r] + list(keep), derived)
+    order = [n for n in _topological(raw, derived) if n in read]
     return SignalChain(tuple(raw), tuple(derived[n] for n in order), routes)
+
+
+def _read_signals(signals, derived):
+    """The derived signals that ``signals`` are, or are computed from."""
+    out = set()
+    for signal in signals:
+        while signal in derived and signal not in out:
+            out.add(signal)
+            signal = derived[signal].source
+    return out
 
 
 def _raw_of(signal, derived):

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8
+ *   bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,12 +22,12 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8"
+#define FDI_FLY_SAFE_DIGEST "bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
-#define FDI_FLY_SAFE_N_SIGNALS 16u    /* chain signals per axis (raw first) */
-#define FDI_FLY_SAFE_N_DERIVED 10u    /* derived signals per axis */
+#define FDI_FLY_SAFE_N_SIGNALS 15u    /* chain signals per axis (raw first) */
+#define FDI_FLY_SAFE_N_DERIVED 9u    /* derived signals per axis */
 #define FDI_FLY_SAFE_N_TERMS 10u      /* residual terms per axis */
 #define FDI_FLY_SAFE_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_N_BANKS 2u      /* banks per axis, one status word each */
@@ -64,13 +64,12 @@ extern "C" {
 #define FDI_FLY_SAFE_SIG_I_MEAS_1_LP 6u  /* analog low-pass of i_meas_1 */
 #define FDI_FLY_SAFE_SIG_I_MEAS_2_LP 7u  /* analog low-pass of i_meas_2 */
 #define FDI_FLY_SAFE_SIG_I_REF_LP 8u  /* analog low-pass of i_ref */
-#define FDI_FLY_SAFE_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
-#define FDI_FLY_SAFE_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's partner) of beta */
-#define FDI_FLY_SAFE_SIG_Y_A_LP 11u  /* analog low-pass of y_a */
-#define FDI_FLY_SAFE_SIG_THETA_AS_BETA 12u  /* beta sensor dynamics applied to theta */
-#define FDI_FLY_SAFE_SIG_THETA_LP 13u  /* alignment low-pass of theta */
-#define FDI_FLY_SAFE_SIG_BETA_MAP_LP 14u  /* alignment low-pass of beta_map */
-#define FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA 15u  /* beta sensor dynamics applied to y_a_lp */
+#define FDI_FLY_SAFE_SIG_BETA_MAP 9u  /* input map (polynomial in it and the other axis's partner) of beta */
+#define FDI_FLY_SAFE_SIG_Y_A_LP 10u  /* analog low-pass of y_a */
+#define FDI_FLY_SAFE_SIG_THETA_AS_BETA 11u  /* beta sensor dynamics applied to theta */
+#define FDI_FLY_SAFE_SIG_THETA_LP 12u  /* alignment low-pass of theta */
+#define FDI_FLY_SAFE_SIG_BETA_MAP_LP 13u  /* alignment low-pass of beta_map */
+#define FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
 
 /* Residuals of one axis, index into res[] (bank by bank) */
 #define FDI_FLY_SAFE_RES_R1_PS 0u  /* A, bank power_stage, order 2: Q(i_meas_2_lp) + Q(i_ref_lp) */

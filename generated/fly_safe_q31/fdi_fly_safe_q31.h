@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8
+ *   bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "e46a29bac8aae0e97d8b98c4f877d44cc6228dfe9fd13af679e9905d5e005de8"
+#define FDI_FLY_SAFE_Q31_DIGEST "bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -31,8 +31,8 @@ extern "C" {
 
 #define FDI_FLY_SAFE_Q31_N_AXES 2u
 #define FDI_FLY_SAFE_Q31_N_RAW 6u        /* raw readings per axis */
-#define FDI_FLY_SAFE_Q31_N_SIGNALS 16u    /* chain signals per axis (raw first) */
-#define FDI_FLY_SAFE_Q31_N_DERIVED 10u    /* derived signals per axis */
+#define FDI_FLY_SAFE_Q31_N_SIGNALS 15u    /* chain signals per axis (raw first) */
+#define FDI_FLY_SAFE_Q31_N_DERIVED 9u    /* derived signals per axis */
 #define FDI_FLY_SAFE_Q31_N_TERMS 10u      /* residual terms per axis */
 #define FDI_FLY_SAFE_Q31_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_Q31_N_BANKS 2u      /* banks per axis, one status word each */
@@ -84,19 +84,17 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_I_MEAS_2_LP 4.4703483581542969e-08
 #define FDI_FLY_SAFE_Q31_SIG_I_REF_LP 8u  /* analog low-pass of i_ref */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_I_REF_LP 4.4703483581542969e-08
-#define FDI_FLY_SAFE_Q31_SIG_THETA_DOT_F 9u  /* model signal (Eq. 12 filter) of theta */
-#define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_DOT_F 4.908738521234052e-05
-#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP 10u  /* input map (polynomial in it and the other axis's partner) of beta */
+#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP 9u  /* input map (polynomial in it and the other axis's partner) of beta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_MAP 6.1035156250000005e-10
-#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP 11u  /* analog low-pass of y_a */
+#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP 10u  /* analog low-pass of y_a */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP 5.9604644775390626e-11
-#define FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA 12u  /* beta sensor dynamics applied to theta */
+#define FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA 11u  /* beta sensor dynamics applied to theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_AS_BETA 3.8349519697141032e-07
-#define FDI_FLY_SAFE_Q31_SIG_THETA_LP 13u  /* alignment low-pass of theta */
+#define FDI_FLY_SAFE_Q31_SIG_THETA_LP 12u  /* alignment low-pass of theta */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_THETA_LP 3.8349519697141032e-07
-#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP 14u  /* alignment low-pass of beta_map */
+#define FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP 13u  /* alignment low-pass of beta_map */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_BETA_MAP_LP 1.2207031250000001e-09
-#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA 15u  /* beta sensor dynamics applied to y_a_lp */
+#define FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA 14u  /* beta sensor dynamics applied to y_a_lp */
 #define FDI_FLY_SAFE_Q31_SCALE_SIG_Y_A_LP_AS_BETA 5.9604644775390626e-11
 
 /* Residuals of one axis: index into res[] (bank by bank), residual units per integer */
