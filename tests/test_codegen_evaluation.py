@@ -102,9 +102,19 @@ def test_alignment_routes_every_input_of_a_prefiltered_residual_through_the_pref
     roles = {d.name: d.role for d in chain.derived}
     assert roles["theta_lp"] == roles["beta_map_lp"] == "alignment"
     assert roles["beta_map"] == "map"
-    assert roles["theta_dot_f"] == "model"
+    assert "theta_dot_f" not in roles      # a model output no residual of the default banks reads
     lp = [d.section for d in chain.derived if d.name.endswith("_lp")]
     assert all(s.b == lp[0].b and s.a == lp[0].a for s in lp)  # one and the same H(z)
+
+
+def test_a_derived_signal_only_an_adaptive_threshold_reads_is_computed(tmp_path):
+    from config_edits import with_residual_option
+    path = write_config(tmp_path, lambda t: with_residual_option(
+        t, "r3_MA", "adaptive", '{ signal = "theta_dot_f", gain = 1e-6, lowpass_hz = 10 }'))
+    cfg = load_config(path)
+    chain = design_firmware(cfg, banks=fly_safe_banks(cfg)).axes[0].chain
+    roles = {d.name: d.role for d in chain.derived}
+    assert roles["theta_dot_f"] == "model" and "theta_dot_f" not in {s for r in chain.routes.values() for s in r}
 
 
 def test_bank_dependencies_cover_the_raw_inputs_of_each_route():
