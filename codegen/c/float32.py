@@ -173,6 +173,23 @@ def _adaptive_note(adaptive, chain):
             "note": f"gain {adaptive.gain:g}, low-pass {adaptive.lowpass_hz:g} Hz"}
 
 
+def _mark_history(raw, derived, residuals):
+    """Set ``history`` on each raw and derived signal: does a filter read its
+    past samples (a derived section of order > 0 its source's and its own, a
+    residual of order > 0 its terms')? A signal none reads keeps no delay line."""
+    past = set()
+    for d in derived:
+        if d["order"] > 0:
+            past |= {d["src"], d["sig"]}
+    for r in residuals:
+        if r["feedback"] > 0:
+            past |= {t["sig"] for t in r["terms"]}
+    for j, r in enumerate(raw):
+        r["history"] = j in past
+    for d in derived:
+        d["history"] = d["sig"] in past
+
+
 def context(design, config_file="configs/fly_safe.toml", units=None, tool="generate-firmware"):
     """The template variables of a design (plain data, deterministic order);
     ``tool``: the command the generated files name as their author."""
@@ -234,6 +251,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
             "fault_strings": [f'"{f}"' for f in b.logic.faults] + ['""'] * (max_faults - len(b.logic.faults)),
             "faults": [{"NAME": c_identifier(f).upper(), "label": f, "modelled": m}
                        for f, m in zip(b.logic.faults, b.logic.modelled)]})
+    _mark_history(raw, derived, residuals)
     axes = []
     for ax in design.axes:
         a_terms, a_res, thr, per, adapt, nlev, nnote, trim = [], [], [], [], [], [], [], []
@@ -290,6 +308,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,
         "step_indent": " " * len(f"void {prefix}_step("),
         "sample_t": "float",
+        "inline_kernels": True,
         "step_with_indent": " " * len(f"void {prefix}_step_with("),
         "batch_indent": " " * len(f"void {prefix}_batch("),
         "batch_step_indent": " " * len(f"        {prefix}_step("),

@@ -26,7 +26,8 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     design = fixed.design
     base = context(design, config_file, units, tool)
     prefix = base["prefix"] + "_q31"
-    ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", rounding=fixed.settings.rounding,
+    ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", inline_kernels=False,
+               rounding=fixed.settings.rounding,
                round_nearest=int(fixed.settings.rounding == "nearest"),
                step_indent=" " * len(f"void {prefix}_step("), batch_indent=" " * len(f"void {prefix}_batch("),
                batch_step_indent=" " * len(f"        {prefix}_step("))

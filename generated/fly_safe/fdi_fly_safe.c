@@ -329,6 +329,16 @@ static void bank_init(fdi_fly_safe_axis_state_t *st, uint32_t bank)
 #define UNLIKELY(x) (x)
 #endif
 
+/* preprocess() and the banks are inlined whole into axis_step(): one register
+ * allocation over the axis step, no call overhead (the worst path's instruction
+ * count); the per-axis and per-bank entry points keep one outlined copy
+ * (preprocess_entry, bank_step): code size */
+#if defined(__GNUC__)
+#define ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE
+#endif
+
 /* Shift the delay line of signal j: x[n-2] <- x[n-1] <- x[n]. */
 static void shift(uint32_t j, fdi_fly_safe_axis_state_t *st)
 {
@@ -346,19 +356,22 @@ static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_axis_state_t *st)
     return 0u;
 }
 
-/* Raw reading j into signal j; NaN, +-Inf or out of [range_lo, range_hi]
+/* Raw reading j into signal j (its delay line shifted first when `history`:
+ * a filter reads its past samples); NaN, +-Inf or out of [range_lo, range_hi]
  * holds the last valid value and restarts its inhibit count. Returns the
  * reading's invalid bit. */
 static uint32_t take_reading(uint32_t j, const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
-                             float reading)
+                             float reading, uint32_t history)
 {
     uint32_t invalid = 0u;
     float x = reading;
-    shift(j, st);
+    if (history != 0u) {
+        shift(j, st);
+    }
     /* false for NaN, and for +-Inf as the limits are finite */
     if (UNLIKELY(!((x >= c->range_lo[j]) && (x <= c->range_hi[j])))) {
         invalid = 1u << j;
-        x = st->sig_z1[j];  /* hold the last valid reading */
+        x = st->sig[j];  /* hold the last valid reading (not yet overwritten) */
         st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_INHIBIT_SAMPLES;
     }
     st->sig[j] = x;
@@ -367,7 +380,7 @@ static uint32_t take_reading(uint32_t j, const fdi_fly_safe_axis_coefficients_t 
 
 /* Validity check and hold of every reading (take_reading), then the derived
  * signals in chain order (straight-line: every index is a constant). */
-static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+static inline ALWAYS_INLINE void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                        const float raw[FDI_FLY_SAFE_N_RAW])
 {
     uint32_t invalid = 0u;
@@ -375,12 +388,12 @@ static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_a
     float y;
     float mx;
     float mo;
-    invalid |= take_reading(FDI_FLY_SAFE_IN_I_MEAS_1, c, st, raw[FDI_FLY_SAFE_IN_I_MEAS_1]);  /* A */
-    invalid |= take_reading(FDI_FLY_SAFE_IN_I_MEAS_2, c, st, raw[FDI_FLY_SAFE_IN_I_MEAS_2]);  /* A */
-    invalid |= take_reading(FDI_FLY_SAFE_IN_I_REF, c, st, raw[FDI_FLY_SAFE_IN_I_REF]);  /* A */
-    invalid |= take_reading(FDI_FLY_SAFE_IN_THETA, c, st, raw[FDI_FLY_SAFE_IN_THETA]);  /* rad */
-    invalid |= take_reading(FDI_FLY_SAFE_IN_BETA, c, st, raw[FDI_FLY_SAFE_IN_BETA]);  /* rad */
-    invalid |= take_reading(FDI_FLY_SAFE_IN_Y_A, c, st, raw[FDI_FLY_SAFE_IN_Y_A]);  /* m */
+    invalid |= take_reading(FDI_FLY_SAFE_IN_I_MEAS_1, c, st, raw[FDI_FLY_SAFE_IN_I_MEAS_1], 1u);  /* A */
+    invalid |= take_reading(FDI_FLY_SAFE_IN_I_MEAS_2, c, st, raw[FDI_FLY_SAFE_IN_I_MEAS_2], 1u);  /* A */
+    invalid |= take_reading(FDI_FLY_SAFE_IN_I_REF, c, st, raw[FDI_FLY_SAFE_IN_I_REF], 1u);  /* A */
+    invalid |= take_reading(FDI_FLY_SAFE_IN_THETA, c, st, raw[FDI_FLY_SAFE_IN_THETA], 1u);  /* rad */
+    invalid |= take_reading(FDI_FLY_SAFE_IN_BETA, c, st, raw[FDI_FLY_SAFE_IN_BETA], 0u /* no filter reads its past */);  /* rad */
+    invalid |= take_reading(FDI_FLY_SAFE_IN_Y_A, c, st, raw[FDI_FLY_SAFE_IN_Y_A], 1u);  /* m */
     /* the inhibit counts run only after init or an invalid reading: when no reading
      * was inhibited at the last sample and none is invalid now, every count is 0 */
     if ((invalid | (uint32_t)st->inhibited_inputs) != 0u) {
@@ -477,6 +490,13 @@ static void preprocess(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_a
     st->sig[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA] = y;
     st->invalid = (uint8_t)invalid;
     st->inhibited_inputs = (uint8_t)inhibited;
+}
+
+/* preprocess() for the per-axis entry points (one copy for every axis). */
+static void preprocess_entry(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+                             const float raw[FDI_FLY_SAFE_N_RAW])
+{
+    preprocess(c, st, raw);
 }
 
 /* Counter step of a sample: `step` when |r| > ratio * threshold (a fast count;
@@ -634,8 +654,8 @@ static inline uint32_t status_word(fdi_fly_safe_axis_state_t *st, uint32_t bank,
 }
 
 /* Bank power_stage: its residuals, their persistence and the status word. */
-static uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
-                              float res[2])
+static inline ALWAYS_INLINE uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+                                                   float res[2])
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_BANK_POWER_STAGE];
     uint32_t inhibited = 0u;
@@ -695,8 +715,8 @@ static uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_
 }
 
 /* Bank mechanical: its residuals, their persistence and the status word. */
-static uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
-                             float res[3])
+static inline ALWAYS_INLINE uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
+                                                  float res[3])
 {
     uint32_t fired = st->fired[FDI_FLY_SAFE_BANK_MECHANICAL];
     uint32_t inhibited = 0u;
@@ -815,7 +835,7 @@ void fdi_fly_safe_pitch_init(fdi_fly_safe_axis_state_t *st)
 
 void fdi_fly_safe_pitch_preprocess(fdi_fly_safe_axis_state_t *st, const float raw[FDI_FLY_SAFE_N_RAW])
 {
-    preprocess(&fdi_fly_safe_coefficients.axis[FDI_FLY_SAFE_AXIS_PITCH], st, raw);
+    preprocess_entry(&fdi_fly_safe_coefficients.axis[FDI_FLY_SAFE_AXIS_PITCH], st, raw);
 }
 
 void fdi_fly_safe_pitch_power_stage_init(fdi_fly_safe_axis_state_t *st)
@@ -855,7 +875,7 @@ void fdi_fly_safe_yaw_init(fdi_fly_safe_axis_state_t *st)
 
 void fdi_fly_safe_yaw_preprocess(fdi_fly_safe_axis_state_t *st, const float raw[FDI_FLY_SAFE_N_RAW])
 {
-    preprocess(&fdi_fly_safe_coefficients.axis[FDI_FLY_SAFE_AXIS_YAW], st, raw);
+    preprocess_entry(&fdi_fly_safe_coefficients.axis[FDI_FLY_SAFE_AXIS_YAW], st, raw);
 }
 
 void fdi_fly_safe_yaw_power_stage_init(fdi_fly_safe_axis_state_t *st)

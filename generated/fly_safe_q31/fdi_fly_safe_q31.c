@@ -495,18 +495,21 @@ static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_q31_axis_state_t *st)
     return 0u;
 }
 
-/* Raw code j into signal j as code * 2^IN_SHIFT (saturated); a code outside
+/* Raw code j into signal j as code * 2^IN_SHIFT (saturated; its delay line
+ * shifted first when `history`: a filter reads its past samples); a code outside
  * [range_lo, range_hi] holds the last valid value and restarts its inhibit
  * count. Returns the reading's invalid bit. */
 static uint32_t take_reading(uint32_t j, const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
-                             int32_t code)
+                             int32_t code, uint32_t history)
 {
     uint32_t invalid = 0u;
     int32_t x;
-    shift(j, st);
+    if (history != 0u) {
+        shift(j, st);
+    }
     if (UNLIKELY((code < c->range_lo[j]) || (code > c->range_hi[j]))) {
         invalid = 1u << j;
-        x = st->sig_z1[j];  /* hold the last valid reading */
+        x = st->sig[j];  /* hold the last valid reading (not yet overwritten) */
         st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES;
     } else {
         x = sat32((int64_t)code * ((int64_t)1 << IN_SHIFT[j]));
@@ -525,12 +528,12 @@ static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_sa
     int64_t acc;
     int64_t mx;
     int64_t mo;
-    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_I_MEAS_1, c, st, raw[FDI_FLY_SAFE_Q31_IN_I_MEAS_1]);  /* A */
-    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_I_MEAS_2, c, st, raw[FDI_FLY_SAFE_Q31_IN_I_MEAS_2]);  /* A */
-    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_I_REF, c, st, raw[FDI_FLY_SAFE_Q31_IN_I_REF]);  /* A */
-    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_THETA, c, st, raw[FDI_FLY_SAFE_Q31_IN_THETA]);  /* rad */
-    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_BETA, c, st, raw[FDI_FLY_SAFE_Q31_IN_BETA]);  /* rad */
-    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_Y_A, c, st, raw[FDI_FLY_SAFE_Q31_IN_Y_A]);  /* m */
+    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_I_MEAS_1, c, st, raw[FDI_FLY_SAFE_Q31_IN_I_MEAS_1], 1u);  /* A */
+    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_I_MEAS_2, c, st, raw[FDI_FLY_SAFE_Q31_IN_I_MEAS_2], 1u);  /* A */
+    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_I_REF, c, st, raw[FDI_FLY_SAFE_Q31_IN_I_REF], 1u);  /* A */
+    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_THETA, c, st, raw[FDI_FLY_SAFE_Q31_IN_THETA], 1u);  /* rad */
+    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_BETA, c, st, raw[FDI_FLY_SAFE_Q31_IN_BETA], 0u /* no filter reads its past */);  /* rad */
+    invalid |= take_reading(FDI_FLY_SAFE_Q31_IN_Y_A, c, st, raw[FDI_FLY_SAFE_Q31_IN_Y_A], 1u);  /* m */
     /* the inhibit counts run only after init or an invalid reading: when no reading
      * was inhibited at the last sample and none is invalid now, every count is 0 */
     if ((invalid | (uint32_t)st->inhibited_inputs) != 0u) {
@@ -627,6 +630,13 @@ static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_sa
     st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA] = finish(acc, c->derived_post[8], 1u, &st->der_y1[8], &st->der_y2[8]);
     st->invalid = (uint8_t)invalid;
     st->inhibited_inputs = (uint8_t)inhibited;
+}
+
+/* preprocess() for the per-axis entry points (one copy for every axis). */
+static void preprocess_entry(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
+                             const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
+{
+    preprocess(c, st, raw);
 }
 
 /* Counter step of a sample: `step` when |r| > ratio * threshold (a fast count;
@@ -982,7 +992,7 @@ void fdi_fly_safe_q31_pitch_init(fdi_fly_safe_q31_axis_state_t *st)
 
 void fdi_fly_safe_q31_pitch_preprocess(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
 {
-    preprocess(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_PITCH], st, raw);
+    preprocess_entry(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_PITCH], st, raw);
 }
 
 void fdi_fly_safe_q31_pitch_power_stage_init(fdi_fly_safe_q31_axis_state_t *st)
@@ -1022,7 +1032,7 @@ void fdi_fly_safe_q31_yaw_init(fdi_fly_safe_q31_axis_state_t *st)
 
 void fdi_fly_safe_q31_yaw_preprocess(fdi_fly_safe_q31_axis_state_t *st, const int32_t raw[FDI_FLY_SAFE_Q31_N_RAW])
 {
-    preprocess(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_YAW], st, raw);
+    preprocess_entry(&fdi_fly_safe_q31_coefficients.axis[FDI_FLY_SAFE_Q31_AXIS_YAW], st, raw);
 }
 
 void fdi_fly_safe_q31_yaw_power_stage_init(fdi_fly_safe_q31_axis_state_t *st)
