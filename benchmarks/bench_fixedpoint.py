@@ -12,7 +12,10 @@
 * instructions per step by path, mean and max after the warm-up: fault-free
   sine, the Section 6.3 faults active (power-stage unit fault, Fig. 16;
   beta then y_a, Fig. 18: residuals firing, persistence counting, isolated),
-  and every reading invalid (NaN: held, every residual inhibited).
+  every bank of both axes faulty from the same sample (the onset: every
+  residual counting up, every pattern changing, every hold running; the worst
+  path, scenarios/every_bank_faulty.toml), and every reading invalid (NaN:
+  held, every residual inhibited).
 
     python3 benchmarks/bench_fixedpoint.py [--steps 1000] [--skip 400]
         [--config FILE --float32 DIR --q31 DIR]   # another configuration's generated outputs
@@ -93,7 +96,8 @@ def path_inputs(design, skip):
     scenarios = ROOT / "scenarios"
     paths = {}
     for name, scenario, t0 in (("Fig. 16 faults active", "ps_unit_then_sensor1.toml", 10.5),
-                               ("Fig. 18 faults active", "ma_beta_then_ya.toml", 20.5)):
+                               ("Fig. 18 faults active", "ma_beta_then_ya.toml", 20.5),
+                               ("every bank faulty at once", "every_bank_faulty.toml", 10.0)):
         log = simulate(None, scenario=scenarios / scenario, duration=t0 + 1.0, seed=0, progress=False)
         x = firmware_inputs(design, log)
         paths[name] = np.concatenate([x[:skip], x[int(t0 * 1000) - 500:int(t0 * 1000) + 500]])
