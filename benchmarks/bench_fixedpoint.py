@@ -14,8 +14,11 @@
   beta then y_a, Fig. 18: residuals firing, persistence counting, isolated),
   every bank of both axes faulty from the same sample (the onset: every
   residual counting up, every pattern changing, every hold running; the worst
-  path, scenarios/every_bank_faulty.toml), and every reading invalid (NaN:
-  held, every residual inhibited).
+  path, scenarios/every_bank_faulty.toml), the same with i_meas_1 of both
+  axes invalid for one sample 5 ms after the onset (the worst path found:
+  r2_PS returns while every other bank is faulty, the step its 300-sample
+  inhibit ends), and every reading invalid (NaN: held, every residual
+  inhibited).
 
     python3 benchmarks/bench_fixedpoint.py [--steps 1000] [--skip 400]
         [--config FILE --float32 DIR --q31 DIR]   # another configuration's generated outputs
@@ -101,6 +104,10 @@ def path_inputs(design, skip):
         log = simulate(None, scenario=scenarios / scenario, duration=t0 + 1.0, seed=0, progress=False)
         x = firmware_inputs(design, log)
         paths[name] = np.concatenate([x[:skip], x[int(t0 * 1000) - 500:int(t0 * 1000) + 500]])
+    x = paths["every bank faulty at once"].copy()     # i_meas_1 of both axes invalid 5 ms after the onset:
+    n_raw = len(design.axes[0].chain.raw_inputs)     # r2_PS returns, counting up, as its inhibit ends
+    x[skip + 505, [a * n_raw + design.axes[a].chain.raw_inputs.index("i_meas_1") for a in range(len(design.axes))]] = np.nan
+    paths["every bank, i_meas_1 lost"] = x
     x = paths["Fig. 16 faults active"].copy()
     x[skip:] = np.nan
     paths["every reading invalid"] = x
