@@ -46,7 +46,7 @@ def adaptive_body(floor=FLOOR, **adaptive):
 @pytest.fixture(scope="module")
 def configs(tmp_path_factory):
     d = tmp_path_factory.mktemp("adaptive")
-    text = CONFIG.read_text()
+    text = re.sub(r"^adaptive = \{ share = .*\n", "", CONFIG.read_text(), flags=re.M)  # r1p_MA: its own floor
     adaptive, fixed = d / "adaptive.toml", d / "fixed.toml"
     adaptive.write_text(with_r2_ma(text, adaptive_body()))
     fixed.write_text(with_r2_ma(text, f"threshold = {FLOOR}\npersistence = 50"))
@@ -167,10 +167,10 @@ def test_thresholds_tool_scales_floor_and_gain_together(tmp_path, configs):
              "levels": [{"residual": "r2_MA", "persistence": 50, "level": 0.006}],
              "peaks": [{"residual": "r2_MA", "peak_ratio": 0.9}]}]
     rule = ThresholdRule(margin=1.25, persistence=None, tolerance=0.1)
-    designed = design_thresholds(rows, rule, {"r2_MA": FLOOR}, {"r2_MA": GAIN})
+    designed = design_thresholds(rows, rule, {"r2_MA": FLOOR}, {"r2_MA": (GAIN, 0.0)})
     thr, pers, detail = designed["r2_MA"]
     assert (thr, pers) == (pytest.approx(0.0075), 50)
-    assert detail["gain"] == pytest.approx(GAIN * 0.0075 / FLOOR)
+    assert detail["gain"] == pytest.approx(GAIN * 0.0075 / FLOOR) and "rate_gain" not in detail
     out = tmp_path / "trained.toml"
 
     class Campaign:

@@ -1,6 +1,7 @@
 """generate-firmware end to end: the committed generated/fly_safe is what the
 generator produces today (byte for byte), a failed run leaves the previous
 output in place, and bad configurations get a clear error and exit 2."""
+import re
 import shutil
 from pathlib import Path
 
@@ -87,7 +88,8 @@ def test_a_failed_equivalence_leaves_the_previous_output(tmp_path, monkeypatch):
 @pytest.mark.parametrize("edit, message", [
     (lambda t: t.replace("sample_rate_hz = 1000.0", "sample_rate_hz = -1.0"), "sample_rate_hz"),
     (lambda t: t[:t.index("[fdi]")], "missing table \\[fdi\\]"),
-    (lambda t: t.replace("threshold = 0.0027 ", "threshold = \"small\" "), "r2_MA.threshold"),
+    (lambda t: re.sub(r"(\[fdi\.residuals\.r2_MA\]\n(?:#.*\n)*)threshold = \S+", r'\1threshold = "small"', t),
+     "r2_MA.threshold"),
     (lambda t: t.replace("theta = [-200.0, 200.0]", ""), "no validity range for \\['theta'\\]"),
     (lambda t: "not toml = = =", "not valid TOML"),
 ])

@@ -20,6 +20,7 @@ from codegen.c.float32 import FLAGS, render
 from codegen.config import load_config
 from codegen.discrete.design import design_firmware
 from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, status_field
+from codegen.discrete.signal_chain import SENSOR_ALIGNMENT
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.equivalence import SCENARIOS, compare
 from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
@@ -141,6 +142,18 @@ def _rms_std(design, x, residual):
     return float(np.std(r))
 
 
+def without_sensor_dynamics(settings):
+    """``settings`` without sensor dynamics: an adaptive rate term on an
+    alignment copy (``theta_as_beta``) reads its source (``theta``) instead."""
+    def prompt(lim):
+        ad = lim.adaptive
+        if getattr(ad, "rate_signal", None) and SENSOR_ALIGNMENT in ad.rate_signal:
+            return replace(lim, adaptive=replace(ad, rate_signal=ad.rate_signal.split(SENSOR_ALIGNMENT)[0]))
+        return lim
+    return replace(settings, sensor_dynamics={},
+                   residuals={name: prompt(lim) for name, lim in settings.residuals.items()})
+
+
 def test_prefilter_alignment_matters():
     """Feeding theta through the same 50 Hz biquad as the potentiometer
     removes the spurious lag term of r3_MA = y_a - L_g theta (fault-free
@@ -148,7 +161,7 @@ def test_prefilter_alignment_matters():
     beta, so no sensor dynamics in the design either; docs/codegen.md)."""
     cfg, b = banks()
     aligned = design_firmware(cfg, banks=b)
-    aligned = design_firmware(cfg, banks=b, settings=replace(aligned.settings, sensor_dynamics={}))
+    aligned = design_firmware(cfg, banks=b, settings=without_sensor_dynamics(aligned.settings))
     raw = design_firmware(cfg, banks=b, settings=replace(aligned.settings, align_prefilters=False))
     x = firmware_inputs(aligned, run_log("sine", duration=30.0))
     assert _rms_std(aligned, x, "pitch.r3_MA") * 3 < _rms_std(raw, x, "pitch.r3_MA")
@@ -164,7 +177,7 @@ def test_sensor_dynamics_matter_on_the_bench():
     cfg, b = banks()
     lagged = design_firmware(cfg, banks=b)
     assert lagged.settings.sensor_dynamics
-    prompt = design_firmware(cfg, banks=b, settings=replace(lagged.settings, sensor_dynamics={}))
+    prompt = design_firmware(cfg, banks=b, settings=without_sensor_dynamics(lagged.settings))
     x = firmware_inputs(lagged, run_log("sine", duration=30.0))
     for res in ("pitch.r2_MA", "pitch.r1p_MA"):
         assert _rms_std(lagged, x, res) * 1.2 < _rms_std(prompt, x, res), res

@@ -28,6 +28,8 @@ def _config(dynamics):
         limits.pop("trim", None)        # start-up trim (an offset taken after D is not D's)
         if limits.get("adaptive", {}).get("signal") == "beta_map":
             limits["adaptive"]["signal"] = "beta"
+        if "rate_signal" in limits.get("adaptive", {}):   # the encoder's own rate: there with or without D
+            limits["adaptive"]["rate_signal"] = "theta"
     fdi = parse_fdi(dict(cfg.raw["fdi"], sensor_dynamics=dynamics, input_maps={}, residuals=residuals),
                     f"{cfg.path} [fdi]", cfg.sample_rate_hz)
     return dataclasses.replace(cfg, fdi=fdi)

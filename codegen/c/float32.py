@@ -14,6 +14,7 @@ import numpy as np
 
 from codegen.c.common import environment
 from codegen.c.update import render as render_update
+from codegen.config.fdi import SharedAdaptive
 from codegen.discrete.evaluation import ISOLATED, NOISE_CLIP, STATE_NAMES, noise_level, pack_status, quiet_q31
 from codegen.discrete.signal_chain import power_product, signal_descriptions
 
@@ -168,15 +169,34 @@ def _adaptive_note(adaptive, chain):
     """Template data of a residual's adaptive threshold (None when fixed)."""
     if adaptive is None:
         return None
+    if isinstance(adaptive, SharedAdaptive):
+        return {"share": {"name": adaptive.share, "id": f"RES_{c_identifier(adaptive.share).upper()}"},
+                "rate": None, "note": f"{adaptive.scale:g} x the term of {adaptive.share}"}
+    note = f"gain {adaptive.gain:g}, low-pass {adaptive.lowpass_hz:g} Hz"
+    rate = None
+    if adaptive.rate_signal is not None:
+        note += f"; rate of {adaptive.rate_signal}, gain {adaptive.rate_gain:g} s"
+        rate = {"signal": adaptive.rate_signal, "sig": chain.index(adaptive.rate_signal),
+                "sig_id": f"SIG_{c_identifier(adaptive.rate_signal).upper()}"}
     return {"signal": adaptive.signal, "sig": chain.index(adaptive.signal),
-            "sig_id": f"SIG_{c_identifier(adaptive.signal).upper()}",
-            "note": f"gain {adaptive.gain:g}, low-pass {adaptive.lowpass_hz:g} Hz"}
+            "sig_id": f"SIG_{c_identifier(adaptive.signal).upper()}", "rate": rate, "share": None, "note": note}
+
+
+def _adapt_row(adaptive, sample_time):
+    """A residual's adaptive coefficients ``(b, a, b_r)`` (float64): the
+    filter's, ``(scale, 0, 0)`` for a shared term, zeros for a fixed threshold."""
+    if adaptive is None:
+        return (0.0, 0.0, 0.0)
+    if isinstance(adaptive, SharedAdaptive):
+        return (adaptive.scale, 0.0, 0.0)
+    return adaptive.coefficients(sample_time) + (adaptive.rate_coefficient(sample_time),)
 
 
 def _mark_history(raw, derived, residuals):
     """Set ``history`` on each raw and derived signal: does a filter read its
     past samples (a derived section of order > 0 its source's and its own, a
-    residual of order > 0 its terms')? A signal none reads keeps no delay line."""
+    residual of order > 0 its terms', an adaptive threshold's rate term its
+    rate signal's)? A signal none reads keeps no delay line."""
     past = set()
     for d in derived:
         if d["order"] > 0:
@@ -184,6 +204,8 @@ def _mark_history(raw, derived, residuals):
     for r in residuals:
         if r["feedback"] > 0:
             past |= {t["sig"] for t in r["terms"]}
+        if r["adaptive"] and r["adaptive"]["rate"]:
+            past.add(r["adaptive"]["rate"]["sig"])
     for j, r in enumerate(raw):
         r["history"] = j in past
     for d in derived:
@@ -263,8 +285,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                 a_res.append({"name": sec.name, "a": [c_float(v) for v in a32]})
                 thr.append(c_float(lim.threshold))
                 per.append(f"{lim.persistence}u")
-                adapt.append([c_float(v) for v in (lim.adaptive.coefficients(design.sample_time)
-                                                   if lim.adaptive is not None else (0.0, 0.0))])
+                adapt.append([c_float(v) for v in _adapt_row(lim.adaptive, design.sample_time)])
                 nlev.append(c_float(noise_level(lim.noise.level)) if lim.noise is not None else c_float(0.0))
                 nnote.append(noise_note(lim.noise, unit))
                 trim.append(c_float(lim.trim.limit if lim.trim is not None else 0.0))
@@ -299,6 +320,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "quiet_q31": quiet_q31(design.settings.quiet_fraction),
         "quiet_text": "%.9g" % design.settings.quiet_fraction,
         "adaptive": any(r["adaptive"] for r in residuals),
+        "adaptive_rate": any(r["adaptive"] and r["adaptive"]["rate"] for r in residuals),
+        "adaptive_share": any(r["adaptive"] and r["adaptive"]["share"] for r in residuals),
         "fast": any(r["fast"] for r in residuals),
         "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
         "trim": any(r["trim"] for r in residuals),

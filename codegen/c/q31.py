@@ -5,7 +5,17 @@ from __future__ import annotations
 
 from codegen.c.common import environment
 from codegen.c.float32 import context, design_json, monomials
-from codegen.discrete.fixedpoint import section_table
+from codegen.discrete.fixedpoint import QSection, QShare, section_table
+
+
+def _adapt_row(u):
+    """``[b, a, b_r]`` mantissas of an adaptive term (a QSection), ``[m, 0, 0]``
+    of a shared one (a QShare), zeros for a fixed threshold."""
+    if u is None:
+        return [0, 0, 0]
+    if isinstance(u, QShare):
+        return [u.mantissa, 0, 0]
+    return [u.b[0][0], u.a[0], u.b[1][0] if len(u.b) > 1 else 0]
 
 
 def c_scale(value):
@@ -44,7 +54,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                                                                  for fax in fixed.axes))])
                        for p in base["partners"]]
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
-                             adapt_ext=int(u is not None and u.kernel == "32x64"),
+                             adapt_ext=int(isinstance(u, QSection) and u.kernel == "32x64"),
                              noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u"))
                         for r, q, u in zip(base["residuals"], ax0.residuals, ax0.adaptive)]
     ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
@@ -74,7 +84,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                          thresholds=list(fax.thresholds),
                          noise_level=[f"UINT64_C({0 if v is None else v})"
                                       for v in (fax.noise_levels or (None,) * len(fax.residuals))],
-                         adapt=[[0, 0] if u is None else [u.b[0][0], u.a[0]] for u in fax.adaptive],
+                         adapt=[_adapt_row(u)[:3 if base["adaptive_rate"] else 2] for u in fax.adaptive],
                          adapt_post=[0 if u is None else u.postshift for u in fax.adaptive],
                          trim_limit=list(fax.trim_limits or (0,) * len(fax.residuals)),
                          trim_limit_note=["%.9g %s" % (t * q.scale, r["unit"])

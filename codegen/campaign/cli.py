@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from codegen.config import load_config
+from codegen.config.fdi import AdaptiveThreshold, SharedAdaptive
 from sim_harness.verify.device import DeviceError
 
 from codegen.campaign import compare as compare_module
@@ -145,9 +146,12 @@ def run_thresholds(args):
         rows = ResultStore.read(runs)
         limits = config.required("fdi").residuals
         current = {name: lim.threshold for name, lim in limits.items()}
-        gains = {name: lim.adaptive.gain for name, lim in limits.items() if lim.adaptive is not None}
+        gains = {name: (lim.adaptive.gain, lim.adaptive.rate_gain) for name, lim in limits.items()
+                 if isinstance(lim.adaptive, AdaptiveThreshold)}
+        shares = {name: (lim.adaptive.share, lim.adaptive.scale) for name, lim in limits.items()
+                  if isinstance(lim.adaptive, SharedAdaptive)}
         noise = {name for name, lim in limits.items() if lim.noise is not None}
-        designed = design_thresholds(rows, campaign.thresholds, current, gains, noise)
+        designed = design_thresholds(rows, campaign.thresholds, current, gains, noise, shares)
         write_config(config.path, out, designed, campaign, campaign.thresholds.margin)
     except KeyboardInterrupt:
         print("tvcfdi thresholds: interrupted; rerun the same command to resume", file=sys.stderr)
@@ -158,6 +162,8 @@ def run_thresholds(args):
           f"margin {campaign.thresholds.margin:g}):")
     for name, (thr, pers, detail) in designed.items():
         gain = f", adaptive gain {detail['gain']:.4g}" if "gain" in detail else ""
+        gain += f", rate gain {detail['rate_gain']:.4g} s" if "rate_gain" in detail else ""
+        gain += f", shared-term scale {detail['scale']:.4g}" if "scale" in detail else ""
         gain += f", noise level {detail['noise_level']:.4g}" if "noise_level" in detail else ""
         print(f"  {name:<8} threshold {thr:<10.4g} persistence {pers:<5} (critical level {detail['level']:.4g}{gain})")
     print(f"  wrote {out}")

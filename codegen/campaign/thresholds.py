@@ -17,7 +17,9 @@ default; ``margin`` when absent), ``noise_rms_i`` the largest fault-free
 ``sqrt(v)`` of its statistic (:func:`codegen.campaign.metrics.rms_change`). An adaptive threshold (floor ``t_i``, gain ``g_i``) is
 scaled as a whole: its stored level is ``lambda t_i``
 (:mod:`codegen.campaign.metrics`), so the new floor ``t_i(N)`` above comes
-with the gain ``g_i t_i(N) / t_i`` (3 significant digits, rounded up). The configuration written is the input one with
+with the gains ``g_i t_i(N) / t_i`` (3 significant digits, rounded up; the
+rate gain alike, and a shared term's scale by the ratio of the two
+residuals' factors). The configuration written is the input one with
 ``[fdi.residuals.*]`` replaced and a provenance line naming the campaign,
 its seeds and the margin; a campaign evaluated with seeds it was trained on
 is refused (:func:`training_seeds`).
@@ -47,12 +49,16 @@ def round_up(x, digits=2):
     return math.ceil(x / 10**e - 1e-9) * 10**e
 
 
-def design_thresholds(rows, rule, thresholds, gains=None, noise=None):
+def design_thresholds(rows, rule, thresholds, gains=None, noise=None, shares=None):
     """``{residual: (threshold, persistence, detail)}`` from stored campaign rows.
 
     ``thresholds``: the configuration's current threshold per residual (to
     turn the stored ratios back into residual units); ``gains``: the current
-    adaptive gain of the residuals that have one (``detail["gain"]``: the new one);
+    adaptive gains ``(gain, rate_gain)`` of the residuals that have their own
+    term (``detail["gain"]``, ``detail["rate_gain"]``: the new ones, each
+    scaled by ``lambda = t_new / t``); ``shares``: ``{residual: (shared
+    residual, scale)}`` of the shared terms (``detail["scale"]``: ``scale
+    lambda_i / lambda_j``, so that ``k u_j`` scales by ``lambda_i``);
     ``noise``: the residuals with a noise test (``detail["noise_level"]``:
     ``round_up(margin * max noise_rms)``, its new rms change ``w``)."""
     ok = [r for r in rows if r["ok"]]
@@ -81,12 +87,18 @@ def design_thresholds(rows, rule, thresholds, gains=None, noise=None):
         N = next(n for n in cands if t[n] <= (1 + rule.tolerance) * best)
         out[name] = (t[N], N, {"level": levels[(name, N)], "candidates": {n: t[n] for n in cands}})
         if (gains or {}).get(name) is not None:
-            out[name][2]["gain"] = round_up(gains[name] * t[N] / thresholds[name], 3)
+            gain, rate_gain = gains[name]
+            out[name][2]["gain"] = round_up(gain * t[N] / thresholds[name], 3)
+            if rate_gain:
+                out[name][2]["rate_gain"] = round_up(rate_gain * t[N] / thresholds[name], 3)
         if name in (noise or ()):
             if rms.get(name, 0.0) <= 0:
                 raise ThresholdError(f"{name}: no fault-free noise statistic stored (runs of an older campaign?)")
             out[name][2]["noise_level"] = round_up(rule.noise_margin_of(name) * rms[name])
             out[name][2]["noise_rms"] = rms[name]
+    for name, (other, scale) in (shares or {}).items():
+        lam = {n: out[n][0] / thresholds[n] for n in (name, other)}
+        out[name][2]["scale"] = round_up(scale * lam[name] / lam[other], 3)
     return out
 
 
@@ -116,12 +128,13 @@ def write_config(config_path, out_path, designed, campaign, margin):
             if not hits:
                 raise ThresholdError(f"{config_path}: [fdi.residuals.{name}] has no one-line "
                                      "'noise = {{ level = ..., window = ... }}' to update")
-        if "gain" in detail:
-            body, hits = re.subn(r"^(adaptive\s*=\s*\{[^}\n]*\bgain\s*=\s*)[^,}\s]+", rf"\g<1>{detail['gain']:.6g}",
-                                 body, count=1, flags=re.M)
-            if not hits:
-                raise ThresholdError(f"{config_path}: [fdi.residuals.{name}] has no one-line "
-                                     "'adaptive = {{ ..., gain = ... }}' to update")
+        for key in ("gain", "rate_gain", "scale"):
+            if key in detail:
+                body, hits = re.subn(rf"^(adaptive\s*=\s*\{{[^}}\n]*[{{,\s]{key}\s*=\s*)[^,}}\s]+",
+                                     rf"\g<1>{detail[key]:.6g}", body, count=1, flags=re.M)
+                if not hits:
+                    raise ThresholdError(f"{config_path}: [fdi.residuals.{name}] has no one-line "
+                                         f"'adaptive = {{ ..., {key} = ... }}' to update")
         text = text[:start] + body + text[end:]
     seeds = list(campaign.seeds)
     line = (f"{PROVENANCE} {json.dumps({'campaign': campaign.name, 'spec': str(campaign.path), 'seeds': seeds, 'margin': margin})}\n"

@@ -33,25 +33,58 @@ MAX_MAP_POWER = 3
 
 @dataclass(frozen=True)
 class AdaptiveThreshold:
-    """``t_n = threshold + gain * m_n``, ``m_n`` the one-pole low-pass
-    (``lowpass_hz``, Hz) of ``|signal|`` (a chain signal of the same axis);
-    ``gain`` in residual units per signal unit (SI)."""
+    """``t_n = threshold + m_n``, ``m_n`` the one-pole low-pass (``lowpass_hz``,
+    Hz, DC gain 1) of ``gain |s_n| + rate_gain |s'_n - s'_(n-1)| / T``: ``s``
+    (``signal``) and ``s'`` (``rate_signal``, optional) chain signals of the
+    same axis, ``T`` the sample time. ``gain`` in residual units per signal
+    unit, ``rate_gain`` per signal unit per second (SI): a model error that
+    follows the signal (a gain spread) and one that follows its rate (a
+    sensor-lag spread, ``dlag * ds/dt``)."""
 
     signal: str
     gain: float
     lowpass_hz: float
+    rate_signal: str | None = None
+    rate_gain: float = 0.0
+
+    @property
+    def signals(self):
+        """The chain signals the threshold reads: ``(signal,)`` or ``(signal, rate_signal)``."""
+        return (self.signal,) if self.rate_signal is None else (self.signal, self.rate_signal)
 
     def pole(self, sample_time):
         """``p = exp(-2 pi f_c T)`` (float64)."""
         return math.exp(-2.0 * math.pi * self.lowpass_hz * float(sample_time))
 
     def coefficients(self, sample_time):
-        """``(b, a) = (g (1 - p), p)`` of ``g m_n = b |s_n| + a g m_{n-1}`` (float64)."""
+        """``(b, a) = (g (1 - p), p)`` of ``m_n = b |s_n| + b_r |ds'_n| + a m_{n-1}`` (float64)."""
         p = self.pole(sample_time)
         return self.gain * (1.0 - p), p
 
+    def rate_coefficient(self, sample_time):
+        """``b_r = rate_gain (1 - p) / T`` (float64; 0 without a rate term)."""
+        return self.rate_gain * (1.0 - self.pole(sample_time)) / float(sample_time)
+
     def as_dict(self):
-        return {"signal": self.signal, "gain": self.gain, "lowpass_hz": self.lowpass_hz}
+        out = {"signal": self.signal, "gain": self.gain, "lowpass_hz": self.lowpass_hz}
+        if self.rate_signal is not None:
+            out.update(rate_signal=self.rate_signal, rate_gain=self.rate_gain)
+        return out
+
+
+@dataclass(frozen=True)
+class SharedAdaptive:
+    """``t_n = threshold + scale * m_n``, ``m_n`` the adaptive term of residual
+    ``share`` (an :class:`AdaptiveThreshold` of the same bank): two residuals
+    that see the same motion-dependent model error (a gain or lag spread of
+    a sensor both read) share one filter; ``scale`` (> 0) converts it to this
+    residual's units and size."""
+
+    share: str
+    scale: float
+
+    def as_dict(self):
+        return {"share": self.share, "scale": self.scale}
 
 
 #: ratios a fast count may take: powers of two keep ``ratio * t`` exact in float32 and q31
@@ -129,14 +162,15 @@ class StartupTrim:
 @dataclass(frozen=True)
 class ResidualLimits:
     """Threshold (residual units) and persistence (samples) of one residual;
-    ``adaptive``: an :class:`AdaptiveThreshold` added to the threshold, or None;
+    ``adaptive``: an :class:`AdaptiveThreshold` (or a :class:`SharedAdaptive`)
+    added to the threshold, or None;
     ``fast``: a :class:`FastCount`, or None (every sample over ``t`` counts 1);
     ``noise``: a :class:`NoiseTest`, or None (no variance test);
     ``trim``: a :class:`StartupTrim`, or None (no offset removed)."""
 
     threshold: float
     persistence: int
-    adaptive: AdaptiveThreshold | None = None
+    adaptive: AdaptiveThreshold | SharedAdaptive | None = None
     fast: FastCount | None = None
     noise: NoiseTest | None = None
     trim: StartupTrim | None = None
@@ -255,7 +289,7 @@ def check_rate(settings, rate_hz, where):
     if settings.prewarp_hz:
         below_nyquist(settings.prewarp_hz, rate_hz, f"{where}.discretization.prewarp_hz")
     for name, lim in settings.residuals.items():
-        if lim.adaptive is not None:
+        if isinstance(lim.adaptive, AdaptiveThreshold):
             below_nyquist(lim.adaptive.lowpass_hz, rate_hz, f"{where}.residuals.{name}.adaptive.lowpass_hz")
     for name, (_, delay) in settings.sensor_dynamics.items():
         if delay and delay < 1.0 / rate_hz:
@@ -418,23 +452,45 @@ def _map_terms(terms, loc):
 
 
 def _adaptive(tab, where):
-    """``adaptive = {signal, gain, lowpass_hz}`` of a residual (None when absent);
-    the signal's existence is checked against the chain by
+    """``adaptive = {signal, gain, lowpass_hz[, rate_signal, rate_gain]}`` or
+    ``{share, scale}`` of a residual (None when absent); the signals and the
+    shared residual are checked against the design by
     :func:`codegen.discrete.evaluation.check_adaptive`."""
     if tab is None:
         return None
     if not isinstance(tab, dict):
-        raise ConfigError(f"{where}: expected a table {{ signal = \"<chain signal>\", gain = g, lowpass_hz = f }}")
+        raise ConfigError(f"{where}: expected a table {{ signal = \"<chain signal>\", gain = g, lowpass_hz = f }} "
+                          "(optionally rate_signal = \"<chain signal>\", rate_gain = g_r), "
+                          "or {{ share = \"<residual>\", scale = k }}")
+    if "share" in tab:
+        known_keys(tab, ("share", "scale"), where)
+        if "scale" not in tab:
+            raise ConfigError(f"{where}: share without scale (t = threshold + scale x the shared term)")
+        share = tab["share"]
+        if not isinstance(share, str) or not share:
+            raise ConfigError(f"{where}.share: {share!r} is not a residual name")
+        return SharedAdaptive(share, finite_number(tab["scale"], f"{where}.scale", True, (1e-6, 1e6)))
     keys = ("signal", "gain", "lowpass_hz")
-    known_keys(tab, keys, where)
+    rate_keys = ("rate_signal", "rate_gain")
+    known_keys(tab, keys + rate_keys, where)
     missing = [k for k in keys if k not in tab]
     if missing:
         raise ConfigError(f"{where}: missing {missing} (all of {list(keys)} are needed)")
-    signal = tab["signal"]
-    if not isinstance(signal, str) or not signal:
-        raise ConfigError(f"{where}.signal: {signal!r} is not a signal name")
+    given = [k for k in rate_keys if k in tab]
+    if len(given) == 1:
+        raise ConfigError(f"{where}: {given[0]} without {[k for k in rate_keys if k not in tab][0]} "
+                          "(a rate term needs both)")
+    signal = _signal_name(tab["signal"], f"{where}.signal")
+    rate_signal = _signal_name(tab["rate_signal"], f"{where}.rate_signal") if given else None
+    rate_gain = finite_number(tab["rate_gain"], f"{where}.rate_gain", True, (1e-12, FLOAT32_MAX)) if given else 0.0
     return AdaptiveThreshold(signal, finite_number(tab["gain"], f"{where}.gain", True, (1e-12, FLOAT32_MAX)),
-                             finite_number(tab["lowpass_hz"], f"{where}.lowpass_hz", True))
+                             finite_number(tab["lowpass_hz"], f"{where}.lowpass_hz", True), rate_signal, rate_gain)
+
+
+def _signal_name(value, where):
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{where}: {value!r} is not a signal name")
+    return value
 
 
 def _update_limits(tab, where):

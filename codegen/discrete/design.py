@@ -20,7 +20,7 @@ from fractions import Fraction
 import numpy as np
 
 from codegen.config import ConfigError
-from codegen.config.fdi import MAX_MAP_TERMS
+from codegen.config.fdi import MAX_MAP_TERMS, AdaptiveThreshold
 from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
 from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
 from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_adaptive, check_coverage,
@@ -51,6 +51,11 @@ class BankDesign:
     depends: tuple
     orders: tuple
     units: tuple = ()
+
+    @property
+    def names(self):
+        """The residual names, bank order."""
+        return tuple(s.name for s in self.sections)
 
 
 @dataclass(frozen=True)
@@ -122,17 +127,18 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     maps = _input_maps(settings, list(banks), config.path)
     for axis, axis_banks in banks.items():
         adaptive = [settings.residuals[f.name].adaptive for b in axis_banks.values() for f in b
-                    if f.name in settings.residuals]
+                    if f.name in settings.residuals
+                    and isinstance(settings.residuals[f.name].adaptive, AdaptiveThreshold)]
         chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
                                    settings.align_prefilters, K, settings.method, raw_inputs,
                                    settings.sensor_dynamics, maps[axis],
-                                   keep=[a.signal for a in adaptive if a is not None])
+                                   keep=[n for a in adaptive for n in a.signals])
         if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
             raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
                               f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
         names = [f.name for b in axis_banks.values() for f in b]
         check_coverage(settings, names, chain.raw_inputs, config.path)
-        check_adaptive(settings, names, chain.signals, config.path)
+        check_adaptive(settings, [[f.name for f in b] for b in axis_banks.values()], chain.signals, config.path)
         bank_designs = []
         filters = [f for bank in axis_banks.values() for f in bank]
         for f in filters:

@@ -42,15 +42,21 @@ rise slowly and together, so a residual half-way to its level is on its way
 to fire.
 
 Adaptive threshold (``[fdi.residuals.<name>] adaptive = {signal, gain,
-lowpass_hz}``, optional): for model error that grows with the motion the
-threshold is a floor plus a term proportional to a filtered magnitude of a
-chain signal ``s`` (same axis)::
+lowpass_hz[, rate_signal, rate_gain]}``, optional): for model error that
+grows with the motion the threshold is a floor plus a filtered magnitude of
+a chain signal ``s`` and, optionally, of the first difference of a chain
+signal ``s'`` (same axis; a gain spread leaves an error ``~ |s|``, a sensor
+lag spread ``dlag ds/dt``)::
 
-    m_n = p m_{n-1} + (1 - p) |s_n|,   p = exp(-2 pi f_c T)   (m_{-1} = 0)
-    t_n = t_i + g m_n
+    m_n = p m_{n-1} + (1 - p) (g |s_n| + g_r |s'_n - s'_{n-1}| / T),   p = exp(-2 pi f_c T)
+    t_n = t_i + m_n                                      (m_{-1} = 0, s'_{-1} = 0)
 
 (one pole, DC gain 1, the matched discretisation of ``w_c/(s + w_c)``); the
-C keeps ``g m_n`` as its state (coefficients ``b = g (1 - p)``, ``a = p``).
+C keeps ``m_n`` as its state, ``m_n = (b |s_n| + b_r |s'_n - s'_{n-1}|) + a m_{n-1}``
+(coefficients ``b = g (1 - p)``, ``b_r = g_r (1 - p) / T``, ``a = p``; without a
+rate term ``m_n = b |s_n| + a m_{n-1}``). The first difference reads ``s'``'s
+delay line; after init its previous sample is 0, a step the 300-sample
+inhibit outlasts.
 Without ``adaptive`` the threshold is the fixed ``t_i`` and the C is the same
 as before the option existed. A residual is inhibited for
 ``inhibit_samples`` samples after init and after any invalid sample of a raw
@@ -154,6 +160,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.config import ConfigError
+from codegen.config.fdi import AdaptiveThreshold, SharedAdaptive
 
 HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED = range(5)
 STATE_NAMES = ("healthy", "detected", "isolated", "not_isolable", "inhibited")
@@ -192,13 +199,27 @@ def check_coverage(settings, residual_names, raw_inputs, where):
         raise ConfigError(f"{where} [fdi.input_range]: no validity range for {missing}")
 
 
-def check_adaptive(settings, residual_names, signals, where):
-    """The signal of every adaptive threshold is a chain signal of the axis."""
-    for name in residual_names:
-        ad = settings.residuals[name].adaptive
-        if ad is not None and ad.signal not in signals:
-            raise ConfigError(f"{where} [fdi].residuals.{name}.adaptive.signal: {ad.signal!r} is not a "
-                              f"signal of the chain; choose one of {list(signals)}")
+def check_adaptive(settings, banks, signals, where):
+    """The signals of every adaptive threshold are chain signals of the axis;
+    a shared one (``share``) names another residual of its bank
+    (``banks``: residual names per bank) that has its own adaptive term."""
+    for names in banks:
+        for name in names:
+            ad = settings.residuals[name].adaptive
+            loc = f"{where} [fdi].residuals.{name}.adaptive"
+            if ad is None:
+                continue
+            if isinstance(ad, SharedAdaptive):
+                own = [n for n in names if n != name and isinstance(settings.residuals[n].adaptive,
+                                                                   AdaptiveThreshold)]
+                if ad.share not in own:
+                    raise ConfigError(f"{loc}.share: {ad.share!r} is not a residual of the same bank with its "
+                                      f"own adaptive term; choose one of {own}")
+                continue
+            for key, sig in zip(("signal", "rate_signal"), ad.signals):
+                if sig not in signals:
+                    raise ConfigError(f"{loc}.{key}: {sig!r} is not a signal of the chain; "
+                                      f"choose one of {list(signals)}")
 
 
 @dataclass(frozen=True)

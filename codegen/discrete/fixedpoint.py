@@ -48,6 +48,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from codegen.config import ConfigError
+from codegen.config.fdi import SharedAdaptive
 from codegen.config.fixedpoint import FixedSettings
 from codegen.discrete.evaluation import NOISE_CLIP, noise_level
 
@@ -113,7 +114,7 @@ class FixedAxis:
     derived: tuple  # QSection per chain.derived
     residuals: tuple  # QSection per residual (bank order)
     thresholds: tuple  # integer thresholds per residual
-    adaptive: tuple = ()  # per residual: QSection of its adaptive threshold term, or None
+    adaptive: tuple = ()  # per residual: QSection of its adaptive threshold term, a QShare, or None
     noise_levels: tuple = ()  # per residual: the noise test's w^2 in integer units squared, or None
     trim_limits: tuple = ()  # per residual: integer start-up trim limit floor(L / scale) (0: no trim)
 
@@ -345,7 +346,8 @@ def _axis_sections(design, ax, inputs, settings, fracs, kernels):
 
 @dataclass(frozen=True)
 class _OnePole:
-    """An adaptive threshold's low-pass as a one-input section: ``u = b |s| + a u[n-1]``."""
+    """An adaptive threshold's low-pass as a section of one or two inputs:
+    ``u = b |s| (+ b_r |s' - s'_z1|) + a u[n-1]``."""
 
     inputs: tuple
     b: tuple
@@ -356,31 +358,65 @@ class _OnePole:
 ADAPTIVE_COEF_ERROR = 1e-3
 
 
+def _signal_format(ax, secs, inputs, name):
+    """``(scale, bound, integer bound)`` of chain signal ``name`` in q31."""
+    derived = {q.name: q for q in secs}
+    if name in derived:
+        return derived[name].scale, derived[name].bound, Q31_MAX
+    fmt = next(i for i in inputs if i.name == name)
+    bound = max(max(abs(v) for v in fmt.lo_code), max(abs(v) for v in fmt.hi_code)) * fmt.lsb
+    return fmt.scale, bound, min(Q31_MAX, int(round(bound / fmt.scale)))
+
+
 def _adaptive(design, ax, secs, inputs, lim, res, settings):
     """The q31 section of ``lim.adaptive`` of residual section ``res``: input
-    ``|s|`` in the signal's format (bound ``max|s|``), output in the residual's
-    format (an increment beyond int32 saturates: the threshold is then at the
-    rail). Always the q31 kernel: its own rounding, amplified by
+    ``|s|`` in the signal's format (bound ``max|s|``) and, with a rate term,
+    ``min(|s' - s'_z1|, 2^31 - 1)`` in ``s'``'s format; output in the
+    residual's format (an increment beyond int32 saturates: the threshold is
+    then at the rail). Always the q31 kernel: its own rounding, amplified by
     ``||1/A||_1 = 1/(1 - p)`` (16 at 10 Hz), stays a few LSBs of the
     residual's format, far below any floor, and it costs a third of the 32x64 one."""
     ad = lim.adaptive
-    derived = {q.name: q for q in secs}
-    if ad.signal in derived:
-        src = derived[ad.signal]
-        scale, bound, ibound = src.scale, src.bound, Q31_MAX
-    else:
-        fmt = next(i for i in inputs if i.name == ad.signal)
-        scale = fmt.scale
-        bound = max(max(abs(v) for v in fmt.lo_code), max(abs(v) for v in fmt.hi_code)) * fmt.lsb
-        ibound = min(Q31_MAX, int(round(bound / scale)))
+    fmts = [_signal_format(ax, secs, inputs, ad.signal)]
     b, a = ad.coefficients(design.sample_time)
-    q = _section(f"{res.name}.adaptive", "adaptive", _OnePole((ad.signal,), ((b, 0.0, 0.0),), (a, 0.0)),
-                 [scale], [bound], [ibound], 1.0, settings, res.frac, "q31")
+    rows = [(b, 0.0, 0.0)]
+    if ad.rate_signal is not None:
+        scale, bound, ibound = _signal_format(ax, secs, inputs, ad.rate_signal)
+        step = min(2 * ibound, Q31_MAX)  # the C clamps |s' - s'_z1| to int32
+        fmts.append((scale, step * scale, step))
+        rows.append((ad.rate_coefficient(design.sample_time), 0.0, 0.0))
+    q = _section(f"{res.name}.adaptive", "adaptive", _OnePole(ad.signals, tuple(rows), (a, 0.0)),
+                 [f[0] for f in fmts], [f[1] for f in fmts], [f[2] for f in fmts], 1.0, settings, res.frac, "q31")
     if q.coef_error > ADAPTIVE_COEF_ERROR:
         raise FixedPointError(f"{ax.name}.{res.name}: the adaptive threshold's coefficients lose "
-                              f"{q.coef_error:.2g} (relative) in q31 (gain {ad.gain:g} on {ad.signal}); "
-                              f"limit {ADAPTIVE_COEF_ERROR:g}")
+                              f"{q.coef_error:.2g} (relative) in q31 (gain {ad.gain:g} on {ad.signal}"
+                              + (f", rate gain {ad.rate_gain:g} on {ad.rate_signal}" if ad.rate_signal else "")
+                              + f"); limit {ADAPTIVE_COEF_ERROR:g}")
     return q
+
+
+@dataclass(frozen=True)
+class QShare:
+    """A shared adaptive term in q31: ``t = sat32(t_i + ((m u_j + R) >> (31 - postshift)))``,
+    ``u_j`` the int32 term of residual ``share`` (axis index), ``m 2^(postshift - 31)``
+    = ``scale`` times the ratio of the two residuals' formats."""
+
+    share: int
+    mantissa: int
+    postshift: int
+    coef_error: float
+
+
+def _shared(ax, lim, res, shared_res, index):
+    """The :class:`QShare` of ``lim.adaptive`` (a SharedAdaptive) of residual
+    section ``res``; ``shared_res``: the shared residual's section."""
+    k = lim.adaptive.scale * shared_res.scale / res.scale
+    p, (m,) = _quantise([k])
+    err = abs(m * 2.0 ** (p - 31) - k) / k
+    if err > ADAPTIVE_COEF_ERROR:
+        raise FixedPointError(f"{ax.name}.{res.name}: the shared adaptive scale loses {err:.2g} (relative) in "
+                              f"q31; limit {ADAPTIVE_COEF_ERROR:g}")
+    return QShare(index, m, p, err)
 
 
 def _axis(design, ax, inputs, settings, fracs, kernels):
@@ -393,7 +429,11 @@ def _axis(design, ax, inputs, settings, fracs, kernels):
     if small:
         raise FixedPointError(f"axis {ax.name}: thresholds of {small} are below one LSB of their Q31 format "
                               "(the input ranges are too wide for them: narrow [fdi.input_range])")
-    adaptive = tuple(None if lim.adaptive is None else _adaptive(design, ax, secs[:nd], inputs, lim, q, settings)
+    names = [q.name for q in res]
+    adaptive = tuple(None if lim.adaptive is None else
+                     _shared(ax, lim, q, res[names.index(lim.adaptive.share)], names.index(lim.adaptive.share))
+                     if isinstance(lim.adaptive, SharedAdaptive) else
+                     _adaptive(design, ax, secs[:nd], inputs, lim, q, settings)
                      for lim, q in zip(lims, res))
     levels = tuple(None if lim.noise is None else noise_level(lim.noise.level, q.scale) for lim, q in zip(lims, res))
     small = [q.name for q, v in zip(res, levels) if v is not None and v < 1]

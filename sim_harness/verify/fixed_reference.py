@@ -24,7 +24,10 @@ by a power of two). Per sample and axis:
    :mod:`codegen.discrete.evaluation`. An adaptive threshold adds
    ``u = sat32((m_b |s| + A(U1) + R) >> s)``, a one-input section of step 2 on
    the magnitude ``|s|`` (int64) of its chain signal, output in the
-   residual's format: ``t[n] = sat32(t + u[n])``. A start-up trim
+   residual's format: ``t[n] = sat32(t + u[n])``; a rate term adds
+   ``m_r min(|s'[n] - s'[n-1]|, 2^31 - 1)`` (``s'[-1] = 0``) to the accumulator;
+   a shared one is ``t[n] = sat32(t + ((m u_j[n] + R) >> (31 - p)))`` on the
+   term ``u_j`` of the residual it names (:class:`~codegen.discrete.fixedpoint.QShare`). A start-up trim
    (:func:`sim_harness.verify.reference.trim_residuals`) sums the window's
    residuals exactly (int64 in the C), ``o = clamp((S + R) >> log2 M, -L, L)``
    with ``L = floor(limit / scale)``, and the residual is ``sat32(r - o)``.
@@ -37,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from codegen.discrete.fixedpoint import QShare
 from codegen.discrete.signal_chain import power_product
 from sim_harness.verify.reference import partner_reading, status_words, trim_limits, trim_residuals
 
@@ -200,19 +204,34 @@ def fixed_threshold_traces(fixed, signals, rounding=None):
     total) integers in the batch layout."""
     rounding = rounding or fixed.settings.rounding
     col = {key: j for j, key in enumerate(fixed.design.signals)}
-    out, secs, ins, where = [], [], [], []
+    out, secs, ins, where, shared = [], [], [], [], []
     for fax in fixed.axes:
+        first = len(out)
         for t, q in zip(fax.thresholds, fax.adaptive or (None,) * len(fax.thresholds)):
             out.append(t)
-            if q is not None:
+            if isinstance(q, QShare):
+                shared.append((len(out) - 1, first + q.share, q))
+            elif q is not None:
                 secs.append(q)
-                ins.append([np.abs(np.asarray(signals[:, col[(fax.name, q.inputs[0])]], np.int64))])
+                ins.append([np.abs(np.asarray(signals[:, col[(fax.name, q.inputs[0])]], np.int64))]
+                           + [np.minimum(np.abs(_first_difference(np.asarray(signals[:, col[(fax.name, name)]],
+                                                                             np.int64))), I32_MAX)
+                              for name in q.inputs[1:]])
                 where.append(len(out) - 1)
     if secs:
-        u = run_sections(secs, ins, rounding)
-        for k, i in enumerate(where):
-            out[i] = np.clip(out[i] + u[:, k], I32_MIN, I32_MAX)
+        u = dict(zip(where, run_sections(secs, ins, rounding).T))
+        for i, m in u.items():
+            out[i] = np.clip(out[i] + m, I32_MIN, I32_MAX)
+        for i, j, q in shared:   # t_i = sat32(t_i + ((m u_j + R) >> (31 - p)))
+            s = 31 - q.postshift
+            out[i] = np.clip(out[i] + ((np.int64(q.mantissa) * u[j] + _round_const(s, rounding)) >> s),
+                             I32_MIN, I32_MAX)
     return out
+
+
+def _first_difference(x):
+    """``x[n] - x[n-1]`` (``x[-1] = 0``), int64."""
+    return x - np.concatenate([np.zeros(1, np.int64), x[:-1]])
 
 
 def fixed_noise_levels(fixed):

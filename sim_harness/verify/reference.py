@@ -30,7 +30,10 @@ is, per sample, after the preprocessing and in float32::
 
     u[n] = b |s[n]|;  u[n] = u[n] + a u[n-1];  t[n] = t0 + u[n]
 
-(``b = g (1 - p)``, ``a = p``, ``u[-1] = 0``), and ``|r| > t[n]`` counts up.
+(``b = g (1 - p)``, ``a = p``, ``u[-1] = 0``), and ``|r| > t[n]`` counts up;
+with a rate term the first product is ``b |s[n]| + b_r |s'[n] - s'[n-1]|``
+(``b_r = g_r (1 - p) / T``, ``s'[-1] = 0``). A shared one is
+``t[n] = t0 + k u_j[n]`` with ``u_j`` the term of the residual it names.
 
 A start-up trim (:func:`trim_residuals`) runs on the residual sections'
 outputs, before the evaluation: the window's samples summed one by one in
@@ -45,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from codegen.config.fdi import SharedAdaptive
 from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, noise_level,
                                          noise_quiet_level, noise_statistic, pack_status,
                                          quiet_level, trim_offset)
@@ -404,29 +408,47 @@ def threshold_traces(design, signals, dtype=np.float32):
     chain signals ``signals`` ``(n, n_signals total)`` in the batch layout
     (None: every threshold must be fixed)."""
     col = {key: j for j, key in enumerate(design.signals)}
-    out, items = [], []
+    out, items, shared = [], [], []
     for ax in design.axes:
         for b in ax.banks:
+            first = len(out)
             for lim in b.limits:
                 out.append(dtype(lim.threshold))
-                if lim.adaptive is not None:
-                    if signals is None:
-                        raise ValueError(f"{ax.name}.{b.name}: an adaptive threshold needs the chain signals")
-                    gb, ga = lim.adaptive.coefficients(design.sample_time)
-                    mag = np.abs(np.asarray(signals[:, col[(ax.name, lim.adaptive.signal)]], dtype))
-                    items.append((len(out) - 1, mag, gb, ga))
+                if lim.adaptive is None:
+                    continue
+                if signals is None:
+                    raise ValueError(f"{ax.name}.{b.name}: an adaptive threshold needs the chain signals")
+                if isinstance(lim.adaptive, SharedAdaptive):
+                    shared.append((len(out) - 1, first + b.names.index(lim.adaptive.share), lim.adaptive.scale))
+                else:
+                    items.append((len(out) - 1, _adaptive_input(design, lim.adaptive, ax.name, signals, col, dtype),
+                                  lim.adaptive.pole(design.sample_time)))
     if not items:
         return out
     if dtype is np.float64:
-        for i, mag, gb, ga in items:
-            out[i] = out[i] + lfilter([gb], [1.0, -ga], mag)
-        return out
-    acc = np.column_stack([np.float32(gb) * mag for _, mag, gb, _ in items])
-    a = np.array([[ga, 0.0] for *_, ga in items], np.float32)
-    u = _recursion_f32(acc, a, [1] * len(items))
-    for k, (i, *_) in enumerate(items):
-        out[i] = out[i] + u[:, k]
+        u = {i: lfilter([1.0], [1.0, -ga], x) for i, x, ga in items}
+    else:
+        acc = np.column_stack([x for _, x, _ in items])
+        a = np.array([[ga, 0.0] for *_, ga in items], np.float32)
+        u = dict(zip((i for i, *_ in items), _recursion_f32(acc, a, [1] * len(items)).T))
+    for i, m in u.items():
+        out[i] = out[i] + m
+    for i, j, k in shared:   # t_i = t_i + k u_j, one product and one sum
+        out[i] = out[i] + dtype(k) * u[j]
     return out
+
+
+def _adaptive_input(design, ad, axis, signals, col, dtype):
+    """``b |s_n| (+ b_r |s'_n - s'_{n-1}|)``, the input of an adaptive
+    threshold's recursion, in ``dtype`` and the C's operation order
+    (``s'_{-1} = 0``)."""
+    gb, _ = ad.coefficients(design.sample_time)
+    x = dtype(gb) * np.abs(np.asarray(signals[:, col[(axis, ad.signal)]], dtype))
+    if ad.rate_signal is not None:
+        s = np.asarray(signals[:, col[(axis, ad.rate_signal)]], dtype)
+        step = np.abs(s - np.concatenate([np.zeros(1, dtype), s[:-1]]))
+        x = x + dtype(ad.rate_coefficient(design.sample_time)) * step
+    return x
 
 
 def _status(design, residuals, valid, signals=None, window=None):
