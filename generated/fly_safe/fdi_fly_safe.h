@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e
+ *   74906d41b25da127bee063414e16b31136c157271546a6832f1b910fccc9f27e
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e"
+#define FDI_FLY_SAFE_DIGEST "74906d41b25da127bee063414e16b31136c157271546a6832f1b910fccc9f27e"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
@@ -124,7 +124,7 @@ typedef struct {
     float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up (unit of the residual) */
     uint16_t persistence[FDI_FLY_SAFE_N_RESIDUALS];   /* counter limit: fires at, releases from */
     float noise_level[FDI_FLY_SAFE_N_RESIDUALS];        /* noise test: fires while v > noise_level (0: no test) */
-    float adapt[FDI_FLY_SAFE_N_RESIDUALS][2];         /* adaptive threshold {b, a}: u = b |s| + a u, t = threshold + u */
+    float adapt[FDI_FLY_SAFE_N_RESIDUALS][3];         /* adaptive threshold {b, a, b_r}: u = (b |s| + b_r |s' - s'_z1|) + a u, t = threshold + u */
     float trim_limit[FDI_FLY_SAFE_N_RESIDUALS];       /* start-up trim: offset = clamp(mean, -limit, +limit) (0: no trim) */
 } fdi_fly_safe_axis_coefficients_t;
 

@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e
+ *   74906d41b25da127bee063414e16b31136c157271546a6832f1b910fccc9f27e
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "bf7cfab03910a27e4df7ed6f856b38fcb7df395709ec15a131b9148756b9487e"
+#define FDI_FLY_SAFE_Q31_DIGEST "74906d41b25da127bee063414e16b31136c157271546a6832f1b910fccc9f27e"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -145,7 +145,7 @@ typedef struct {
     int32_t threshold[FDI_FLY_SAFE_Q31_N_RESIDUALS];        /* |r| > threshold counts up (integer units) */
     uint16_t persistence[FDI_FLY_SAFE_Q31_N_RESIDUALS];     /* counter limit: fires at, releases from */
     uint64_t noise_level[FDI_FLY_SAFE_Q31_N_RESIDUALS];     /* noise test: fires while v > noise_level (0: no test) */
-    int32_t adapt[FDI_FLY_SAFE_Q31_N_RESIDUALS][2];         /* adaptive threshold {b, a} of u = b |s| + A(U) (0, 0: fixed) */
+    int32_t adapt[FDI_FLY_SAFE_Q31_N_RESIDUALS][3];         /* adaptive threshold {b, a, b_r} of u = b |s| + b_r |s' - s'_z1| + A(U) (0: fixed) */
     uint8_t adapt_post[FDI_FLY_SAFE_Q31_N_RESIDUALS];       /* its post-shifts; threshold t = sat32(threshold + u) */
     int32_t trim_limit[FDI_FLY_SAFE_Q31_N_RESIDUALS];       /* start-up trim: offset = clamp(mean, -limit, +limit) (0: no trim) */
 } fdi_fly_safe_q31_axis_coefficients_t;
