@@ -42,7 +42,7 @@ import numpy as np
 
 from codegen.discrete.fixedpoint import QShare
 from codegen.discrete.signal_chain import power_product
-from sim_harness.verify.reference import partner_reading, status_words, trim_limits, trim_residuals
+from sim_harness.verify.reference import first_difference, partner_reading, status_words, trim_limits, trim_residuals
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 
@@ -214,7 +214,7 @@ def fixed_threshold_traces(fixed, signals, rounding=None):
             elif q is not None:
                 secs.append(q)
                 ins.append([np.abs(np.asarray(signals[:, col[(fax.name, q.inputs[0])]], np.int64))]
-                           + [np.minimum(np.abs(_first_difference(np.asarray(signals[:, col[(fax.name, name)]],
+                           + [np.minimum(np.abs(first_difference(np.asarray(signals[:, col[(fax.name, name)]],
                                                                              np.int64))), I32_MAX)
                               for name in q.inputs[1:]])
                 where.append(len(out) - 1)
@@ -227,11 +227,6 @@ def fixed_threshold_traces(fixed, signals, rounding=None):
             out[i] = np.clip(out[i] + ((np.int64(q.mantissa) * u[j] + _round_const(s, rounding)) >> s),
                              I32_MIN, I32_MAX)
     return out
-
-
-def _first_difference(x):
-    """``x[n] - x[n-1]`` (``x[-1] = 0``), int64."""
-    return x - np.concatenate([np.zeros(1, np.int64), x[:-1]])
 
 
 def fixed_noise_levels(fixed):

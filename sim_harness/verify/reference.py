@@ -438,6 +438,12 @@ def threshold_traces(design, signals, dtype=np.float32):
     return out
 
 
+def first_difference(x):
+    """``x[n] - x[n-1]`` with ``x[-1] = 0``, in ``x``'s dtype (the C's ``s - s_z1``
+    after init: the delay line starts at 0)."""
+    return x - np.concatenate([np.zeros(1, x.dtype), x[:-1]])
+
+
 def _adaptive_input(design, ad, axis, signals, col, dtype):
     """``b |s_n| (+ b_r |s'_n - s'_{n-1}|)``, the input of an adaptive
     threshold's recursion, in ``dtype`` and the C's operation order
@@ -446,7 +452,7 @@ def _adaptive_input(design, ad, axis, signals, col, dtype):
     x = dtype(gb) * np.abs(np.asarray(signals[:, col[(axis, ad.signal)]], dtype))
     if ad.rate_signal is not None:
         s = np.asarray(signals[:, col[(axis, ad.rate_signal)]], dtype)
-        step = np.abs(s - np.concatenate([np.zeros(1, dtype), s[:-1]]))
+        step = np.abs(first_difference(s))
         x = x + dtype(ad.rate_coefficient(design.sample_time)) * step
     return x
 
