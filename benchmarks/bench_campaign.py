@@ -33,8 +33,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from codegen.campaign import load_campaign, run_campaign, runner, store  # noqa: E402
-from codegen.campaign.store import ResultStore  # noqa: E402
+from tvcfdi.campaign import load_campaign, run_campaign, runner, store  # noqa: E402
+from tvcfdi.campaign.store import ResultStore  # noqa: E402
 
 
 def _spec(runs, duration):
@@ -146,7 +146,7 @@ def main(argv=None) -> int:
         return 2
     spec = _spec(args.runs, args.duration)
     with tempfile.TemporaryDirectory(prefix="bench_campaign_fw_") as fwdir:
-        from codegen.firmware import generate
+        from tvcfdi.fly_safe_firmware import generate
         firmware = Path(fwdir) / "fly_safe"
         t0 = time.perf_counter()
         generate(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)

@@ -4,7 +4,7 @@ import re
 import pytest
 
 from codegen.config import ConfigError, load_config
-from codegen.firmware import main as generate_firmware
+from tvcfdi.fly_safe_firmware import main as generate_firmware
 
 
 def with_residual_option(text, residual, key, value):

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.campaign.spec import ThresholdRule
-from codegen.campaign.thresholds import design_thresholds, write_config
+from tvcfdi.campaign.spec import ThresholdRule
+from tvcfdi.campaign.thresholds import design_thresholds, write_config
 from codegen.config import load_config
 from codegen.discrete.fixedpoint import QShare, design_fixed
 from sim_harness.sim.simulator import simulate

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.campaign.metrics import BankView, evaluate_run
-from codegen.campaign.spec import ThresholdRule
-from codegen.campaign.thresholds import design_thresholds, write_config
+from tvcfdi.campaign.metrics import BankView, evaluate_run
+from tvcfdi.campaign.spec import ThresholdRule
+from tvcfdi.campaign.thresholds import design_thresholds, write_config
 from codegen.config import load_config
 from codegen.discrete.evaluation import HEALTHY, NO_FAULT, pack_status, status_field
 from codegen.discrete.fixedpoint import design_fixed

@@ -13,7 +13,7 @@ import pytest
 import sympy as sp
 
 from codegen import FDIModel, SynthesisError, synthesize
-from codegen.cli import main
+from tvcfdi.main import main
 from codegen.fdi.analysis import fault_signature, performance
 from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.bank import FDIBank, ResidualFilter

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
-from codegen import firmware as fw
-from codegen.cli import main
+from tvcfdi import fly_safe_firmware as fw
+from tvcfdi.main import main
 
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
 
@@ -172,15 +172,15 @@ def _interrupt(*_a, **_k):
 
 
 @pytest.mark.parametrize("entry, argv, patch", [
-    (main, ["synthesize", "power-stage"], ("codegen.cli.synthesize", None)),
-    (main, ["simulate", "--no-plots"], ("sim_harness.cli.simulate", None)),
-    (fw.main, [], ("codegen.firmware.generate", None)),
-    ("sim_harness.cli", ["--no-plots"], ("sim_harness.cli.simulate", None)),
+    (main, ["synthesize", "power-stage"], ("tvcfdi.main.synthesize", None)),
+    (main, ["simulate", "--no-plots"], ("tvcfdi.simulate.simulate", None)),
+    (fw.main, [], ("tvcfdi.fly_safe_firmware.generate", None)),
+    ("tvcfdi.simulate", ["--no-plots"], ("tvcfdi.simulate.simulate", None)),
 ])
 def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch, entry, argv, patch):
     monkeypatch.setattr(patch[0], _interrupt)
-    if entry == "sim_harness.cli":
-        from sim_harness.cli import main as entry
+    if entry == "tvcfdi.simulate":
+        from tvcfdi.simulate import main as entry
     code, out, err = run(argv, capsys, entry)
     assert code == EXIT_INTERRUPTED and err.strip().endswith("interrupted") and len(err.strip().splitlines()) == 1
 
@@ -188,7 +188,7 @@ def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch, entry, argv, patch
 def test_sigint_on_a_running_command(tmp_path):
     """A real Ctrl-C (SIGINT) during a long simulation, once its progress bar
     shows it is running: one line, status 130, nothing written."""
-    proc = subprocess.Popen([sys.executable, "-c", "import sys; from codegen.cli import main; sys.exit(main())",
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from tvcfdi.main import main; sys.exit(main())",
                              "simulate", "--duration", "600", "--no-plots", "--out", str(tmp_path)],
                             stderr=subprocess.PIPE, cwd=ROOT)
     first = proc.stderr.read(1)                     # the progress bar: the simulation is running

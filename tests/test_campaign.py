@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from codegen.campaign import load_campaign, run_campaign
-from codegen.campaign.metrics import BankView, critical_level, evaluate_run
-from codegen.campaign.store import ResultStore, StoreError
-from codegen.cli import main as tvcfdi
+from tvcfdi.campaign import load_campaign, run_campaign
+from tvcfdi.campaign.metrics import BankView, critical_level, evaluate_run
+from tvcfdi.campaign.store import ResultStore, StoreError
+from tvcfdi.main import main as tvcfdi
 from codegen.discrete.evaluation import DETECTED, HEALTHY, INHIBITED, ISOLATED, NO_FAULT, NOT_ISOLABLE, pack_status
 from sim_harness.sim.faults import Fault
 
@@ -207,7 +207,7 @@ def test_critical_level_is_the_firmware_counters(values, N, seed):
 @pytest.fixture(scope="module")
 def firmware(tmp_path_factory):
     """The default firmware built once (what every campaign here evaluates with)."""
-    from codegen.firmware import generate
+    from tvcfdi.fly_safe_firmware import generate
     out = tmp_path_factory.mktemp("fw") / "fly_safe"
     generate(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
     return out
@@ -255,7 +255,7 @@ def test_a_changed_spec_against_a_partial_dir_is_refused(tmp_path, firmware, cap
 
 
 def test_a_raising_run_is_recorded_and_the_campaign_completes(tmp_path, firmware, monkeypatch):
-    import codegen.campaign.execution as execution
+    import tvcfdi.campaign.execution as execution
     real = execution.simulate
 
     def flaky(*args, seed=0, **kwargs):
@@ -286,7 +286,7 @@ duration_s = 8.0
 def test_sigkill_midway_then_rerun_gives_the_uninterrupted_summary(tmp_path, firmware):
     spec = write(tmp_path, KILLABLE)
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "codegen.cli", "campaign", str(spec), "--out", str(out), "--workers", "0",
+    cmd = [sys.executable, "-m", "tvcfdi.main", "campaign", str(spec), "--out", str(out), "--workers", "0",
            "--no-progress", "--firmware", str(firmware)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
@@ -413,7 +413,7 @@ start_s = 2.0
 def test_arith_option_runs_the_q31_build_with_the_float32_verdicts(tmp_path, firmware):
     """--arith q31 evaluates the q31 C (its own generate-firmware output): the same
     detections, isolations and fault-free time as the float32 build on the same runs."""
-    from codegen.firmware_fixed import generate_fixed
+    from tvcfdi.fly_safe_firmware_q31 import generate_fixed
     q31 = tmp_path / "fly_safe_q31"
     generate_fixed(out=q31, cases=[("short sine", "sine", None)], log=lambda m: None)
     spec = write(tmp_path, Q31_SPEC)

@@ -1,4 +1,4 @@
-"""The campaign report (codegen/campaign/report.py): a self-contained page.
+"""The campaign report (tvcfdi/campaign/report.py): a self-contained page.
 
 One small campaign (2 seeds, 6 s runs, in-process) is run once for the
 module; its report is checked for content, self-containment, escaping of
@@ -11,12 +11,12 @@ import re
 
 import pytest
 
-from codegen.campaign import load_campaign, run_campaign
-from codegen.campaign.report import _verdict_kind, render_report, worst_runs, write_report
-from codegen.campaign.runner import design_firmware_for
-from codegen.campaign.metrics import bank_views
-from codegen.campaign.store import ResultStore
-from codegen.campaign.summary import summarize
+from tvcfdi.campaign import load_campaign, run_campaign
+from tvcfdi.campaign.report import _verdict_kind, render_report, worst_runs, write_report
+from tvcfdi.campaign.runner import design_firmware_for
+from tvcfdi.campaign.metrics import bank_views
+from tvcfdi.campaign.store import ResultStore
+from tvcfdi.campaign.summary import summarize
 
 WEIRD = '<b>&"$x$"</b>'
 IMG = '<img src="data:image/png;base64,'
@@ -37,7 +37,7 @@ SPEC = {
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):
     """The campaign run once in-process with the default firmware built once."""
-    from codegen.firmware import generate
+    from tvcfdi.fly_safe_firmware import generate
     firmware = tmp_path_factory.mktemp("fw") / "fly_safe"
     generate(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)
     out = tmp_path_factory.mktemp("campaign")
@@ -151,7 +151,7 @@ def test_verdict_kinds(done):
 
 def test_wilson_interval_and_envelope_keep_the_extremes():
     import numpy as np
-    from codegen.campaign.report import _envelope, _wilson
+    from tvcfdi.campaign.report import _envelope, _wilson
     z2 = 1.959964 ** 2
     lo, hi = _wilson(0, 4)
     assert lo == 0.0 and hi == pytest.approx(z2 / (4 + z2))      # no success in 4: upper bound z^2/(n+z^2)

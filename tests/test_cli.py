@@ -4,7 +4,7 @@ import subprocess
 
 import pytest
 
-from codegen.cli import main
+from tvcfdi.main import main
 
 
 def run(argv, capsys):
@@ -73,7 +73,7 @@ def test_simulate_plots_the_generated_residuals(tmp_path, capsys):
     """tvcfdi simulate runs the configuration's FDI design on the log and adds
     its residuals to the paper-style figures."""
     from sim_harness import simulate
-    from sim_harness.cli import _residuals
+    from tvcfdi.simulate import _residuals
 
     log = simulate(None, experiment="sine", duration=1.0, progress=False)
     traces = _residuals(None, log)

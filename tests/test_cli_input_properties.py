@@ -8,10 +8,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from codegen.cli import _spec_rows
+from tvcfdi.main import _spec_rows
 from codegen.config import ConfigError, finite_number
-from codegen.identify_cli import _parse_fix
-from sim_harness.cli import parse_assignments
+from tvcfdi.identification.command import _parse_fix
+from tvcfdi.simulate import parse_assignments
 from sim_harness.sim.errors import InputFileError, ProfileError
 from sim_harness.sim.profiles import MAX_TICKS, tick_grid
 

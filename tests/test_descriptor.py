@@ -21,7 +21,7 @@ import sympy as sp
 
 import fdi_oracle
 from fdi_checks import assert_exact_decoupling, assert_proper_stable, assert_signature
-from codegen.cli import main as cli_main
+from tvcfdi.main import main as cli_main
 from codegen.fdi.analysis import achievable_specs, detectability_report
 from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.model import FDIModel, ModelError

@@ -12,9 +12,9 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
-from codegen.campaign.metrics import critical_level
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
+from tvcfdi.campaign.metrics import critical_level
 from config_edits import assert_config_refused, with_residual_option
 from codegen.config import load_config
 from codegen.config.fdi import FastCount

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-import codegen.firmware as fw
-import codegen.pipeline as pipeline
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.pipeline as pipeline
 from codegen.c.build import arm_toolchain
 from codegen.c.output import MARKER
 
@@ -112,5 +112,5 @@ def test_missing_config_file(tmp_path, capsys):
 
 def test_console_script_is_declared():
     text = (ROOT / "pyproject.toml").read_text()
-    assert 'generate-firmware = "codegen.firmware:main"' in text
+    assert 'generate-firmware = "tvcfdi.fly_safe_firmware:main"' in text
     assert shutil.which("gcc")

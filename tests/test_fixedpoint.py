@@ -19,7 +19,7 @@ from codegen.c.q31 import render_fixed
 from codegen.config import ConfigError, load_config
 from codegen.config.fixedpoint import parse_fixedpoint
 from codegen.discrete.fixedpoint import FixedPointError, design_fixed, l1_norm
-from codegen.firmware_fixed import generate_fixed, run_fixed_cases
+from tvcfdi.fly_safe_firmware_q31 import generate_fixed, run_fixed_cases
 from sim_harness.verify.equivalence import DEFAULT_CASES
 from sim_harness.verify.fixed_reference import I32_MAX, I32_MIN, FixedLibrary, run_fixed, run_sections
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.cli import main as tvcfdi
+from tvcfdi.main import main as tvcfdi
 from codegen.fdi.model_file import load_model_file
-from codegen.generate import generate_model
+from tvcfdi.model_firmware import generate_model
 from sim_harness.verify.reference import run_float32
 
 ROOT = Path(__file__).resolve().parent.parent

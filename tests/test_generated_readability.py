@@ -234,7 +234,7 @@ def test_every_hex_float_of_the_update_has_its_decimal_beside_it():
 def test_a_users_model_gets_the_same_readable_c_and_design_json(tmp_path, arith):
     """tvcfdi generate (another model, one bank, no Fly Safe names): macros
     only, units from the model's faults, design.json hashing to the digest."""
-    from codegen.generate import generate_model
+    from tvcfdi.model_firmware import generate_model
     out = tmp_path / "out"
     generate_model(ROOT / "examples" / "models" / "mechanical.toml", [[0, 1, 0], [0, 0, 1]], out, arith=arith,
                    log=lambda m: None)

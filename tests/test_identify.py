@@ -1,5 +1,5 @@
 """Identification (codegen.identify, tvcfdi identify) on simulated logs with
-known true parameters (sim_harness.verify.identification's truth mappings).
+known true parameters (tvcfdi.identification.experiments's truth mappings).
 
 Tolerances: the current-loop check runs on the bench with the rotor held
 (presliding 10 um: Remark 7's "without load" case, where Eq. 2 is the true
@@ -14,7 +14,7 @@ rounding biased K_i by -0.84 % (test_binary_demand_quantisation_bias).
 import numpy as np
 import pytest
 
-from codegen.cli import main
+from tvcfdi.main import main
 from codegen.config import load_config
 from codegen.identify import estimators as idf
 from sim_harness.sim.config import load_config as sim_config

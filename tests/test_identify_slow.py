@@ -5,7 +5,7 @@ parameters, and ``generate-firmware --config params.toml`` builds and
 verifies the firmware."""
 from test_identify import _identify_to
 
-from codegen import firmware as fw
+from tvcfdi import fly_safe_firmware as fw
 from codegen.config import load_config
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify import identification as ident

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.config import ConfigError, load_config
 from codegen.discrete.evaluation import DETECTED, ISOLATED, status_field

@@ -1,6 +1,6 @@
 """The import contract of the layered layout (docs/architecture.md).
 
-Every module of ``codegen`` and ``sim_harness`` belongs to one layer; an
+Every module of ``codegen``, ``sim_harness`` and ``tvcfdi`` belongs to one layer; an
 import (module level or inside a function, read with :mod:`ast`, plus
 ``importlib.import_module("...")`` with a literal name) may only point to
 its own layer or to one the layer is allowed to use:
@@ -9,7 +9,7 @@ its own layer or to one the layer is allowed to use:
     codegen.identify: codegen.config only
     sim_harness.sim (the bench twin): nothing of codegen
     sim_harness.verify: the generator layers and the twin
-    composition (the CLIs, generate-firmware, codegen.campaign): everything
+    composition (the CLIs, generate-firmware, tvcfdi.campaign): everything
 
 Project modules are imported at module level only (a function-level import
 of the project hides a cycle; :data:`LAZY` lists the exceptions, each for a
@@ -23,11 +23,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("codegen", "sim_harness")
-
-COMPOSITION = {"codegen.cli", "codegen.entry", "codegen.firmware", "codegen.firmware_fixed", "codegen.identify_cli",
-               "codegen.pipeline", "codegen.generate",
-               "sim_harness.cli", "sim_harness.verify_cli"}
+PACKAGES = ("codegen", "sim_harness", "tvcfdi")
+#: the packages each top-level package may import (the package-level rule)
+PACKAGE_ALLOWED = {"codegen": {"codegen"}, "sim_harness": {"codegen", "sim_harness"},
+                   "tvcfdi": {"codegen", "sim_harness", "tvcfdi"}}
 #: project modules that may be imported inside a function, and why
 LAZY = {"sim_harness.sim.plots": "imports matplotlib"}
 GENERATOR = {"config", "fdi", "discrete", "c", "apps", "identify"}
@@ -47,9 +46,9 @@ ALLOWED = {
 
 def layer(module):
     """The layer of a dotted module name of the project."""
-    if module in COMPOSITION or module.startswith("codegen.campaign"):
-        return "composition"                  # a campaign composes the twin and the generated firmware
     parts = module.split(".")
+    if parts[0] == "tvcfdi":
+        return "composition"
     if parts[0] == "codegen":
         if len(parts) == 1:
             return "codegen"
@@ -173,11 +172,29 @@ def test_the_twin_never_imports_the_generator():
     assert twin and all(t.startswith("sim_harness") for m in twin for t, _, _ in graph[m])
 
 
-def test_only_composition_and_verification_use_both_packages():
+def package_violations(graph):
+    """Messages for every import from one top-level package into one it may not use."""
+    return [f"{m}:{line} imports {t}: package {m.split('.')[0]} may not use package {t.split('.')[0]}"
+            for m, edges in sorted(graph.items()) for t, line, _ in edges
+            if t.split(".")[0] not in PACKAGE_ALLOWED[m.split(".")[0]]]
+
+
+def test_package_arrows_point_down():
+    assert package_violations(project_graph()) == []
+
+
+def test_only_the_composition_uses_all_three_packages():
     graph = project_graph()
-    both = sorted(m for m, edges in graph.items()
-                  if {m.split(".")[0]} | {t.split(".")[0] for t, _, _ in edges} == set(PACKAGES))
-    assert both and {layer(m) for m in both} <= {"composition", "verify"}
+    users = {m.split(".")[0]: set() for m in graph}
+    for m, edges in graph.items():
+        users[m.split(".")[0]] |= {t.split(".")[0] for t, _, _ in edges}
+    assert users["tvcfdi"] == set(PACKAGES)
+    assert users["codegen"] <= {"codegen"} and users["sim_harness"] <= {"codegen", "sim_harness"}
+
+
+def test_the_package_checker_catches_an_upward_arrow():
+    assert package_violations({"codegen.c.build": [("sim_harness.verify.device", 7, True)]})
+    assert package_violations({"sim_harness.verify.device": [("tvcfdi.pipeline", 3, True)]})
 
 
 @pytest.mark.parametrize("graph, expected", [

@@ -133,7 +133,7 @@ y3 = { equation = "(u2 + f2)/(s+2)" }
 def test_cli_reference(tmp_path, capsys):
     import json
 
-    from codegen.cli import main
+    from tvcfdi.main import main
 
     path = tmp_path / "ex513.toml"
     path.write_text(EX513)

@@ -6,7 +6,7 @@ import sympy as sp
 
 from codegen import FDIModel, synthesize
 from codegen.fdi.analysis import performance
-from codegen.cli import main
+from tvcfdi.main import main
 from codegen.fdi.model import ModelError
 from codegen.fdi.model_file import parse_model
 

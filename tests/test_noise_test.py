@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.float32 import render
-from codegen.campaign.metrics import rms_change
-from codegen.campaign.spec import CampaignError, ThresholdRule, load_campaign
-from codegen.campaign.thresholds import design_thresholds, write_config
+from tvcfdi.campaign.metrics import rms_change
+from tvcfdi.campaign.spec import CampaignError, ThresholdRule, load_campaign
+from tvcfdi.campaign.thresholds import design_thresholds, write_config
 from config_edits import assert_config_refused, with_residual_option
 from codegen.config import load_config
 from codegen.config.fdi import NoiseTest

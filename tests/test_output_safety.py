@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-import codegen.firmware as fw
+import tvcfdi.fly_safe_firmware as fw
 from codegen.c.output import MARKER, OutputError, owned_entries, staged_output
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -159,3 +159,4 @@ def test_ctrl_c_prints_one_line(tmp_path, monkeypatch, capsys):
     assert fw.main(["--out", str(tmp_path / "o")]) == 130
     err = capsys.readouterr().err
     assert err.strip() == "generate-firmware: interrupted"
+

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.campaign.metrics import critical_level
+from tvcfdi.campaign.metrics import critical_level
 from codegen.config import load_config
 from codegen.discrete.evaluation import ISOLATED, status_field
 from sim_harness.sim.simulator import simulate

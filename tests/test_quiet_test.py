@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
-from codegen.campaign.execution import design_firmware_for, run_inputs
-from codegen.campaign.spec import load_campaign
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
+from tvcfdi.campaign.execution import design_firmware_for, run_inputs
+from tvcfdi.campaign.spec import load_campaign
 from codegen.config import load_config
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NO_FAULT, DecisionLogic, quiet_level, quiet_q31, status_field
 from sim_harness.verify.reference import _validated, run_float32, threshold_traces

@@ -1,4 +1,4 @@
-"""``tvcfdi simulate`` (sim_harness.cli) and the figures."""
+"""``tvcfdi simulate`` (tvcfdi.simulate) and the figures."""
 import argparse
 from pathlib import Path
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import sim_harness as sh
-from sim_harness import cli
+from tvcfdi import simulate as cli
 from sim_harness.sim import plots
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ import pytest
 import sympy as sp
 
 from codegen import FDIModel, SynthesisError, achievable_specs, synthesize
-from codegen.cli import main
+from tvcfdi.main import main
 from fdi_checks import assert_exact_decoupling, assert_proper_stable
 import fdi_oracle
 

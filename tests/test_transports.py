@@ -67,7 +67,7 @@ def test_direct_matches_reference(inputs):
 
 
 def test_cli_verify_prints_result_and_statistics(capsys):
-    from codegen.cli import main
+    from tvcfdi.main import main
     assert main(["verify", "--transport", "serial", "--experiment", "step", "--duration", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "EQUIVALENT" in out and "device frames:  sent" in out

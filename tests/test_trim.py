@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import codegen.firmware as fw
-import codegen.firmware_fixed as fwq
+import tvcfdi.fly_safe_firmware as fw
+import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.float32 import render
 from codegen.config import ConfigError, load_config
@@ -236,7 +236,7 @@ def test_campaign_metrics_skip_the_trim_window(designs):
     """0.7 mm of potentiometer bias: the raw residual over the window is above
     the threshold for 256 samples, yet the critical level (counter reset over
     inhibited samples) and the fault-free time start after it."""
-    from codegen.campaign.metrics import bank_views, evaluate_run
+    from tvcfdi.campaign.metrics import bank_views, evaluate_run
     d = designs["trim"]
     assert d.settings.settle_samples == d.settings.inhibit_samples + M
     x = fault_free_inputs(d, bias_m=0.0004)

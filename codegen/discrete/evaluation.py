@@ -35,7 +35,7 @@ The clip keeps one step of the residual (a bias that appears or clears)
 from holding ``v`` up for seconds, and bounds the release after a strong
 noise fault to ``ln(16) W T``. ``W`` sets the delay (``v`` follows a step in
 the noise variance with the time constant ``W T``); ``w`` is designed, like
-``t_i``, from fault-free time (:mod:`codegen.campaign.thresholds`). With the
+``t_i``, from fault-free time (:mod:`tvcfdi.campaign.thresholds`). With the
 quiet test, a residual whose ``v`` is above ``w^2 / 4`` (rms change over
 half its level, :func:`noise_quiet_level`) is not quiet: noise statistics
 rise slowly and together, so a residual half-way to its level is on its way

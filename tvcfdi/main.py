@@ -2,7 +2,7 @@
 
     tvcfdi analyze MODEL [--json]      structure, achievable specs, reports (--performance: gaps)
     tvcfdi synthesize [MODEL] [--json] residual filters (default: the Fly Safe bank)
-    tvcfdi generate --model M --spec ROWS --out DIR   verified C for any model (codegen.generate)
+    tvcfdi generate --model M --spec ROWS --out DIR   verified C for any model (tvcfdi.model_firmware)
     tvcfdi simulate ...                the bench simulator (sim_harness)
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
     tvcfdi identify LOG... --out F     parameters from bench logs
@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from codegen import identify_cli
+from tvcfdi.identification import command as identify_cli
 from codegen.c.build import FirmwareError
 from codegen.c.output import OutputError
-from codegen.generate import generate_model
-from codegen.campaign import cli as campaign_cli
+from tvcfdi.model_firmware import generate_model
+from tvcfdi.campaign import commands as campaign_cli
 from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
-from codegen.entry import entry_point
+from tvcfdi.console import entry_point
 from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
                                   performance)
@@ -36,8 +36,8 @@ from codegen.fdi.model import ModelError
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
-from sim_harness import cli as sim_cli
-from sim_harness import verify_cli
+from tvcfdi import simulate as sim_cli
+from tvcfdi import verification as verify_cli
 
 
 #: exit status after Ctrl-C: 128 + SIGINT, as a shell reports it

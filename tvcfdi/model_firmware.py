@@ -1,5 +1,5 @@
 """``tvcfdi generate``: a user's model -> verified C, by the same pipeline as
-the Fly Safe firmware (:func:`codegen.pipeline.generate`).
+the Fly Safe firmware (:func:`tvcfdi.pipeline.generate`).
 
     tvcfdi generate --model MODEL.toml --spec ROWS [--weak | --freqs F,...]
                     [--poles P] [--config FDI.toml] [--arith float32|q31] --out DIR
@@ -55,7 +55,7 @@ import re
 import numpy as np
 from scipy.ndimage import minimum_filter1d
 
-from codegen import pipeline
+from tvcfdi import pipeline
 from codegen.c.build import ACCURACY_LIMIT, FirmwareError
 from codegen.c.output import check_writable
 from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config

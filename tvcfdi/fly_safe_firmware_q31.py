@@ -1,5 +1,5 @@
 """``generate-firmware --arith q31``: the generation pipeline
-(:func:`codegen.pipeline.generate`, ``arith="q31"``) applied to the Fly Safe
+(:func:`tvcfdi.pipeline.generate`, ``arith="q31"``) applied to the Fly Safe
 bench, verified on the bench twin's cases: the C bit-identical to the
 bit-true model (:mod:`sim_harness.verify.fixed_reference`), within
 :data:`~codegen.c.build.ACCURACY_LIMIT` of each threshold of float64, the
@@ -9,7 +9,7 @@ after every check passed.
 """
 from __future__ import annotations
 
-from codegen import pipeline
+from tvcfdi import pipeline
 from codegen.apps.fly_safe import fly_safe_banks
 from codegen.c.build import ACCURACY_LIMIT, ROOT, FirmwareError
 from codegen.c.output import check_writable
@@ -30,7 +30,7 @@ def run_fixed_cases(fixed, library, cases=None, config=None, seed=0, duration=No
 
 
 def generate_fixed(config_path=None, out=DEFAULT_OUT_Q31, cases=None, log=print, arith="q31"):
-    """Design, realise, render, build, verify, then replace ``out``; a :class:`~codegen.pipeline.FixedSummary`."""
+    """Design, realise, render, build, verify, then replace ``out``; a :class:`~tvcfdi.pipeline.FixedSummary`."""
     if arith != "q31":
         raise FirmwareError(f"--arith {arith}: not generated; see docs/fixedpoint.md (q15 precision)")
     check_writable(out)                  # refuse a user's directory before any work

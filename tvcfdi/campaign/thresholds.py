@@ -1,7 +1,7 @@
 """Thresholds and persistence from a campaign's fault-free time, by the firmware's own rule.
 
 For residual ``i`` and candidate persistence ``N`` the campaign stores, per
-run and axis, the *critical level* ``L`` (:func:`codegen.campaign.metrics.critical_level`):
+run and axis, the *critical level* ``L`` (:func:`tvcfdi.campaign.metrics.critical_level`):
 the smallest threshold at which the firmware's up/down counter never fires
 on that run's fault-free samples. Over every run, axis and case of the
 training campaign (the profiles, moving axes and bench spread it states)::
@@ -14,9 +14,9 @@ fault-free ``|r|``. A residual with a noise test gets the rms change
 ``w_i = round_up(noise_margin_i * max noise_rms_i)`` (``[thresholds]
 noise_margin``: a number or a table of residual -> margin with ``"*"`` the
 default; ``margin`` when absent), ``noise_rms_i`` the largest fault-free
-``sqrt(v)`` of its statistic (:func:`codegen.campaign.metrics.rms_change`). An adaptive threshold (floor ``t_i``, gain ``g_i``) is
+``sqrt(v)`` of its statistic (:func:`tvcfdi.campaign.metrics.rms_change`). An adaptive threshold (floor ``t_i``, gain ``g_i``) is
 scaled as a whole: its stored level is ``lambda t_i``
-(:mod:`codegen.campaign.metrics`), so the new floor ``t_i(N)`` above comes
+(:mod:`tvcfdi.campaign.metrics`), so the new floor ``t_i(N)`` above comes
 with the gains ``g_i t_i(N) / t_i`` (3 significant digits, rounded up; the
 rate gain alike, and a shared term's scale by the ratio of the two
 residuals' factors). The configuration written is the input one with
@@ -31,7 +31,7 @@ import math
 import re
 from pathlib import Path
 
-from codegen.campaign.store import write_atomic
+from tvcfdi.campaign.store import write_atomic
 from sim_harness.sim.config import DEFAULT_CONFIG
 
 PROVENANCE = "# tvcfdi-thresholds:"

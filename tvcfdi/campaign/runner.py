@@ -1,7 +1,7 @@
 """``run_campaign``: every (case, seed) of a campaign as a Dask task, stored
 as it arrives, resumable; then the summary and the report.
 
-Runs (:func:`codegen.campaign.execution.execute`) go to a local cluster
+Runs (:func:`tvcfdi.campaign.execution.execute`) go to a local cluster
 (``workers`` processes, one thread each) or to an existing scheduler
 (``scheduler="tcp://host:port"``); ``workers=0`` runs them in this process
 (for debugging and the benchmark's baseline).
@@ -12,13 +12,13 @@ import logging
 import time
 from pathlib import Path
 
-from codegen.campaign.execution import (build_firmware, config_digest, design_firmware_for, evaluator, execute,
+from tvcfdi.campaign.execution import (build_firmware, config_digest, design_firmware_for, evaluator, execute,
                                         metrics_digest)
-from codegen.campaign.metrics import bank_views
-from codegen.campaign.report import write_report
-from codegen.campaign.spec import Campaign
-from codegen.campaign.store import ResultStore, write_json
-from codegen.campaign.summary import summarize
+from tvcfdi.campaign.metrics import bank_views
+from tvcfdi.campaign.report import write_report
+from tvcfdi.campaign.spec import Campaign
+from tvcfdi.campaign.store import ResultStore, write_json
+from tvcfdi.campaign.summary import summarize
 
 FLUSH_S = 2.0
 

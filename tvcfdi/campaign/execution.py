@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.campaign.metrics import bank_views, evaluate_run
+from tvcfdi.campaign.metrics import bank_views, evaluate_run
 from codegen.config import load_config
 from codegen.discrete.fixedpoint import design_fixed
-from codegen.firmware import generate
-from codegen.firmware_fixed import generate_fixed
+from tvcfdi.fly_safe_firmware import generate
+from tvcfdi.fly_safe_firmware_q31 import generate_fixed
 from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate

@@ -149,7 +149,7 @@ def write_recipes(directory, seed=0):
     return [write_recipe(fn(seed=seed), d / f"ident_{name}.csv") for name, fn in PROFILES.items()]
 
 
-if __name__ == "__main__":  # python3 -m sim_harness.verify.identification DIR
+if __name__ == "__main__":  # python3 -m tvcfdi.identification.experiments DIR
     import sys
 
     for p in write_recipes(sys.argv[1] if len(sys.argv) > 1 else "."):

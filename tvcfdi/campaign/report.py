@@ -8,7 +8,7 @@ HTML-escaped (fault labels come from user files). The page holds
 * per case: runs, failures, fault-free time, false alarms, the false-alarm
   rate ``n / T`` (per hour) and its one-sided 95 % upper bound, inhibited time;
   per fault label: trials, detected, isolated, wrong isolations, median/max
-  delays, coverage (see :mod:`codegen.campaign.summary`);
+  delays, coverage (see :mod:`tvcfdi.campaign.summary`);
 * the false-alarm episodes (the first :data:`MAX_EPISODES`) and failed runs;
 * a confusion matrix of each trial's first verdict against the injected label;
 * histograms of the detection and isolation delays per label;
@@ -33,10 +33,10 @@ import numpy as np
 
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status_field
 
-from codegen.campaign.execution import evaluator, run_inputs
-from codegen.campaign.metrics import bank_views, fault_target, normalised
-from codegen.campaign.store import write_atomic
-from codegen.campaign.summary import DETECTION_RATE
+from tvcfdi.campaign.execution import evaluator, run_inputs
+from tvcfdi.campaign.metrics import bank_views, fault_target, normalised
+from tvcfdi.campaign.store import write_atomic
+from tvcfdi.campaign.summary import DETECTION_RATE
 
 MAX_EPISODES = 100          # false-alarm episodes listed
 MAX_ERRORS = 20             # failed runs listed
@@ -470,7 +470,7 @@ def _envelope(t, a, points=None):
 
 def run_figure(case, residuals, status, banks, dt, title, thresholds=None):
     """``|r_i| / t_i`` per bank of one run (``thresholds``: adaptive traces, see
-    :func:`~codegen.campaign.metrics.normalised`), fault windows shaded, alarms marked (a Figure).
+    :func:`~tvcfdi.campaign.metrics.normalised`), fault windows shaded, alarms marked (a Figure).
     Banks shown: those of the axes the case moves or faults, or where a bank alarms."""
     ratios = normalised(banks, residuals, thresholds)
     state = status_field(np.asarray(status, np.uint32), "state")

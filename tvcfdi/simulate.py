@@ -3,8 +3,8 @@
 Wired into the ``tvcfdi`` console script by the lead as::
 
     sub = subparsers.add_parser("simulate", help=...)
-    sim_harness.cli.add_arguments(sub)
-    sub.set_defaults(func=sim_harness.cli.run)
+    tvcfdi.simulate.add_arguments(sub)
+    sub.set_defaults(func=tvcfdi.simulate.run)
 
 ``run(args)`` returns the exit code: 0 on success, 2 for a bad input file
 (the message names the file and the field), 1 for a simulation failure.
@@ -23,7 +23,7 @@ from sim_harness.sim.errors import InputFileError
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import residual_traces
-from codegen.entry import entry_point
+from tvcfdi.console import entry_point
 
 DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
 
@@ -125,7 +125,7 @@ def _residuals(config_path, log):
 
 @entry_point("tvcfdi simulate")
 def main(argv=None) -> int:
-    """Stand-alone entry point: ``python -m sim_harness.cli ...``."""
+    """Stand-alone entry point: ``python -m tvcfdi.simulate ...``."""
     parser = add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))
     return run(parser.parse_args(argv))
 

@@ -2,7 +2,7 @@
 
     generate-firmware [--config FILE] [--out DIR] [--arith float32|q31]
 
-The generation pipeline (:func:`codegen.pipeline.generate`) applied to the
+The generation pipeline (:func:`tvcfdi.pipeline.generate`) applied to the
 Fly Safe bench: its banks (:func:`codegen.apps.fly_safe.fly_safe_banks`),
 its sketch, and as verification cases the three experiments and the
 Section 6.3 faults simulated on the bench twin
@@ -17,21 +17,21 @@ from __future__ import annotations
 import argparse
 import sys
 
-from codegen import pipeline
+from tvcfdi import pipeline
 from codegen.apps.fly_safe import fly_safe_banks, sketch_files
 from codegen.c.build import ACCURACY_LIMIT, ROOT, FirmwareError
 from codegen.c.output import OutputError, check_writable
 from codegen.config import ConfigError, load_config
 from codegen.discrete.discretize import DiscretizationError
-from codegen.entry import entry_point
-from codegen.firmware_fixed import DEFAULT_OUT_Q31, format_fixed_summary, generate_fixed
+from tvcfdi.console import entry_point
+from tvcfdi.fly_safe_firmware_q31 import DEFAULT_OUT_Q31, format_fixed_summary, generate_fixed
 from sim_harness.verify.equivalence import bench_cases
 
 DEFAULT_OUT = ROOT / "generated" / "fly_safe"
 
 
 def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
-    """Design, render, build, verify, then replace ``out``. Returns a :class:`~codegen.pipeline.Summary`."""
+    """Design, render, build, verify, then replace ``out``. Returns a :class:`~tvcfdi.pipeline.Summary`."""
     check_writable(out)                  # refuse a user's directory before any work
     config = load_config(config_path)
     return pipeline.generate(config, fly_safe_banks(config), out, cases=bench_cases(config.path, cases),

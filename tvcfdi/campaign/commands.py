@@ -21,12 +21,12 @@ from codegen.config import load_config
 from codegen.config.fdi import AdaptiveThreshold, SharedAdaptive
 from sim_harness.verify.device import DeviceError
 
-from codegen.campaign import compare as compare_module
-from codegen.campaign.compare import compare, load_summary
-from codegen.campaign.runner import run_campaign
-from codegen.campaign.spec import ARITHS, CampaignError, load_campaign
-from codegen.campaign.store import ResultStore, StoreError
-from codegen.campaign.thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
+from tvcfdi.campaign import compare as compare_module
+from tvcfdi.campaign.compare import compare, load_summary
+from tvcfdi.campaign.runner import run_campaign
+from tvcfdi.campaign.spec import ARITHS, CampaignError, load_campaign
+from tvcfdi.campaign.store import ResultStore, StoreError
+from tvcfdi.campaign.thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
 
 
 def _common(p):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from sim_harness.cli import seed_type
+from tvcfdi.simulate import seed_type
 from sim_harness.verify.device import DeviceError
 from sim_harness.verify.transports.build import BuildError
 from sim_harness.verify.transports.links import TransportError
