@@ -14,6 +14,10 @@ def pytest_configure(config):
     from sim_harness.verify.transports.auth import KEY_ENV, new_key_file
     d = Path(tempfile.gettempdir()) / f"tvcfdi-test-key-{os.getuid()}"
     d.mkdir(mode=0o700, exist_ok=True)
+    st = d.stat()
+    if st.st_uid != os.getuid() or st.st_mode & 0o077:
+        raise RuntimeError(f"{d}: the test key directory is not private to you "
+                           f"(uid {st.st_uid}, mode {st.st_mode & 0o777:o}); remove it")
     key = d / "test.key"
     try:
         new_key_file(key)

@@ -1,9 +1,10 @@
 """Build and bind the compiled plant kernel (``kernel.c``).
 
 The kernel is compiled with the system C compiler (``$CC``, default ``gcc``)
-on first use and cached under ``$TVCFDI_CACHE`` (default
-``~/.cache/tvcfdi``), keyed by a hash of the source and flags, so a fresh
-machine or CI builds it automatically.  Layouts (parameter, state, output
+on first use and cached in the user's private build cache
+(:mod:`sim_harness.sim.cache`: ``$TVCFDI_CACHE``, default ``~/.cache/tvcfdi``,
+0700, checked before anything is loaded from it), keyed by a hash of the
+source and flags, so a fresh machine or CI builds it automatically.  Layouts (parameter, state, output
 names) are read from the library itself, never duplicated here.
 """
 from __future__ import annotations
@@ -13,11 +14,12 @@ import hashlib
 import os
 import shutil
 import subprocess
-import tempfile
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
+from sim_harness.sim.cache import cache_dir, publish, staging_dir, verified
 
 SOURCE = Path(__file__).with_name("kernel.c")
 CFLAGS = ["-O3", "-std=c99", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off", "-Wall", "-Wextra"]
@@ -30,41 +32,31 @@ class KernelBuildError(RuntimeError):
     """The C kernel could not be compiled (no compiler, or a compile error)."""
 
 
-def _cache_dir() -> Path:
-    root = os.environ.get("TVCFDI_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tvcfdi")
-    path = Path(root)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        return path
-    except OSError:
-        fallback = Path(tempfile.gettempdir()) / "tvcfdi-cache"
-        fallback.mkdir(parents=True, exist_ok=True)
-        return fallback
-
-
 def build(force: bool = False) -> Path:
-    """Compile ``kernel.c`` into a shared library if not cached; return its path."""
+    """Compile ``kernel.c`` into a shared library if not cached; return its path
+    (checked: private to this user and the bytes that were built)."""
     cc = os.environ.get("CC", "gcc")
     try:
         src = SOURCE.read_bytes()
     except FileNotFoundError:
         raise KernelBuildError(f"{SOURCE} is missing: install sim_harness with its kernel.c (package data)") from None
     digest = hashlib.sha256(src + " ".join([cc] + CFLAGS).encode()).hexdigest()[:16]
-    lib = _cache_dir() / f"tvcfdi_sim_kernel_{digest}.so"
-    if lib.exists() and not force:
+    cache = cache_dir()
+    lib = cache / f"sim_kernel-{digest}" / "tvcfdi_sim_kernel.so"
+    if not force and verified(lib):
         return lib
     if shutil.which(cc) is None:
         raise KernelBuildError(f"C compiler {cc!r} not found; install gcc (apt-get install gcc)")
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=lib.parent)
-    os.close(fd)
-    cmd = [cc, *CFLAGS, str(SOURCE), "-o", tmp, "-lm"]
+    stage = staging_dir(cache, lib.parent.name)
+    cmd = [cc, *CFLAGS, str(SOURCE), "-o", str(stage / lib.name), "-lm"]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
-        os.unlink(tmp)
+        shutil.rmtree(stage, ignore_errors=True)
         raise KernelBuildError(f"compiling {SOURCE} failed:\n{' '.join(cmd)}\n{res.stderr}")
-    os.replace(tmp, lib)  # atomic: concurrent builders (pytest -n) are safe
-    return lib
+    if force and lib.parent.exists():
+        shutil.rmtree(lib.parent)
+    publish(stage, lib)
+    return verified(lib)
 
 
 def _names(fn) -> tuple[str, ...]:

@@ -5,9 +5,11 @@ frame specification, with the generated FDI (or the echo model), as
 * a host tty program (the serial transport's device side),
 * a Cortex-M7 ELF for QEMU ``mps2-an500`` (firmware/m7, docs/target.md).
 
-Outputs are cached under a directory keyed by a hash of every source and
-flag, written through a temporary name and renamed, so parallel test
-workers share them safely.
+Outputs are cached in the user's private build cache
+(:mod:`sim_harness.sim.cache`: 0700, owner and digest checked before an
+entry is used), keyed by a hash of every source and flag, built in a
+private stage and published by one rename, so parallel test workers share
+them safely.
 
 The authentication key (tvcfdi_auth.c) comes from the key file named by
 ``TVCFDI_KEY_FILE`` (or ``key_file=``): it becomes ``tvcfdi_key.h`` in the
@@ -16,10 +18,8 @@ build directory (outside the repository) and ``-DTVCFDI_KEY_HEADER``.
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
 import subprocess
-import tempfile
 from pathlib import Path
 
 from codegen.c.common import write
@@ -27,13 +27,13 @@ from codegen.c.float32 import FLAGS
 from codegen.c.frames import render
 from codegen.config import load_config
 
+from sim_harness.sim.cache import cache_dir, publish, staging_dir, verified
 from sim_harness.verify.transports.auth import key_header, load_key
 
 ROOT = Path(__file__).resolve().parents[3]
 FDI_DIR = ROOT / "generated" / "fly_safe"
 FDI_PREFIX = "fdi_fly_safe"
 FIRMWARE = ROOT / "firmware"
-CACHE = Path(os.environ.get("TVCFDI_BUILD_CACHE", Path(tempfile.gettempdir()) / "tvcfdi-build"))
 STRICT = FLAGS["strict"]
 HOST = STRICT + ["-O2", "-ffp-contract=off"]
 M7 = STRICT + FLAGS["m7"][1:] + ["-O2", "-g"]
@@ -73,21 +73,20 @@ def _cached(kind, srcs, extra, cmd_of):
     for p in extra:
         h.update(Path(p).read_bytes())
     h.update(" ".join(cmd_of(Path("x"), Path("y"))).encode())
-    out_dir = CACHE / f"{kind}-{h.hexdigest()[:16]}"
-    target = out_dir / kind
-    if target.exists():
+    cache = cache_dir()
+    target = cache / f"{kind}-{h.hexdigest()[:16]}" / kind
+    if verified(target):
         return target
-    CACHE.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=CACHE, prefix=".build-"))
-    write(srcs, tmp)
-    proc = subprocess.run(cmd_of(tmp, tmp / kind), capture_output=True, text=True)
+    stage = staging_dir(cache, target.parent.name)
+    write(srcs, stage)
+    proc = subprocess.run(cmd_of(stage, stage / kind), capture_output=True, text=True)
     if proc.returncode != 0:
-        raise BuildError(f"building {kind} failed:\n{' '.join(cmd_of(tmp, tmp / kind))}\n{proc.stderr}")
-    try:
-        tmp.rename(out_dir)
-    except OSError:             # another worker won the race
-        shutil.rmtree(tmp, ignore_errors=True)
-    return target
+        shutil.rmtree(stage, ignore_errors=True)
+        raise BuildError(f"building {kind} failed:\n{' '.join(cmd_of(stage, stage / kind))}\n{proc.stderr}")
+    for name in srcs:                 # the key header holds the secret: not kept beside the build
+        (stage / name).unlink()
+    publish(stage, target)
+    return verified(target)
 
 
 def _c_files(srcs, d):
