@@ -160,3 +160,74 @@ def test_ctrl_c_prints_one_line(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.strip() == "generate-firmware: interrupted"
 
+
+# ---------------------------------------------------------------- the marker as an attack
+def _generated(out):
+    with staged_output(out) as tmp:
+        (tmp / "a.c").write_text("1")
+    return out
+
+
+def test_a_marker_entry_naming_a_sibling_cannot_delete_it(tmp_path, capsys):
+    """The reported attack: ``../victim_sibling`` appended to a committed
+    marker, then a regeneration into that output deleted the sibling with
+    exit status 0. Now the CLI refuses (exit 2) and touches nothing."""
+    out = _generated(tmp_path / "out")
+    victim = tmp_path / "victim_sibling"
+    victim.mkdir()
+    (victim / "precious.txt").write_text("keep me")
+    with open(out / MARKER, "a") as fh:
+        fh.write("../victim_sibling\n")
+    before = (out / MARKER).read_text()
+    assert fw.main(["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "../victim_sibling" in err and "line" in err and "Traceback" not in err
+    assert (victim / "precious.txt").read_text() == "keep me"
+    assert names(out) == [MARKER, "a.c"] and (out / MARKER).read_text() == before
+    with pytest.raises(OutputError, match="not a plain top-level name"):
+        with staged_output(out):
+            pytest.fail("a marker naming a path was accepted")
+    assert (victim / "precious.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize("entry, why", [
+    ("/etc", "not a plain top-level name"), ("..", "parent"), (".", "itself"),
+    ("sub/../../x", "not a plain top-level name"), ("a\\b", "not a plain top-level name"),
+])
+def test_marker_entries_must_be_plain_top_level_names(tmp_path, entry, why):
+    out = _generated(tmp_path / "out")
+    with open(out / MARKER, "a") as fh:
+        fh.write(entry + "\n")
+    with pytest.raises(OutputError, match=why):
+        owned_entries(out)
+
+
+def test_a_listed_symlink_that_leaves_the_directory_is_refused(tmp_path):
+    out = _generated(tmp_path / "out")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (out / "link").symlink_to(outside)
+    with open(out / MARKER, "a") as fh:
+        fh.write("link\n")
+    with pytest.raises(OutputError, match="symbolic link that leaves"):
+        with staged_output(out):
+            pass
+    assert outside.is_dir() and (out / "link").is_symlink()
+
+
+def test_a_symlinked_marker_is_refused(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    planted = tmp_path / "planted"
+    planted.write_text("../x\n")
+    (out / MARKER).symlink_to(planted)
+    with pytest.raises(OutputError, match="symbolic link"):
+        owned_entries(out)
+
+
+def test_a_huge_marker_is_refused_without_reading_it_whole(tmp_path):
+    out = _generated(tmp_path / "out")
+    with open(out / MARKER, "a") as fh:
+        fh.write("x\n" * 100_000)
+    with pytest.raises(OutputError, match="over"):
+        owned_entries(out)

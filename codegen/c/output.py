@@ -36,12 +36,65 @@ class OutputError(RuntimeError):
 
 
 def owned_entries(out):
-    """Entries listed in ``out``'s marker (the ones a regeneration may replace), or None."""
-    marker = Path(out) / MARKER
+    """Entries listed in ``out``'s marker (the ones a regeneration may replace), or None.
+
+    The marker is a regular file of ``out`` (not a link) and each entry a
+    plain top-level name: no ``/``, no ``.`` or ``..``, no NUL, and an entry
+    present in ``out`` is not a symbolic link that points outside it. A
+    marker breaking any rule was not written by this tool (an edited or
+    planted marker could otherwise make a regeneration delete outside
+    ``out``), so :class:`OutputError` is raised and nothing is touched.
+    """
+    out = Path(out)
+    marker = out / MARKER
+    if marker.is_symlink():
+        raise OutputError(f"--out {out}: {MARKER} is a symbolic link; this tool writes it as a plain file, "
+                          "nothing was changed")
     if not marker.is_file():
         return None
-    lines = marker.read_text(errors="replace").splitlines()
-    return {ln.strip() for ln in lines if ln.strip() and not ln.startswith("#")}
+    try:
+        with open(marker, "rb") as fh:
+            data = fh.read(_MARKER_LIMIT + 1)
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot read {MARKER} ({exc.strerror or exc})") from None
+    if len(data) > _MARKER_LIMIT:
+        raise OutputError(f"--out {out}: {MARKER} is over {_MARKER_LIMIT} bytes; not a marker this tool wrote, "
+                          "nothing was changed")
+    names = set()
+    for number, line in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
+        name = line.strip()
+        if not name or name.startswith("#"):
+            continue
+        why = _bad_entry(out, name)
+        if why:
+            raise OutputError(f"--out {out}: {MARKER} line {number}: {name!r} {why}; the marker was not "
+                              "written by this tool, nothing was changed")
+        names.add(name)
+    return names
+
+
+#: a marker lists a few dozen names; anything far larger was not written by this tool
+_MARKER_LIMIT = 64 * 1024
+
+
+def _bad_entry(out, name):
+    """Why ``name`` cannot be an entry this tool created in ``out``, or None."""
+    if "/" in name or "\\" in name or "\0" in name:
+        return "is not a plain top-level name (it holds a path separator or NUL)"
+    if name in (".", ".."):
+        return "names the directory itself or its parent"
+    if len(name.encode("utf-8", errors="surrogateescape")) > 255:
+        return "is longer than a file name can be (255 bytes)"
+    path = out / name
+    try:
+        is_link = path.is_symlink()
+    except OSError as exc:
+        return f"cannot be examined ({exc.strerror or exc})"
+    if is_link:
+        target = Path(os.path.realpath(path))
+        if not target.is_relative_to(Path(os.path.realpath(out))):
+            return f"is a symbolic link that leaves the directory (to {target})"
+    return None
 
 
 def check_writable(out):
