@@ -32,7 +32,8 @@ from tvcfdi.console import entry_point
 from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
                                   performance)
-from codegen.fdi.model import ModelError
+from codegen.fdi.expressions import parse_expression
+from codegen.fdi.model import ModelError, exact
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
@@ -202,10 +203,8 @@ def _reference_arg(text, model):
         for j, x in enumerate(row):
             if isinstance(x, bool) or not isinstance(x, (int, float, str)):
                 raise ValueError(f"--reference row {i} entry {j}: {x!r} is not a number or expression")
-            try:
-                entries.append(sp.sympify(str(x), locals=names))
-            except (sp.SympifyError, TypeError, SyntaxError):
-                raise ValueError(f"--reference row {i} entry {j}: cannot read {x!r}") from None
+            entries.append(sp.Integer(x) if isinstance(x, int) else exact(x) if isinstance(x, float)
+                           else parse_expression(x, names, f"--reference row {i} entry {j}"))
         out.append(entries)
     if len({len(r) for r in out}) != 1:
         raise ValueError(f"--reference {text!r}: rows of different lengths")

@@ -184,8 +184,8 @@ def axis_program(filters, K):
     exprs, layout = [], []
     for f in filters:
         keep = [k for k, name in enumerate(f.inputs) if name in f.used_inputs]
-        den = _strip([sp.sympify(c).subs(consts) for c in f.denominator])
-        nums = [_strip([sp.sympify(c).subs(consts) for c in f.numerators[k]]) for k in keep]
+        den = _strip([sp.sympify(c, strict=True).subs(consts) for c in f.denominator])
+        nums = [_strip([sp.sympify(c, strict=True).subs(consts) for c in f.numerators[k]]) for k in keep]
         layout.append((f.name, tuple(f.inputs[k] for k in keep), len(den), [len(p) for p in nums]))
         exprs += den + [c for p in nums for c in p]
     repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("cse"), order="canonical")

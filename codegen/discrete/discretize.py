@@ -219,14 +219,14 @@ def discretize_filter(filt, Ts, method="tustin", K=None):
     """Discretise a :class:`~codegen.fdi.bank.ResidualFilter` over its used inputs."""
     subs = parameter_values(filt.model)
     keep = [k for k, name in enumerate(filt.inputs) if name in filt.used_inputs]
-    nums = [[sp.sympify(c).subs(subs) for c in filt.numerators[k]] for k in keep]
-    den = [sp.sympify(c).subs(subs) for c in filt.denominator]
+    nums = [[sp.sympify(c, strict=True).subs(subs) for c in filt.numerators[k]] for k in keep]
+    den = [sp.sympify(c, strict=True).subs(subs) for c in filt.denominator]
     return discretize_row(filt.name, [filt.inputs[k] for k in keep], nums, den, Ts, method, K)
 
 
 def discretize_tf(name, source, expr, s, subs, Ts, method="tustin", K=None):
     """Discretise a SISO transfer function ``expr(s)`` (sympy) of signal ``source``."""
-    num, den = sp.fraction(sp.cancel(sp.together(sp.sympify(expr).subs(subs))))
+    num, den = sp.fraction(sp.cancel(sp.together(sp.sympify(expr, strict=True).subs(subs))))
     num_p, den_p = sp.Poly(num, s), sp.Poly(den, s)
     lead = den_p.LC()
     return discretize_row(name, [source], [[c / lead for c in num_p.all_coeffs()]],

@@ -177,7 +177,7 @@ def signature_entry(numerator, s, freqs=(0,), values=None):
     0 if identically zero, 1 if nonzero at every frequency of ``freqs``,
     -1 if nonzero but zero at some frequency of ``freqs``. Checked
     symbolically and, when ``values`` (substitutions) are given, there too."""
-    num = sp.expand(sp.sympify(numerator))
+    num = sp.expand(sp.sympify(numerator, strict=True))
     if num == 0 or (values and sp.expand(num.subs(values)) == 0):
         return 0
     if freqs is None:
@@ -375,7 +375,7 @@ def performance(bank, freqs=None, values=None):
             by_name = {str(k): k for k in m.parameters}
             subs.update({by_name.get(str(k), k): sp.nsimplify(v) for k, v in values.items()})
         s = filt.s
-        num = lambda coeffs: np.array([float(sp.sympify(c).subs(subs)) for c in coeffs])
+        num = lambda coeffs: np.array([float(sp.sympify(c, strict=True).subs(subs)) for c in coeffs])
         den = num(filt.denominator)
         gains = {}
         for j, name in enumerate(m.fault_names):
@@ -441,7 +441,7 @@ def row_norm(parts, s, subs=None):
     """``||[H_1 ... H_k]||_inf`` of a 1 x k row of stable rational functions of
     ``s`` (numeric once ``subs`` are applied): the peak of the sum of the
     squared gains over a common denominator, at exact critical points."""
-    parts = [sp.cancel(sp.together(sp.sympify(e).subs(subs or {}))) for e in parts]
+    parts = [sp.cancel(sp.together(sp.sympify(e, strict=True).subs(subs or {}))) for e in parts]
     parts = [e for e in parts if e != 0]
     if not parts:
         return 0.0

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from codegen.fdi.model import ModelError
+
 
 @dataclass(frozen=True)
 class ResidualFilter:
@@ -92,10 +94,10 @@ class ResidualFilter:
         each residual so; a unit constant fault then gives a unit residual), or
         "" when no fault of the row has unit DC gain."""
         subs = {sym: par.value for sym, par in self.model.parameters.items() if par.value is not None}
-        den0 = sp.sympify(self.denominator[-1]).subs(subs)
+        den0 = sp.sympify(self.denominator[-1], strict=True).subs(subs)
         for fault, flag, num in zip(self.model.faults, self.spec, self.fault_numerators):
             if flag and den0 != 0:
-                gain = complex(sp.sympify(num[-1]).subs(subs) / den0)
+                gain = complex(sp.sympify(num[-1], strict=True).subs(subs) / den0)
                 if abs(gain - 1) <= 1e-9:
                     return fault.unit
         return ""
@@ -107,9 +109,21 @@ class ResidualFilter:
         if values:
             by_name = {str(k): k for k in self.model.parameters}
             subs.update({by_name.get(str(k), k): v for k, v in values.items()})
-        num = [np.array([float(sp.sympify(c).subs(subs)) for c in n]) for n in self.numerators]
-        den = np.array([float(sp.sympify(c).subs(subs)) for c in self.denominator])
+        num = [np.array([self._value(c, subs) for c in n]) for n in self.numerators]
+        den = np.array([self._value(c, subs) for c in self.denominator])
         return num, den
+
+    def _value(self, coefficient, subs):
+        """A coefficient's float value at ``subs``, or :class:`ModelError` when
+        the closed form is not finite and real there (it divides by zero)."""
+        value = sp.sympify(coefficient, strict=True).subs(subs)
+        if value.is_number and value.is_finite and value.is_real:
+            return float(value)
+        zero = sorted(str(k) for k, v in subs.items() if v == 0 and k in sp.sympify(coefficient, strict=True).free_symbols)
+        at = f" ({', '.join(f'{k} = 0' for k in zero)})" if zero else ""
+        raise ModelError(f"residual {self.name}: coefficient {coefficient} is not a finite number at the "
+                         f"parameter values{at}: the closed-form filter divides by zero there; give other "
+                         "parameter values or substitute them in the model")
 
     def describe(self):
         """Readable multi-line form of r = Q(s)[y; u]."""

@@ -24,6 +24,7 @@ from functools import cached_property
 import sympy as sp
 from sympy.polys.matrices import DomainMatrix
 
+from codegen.fdi.expressions import checked_entries, parse_expression
 from codegen.fdi.polymatrix import PolynomialMatrix, parameter_domain
 
 
@@ -73,10 +74,13 @@ def exact(value, where="value"):
         return sp.Rational(repr(value))
     if isinstance(value, int):
         return sp.Integer(value)
-    try:
-        expr = sp.sympify(value)
-    except (sp.SympifyError, TypeError) as exc:
-        raise ModelError(f"{where}: cannot read {value!r} as a number or expression") from exc
+    if isinstance(value, str):
+        expr = parse_expression(value, None, where, error=ModelError)   # never sympify text: it evals
+    else:
+        try:
+            expr = sp.sympify(value, strict=True)
+        except (sp.SympifyError, TypeError) as exc:
+            raise ModelError(f"{where}: cannot read {value!r} as a number or expression") from exc
     if expr.has(sp.nan, sp.oo, -sp.oo, sp.zoo):
         raise ModelError(f"{where}: {value!r} is not a finite number")
     if expr.has(sp.Float):
@@ -100,7 +104,7 @@ def _matrix(value, rows, cols, where):
     if value is None:
         return sp.zeros(rows, cols)
     try:
-        m = sp.Matrix(value) if not isinstance(value, sp.MatrixBase) else sp.Matrix(value)
+        m = _user_matrix(value)
     except Exception as exc:  # sympy raises many types on ragged input
         raise ModelError(f"{where}: not a matrix ({exc})") from exc
     if m.shape == (rows, 1) and cols == 1 or m.shape == (rows, cols):
@@ -112,8 +116,16 @@ def _matrix(value, rows, cols, where):
     return m.applyfunc(lambda e: exact(e, where))
 
 
+def _user_matrix(value):
+    """``sympy.Matrix`` of a user's value, its text entries read by the checked
+    grammar first (``sympy.Matrix`` would ``eval`` a string entry)."""
+    if isinstance(value, sp.MatrixBase):
+        return sp.Matrix(value)
+    return sp.Matrix(checked_entries(value, "matrix entry", ModelError))
+
+
 def _columns(matrix):
-    return 0 if matrix is None else sp.Matrix(matrix).shape[1]
+    return 0 if matrix is None else _user_matrix(matrix).shape[1]
 
 
 class FDIModel:
@@ -182,11 +194,11 @@ class FDIModel:
         ``C (sE - A)^-1 B + D``, which may be improper (a polynomial part).
         The noise part ``Gw`` must be proper.
         """
-        A = _matrix(A, *sp.Matrix(A).shape, "A") if A is not None and sp.Matrix(A).shape[0] else sp.zeros(0, 0)
+        A = _matrix(A, *_user_matrix(A).shape, "A") if A is not None and _user_matrix(A).shape[0] else sp.zeros(0, 0)
         n = A.shape[0]
         if A.shape[0] != A.shape[1]:
             raise ModelError(f"A: shape {A.shape[0]}x{A.shape[1]} is not square")
-        Cm = sp.Matrix(C)
+        Cm = _user_matrix(C)
         p = Cm.shape[0]
         mu = _columns(Bu) if Bu is not None else (_columns(Du) if Du is not None else 0)
         md = _columns(Bd) if Bd is not None else (_columns(Dd) if Dd is not None else 0)
@@ -257,14 +269,14 @@ class FDIModel:
                 noise=None):
         """Transfer-matrix model; ``Gu``/``Gd``/``Gw`` may be None (no
         controls/disturbances/noise inputs)."""
-        Gf = sp.Matrix(Gf)
+        Gf = _user_matrix(Gf)
         p = Gf.shape[0]
         blocks = []
         for label, M in (("Gu", Gu), ("Gd", Gd), ("Gf", Gf), ("Gw", Gw)):
             if M is None:
                 blocks.append(sp.zeros(p, 0))
                 continue
-            M = sp.Matrix(M)
+            M = _user_matrix(M)
             if M.shape[0] != p and not (M.shape[1] == 0):
                 raise ModelError(f"{label}: {M.shape[0]} rows, but Gf has {p} outputs")
             blocks.append(_matrix(M, p, M.shape[1], label))

@@ -14,16 +14,14 @@ writes the plant as linear equations over them, either
   noise inputs; improper allowed otherwise), giving :meth:`FDIModel.from_tf`.
 
 Coefficients are rational functions of the declared parameters (and of
-``s`` in a transfer-function model). Expressions are checked against a
-small grammar (numbers, declared names, ``+ - * / ^``, parentheses, integer
-exponents) before :func:`sympy.parsing.sympy_parser.parse_expr` reads them
-with only the declared names in scope, so no other code is evaluated.
+``s`` in a transfer-function model). Expressions are read by the checked
+grammar of :mod:`codegen.fdi.expressions` (numbers, declared names,
+``+ - * / ^``, parentheses, integer exponents, bounded size and degree), so
+no other code is evaluated and no text makes the algebra grow without bound.
 Every problem raises :class:`ModelError` naming the file and the field.
 """
 from __future__ import annotations
 
-import ast
-import difflib
 import keyword
 import math
 import re
@@ -31,9 +29,10 @@ import tomllib
 from pathlib import Path
 
 import sympy as sp
-from sympy.parsing.sympy_parser import auto_number, parse_expr, rationalize
 
 from codegen.config import MAGNITUDE_RANGE, finite_number
+from codegen.fdi import expressions
+from codegen.fdi.expressions import suggest as _suggest
 from codegen.fdi.model import FDIModel, ModelError, Parameter, Signal
 
 __all__ = ["load_model_file", "parse_model"]
@@ -43,9 +42,8 @@ LAPLACE = "s"
 #: the field of a state that is an algebraic variable: ``0 = <expression>``
 ALGEBRAIC = "algebraic"
 DERIVATIVE = "derivative"
-#: largest integer exponent in an expression: a model of higher order is refused at
-#: once (the symbolic synthesis of (s+1)^100000 would run for hours)
-MAX_EXPONENT = 64
+#: largest model file read (a model of hundreds of states is far smaller)
+MAX_FILE_BYTES = 1 << 20
 
 #: signal tables in file order: table name -> role word used in messages
 SIGNAL_TABLES = {"states": "state", "controls": "control", "disturbances": "disturbance",
@@ -64,10 +62,6 @@ _FIELDS = {
 }
 
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
-_PARSE_GLOBALS = {"__builtins__": {}, "Integer": sp.Integer, "Float": sp.Float,
-                  "Rational": sp.Rational}
-_ALLOWED_NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Constant, ast.Name, ast.Load,
-                  ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.UAdd, ast.USub)
 
 
 # ------------------------------------------------------------------ entry points
@@ -80,15 +74,23 @@ def load_model_file(path) -> FDIModel:
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            raw = fh.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise ModelError(f"{path}: larger than {MAX_FILE_BYTES // 1024} KiB; a model file is a short "
+                             "TOML text (model size)")
+        data = tomllib.loads(raw.decode("utf-8"))
     except FileNotFoundError:
         raise ModelError(f"{path}: no such model file") from None
+    except IsADirectoryError:
+        raise ModelError(f"{path}: a directory, not a model file") from None
     except OSError as exc:
         raise ModelError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ModelError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError as exc:
         raise ModelError(f"{path}: not a UTF-8 text file (byte {exc.start}); a model file is TOML") from None
+    except RecursionError:
+        raise ModelError(f"{path}: nested too deeply to read as TOML (model size)") from None
     return parse_model(data, str(path))
 
 
@@ -212,76 +214,10 @@ def _or_none(M):
 
 # ------------------------------------------------------------------ expressions
 def parse_expression(text, scope, where, hints=None):
-    """A sympy expression from ``text`` using only the names in ``scope``.
-
-    The text must be numbers, names from ``scope``, ``+ - * / ^ **``,
-    parentheses, and integer exponents; anything else (function calls,
-    attributes, comparisons, ...) raises :class:`ModelError`. Decimal
-    numbers become the exact rationals they spell (0.1 is 1/10).
-    ``hints`` maps a name that is not in scope to an explanation.
-    """
-    if not isinstance(text, str):
-        raise ModelError(f"{where}: expected a string expression, got {_describe(text)}")
-    if not text.strip():
-        raise ModelError(f"{where}: empty expression")
-    code = text.strip().replace("^", "**")
-    try:
-        tree = ast.parse(code, mode="eval")
-    except SyntaxError as exc:
-        raise ModelError(f"{where}: cannot parse {text!r} ({exc.msg}; write products "
-                         f"with '*')") from None
-    for node in ast.walk(tree):
-        _check_node(node, scope, where, hints or {})
-    try:
-        expr = parse_expr(code, local_dict=dict(scope), global_dict=dict(_PARSE_GLOBALS),
-                          transformations=(auto_number, rationalize))
-    except Exception as exc:  # parse_expr raises many types; the grammar check makes this rare
-        raise ModelError(f"{where}: cannot read {text!r} ({exc})") from None
-    expr = sp.sympify(expr)
-    if expr.has(sp.zoo, sp.oo, -sp.oo, sp.nan):
-        raise ModelError(f"{where}: {text!r} divides by zero")
-    return expr
-
-
-def _check_node(node, scope, where, hints):
-    if isinstance(node, ast.Name):
-        if node.id not in scope:
-            raise ModelError(f"{where}: {hints.get(node.id) or _unknown(node.id, scope)}")
-        return
-    if isinstance(node, ast.Constant):
-        if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-            raise ModelError(f"{where}: {node.value!r} is not allowed in an expression "
-                             f"(numbers and declared names only)")
-        if not math.isfinite(node.value):
-            raise ModelError(f"{where}: {ast.unparse(node)} is not a finite number")
-        return
-    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
-        exponent = node.right
-        if isinstance(exponent, ast.UnaryOp) and isinstance(exponent.op, (ast.USub, ast.UAdd)):
-            exponent = exponent.operand
-        if not (isinstance(exponent, ast.Constant) and type(exponent.value) is int):
-            raise ModelError(f"{where}: exponent in {ast.unparse(node)!r} must be an integer "
-                             f"number (coefficients are rational functions of the parameters)")
-        if abs(exponent.value) > MAX_EXPONENT:
-            raise ModelError(f"{where}: exponent {exponent.value} in {ast.unparse(node)!r} exceeds the "
-                             f"limit {MAX_EXPONENT} (model size)")
-        return
-    if isinstance(node, ast.Call):
-        func = ast.unparse(node.func)
-        raise ModelError(f"{where}: function {func}() is not allowed: equations are linear in "
-                         f"the signals, with coefficients rational in the parameters")
-    if not isinstance(node, _ALLOWED_NODES):
-        raise ModelError(f"{where}: {ast.unparse(node)!r} is not allowed: use numbers, declared "
-                         f"names, + - * / ^ and parentheses")
-
-
-def _unknown(name, scope):
-    return f"unknown name '{name}'{_suggest(name, scope)}"
-
-
-def _suggest(name, choices):
-    close = difflib.get_close_matches(name, list(choices), n=1)
-    return f" (did you mean '{close[0]}'?)" if close else ""
+    """A sympy expression from ``text`` using only the names in ``scope``, by
+    the checked grammar of :mod:`codegen.fdi.expressions`; :class:`ModelError`
+    naming ``where`` otherwise."""
+    return expressions.parse_expression(text, scope, where, hints, error=ModelError)
 
 
 def _linear_coefficients(expr, columns, where, *, states):

@@ -72,7 +72,7 @@ def _reference(model, Mr):
                              f"{model.mf} faults {model.fault_names}: one column per fault")
     s = model.s
     subs = dict(zip(model.symbols, model.generic_values()))
-    out = Mr.applyfunc(lambda e: sp.cancel(sp.together(sp.nsimplify(sp.sympify(e).subs(subs)))))
+    out = Mr.applyfunc(lambda e: sp.cancel(sp.together(sp.nsimplify(sp.sympify(e, strict=True).subs(subs)))))
     for (i, j), e in np.ndenumerate(np.array(out.tolist(), dtype=object)):
         extra = e.free_symbols - {s}
         if extra:

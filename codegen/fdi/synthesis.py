@@ -104,7 +104,9 @@ def _poles_per_row(poles, n):
 
 def _exact_pole(p, where):
     try:
-        z = complex(sp.N(sp.sympify(p)))
+        if isinstance(p, str):                   # "-1+2j": read as a complex literal, never sympified
+            p = complex(p.replace(" ", "").replace("i", "j"))
+        z = complex(sp.N(sp.sympify(p, strict=True)))
     except (TypeError, ValueError, sp.SympifyError):
         raise SynthesisError(f"{where}: {p!r} is not a number") from None
     if not (np.isfinite(z.real) and np.isfinite(z.imag)):
