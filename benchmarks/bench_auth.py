@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_update import m7_instructions, per_call  # noqa: E402
 
-from codegen.c.float32 import FLAGS  # noqa: E402
+from codegen.c.build_rules import FLAGS  # noqa: E402
 from sim_harness.verify.transports.auth import key_header, load_key  # noqa: E402
 from sim_harness.verify.transports.build import FRAMES_DIR  # noqa: E402
 

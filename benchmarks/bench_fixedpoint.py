@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from sim_harness.verify.m7_emulator import run as run_on_m7
 
 

@@ -36,7 +36,7 @@ FDI_SOURCE = ROOT / "generated" / "fly_safe" / "fdi_fly_safe.c"
 
 def fdi_functions():
     """Names of the functions the generated FDI source defines (Cortex-M7 build)."""
-    from codegen.c.float32 import FLAGS
+    from codegen.c.build_rules import FLAGS
     obj = Path(tempfile.mkdtemp()) / "fdi.o"
     subprocess.run(["arm-none-eabi-gcc", *FLAGS["m7"], "-c", str(FDI_SOURCE), "-o", str(obj)], check=True)
     out = subprocess.run(["arm-none-eabi-nm", "--defined-only", str(obj)], check=True, capture_output=True,

@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from sim_harness.verify.transports.build import FDI_DIR, m7_elf
 
 HOST_BENCH = r"""

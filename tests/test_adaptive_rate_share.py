@@ -9,6 +9,7 @@
 The float32 reference follows the formulas, the q31 model agrees with it,
 the generated C (float32 and q31) is bit-exact with both, bad keys exit 2
 naming the key, and the thresholds tool scales every gain with its floor."""
+import functools
 import math
 import re
 from pathlib import Path
@@ -18,7 +19,6 @@ import pytest
 from scipy.signal import lfilter
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.spec import ThresholdRule
 from tvcfdi.campaign.thresholds import design_thresholds, write_config
@@ -27,6 +27,8 @@ from codegen.discrete.fixedpoint import QShare, design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
+
+Q31_GENERATE = functools.partial(fw.generate, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -111,7 +113,7 @@ def test_q31_traces_agree_with_the_float_ones(config, step_run):
         assert np.abs(tq[col] * fixed.residual_scales()[col] - t64[col]).max() < 5e-7   # rad
 
 
-@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
 def test_c_with_rate_and_shared_terms_is_bit_exact(tmp_path, config, generate):
     s = generate(config, tmp_path / "out", cases=[("step", "step", None),
                                                   ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

@@ -3,6 +3,7 @@ lowpass_hz}): t[n] = t0 + g m[n], m the one-pole low-pass of |signal|. The
 float32 reference follows the formula, the q31 model agrees with it, the
 generated C (float32 and q31) is bit-exact with both, bad keys exit 2 naming
 the key, and the campaign metrics and the thresholds tool use the trace."""
+import functools
 import math
 import re
 from pathlib import Path
@@ -12,7 +13,6 @@ import pytest
 from scipy.signal import lfilter
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.metrics import BankView, evaluate_run
 from tvcfdi.campaign.spec import ThresholdRule
@@ -23,6 +23,8 @@ from codegen.discrete.fixedpoint import design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
+
+Q31_GENERATE = functools.partial(fw.generate, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -106,7 +108,7 @@ def test_q31_threshold_trace_agrees_with_the_float_one(configs, step_run):
     assert np.abs(tq - t64).max() < 5e-7        # rad: the q31 trace's rounding, 0.03 % of the floor
 
 
-@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
 def test_c_with_an_adaptive_threshold_is_bit_exact(tmp_path, configs, generate):
     s = generate(configs[0], tmp_path / "out", cases=[("step", "step", None),
                                                       ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from test_transport_cases import sine_with_faults
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from codegen.config import load_config
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.discrete.fixedpoint import design_fixed

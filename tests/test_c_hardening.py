@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from codegen.config import load_config
 from sim_harness.verify.transports import SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.auth import Authenticator, load_key

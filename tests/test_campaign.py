@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+import tvcfdi.fly_safe_firmware as fw
 from tvcfdi.campaign import load_campaign, run_campaign
 from tvcfdi.campaign.metrics import BankView, critical_level, evaluate_run
 from tvcfdi.campaign.store import ResultStore, StoreError
@@ -413,9 +414,8 @@ start_s = 2.0
 def test_arith_option_runs_the_q31_build_with_the_float32_verdicts(tmp_path, firmware):
     """--arith q31 evaluates the q31 C (its own generate-firmware output): the same
     detections, isolations and fault-free time as the float32 build on the same runs."""
-    from tvcfdi.fly_safe_firmware_q31 import generate_fixed
     q31 = tmp_path / "fly_safe_q31"
-    generate_fixed(out=q31, cases=[("short sine", "sine", None)], log=lambda m: None)
+    fw.generate(out=q31, cases=[("short sine", "sine", None)], log=lambda m: None, arith="q31")
     spec = write(tmp_path, Q31_SPEC)
     base = ["campaign", str(spec), "--workers", "0", "--no-progress"]
     assert tvcfdi(base + ["--out", str(tmp_path / "f"), "--firmware", str(firmware)]) == 0

@@ -4,6 +4,7 @@ large fault fires in ceil(N / step) samples while a residual hovering near
 its threshold still needs N net samples. The reference follows the rule, the
 generated C (float32 and q31) is bit-exact with it, the campaign's critical
 level is the counter's, and bad values exit 2 naming the key."""
+import functools
 import math
 from pathlib import Path
 
@@ -13,7 +14,6 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.fly_safe_firmware_q31 as fwq
 from tvcfdi.campaign.metrics import critical_level
 from config_edits import assert_config_refused, with_residual_option
 from codegen.config import load_config
@@ -22,6 +22,8 @@ from sim_harness.verify.reference import _persistence, firmware_inputs, run_floa
 from sim_harness.sim.simulator import simulate
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.discrete.evaluation import status_field
+
+Q31_GENERATE = functools.partial(fw.generate, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -122,7 +124,7 @@ def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config, tmp_path):
     assert fired["plain"].any() and first["fast"] < first["plain"]
 
 
-@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
 def test_c_with_fast_counts_is_bit_exact(tmp_path, fast_config, generate):
     s = generate(fast_config, tmp_path / "out", cases=[("sine + f1_PS, f2_PS (Fig. 16)", "sine",
                                                         "ps_unit_then_sensor1.toml"),

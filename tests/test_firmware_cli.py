@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.pipeline as pipeline
+import tvcfdi.backends as backends
 from codegen.c.build import arm_toolchain
 from codegen.c.output import MARKER
 
@@ -54,14 +54,14 @@ def test_regenerated_output_is_byte_identical_to_the_committed_one(tmp_path, cap
 
 def test_a_failed_build_leaves_the_previous_output(tmp_path, monkeypatch, capsys):
     out = previous_output(tmp_path)
-    real = pipeline.render
+    real = backends.render
 
     def broken(*args, **kwargs):
         files = real(*args, **kwargs)
         files["fdi_fly_safe.c"] += "\nthis is not C;\n"
         return files
 
-    monkeypatch.setattr(pipeline, "render", broken)
+    monkeypatch.setattr(backends, "render", broken)
     assert fw.main(["--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "host build failed" in err and "previous output left in place" in err
@@ -72,14 +72,14 @@ def test_a_failed_build_leaves_the_previous_output(tmp_path, monkeypatch, capsys
 def test_a_failed_equivalence_leaves_the_previous_output(tmp_path, monkeypatch):
     """If the C and the reference disagree, nothing is written."""
     out = previous_output(tmp_path)
-    real = pipeline.compare
+    real = backends.compare
 
     def disagree(*args, **kwargs):
         res = real(*args, **kwargs)
         res.status_equal = False
         return res
 
-    monkeypatch.setattr(pipeline, "compare", disagree)
+    monkeypatch.setattr(backends, "compare", disagree)
     with pytest.raises(fw.FirmwareError, match="differ"):
         fw.generate(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
     assert tree_of_previous(out) == {"keep.txt": b"previous generation"}

@@ -14,9 +14,11 @@ import pytest
 
 import sim_harness as sh
 from codegen.apps.fly_safe import fly_safe_banks, sketch_files
-from codegen.c.build import ACCURACY_LIMIT, build_host
+from codegen.c.build_rules import ACCURACY_LIMIT
+from codegen.c.build import build_host
 from codegen.c.common import write
-from codegen.c.float32 import FLAGS, render
+from codegen.c.build_rules import FLAGS
+from codegen.c.float32 import render
 from codegen.config import load_config
 from codegen.discrete.design import design_firmware
 from codegen.discrete.evaluation import DETECTED, INHIBITED, ISOLATED, status_field
@@ -66,7 +68,7 @@ def test_c_is_bit_identical_to_the_float32_reference(built, scenario):
     x = firmware_inputs(design, run_log("sine", scenario))
     res = compare(design, lib, x, scenario or "fault-free")
     assert res.residuals_equal and res.status_equal and res.signals_equal, res.first_mismatch
-    assert res.worst_f32_f64 < ACCURACY_LIMIT
+    assert res.worst < ACCURACY_LIMIT
 
 
 def test_float32_error_is_far_below_the_thresholds(built):

@@ -14,12 +14,14 @@ import pytest
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.build import FirmwareError, arm_toolchain
 from codegen.c.common import write
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from codegen.c.q31 import render_fixed
 from codegen.config import ConfigError, load_config
 from codegen.config.fixedpoint import parse_fixedpoint
 from codegen.discrete.fixedpoint import FixedPointError, design_fixed, l1_norm
-from tvcfdi.fly_safe_firmware_q31 import generate_fixed, run_fixed_cases
+from sim_harness.verify.equivalence import bench_inputs
+from tvcfdi.backends import BACKENDS
+from tvcfdi.fly_safe_firmware import generate
 from sim_harness.verify.equivalence import DEFAULT_CASES
 from sim_harness.verify.fixed_reference import I32_MAX, I32_MIN, FixedLibrary, run_fixed, run_sections
 
@@ -50,7 +52,8 @@ def library(fixed, tmp_path_factory):
 @pytest.fixture(scope="module")
 def cases(fixed, library):
     """The three experiments and the Section 6.3 faults, 12 s each (faults from 10 s)."""
-    return run_fixed_cases(fixed, library, DEFAULT_CASES, duration=12.0)
+    return [BACKENDS["q31"].compare(fixed, library, x, name)
+            for name, x in bench_inputs(fixed.design, DEFAULT_CASES, duration=12.0)]
 
 
 def test_formats_follow_the_bounds(fixed):
@@ -74,7 +77,7 @@ def test_formats_follow_the_bounds(fixed):
 def test_c_is_bit_identical_to_the_model_and_accurate(cases, fixed):
     for c in cases:
         assert c.bit_exact, (c.name, c.first_mismatch)
-        assert c.worst < 0.01, (c.name, c.q31_f64)  # 1 % of each threshold
+        assert c.worst < 0.01, (c.name, c.vs_float64)  # 1 % of each threshold
         assert c.decision_diff == 0, (c.name, c.diff_samples)
         assert c.rail_hits == 0, c.name
     from codegen.discrete.fixedpoint import observed_headroom
@@ -177,14 +180,14 @@ def test_input_lsbs_must_agree_with_the_sensor_tables():
 
 def test_q15_is_refused_with_the_reason():
     with pytest.raises(FirmwareError, match="q15"):
-        generate_fixed(arith="q15")
+        generate(arith="q15")
     assert issubclass(FixedPointError, ValueError)
 
 
 @pytest.mark.skipif(arm_toolchain() is None, reason="the committed report carries Cortex-M7 sizes")
 def test_regenerated_q31_output_is_byte_identical_to_the_committed_one(tmp_path):
     out = tmp_path / "out"
-    summary = generate_fixed(out=out, log=lambda m: None)
+    summary = generate(out=out, log=lambda m: None, arith="q31")
     assert summary.bit_exact and summary.worst < 0.01
     assert all(c.decision_diff == 0 and c.rail_hits == 0 for c in summary.cases)
     def tree(d):

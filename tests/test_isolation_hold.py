@@ -1,18 +1,20 @@
 """Isolation hold ([fdi] isolation_hold_samples): a bank says "isolated" only
 once its fired pattern has held H samples, "detected" before; the C does the
 same as the float32 reference, bit for bit, in float32 and q31."""
+import functools
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.config import ConfigError, load_config
 from codegen.discrete.evaluation import DETECTED, ISOLATED, status_field
 from sim_harness.verify.reference import firmware_inputs, run_float32
 from sim_harness.sim.simulator import simulate
+
+Q31_GENERATE = functools.partial(fw.generate, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 HOLD = 35
@@ -55,7 +57,7 @@ def test_hold_turns_early_isolations_into_detections(hold_config, no_hold_config
             assert (fired[max(0, k - HOLD):k + 1] == fired[k]).all()       # held for H samples before
 
 
-@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
 def test_c_with_a_hold_is_bit_exact(tmp_path, hold_config, generate):
     s = generate(hold_config, tmp_path / "out", cases=[("sine + f1_PS, f2_PS", "sine", "ps_unit_then_sensor1.toml")],
                  log=lambda m: None)

@@ -6,6 +6,7 @@ threshold. Its statistic converges to the change's variance, the integer
 its row while the fault-free run fires nothing, the generated C (float32 and
 q31) is bit-exact with the references, the threshold tool designs its level,
 and bad values exit 2 naming the key."""
+import functools
 import re
 import tomllib
 from pathlib import Path
@@ -14,7 +15,6 @@ import numpy as np
 import pytest
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.float32 import render
 from tvcfdi.campaign.metrics import rms_change
@@ -26,6 +26,8 @@ from codegen.config.fdi import NoiseTest
 from codegen.discrete.evaluation import HEALTHY, ISOLATED, NOISE_CLIP, noise_level, noise_statistic, status_field
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs, run_float32
+
+Q31_GENERATE = functools.partial(fw.generate, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -146,7 +148,7 @@ def test_without_noise_keys_the_c_has_no_noise_test(tmp_path):
     assert not any("noise" in text for name, text in files.items() if name.endswith((".c", ".h")))
 
 
-@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
 def test_c_with_noise_tests_is_bit_exact(tmp_path, generate):
     s = generate(CONFIG, tmp_path / "out", cases=[("noise faults", "sine", SCENARIO.name),
                                                   ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

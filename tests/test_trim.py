@@ -5,13 +5,13 @@ residual reported and evaluated is r - offset. The reference computes the
 clamped mean (restarting the window on an invalid input), the generated C
 (float32 and q31) is bit-exact with it, a bias beyond L still fires, and bad
 values exit 2 naming the key."""
+import functools
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import tvcfdi.fly_safe_firmware as fw
-import tvcfdi.fly_safe_firmware_q31 as fwq
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.float32 import render
 from codegen.config import ConfigError, load_config
@@ -22,6 +22,8 @@ from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import FirmwareLibrary
 from sim_harness.verify.fixed_reference import FixedLibrary, fixed_trims, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, trim_limits, trim_residuals
+
+Q31_GENERATE = functools.partial(fw.generate, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -171,7 +173,7 @@ def test_the_trim_window_is_inhibited_in_the_status(designs):
         assert (status_field(st[W + M:, j], "state") != INHIBITED).all()
 
 
-@pytest.mark.parametrize("generate", [fw.generate, fwq.generate_fixed])
+@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
 def test_c_with_a_trim_is_bit_exact(tmp_path, configs, designs, generate):
     out = tmp_path / "out"
     s = generate(configs["trim"], out, cases=[("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

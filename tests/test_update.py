@@ -17,7 +17,8 @@ import pytest
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c import update
 from codegen.c.common import write
-from codegen.c.float32 import FLAGS, render
+from codegen.c.build_rules import FLAGS
+from codegen.c.float32 import render
 from codegen.config import AXIS_PARAMETERS, load_config
 from codegen.discrete import coefficients
 from codegen.discrete.discretize import tustin_row

@@ -56,7 +56,8 @@ import numpy as np
 from scipy.ndimage import minimum_filter1d
 
 from tvcfdi import pipeline
-from codegen.c.build import ACCURACY_LIMIT, FirmwareError
+from codegen.c.build_rules import ACCURACY_LIMIT
+from codegen.c.build import FirmwareError
 from codegen.c.output import check_writable
 from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config
 from codegen.config.fdi import MAX_PERSISTENCE, ResidualLimits, check_rate
@@ -434,14 +435,8 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     spec_rows = [list(map(int, f.spec)) for f in bank]
 
     def check(summary, inputs):
-        by_name = dict(inputs)
-        if arith == "q31":
-            statuses = {c.name: c.run.status for c in summary.cases}
-            status_of = statuses.__getitem__
-        else:
-            def status_of(case):
-                return run_float32(summary.design, by_name[case]).status
-        obs, fa = observed_signature(summary.design, cases, model, status_of, onset, settle)
+        statuses = {c.name: c.run.status for c in summary.cases}     # the backend's reference runs
+        obs, fa = observed_signature(summary.design, cases, model, statuses.__getitem__, onset, settle)
         if fa:
             raise FirmwareError(f"the fault-free simulation of {model.name} raises {fa} samples of alarms "
                                 "after the warm-up; raise the thresholds")

@@ -8,12 +8,9 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 
 ROOT = Path(__file__).resolve().parents[2]
-
-#: float32 vs float64 residual difference allowed, as a fraction of the threshold
-ACCURACY_LIMIT = 0.01
 
 
 class FirmwareError(RuntimeError):

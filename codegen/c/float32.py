@@ -12,21 +12,12 @@ import re
 
 import numpy as np
 
+from codegen.c.build_rules import FLAGS
 from codegen.c.common import environment
 from codegen.c.update import render as render_update
 from codegen.config.fdi import SharedAdaptive
 from codegen.discrete.evaluation import ISOLATED, NOISE_CLIP, STATE_NAMES, noise_level, pack_status, quiet_q31
 from codegen.discrete.signal_chain import power_product, signal_descriptions
-
-#: compiler flags, one definition for the Makefile and generate-firmware
-FLAGS = {
-    "strict": ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"],
-    "host": ["-O2", "-ffp-contract=off"],
-    "m7": ["-O2", "-ffp-contract=off", "-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard",
-           "-mthumb", "-ffunction-sections", "-fdata-sections"],
-    "sanitize": ["-O1", "-g", "-ffp-contract=off", "-fsanitize=address,undefined",
-                 "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"],
-}
 
 def c_float(value):
     """A float32 as a C literal that parses back to the same float32."""

@@ -52,7 +52,6 @@ from codegen.config.fdi import SharedAdaptive
 from codegen.config.fixedpoint import FixedSettings
 from codegen.discrete.evaluation import NOISE_CLIP, noise_level
 
-ARITHMETICS = ("float32", "q31", "q15")
 Q31_MAX = 2**31 - 1
 
 

@@ -36,8 +36,9 @@ DEFAULT_CASES = (
 
 @dataclass
 class CaseResult:
-    """Outcome of one case; ``f32_f64`` maps ``axis.residual`` to
-    ``max |r32 - r64| / threshold``; ``events``: :func:`transitions`."""
+    """Outcome of one case; ``vs_float64`` maps ``axis.residual`` to
+    ``max |r32 - r64| / threshold``; ``events``: :func:`transitions`;
+    ``run``: the float32 reference's run."""
 
     name: str
     samples: int
@@ -45,16 +46,17 @@ class CaseResult:
     status_equal: bool
     signals_equal: bool
     first_mismatch: int | None
-    f32_f64: dict = field(default_factory=dict)
+    vs_float64: dict = field(default_factory=dict)
     events: dict = field(default_factory=dict)
+    run: object = None
 
     @property
     def bit_exact(self):
         return self.residuals_equal and self.status_equal and self.signals_equal
 
     @property
-    def worst_f32_f64(self):
-        return max(self.f32_f64.values()) if self.f32_f64 else 0.0
+    def worst(self):
+        return max(self.vs_float64.values()) if self.vs_float64 else 0.0
 
 
 def _same_bits(a, b):
@@ -76,7 +78,7 @@ def compare(design, library, inputs, name="case"):
         err = np.abs(ref.residuals[:, j].astype(np.float64) - f64.residuals[:, j])
         ratio[f"{axis}.{res}"] = float(err.max() / design.threshold(axis, res)) if err.size else 0.0
     return CaseResult(name, int(inputs.shape[0]), bool(eq_res.all()), bool(eq_sta.all()), bool(eq_sig.all()),
-                      first, ratio, transitions(design, ref.status))
+                      first, ratio, transitions(design, ref.status), ref)
 
 
 def transitions(design, status, limit=6):

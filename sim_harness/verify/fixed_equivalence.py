@@ -21,7 +21,7 @@ I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 
 @dataclass
 class FixedCase:
-    """One case: bit-exactness, ``q31_f64`` (``axis.residual`` ->
+    """One case: bit-exactness, ``vs_float64`` (``axis.residual`` ->
     max |r_q31 - r_f64| / threshold), decision differences against float32
     (samples), rail hits (samples with a saturated value)."""
 
@@ -29,7 +29,7 @@ class FixedCase:
     samples: int
     bit_exact: bool
     first_mismatch: int | None
-    q31_f64: dict
+    vs_float64: dict
     decision_diff: int
     diff_samples: list
     rail_hits: int
@@ -38,7 +38,7 @@ class FixedCase:
 
     @property
     def worst(self):
-        return max(self.q31_f64.values()) if self.q31_f64 else 0.0
+        return max(self.vs_float64.values()) if self.vs_float64 else 0.0
 
 
 def decisions(status):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 
 BASE = 0x00010000  # code
 RAM = 0x20000000

@@ -23,7 +23,6 @@ from tvcfdi.campaign.metrics import bank_views, evaluate_run
 from codegen.config import load_config
 from codegen.discrete.fixedpoint import design_fixed
 from tvcfdi.fly_safe_firmware import generate
-from tvcfdi.fly_safe_firmware_q31 import generate_fixed
 from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
@@ -89,10 +88,7 @@ def build_firmware(fw, config_path, log=print):
         pass
     out = Path(fw.library).parent.parent
     log(f"generating the {fw.arith} firmware into {out}")
-    if fw.arith == "q31":
-        generate_fixed(config_path, out, log=lambda m: None)
-    else:
-        generate(config_path, out, log=lambda m: None)
+    generate(config_path, out, log=lambda m: None, arith=fw.arith)
     _EVALUATORS.pop(fw.library, None)
     evaluator(fw)
 

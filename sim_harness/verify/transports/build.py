@@ -23,7 +23,7 @@ import subprocess
 from pathlib import Path
 
 from codegen.c.common import write
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from codegen.c.frames import render
 from codegen.config import load_config
 
