@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from codegen.config import AXIS_PARAMETERS
+from codegen.discrete.discretize import strip_leading_zeros
 
 #: largest accepted pole radius: at T = 1 ms (Tustin) |z| = 0.999 is a
 #: continuous decay rate of 1.0 1/s (time constant 1 s); the slowest nominal
@@ -164,13 +165,6 @@ def _bilinear_terms(n, j):
     return out + [0] * (n + 1 - len(out))
 
 
-def _strip(coeffs):
-    coeffs = list(coeffs)
-    while len(coeffs) > 1 and coeffs[0] == 0:
-        coeffs.pop(0)
-    return coeffs
-
-
 def axis_program(filters, K):
     """The :class:`UpdateProgram` of an axis's residual filters (bank order),
     Tustin constant ``K`` (1/s, exact Fraction or float)."""
@@ -184,8 +178,8 @@ def axis_program(filters, K):
     exprs, layout = [], []
     for f in filters:
         keep = [k for k, name in enumerate(f.inputs) if name in f.used_inputs]
-        den = _strip([sp.sympify(c, strict=True).subs(consts) for c in f.denominator])
-        nums = [_strip([sp.sympify(c, strict=True).subs(consts) for c in f.numerators[k]]) for k in keep]
+        den = strip_leading_zeros([sp.sympify(c, strict=True).subs(consts) for c in f.denominator])
+        nums = [strip_leading_zeros([sp.sympify(c, strict=True).subs(consts) for c in f.numerators[k]]) for k in keep]
         layout.append((f.name, tuple(f.inputs[k] for k in keep), len(den), [len(p) for p in nums]))
         exprs += den + [c for p in nums for c in p]
     repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("cse"), order="canonical")

@@ -95,7 +95,7 @@ def _exact(value):
     raise DiscretizationError(f"coefficient {value!r} is not a number at the configured values")
 
 
-def _strip(coeffs):
+def strip_leading_zeros(coeffs):
     """Drop leading zeros of a descending coefficient list (keep at least one)."""
     coeffs = list(coeffs)
     while len(coeffs) > 1 and coeffs[0] == 0:
@@ -110,9 +110,9 @@ def tustin_row(numerators, denominator, K):
     and the CMSIS-signed ``(a1, a2)``, all Fractions, normalised to a0 = 1 and
     padded to order 2.
     """
-    den = _strip([_exact(c) for c in denominator])
+    den = strip_leading_zeros([_exact(c) for c in denominator])
     n = len(den) - 1
-    nums = [_strip([_exact(c) for c in num]) for num in numerators]
+    nums = [strip_leading_zeros([_exact(c) for c in num]) for num in numerators]
     if n > MAX_ORDER or any(len(p) - 1 > n for p in nums):
         raise DiscretizationError(f"order {n} (numerator degrees {[len(p) - 1 for p in nums]}) "
                                   f"is not a proper filter of order <= {MAX_ORDER}")
@@ -134,9 +134,9 @@ def zoh_row(numerators, denominator, Ts):
     :func:`tustin_row` (floats)."""
     from scipy.signal import cont2discrete, ss2tf, tf2ss
 
-    den = [float(c) for c in _strip([_exact(c) for c in denominator])]
+    den = [float(c) for c in strip_leading_zeros([_exact(c) for c in denominator])]
     n = len(den) - 1
-    nums = [[float(c) for c in _strip([_exact(c) for c in num])] for num in numerators]
+    nums = [[float(c) for c in strip_leading_zeros([_exact(c) for c in num])] for num in numerators]
     if n > MAX_ORDER or any(len(p) - 1 > n for p in nums):
         raise DiscretizationError(f"order {n} is not a proper filter of order <= {MAX_ORDER}")
     pad = [0.0] * (MAX_ORDER - n)
@@ -199,13 +199,13 @@ def discretize_row(name, inputs, numerators, denominator, Ts, method="tustin", K
     """
     if method not in METHODS:
         raise DiscretizationError(f"unknown discretisation method {method!r}; choose one of {list(METHODS)}")
-    den = _strip([_exact(c) for c in denominator])
+    den = strip_leading_zeros([_exact(c) for c in denominator])
     order = len(den) - 1
     if method == "tustin":
         b, a = tustin_row(numerators, denominator, tustin_constant(Ts) if K is None else K)
     else:
         b, a = zoh_row(numerators, denominator, Ts)
-    cont = (tuple(tuple(float(_exact(c)) for c in _strip(num)) for num in numerators),
+    cont = (tuple(tuple(float(_exact(c)) for c in strip_leading_zeros(num)) for num in numerators),
             tuple(float(c) for c in den))
     return _section(name, inputs, b, a, order, cont)
 
