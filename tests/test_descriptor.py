@@ -330,7 +330,7 @@ def test_descriptor_with_noise_matches_its_transfer_matrix_model():
     once as transfer matrices and once as a descriptor (algebraic outputs):
     the same Gw, and the approximate synthesis finds the same gap."""
     from codegen.fdi.analysis import performance
-    from codegen.fdi.model import controllable_realisation
+    from codegen.fdi.realisation import controllable_realisation
     Gu = sp.Matrix([(s + 1) / (s + 2), (s + 2) / (s + 3)])
     Gf = sp.Matrix([[(s + 1) / (s + 2), 0], [0, 1]])
     Gw = sp.Matrix([1 / (s + 2), 0])

@@ -189,10 +189,6 @@ def signature_entry(numerator, s, freqs=(0,), values=None):
     return 1
 
 
-def _values(model):
-    return {sym: par.value for sym, par in model.parameters.items() if par.value is not None}
-
-
 def fault_signature(bank, freqs=(0,)):
     """Fault signature matrix of a bank per Eq. (8): rows are residuals,
     columns the faults (by name, first-seen order across the bank's
@@ -202,7 +198,7 @@ def fault_signature(bank, freqs=(0,)):
         faults += [n for n in f.model.fault_names if n not in faults]
     out = np.zeros((len(bank), len(faults)), dtype=int)
     for i, filt in enumerate(bank):
-        vals = _values(filt.model)
+        vals = filt.model.configured_subs()
         for j, name in enumerate(filt.model.fault_names):
             num = sp.Poly(filt.fault_numerators[j], filt.s).as_expr()
             out[i, faults.index(name)] = signature_entry(num, filt.s, _freqs(freqs), vals)
@@ -289,7 +285,7 @@ def decision_table(bank, freqs=(0,)):
                     k = filt.inputs.index(sig.name)
                     total += sp.Poly(filt.numerators[k], s).as_expr() / den * sig.source_tf
             num = sp.fraction(sp.cancel(sp.together(total)))[0] if total != 0 else 0
-            row.append(signature_entry(num, s, freqs, _values(filt.model)))
+            row.append(signature_entry(num, s, freqs, filt.model.configured_subs()))
         rows.append(row)
         labels.append(label)
     notes = []
@@ -299,7 +295,7 @@ def decision_table(bank, freqs=(0,)):
             if name in filt.model.fault_names:
                 j = filt.model.fault_index(name)
                 num = sp.Poly(filt.fault_numerators[j], filt.s).as_expr()
-                row.append(signature_entry(num, filt.s, freqs, _values(filt.model)))
+                row.append(signature_entry(num, filt.s, freqs, filt.model.configured_subs()))
             else:
                 row.append(0)
                 notes.append(f"{name} is not in the model of {filt.name}; taken as not reaching it")
@@ -370,7 +366,7 @@ def performance(bank, freqs=None, values=None):
     out = []
     for filt in bank:
         m = filt.model
-        subs = dict(zip(m.symbols, m.generic_values()))
+        subs = m.generic_subs()
         if values:
             by_name = {str(k): k for k in m.parameters}
             subs.update({by_name.get(str(k), k): sp.nsimplify(v) for k, v in values.items()})

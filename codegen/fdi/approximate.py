@@ -117,10 +117,6 @@ def _poly(coeffs, s):
     return sp.Poly.from_list(list(reversed(coeffs)) or [0], gens=s, domain=QQ)
 
 
-def _values_subs(model):
-    return dict(zip(model.symbols, model.generic_values()))
-
-
 def _gap(filt, freqs):
     return performance(FDIBank((filt,)), freqs)[0].gap
 
@@ -138,7 +134,7 @@ class _RowDesign:
         decouple = [j for j, x in enumerate(row) if not x]
         self.kernel = ResidualKernel(model, self.detect, decouple, numeric=True)
         self.degree = least_degree(model, self.kernel, row, freqs)
-        subs = _values_subs(model)
+        subs = model.generic_subs()
         self._noise_transfer(subs)
         A = np.array(model.ss[0].subs(subs).evalf(), dtype=float) if model.degree_bound else np.zeros((0, 0))
         ref = [abs(z) for z in np.linalg.eigvals(A)] if A.size else []

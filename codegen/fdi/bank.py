@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from codegen.fdi.model import ModelError
+from codegen.fdi.errors import ModelError
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ class ResidualFilter:
         ``Rf_j(0) = 1`` at the configured parameter values (the synthesis scales
         each residual so; a unit constant fault then gives a unit residual), or
         "" when no fault of the row has unit DC gain."""
-        subs = {sym: par.value for sym, par in self.model.parameters.items() if par.value is not None}
+        subs = self.model.configured_subs()
         den0 = sp.sympify(self.denominator[-1], strict=True).subs(subs)
         for fault, flag, num in zip(self.model.faults, self.spec, self.fault_numerators):
             if flag and den0 != 0:
@@ -105,7 +105,7 @@ class ResidualFilter:
     def numeric(self, values=None):
         """(numerators, denominator) as float arrays at parameter values
         (dict Symbol/name -> number; default the model's configured values)."""
-        subs = {sym: par.value for sym, par in self.model.parameters.items() if par.value is not None}
+        subs = self.model.configured_subs()
         if values:
             by_name = {str(k): k for k in self.model.parameters}
             subs.update({by_name.get(str(k), k): v for k, v in values.items()})

@@ -35,6 +35,7 @@ from sympy.polys.domains import QQ
 from sympy.polys.matrices import DomainMatrix
 
 from codegen.fdi.analysis import row_norm
+from codegen.fdi.expressions import checked_entries
 from codegen.fdi.bank import FDIBank, ResidualFilter
 from codegen.fdi.nullspace import ResidualKernel
 from codegen.fdi.synthesis import (DEFAULT_STABILITY_DEGREE, SynthesisError, _first_poles,
@@ -64,14 +65,14 @@ def emm_synthesize(model, Mr, *, poles=None, stability_degree=DEFAULT_STABILITY_
 def _reference(model, Mr):
     """The reference at the parameter values, checked: shape, proper, stable, numeric."""
     try:
-        Mr = sp.Matrix(Mr)
+        Mr = sp.Matrix(Mr if isinstance(Mr, sp.MatrixBase) else checked_entries(Mr, "Mr", SynthesisError))
     except (TypeError, ValueError, sp.SympifyError) as exc:
         raise SynthesisError(f"Mr: not a matrix ({exc})") from None
     if Mr.shape[1] != model.mf or Mr.shape[0] == 0:
         raise SynthesisError(f"Mr has shape {Mr.shape[0]}x{Mr.shape[1]}; model {model.name!r} has "
                              f"{model.mf} faults {model.fault_names}: one column per fault")
     s = model.s
-    subs = dict(zip(model.symbols, model.generic_values()))
+    subs = model.generic_subs()
     out = Mr.applyfunc(lambda e: sp.cancel(sp.together(sp.nsimplify(sp.sympify(e, strict=True).subs(subs)))))
     for (i, j), e in np.ndenumerate(np.array(out.tolist(), dtype=object)):
         extra = e.free_symbols - {s}
@@ -235,7 +236,7 @@ def matching_distance(bank, Mr, values=None):
     out = []
     for i, filt in enumerate(bank):
         m = filt.model
-        subs = dict(zip(m.symbols, m.generic_values()))
+        subs = m.generic_subs()
         if values:
             by_name = {str(k): k for k in m.parameters}
             subs.update({by_name.get(str(k), k): sp.nsimplify(v) for k, v in values.items()})
@@ -306,7 +307,7 @@ def _amm_row(model, kernel, row, k, poles, stability_degree, name, index):
     basis = kernel.basis(d.degree())
     if not basis:
         return None
-    subs = dict(zip(model.symbols, model.generic_values()))
+    subs = model.generic_subs()
     A = np.array(model.ss[0].subs(subs).evalf(), dtype=float) if model.degree_bound else np.zeros((0, 0))
     ref = [abs(z) for z in np.linalg.eigvals(A)] if A.size else []
     ref += [abs(z) for z in np.roots([float(c) for c in d.all_coeffs()])] if d.degree() else []

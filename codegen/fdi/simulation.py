@@ -19,7 +19,8 @@ import numpy as np
 import sympy as sp
 from scipy.signal import cont2discrete
 
-from codegen.fdi.model import ModelError, controllable_realisation
+from codegen.fdi.errors import ModelError
+from codegen.fdi.realisation import controllable_realisation
 
 #: sines per excited signal, and the band they are drawn from (fraction of the
 #: sample rate): slow enough for a 1 kHz filter bank, fast enough to move the plant
