@@ -22,25 +22,28 @@ import sys
 from codegen.apps.fly_safe import fly_safe_banks, sketch_files
 from codegen.c.build import ROOT, FirmwareError
 from codegen.c.output import OutputError, check_writable
-from codegen.config import ConfigError, load_config
+from codegen.config import ConfigError
 from codegen.discrete.discretize import DiscretizationError
 from sim_harness.verify.equivalence import bench_cases
 from tvcfdi import pipeline
 from tvcfdi.backends import BACKENDS, backend
+from tvcfdi.bench import load_bench
 from tvcfdi.console import entry_point
 
 #: the default output directory of each arithmetic
 DEFAULT_OUT = {"float32": ROOT / "generated" / "fly_safe", "q31": ROOT / "generated" / "fly_safe_q31"}
 
 
-def generate(config_path=None, out=None, cases=None, log=print, arith="float32"):
+def generate(bench=None, out=None, cases=None, log=print, arith="float32"):
     """Design, render, build, verify, then replace ``out`` (default
-    :data:`DEFAULT_OUT` of ``arith``). Returns a :class:`~tvcfdi.backends.Summary`."""
+    :data:`DEFAULT_OUT` of ``arith``); ``bench``: a :class:`~tvcfdi.bench.Bench`
+    or its file (default the Fly Safe bench), read once. Returns a
+    :class:`~tvcfdi.backends.Summary`."""
     backend(arith)                       # an unknown arithmetic before any work
     out = DEFAULT_OUT[arith] if out is None else out
     check_writable(out)                  # refuse a user's directory before any work
-    config = load_config(config_path)
-    return pipeline.generate(config, fly_safe_banks(config), out, cases=bench_cases(config.path, cases),
+    bench = load_bench(bench)
+    return pipeline.generate(bench.config, fly_safe_banks(bench.config), out, cases=bench_cases(bench.twin, cases),
                              arith=arith, app_files=sketch_files, log=log)
 
 

@@ -12,11 +12,11 @@ validators (:mod:`codegen.config.values`).
 Nothing above this layer reads a TOML table itself.
 """
 from codegen.config.axes import AXIS_PARAMETERS, MAGNITUDE_RANGE
-from codegen.config.bench import DEFAULT_CONFIG, BenchConfig, Preprocessing, load_config
+from codegen.config.bench import DEFAULT_CONFIG, BenchConfig, Preprocessing, load_config, parse_config
 from codegen.config.model import MODEL_CONFIG_TABLES, ModelConfig, SimulationSettings, load_model_config
 from codegen.config.values import (FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, finite_number, finite_positive,
                                    read_toml)
 
-__all__ = ["AXIS_PARAMETERS", "MAGNITUDE_RANGE", "DEFAULT_CONFIG", "BenchConfig", "Preprocessing", "load_config",
+__all__ = ["AXIS_PARAMETERS", "MAGNITUDE_RANGE", "DEFAULT_CONFIG", "BenchConfig", "Preprocessing", "load_config", "parse_config",
            "MODEL_CONFIG_TABLES", "ModelConfig", "SimulationSettings", "load_model_config", "FLOAT32_MAX",
            "MAX_SAMPLE_RATE_HZ", "ConfigError", "finite_number", "finite_positive", "read_toml"]

@@ -74,7 +74,13 @@ def _number(tab, key, where):
 def load_config(path=None) -> BenchConfig:
     """Read and check a bench configuration (default: the Fly Safe bench)."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    data = read_toml(path)
+    return parse_config(read_toml(path), path)
+
+
+def parse_config(data, path) -> BenchConfig:
+    """Check the parsed TOML ``data`` of the bench configuration at ``path``
+    (named in every error): the one parse a caller made serves every section."""
+    path = Path(path)
     where = str(path)
     fw = table(data, "firmware", where)
     pre = table(data, "preprocessing", where)

@@ -123,7 +123,8 @@ def bench_inputs(design, cases=DEFAULT_CASES, seed=0, config=None, duration=None
 
 def bench_cases(config=None, cases=None):
     """``cases(design)`` as the generation pipeline takes it: ``cases``
-    (default :data:`DEFAULT_CASES`) simulated on the bench twin of ``config``."""
+    (default :data:`DEFAULT_CASES`) simulated on the bench twin of ``config`` (the
+    twin's :class:`~sim_harness.sim.config.Config`, parsed once by the caller, or its file)."""
     return lambda design: bench_inputs(design, DEFAULT_CASES if cases is None else cases, config=config)
 
 
