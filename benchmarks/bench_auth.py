@@ -28,7 +28,7 @@ from bench_update import m7_instructions, per_call  # noqa: E402
 
 from codegen.c.build_rules import FLAGS  # noqa: E402
 from sim_harness.verify.transports.auth import key_header, load_key  # noqa: E402
-from sim_harness.verify.transports.build import FRAMES_DIR  # noqa: E402
+from sim_harness.verify.transports.node_build import FRAMES_DIR  # noqa: E402
 
 HOST_BENCH = r"""
 #define _POSIX_C_SOURCE 199309L

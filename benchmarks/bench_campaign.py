@@ -146,7 +146,7 @@ def main(argv=None) -> int:
         return 2
     spec = _spec(args.runs, args.duration)
     with tempfile.TemporaryDirectory(prefix="bench_campaign_fw_") as fwdir:
-        from tvcfdi.fly_safe_firmware import generate
+        from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
         firmware = Path(fwdir) / "fly_safe"
         t0 = time.perf_counter()
         generate(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)

@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from codegen.c.build_rules import FLAGS
-from sim_harness.verify.m7_emulator import run as run_on_m7
+from sim_harness.verify.m7_emulator import run_on_m7
 
 
 def measure(src_dir, prefix, rows, skip, n_residuals, n_status):
@@ -60,7 +60,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from codegen.config import load_config
     from codegen.apps.fly_safe import fly_safe_design
-    from codegen.discrete.fixedpoint import design_fixed
+    from codegen.discrete.qformats import design_fixed
     from sim_harness.sim.simulator import simulate
     from sim_harness.verify.reference import firmware_inputs
 

@@ -21,7 +21,7 @@ import numpy as np
 from scipy import signal
 
 from codegen.identify import estimators as idf
-from sim_harness.verify import identification as ident
+from tvcfdi.identification import experiments as ident
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
@@ -41,8 +41,8 @@ def baseline_current_loop(log, axis="pitch", K_p=2.5):
 
 
 def main():
-    cl = ident.run("current_loop", duration_s=60.0, seed=3)
-    mech = ident.run("mechanical", duration_s=60.0, seed=3)
+    cl = ident.simulate_experiment("current_loop", duration_s=60.0, seed=3)
+    mech = ident.simulate_experiment("mechanical", duration_s=60.0, seed=3)
     t0 = time.perf_counter()
     r = idf.identify_current_loop(cl)
     t_cl = time.perf_counter() - t0
@@ -70,7 +70,7 @@ def accuracy():
 
     tr = ident.current_loop_truth(sim_config(None, HELD))
     for noise in (False, True):
-        r = idf.identify_current_loop(ident.run("current_loop", noise=noise, overrides=HELD))
+        r = idf.identify_current_loop(ident.simulate_experiment("current_loop", noise=noise, overrides=HELD))
         print(f"current loop {'noisy     ' if noise else 'noise-free'}: "
               + ", ".join(f"{n} {100 * (r.estimates[n].value / tr[n] - 1):+.3f} % "
                           f"(1-sigma {100 * r.estimates[n].rel_std:.2f} %)" for n in ("L_m", "R_m", "K_i")))
@@ -78,7 +78,7 @@ def accuracy():
     t = ident.mechanical_truth()
     known = {k: t[k] for k in ("k_e", "L_a", "J_e")}
     for noise in (False, True):
-        r = idf.identify_mechanical(ident.run("mechanical", noise=noise), known=known)
+        r = idf.identify_mechanical(ident.simulate_experiment("mechanical", noise=noise), known=known)
         err = mechanical_errors(r)
         print(f"mechanical {'noisy     ' if noise else 'noise-free'}: "
               + ", ".join(f"{n} {100 * e:+.3f} %" for n, e in err.items())

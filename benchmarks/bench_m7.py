@@ -29,7 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_harness.verify.transports.build import m7_elf, m7_size
+from sim_harness.verify.transports.node_build import m7_elf, m7_size
 
 FDI_SOURCE = ROOT / "generated" / "fly_safe" / "fdi_fly_safe.c"
 

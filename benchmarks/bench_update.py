@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from codegen.c.build_rules import FLAGS
-from sim_harness.verify.transports.build import FDI_DIR, m7_elf
+from sim_harness.verify.transports.node_build import FDI_DIR, m7_elf
 
 HOST_BENCH = r"""
 #define _POSIX_C_SOURCE 199309L

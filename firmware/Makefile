@@ -6,7 +6,7 @@
 # KEY: 16..64 bytes as hex text (python3 -m sim_harness.verify.transports.auth new PATH);
 # it becomes $(BUILD)/tvcfdi_key.h (-DTVCFDI_KEY_HEADER), never a repository file.
 # tty: the host tty program (firmware/host); m7: the Cortex-M7 ELF for QEMU
-# mps2-an500 (firmware/m7). The same flags as sim_harness.verify.transports.build.
+# mps2-an500 (firmware/m7). The same flags as sim_harness.verify.transports.node_build.
 ROOT := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))..)
 BUILD ?= /tmp/tvcfdi-firmware
 FRAMES := $(ROOT)/generated/fly_safe_frames

@@ -23,12 +23,12 @@ from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.spec import ThresholdRule
 from tvcfdi.campaign.thresholds import design_thresholds, write_config
 from codegen.config import load_config
-from codegen.discrete.fixedpoint import QShare, design_fixed
+from codegen.discrete.qformats import QShare, design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -113,7 +113,7 @@ def test_q31_traces_agree_with_the_float_ones(config, step_run):
         assert np.abs(tq[col] * fixed.residual_scales()[col] - t64[col]).max() < 5e-7   # rad
 
 
-@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
+@pytest.mark.parametrize("generate", [fw.generate_fly_safe, Q31_GENERATE])
 def test_c_with_rate_and_shared_terms_is_bit_exact(tmp_path, config, generate):
     s = generate(config, tmp_path / "out", cases=[("step", "step", None),
                                                   ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

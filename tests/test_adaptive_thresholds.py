@@ -19,12 +19,12 @@ from tvcfdi.campaign.spec import ThresholdRule
 from tvcfdi.campaign.thresholds import design_thresholds, write_config
 from codegen.config import load_config
 from codegen.discrete.evaluation import HEALTHY, NO_FAULT, pack_status, status_field
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -108,7 +108,7 @@ def test_q31_threshold_trace_agrees_with_the_float_one(configs, step_run):
     assert np.abs(tq - t64).max() < 5e-7        # rad: the q31 trace's rounding, 0.03 % of the floor
 
 
-@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
+@pytest.mark.parametrize("generate", [fw.generate_fly_safe, Q31_GENERATE])
 def test_c_with_an_adaptive_threshold_is_bit_exact(tmp_path, configs, generate):
     s = generate(configs[0], tmp_path / "out", cases=[("step", "step", None),
                                                       ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

@@ -10,7 +10,7 @@ from test_transport_cases import sine_with_faults
 from codegen.c.build_rules import FLAGS
 from codegen.config import load_config
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 
 ROOT = Path(__file__).resolve().parent.parent
 

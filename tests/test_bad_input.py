@@ -174,7 +174,7 @@ def _interrupt(*_a, **_k):
 @pytest.mark.parametrize("entry, argv, patch", [
     (main, ["synthesize", "power-stage"], ("tvcfdi.main.synthesize", None)),
     (main, ["simulate", "--no-plots"], ("tvcfdi.simulate.simulate", None)),
-    (fw.main, [], ("tvcfdi.fly_safe_firmware.generate", None)),
+    (fw.main, [], ("tvcfdi.fly_safe_firmware.generate_fly_safe", None)),
     ("tvcfdi.simulate", ["--no-plots"], ("tvcfdi.simulate.simulate", None)),
 ])
 def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch, entry, argv, patch):

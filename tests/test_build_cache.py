@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from sim_harness.sim import cache, kernel
-from sim_harness.verify.transports import build as node_build
+from sim_harness.verify.transports import node_build
 
 OTHER_UID = 4242
 PLANTED = r'''

@@ -13,7 +13,7 @@ from codegen.c.build_rules import FLAGS
 from codegen.config import load_config
 from sim_harness.verify.transports import SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.auth import Authenticator, load_key
-from sim_harness.verify.transports.build import FDI_DIR
+from sim_harness.verify.transports.node_build import FDI_DIR
 from sim_harness.verify.transports.node import NodeLibrary
 
 SPEC = load_config().frames

@@ -208,7 +208,7 @@ def test_critical_level_is_the_firmware_counters(values, N, seed):
 @pytest.fixture(scope="module")
 def firmware(tmp_path_factory):
     """The default firmware built once (what every campaign here evaluates with)."""
-    from tvcfdi.fly_safe_firmware import generate
+    from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
     out = tmp_path_factory.mktemp("fw") / "fly_safe"
     generate(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
     return out
@@ -415,7 +415,7 @@ def test_arith_option_runs_the_q31_build_with_the_float32_verdicts(tmp_path, fir
     """--arith q31 evaluates the q31 C (its own generate-firmware output): the same
     detections, isolations and fault-free time as the float32 build on the same runs."""
     q31 = tmp_path / "fly_safe_q31"
-    fw.generate(out=q31, cases=[("short sine", "sine", None)], log=lambda m: None, arith="q31")
+    fw.generate_fly_safe(out=q31, cases=[("short sine", "sine", None)], log=lambda m: None, arith="q31")
     spec = write(tmp_path, Q31_SPEC)
     base = ["campaign", str(spec), "--workers", "0", "--no-progress"]
     assert tvcfdi(base + ["--out", str(tmp_path / "f"), "--firmware", str(firmware)]) == 0

@@ -37,7 +37,7 @@ SPEC = {
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):
     """The campaign run once in-process with the default firmware built once."""
-    from tvcfdi.fly_safe_firmware import generate
+    from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
     firmware = tmp_path_factory.mktemp("fw") / "fly_safe"
     generate(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)
     out = tmp_path_factory.mktemp("campaign")

@@ -23,7 +23,7 @@ from sim_harness.sim.simulator import simulate
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.discrete.evaluation import status_field
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -124,7 +124,7 @@ def test_fast_count_shortens_the_delay_of_a_large_fault(fast_config, tmp_path):
     assert fired["plain"].any() and first["fast"] < first["plain"]
 
 
-@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
+@pytest.mark.parametrize("generate", [fw.generate_fly_safe, Q31_GENERATE])
 def test_c_with_fast_counts_is_bit_exact(tmp_path, fast_config, generate):
     s = generate(fast_config, tmp_path / "out", cases=[("sine + f1_PS, f2_PS (Fig. 16)", "sine",
                                                         "ps_unit_then_sensor1.toml"),

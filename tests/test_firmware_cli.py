@@ -81,7 +81,7 @@ def test_a_failed_equivalence_leaves_the_previous_output(tmp_path, monkeypatch):
 
     monkeypatch.setattr(backends, "compare", disagree)
     with pytest.raises(fw.FirmwareError, match="differ"):
-        fw.generate(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
+        fw.generate_fly_safe(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
     assert tree_of_previous(out) == {"keep.txt": b"previous generation"}
 
 

@@ -1,4 +1,4 @@
-"""The q31 fixed-point variant: scaling and checks (codegen.discrete.fixedpoint), the
+"""The q31 fixed-point variant: scaling and checks (codegen.discrete.qformats), the
 generated C against the bit-true model (sim_harness.verify.fixed_reference), the
 CMSIS-DSP cross-check, accuracy and decisions against the float references,
 saturation at twice the configured range, and the committed generated/fly_safe_q31."""
@@ -18,10 +18,10 @@ from codegen.c.build_rules import FLAGS
 from codegen.c.q31 import render_fixed
 from codegen.config import ConfigError, load_config
 from codegen.config.fixedpoint import parse_fixedpoint
-from codegen.discrete.fixedpoint import FixedPointError, design_fixed, l1_norm
+from codegen.discrete.qformats import FixedPointError, design_fixed, l1_norm
 from sim_harness.verify.equivalence import bench_inputs
 from tvcfdi.backends import BACKENDS
-from tvcfdi.fly_safe_firmware import generate
+from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
 from sim_harness.verify.equivalence import DEFAULT_CASES
 from sim_harness.verify.fixed_reference import I32_MAX, I32_MIN, FixedLibrary, run_fixed, run_sections
 
@@ -80,7 +80,7 @@ def test_c_is_bit_identical_to_the_model_and_accurate(cases, fixed):
         assert c.worst < 0.01, (c.name, c.vs_float64)  # 1 % of each threshold
         assert c.decision_diff == 0, (c.name, c.diff_samples)
         assert c.rail_hits == 0, c.name
-    from codegen.discrete.fixedpoint import observed_headroom
+    from codegen.discrete.qformats import observed_headroom
     assert max(observed_headroom(fixed, [c.run for c in cases]).values()) <= 1.0
     # the faults of Section 6.3 were seen (not only healthy banks)
     fired = [int(((c.run.status >> 8) & 0xFF).max()) for c in cases]

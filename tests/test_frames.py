@@ -10,12 +10,12 @@ import pytest
 from crccheck.crc import Crc8SaeJ1850, Crc16CcittFalse
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.c.frames import check_against_design, render
+from codegen.c.frame_layer import check_against_design, render
 from codegen.config.frames import parse_frames
 from codegen.config import ConfigError, load_config
 from sim_harness.verify.transports import CanCodec, SerialCodec, SerialStream
 from sim_harness.verify.transports.auth import key_header, load_key
-from sim_harness.verify.transports.build import FRAMES_DIR, generated_files, host_library
+from sim_harness.verify.transports.node_build import FRAMES_DIR, generated_files, host_library
 from sim_harness.verify.transports.node import NodeLibrary
 
 SPEC = load_config().frames

@@ -19,7 +19,7 @@ import pytest
 
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c import update
-from codegen.c.frames import render
+from codegen.c.frame_layer import render
 from codegen.config.fdi import parse_fdi
 from codegen.config.frames import STAT_NAMES, parse_frames
 from codegen.config import ConfigError, load_config

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from sim_harness.verify.transports.auth import key_header, load_key
-from sim_harness.verify.transports.build import FDI_DIR, FRAMES_DIR
+from sim_harness.verify.transports.node_build import FDI_DIR, FRAMES_DIR
 
 FUZZ = Path(__file__).resolve().parent / "fuzz" / "fuzz_decoders.c"
 

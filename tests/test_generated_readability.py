@@ -19,7 +19,7 @@ from codegen.c.output import MARKER
 from codegen.c.q31 import render_fixed
 from codegen.config import load_config
 from codegen.discrete.design import design_firmware
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 
 ROOT = Path(__file__).resolve().parent.parent
 F32 = ROOT / "generated" / "fly_safe"

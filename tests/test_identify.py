@@ -18,7 +18,7 @@ from tvcfdi.main import main
 from codegen.config import load_config
 from codegen.identify import estimators as idf
 from sim_harness.sim.config import load_config as sim_config
-from sim_harness.verify import identification as ident
+from tvcfdi.identification import experiments as ident
 
 HELD = {"axes.pitch.bench.friction_presliding_rad": 1e-5}
 
@@ -31,7 +31,7 @@ def truth():
 @pytest.mark.parametrize("noise,tol", [(False, {"L_m": 0.005, "R_m": 0.005, "K_i": 0.005}),
                                        (True, {"L_m": 0.05, "R_m": 0.05, "K_i": 0.05})])
 def test_current_loop_estimates(truth, noise, tol):
-    log = ident.run("current_loop", noise=noise, overrides=HELD)
+    log = ident.simulate_experiment("current_loop", noise=noise, overrides=HELD)
     r = idf.identify_current_loop(log)
     for n, t in tol.items():
         assert abs(r.estimates[n].value / truth[n] - 1) < t, (n, r.estimates[n], truth[n])
@@ -44,9 +44,9 @@ def test_current_loop_estimates(truth, noise, tol):
 def test_current_loop_excludes_slides():
     """Seed 0's operator pushes break the friction away during the noisy test:
     those rows (encoder moving by 2 counts or more) are left out of the cost."""
-    r = idf.identify_current_loop(ident.run("current_loop", noise=True, overrides=HELD))
+    r = idf.identify_current_loop(ident.simulate_experiment("current_loop", noise=True, overrides=HELD))
     assert any("slid (encoder)" in f and "excluded" in f for f in r.identifiability)
-    quiet = idf.identify_current_loop(ident.run("current_loop", noise=False, overrides=HELD))
+    quiet = idf.identify_current_loop(ident.simulate_experiment("current_loop", noise=False, overrides=HELD))
     assert not any("slid" in f for f in quiet.identifiability)
 
 
@@ -57,14 +57,14 @@ def test_binary_demand_quantisation_bias():
     tr = ident.current_loop_truth(sim_config(None, HELD), profile=ident.current_loop_profile(**kw))
     err = {}
     for bits in (12, 20):
-        log = ident.run("current_loop", noise=False, overrides={**HELD, "sensors.current.adc_bits": bits}, **kw)
+        log = ident.simulate_experiment("current_loop", noise=False, overrides={**HELD, "sensors.current.adc_bits": bits}, **kw)
         err[bits] = idf.identify_current_loop(log).estimates["K_i"].value / tr["K_i"] - 1
     assert abs(err[12]) > 0.005 and abs(err[20]) < 0.001, err
 
 
 def test_current_loop_uncertainty_grows_with_noise(truth):
-    quiet = idf.identify_current_loop(ident.run("current_loop", noise=False, overrides=HELD))
-    noisy = idf.identify_current_loop(ident.run("current_loop", noise=True, overrides=HELD))
+    quiet = idf.identify_current_loop(ident.simulate_experiment("current_loop", noise=False, overrides=HELD))
+    noisy = idf.identify_current_loop(ident.simulate_experiment("current_loop", noise=True, overrides=HELD))
     for n in ("L_m", "R_m", "K_i"):
         assert noisy.estimates[n].rel_std > 3 * quiet.estimates[n].rel_std
 
@@ -78,12 +78,12 @@ def cl_log():
     """1 s of the current-loop test, rotor blocked as the recipe says (free,
     the default bench's rotor slides at 0.8 A and the estimator refuses a
     1 s log that is mostly sliding: test_current_loop_refuses_a_sliding_log)."""
-    return ident.run("current_loop", noise=True, duration_s=1.0, overrides=HELD)
+    return ident.simulate_experiment("current_loop", noise=True, duration_s=1.0, overrides=HELD)
 
 
 def test_current_loop_refuses_a_sliding_log():
     with pytest.raises(idf.IdentificationError, match="slides during most of the current-loop test"):
-        idf.identify_current_loop(ident.run("current_loop", noise=True, duration_s=1.0))
+        idf.identify_current_loop(ident.simulate_experiment("current_loop", noise=True, duration_s=1.0))
 
 
 def test_bad_logs_say_what_is_missing(cl_log):
@@ -196,7 +196,7 @@ def mech_known():
 
 @pytest.mark.parametrize("noise", [False, True])
 def test_mechanical_identifiable_quantities(noise, mech_known):
-    r = idf.identify_mechanical(ident.run("mechanical", noise=noise), known=mech_known)
+    r = idf.identify_mechanical(ident.simulate_experiment("mechanical", noise=noise), known=mech_known)
     err = mechanical_errors(r)
     for n, tol in MECH_TOL[noise].items():
         assert abs(err[n]) < tol, (n, err[n], tol)
@@ -210,7 +210,7 @@ def test_mechanical_identifiable_quantities(noise, mech_known):
 
 def test_mechanical_reports_known_and_unidentified(mech_known):
     prior = load_config().axes["pitch"]
-    r = idf.identify_mechanical(ident.run("mechanical", noise=False, duration_s=3.0), known=mech_known)
+    r = idf.identify_mechanical(ident.simulate_experiment("mechanical", noise=False, duration_s=3.0), known=mech_known)
     for n in ("k_e", "L_a", "J_e"):
         assert r.estimates[n].fixed and r.estimates[n].value == mech_known[n]
     for n in idf.MOTOR_SIDE:
@@ -226,7 +226,7 @@ def test_short_mechanical_log_says_b_e_is_not_identifiable(mech_known):
     record needed) and the parameter file says so next to the value."""
     from codegen.identify.report import identified_table
 
-    r = idf.identify_mechanical(ident.run("mechanical", noise=False, duration_s=3.0), known=mech_known,
+    r = idf.identify_mechanical(ident.simulate_experiment("mechanical", noise=False, duration_s=3.0), known=mech_known,
                                 target_rel=0.005)
     f = [x for x in r.identifiability if x.startswith("b_e: NOT identifiable")]
     assert f and "cancellation factor 5." in f[0] and "2-sigma" in f[0] and "s of record" in f[0], f
@@ -244,7 +244,7 @@ def test_mechanical_combinations_invert(mech_known):
 
 
 def test_mechanical_refuses_a_large_swing(mech_known):
-    log = ident.run("mechanical", noise=False, duration_s=3.0, amplitude_a=4.0, f0_hz=1.0, f1_hz=1.5, rise=0.0)
+    log = ident.simulate_experiment("mechanical", noise=False, duration_s=3.0, amplitude_a=4.0, f0_hz=1.0, f1_hz=1.5, rise=0.0)
     with pytest.raises(idf.IdentificationError, match="linearisation"):
         idf.identify_mechanical(log, known=mech_known)
 
@@ -252,8 +252,8 @@ def test_mechanical_refuses_a_large_swing(mech_known):
 # --- fault-free residual RMS, identified vs true parameters --------------------------
 
 def _identify_to(tmp_path, noise, J_e):
-    cl = ident.run("current_loop", noise=noise)
-    me = ident.run("mechanical", noise=noise)
+    cl = ident.simulate_experiment("current_loop", noise=noise)
+    me = ident.simulate_experiment("mechanical", noise=noise)
     cl.save(tmp_path / "cl.npz")
     me.save(tmp_path / "me.npz")
     out = tmp_path / "params.toml"

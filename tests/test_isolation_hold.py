@@ -14,7 +14,7 @@ from codegen.discrete.evaluation import DETECTED, ISOLATED, status_field
 from sim_harness.verify.reference import firmware_inputs, run_float32
 from sim_harness.sim.simulator import simulate
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 HOLD = 35
@@ -57,7 +57,7 @@ def test_hold_turns_early_isolations_into_detections(hold_config, no_hold_config
             assert (fired[max(0, k - HOLD):k + 1] == fired[k]).all()       # held for H samples before
 
 
-@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
+@pytest.mark.parametrize("generate", [fw.generate_fly_safe, Q31_GENERATE])
 def test_c_with_a_hold_is_bit_exact(tmp_path, hold_config, generate):
     s = generate(hold_config, tmp_path / "out", cases=[("sine + f1_PS, f2_PS", "sine", "ps_unit_then_sensor1.toml")],
                  log=lambda m: None)

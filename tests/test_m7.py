@@ -8,7 +8,7 @@ from test_transport_cases import sine_with_faults
 
 from codegen.config import load_config
 from sim_harness.verify.transports import SerialTransport
-from sim_harness.verify.transports.build import m7_elf, m7_size
+from sim_harness.verify.transports.node_build import m7_elf, m7_size
 from sim_harness.verify.transports.verify import verify_inputs
 
 pytestmark = pytest.mark.skipif(shutil.which("qemu-system-arm") is None or

@@ -10,9 +10,9 @@ from test_transport_cases import sine_with_faults
 from codegen.config import load_config
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.discrete.evaluation import status_field
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 from sim_harness.verify.fixed_reference import run_fixed
-from sim_harness.verify.m7_emulator import run as run_on_m7
+from sim_harness.verify.m7_emulator import run_on_m7
 from sim_harness.verify.reference import run_float32
 
 ROOT = Path(__file__).resolve().parent.parent

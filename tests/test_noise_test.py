@@ -27,7 +27,7 @@ from codegen.discrete.evaluation import HEALTHY, ISOLATED, NOISE_CLIP, noise_lev
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs, run_float32
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -148,7 +148,7 @@ def test_without_noise_keys_the_c_has_no_noise_test(tmp_path):
     assert not any("noise" in text for name, text in files.items() if name.endswith((".c", ".h")))
 
 
-@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
+@pytest.mark.parametrize("generate", [fw.generate_fly_safe, Q31_GENERATE])
 def test_c_with_noise_tests_is_bit_exact(tmp_path, generate):
     s = generate(CONFIG, tmp_path / "out", cases=[("noise faults", "sine", SCENARIO.name),
                                                   ("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],

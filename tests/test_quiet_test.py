@@ -19,7 +19,7 @@ from codegen.config import load_config
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NO_FAULT, DecisionLogic, quiet_level, quiet_q31, status_field
 from sim_harness.verify.reference import _validated, run_float32, threshold_traces
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -167,7 +167,7 @@ def test_reference_follows_the_rule_and_only_demotes_isolations(configs, near_th
                 assert abs(run.residuals[k, i]) < Q * np.broadcast_to(thr[i], (len(x),))[k] * 1.000001
 
 
-@pytest.mark.parametrize("generate, hold", [(fw.generate, 0), (Q31_GENERATE, 20)])
+@pytest.mark.parametrize("generate, hold", [(fw.generate_fly_safe, 0), (Q31_GENERATE, 20)])
 def test_c_with_the_quiet_test_is_bit_exact(tmp_path, configs, generate, hold):
     s = generate(configs[(Q, hold)], tmp_path / "out", log=lambda m: None,
                  cases=[("sine + i_meas_2", "sine", "ps_second_sensor.toml"),

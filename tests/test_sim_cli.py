@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def run_cli(argv):
     parser = cli.add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))
-    return cli.run(parser.parse_args(argv))
+    return cli.cmd_simulate(parser.parse_args(argv))
 
 
 def test_simulate_writes_log_and_figures(tmp_path, capsys):

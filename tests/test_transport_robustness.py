@@ -4,7 +4,7 @@ FDI state is left as if they never arrived."""
 import numpy as np
 import pytest
 
-from codegen.c.frames import render
+from codegen.c.frame_layer import render
 from codegen.config import load_config
 from sim_harness.verify.transports import CanCodec, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary

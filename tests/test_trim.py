@@ -17,13 +17,13 @@ from codegen.c.float32 import render
 from codegen.config import ConfigError, load_config
 from codegen.discrete.evaluation import INHIBITED, status_field, trim_offset
 from config_edits import with_residual_option
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import FirmwareLibrary
 from sim_harness.verify.fixed_reference import FixedLibrary, fixed_trims, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, trim_limits, trim_residuals
 
-Q31_GENERATE = functools.partial(fw.generate, arith="q31")
+Q31_GENERATE = functools.partial(fw.generate_fly_safe, arith="q31")
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "fly_safe.toml"
@@ -173,7 +173,7 @@ def test_the_trim_window_is_inhibited_in_the_status(designs):
         assert (status_field(st[W + M:, j], "state") != INHIBITED).all()
 
 
-@pytest.mark.parametrize("generate", [fw.generate, Q31_GENERATE])
+@pytest.mark.parametrize("generate", [fw.generate_fly_safe, Q31_GENERATE])
 def test_c_with_a_trim_is_bit_exact(tmp_path, configs, designs, generate):
     out = tmp_path / "out"
     s = generate(configs["trim"], out, cases=[("sine + beta, y_a (Fig. 18)", "sine", "ma_beta_then_ya.toml")],
@@ -187,7 +187,7 @@ def test_c_with_a_trim_is_bit_exact(tmp_path, configs, designs, generate):
     ya = [k for k, (_, name) in enumerate(d.raw_inputs) if name == "y_a"]
     x[d.settings.inhibit_samples + 50, ya[0]] = np.nan
     x[2200, ya] = 1.0
-    if generate is fw.generate:
+    if generate is fw.generate_fly_safe:
         lib = FirmwareLibrary(next(out.glob("build/lib*.so")), d, "fdi_fly_safe")
         dev, ref = lib.run(x), run_float32(d, x)
         assert np.array_equal(dev.residuals.view(np.uint32), ref.residuals.view(np.uint32))

@@ -130,7 +130,7 @@ def test_node_applies_updates_atomically_between_steps(design, cfg):
 
 
 def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
-    from sim_harness.verify.transports.build import generated_files
+    from sim_harness.verify.transports.node_build import generated_files
     from sim_harness.verify.transports.node import NodeLibrary
     node = NodeLibrary(SPEC)
     can = CanCodec(SPEC, generated_files()[f"{SPEC.name}.dbc"])

@@ -2,13 +2,13 @@
 
 A backend takes a discrete design (:class:`~codegen.discrete.design.FirmwareDesign`)
 to a *realisation* (the design itself in float32, the Q31 formats and
-mantissas of :func:`~codegen.discrete.fixedpoint.design_fixed` in q31), renders
+mantissas of :func:`~codegen.discrete.qformats.design_fixed` in q31), renders
 it to C, loads the host library built from it, and verifies one case:
 
 ==================  ==============================  =====================================
 step                float32                          q31
 ==================  ==============================  =====================================
-``realise``         the design                       :func:`codegen.discrete.fixedpoint.design_fixed`
+``realise``         the design                       :func:`codegen.discrete.qformats.design_fixed`
 ``render``          :func:`codegen.c.float32.render` :func:`codegen.c.q31.render_fixed`
 ``library``         :class:`~sim_harness.verify.device.FirmwareLibrary`
                                                      :class:`~sim_harness.verify.fixed_reference.FixedLibrary`
@@ -32,7 +32,7 @@ from codegen.c.build import FirmwareError
 from codegen.c.float32 import render
 from codegen.c.q31 import render_fixed
 from codegen.discrete.discretize import rounding_report
-from codegen.discrete.fixedpoint import design_fixed, observed_headroom, section_table
+from codegen.discrete.qformats import design_fixed, observed_headroom, section_table
 from sim_harness.verify.device import FirmwareLibrary
 from sim_harness.verify.equivalence import compare
 from sim_harness.verify.fixed_equivalence import compare_fixed

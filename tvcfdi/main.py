@@ -421,15 +421,15 @@ def build_parser():
     p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot",
                        description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
     sim_cli.add_arguments(p)
-    p.set_defaults(func=sim_cli.run)
+    p.set_defaults(func=sim_cli.cmd_simulate)
     raw = argparse.RawDescriptionHelpFormatter
     for name, text, doc, add, run, formatter in (
             ("verify", "the FDI through CAN, serial or the emulated Cortex-M7", verify_cli.__doc__,
-             verify_cli.add_arguments, verify_cli.run, None),
+             verify_cli.add_arguments, verify_cli.cmd_verify, None),
             ("identify", "identify Eq. (2)/(4) parameters from bench logs", identify_cli.__doc__,
-             identify_cli.add_arguments, identify_cli.run, raw),
+             identify_cli.add_arguments, identify_cli.cmd_identify, raw),
             ("campaign", "detection-performance campaign on Dask (FAR, delays, isolation)", campaign_cli.__doc__,
-             campaign_cli.add_campaign_arguments, campaign_cli.run, raw),
+             campaign_cli.add_campaign_arguments, campaign_cli.cmd_campaign, raw),
             ("thresholds", "thresholds and persistence from a campaign's fault-free runs", campaign_cli.__doc__,
              campaign_cli.add_threshold_arguments, campaign_cli.run_thresholds, raw),
             ("compare", "two campaign summaries side by side (Markdown)", campaign_cli.COMPARE_DOC,

@@ -4,9 +4,9 @@ Wired into the ``tvcfdi`` console script by the lead as::
 
     sub = subparsers.add_parser("simulate", help=...)
     tvcfdi.simulate.add_arguments(sub)
-    sub.set_defaults(func=tvcfdi.simulate.run)
+    sub.set_defaults(func=tvcfdi.simulate.cmd_simulate)
 
-``run(args)`` returns the exit code: 0 on success, 2 for a bad input file
+``cmd_simulate(args)`` returns the exit code: 0 on success, 2 for a bad input file
 (the message names the file and the field), 1 for a simulation failure.
 """
 from __future__ import annotations
@@ -78,7 +78,7 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict:
     return out
 
 
-def run(args: argparse.Namespace) -> int:
+def cmd_simulate(args: argparse.Namespace) -> int:
     from sim_harness.sim import plots  # lazy: matplotlib, only when a run is plotted
 
     try:
@@ -127,7 +127,7 @@ def _residuals(config_path, log):
 def main(argv=None) -> int:
     """Stand-alone entry point: ``python -m tvcfdi.simulate ...``."""
     parser = add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))
-    return run(parser.parse_args(argv))
+    return cmd_simulate(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

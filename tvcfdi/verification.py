@@ -10,7 +10,7 @@ import sys
 
 from tvcfdi.simulate import seed_type
 from sim_harness.verify.device import DeviceError
-from sim_harness.verify.transports.build import BuildError
+from sim_harness.verify.transports.node_build import BuildError
 from sim_harness.verify.transports.links import TransportError
 from sim_harness.verify.transports.verify import verify
 
@@ -40,7 +40,7 @@ def add_arguments(parser):
                         help="first freshness value to send: above the last a device that ran before took")
 
 
-def run(args):
+def cmd_verify(args):
     """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
     options = {}
     secured = dict(key_file=args.key_file, freshness=args.freshness)

@@ -1,11 +1,11 @@
-"""The q31 C project of a :class:`~codegen.discrete.fixedpoint.FixedDesign`:
+"""The q31 C project of a :class:`~codegen.discrete.qformats.FixedDesign`:
 the float32 template variables (:func:`codegen.c.float32.context`) with the
 Q formats, shifts and integer coefficients of the fixed-point realisation."""
 from __future__ import annotations
 
 from codegen.c.common import environment
 from codegen.c.float32 import context, design_json, monomials
-from codegen.discrete.fixedpoint import QSection, QShare, section_table
+from codegen.discrete.qformats import QSection, QShare, section_table
 
 
 def _adapt_row(u):

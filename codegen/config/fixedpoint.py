@@ -1,4 +1,4 @@
-"""``[fixedpoint]``: what the q31 realisation may do (codegen.discrete.fixedpoint).
+"""``[fixedpoint]``: what the q31 realisation may do (codegen.discrete.qformats).
 
 ``rounding`` of the post-shifts, ``headroom_bits`` above every worst-case
 signal bound, ``pole_margin`` (fraction of a pole's distance to the unit

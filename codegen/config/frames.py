@@ -6,7 +6,7 @@ out (CAN FD: one frame per axis and direction; classic CAN: one value per
 frame, multiplexed) and how serial frames are built
 (``[version | type | sequence | payload | CRC-16]``, COBS, 0x00 delimiter).
 Layouts are in docs/frames.md; the files made from it (DBC, C codec and
-node) by :mod:`codegen.c.frames`.
+node) by :mod:`codegen.c.frame_layer`.
 """
 from __future__ import annotations
 

@@ -235,7 +235,7 @@ def _tustin(b, coeffs, n, kpow):
     return out
 
 
-def run(program, values):
+def execute(program, values):
     """Execute ``program`` at ``values`` ({name: float}): {residual: (b, a)} doubles."""
     env = {n: float(values[n]) for n in program.inputs}
     for dest, op, x, y in program.ops:
@@ -249,7 +249,7 @@ def run(program, values):
 def float32_table(program, values):
     """``(term_b (n_terms, 3), res_a (n_res, 2), verdict)`` as the C update
     computes them (float32), verdict OK, NONFINITE or UNSTABLE."""
-    out = run(program, values)
+    out = execute(program, values)
     doubles = [v for b, a in out.values() for row in b for v in row] + [v for _, a in out.values() for v in a]
     if not all(math.isfinite(float(values[n])) for n in program.inputs):
         return None, None, NONFINITE
@@ -284,5 +284,5 @@ def program_values(filters, program):
 def canonical_sections(filters, sections, program):
     """``sections`` (from :func:`codegen.discrete.discretize.discretize_filter`) with
     their ``b``, ``a`` replaced by the program run at the models' values."""
-    out = run(program, _model_values(filters))
+    out = execute(program, _model_values(filters))
     return tuple(replace(s, b=out[s.name][0], a=out[s.name][1]) for s in sections)

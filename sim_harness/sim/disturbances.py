@@ -76,7 +76,7 @@ def torque_pulses(rng: np.random.Generator, t: np.ndarray, rate_hz: float, peak:
     return out
 
 
-def generate(cfg: Config, t_rows: np.ndarray, rng_for, overrides: dict | None = None) -> np.ndarray:
+def torques(cfg: Config, t_rows: np.ndarray, rng_for, overrides: dict | None = None) -> np.ndarray:
     """Disturbance torques ``(n_rows, n_axes, 2)``: ``[..., 0]`` motor side,
     ``[..., 1]`` nozzle side (N m).  ``rng_for(name)`` gives a seeded generator."""
     s = settings(cfg, overrides)

@@ -15,7 +15,7 @@ import numpy as np
 
 from sim_harness.sim import disturbances
 from sim_harness.sim import faults as faults_mod
-from sim_harness.sim import firmware, sensors
+from sim_harness.sim import sensors, teensy_chain
 from sim_harness.sim.config import Config, load_config
 from sim_harness.sim.faults import Scenario, load_scenario
 from sim_harness.sim.log import SimLog
@@ -68,10 +68,10 @@ def simulate(config=None, experiment: "str | Profile | None" = None, scenario=No
     n_ticks = prof.time.size
     n_rows = n_ticks * tm.rows_per_tick
     t_rows = np.arange(n_rows) * tm.log_period
-    cmd = (firmware.setpoint_counts(cfg, plant, prof.values) if prof.kind == "position"
+    cmd = (teensy_chain.setpoint_counts(cfg, plant, prof.values) if prof.kind == "position"
            else np.stack([prof.values[a] for a in cfg.axes], axis=1))
     cmd = np.ascontiguousarray(cmd, float)
-    dist = np.ascontiguousarray(disturbances.generate(cfg, t_rows, rng_for, scen.disturbances if scen else None))
+    dist = np.ascontiguousarray(disturbances.torques(cfg, t_rows, rng_for, scen.disturbances if scen else None))
     chans = faults_mod.channels(scen, t_rows, tm.log_period, seed)
     mode = scen.mode if scen else "virtual"
     cpr = plant.axis_param(cfg.axes[0], "counts_per_rad")
@@ -206,7 +206,7 @@ def _assemble(cfg: Config, plant, prof, cmd, dist, out, chans, mode, t_rows, rng
         theta = counts / cpr
         ticks = {n: v[::rpt] for n, v in raw.items()}
         ticks["theta"] = theta[::rpt]
-        fw = firmware.process(cfg, ticks)
+        fw = teensy_chain.process(cfg, ticks)
         theta_dot_f_clean = _hold_ticks(fw["theta_dot_f"], rpt)
         theta_dot_f = faults_mod.apply(theta_dot_f_clean, ch("theta_dot_f"))
         cols.update({pre + n: v for n, v in raw.items()})

@@ -1,10 +1,10 @@
 """Bit-true Python model of the q31 firmware, written from the
-:class:`codegen.discrete.fixedpoint.FixedDesign` data (not from the C templates),
+:class:`codegen.discrete.qformats.FixedDesign` data (not from the C templates),
 and the ctypes loader of the q31 host library.
 
 Every operation of the C on int32/int64 integers, in numpy int64 (no value
 can leave int64: ``sum |m| 2^31 + R < 2^63`` per section, checked by
-:mod:`codegen.discrete.fixedpoint`; ``>>`` is the arithmetic shift, floor division
+:mod:`codegen.discrete.qformats`; ``>>`` is the arithmetic shift, floor division
 by a power of two). Per sample and axis:
 
 1. validity: ``lo <= code <= hi`` per raw reading, else invalid and the
@@ -27,7 +27,7 @@ by a power of two). Per sample and axis:
    residual's format: ``t[n] = sat32(t + u[n])``; a rate term adds
    ``m_r min(|s'[n] - s'[n-1]|, 2^31 - 1)`` (``s'[-1] = 0``) to the accumulator;
    a shared one is ``t[n] = sat32(t + ((m u_j[n] + R) >> (31 - p)))`` on the
-   term ``u_j`` of the residual it names (:class:`~codegen.discrete.fixedpoint.QShare`). A start-up trim
+   term ``u_j`` of the residual it names (:class:`~codegen.discrete.qformats.QShare`). A start-up trim
    (:func:`sim_harness.verify.reference.trim_residuals`) sums the window's
    residuals exactly (int64 in the C), ``o = clamp((S + R) >> log2 M, -L, L)``
    with ``L = floor(limit / scale)``, and the residual is ``sat32(r - o)``.
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.discrete.fixedpoint import QShare
+from codegen.discrete.qformats import QShare
 from codegen.discrete.signal_chain import power_product
 from sim_harness.verify.reference import first_difference, partner_reading, status_words, trim_limits, trim_residuals
 
@@ -135,7 +135,7 @@ def _validated(fixed, codes):
 
 
 def fixed_input_map(m, q, x, o):
-    """Bit-true q31 input map (:func:`codegen.discrete.fixedpoint.q31_map`) of the
+    """Bit-true q31 input map (:func:`codegen.discrete.qformats.q31_map`) of the
     stored reading ``x`` with partner ``o`` (int64 arrays): ``mul(a, b) =
     floor(a b / 2^31)`` builds each monomial (signal_chain.power_product)."""
     x, o = np.asarray(x, np.int64), np.asarray(o, np.int64)

@@ -92,7 +92,7 @@ def call(uc, addr):
     uc.emu_start(addr | 1, STOP)
 
 
-def run(src_dir, prefix, rows, n_residuals, n_status, count=False):
+def run_on_m7(src_dir, prefix, rows, n_residuals, n_status, count=False):
     """Step the emulated target through ``rows`` (n x N_INPUTS_TOTAL, float32 or
     int32). Returns ``(residuals, status, instructions per step or None, object sizes)``."""
     rows = np.ascontiguousarray(rows)

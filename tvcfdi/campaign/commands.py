@@ -90,7 +90,7 @@ def format_summary(summary):
     return "\n".join(lines)
 
 
-def run(args):
+def cmd_campaign(args):
     """``tvcfdi campaign``."""
     try:
         campaign = _load(args)

@@ -21,8 +21,8 @@ import numpy as np
 from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.metrics import bank_views, evaluate_run
 from codegen.config import load_config
-from codegen.discrete.fixedpoint import design_fixed
-from tvcfdi.fly_safe_firmware import generate
+from codegen.discrete.qformats import design_fixed
+from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
 from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
@@ -39,7 +39,7 @@ class Firmware:
     prefix: str
     arith: str
     design: object          # codegen.discrete.design.FirmwareDesign
-    fixed: object = None    # codegen.discrete.fixedpoint.FixedDesign for q31
+    fixed: object = None    # codegen.discrete.qformats.FixedDesign for q31
 
     @property
     def digest(self):

@@ -68,7 +68,7 @@ def _parse_fix(items):
     return out
 
 
-def run(args) -> int:
+def cmd_identify(args) -> int:
     cfg_path = Path(args.config) if args.config else DEFAULT_CONFIG
     cfg = load_config(cfg_path)
     if args.axis not in cfg.axes:

@@ -119,7 +119,7 @@ def mechanical_profile(duration_s=48.0, amplitude_a=3.0, f0_hz=5.0, f1_hz=40.0, 
 PROFILES = {"current_loop": current_loop_profile, "mechanical": mechanical_profile}
 
 
-def run(test, config=None, noise=True, seed=0, overrides=None, **profile_kwargs):
+def simulate_experiment(test, config=None, noise=True, seed=0, overrides=None, **profile_kwargs):
     """Simulate identification test ``test`` ("current_loop" | "mechanical").
 
     ``noise=False`` merges :data:`NOISE_FREE` into ``overrides``."""

@@ -1,7 +1,7 @@
 """The harness's side of the frames: CAN messages through ``cantools`` (the
 generated DBC), serial frames through ``cobs`` and ``crccheck``; the rolling
 sequence check and the frame statistics, counted the same way as the C node
-(:data:`codegen.c.frames.STAT_NAMES`).
+(:data:`codegen.c.frame_layer.STAT_NAMES`).
 """
 from __future__ import annotations
 
@@ -89,7 +89,7 @@ class SerialFrame:
 
 
 class SerialCodec:
-    """Serial frames of a :class:`~codegen.c.frames.FrameSpec`."""
+    """Serial frames of a :class:`~codegen.c.frame_layer.FrameSpec`."""
 
     def __init__(self, spec):
         self.spec = spec
@@ -238,7 +238,7 @@ class CanCodec:
         return self.secured_frames("parameter", fd, index, word, counter, auth, freshness)
 
     def control_frames(self, fd, command, counter, auth, freshness=None):
-        """A control message: ``command`` a name of :data:`codegen.c.frames.CAN_COMMANDS`."""
+        """A control message: ``command`` a name of :data:`codegen.c.frame_layer.CAN_COMMANDS`."""
         return self.secured_frames("control", fd, CAN_COMMANDS[command], 0, counter, auth, freshness)
 
     def message_id(self, kind, axis, fd):

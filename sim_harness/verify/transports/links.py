@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.c.build import build_host
-from codegen.c.frames import render
+from codegen.c.frame_layer import render
 from codegen.config.frames import STAT_NAMES
 from codegen.c.update import RESULTS, record_words
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
-from sim_harness.verify.transports import build
+from sim_harness.verify.transports import node_build
 from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary
@@ -59,12 +59,12 @@ class DirectTransport:
 
     name, target = "direct", "host"
 
-    def __init__(self, spec, design, fdi_dir=build.FDI_DIR):
+    def __init__(self, spec, design, fdi_dir=node_build.FDI_DIR):
         self.spec = spec
         self._dir = tempfile.mkdtemp(prefix="tvcfdi-direct-")
         try:
-            self.lib = FirmwareLibrary(build_host(fdi_dir, build.FDI_PREFIX, self._dir), design,
-                                       build.FDI_PREFIX)
+            self.lib = FirmwareLibrary(build_host(fdi_dir, node_build.FDI_PREFIX, self._dir), design,
+                                       node_build.FDI_PREFIX)
         except DeviceError as exc:
             self.close()
             if "digest" not in str(exc):
@@ -276,13 +276,13 @@ class SerialTransport:
                 master, slave = os.openpty()
                 masters.append(master)
                 self._slaves.append(slave)
-            program = build.tty_program(model, key_file=key_file)
+            program = node_build.tty_program(model, key_file=key_file)
             self.proc = subprocess.Popen([str(program), *map(str, masters)], pass_fds=masters)
             for m in masters:
                 os.close(m)
             ports = [os.ttyname(s) for s in self._slaves]
         elif not ports and target == "m7":
-            ports = self._start_qemu(build.m7_elf(model, key_file=key_file), lanes)
+            ports = self._start_qemu(node_build.m7_elf(model, key_file=key_file), lanes)
         elif not ports:
             raise ValueError(f"target {target!r}: host or m7 (or give a port)")
         self.sers = [serial.serial_for_url(p, baudrate=baudrate or spec.baudrate, timeout=0.05) for p in ports]

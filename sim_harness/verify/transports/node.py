@@ -7,7 +7,7 @@ import ctypes
 import numpy as np
 
 from codegen.config.frames import STAT_NAMES
-from sim_harness.verify.transports.build import host_library
+from sim_harness.verify.transports.node_build import host_library
 from sim_harness.verify.transports.codec import FrameStats
 
 

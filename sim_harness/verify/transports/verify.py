@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.c.frames import check_against_design
+from codegen.c.frame_layer import check_against_design
 from codegen.config import load_config
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs, run_float32

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from codegen.c.common import write
 from codegen.c.build_rules import FLAGS
-from codegen.c.frames import render
+from codegen.c.frame_layer import render
 from codegen.config import load_config
 
 from sim_harness.sim.cache import cache_dir, publish, staging_dir, verified
