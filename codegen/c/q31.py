@@ -69,7 +69,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
         axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
                          derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
                                    "post": q.postshift,
-                                   "b_real": ("input-map term mantissas k 2^(31-post), fixedpoint.q31_map"
+                                   "b_real": ("input-map term mantissas k 2^(31-post), codegen.discrete.qformats.q31_map"
                                               if q.kind == "map" else
                                               real_values(q.b[0], q.postshift, q.scale / sig_scale[d.source])),
                                    "a_real": "" if q.kind == "map" else real_values(q.a, q.postshift)}
