@@ -60,11 +60,37 @@ def test_the_map_removes_the_kinematic_error_of_the_simulated_gimbal():
         assert np.abs(exact - mapped).max() < 3e-4
 
 
-def test_default_configuration_carries_the_derived_terms():
-    maps = load_config().fdi.input_maps["beta"]["terms"]
-    for axis in ("pitch", "yaw"):
-        derived = {(p, q): c for c, p, q in stroke_map(axis, **GEOMETRY)}
-        assert {(p, q): c for c, p, q in maps[axis]} == pytest.approx(derived, rel=1e-6)
+def test_default_configuration_derives_the_terms():
+    maps = fly_safe_design(load_config())
+    for ax in maps.axes:
+        m = next(d.section for d in ax.chain.derived if d.role == "map")
+        derived = {(p, q): c for c, p, q in stroke_map(ax.name, **GEOMETRY)}
+        assert {(p, q): c for c, p, q in m.terms} == pytest.approx(derived, rel=1e-14)
+
+
+def literal_map_config(text=None):
+    """The configuration with the beta map written out as numbers per axis (the
+    form a bench without a derivation uses), the terms the derivation gives."""
+    text = text or CONFIG.read_text()
+    start = text.index('derive = "gimbal_stroke"')
+    end = text.index("\n", text.index("geometry = {", start)) + 1
+    rows = {a: [[c, p, q] for c, p, q in stroke_map(a, **GEOMETRY)] for a in ("pitch", "yaw")}
+    literal = "".join(f"{a} = {rows[a]!r}\n" for a in rows)
+    text = text[:start] + literal + text[end:]
+    return text.replace('y_a = "1/L_a", theta = "L_g/L_a"', "y_a = 6.6666667, theta = 0.014")
+
+
+def test_literal_terms_give_the_derived_design_to_float32():
+    """A map written out as numbers is read as the derivation's: same float32 table."""
+    import tempfile
+    from pathlib import Path
+    path = Path(tempfile.mkdtemp()) / "literal.toml"
+    path.write_text(literal_map_config())
+    a, b = fly_safe_design(load_config()), fly_safe_design(load_config(path))
+    for x, y in zip(a.axes, b.axes):
+        mx, my = (next(d.section for d in ax.chain.derived if d.role == "map") for ax in (x, y))
+        assert mx.coefficients32().tobytes() == my.coefficients32().tobytes()
+        assert [np.float32(g) for _, g in mx.partner] == [np.float32(g) for _, g in my.partner]
 
 
 def test_map_lowers_the_envelope_floor_of_the_beta_residuals(tmp_path):
@@ -96,14 +122,14 @@ def test_map_lowers_the_envelope_floor_of_the_beta_residuals(tmp_path):
     ("[]", ["input_maps.beta.pitch", "1 to 5"]),
 ])
 def test_bad_terms_name_the_key(tmp_path, capsys, terms, words):
-    text = CONFIG.read_text()
-    line = next(ln for ln in text.splitlines() if ln.startswith("pitch = [[-0.1388889"))
+    text = literal_map_config()
+    line = next(ln for ln in text.splitlines() if ln.startswith("pitch = [["))
     assert_config_refused(tmp_path, capsys, text.replace(line, f"pitch = {terms}"), words)
 
 
 def test_a_map_that_leaves_out_an_axis_is_refused(tmp_path, capsys):
-    text = CONFIG.read_text()
-    drop = [ln for ln in text.splitlines() if ln.startswith(("yaw = [[-0.1388889", "partner = { pitch"))]
+    text = literal_map_config()
+    drop = [ln for ln in text.splitlines() if ln.startswith(("yaw = [[", "partner = { pitch"))]
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace(drop[0] + "\n", "").replace(drop[1] + "\n", ""))
     load_config(bad)  # per-key checks pass; the design names the missing axis

@@ -27,18 +27,19 @@ from tvcfdi.backends import Summary, backend
 
 
 def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_inputs=(), app_files=None,
-             tool="generate-firmware", check=None, log=print):
+             derivations=None, tool="generate-firmware", check=None, log=print):
     """Design, render, build, verify, then replace ``out`` (see the module
     docstring); returns a :class:`~tvcfdi.backends.Summary`.
 
-    ``banks``: ``{axis: {bank: FDIBank}}``; ``settings``/``raw_inputs``: as
-    :func:`~codegen.discrete.design.design_firmware`; ``app_files``: the
+    ``banks``: ``{axis: {bank: FDIBank}}``; ``settings``/``raw_inputs``/``derivations``:
+    as :func:`~codegen.discrete.design.design_firmware`; ``app_files``: the
     application's own files (:func:`codegen.c.float32.render`); ``tool``:
     the command the files name; ``check(summary, case_inputs)``: extra
     verification after the equivalence, returns report variables or raises
     :class:`~codegen.c.build.FirmwareError`."""
     arithmetic = backend(arith)
-    design = design_firmware(config, banks=banks, settings=settings, raw_inputs=raw_inputs)
+    design = design_firmware(config, banks=banks, settings=settings, raw_inputs=raw_inputs,
+                             derivations=derivations)
     realisation = arithmetic.realise(design, config)
     units = signal_units(banks)
     cfg_name = config_name(config)

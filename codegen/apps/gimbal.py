@@ -27,7 +27,9 @@ AXES = ("pitch", "yaw")
 
 def stroke_map(axis, L_a, h, l_0):
     """Input-map terms ``[(c, p, q), ...]`` of ``s / L_a`` on ``axis`` ("pitch"
-    or "yaw"): coefficient of ``x^p o^q``; lengths in m, ``0 <= h < l_0``, ``L_a > 0``."""
+    or "yaw"): coefficient of ``x^p o^q``; lengths in m, ``0 <= h < l_0``, ``L_a > 0``.
+    Numbers give numbers; a positive sympy symbol ``L_a`` and exact ``h``,
+    ``l_0`` give the closed forms (:func:`stroke_terms`)."""
     if axis not in AXES:
         raise ValueError(f"axis {axis!r}: the gimbal has {AXES}")
     if not (L_a > 0 and 0 <= h < l_0):
@@ -36,3 +38,23 @@ def stroke_map(axis, L_a, h, l_0):
     c3 = -(l_0 ** 2 - 3 * h * l_0 + 3 * h ** 2) / (6 * l_0 ** 2)
     c12 = -(h if axis == "pitch" else l_0 - h) ** 2 / (2 * l_0 ** 2)
     return [(c2, 2, 0), (c2, 0, 2), (c3, 3, 0), (c12, 1, 2)]
+
+
+def stroke_terms(axis, symbols, geometry):
+    """The ``gimbal_stroke`` derivation of ``[fdi.input_maps]``
+    (:func:`codegen.discrete.input_maps.map_expressions`): :func:`stroke_map`
+    with the axis's lever-arm symbol ``L_a`` and the exact ``geometry``
+    ``{"h": ..., "l_0": ...}`` (m): c_2 follows L_a, c_3 and c_12 only the
+    geometry."""
+    missing = sorted({"h", "l_0"} - set(geometry)) + (["L_a (a parameter of the banks)"] if "L_a" not in symbols
+                                                      else [])
+    if missing:
+        raise ValueError(f"gimbal_stroke needs {missing}")
+    extra = sorted(set(geometry) - {"h", "l_0"})
+    if extra:
+        raise ValueError(f"gimbal_stroke: unknown geometry {extra}; it takes h and l_0 (m)")
+    return stroke_map(axis, symbols["L_a"], geometry["h"], geometry["l_0"])
+
+
+#: the input-map derivations of the Fly Safe application, by their configuration name
+DERIVATIONS = {"gimbal_stroke": stroke_terms}

@@ -17,6 +17,7 @@ from codegen.c.common import environment
 from codegen.c.update import render as render_update
 from codegen.config.fdi import SharedAdaptive
 from codegen.discrete.evaluation import ISOLATED, NOISE_CLIP, STATE_NAMES, noise_level, pack_status, quiet_q31
+from codegen.discrete.input_maps import partner_gain_slots
 from codegen.discrete.signal_chain import power_product, signal_descriptions
 
 def c_float(value):
@@ -84,17 +85,40 @@ def _map_context(d, chain):
 
 def _partners(design, derived, sig_id):
     """Per cross-axis input map: its slot and, per axis, the other axis's
-    readings with their float32 gains (the partner's median of three, or one)."""
+    readings with their float32 gains (the partner's median of three, or one);
+    a gain the update recomputes is read from the other axis's table
+    (``table_id``: its index macro after PREFIX_)."""
+    slots = partner_gain_slots(design)
     out = []
     for d in (d for d in derived if d["map"] and d["map"]["cross"]):
         axes = []
         for k, ax in enumerate(design.axes):
             m = next(x.section for x in ax.chain.derived if x.name == d["name"])
-            axes.append({"index": k, "other": 1 - k, "name": ax.name,
-                         "readings": [{"gain": c_float(g), "gain_text": "%.9g" % g, "name": r,
-                                       "sig_id": sig_id[ax.chain.index(r)]} for r, g in m.partner]})
+            readings = []
+            for j, (r, g) in enumerate(m.partner):
+                slot = (d["source"], j)
+                readings.append({"gain": c_float(g), "gain_text": "%.9g" % g, "name": r,
+                                 "sig_id": sig_id[ax.chain.index(r)],
+                                 "table_id": (f"PARTNER_{c_identifier(d['source']).upper()}_{c_identifier(r).upper()}"
+                                              if slot in slots else None)})
+            axes.append({"index": k, "other": 1 - k, "name": ax.name, "readings": readings})
         out.append(dict(d, axes=axes, median=len(axes[0]["readings"]) == 3))
     return out
+
+
+def _partner_gain_table(design, partners):
+    """``(ids, per-axis values)``: the index macro and note of every table-held
+    partner gain, and each axis's values (the gains of its readings in the
+    other axis's map, float32 C literals)."""
+    ids, values = [], [[] for _ in design.axes]
+    for p in partners:
+        for j, r in enumerate(p["axes"][0]["readings"]):
+            if r["table_id"] is None:
+                continue
+            ids.append({"id": r["table_id"], "note": f"{r['name']} in the other axis's {p['name']}"})
+            for a in p["axes"]:             # axis a's map reads the other axis's reading
+                values[a["other"]].append(a["readings"][j]["gain"])
+    return ids, values
 
 
 def _order(section):
@@ -297,6 +321,10 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                      "trim_limit": trim,
                      "trim_limit_note": [r["unit"] for r in residuals],
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
+    partners = _partners(design, derived, sig_id)
+    gain_ids, gain_values = _partner_gain_table(design, partners)
+    for a, values in zip(axes, gain_values):
+        a["partner_gain"] = values
     rate = design.sample_rate_hz
     return {
         "prefix": prefix, "PREFIX": PREFIX, "name": design.name, "config_file": config_file, "tool": tool,
@@ -317,7 +345,7 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
         "trim": any(r["trim"] for r in residuals),
         "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
-        "maps": [d for d in derived if d["map"]], "partners": _partners(design, derived, sig_id),
+        "maps": [d for d in derived if d["map"]], "partners": partners, "partner_gains": gain_ids,
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,
         "step_indent": " " * len(f"void {prefix}_step("),

@@ -37,6 +37,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     base = context(design, config_file, units, tool)
     prefix = base["prefix"] + "_q31"
     ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", inline_kernels=False,
+               partner_gains=[],          # q31 has no on-target update: its partner gains stay literals
                rounding=fixed.settings.rounding,
                round_nearest=int(fixed.settings.rounding == "nearest"),
                step_indent=" " * len(f"void {prefix}_step("), batch_indent=" " * len(f"void {prefix}_batch("),

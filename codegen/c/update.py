@@ -9,6 +9,7 @@ import struct
 import zlib
 
 from codegen.c.common import environment
+from codegen.discrete.input_maps import MAP_TERM, partner_gain_slots
 from codegen.config import AXIS_PARAMETERS
 from codegen.discrete.coefficients import FLT_MAX, POLE_RADIUS
 
@@ -74,9 +75,11 @@ def _decimals(values):
     return f"; {', '.join(floats)}" if floats else ""
 
 
-def _c_lines(program, res_ids):
-    """The program's C lines: ``ops`` (one double operation each) and ``outs``
-    (the b and a tables; ``res_ids``: the header's index macro of each residual)."""
+def _c_lines(program, res_ids, extra_targets):
+    """The program's C lines: ``ops`` (one double operation each), ``outs``
+    (the b and a tables; ``res_ids``: the header's index macro of each
+    residual) and ``extras`` (the input-map values, into ``x[]``; ``extra_targets``:
+    the table element each is stored in, ``(C lvalue, note)``)."""
     ops = []
     for dest, op, a, b in program.ops:
         rhs = f"-{_c_operand(a)}" if op == "neg" else f"{_c_operand(a)} {op} {_c_operand(b)}"
@@ -90,7 +93,34 @@ def _c_lines(program, res_ids):
             t += 1
         outs.append(" ".join(f"a[{res_ids[i]}][{m}] = {_c_operand(v)};" for m, v in enumerate(a))
                     + f"  /* {name}{_decimals(a)} */")
-    return ops, outs
+    extras = [{"value": f"x[{k}] = {_c_operand(v)};  /* {name}{_decimals((v,))} */",
+               "store": f"{target} = (float)x[{k}];  /* {note} */"}
+              for k, ((name, v), (target, note)) in enumerate(zip(program.extras, extra_targets))]
+    return ops, outs, extras
+
+
+def _extra_targets(design, ctx):
+    """``[(C lvalue, note)]`` of the program's extras in the axis table: an
+    input map's term ``map:<reading>:<j>`` is ``derived[<its map>][j]``, a
+    partner gain ``partner:<reading>:<k>`` its ``partner_gain[]`` slot."""
+    chain = design.axes[0].chain
+    gain_ids = {(p["source"], k): r["table_id"] for p in ctx["partners"]
+                for k, r in enumerate(p["axes"][0]["readings"]) if r["table_id"]}
+    out = []
+    for name, _ in design.axes[0].update.extras:
+        kind, reading, k = name.split(":")
+        if kind == MAP_TERM:
+            d = next(i for i, x in enumerate(chain.derived) if x.role == "map" and x.source == reading)
+            c, p, q = chain.derived[d].section.terms[int(k)]
+            out.append((f"c->derived[{d}][{k}]", f"{chain.derived[d].name}: coefficient of x^{p} o^{q}"))
+        else:
+            m = next(x for x in chain.derived if x.role == "map" and x.source == reading)
+            r = m.section.partner[int(k)][0]
+            gid = gain_ids.get((reading, int(k)))
+            if gid is None:
+                raise ValueError(f"{name}: no partner_gain slot in the table")
+            out.append((f"c->partner_gain[{ctx['PREFIX']}_{gid}]", f"gain of {r} in the other axis's {m.name}"))
+    return out
 
 
 def _c_value(name, value):
@@ -106,7 +136,7 @@ def table_layout(design):
     n_raw, n_der = len(ax.chain.raw_inputs), len(ax.chain.derived)
     n_terms = sum(len(ax.chain.routes[s.name]) for b in ax.banks for s in b.sections)
     n_res = sum(len(b.sections) for b in ax.banks)
-    term_b = 2 * n_raw + 5 * n_der
+    term_b = 2 * n_raw + 5 * n_der + len(partner_gain_slots(design))
     res_a = term_b + 3 * n_terms
     return term_b, res_a, res_a + 3 * n_res
 
@@ -126,7 +156,8 @@ def render(design, ctx):
         names = [s.name for b in ax.banks for s in b.sections]
         if names != [s[0] for s in prog.sections]:
             raise ValueError(f"axis {ax.name}: residuals {names} differ from the update program's")
-    ops, outs = _c_lines(prog, [f"{ctx['PREFIX']}_{r['id']}" for r in ctx["residuals"]])
+    ops, outs, extras = _c_lines(prog, [f"{ctx['PREFIX']}_{r['id']}" for r in ctx["residuals"]],
+                                 _extra_targets(design, ctx))
     width = max(len(n) for n in prog.inputs)
     term_b, res_a, words = table_layout(design)
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
@@ -137,7 +168,7 @@ def render(design, ctx):
                        for ax, c_ax in zip(design.axes, ctx["axes"])
                        for lim in [parameter_limits([(n, dict(ax.parameters)[n]) for n in prog.inputs],
                                                     getattr(design.settings, "update_limits", None))]],
-               table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs,
+               table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs, extras=extras,
                n_terms=prog.n_terms, n_res=len(prog.sections),
                constants=[f"{n} = {v!r}" for n, v in prog.constants],
                K_text=repr(prog.K), radius_text=repr(POLE_RADIUS),

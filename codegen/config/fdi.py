@@ -233,10 +233,19 @@ class FDISettings:
         if self.quiet_fraction:
             out["quiet_fraction"] = self.quiet_fraction
         if self.input_maps:
-            out["input_maps"] = {k: {"terms": {a: [list(t) for t in terms] for a, terms in v["terms"].items()},
-                                     "partner": {a: [list(g) for g in gains] for a, gains in v["partner"].items()}}
-                                 for k, v in self.input_maps.items()}
+            out["input_maps"] = {k: _map_dict(v) for k, v in self.input_maps.items()}
         return out
+
+
+def _map_dict(spec):
+    """An input map as the design description holds it (plain lists)."""
+    out = {"partner": {a: [list(g) for g in gains] for a, gains in spec["partner"].items()}}
+    if spec.get("derive"):
+        name, geometry = spec["derive"]
+        out["derive"] = {"name": name, "geometry": dict(geometry)}
+    else:
+        out["terms"] = {a: [list(t) for t in terms] for a, terms in spec["terms"].items()}
+    return out
 
 
 def parse_fdi(fdi, where, rate_hz=None, inhibit_required=True):
@@ -403,32 +412,70 @@ def _sensor_dynamics(tab, where):
 
 
 def _input_maps(tab, where):
-    """``{reading: {"terms": {axis: ((coef, p, q), ...)}, "partner": {axis: ((name, gain), ...)}}}``
-    of ``[fdi.input_maps]``. Per reading and axis at most MAX_MAP_TERMS terms
-    ``[coef, p, q]``: the reading ``x`` becomes ``x + sum coef x^p o^q``, ``p, q``
-    integers in 0..MAX_MAP_POWER with ``1 <= p + q <= MAX_MAP_POWER``, each
-    ``(p, q)`` once. ``o``, the partner, is formed from the other axis's held
-    readings: ``partner.<axis> = { name = gain, ... }`` with one reading (``o =
-    gain x``) or three (the median of the three products: one faulty sensor of
-    the other axis cannot move it); default the same reading, gain 1. The axis
-    and reading names are checked against the design
-    (:func:`codegen.discrete.design.design_firmware`)."""
+    """``{reading: {"terms": {axis: ((coef, p, q), ...)} or None, "derive": (name, geometry) or None,
+    "partner": {axis: ((reading, gain), ...)}}}`` of ``[fdi.input_maps]``: the
+    reading ``x`` becomes ``x + sum coef x^p o^q``.
+
+    The terms are either given per axis (``<axis> = [[coef, p, q], ...]``, at
+    most MAX_MAP_TERMS, ``p, q`` integers in 0..MAX_MAP_POWER with ``1 <= p + q
+    <= MAX_MAP_POWER``, each ``(p, q)`` once; ``coef`` a number or an expression
+    text in the axis's identified parameters) or derived in code:
+    ``derive = "<name>"`` with ``geometry = { <constant> = number, ... }``, the
+    derivation an application supplies (Fly Safe: ``"gimbal_stroke"``,
+    :func:`codegen.apps.gimbal.stroke_map`), evaluated at each axis's identified
+    parameters by the generator and by the on-target update. ``o``, the
+    partner, is formed from the other axis's held readings:
+    ``partner.<axis> = { name = gain, ... }`` with one reading (``o = gain x``)
+    or three (the median of the three products: one faulty sensor of the other
+    axis cannot move it); each gain a number or an expression text in the
+    parameters of the axis whose reading it scales (the other axis), e.g.
+    ``y_a = "1/L_a"``; default the same reading, gain 1. Expressions are read
+    by the design (:func:`codegen.discrete.design.design_firmware`), which also
+    checks the axis and reading names."""
     out = {}
     for name, axes in _table_of(tab, where, "readings to { <axis> = [[coef, p, q], ...] }").items():
-        axes = dict(_table_of(axes, f"{where}.{name}", "axes to [[coef, p, q], ...]"))
-        partners = _table_of(axes.pop("partner", {}), f"{where}.{name}.partner", "axes to { reading = gain }")
-        terms = {axis: _map_terms(t, f"{where}.{name}.{axis}") for axis, t in axes.items()}
-        partner = {axis: ((name, 1.0),) for axis in terms}
+        loc = f"{where}.{name}"
+        axes = dict(_table_of(axes, loc, "axes to [[coef, p, q], ...]"))
+        partners = _table_of(axes.pop("partner", {}), f"{loc}.partner", "axes to { reading = gain }")
+        derive = None
+        if "derive" in axes:
+            derive = _derivation(axes.pop("derive"), axes.pop("geometry", {}), loc)
+            if axes:
+                raise ConfigError(f"{loc}: derived terms (derive = {derive[0]!r}) take no per-axis terms; "
+                                  f"remove {sorted(axes)}")
+            terms = None            # every axis of the design, from the derivation
+        elif "geometry" in axes:
+            raise ConfigError(f"{loc}.geometry: only with derive = \"<derivation>\"")
+        else:
+            terms = {axis: _map_terms(t, f"{loc}.{axis}") for axis, t in axes.items()}
+        partner = {axis: ((name, 1.0),) for axis in terms or ()}
         for axis, gains in partners.items():
-            loc = f"{where}.{name}.partner.{axis}"
-            if axis not in terms:
-                raise ConfigError(f"{loc}: no terms for axis {axis!r} (axes with terms: {sorted(terms)})")
-            gains = _table_of(gains, loc, "readings to gains")
+            ploc = f"{loc}.partner.{axis}"
+            if derive is None and axis not in terms:
+                raise ConfigError(f"{ploc}: no terms for axis {axis!r} (axes with terms: {sorted(terms)})")
+            gains = _table_of(gains, ploc, "readings to gains")
             if len(gains) not in (1, 3):
-                raise ConfigError(f"{loc}: {len(gains)} readings; one (o = gain x) or three (their median)")
-            partner[axis] = tuple((r, finite_number(g, f"{loc}.{r}")) for r, g in gains.items())
-        out[name] = {"terms": terms, "partner": partner}
+                raise ConfigError(f"{ploc}: {len(gains)} readings; one (o = gain x) or three (their median)")
+            partner[axis] = tuple((r, _number_or_text(g, f"{ploc}.{r}")) for r, g in gains.items())
+        out[name] = {"terms": terms, "derive": derive, "partner": partner}
     return out
+
+
+def _derivation(name, geometry, loc):
+    """``(name, ((constant, value), ...))`` of a derived map."""
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"{loc}.derive: expected the name of a derivation, got {name!r}")
+    geometry = _table_of(geometry, f"{loc}.geometry", "constants to numbers")
+    return name, tuple((k, finite_number(v, f"{loc}.geometry.{k}")) for k, v in geometry.items())
+
+
+def _number_or_text(value, loc):
+    """A finite number, or an expression text (read by the design)."""
+    if isinstance(value, str):
+        if not value.strip():
+            raise ConfigError(f"{loc}: empty expression")
+        return value
+    return finite_number(value, loc)
 
 
 def _map_terms(terms, loc):
@@ -440,7 +487,7 @@ def _map_terms(terms, loc):
         tloc = f"{loc}[{i}]"
         if not isinstance(term, list) or len(term) != 3:
             raise ConfigError(f"{tloc}: expected [coef, p, q] (coef x^p o^q), got {term!r}")
-        coef = finite_number(term[0], f"{tloc}[0]")
+        coef = _number_or_text(term[0], f"{tloc}[0]")
         p, q = (count(v, f"{tloc}[{k}]", 0, MAX_MAP_POWER) for k, v in ((1, term[1]), (2, term[2])))
         if not 1 <= p + q <= MAX_MAP_POWER:
             raise ConfigError(f"{tloc}: powers p = {p}, q = {q}; 1 <= p + q <= {MAX_MAP_POWER}")

@@ -65,6 +65,7 @@ class UpdateProgram:
     sections: tuple
     constants: tuple  # (symbol name, value) fixed at generation
     K: float = 2000.0  # Tustin constant (1/s)
+    extras: tuple = ()  # (name, operand): further parameter-dependent values (input-map terms, partner gains)
 
     @property
     def n_terms(self):
@@ -165,7 +166,7 @@ def _bilinear_terms(n, j):
     return out + [0] * (n + 1 - len(out))
 
 
-def axis_program(filters, K):
+def axis_program(filters, K, extras=()):
     """The :class:`UpdateProgram` of an axis's residual filters (bank order),
     Tustin constant ``K`` (1/s, exact Fraction or float)."""
     filters = list(filters)
@@ -209,8 +210,24 @@ def axis_program(filters, K):
         # CMSIS sign: (0 - A_m)/A_0 = -(A_m/A_0) exactly, but +0.0 (not -0.0) when A_m = 0
         a = tuple(b.op("/", b.op("-", 0.0, c), a0) for c in A[1:]) + (0.0,) * (2 - order)
         sections.append((name, ins, tuple(bs), a, order))
+    lowered = []
+    for name, e in extras:                # after the residuals: their operations stay as they were
+        e = sp.sympify(e, strict=True).subs(consts)
+        missing = sorted(str(s) for s in e.free_symbols if s not in names)
+        if missing:
+            raise ValueError(f"{name}: {missing} are not parameters of the axis's residual filters")
+        lowered.append((name, b.lower(e, names)))
     return UpdateProgram(inputs, tuple(b.ops), tuple(sections),
-                         tuple((str(s), float(v)) for s, v in consts.items()), Kd)
+                         tuple((str(s), float(v)) for s, v in consts.items()), Kd, tuple(lowered))
+
+
+def constant_value(e):
+    """The double value of a parameter-free expression by the program's own
+    lowering (rationals as doubles, operations folded in IEEE double)."""
+    value = _Builder().lower(sp.sympify(e, strict=True), {})
+    if not isinstance(value, float):
+        raise ValueError(f"{e} depends on a parameter")
+    return value
 
 
 def _tustin(b, coeffs, n, kpow):
@@ -235,22 +252,46 @@ def _tustin(b, coeffs, n, kpow):
     return out
 
 
-def execute(program, values):
-    """Execute ``program`` at ``values`` ({name: float}): {residual: (b, a)} doubles."""
+def _environment(program, values):
+    """Every temporary of ``program`` run at ``values`` ({name: float})."""
     env = {n: float(values[n]) for n in program.inputs}
     for dest, op, x, y in program.ops:
         env[dest] = _apply(op, env[x] if isinstance(x, str) else x,
                            None if y is None else (env[y] if isinstance(y, str) else y))
+    return env
+
+
+def execute(program, values):
+    """Execute ``program`` at ``values`` ({name: float}): {residual: (b, a)} doubles."""
+    env = _environment(program, values)
     get = lambda v: env[v] if isinstance(v, str) else v
     return {name: (tuple(tuple(get(v) for v in row) for row in bs), tuple(get(v) for v in a))
             for name, _, bs, a, _ in program.sections}
+
+
+def execute_extras(program, values):
+    """``{name: double}`` of the program's extras at ``values`` ({name: float})."""
+    env = _environment(program, values)
+    return {name: env[v] if isinstance(v, str) else v for name, v in program.extras}
+
+
+def extras_values(extras, values):
+    """``{name: double}`` of ``extras`` (``[(name, expression)]``) at ``values``
+    ({parameter name: float}), by the program's lowering, without a program of
+    residuals (a design that has no on-target update)."""
+    b = _Builder()
+    names = {sym: str(sym) for _, e in extras for sym in sp.sympify(e, strict=True).free_symbols}
+    lowered = tuple((n, b.lower(sp.sympify(e, strict=True), names)) for n, e in extras)
+    program = UpdateProgram(tuple(sorted(set(names.values()))), tuple(b.ops), (), (), 0.0, lowered)
+    return execute_extras(program, values)
 
 
 def float32_table(program, values):
     """``(term_b (n_terms, 3), res_a (n_res, 2), verdict)`` as the C update
     computes them (float32), verdict OK, NONFINITE or UNSTABLE."""
     out = execute(program, values)
-    doubles = [v for b, a in out.values() for row in b for v in row] + [v for _, a in out.values() for v in a]
+    doubles = ([v for b, a in out.values() for row in b for v in row] + [v for _, a in out.values() for v in a]
+               + list(execute_extras(program, values).values()))
     if not all(math.isfinite(float(values[n])) for n in program.inputs):
         return None, None, NONFINITE
     if not all(math.isfinite(v) and abs(v) <= FLT_MAX for v in doubles):
@@ -266,7 +307,8 @@ def stable(a1, a2, radius=POLE_RADIUS):
     return abs(a2) < r2 and abs(a1) * radius < r2 - a2
 
 
-def _model_values(filters):
+def model_values(filters):
+    """``{parameter name: float}`` of the filters' models' configured values."""
     values = {}
     for f in filters:
         values.update({str(s): float(p.value) for s, p in f.model.parameters.items() if p.value is not None})
@@ -277,12 +319,12 @@ def program_values(filters, program):
     """``((name, value), ...)`` of the program's inputs at the models' configured values."""
     if program is None:
         return ()
-    values = _model_values(filters)
+    values = model_values(filters)
     return tuple((n, values[n]) for n in program.inputs)
 
 
 def canonical_sections(filters, sections, program):
     """``sections`` (from :func:`codegen.discrete.discretize.discretize_filter`) with
     their ``b``, ``a`` replaced by the program run at the models' values."""
-    out = execute(program, _model_values(filters))
+    out = execute(program, model_values(filters))
     return tuple(replace(s, b=out[s.name][0], a=out[s.name][1]) for s in sections)

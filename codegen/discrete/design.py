@@ -20,11 +20,13 @@ from fractions import Fraction
 import numpy as np
 
 from codegen.config import ConfigError
-from codegen.config.fdi import MAX_MAP_TERMS, AdaptiveThreshold
-from codegen.discrete.coefficients import axis_program, canonical_sections, program_values
+from codegen.config.fdi import AdaptiveThreshold
+from codegen.discrete.coefficients import (axis_program, canonical_sections, constant_value, execute_extras,
+                                           extras_values, model_values, program_values)
 from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
 from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_adaptive, check_coverage,
                                          decision_logic)
+from codegen.discrete.input_maps import map_expressions, map_values
 from codegen.discrete.signal_chain import build_signal_chain
 from codegen.fdi.analysis import decision_table
 
@@ -110,47 +112,58 @@ class FirmwareDesign:
         raise KeyError((axis, residual))
 
 
-def design_firmware(config, banks, settings=None, raw_inputs=()):
+def design_firmware(config, banks, settings=None, raw_inputs=(), derivations=None):
     """Discretise and assemble the firmware design of ``config``.
 
     ``banks``: ``{axis: {bank name: FDIBank}}`` (Fly Safe's:
     :func:`codegen.apps.fly_safe.fly_safe_design`); ``settings``:
     :class:`~codegen.discrete.evaluation.FDISettings` (default: the config's ``[fdi]``);
     ``raw_inputs``: readings every axis takes first, in this order
-    (:func:`~codegen.discrete.signal_chain.build_signal_chain`).
+    (:func:`~codegen.discrete.signal_chain.build_signal_chain`);
+    ``derivations``: the application's input-map derivations
+    (:func:`codegen.discrete.input_maps.map_expressions`; Fly Safe's gimbal).
     """
     if settings is None:
         settings = config.required("fdi")
     Ts = _exact_period(config.sample_rate_hz)
     K = tustin_constant(Ts, 2 * math.pi * settings.prewarp_hz if settings.prewarp_hz else None)
-    axes = []
-    maps = _input_maps(settings, list(banks), config.path)
-    for axis, axis_banks in banks.items():
-        adaptive = [settings.residuals[f.name].adaptive for b in axis_banks.values() for f in b
-                    if f.name in settings.residuals
-                    and isinstance(settings.residuals[f.name].adaptive, AdaptiveThreshold)]
-        chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
-                                   settings.align_prefilters, K, settings.method, raw_inputs,
-                                   settings.sensor_dynamics, maps[axis],
-                                   keep=[n for a in adaptive for n in a.signals])
-        if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
-            raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
-                              f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
-        names = [f.name for b in axis_banks.values() for f in b]
-        check_coverage(settings, names, chain.raw_inputs, config.path)
-        check_adaptive(settings, [[f.name for f in b] for b in axis_banks.values()], chain.signals, config.path)
-        bank_designs = []
-        filters = [f for bank in axis_banks.values() for f in bank]
+    filters_of = {axis: [f for bank in axis_banks.values() for f in bank] for axis, axis_banks in banks.items()}
+    maps = map_expressions(settings, list(banks), {a: _parameter_symbols(fs) for a, fs in filters_of.items()},
+                           derivations, config.path)
+    programs, extras = {}, {}
+    for axis, filters in filters_of.items():
         for f in filters:
             if f.order > MAX_SECTION_ORDER:
                 raise DiscretizationError(
                     f"residual {f.name} (spec {list(f.spec)} over {f.model.fault_names}) has order {f.order}; the "
                     f"generated C runs one biquad per residual (order <= {MAX_SECTION_ORDER}): choose a row that "
                     "decouples fewer signals, or a model of lower order")
-        # the on-target update recomputes coefficients from the parameters: only for a bank whose
-        # every row is closed form in them (a numeric row, approximate synthesis, would stay fixed)
+        # the on-target update recomputes coefficients (and the input maps' parameter-dependent
+        # terms) from the parameters: only for a bank whose every row is closed form in them
+        # (a numeric row, approximate synthesis, would stay fixed)
         closed = all(getattr(f, "closed_form", True) for f in filters)
-        program = axis_program(filters, K) if settings.method == "tustin" and closed else None
+        wanted = maps[axis].extras()
+        programs[axis] = axis_program(filters, K, wanted) if settings.method == "tustin" and closed else None
+        extras[axis] = (execute_extras(programs[axis], model_values(filters)) if programs[axis] is not None
+                        else extras_values(wanted, model_values(filters)))
+    axes = []
+    for axis, axis_banks in banks.items():
+        filters, program = filters_of[axis], programs[axis]
+        other = next((a for a in banks if a != axis), None)
+        adaptive = [settings.residuals[f.name].adaptive for b in axis_banks.values() for f in b
+                    if f.name in settings.residuals
+                    and isinstance(settings.residuals[f.name].adaptive, AdaptiveThreshold)]
+        chain = build_signal_chain(axis_banks.values(), config.preprocessing, Ts, settings.analog_inputs,
+                                   settings.align_prefilters, K, settings.method, raw_inputs,
+                                   settings.sensor_dynamics, map_values(maps, axis, other, extras, constant_value),
+                                   keep=[n for a in adaptive for n in a.signals])
+        if len(chain.raw_inputs) > MAX_RAW_INPUTS_PER_AXIS:
+            raise ConfigError(f"{config.path}: axis {axis} reads {len(chain.raw_inputs)} raw inputs; "
+                              f"the status word holds {MAX_RAW_INPUTS_PER_AXIS}")
+        names = [f.name for f in filters]
+        check_coverage(settings, names, chain.raw_inputs, config.path)
+        check_adaptive(settings, [[f.name for f in b] for b in axis_banks.values()], chain.signals, config.path)
+        bank_designs = []
         for bname, bank in axis_banks.items():
             sections = tuple(discretize_filter(f, Ts, settings.method, K) for f in bank)
             if program is not None:     # the emitted table = the on-target update's computation
@@ -177,28 +190,9 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
                           hashlib.sha256(text.encode()).hexdigest(), description=text)
 
 
-def _input_maps(settings, axes, path):
-    """``{axis: {reading: (terms, partner)}}`` of ``[fdi.input_maps]``, every
-    axis on the same ``(p, q)`` sequence (sorted; a term an axis leaves out has
-    c = 0): the C evaluates one term list. A map names every axis; a term with
-    q > 0 (the other axis's reading) needs exactly two axes."""
-    out = {a: {} for a in axes}
-    for reading, spec in settings.input_maps.items():
-        where = f"{path} [fdi.input_maps.{reading}]"
-        per_axis = spec["terms"]
-        if sorted(per_axis) != sorted(axes):
-            raise ConfigError(f"{where}: gives axes {sorted(per_axis)}; the design's axes are {sorted(axes)}")
-        powers = sorted({(p, q) for terms in per_axis.values() for _, p, q in terms})
-        if len(powers) > MAX_MAP_TERMS:
-            raise ConfigError(f"{where}: {len(powers)} distinct terms over the axes; at most {MAX_MAP_TERMS}")
-        if any(q for _, q in powers) and len(axes) != 2:
-            raise ConfigError(f"{where}: a term with q > 0 reads the other axis; the design has {len(axes)} axes, "
-                              "not 2")
-        for axis, terms in per_axis.items():
-            coef = {(p, q): c for c, p, q in terms}
-            out[axis][reading] = (tuple((float(coef.get(pq, 0.0)), pq[0], pq[1]) for pq in powers),
-                                  spec["partner"][axis])
-    return out
+def _parameter_symbols(filters):
+    """``{name: Symbol}`` of the parameters of the filters' models."""
+    return {str(sym): sym for f in filters for sym in f.model.parameters}
 
 
 def _check_partners(axes, path):

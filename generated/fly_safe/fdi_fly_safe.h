@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8
+ *   46bae4245ebeb522fb86506497c9473340484c51bf6e2b085b319789a15b7e7b
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,13 +22,16 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8"
+#define FDI_FLY_SAFE_DIGEST "46bae4245ebeb522fb86506497c9473340484c51bf6e2b085b319789a15b7e7b"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
 #define FDI_FLY_SAFE_N_SIGNALS 15u    /* chain signals per axis (raw first) */
 #define FDI_FLY_SAFE_N_DERIVED 9u    /* derived signals per axis */
 #define FDI_FLY_SAFE_N_TERMS 10u      /* residual terms per axis */
+#define FDI_FLY_SAFE_N_PARTNER_GAINS 2u  /* partner gains an update recomputes, per axis */
+#define FDI_FLY_SAFE_PARTNER_BETA_Y_A 0u  /* partner_gain[]: y_a in the other axis's beta_map */
+#define FDI_FLY_SAFE_PARTNER_BETA_THETA 1u  /* partner_gain[]: theta in the other axis's beta_map */
 #define FDI_FLY_SAFE_N_RESIDUALS 5u  /* residuals per axis */
 #define FDI_FLY_SAFE_N_BANKS 2u      /* banks per axis, one status word each */
 #define FDI_FLY_SAFE_N_INPUTS_TOTAL (FDI_FLY_SAFE_N_AXES * FDI_FLY_SAFE_N_RAW)
@@ -119,6 +122,7 @@ typedef struct {
     float range_lo[FDI_FLY_SAFE_N_RAW];               /* validity range of each raw reading */
     float range_hi[FDI_FLY_SAFE_N_RAW];
     float derived[FDI_FLY_SAFE_N_DERIVED][5];         /* derived signal biquads (input maps: term coefficients) */
+    float partner_gain[FDI_FLY_SAFE_N_PARTNER_GAINS];  /* gains of this axis's readings in the other axis's input maps */
     float term_b[FDI_FLY_SAFE_N_TERMS][3];            /* residual term numerators b0, b1, b2 */
     float res_a[FDI_FLY_SAFE_N_RESIDUALS][2];         /* residual denominators a1, a2 */
     float threshold[FDI_FLY_SAFE_N_RESIDUALS];        /* |r| > threshold counts up (unit of the residual) */
@@ -205,6 +209,9 @@ void fdi_fly_safe_yaw_step(fdi_fly_safe_axis_state_t *st, const float raw[FDI_FL
 /* Input maps read the other axis's held reading of the previous sample: call before
  * the per-axis entry points of a sample (fdi_fly_safe_step calls it itself). */
 void fdi_fly_safe_partners(fdi_fly_safe_axis_state_t axis[FDI_FLY_SAFE_N_AXES]);
+/* The same with the partner gains of a given table (an updated one: fdi_fly_safe_step_with calls it). */
+void fdi_fly_safe_partners_with(const fdi_fly_safe_coefficients_t *coefficients,
+                                fdi_fly_safe_axis_state_t axis[FDI_FLY_SAFE_N_AXES]);
 
 /* Name of fault index `fault` of bank `bank` ("" if out of range). */
 const char *fdi_fly_safe_fault_name(uint32_t bank, uint32_t fault);
