@@ -3,21 +3,29 @@ objects (issue 24, "load once, pass objects"): generate-firmware parsed
 configs/fly_safe.toml nine times (once by the generator, once per
 verification case by the twin) before the Bench object."""
 import collections
-import tomllib
+from pathlib import Path
 
+import codegen.config.bench
+import sim_harness.sim.config
+import tvcfdi.bench
 import tvcfdi.fly_safe_firmware as fw
 from tvcfdi.bench import load_bench
 
+#: the modules that read a bench configuration file, and the name they read it by
+READERS = (codegen.config.bench, sim_harness.sim.config, tvcfdi.bench)
+
 
 def _counting(monkeypatch):
+    """Count the configuration files read by every bench reader, by path."""
     seen = collections.Counter()
-    real = tomllib.load
+    for module in READERS:
+        real = module.read_toml
 
-    def load(fh, **kw):
-        seen[getattr(fh, "name", "?")] += 1
-        return real(fh, **kw)
+        def read(path, *args, _real=real, **kw):
+            seen[str(Path(path))] += 1
+            return _real(path, *args, **kw)
 
-    monkeypatch.setattr(tomllib, "load", load)
+        monkeypatch.setattr(module, "read_toml", read)
     return seen
 
 

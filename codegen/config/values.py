@@ -89,16 +89,25 @@ def known_keys(tab, keys, where):
         raise ConfigError(f"{where}: unknown key(s) {unknown}; expected {list(keys)}")
 
 
-def read_toml(path):
-    """The parsed TOML file ``path``; every failure a :class:`ConfigError` naming it."""
+def read_toml(path, what="configuration", error=ConfigError, max_bytes=None):
+    """The parsed TOML file ``path`` (a ``what`` file); every failure an
+    ``error`` whose message starts with the path. ``max_bytes``: refuse a
+    larger file without reading it whole (model files: a size bound)."""
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            raw = fh.read() if max_bytes is None else fh.read(max_bytes + 1)
+        if max_bytes is not None and len(raw) > max_bytes:
+            raise error(f"{path}: larger than {max_bytes // 1024} KiB; a {what} file is a short TOML text")
+        return tomllib.loads(raw.decode("utf-8"))
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such configuration file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}); a configuration is TOML") from None
+        raise error(f"{path}: no such {what} file") from None
     except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory, not a configuration file") from None
+        raise error(f"{path}: is a directory, not a {what} file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not a UTF-8 text file (byte {exc.start}); a {what} is TOML") from None
+    except RecursionError:
+        raise error(f"{path}: nested too deeply to read as TOML") from None

@@ -25,12 +25,11 @@ from __future__ import annotations
 import keyword
 import math
 import re
-import tomllib
 from pathlib import Path
 
 import sympy as sp
 
-from codegen.config import MAGNITUDE_RANGE, finite_number
+from codegen.config import MAGNITUDE_RANGE, finite_number, read_toml
 from codegen.fdi import expressions
 from codegen.fdi.expressions import suggest as _suggest
 from codegen.fdi.model import FDIModel, ModelError, Parameter, Signal
@@ -72,25 +71,7 @@ def load_model_file(path) -> FDIModel:
     the file name and names the offending table and field.
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_FILE_BYTES + 1)
-        if len(raw) > MAX_FILE_BYTES:
-            raise ModelError(f"{path}: larger than {MAX_FILE_BYTES // 1024} KiB; a model file is a short "
-                             "TOML text (model size)")
-        data = tomllib.loads(raw.decode("utf-8"))
-    except FileNotFoundError:
-        raise ModelError(f"{path}: no such model file") from None
-    except IsADirectoryError:
-        raise ModelError(f"{path}: a directory, not a model file") from None
-    except OSError as exc:
-        raise ModelError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelError(f"{path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ModelError(f"{path}: not a UTF-8 text file (byte {exc.start}); a model file is TOML") from None
-    except RecursionError:
-        raise ModelError(f"{path}: nested too deeply to read as TOML (model size)") from None
+    data = read_toml(path, "model", ModelError, MAX_FILE_BYTES)
     return parse_model(data, str(path))
 
 

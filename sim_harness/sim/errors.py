@@ -56,7 +56,9 @@ def checked_number(value, error, positive=False, magnitude=None):
 
 def read_toml(path, error: type[InputFileError]) -> dict:
     """Parse a TOML file; a missing file or a syntax error raises ``error``
-    naming the file (field ``<file>`` or ``<syntax>``)."""
+    naming the file (field ``<file>`` or ``<syntax>``). The twin imports
+    nothing of the generator (docs/architecture.md), so it keeps this one
+    read of its own; the generator's is :func:`codegen.config.values.read_toml`."""
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
@@ -68,3 +70,5 @@ def read_toml(path, error: type[InputFileError]) -> dict:
         raise error(path, "<syntax>", str(exc)) from None
     except UnicodeDecodeError as exc:
         raise error(path, "<file>", f"not a UTF-8 text file (byte {exc.start}); expected TOML") from None
+    except OSError as exc:
+        raise error(path, "<file>", f"cannot read ({exc.strerror or exc})") from None
