@@ -144,7 +144,7 @@ def test_cli_reference(tmp_path, capsys):
     assert [f["method"] for f in bank["filters"]] == ["model-matching"] * 2
     assert bank["filters"][1]["Rf"] == ["0", "3/(s + 3)"]
     for argv, words in ((["--reference", "[[1, 0]]"], "at s = 0"),
-                        (["--reference", '[["1/(", 0]]'], "cannot read"),
+                        (["--reference", '[["1/(", 0]]'], "row 0 entry 0: cannot parse"),
                         (["--reference", "[[1, 0]]", "--spec", "[[1, 0]]"], "no --spec"),
                         (["--reference", "{}"], "expected a list of rows")):
         code = main(["synthesize", str(path)] + argv)
