@@ -114,7 +114,7 @@ def test_program_matches_exact_tustin_on_random_parameters(design, cfg):
     filters = {f.name: f for f in _filters(cfg, ax.name, "power_stage") + _filters(cfg, ax.name, "mechanical")}
     for _ in range(5):
         values = perturbed(cfg, ax.name, rng)
-        out = coefficients.run(ax.update, values)
+        out = coefficients.execute(ax.update, values)
         for name, (b, a) in out.items():
             f = filters[name]
             subs = {sym: sp.Rational(repr(values[str(sym)])) if str(sym) in values else par.value
