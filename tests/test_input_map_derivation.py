@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.apps.gimbal import stroke_map
+from codegen.discrete.gimbal import stroke_map
 from codegen.c import update
 from codegen.c.build_rules import FLAGS
 from codegen.config import ConfigError, load_config

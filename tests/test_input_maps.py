@@ -10,7 +10,7 @@ import sympy as sp
 from config_edits import assert_config_refused
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.apps.gimbal import stroke_map
+from codegen.discrete.gimbal import stroke_map
 from codegen.config import ConfigError, load_config
 from tvcfdi.fly_safe_firmware import main as generate_firmware
 from sim_harness.sim.config import load_config as load_sim_config

@@ -155,7 +155,7 @@ def test_a_stage_left_by_sigkill_is_removed_by_the_next_run(tmp_path):
 def test_ctrl_c_prints_one_line(tmp_path, monkeypatch, capsys):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
-    monkeypatch.setattr(fw, "generate", interrupted)
+    monkeypatch.setattr(fw, "generate_fly_safe", interrupted)
     assert fw.main(["--out", str(tmp_path / "o")]) == 130
     err = capsys.readouterr().err
     assert err.strip() == "generate-firmware: interrupted"

@@ -20,7 +20,6 @@ import argparse
 import sys
 
 from codegen.apps.fly_safe import fly_safe_banks, sketch_files
-from codegen.apps.gimbal import DERIVATIONS
 from codegen.c.build import ROOT, FirmwareError
 from codegen.c.output import OutputError, check_writable
 from codegen.config import ConfigError
@@ -45,7 +44,7 @@ def generate_fly_safe(bench=None, out=None, cases=None, log=print, arith="float3
     check_writable(out)                  # refuse a user's directory before any work
     bench = load_bench(bench)
     return pipeline.generate(bench.config, fly_safe_banks(bench.config), out, cases=bench_cases(bench.twin, cases),
-                             arith=arith, app_files=sketch_files, derivations=DERIVATIONS, log=log)
+                             arith=arith, app_files=sketch_files, log=log)
 
 
 def format_summary(s):

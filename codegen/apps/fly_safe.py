@@ -32,7 +32,6 @@ import sympy as sp
 
 from codegen.c.float32 import c_float, c_identifier
 from codegen.config import AXIS_PARAMETERS
-from codegen.apps.gimbal import DERIVATIONS
 from codegen.discrete.design import design_firmware
 from codegen.fdi.model import FDIModel, Parameter, Signal
 from codegen.fdi.synthesis import synthesize
@@ -225,4 +224,4 @@ def fly_safe_design(config, settings=None):
     """The Fly Safe firmware design of ``config``: :func:`~codegen.discrete.design.design_firmware`
     of :func:`fly_safe_banks` with the gimbal's input-map derivation (``settings``:
     default the config's ``[fdi]``)."""
-    return design_firmware(config, fly_safe_banks(config), settings, derivations=DERIVATIONS)
+    return design_firmware(config, fly_safe_banks(config), settings)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from codegen.config.axes import parse_axes
-from codegen.config.fdi import FDISettings, parse_fdi
+from codegen.config.fdi import FDISettings, check_map_axes, parse_fdi
 from codegen.config.fixedpoint import FixedSettings, parse_fixedpoint
 from codegen.config.frames import FrameSpec, parse_frames
 from codegen.config.values import ConfigError, below_nyquist, finite_positive, read_toml, sample_rate, table
@@ -95,10 +95,13 @@ def parse_config(data, path) -> BenchConfig:
     axes = parse_axes(data, where)
     meta = data.get("meta", {})
     sensors = data.get("sensors", {})
+    fdi = parse_fdi(data["fdi"], f"{where} [fdi]", rate) if "fdi" in data else None
+    if fdi is not None:
+        check_map_axes(fdi, axes, f"{where} [fdi]")
     return BenchConfig(
         name=str(meta.get("name", path.stem)), path=path, sample_rate_hz=rate, preprocessing=prep, axes=axes,
         raw=data,
-        fdi=parse_fdi(data["fdi"], f"{where} [fdi]", rate) if "fdi" in data else None,
+        fdi=fdi,
         fixedpoint=(parse_fixedpoint(data["fixedpoint"], f"{where} [fixedpoint]",
                                      sensors if isinstance(sensors, dict) else {})
                     if "fixedpoint" in data else None),

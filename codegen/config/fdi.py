@@ -292,6 +292,16 @@ def parse_fdi(fdi, where, rate_hz=None, inhibit_required=True):
     return settings
 
 
+def check_map_axes(settings, axes, where):
+    """Every ``partner.<axis>`` of ``settings.input_maps`` names one of ``axes``
+    (``where``: "file [fdi]"); a map's own terms are checked by the design."""
+    for reading, spec in settings.input_maps.items():
+        for axis in spec["partner"]:
+            if axis not in axes:
+                raise ConfigError(f"{where}.input_maps.{reading}.partner.{axis}: no terms for axis {axis!r}; "
+                                  f"the axes are {sorted(axes)}")
+
+
 def check_rate(settings, rate_hz, where):
     """The frequencies of ``settings`` below the Nyquist frequency of ``rate_hz``
     (Hz) and every sensor delay at least one sample."""
@@ -422,7 +432,7 @@ def _input_maps(tab, where):
     text in the axis's identified parameters) or derived in code:
     ``derive = "<name>"`` with ``geometry = { <constant> = number, ... }``, the
     derivation an application supplies (Fly Safe: ``"gimbal_stroke"``,
-    :func:`codegen.apps.gimbal.stroke_map`), evaluated at each axis's identified
+    :func:`codegen.discrete.gimbal.stroke_map`), evaluated at each axis's identified
     parameters by the generator and by the on-target update. ``o``, the
     partner, is formed from the other axis's held readings:
     ``partner.<axis> = { name = gain, ... }`` with one reading (``o = gain x``)

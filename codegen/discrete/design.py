@@ -26,6 +26,7 @@ from codegen.discrete.coefficients import (axis_program, canonical_sections, con
 from codegen.discrete.discretize import DiscretizationError, discretize_filter, tustin_constant
 from codegen.discrete.evaluation import (MAX_RAW_INPUTS_PER_AXIS, check_adaptive, check_coverage,
                                          decision_logic)
+from codegen.discrete.gimbal import DERIVATIONS
 from codegen.discrete.input_maps import map_expressions, map_values
 from codegen.discrete.signal_chain import build_signal_chain
 from codegen.fdi.analysis import decision_table
@@ -120,8 +121,9 @@ def design_firmware(config, banks, settings=None, raw_inputs=(), derivations=Non
     :class:`~codegen.discrete.evaluation.FDISettings` (default: the config's ``[fdi]``);
     ``raw_inputs``: readings every axis takes first, in this order
     (:func:`~codegen.discrete.signal_chain.build_signal_chain`);
-    ``derivations``: the application's input-map derivations
-    (:func:`codegen.discrete.input_maps.map_expressions`; Fly Safe's gimbal).
+    ``derivations``: the input-map derivations a ``derive = "<name>"`` may
+    name (:func:`codegen.discrete.input_maps.map_expressions`; default: the
+    built-in ones, :data:`codegen.discrete.gimbal.DERIVATIONS`).
     """
     if settings is None:
         settings = config.required("fdi")
@@ -129,7 +131,7 @@ def design_firmware(config, banks, settings=None, raw_inputs=(), derivations=Non
     K = tustin_constant(Ts, 2 * math.pi * settings.prewarp_hz if settings.prewarp_hz else None)
     filters_of = {axis: [f for bank in axis_banks.values() for f in bank] for axis, axis_banks in banks.items()}
     maps = map_expressions(settings, list(banks), {a: _parameter_symbols(fs) for a, fs in filters_of.items()},
-                           derivations, config.path)
+                           DERIVATIONS if derivations is None else derivations, config.path)
     programs, extras = {}, {}
     for axis, filters in filters_of.items():
         for f in filters:

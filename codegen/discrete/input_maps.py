@@ -7,7 +7,7 @@ coefficients ``c_k`` nor the partner gains are copied numbers when they follow
 from the physics: a ``[fdi.input_maps]`` entry gives them
 
 * derived in code (``derive = "<name>"``, ``geometry = {...}``): the
-  application's derivation (Fly Safe: :func:`codegen.apps.gimbal.stroke_terms`)
+  built-in derivation (the TVC gimbal: :func:`codegen.discrete.gimbal.stroke_terms`)
   returns each axis's terms as sympy expressions of that axis's parameter
   symbols and the exact geometry;
 * or written out, each a number or an expression text in the axis's
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from codegen.config import ConfigError
-from codegen.config.fdi import MAX_MAP_TERMS
+from codegen.config.fdi import MAX_MAP_TERMS, check_map_axes
 from codegen.fdi.expressions import ExpressionError, parse_expression
 
 #: program output names: ``map:<reading>:<term>`` and ``partner:<reading>:<k>``
@@ -67,6 +67,7 @@ def map_expressions(settings, axes, symbols, derivations, path):
     same ``(p, q)`` sequence (sorted; a term an axis leaves out has c = 0):
     the C evaluates one term list. A map names every axis; a term with q > 0
     (the other axis's reading) needs exactly two axes."""
+    check_map_axes(settings, axes, f"{path} [fdi]")
     out = {a: AxisMaps({}, {}) for a in axes}
     for reading, spec in settings.input_maps.items():
         where = f"{path} [fdi.input_maps.{reading}]"

@@ -56,5 +56,5 @@ def stroke_terms(axis, symbols, geometry):
     return stroke_map(axis, symbols["L_a"], geometry["h"], geometry["l_0"])
 
 
-#: the input-map derivations of the Fly Safe application, by their configuration name
+#: the built-in input-map derivations, by their configuration name ([fdi.input_maps.<reading>] derive)
 DERIVATIONS = {"gimbal_stroke": stroke_terms}
