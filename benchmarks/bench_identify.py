@@ -21,7 +21,7 @@ import numpy as np
 from scipy import signal
 
 from codegen.identify import estimators as idf
-from sim_harness.verify import identification as ident
+from tvcfdi.identification import experiments as ident
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 

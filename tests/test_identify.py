@@ -18,7 +18,7 @@ from tvcfdi.main import main
 from codegen.config import load_config
 from codegen.identify import estimators as idf
 from sim_harness.sim.config import load_config as sim_config
-from sim_harness.verify import identification as ident
+from tvcfdi.identification import experiments as ident
 
 HELD = {"axes.pitch.bench.friction_presliding_rad": 1e-5}
 

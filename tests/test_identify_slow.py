@@ -8,7 +8,7 @@ from test_identify import _identify_to
 from tvcfdi import fly_safe_firmware as fw
 from codegen.config import load_config
 from sim_harness.sim.simulator import simulate
-from sim_harness.verify import identification as ident
+from tvcfdi.identification import experiments as ident
 
 
 def test_residual_rms_full_experiments_and_firmware(tmp_path):

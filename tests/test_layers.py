@@ -28,7 +28,7 @@ PACKAGES = ("codegen", "sim_harness", "tvcfdi")
 PACKAGE_ALLOWED = {"codegen": {"codegen"}, "sim_harness": {"codegen", "sim_harness"},
                    "tvcfdi": {"codegen", "sim_harness", "tvcfdi"}}
 #: project modules that may be imported inside a function, and why
-LAZY = {"sim_harness.sim.plots": "imports matplotlib"}
+LAZY = {"tvcfdi.plots": "imports matplotlib"}
 GENERATOR = {"config", "fdi", "discrete", "c", "apps", "identify"}
 ALLOWED = {
     "config": {"config"},

@@ -7,7 +7,6 @@ import pytest
 
 import sim_harness as sh
 from tvcfdi import simulate as cli
-from sim_harness.sim import plots
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -20,11 +19,13 @@ def run_cli(argv):
 def test_simulate_writes_log_and_figures(tmp_path, capsys):
     rc = run_cli(["--experiment", "sine", "--scenario", str(ROOT / "scenarios" / "ma_beta_then_ya.toml"),
                   "--duration", "0.5", "--seed", "4", "--out", str(tmp_path), "--no-progress",
-                  "--set", "simulator.disturbances.pulse_rate_hz=0.0", "--param", "amplitude_deg=2.0"])
+                  "--set", "simulator.disturbances.pulse_rate_hz=0.0", "--param", "amplitude_deg=2.0",
+                  "--format", "parquet,npz,csv"])
     assert rc == 0
     npz = tmp_path / "sine-ma_beta_then_ya.npz"
     csv = tmp_path / "sine-ma_beta_then_ya.csv"
-    log = sh.load_log(npz)
+    log = sh.load_log(tmp_path / "sine-ma_beta_then_ya.parquet")
+    assert all(np.array_equal(log[c], sh.load_log(npz)[c]) for c in log.keys())
     assert log.meta["seed"] == 4 and log.meta["scenario"] == "ma_beta_then_ya"
     assert len(log) == 1000 and csv.stat().st_size > 0
     assert log.meta["profile_params"]["amplitude_deg"] == 2.0
@@ -64,25 +65,23 @@ def test_bad_inputs_give_a_clear_error(tmp_path, capsys, argv, needle):
             assert a in err   # names the file
 
 
-def test_residual_hook_adds_panels_with_faults_shaded():
-    scen = {"fault": [
-        {"axis": "pitch", "signal": "beta", "type": "bias", "magnitude": 0.03, "start_s": 0.1, "stop_s": 0.2},
-        {"axis": "pitch", "signal": "y_a", "type": "bias", "magnitude": 0.015, "start_s": 0.15},
-        {"axis": "pitch", "signal": "theta", "type": "bias", "magnitude": 1.0, "start_s": 5.0}]}
-    log = sh.simulate(experiment="sine", scenario=scen, duration=0.3, progress=False)
-    fw = log.firmware_view()
-    r = {"r2_MA": fw["pitch.beta"] - 0.0, "r3_MA": log["pitch.y_a"] - 2.1e-3 * log["pitch.theta"]}
-    fig = plots.plot_mechanical(log, "pitch", residuals=r)
-    axes = fig.get_axes()
-    assert len(axes) == 5 and axes[3].get_ylabel() == "r2_MA"
-    assert len(axes[3].lines[0].get_xdata()) == fw["time"].size
-    assert len(axes[4].lines[0].get_xdata()) == len(log)
-    with pytest.raises(ValueError, match="matches neither"):
-        plots.plot_power_stage(log, "pitch", residuals={"bad": np.zeros(7)})
-    # the two faults inside the run are shaded over their windows, the later one not at all
-    spans = sorted(p.get_x() for p in axes[0].patches)
-    assert spans == pytest.approx([0.1, 0.15])
-    widths = sorted(p.get_width() for p in axes[0].patches)
-    assert widths == pytest.approx([0.1, log.time[-1] - 0.15])
-    import matplotlib.pyplot as plt
-    plt.close("all")
+def test_simulate_never_overwrites_a_users_file(tmp_path, capsys):
+    """Issue 23 item 12: a user's DIR/step.csv survives; DIR is refused (exit 2), nothing written."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "step.csv").write_text("my own data\n")
+    rc = run_cli(["--experiment", "step", "--duration", "0.05", "--out", str(out), "--format", "csv",
+                  "--no-plots", "--no-progress"])
+    assert rc == 2 and "did not create (step.csv)" in capsys.readouterr().err
+    assert (out / "step.csv").read_text() == "my own data\n" and sorted(p.name for p in out.iterdir()) == ["step.csv"]
+
+
+def test_simulate_adds_runs_beside_its_earlier_ones(tmp_path):
+    out = tmp_path / "o"
+    for exp in ("step", "sine"):
+        assert run_cli(["--experiment", exp, "--duration", "0.05", "--out", str(out), "--no-plots",
+                        "--no-progress"]) == 0
+    assert {p.name for p in out.iterdir()} == {".tvcfdi-output", "step.parquet", "sine.parquet"}
+    assert run_cli(["--experiment", "step", "--duration", "0.1", "--out", str(out), "--no-plots",
+                    "--no-progress"]) == 0     # its own file is replaced
+    assert len(sh.load_log(out / "step.parquet")) == 200

@@ -23,7 +23,7 @@ from codegen.c.build import ACCURACY_LIMIT, ROOT, FirmwareError
 from codegen.c.output import OutputError, check_writable
 from codegen.config import ConfigError, load_config
 from codegen.discrete.discretize import DiscretizationError
-from tvcfdi.console import entry_point
+from tvcfdi.console import entry_point, version
 from tvcfdi.fly_safe_firmware_q31 import DEFAULT_OUT_Q31, format_fixed_summary, generate_fixed
 from sim_harness.verify.equivalence import bench_cases
 
@@ -76,16 +76,19 @@ def main(argv=None):
     parser.add_argument("--config", help="bench configuration TOML (default: configs/fly_safe.toml)")
     parser.add_argument("--out", default=None, help="output directory (default: generated/fly_safe, "
                         "generated/fly_safe_q31 with --arith q31)")
-    parser.add_argument("--arith", choices=("float32", "q31", "q15"), default="float32",
+    parser.add_argument("--arith", choices=pipeline.ARITHMETICS, default="float32",
                         help="arithmetic of the generated C (default float32; q31: docs/fixedpoint.md)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    parser.add_argument("--version", action="version", version=f"generate-firmware {version()}")
     args = parser.parse_args(argv)
+    log = (lambda m: None) if args.no_progress else (lambda m: print(m, file=sys.stderr))
     fmt = format_summary
     try:
         if args.arith == "float32":
-            summary = generate(args.config, args.out or DEFAULT_OUT, log=lambda m: print(m, file=sys.stderr))
+            summary = generate(args.config, args.out or DEFAULT_OUT, log=log)
         else:
             summary = generate_fixed(args.config, args.out or DEFAULT_OUT_Q31, arith=args.arith,
-                                     log=lambda m: print(m, file=sys.stderr))
+                                     log=log)
             fmt = format_fixed_summary
     except (ConfigError, DiscretizationError) as exc:
         print(f"generate-firmware: configuration error: {exc}", file=sys.stderr)

@@ -1,13 +1,9 @@
 """``tvcfdi simulate``: run the bench twin, write the log and the figures.
 
-Wired into the ``tvcfdi`` console script by the lead as::
-
-    sub = subparsers.add_parser("simulate", help=...)
-    tvcfdi.simulate.add_arguments(sub)
-    sub.set_defaults(func=tvcfdi.simulate.run)
-
 ``run(args)`` returns the exit code: 0 on success, 2 for a bad input file
-(the message names the file and the field), 1 for a simulation failure.
+(the message names the file and the field) or an output directory the tool
+did not create (:mod:`codegen.c.output`: files are added beside the earlier
+runs of this command, a user's file is never replaced), 1 for a simulation failure.
 """
 from __future__ import annotations
 
@@ -17,15 +13,21 @@ import tomllib
 from pathlib import Path
 
 from codegen.apps.fly_safe import fly_safe_design
+from codegen.c.output import OutputError, check_writable, staged_output
 from codegen.config import load_config
 from sim_harness.sim.config import load_config as load_sim_config
 from sim_harness.sim.errors import InputFileError
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
-from sim_harness.verify.reference import residual_traces
-from tvcfdi.console import entry_point
+from sim_harness.verify.reference import firmware_inputs
+from tvcfdi.console import entry_point, input_error
+from tvcfdi.fdi_run import reference_run
 
-DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
+DESCRIPTION = ("Simulate the Fly Safe TVC bench: writes <out>/<name>.parquet (docs/log-format.md; npz, csv "
+               "with --format) and PNG figures of the signals and of the FDI's residuals over their "
+               "thresholds with each bank's verdict.")
+TOOL = "tvcfdi simulate"
+LOG_FORMATS = ("parquet", "npz", "csv")
 
 
 def seed_type(text: str) -> int:
@@ -46,12 +48,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                              "default: the scenario's, else sine")
     parser.add_argument("--scenario", "-s", default=None, help="fault scenario TOML file (see scenarios/)")
     parser.add_argument("--config", "-c", default=None, help="bench configuration TOML (default: configs/fly_safe.toml)")
-    parser.add_argument("--out", "-o", default="out/sim", help="output directory (default: out/sim)")
+    parser.add_argument("--out", "-o", default="out/sim",
+                        help="output directory: new, empty, or written by this command (default: out/sim)")
     parser.add_argument("--name", default=None, help="base name of the log files (default: experiment[-scenario])")
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of all noise and disturbances (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
     parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
-    parser.add_argument("--format", default="npz,csv", help="log formats, comma-separated: npz, csv (default both)")
+    parser.add_argument("--format", default="parquet",
+                        help="log formats, comma-separated: parquet, npz, csv (default parquet)")
     parser.add_argument("--param", dest="profile_params", action="append", default=[], metavar="NAME=VALUE",
                         help="experiment generator parameter, e.g. amplitude_deg=3 or amplitudes_deg=[1,2,4]; repeatable")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -59,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                              "(VALUE is a TOML literal); repeatable")
     parser.add_argument("--no-plots", action="store_true", help="do not write figures")
     parser.add_argument("--no-residuals", action="store_true",
-                        help="do not synthesise the configuration's FDI bank to plot its residuals")
+                        help="do not run the configuration's FDI to plot its residuals")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -79,9 +83,10 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim_harness.sim import plots  # lazy: matplotlib, only when a run is plotted
+    from tvcfdi import plots  # lazy: matplotlib, only when a run is plotted
 
     try:
+        check_writable(args.out)
         overrides = parse_assignments(args.overrides, "--set")
         unknown = load_sim_config(args.config).unknown_keys(overrides)
         if unknown:
@@ -90,25 +95,29 @@ def run(args: argparse.Namespace) -> int:
                           for k, v in parse_assignments(args.profile_params, "--param").items()}
         formats = [f.strip() for f in args.format.split(",") if f.strip()]
         for f in formats:
-            if f not in ("npz", "csv"):
-                raise InputFileError("--format", f, "must be npz or csv")
+            if f not in LOG_FORMATS:
+                raise InputFileError("--format", f, f"must be one of {', '.join(LOG_FORMATS)}")
         log = simulate(args.config, experiment=args.experiment, scenario=args.scenario, seed=args.seed,
                        duration=args.duration, progress=False if args.no_progress else None, overrides=overrides,
                        profile_params=profile_params,
                        axes=tuple(a.strip() for a in args.axes.split(",") if a.strip()))
-    except InputFileError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except (InputFileError, OutputError) as exc:
+        return input_error(TOOL, exc)
     except (FloatingPointError, RuntimeError) as exc:
-        print(f"error: simulation failed: {exc}", file=sys.stderr)
+        print(f"{TOOL}: error: simulation failed: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     name = args.name or "-".join(x for x in (Path(str(log.meta["experiment"])).stem, log.meta["scenario"]) if x)
-    written = [log.save(out / f"{name}.{f}") for f in formats]
-    if not args.no_plots:
-        written += plots.plot_run(log, out / f"{name}_figures",
-                                  None if args.no_residuals else _residuals(args.config, log))
+    try:
+        with staged_output(out, TOOL, keep_others=True) as tmp:
+            for f in formats:
+                log.save(tmp / f"{name}.{f}")
+            if not args.no_plots:
+                plots.write_run_figures(log, tmp / f"{name}_figures",
+                                        None if args.no_residuals else fdi_of_log(args.config, log))
+    except OutputError as exc:
+        return input_error(TOOL, exc)
+    written = [out / f"{name}.{f}" for f in formats] + ([] if args.no_plots else [out / f"{name}_figures"])
     print(f"simulated {log.meta['duration_s']:.3f} s of {log.meta['experiment']}"
           + (f" with scenario {log.meta['scenario']} ({log.meta['fault_mode']})" if log.meta["scenario"] else "")
           + f", seed {log.meta['seed']}")
@@ -117,10 +126,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _residuals(config_path, log):
-    """Residuals of the configuration's generated FDI design on the log (the
-    synthesis and firmware design come from codegen; the plant stays ours)."""
-    return residual_traces(fly_safe_design(load_config(config_path)), log)
+def fdi_of_log(config_path, log, design=None):
+    """The configuration's FDI (its bit-exact float32 reference) on a twin's
+    log, as a :class:`~tvcfdi.fdi_run.FdiRun` at the log's 1 kHz tick times:
+    residuals, adaptive threshold traces and status words."""
+    design = design or fly_safe_design(load_config(config_path))
+    ticks = log.time[log["tick"].astype(bool)]
+    return reference_run(design, firmware_inputs(design, log), ticks)
 
 
 @entry_point("tvcfdi simulate")

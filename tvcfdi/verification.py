@@ -3,16 +3,29 @@ experiment, send the sensor samples to the FDI over the chosen transport
 (direct ctypes call, CAN, or serial to a host program or to the emulated
 Cortex-M7), and check that the residuals and status words that come back
 are bit-identical to the direct host call and the float32 reference.
-Prints the result and the frame statistics; exit 0 only if equivalent."""
+Prints the result and the frame statistics; exit 0 only if equivalent.
+With --plot DIR, draws what came back over the link: each residual in its
+unit over its threshold (fixed or adaptive), and each bank's verdict."""
 from __future__ import annotations
 
 import sys
+import time
 
-from tvcfdi.simulate import seed_type
+import numpy as np
+
+from codegen.apps.fly_safe import fly_safe_design
+from codegen.c.output import check_writable, staged_output
+from codegen.config import load_config
+from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import DeviceError
+from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
 from sim_harness.verify.transports.build import BuildError
 from sim_harness.verify.transports.links import TransportError
-from sim_harness.verify.transports.verify import verify
+from sim_harness.verify.transports.verify import check_route, verify_inputs
+from tvcfdi.fdi_run import FdiRun
+from tvcfdi.simulate import seed_type
+
+TOOL = "tvcfdi verify"
 
 
 def add_arguments(parser):
@@ -38,21 +51,57 @@ def add_arguments(parser):
                              "Authentication); never a file in the repository")
     parser.add_argument("--freshness", type=int, default=1,
                         help="first freshness value to send: above the last a device that ran before took")
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write figures of the outputs that came back (new, empty or written by this "
+                             "command)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress on stderr")
+
+
+def received_run(design, run, inputs, log):
+    """What came back over the link as an :class:`~tvcfdi.fdi_run.FdiRun` at
+    the log's tick times; thresholds from the float32 reference's chain signals
+    (the C's own, bit for bit, when the run is equivalent)."""
+    ticks = log.time[log["tick"].astype(bool)]
+    ref = run_float32(design, inputs)
+    return FdiRun(design, ticks, np.asarray(run.residuals, np.float32), np.asarray(run.status, np.uint32),
+                  threshold_traces(design, ref.signals))
 
 
 def run(args):
     """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
+    from tvcfdi import plots  # lazy: matplotlib, only with --plot
+
+    started = time.monotonic()
+
+    def progress(message):
+        if not args.no_progress:
+            print(f"{TOOL}: [{time.monotonic() - started:5.1f} s] {message}", file=sys.stderr, flush=True)
+
     options = {}
     secured = dict(key_file=args.key_file, freshness=args.freshness)
     if args.transport == "can":
         options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic, **secured)
     elif args.transport == "serial":
         options = dict({k: v for k, v in (("port", args.port), ("lanes", args.lanes)) if v}, **secured)
+    check_route(args.transport, args.target)
+    if args.plot:
+        check_writable(args.plot)
+    design = fly_safe_design(load_config(args.config))
+    progress(f"simulating {args.experiment}" + (f" with {args.scenario}" if args.scenario else ""))
+    log = simulate(args.config, experiment=args.experiment, scenario=args.scenario, seed=args.seed,
+                   duration=args.duration, progress=False if args.no_progress else None)
+    inputs = firmware_inputs(design, log)
+    progress(f"sending {inputs.shape[0]} samples to the {args.target} target over {args.transport}")
     try:
-        result = verify(args.experiment, args.scenario, args.transport, args.target, args.duration, args.seed,
-                        args.config, **options)
+        result = verify_inputs(inputs, args.transport, args.target, args.config, **options)
     except (TransportError, BuildError, DeviceError) as exc:
-        print(f"tvcfdi verify: error: {exc}", file=sys.stderr)
+        print(f"{TOOL}: error: {exc}", file=sys.stderr)
         return 1
+    progress("compared with the float32 reference and the direct host call")
     print(result.report())
+    if args.plot:
+        fdi = received_run(design, result.run, inputs, log)
+        with staged_output(args.plot, TOOL, keep_others=True) as tmp:
+            plots.write_run_figures(log, tmp, fdi)
+        print(f"  wrote figures to {args.plot}")
     return 0 if result.bit_exact else 1

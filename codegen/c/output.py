@@ -166,12 +166,14 @@ def _raise_on_sigterm(signum, frame):
 
 
 @contextlib.contextmanager
-def staged_output(out, tool="generate-firmware"):
+def staged_output(out, tool="generate-firmware", keep_others=False):
     """Yield a temporary directory; on success its entries become ``out``'s.
 
     ``out`` is checked first (:func:`check_writable`); on success the entries
     listed in the old marker are removed, the new ones moved in and a new
-    marker written. ``out`` itself keeps its inode and mode when it existed;
+    marker written. With ``keep_others`` only the old entries the stage
+    replaces are removed: the others stay, and the marker lists both (a
+    command whose runs add files side by side, such as ``tvcfdi simulate``). ``out`` itself keeps its inode and mode when it existed;
     a new ``out`` gets the mode ``mkdir`` would give it (0777 & ~umask).
     On any failure, or SIGTERM, the stage is removed and ``out`` is untouched.
     """
@@ -189,15 +191,17 @@ def staged_output(out, tool="generate-firmware"):
             yield tmp
             (tmp / _STAGE_MARKER).unlink()
             check_writable(out)          # nothing appeared meanwhile
-            _commit(tmp, out, tool)
+            _commit(tmp, out, tool, keep_others)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
 
 
-def _commit(tmp, out, tool):
+def _commit(tmp, out, tool, keep_others=False):
     entries = sorted(p.name for p in tmp.iterdir())
-    (tmp / MARKER).write_text(_HEADER.format(tool=tool) + "".join(f"{e}\n" for e in entries))
+    kept = sorted((owned_entries(out) or set()) - set(entries)) if keep_others and out.exists() else []
+    kept = [e for e in kept if (out / e).exists() or (out / e).is_symlink()]
+    (tmp / MARKER).write_text(_HEADER.format(tool=tool) + "".join(f"{e}\n" for e in sorted(entries + kept)))
     if not out.exists():
         umask = os.umask(0)
         os.umask(umask)
@@ -206,9 +210,32 @@ def _commit(tmp, out, tool):
         return
     trash = tmp / ".previous"
     trash.mkdir()
-    for name in sorted((owned_entries(out) or set()) | {MARKER}):
+    for name in sorted(((owned_entries(out) or set()) - set(kept)) | {MARKER}):
         if (out / name).exists() or (out / name).is_symlink():
             os.replace(out / name, trash / name)
     for name in entries + [MARKER]:
         os.replace(tmp / name, out / name)
     shutil.rmtree(tmp, ignore_errors=True)
+
+
+def check_own_file(path, header, tool):
+    """Raise :class:`OutputError` unless the file output ``path`` may be
+    written: it does not exist, or it is a regular file whose first line
+    begins with ``header``, what ``tool`` writes first (the one-file form of the
+    marker rule: a user's file is never overwritten)."""
+    path = Path(path)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise OutputError(f"--out {path}: not a regular file; give a new file name, nothing was changed")
+    if not path.exists():
+        parent = next(p for p in path.absolute().parents if p.exists())
+        if not parent.is_dir():
+            raise OutputError(f"--out {path}: {parent} is a file, not a directory")
+        return
+    try:
+        with open(path, "rb") as fh:
+            first = fh.read(len(header.encode())).decode("utf-8", errors="replace")
+    except OSError as exc:
+        raise OutputError(f"--out {path}: cannot read it ({exc.strerror or exc})") from None
+    if first != header:
+        raise OutputError(f"--out {path}: exists and was not written by {tool} (it does not begin with "
+                          f"{header!r}); give a new file name, nothing was changed")

@@ -1,10 +1,9 @@
 """The outputs of an identification: the ``[axes.<axis>.identified]`` TOML
 table with provenance, its splice into a configuration, and the Markdown
-report with one figure per test."""
+report's text (its figures: :mod:`tvcfdi.plots`)."""
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 from codegen.config import AXIS_PARAMETERS
 
@@ -46,19 +45,16 @@ def replace_table(text, header, new_block):
     return text[:m.start()] + new_block + keep.lstrip(" ") + text[end:]
 
 
-def write_report(results, path, values):
-    """Markdown report (estimates with 1-sigma, NRMSE, identifiability, fixed
-    parameters and why) with one PNG per test: measured vs model outputs."""
-    import matplotlib  # lazy: the heavy plotting stack only when a report is written
+#: the report's first line: a later run replaces a report that begins with it, and no other file
+REPORT_HEADER = "# Parameter identification report"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    path = Path(path)
-    fig_dir = path.with_name(path.stem + "_figures")
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    md = ["# Parameter identification report", ""]
-    for r in results:
+def report_markdown(results, values, figures):
+    """The Markdown report: estimates with 1-sigma, NRMSE, identifiability,
+    fixed parameters and why, the written values; ``figures[i]`` the relative
+    path of result ``i``'s figure (measured vs model, zoom, error)."""
+    md = [REPORT_HEADER, "", "Written by `tvcfdi identify`; a later run into the same name replaces it.", ""]
+    for r, figure in zip(results, figures):
         md += [f"## {r.source}: {r.experiment.replace('_', ' ')} test, axis {r.axis}", "",
                "| parameter | value | 1-sigma | unit | status |", "|---|---|---|---|---|"]
         for e in r.estimates.values():
@@ -75,22 +71,7 @@ def write_report(results, path, values):
                "|---" * (len(names) + 1) + "|"]
         md += [f"| {a} | " + " | ".join(f"{corr[i, j]:+.2f}" for j in range(len(names))) + " |"
                for i, a in enumerate(names)]
-        outs = list(r.simulated)
-        fig, axs = plt.subplots(len(outs), 1, figsize=(9, 2.4 * len(outs)), sharex=True, squeeze=False)
-        for ax, o in zip(axs[:, 0], outs):
-            ax.plot(r.time, r.measured[o], lw=0.8, label="measured")
-            ax.plot(r.time, r.simulated[o], lw=0.8, label="model")
-            ax.set_ylabel(o)
-            ax.legend(loc="upper right", fontsize=8)
-        axs[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(f"{r.source}: {r.experiment} (NRMSE "
-                     + ", ".join(f"{k} {100 * v:.1f} %" for k, v in r.nrmse.items()) + ")")
-        fig.tight_layout()
-        png = fig_dir / f"{Path(r.source).stem}_{r.experiment}.png"
-        fig.savefig(png, dpi=90)
-        plt.close(fig)
-        md += ["", f"![{r.experiment}]({fig_dir.name}/{png.name})", ""]
+        md += ["", f"![{r.experiment}: measured and model, a zoom, the error]({figure})", ""]
     md += ["## Parameters written", "", "| parameter | value |", "|---|---|"]
     md += [f"| {n} | {values[n]:.6g} |" for n in AXIS_PARAMETERS]
-    path.write_text("\n".join(md) + "\n")
-    return path
+    return "\n".join(md) + "\n"

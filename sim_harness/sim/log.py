@@ -1,5 +1,6 @@
-"""The simulation log: named columns at the log rate, CSV and NPZ files,
-and the 1 kHz firmware view.  The format is documented in docs/log-format.md.
+"""The simulation log: named columns at the log rate, Parquet (the native
+file, units and descriptions in its schema), NPZ and CSV files, and the 1 kHz
+firmware view.  The format is documented in docs/log-format.md.
 
 Columns are ``time``, ``tick`` and ``<axis>.<signal>``; injected faults are
 ``<axis>.fault.<signal>`` (the deviation added to that reading).  Firmware
@@ -10,7 +11,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import warnings
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -72,6 +72,7 @@ FIRMWARE_SIGNALS = ("i_ref", "i_meas_1", "i_meas_2", "theta", "theta_dot_f", "be
 
 
 def unit_of(column: str) -> str:
+    """SI unit of a log column ("" when the name is not one of the log's signals)."""
     if column == "time":
         return "s"
     if column == "tick":
@@ -80,6 +81,23 @@ def unit_of(column: str) -> str:
     if len(parts) == 3 and parts[1] == "fault":
         return FAULT_UNITS.get(parts[2], "")
     return SIGNALS.get(parts[-1], ("",))[0]
+
+
+def description_of(column: str) -> str:
+    """What a log column holds, in words ("" when the name is not one of the log's signals)."""
+    if column == "time":
+        return "time since the start of the run"
+    if column == "tick":
+        return "the firmware stepped on this row (1 kHz); firmware values are held between"
+    parts = column.split(".")
+    if len(parts) == 3 and parts[1] == "fault":
+        return f"injected fault on {parts[2]}: faulty minus healthy reading (0 outside its window)"
+    return SIGNALS.get(parts[-1], ("", ""))[1]
+
+
+#: the Parquet schema-metadata key of the log's format and ``meta`` (JSON)
+PARQUET_KEY = b"tvcfdi.log"
+SUFFIXES = (".parquet", ".npz", ".csv")
 
 
 @dataclass
@@ -143,12 +161,13 @@ class SimLog:
 
     # -- files -----------------------------------------------------------------
     def save(self, path) -> Path:
-        """Write ``.npz`` (compact, exact) or ``.csv`` by the file suffix,
-        through a temporary file renamed over ``path`` only when complete (an
-        interrupted or failed save leaves the previous file as it was)."""
+        """Write ``.parquet`` (native: exact dtypes, unit and description of
+        every column in the schema), ``.npz`` (exact) or ``.csv`` by the file
+        suffix, through a temporary file renamed over ``path`` only when
+        complete (an interrupted or failed save leaves the previous file as it was)."""
         path = Path(path)
-        if path.suffix not in (".npz", ".csv"):
-            raise ValueError(f"unknown log format {path.suffix!r}: use .npz or .csv")
+        if path.suffix not in SUFFIXES:
+            raise ValueError(f"unknown log format {path.suffix!r}: use {', '.join(SUFFIXES)}")
         tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
         try:
             self._write(tmp)
@@ -159,7 +178,9 @@ class SimLog:
         return path
 
     def _write(self, path):
-        if path.suffix == ".npz":
+        if path.suffix == ".parquet":
+            _write_parquet(self, path)
+        elif path.suffix == ".npz":
             np.savez_compressed(path, __meta__=np.array(json.dumps(self.meta)), **self.columns)
         else:
             names = list(self.columns)
@@ -173,38 +194,140 @@ class SimLog:
 
 
 def load_log(path) -> SimLog:
-    """Read a log written by :meth:`SimLog.save` (``.npz`` or ``.csv``);
-    :class:`~sim_harness.sim.errors.LogError` names the file and what is wrong
-    (not a zip archive, truncated, no ``__meta__``, no data rows, ...)."""
+    """Read a log written by :meth:`SimLog.save` (``.parquet``, ``.npz`` or
+    ``.csv``; a CSV may also be a plain table, its header on the first line
+    that is not a ``#`` comment); :class:`~sim_harness.sim.errors.LogError`
+    names the file and what is wrong, and where (line and column of a bad
+    value, the field of a bad Parquet column, ...)."""
     path = Path(path)
     if path.suffix == ".npz":
         return _load_npz(path)
-    try:
-        with open(path) as fh:
-            first = fh.readline()
-            meta = json.loads(first.split("meta: ", 1)[1]) if "meta: " in first else {}
-            fh.readline()
-            names = next(csv.reader([fh.readline()]), [])
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)    # "input contained no data": refused below
-                data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    except UnicodeDecodeError as exc:
-        raise LogError(path, "<file>", f"not a text CSV log (byte {exc.start})") from None
-    except json.JSONDecodeError as exc:
-        raise LogError(path, "line 1", f"meta is not JSON ({exc.msg})") from None
-    except ValueError as exc:
-        raise LogError(path, "<data>", f"not numeric CSV rows ({exc})") from None
-    if not names:
-        raise LogError(path, "line 3", "no column names (a log has two comment lines, then the header)")
-    if data.shape[0] == 0:
-        raise LogError(path, "<data>", "no data rows after the header")
-    if data.shape[1] != len(names):
-        raise LogError(path, "<data>", f"{data.shape[1]} values per row for {len(names)} columns")
+    if path.suffix == ".parquet":
+        return _load_parquet(path)
+    names, data, meta = read_csv_table(path)
     cols = {}
     for j, n in enumerate(names):
         v = data[:, j]
         unit = unit_of(n)
         cols[n] = v.astype(bool) if unit == "bool" else (v.astype(np.int64) if unit == "count" else v)
+    return SimLog(cols, meta)
+
+
+def read_csv_table(path):
+    """``(names, data (rows, columns) float64, meta)`` of a CSV log: ``#``
+    comment lines first (the simulator's two: meta, units), then the header
+    line, then one numeric row per line. A bad value raises
+    :class:`LogError` naming its line and column."""
+    path = Path(path)
+    meta, header_line = {}, 0
+    try:
+        with open(path, newline="") as fh:
+            lines = fh.read().splitlines()
+    except UnicodeDecodeError as exc:
+        raise LogError(path, "<file>", f"not a text CSV log (byte {exc.start})") from None
+    except IsADirectoryError:
+        raise LogError(path, "<file>", "is a directory") from None
+    except FileNotFoundError:
+        raise LogError(path, "<file>", "no such file") from None
+    while header_line < len(lines) and lines[header_line].startswith("#"):
+        text = lines[header_line]
+        if header_line == 0 and "meta: " in text:
+            try:
+                meta = json.loads(text.split("meta: ", 1)[1])
+            except json.JSONDecodeError as exc:
+                raise LogError(path, "line 1", f"meta is not JSON ({exc.msg})") from None
+            if not isinstance(meta, dict):
+                raise LogError(path, "line 1", "meta is not a JSON object")
+        header_line += 1
+    names = next(csv.reader([lines[header_line]]), []) if header_line < len(lines) else []
+    names = [n.strip() for n in names]
+    where = f"line {header_line + 1}"
+    if not names or not any(names):
+        raise LogError(path, where, "no column names (the header: the first line that is not a # comment)")
+    empty = [j + 1 for j, n in enumerate(names) if not n]
+    if empty:
+        raise LogError(path, where, f"column {empty[0]} has no name")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise LogError(path, where, f"column {dup[0]!r} appears more than once")
+    body = [(number, text) for number, text in enumerate(lines[header_line + 1:], header_line + 2)
+            if text.strip() and not text.startswith("#")]
+    if not body:
+        raise LogError(path, "<data>", "no data rows after the header")
+    try:
+        data = np.loadtxt([text for _, text in body], delimiter=",", ndmin=2)
+    except ValueError:
+        data = None
+    if data is None or data.shape[1] != len(names):
+        for number, text in body:        # name the first bad line and column
+            cells = next(csv.reader([text]))
+            if len(cells) != len(names):
+                raise LogError(path, f"line {number}", f"{len(cells)} values for {len(names)} columns")
+            bad = [j for j, c in enumerate(cells) if not _is_float(c)]
+            if bad:
+                raise LogError(path, f"line {number}, column {names[bad[0]]}",
+                               f"{cells[bad[0]]!r} is not a number")
+        raise LogError(path, "<data>", "not numeric CSV rows")
+    return names, data, meta
+
+
+def _is_float(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _write_parquet(log, path):
+    import pyarrow as pa         # lazy: only a Parquet file needs it
+    import pyarrow.parquet as pq
+
+    fields, arrays = [], []
+    for name, values in log.columns.items():
+        arr = pa.array(np.asarray(values))
+        fields.append(pa.field(name, arr.type, nullable=False,
+                               metadata={"unit": unit_of(name), "description": description_of(name)}))
+        arrays.append(arr)
+    meta = json.dumps({"format": FORMAT_VERSION, "meta": log.meta})
+    schema = pa.schema(fields, metadata={PARQUET_KEY: meta.encode()})
+    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), path, compression="zstd")
+
+
+def _load_parquet(path) -> SimLog:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise LogError(path, "<file>", "no such file") from None
+    except (pa.ArrowException, OSError) as exc:
+        raise LogError(path, "<file>", f"not a readable Parquet file ({exc})") from None
+    raw = (table.schema.metadata or {}).get(PARQUET_KEY)
+    meta = {}
+    if raw is not None:
+        try:
+            head = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise LogError(path, PARQUET_KEY.decode(), f"schema metadata is not JSON ({exc})") from None
+        if not isinstance(head, dict) or not isinstance(head.get("meta", {}), dict):
+            raise LogError(path, PARQUET_KEY.decode(), "schema metadata is not a JSON object with a 'meta' object")
+        if head.get("format", FORMAT_VERSION) != FORMAT_VERSION:
+            raise LogError(path, PARQUET_KEY.decode(), f"log format {head.get('format')!r}; this reader "
+                                                         f"reads format {FORMAT_VERSION}")
+        meta = head.get("meta", {})
+    cols = {}
+    for name, col in zip(table.column_names, table.columns):
+        t = col.type
+        if not (pa.types.is_floating(t) or pa.types.is_integer(t) or pa.types.is_boolean(t)):
+            raise LogError(path, f"column {name}", f"type {t} is not numeric or boolean")
+        if col.null_count:
+            row = int(np.flatnonzero(np.asarray(col.is_null()))[0])
+            raise LogError(path, f"column {name}, row {row}", "missing value (null)")
+        cols[name] = col.to_numpy()
+    if not cols or table.num_rows == 0:
+        raise LogError(path, "<data>", "no columns or no rows")
     return SimLog(cols, meta)
 
 

@@ -479,18 +479,3 @@ def run_float64(design, inputs):
     sig = _signals(design, held, np.float64)
     res, _ = trim_residuals(design, _residuals(design, sig, np.float64), valid, trim_limits(design, np.float64))
     return ReferenceRun(res, None, np.column_stack([sig[k] for k in design.signals]))
-
-
-def residual_traces(design, log):
-    """The firmware's residuals on a simulated log (float32 reference, 1 kHz),
-    grouped for :func:`sim_harness.sim.plots.plot_run`:
-    ``{axis: {bank: {residual: array}}}``."""
-    res = run_float32(design, firmware_inputs(design, log), status=False).residuals
-    out, col = {}, 0
-    for ax in design.axes:
-        for b in ax.banks:
-            for sec in b.sections:
-                out.setdefault(ax.name, {}).setdefault(b.name, {})[sec.name] = res[:, col]
-                col += 1
-    return out
-

@@ -13,6 +13,17 @@ Bad input exits 2 naming the file, the case and the key.
 """
 from __future__ import annotations
 
+CAMPAIGN_DOC = """Run every case of SPEC once per seed: the bench twin simulates, the
+generated C of --config evaluates, on Dask. Results go to DIR (resumable:
+rerun the same command), DIR/summary.json and DIR/report.html
+(docs/campaign-format.md). Bad input exits 2 naming the file, the case and the key."""
+
+THRESHOLDS_DOC = """Design thresholds and persistence from a campaign's fault-free time: run
+SPEC (runs stored in --runs, default FILE.runs/) and write a configuration
+whose [fdi.residuals.*] follow the firmware's up/down-counter rule
+(docs/campaign-format.md). An existing FILE is replaced only if this command
+wrote it. Bad input exits 2 naming the file, the case and the key."""
+
 import dataclasses
 import sys
 from pathlib import Path

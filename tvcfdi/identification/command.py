@@ -1,10 +1,15 @@
 """``tvcfdi identify LOG... --out params.toml``: identify the current loop
 (Eq. 2) and/or the nozzle side of Eq. 4 (theta -> beta, y_a) from bench logs, write a full
 configuration with the new ``[axes.<axis>.identified]`` table (every other
-table copied verbatim from ``--config``, provenance in comments) and a
-Markdown report with PNG plots next to it (``<out stem>_report.md``).
+table copied verbatim from --config, provenance in comments) and a
+Markdown report with PNG plots next to it (<out stem>_report.md and
+<out stem>_report_figures/).
 
-Each LOG is a simulator/bench log (``.npz`` or ``.csv``, docs/log-format.md).
+The tool writes only files it wrote before: an existing --out must begin
+with the line this command writes first, the report likewise, the figures
+directory must be its own (exit 2 otherwise, nothing written).
+
+Each LOG is a simulator/bench log in any format --format reads (docs/log-format.md).
 Which test it is comes from its metadata (``ident_current_loop``,
 ``ident_mechanical``) or ``--test``; otherwise a demand below 1 A means the
 current-loop test. Exit status 2 with a message naming the log and what is
@@ -14,15 +19,22 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
+from codegen.c.output import check_own_file, check_writable, staged_output
 from codegen.config import AXIS_PARAMETERS, DEFAULT_CONFIG, MAGNITUDE_RANGE, finite_positive, load_config
 from codegen.identify.estimators import IdentificationError, identify_current_loop, identify_mechanical
-from codegen.identify.report import identified_table, replace_table, write_report
+from codegen.identify.report import REPORT_HEADER, identified_table, replace_table, report_markdown
 from sim_harness import load_log
 from sim_harness.sim.errors import LogError
+
+TOOL = "tvcfdi identify"
+#: the first line of every parameter file this command writes (its ownership mark)
+HEADER = "# Parameters identified by `tvcfdi identify`"
 
 
 def add_arguments(p):
@@ -35,6 +47,7 @@ def add_arguments(p):
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="known value of a held parameter (k_e, L_a, J_e for the mechanical test; K_p), e.g. --fix k_e=33.85")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
 
 
 def _detect(log, axis, forced):
@@ -68,8 +81,42 @@ def _parse_fix(items):
     return out
 
 
+def _outputs(out, report):
+    """``(report path, figures directory)`` beside ``out``; every one checked
+    writable (:mod:`codegen.c.output`) before anything is read or written."""
+    rep = out.with_name(out.stem + "_report.md")
+    figs = out.with_name(out.stem + "_report_figures")
+    check_own_file(out, HEADER, TOOL)
+    if report:
+        check_own_file(rep, REPORT_HEADER, TOOL)
+        check_writable(figs)
+    return rep, figs
+
+
+def _write_atomic(path, text, check=None):
+    """``text`` into ``path`` through a temporary file (``check(tmp)`` may refuse it first)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        if check is not None:
+            check(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def run(args) -> int:
+    from tvcfdi import plots  # lazy: matplotlib, only when a report is drawn
+
+    started = time.monotonic()
+
+    def progress(message):
+        if not args.no_progress:
+            print(f"{TOOL}: [{time.monotonic() - started:5.1f} s] {message}", file=sys.stderr, flush=True)
+
     cfg_path = Path(args.config) if args.config else DEFAULT_CONFIG
+    out = Path(args.out)
+    rep_path, fig_dir = _outputs(out, not args.no_report)
     cfg = load_config(cfg_path)
     if args.axis not in cfg.axes:
         raise ValueError(f"{cfg_path}: no axis {args.axis!r}; axes: {sorted(cfg.axes)}")
@@ -79,6 +126,7 @@ def run(args) -> int:
     values = dict(prior)
     results = []
     for path in args.logs:
+        progress(f"reading {path}")
         try:
             log = load_log(path)
         except LogError as exc:
@@ -86,6 +134,7 @@ def run(args) -> int:
         except (OSError, ValueError) as exc:
             raise IdentificationError(f"{path}: cannot read the log ({exc})") from None
         test = _detect(log, args.axis, args.test)
+        progress(f"identifying the {test.replace('_', ' ')} test from {Path(path).name} ({len(log)} rows)")
         if test == "current_loop":
             r = identify_current_loop(log, args.axis, prior=prior, source=Path(path).name)
         else:
@@ -96,20 +145,22 @@ def run(args) -> int:
         if not (math.isfinite(v) and v > 0) or (n == "eta" and v > 1):
             raise IdentificationError(f"identified {n} = {v!r} is not a usable value "
                                       f"({'eta must be in (0, 1]' if n == 'eta' else 'must be finite and positive'})")
-    out = Path(args.out)
     text = Path(cfg_path).read_text()
-    header = (f"# Parameters identified by `tvcfdi identify` from {', '.join(Path(p).name for p in args.logs)}\n"
+    header = (f"{HEADER} from {', '.join(Path(p).name for p in args.logs)}\n"
               f"# (axis {args.axis}), starting from {cfg_path}. Everything but [axes.{args.axis}.identified]\n"
               "# is copied from that file.\n")
+    params = header + replace_table(text, f"axes.{args.axis}.identified", identified_table(args.axis, values, results))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    try:                        # checked as a configuration before it replaces anything
-        tmp.write_text(header + replace_table(text, f"axes.{args.axis}.identified",
-                                              identified_table(args.axis, values, results)))
-        load_config(tmp)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    if args.no_report:
+        _write_atomic(out, params, load_config)     # checked as a configuration before it replaces anything
+    else:
+        progress("drawing the report's figures")
+        with staged_output(fig_dir, TOOL) as stage:   # the figures move in only if everything was written
+            names = [f"{Path(r.source).stem}_{r.experiment}.png" for r in results]
+            for r, name in zip(results, names):
+                plots.write_identification_figure(r, stage / name)
+            _write_atomic(out, params, load_config)
+            _write_atomic(rep_path, report_markdown(results, values, [f"{fig_dir.name}/{n}" for n in names]))
     print(f"wrote {out}")
     for r in results:
         print(f"  {r.source}: {r.experiment} test, NRMSE "
@@ -118,6 +169,5 @@ def run(args) -> int:
             if not e.fixed:
                 print(f"    {e.name:4s} = {e.value:.6g} {e.unit} +- {100 * e.rel_std:.2f} %")
     if not args.no_report:
-        rep = write_report(results, out.with_name(out.stem + "_report.md"), values)
-        print(f"wrote {rep}")
+        print(f"wrote {rep_path} and {fig_dir}")
     return 0
