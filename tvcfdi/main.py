@@ -6,6 +6,7 @@
     tvcfdi simulate ...                the bench simulator (sim_harness)
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
     tvcfdi identify LOG... --out F     parameters from bench logs
+    tvcfdi replay LOG --firmware DIR --out OUT   the generated C over a recorded log
 
 MODEL is ``power-stage``, ``mechanical`` (Eq. 4 augmented with Eq. 12),
 ``mechanical-eq15`` or a TOML model file (docs/model-format.md).
@@ -36,6 +37,7 @@ from codegen.fdi.model import ModelError, exact
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
+from tvcfdi import replay as replay_cli
 from tvcfdi import simulate as sim_cli
 from tvcfdi import verification as verify_cli
 
@@ -331,6 +333,21 @@ def cmd_generate(args):
     return 0
 
 
+def cmd_replay(args):
+    """``tvcfdi replay`` (tvcfdi.replay), the model options parsed as ``generate`` parses them."""
+    if args.model is None:
+        if args.spec or args.weak or args.freqs or args.poles:
+            raise ValueError("--spec, --weak, --freqs and --poles describe a model's firmware: give --model")
+        return replay_cli.run(args)
+    if not args.spec:
+        raise ValueError("--model needs --spec (the rows the firmware was generated with)")
+    if args.weak and args.freqs:
+        raise ValueError("--weak and --freqs exclude each other")
+    return replay_cli.run(args, {"model": args.model, "spec": _spec_rows(args.spec, None),
+                                 "freqs": None if args.weak else (_freqs_arg(args.freqs) if args.freqs else (0,)),
+                                 "poles": _poles_arg(args.poles) if args.poles else None})
+
+
 def _faults(bank):
     out = []
     for f in bank:
@@ -430,7 +447,9 @@ def build_parser():
             ("thresholds", "thresholds and persistence from a campaign's fault-free runs", campaign_cli.THRESHOLDS_DOC,
              campaign_cli.add_threshold_arguments, campaign_cli.run_thresholds, raw),
             ("compare", "two campaign summaries side by side (Markdown)", campaign_cli.COMPARE_DOC,
-             campaign_cli.add_compare_arguments, campaign_cli.run_compare, None)):
+             campaign_cli.add_compare_arguments, campaign_cli.run_compare, None),
+            ("replay", "the generated C over a recorded log: Parquet, figures, metrics", replay_cli.__doc__,
+             replay_cli.add_arguments, cmd_replay, raw)):
         p = sub.add_parser(name, help=text, description=plain(doc).strip(),
                            **({"formatter_class": formatter} if formatter else {}))
         add(p)

@@ -392,6 +392,34 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     with ``summary.checked`` carrying the signature and the derivations. ``approximate``:
     None (exact synthesis) or the options of :func:`codegen.fdi.approximate.afd_synthesize`."""
     check_writable(out)
+    p = prepare_model(model_path, spec, freqs=freqs, poles=poles, config_path=config_path, arith=arith,
+                      approximate=approximate)
+    return pipeline.generate(p.config, p.banks, out, cases=p.cases, arith=arith, settings=p.settings,
+                             raw_inputs=p.raw_inputs, tool=TOOL, check=p.check, log=log)
+
+
+@dataclasses.dataclass(frozen=True)
+class PreparedModel:
+    """What :func:`generate_model` hands the pipeline: the configuration with
+    every derived value, the bank, the settings and raw-input order, the
+    verification cases and the signature check."""
+
+    config: object
+    banks: dict
+    settings: object
+    raw_inputs: list
+    cases: object
+    check: object
+
+    def design(self):
+        """The discrete design the pipeline generates (its digest is design.json's)."""
+        return design_firmware(self.config, self.banks, self.settings, self.raw_inputs)
+
+
+def prepare_model(model_path, spec, *, freqs=(0,), poles=None, config_path=None, arith="float32",
+                  approximate=None):
+    """Synthesise, configure and simulate a model as :func:`generate_model` does,
+    up to the pipeline (nothing is written): a :class:`PreparedModel`."""
     model = load_model_file(model_path)
     _check_model(model, spec)
     bank = (synthesize(model, spec, poles, freqs=freqs) if approximate is None
@@ -460,6 +488,5 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
             "noise": dict(cfg.simulation.noise_sigma), "notes": notes,
             "derived_rate": derived_rate}}
 
-    return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],
-                             arith=arith, settings=settings, raw_inputs=raw_names, tool=TOOL,
-                             check=check, log=log)
+    return PreparedModel(cfg, banks, settings, raw_names,
+                         lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases], check)
