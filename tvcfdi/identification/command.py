@@ -29,8 +29,9 @@ from codegen.c.output import check_own_file, check_writable, staged_output
 from codegen.config import AXIS_PARAMETERS, DEFAULT_CONFIG, MAGNITUDE_RANGE, finite_positive, load_config
 from codegen.identify.estimators import IdentificationError, identify_current_loop, identify_mechanical
 from codegen.identify.report import REPORT_HEADER, identified_table, replace_table, report_markdown
-from sim_harness import load_log
 from sim_harness.sim.errors import LogError
+from tvcfdi.logs import add_arguments as add_log_arguments
+from tvcfdi.logs import read_log
 
 TOOL = "tvcfdi identify"
 #: the first line of every parameter file this command writes (its ownership mark)
@@ -38,7 +39,7 @@ HEADER = "# Parameters identified by `tvcfdi identify`"
 
 
 def add_arguments(p):
-    p.add_argument("logs", nargs="+", metavar="LOG", help="identification log(s), .npz or .csv")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="identification log(s), any format --format reads")
     p.add_argument("--out", required=True, help="parameter file to write (a full configuration TOML)")
     p.add_argument("--config", help="configuration to start from (default: configs/fly_safe.toml)")
     p.add_argument("--axis", default="pitch", help="TVC axis the logs exercise (default pitch)")
@@ -47,6 +48,7 @@ def add_arguments(p):
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                    help="known value of a held parameter (k_e, L_a, J_e for the mechanical test; K_p), e.g. --fix k_e=33.85")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown/PNG report")
+    add_log_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
 
 
@@ -128,7 +130,7 @@ def run(args) -> int:
     for path in args.logs:
         progress(f"reading {path}")
         try:
-            log = load_log(path)
+            log = read_log(path, args.format, args.mapping, args.config, args.dbc)
         except LogError as exc:
             raise IdentificationError(f"cannot read the log {exc}") from None
         except (OSError, ValueError) as exc:

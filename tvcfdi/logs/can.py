@@ -126,14 +126,15 @@ def read_can(path, fmt, config=None, dbc=None):
         for j, name in enumerate(spec.inputs):
             cols[f"{axis}.{LOG_COLUMNS.get(name, name)}"] = np.array([rows["input"][s][0][a, j] for s in complete])
     outputs = [rows["output"].get(s) for s in complete]
-    have_outputs = all(o is not None and np.isfinite(o[0]).all() for o in outputs)
+    whole = [o is not None and bool(np.isfinite(o[0]).all()) for o in outputs]
+    have_outputs = all(whole)
     if have_outputs:
         for a, axis in enumerate(spec.axes):
             for j, (name, ctype) in enumerate(spec.output_values):
                 v = np.array([o[0][a, j] for o in outputs])
                 cols[f"{axis}.{name}"] = v.astype(np.uint32) if ctype == "uint32_t" else v
     elif rows["output"]:
-        warnings.warn(f"{path}: FDI outputs for {sum(o is not None for o in outputs)} of {len(complete)} samples: "
+        warnings.warn(f"{path}: FDI outputs for {sum(whole)} of {len(complete)} samples: "
                       "not kept (replay compares only a complete record)")
     rejected = {k: v for k, v in counts.items() if k not in ("frames", "skipped")}
     if rejected or incomplete:
