@@ -126,7 +126,8 @@ def _truncated(path, current_log):
     ("nometa.npz", lambda p, _: np.savez(p, time=np.arange(10.0)), "__meta__"),
     ("empty.npz", lambda p, _: p.write_bytes(b""), "empty, truncated"),
     ("truncated.npz", _truncated, "empty, truncated"),
-    ("header.csv", lambda p, _: p.write_text("time_s,pitch_deg\n"), "no column names"),
+    ("header.csv", lambda p, _: p.write_text("time_s,pitch_deg\n"), "no data rows after the header"),
+    ("noheader.csv", lambda p, _: p.write_text("# only a comment\n"), "no column names"),
     ("nodata.csv", lambda p, _: p.write_text("# tvcfdi simulation log\n# units: s\ntime\n"), "no data rows"),
 ])
 def test_identify_unreadable_log_is_named(tmp_path, capsys, current_log, name, make, needle):

@@ -70,17 +70,18 @@ def test_console_script_help_lists_every_subcommand():
 
 
 def test_simulate_plots_the_generated_residuals(tmp_path, capsys):
-    """tvcfdi simulate runs the configuration's FDI design on the log and adds
-    its residuals to the paper-style figures."""
+    """tvcfdi simulate runs the configuration's FDI on the log (residuals,
+    thresholds, status at the 1 kHz ticks) and adds them to the paper-style figures."""
     from sim_harness import simulate
-    from tvcfdi.simulate import _residuals
+    from tvcfdi.simulate import fdi_of_log
 
     log = simulate(None, experiment="sine", duration=1.0, progress=False)
-    traces = _residuals(None, log)
-    assert set(traces["pitch"]["power_stage"]) == {"r1_PS", "r2_PS"}
-    assert set(traces["pitch"]["mechanical"]) == {"r2_MA", "r3_MA", "r1p_MA"}
+    fdi = fdi_of_log(None, log)
+    names = {(a, b.name): [s.name for s in b.sections] for a, b, _, _ in fdi.banks()}
+    assert names[("pitch", "power_stage")] == ["r1_PS", "r2_PS"]
+    assert names[("pitch", "mechanical")] == ["r2_MA", "r3_MA", "r1p_MA"]
     ticks = int(log["tick"].astype(bool).sum())
-    assert all(len(v) == ticks for v in traces["yaw"]["mechanical"].values())
+    assert fdi.residuals.shape == (ticks, 10) and fdi.status.shape == (ticks, 4)
     code, out, _ = run(["simulate", "--experiment", "sine", "--duration", "1", "--out", str(tmp_path),
                         "--format", "npz", "--no-progress"], capsys)
     assert code == 0 and (tmp_path / "sine_figures" / "mechanical_pitch.png").exists()

@@ -86,13 +86,13 @@ def run(args: argparse.Namespace) -> int:
     from tvcfdi import plots  # lazy: matplotlib, only when a run is plotted
 
     try:
-        check_writable(args.out)
         overrides = parse_assignments(args.overrides, "--set")
         unknown = load_sim_config(args.config).unknown_keys(overrides)
         if unknown:
             raise InputFileError("--set", unknown[0], f"no such key in {args.config or 'configs/fly_safe.toml'}")
         profile_params = {k: (tuple(v) if isinstance(v, list) else v)
                           for k, v in parse_assignments(args.profile_params, "--param").items()}
+        check_writable(args.out)          # before the simulation: a refused directory costs nothing
         formats = [f.strip() for f in args.format.split(",") if f.strip()]
         for f in formats:
             if f not in LOG_FORMATS:
