@@ -67,3 +67,10 @@ def test_identify_refuses_to_overwrite_a_users_file(tmp_path, capsys):
     report.write_text("my report\n")
     assert main(["identify", str(tmp_path / "any.npz"), "--out", str(tmp_path / "p2.toml"), "--no-progress"]) == 2
     assert report.read_text() == "my report\n" and not (tmp_path / "p2.toml").exists()
+
+
+def test_verify_plots_what_came_back(tmp_path, capsys):
+    out = tmp_path / "figs"
+    assert main(["verify", "--transport", "direct", "--duration", "0.4", "--plot", str(out), "--no-progress"]) == 0
+    assert "EQUIVALENT" in capsys.readouterr().out
+    assert {p.name for p in out.iterdir()} >= {"power_stage_pitch.png", "mechanical_yaw.png", ".tvcfdi-output"}
