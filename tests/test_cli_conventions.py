@@ -13,6 +13,9 @@ from tvcfdi.main import build_parser, main
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+#: a summary.json whose comparison is far larger than a pipe's buffer
+_SUMMARY = {"campaign": "c", "firmware_digest": "0" * 64, "totals": {},
+            "cases": {f"case {i}": {"false_alarms": 0, "fault_free_s": 10.0, "faults": {}} for i in range(5000)}}
 
 
 def _subcommands():
@@ -27,8 +30,12 @@ def test_version(capsys):
     assert done.value.code == 0 and capsys.readouterr().out.startswith("tvcfdi 0.")
 
 
-@pytest.mark.parametrize("argv", [["analyze", "power-stage"], ["synthesize", "power-stage"]])
-def test_a_closed_pipe_ends_quietly(argv):
+@pytest.mark.parametrize("argv", [["analyze", "power-stage"], ["synthesize", "power-stage"], ["compare", "A", "A"]])
+def test_a_closed_pipe_ends_quietly(argv, tmp_path):
+    if argv[0] == "compare":    # a summary as a campaign writes it, read twice
+        import json
+        (tmp_path / "summary.json").write_text(json.dumps(_SUMMARY))
+        argv = ["compare", str(tmp_path), str(tmp_path)]
     proc = subprocess.Popen([sys.executable, "-m", "tvcfdi.main", *argv], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env=ENV, cwd=ROOT)
     for _ in range(3):
@@ -49,7 +56,7 @@ def test_helps_are_plain_and_their_own():
     choices = _subcommands()
     for name, p in choices.items():
         text = p.format_help()
-        assert "``" not in text and ":func:" not in text and ":mod:" not in text, name
+        assert "`" not in text and ":func:" not in text and ":mod:" not in text, name
     assert choices["thresholds"].description.startswith("Design thresholds")
     assert choices["campaign"].description != choices["thresholds"].description
     for name in ("simulate", "verify", "identify", "campaign", "generate", "replay"):

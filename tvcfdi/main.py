@@ -405,8 +405,8 @@ def build_parser():
     model_args(p, optional=True)
     p.add_argument("--spec", help="spec rows as JSON, e.g. '[[1,0],[0,1]]' (default: the paper's, "
                                   "or the identity for a model file)")
-    p.add_argument("--poles", help="filter poles as JSON: one list for the bank, each row taking its "
-                                   "first `order` (e.g. '[-5, -6]', complex ones as strings: "
+    p.add_argument("--poles", help="filter poles as JSON: one list for the bank, each row taking as many "
+                                   "as its order (e.g. '[-5, -6]', complex ones as strings: "
                                    "'[\"-1+2j\", \"-1-2j\"]'), or one list per spec row")
     p.add_argument("--weak", action="store_true",
                    help="weak detection (nonzero transfer) instead of strong at DC")

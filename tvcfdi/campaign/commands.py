@@ -31,6 +31,7 @@ from pathlib import Path
 from codegen.config import load_config
 from codegen.config.fdi import AdaptiveThreshold, SharedAdaptive
 from sim_harness.verify.device import DeviceError
+from tvcfdi.console import input_error
 
 from tvcfdi.campaign import compare as compare_module
 from tvcfdi.campaign.compare import compare, load_summary
@@ -73,8 +74,7 @@ def _load(args):
 
 
 def _fail(command, exc):
-    print(f"tvcfdi {command}: error: {exc}", file=sys.stderr)
-    return 2
+    return input_error(f"tvcfdi {command}", exc)
 
 
 def format_summary(summary):
