@@ -174,3 +174,53 @@ def test_bad_replay_input_exits_2_and_writes_nothing(tmp_path, faulty_log, capsy
     code = main(["replay", str(path), "--firmware", str(firmware), "--out", str(out), "--no-progress", *extra])
     assert code == 2 and needle in capsys.readouterr().err
     assert not out.exists() or sorted(p.name for p in out.iterdir()) == (["notes.txt"] if case == "foreign out" else [])
+
+
+def test_replay_of_a_can_log_checks_the_devices_recorded_outputs(tmp_path, faulty_log, capsys):
+    """A bus logger's BLF (python-can's writer, frames encoded by cantools through the
+    generated DBC): the inputs are replayed, the device's output frames compared bit for bit."""
+    import can
+
+    from tvcfdi.logs.can import frame_codec
+
+    log, _ = faulty_log
+    design = fly_safe_design(load_config(None))
+    codec = frame_codec()
+    spec = codec.spec
+    n = 1500
+    x = firmware_inputs(design, log)[4000:4000 + n].astype(np.float32)
+    ref = run_float32(design, x)
+    n_in, n_res, n_st = len(spec.inputs), len(spec.residuals), len(spec.banks)
+    counters = {}
+
+    def counter(fid):
+        counters[fid] = (counters.get(fid, -1) + 1) & 0xF
+        return counters[fid]
+
+    def write(path, tamper=None):
+        with can.BLFWriter(str(path)) as w:
+            for k in range(n):
+                for a in range(spec.n_axes):
+                    for fid, data in codec.encode_values("input", a, True, k, x[k, a * n_in:(a + 1) * n_in], counter):
+                        w.on_message_received(can.Message(timestamp=1e-3 * k, arbitration_id=fid, data=data,
+                                                          is_fd=True, is_extended_id=False))
+                for a in range(spec.n_axes):
+                    vals = list(ref.residuals[k, a * n_res:(a + 1) * n_res]) + list(ref.status[k, a * n_st:(a + 1) * n_st])
+                    if tamper == k and a == 0:
+                        vals[0] = float(np.nextafter(np.float32(vals[0]), np.float32(1)))
+                    for fid, data in codec.encode_values("output", a, True, k, vals, counter):
+                        w.on_message_received(can.Message(timestamp=1e-3 * k + 5e-4, arbitration_id=fid, data=data,
+                                                          is_fd=True, is_extended_id=False))
+
+    firmware = str(ROOT / "generated" / "fly_safe")
+    write(tmp_path / "bus.blf")
+    capsys.readouterr()
+    assert main(["replay", str(tmp_path / "bus.blf"), "--firmware", firmware, "--out", str(tmp_path / "r"),
+                 "--no-progress", "--no-plots"]) == 0
+    assert "recorded outputs: bit-identical to the replay" in capsys.readouterr().out
+    res, _ = _columns(tmp_path / "r" / "residuals.parquet")
+    assert np.array_equal(res["yaw.r2_MA"].view(np.uint32), ref.residuals[:, 7].view(np.uint32))
+    write(tmp_path / "bad.blf", tamper=700)        # one residual one ulp off at sample 700
+    assert main(["replay", str(tmp_path / "bad.blf"), "--firmware", firmware, "--out", str(tmp_path / "r2"),
+                 "--no-progress", "--no-plots"]) == 1
+    assert "DIFFER from the replay (first at 0.7000 s)" in capsys.readouterr().out

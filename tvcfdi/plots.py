@@ -89,7 +89,8 @@ def residual_panel(ax, fdi, column, name, unit, windows=(), axis=None):
 
 def verdict_band(ax, fdi, status_column, bank, windows=(), axis=None):
     """The bank's state over time as coloured spans, each isolated span
-    labelled with the fault the bank names."""
+    labelled with the fault the bank names; the fault windows as a strip
+    along the bottom."""
     t = fdi.time
     state = fdi.state(status_column)
     verdicts = fdi.verdicts(status_column, bank)
@@ -106,7 +107,9 @@ def verdict_band(ax, fdi, status_column, bank, windows=(), axis=None):
         if s == ISOLATED and (t[k1 - 1] - t[k0]) > 0.02 * (t[-1] - t[0] + dt):
             ax.text(0.5 * (t[k0] + t[k1 - 1]), 0.5, verdicts[k0].split(": ", 1)[1], ha="center", va="center",
                     fontsize=6, clip_on=True)
-    shade_faults(ax, windows, axis)
+    for i, (a, t0, t1, _) in enumerate(windows):     # fault windows as outlines: the colours are the verdict's
+        if axis is None or a == axis:
+            ax.axvspan(t0, t1, ymin=0.0, ymax=0.12, color=FAULT_COLOURS[i % len(FAULT_COLOURS)], lw=0)
     ax.set_yticks([])
     ax.set_ylabel(f"{bank.name}\nverdict", fontsize=8)
     ax.legend(loc="upper right", fontsize=6, ncol=5)

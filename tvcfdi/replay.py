@@ -40,12 +40,13 @@ from pathlib import Path
 import numpy as np
 
 from codegen.apps.fly_safe import fly_safe_design
-from codegen.c.build import build_host
+from codegen.c.build import FirmwareError, build_host
 from codegen.c.output import check_writable, staged_output
 from codegen.config import load_config
 from codegen.discrete.fixedpoint import design_fixed
 from sim_harness.sim.errors import LogError
 from sim_harness.sim.faults import Fault
+from sim_harness.verify.device import DeviceError
 from sim_harness.verify.reference import LOG_COLUMNS
 from tvcfdi.campaign.execution import Firmware, evaluator
 from tvcfdi.campaign.metrics import bank_views, evaluate_run
@@ -107,14 +108,21 @@ def load_firmware(directory, arith=None, config=None, model=None, spec=None, fre
     fixed = design_fixed(design, cfg) if arith == "q31" else None
     library = directory / "build" / f"lib{prefix}.so"
     build = None
-    if not library.is_file():
-        build = tempfile.TemporaryDirectory(prefix="tvcfdi-replay-")
-        library = build_host(directory, prefix, build_dir=build.name)
-    return LoadedFirmware(Firmware(str(library), prefix, arith, design, fixed), directory, build)
+    try:
+        if not library.is_file():
+            build = tempfile.TemporaryDirectory(prefix="tvcfdi-replay-")
+            library = build_host(directory, prefix, build_dir=build.name)
+        loaded = LoadedFirmware(Firmware(str(library), prefix, arith, design, fixed), directory, build)
+        evaluator(loaded.firmware)          # loads the library: its digest is checked against the design
+    except (FirmwareError, DeviceError, RuntimeError, OSError) as exc:
+        raise ReplayError(f"--firmware {directory}: {exc}") from None
+    return loaded
 
 
 def fdi_inputs(design, log, source="log"):
     """``(inputs (n, n_raw) SI, time (n,) s)``: the rows the FDI steps on (module docstring, step 2)."""
+    if "time" not in log:
+        raise LogError(source, "column time", "missing: a log's rows need their time (s)")
     if "tick" in log:
         rows = np.flatnonzero(np.asarray(log["tick"], bool))
     else:
@@ -138,6 +146,8 @@ def fdi_inputs(design, log, source="log"):
                           f"(the largest {dt.max():.4g} s at {t[int(np.argmax(dt))]:.4g} s): the FDI sees them "
                           "as consecutive samples")
         rows = np.arange(0, t.size, k)
+    if rows.size == 0:
+        raise LogError(source, "tick", "no row the firmware stepped on")
     cols = []
     for axis, name in design.raw_inputs:
         names = [f"{axis}.{LOG_COLUMNS[name]}"] if name in LOG_COLUMNS else []

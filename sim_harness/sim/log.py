@@ -71,28 +71,28 @@ FIRMWARE_SIGNALS = ("i_ref", "i_meas_1", "i_meas_2", "theta", "theta_dot_f", "be
                     "y_a_raw", "limit_pos", "limit_neg")
 
 
-def unit_of(column: str) -> str:
-    """SI unit of a log column ("" when the name is not one of the log's signals)."""
+def column_info(column: str) -> tuple:
+    """``(SI unit, description)`` of a log column (``("", "")`` when the name is
+    not one of the log's signals)."""
     if column == "time":
-        return "s"
+        return "s", "time since the start of the run"
     if column == "tick":
-        return "bool"
+        return "bool", "the firmware stepped on this row (1 kHz); firmware values are held between"
     parts = column.split(".")
     if len(parts) == 3 and parts[1] == "fault":
-        return FAULT_UNITS.get(parts[2], "")
-    return SIGNALS.get(parts[-1], ("",))[0]
+        return (FAULT_UNITS.get(parts[2], ""),
+                f"injected fault on {parts[2]}: faulty minus healthy reading (0 outside its window)")
+    return SIGNALS.get(parts[-1], ("", ""))
+
+
+def unit_of(column: str) -> str:
+    """SI unit of a log column ("" when the name is not one of the log's signals)."""
+    return column_info(column)[0]
 
 
 def description_of(column: str) -> str:
-    """What a log column holds, in words ("" when the name is not one of the log's signals)."""
-    if column == "time":
-        return "time since the start of the run"
-    if column == "tick":
-        return "the firmware stepped on this row (1 kHz); firmware values are held between"
-    parts = column.split(".")
-    if len(parts) == 3 and parts[1] == "fault":
-        return f"injected fault on {parts[2]}: faulty minus healthy reading (0 outside its window)"
-    return SIGNALS.get(parts[-1], ("", ""))[1]
+    """What a log column holds, in words."""
+    return column_info(column)[1]
 
 
 #: the Parquet schema-metadata key of the log's format and ``meta`` (JSON)
