@@ -13,7 +13,7 @@ import pytest
 import sim_harness as sh
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.config import load_config
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
 from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
 from tvcfdi.campaign.metrics import bank_views, evaluate_run

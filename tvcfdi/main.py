@@ -338,12 +338,12 @@ def cmd_replay(args):
     if args.model is None:
         if args.spec or args.weak or args.freqs or args.poles:
             raise ValueError("--spec, --weak, --freqs and --poles describe a model's firmware: give --model")
-        return replay_cli.run(args)
+        return replay_cli.replay_command(args)
     if not args.spec:
         raise ValueError("--model needs --spec (the rows the firmware was generated with)")
     if args.weak and args.freqs:
         raise ValueError("--weak and --freqs exclude each other")
-    return replay_cli.run(args, {"model": args.model, "spec": _spec_rows(args.spec, None),
+    return replay_cli.replay_command(args, {"model": args.model, "spec": _spec_rows(args.spec, None),
                                  "freqs": None if args.weak else (_freqs_arg(args.freqs) if args.freqs else (0,)),
                                  "poles": _poles_arg(args.poles) if args.poles else None})
 
@@ -435,15 +435,15 @@ def build_parser():
 
     p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot")
     sim_cli.add_arguments(p)
-    p.set_defaults(func=sim_cli.run)
+    p.set_defaults(func=sim_cli.cmd_simulate)
     raw = argparse.RawDescriptionHelpFormatter
     for name, text, doc, add, run, formatter in (
             ("verify", "the FDI through CAN, serial or the emulated Cortex-M7", verify_cli.__doc__,
-             verify_cli.add_arguments, verify_cli.run, None),
+             verify_cli.add_arguments, verify_cli.cmd_verify, None),
             ("identify", "identify Eq. (2)/(4) parameters from bench logs", identify_cli.__doc__,
-             identify_cli.add_arguments, identify_cli.run, raw),
+             identify_cli.add_arguments, identify_cli.cmd_identify, raw),
             ("campaign", "detection-performance campaign on Dask (FAR, delays, isolation)", campaign_cli.CAMPAIGN_DOC,
-             campaign_cli.add_campaign_arguments, campaign_cli.run, raw),
+             campaign_cli.add_campaign_arguments, campaign_cli.cmd_campaign, raw),
             ("thresholds", "thresholds and persistence from a campaign's fault-free runs", campaign_cli.THRESHOLDS_DOC,
              campaign_cli.add_threshold_arguments, campaign_cli.run_thresholds, raw),
             ("compare", "two campaign summaries side by side (Markdown)", campaign_cli.COMPARE_DOC,

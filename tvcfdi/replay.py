@@ -43,7 +43,7 @@ from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.build import FirmwareError, build_host
 from codegen.c.output import check_writable, staged_output
 from codegen.config import load_config
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 from sim_harness.sim.errors import LogError
 from sim_harness.sim.faults import Fault
 from sim_harness.verify.device import DeviceError
@@ -301,7 +301,7 @@ def add_arguments(p):
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
 
 
-def run(args, model=None):
+def replay_command(args, model=None):
     """The command (module docstring); ``model``: for a ``tvcfdi generate``
     output, ``{"model", "spec", "freqs", "poles"}`` it was generated with."""
     import pyarrow.parquet as pq

@@ -1,6 +1,6 @@
 """``tvcfdi simulate``: run the bench twin, write the log and the figures.
 
-``run(args)`` returns the exit code: 0 on success, 2 for a bad input file
+``cmd_simulate(args)`` returns the exit code: 0 on success, 2 for a bad input file
 (the message names the file and the field) or an output directory the tool
 did not create (:mod:`codegen.c.output`: files are added beside the earlier
 runs of this command, a user's file is never replaced), 1 for a simulation failure.
@@ -82,7 +82,7 @@ def parse_assignments(items: list[str], option: str = "--set") -> dict:
     return out
 
 
-def run(args: argparse.Namespace) -> int:
+def cmd_simulate(args: argparse.Namespace) -> int:
     from tvcfdi import plots  # lazy: matplotlib, only when a run is plotted
 
     try:
@@ -139,7 +139,7 @@ def fdi_of_log(config_path, log, design=None):
 def main(argv=None) -> int:
     """Stand-alone entry point: ``python -m tvcfdi.simulate ...``."""
     parser = add_arguments(argparse.ArgumentParser(prog="tvcfdi simulate"))
-    return run(parser.parse_args(argv))
+    return cmd_simulate(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from codegen.config import load_config
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import DeviceError
 from sim_harness.verify.reference import firmware_inputs, run_float32, threshold_traces
-from sim_harness.verify.transports.build import BuildError
+from sim_harness.verify.transports.node_build import BuildError
 from sim_harness.verify.transports.links import TransportError
 from sim_harness.verify.transports.verify import check_route, verify_inputs
 from tvcfdi.fdi_run import FdiRun
@@ -67,7 +67,7 @@ def received_run(design, run, inputs, log):
                   threshold_traces(design, ref.signals))
 
 
-def run(args):
+def cmd_verify(args):
     """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
     from tvcfdi import plots  # lazy: matplotlib, only with --plot
 

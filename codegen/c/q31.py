@@ -1,11 +1,11 @@
-"""The q31 C project of a :class:`~codegen.discrete.fixedpoint.FixedDesign`:
+"""The q31 C project of a :class:`~codegen.discrete.qformats.FixedDesign`:
 the float32 template variables (:func:`codegen.c.float32.context`) with the
 Q formats, shifts and integer coefficients of the fixed-point realisation."""
 from __future__ import annotations
 
 from codegen.c.common import environment
 from codegen.c.float32 import context, design_json, monomials
-from codegen.discrete.fixedpoint import QSection, QShare, section_table
+from codegen.discrete.qformats import QSection, QShare, section_table
 
 
 def _adapt_row(u):
@@ -69,7 +69,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
         axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
                          derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
                                    "post": q.postshift,
-                                   "b_real": ("input-map term mantissas k 2^(31-post), fixedpoint.q31_map"
+                                   "b_real": ("input-map term mantissas k 2^(31-post), codegen.discrete.qformats.q31_map"
                                               if q.kind == "map" else
                                               real_values(q.b[0], q.postshift, q.scale / sig_scale[d.source])),
                                    "a_real": "" if q.kind == "map" else real_values(q.a, q.postshift)}

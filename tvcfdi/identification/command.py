@@ -107,7 +107,7 @@ def _write_atomic(path, text, check=None):
         tmp.unlink(missing_ok=True)
 
 
-def run(args) -> int:
+def cmd_identify(args) -> int:
     from tvcfdi import plots  # lazy: matplotlib, only when a report is drawn
 
     started = time.monotonic()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.c.frames import render as render_frames
+from codegen.c.frame_layer import render as render_frames
 from codegen.config import load_config
 from sim_harness.sim.errors import LogError
 from sim_harness.sim.log import SimLog
