@@ -28,7 +28,7 @@ from sim_harness.verify.equivalence import bench_cases
 from tvcfdi import pipeline
 from tvcfdi.backends import BACKENDS, backend
 from tvcfdi.bench import load_bench
-from tvcfdi.console import entry_point
+from tvcfdi.console import entry_point, version
 
 #: the default output directory of each arithmetic
 DEFAULT_OUT = {"float32": ROOT / "generated" / "fly_safe", "q31": ROOT / "generated" / "fly_safe_q31"}
@@ -85,9 +85,12 @@ def main(argv=None):
                         "generated/fly_safe_q31 with --arith q31)")
     parser.add_argument("--arith", choices=tuple(BACKENDS), default="float32",
                         help="arithmetic of the generated C (default float32; q31: docs/fixedpoint.md)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    parser.add_argument("--version", action="version", version=f"generate-firmware {version()}")
     args = parser.parse_args(argv)
+    log = (lambda m: None) if args.no_progress else (lambda m: print(m, file=sys.stderr))
     try:
-        summary = generate_fly_safe(args.config, args.out, log=lambda m: print(m, file=sys.stderr), arith=args.arith)
+        summary = generate_fly_safe(args.config, args.out, log=log, arith=args.arith)
     except (ConfigError, DiscretizationError) as exc:
         print(f"generate-firmware: configuration error: {exc}", file=sys.stderr)
         return 2

@@ -6,6 +6,7 @@
     tvcfdi simulate ...                the bench simulator (sim_harness)
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
     tvcfdi identify LOG... --out F     parameters from bench logs
+    tvcfdi replay LOG --firmware DIR --out OUT   the generated C over a recorded log
 
 MODEL is ``power-stage``, ``mechanical`` (Eq. 4 augmented with Eq. 12),
 ``mechanical-eq15`` or a TOML model file (docs/model-format.md).
@@ -22,13 +23,12 @@ import sympy as sp
 
 from tvcfdi.identification import command as identify_cli
 from codegen.c.build import FirmwareError
-from codegen.c.output import OutputError
 from tvcfdi.model_firmware import generate_model
 from tvcfdi.campaign import commands as campaign_cli
 from codegen.apps.fly_safe import (BUILTIN_MODELS, FLY_SAFE_NAMES, FLY_SAFE_SPECS, builtin_model,
                                    fly_safe_banks)
 from codegen.config import ConfigError, load_config
-from tvcfdi.console import entry_point
+from tvcfdi.console import INPUT_ERRORS, entry_point, input_error, plain, version
 from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.analysis import (achievable_specs, decision_table, detectability_report, fault_signature,
                                   performance)
@@ -37,6 +37,7 @@ from codegen.fdi.model import ModelError, exact
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
+from tvcfdi import replay as replay_cli
 from tvcfdi import simulate as sim_cli
 from tvcfdi import verification as verify_cli
 
@@ -310,13 +311,10 @@ def cmd_generate(args):
     freqs = None if args.weak else (_freqs_arg(args.freqs) if args.freqs is not None else (0,))
     poles = _poles_arg(args.poles) if args.poles else None
     approximate = _approximate_options(args, poles)
-    log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
+    log = (lambda m: None) if args.no_progress else (lambda m: print(m, file=sys.stderr))
     try:
         summary = generate_model(args.model, rows, args.out, freqs=freqs, poles=poles, config_path=args.config,
                                  arith=args.arith, log=log, approximate=approximate)
-    except OutputError as exc:
-        print(f"tvcfdi generate: {exc}", file=sys.stderr)
-        return 2
     except FirmwareError as exc:
         print(f"tvcfdi generate: error: {exc}\n(previous output left in place)", file=sys.stderr)
         return 1
@@ -335,6 +333,21 @@ def cmd_generate(args):
     return 0
 
 
+def cmd_replay(args):
+    """``tvcfdi replay`` (tvcfdi.replay), the model options parsed as ``generate`` parses them."""
+    if args.model is None:
+        if args.spec or args.weak or args.freqs or args.poles:
+            raise ValueError("--spec, --weak, --freqs and --poles describe a model's firmware: give --model")
+        return replay_cli.replay_command(args)
+    if not args.spec:
+        raise ValueError("--model needs --spec (the rows the firmware was generated with)")
+    if args.weak and args.freqs:
+        raise ValueError("--weak and --freqs exclude each other")
+    return replay_cli.replay_command(args, {"model": args.model, "spec": _spec_rows(args.spec, None),
+                                 "freqs": None if args.weak else (_freqs_arg(args.freqs) if args.freqs else (0,)),
+                                 "poles": _poles_arg(args.poles) if args.poles else None})
+
+
 def _faults(bank):
     out = []
     for f in bank:
@@ -348,6 +361,7 @@ def build_parser():
         description="Nullspace FDI for EMA-driven TVC: analyse, synthesise, simulate, verify, identify, "
                     "measure detection performance (campaign, thresholds), and generate verified C for any "
                     "model (generate); the Fly Safe firmware is the companion command generate-firmware.")
+    parser.add_argument("--version", action="version", version=f"tvcfdi {version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def approximate_args(p, freqs=True):
@@ -391,8 +405,8 @@ def build_parser():
     model_args(p, optional=True)
     p.add_argument("--spec", help="spec rows as JSON, e.g. '[[1,0],[0,1]]' (default: the paper's, "
                                   "or the identity for a model file)")
-    p.add_argument("--poles", help="filter poles as JSON: one list for the bank, each row taking its "
-                                   "first `order` (e.g. '[-5, -6]', complex ones as strings: "
+    p.add_argument("--poles", help="filter poles as JSON: one list for the bank, each row taking as many "
+                                   "as its order (e.g. '[-5, -6]', complex ones as strings: "
                                    "'[\"-1+2j\", \"-1-2j\"]'), or one list per spec row")
     p.add_argument("--weak", action="store_true",
                    help="weak detection (nonzero transfer) instead of strong at DC")
@@ -415,11 +429,11 @@ def build_parser():
     p.add_argument("--config", help="FDI configuration TOML (docs/generate.md); default: every value derived")
     p.add_argument("--arith", choices=("float32", "q31"), default="float32", help="arithmetic of the C")
     p.add_argument("--out", required=True, help="output directory (new, empty or generated by tvc-fdi)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
+                   help="no progress lines on stderr")
     p.set_defaults(func=cmd_generate)
 
-    p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot",
-                       description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
+    p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot")
     sim_cli.add_arguments(p)
     p.set_defaults(func=sim_cli.cmd_simulate)
     raw = argparse.RawDescriptionHelpFormatter
@@ -428,13 +442,15 @@ def build_parser():
              verify_cli.add_arguments, verify_cli.cmd_verify, None),
             ("identify", "identify Eq. (2)/(4) parameters from bench logs", identify_cli.__doc__,
              identify_cli.add_arguments, identify_cli.cmd_identify, raw),
-            ("campaign", "detection-performance campaign on Dask (FAR, delays, isolation)", campaign_cli.__doc__,
+            ("campaign", "detection-performance campaign on Dask (FAR, delays, isolation)", campaign_cli.CAMPAIGN_DOC,
              campaign_cli.add_campaign_arguments, campaign_cli.cmd_campaign, raw),
-            ("thresholds", "thresholds and persistence from a campaign's fault-free runs", campaign_cli.__doc__,
+            ("thresholds", "thresholds and persistence from a campaign's fault-free runs", campaign_cli.THRESHOLDS_DOC,
              campaign_cli.add_threshold_arguments, campaign_cli.run_thresholds, raw),
             ("compare", "two campaign summaries side by side (Markdown)", campaign_cli.COMPARE_DOC,
-             campaign_cli.add_compare_arguments, campaign_cli.run_compare, None)):
-        p = sub.add_parser(name, help=text, description=(doc or "").strip(),
+             campaign_cli.add_compare_arguments, campaign_cli.run_compare, None),
+            ("replay", "the generated C over a recorded log: Parquet, figures, metrics", replay_cli.__doc__,
+             replay_cli.add_arguments, cmd_replay, raw)):
+        p = sub.add_parser(name, help=text, description=plain(doc).strip(),
                            **({"formatter_class": formatter} if formatter else {}))
         add(p)
         p.set_defaults(func=run)
@@ -447,9 +463,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, OSError) as exc:  # ModelError, ConfigError, SynthesisError are ValueErrors
-        print(f"tvcfdi {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except INPUT_ERRORS as exc:
+        return input_error(f"tvcfdi {args.command}", exc)
 
 
 if __name__ == "__main__":
