@@ -185,3 +185,41 @@ def test_thresholds_tool_scales_rate_gain_and_share(tmp_path, config):
     assert (sh.share, sh.scale) == ("r2_MA", pytest.approx(d1["scale"]))
     # the whole trace of r1p_MA scales by its own factor: floor and k u_j
     assert res["r1p_MA"].threshold + sh.scale * ad.gain == pytest.approx(lam["r1p_MA"] * (0.003 + SCALE * GAIN), rel=2e-3)
+
+
+@pytest.mark.parametrize("arith", ["float32", "q31"])
+def test_batch_returns_the_thresholds_the_c_compared_with(tmp_path, step_run, arith):
+    """The batch entry point's thresholds output equals the Python reference's
+    traces bit for bit (floor, own term with its rate, shared term), so a
+    campaign need not recompute them."""
+    from codegen.c.build import build_host
+    from codegen.c.common import write
+    from codegen.c.float32 import render
+    from codegen.c.q31 import render_fixed
+    from sim_harness.verify.device import FirmwareLibrary
+    from sim_harness.verify.fixed_reference import FixedLibrary
+
+    config = tmp_path / "c.toml"
+    config.write_text(configured())
+    design = fly_safe_design(load_config(config))
+    x = step_run[1][:6000]
+    if arith == "float32":
+        src = write(render(design), tmp_path / "src")
+        lib = FirmwareLibrary(build_host(src, "fdi_fly_safe"), design)
+        run = lib.run(x, thresholds=True)
+        want = threshold_traces(design, run.signals)
+        same = lambda a, b: np.array_equal(np.asarray(a, np.float32).view(np.uint32),  # noqa: E731
+                                           np.broadcast_to(np.asarray(b, np.float32), a.shape).view(np.uint32))
+    else:
+        fixed = design_fixed(design, load_config(config))
+        src = write(render_fixed(fixed), tmp_path / "src")
+        lib = FixedLibrary(build_host(src, "fdi_fly_safe_q31"), fixed, "fdi_fly_safe_q31")
+        run = lib.run(fixed.codes(x), thresholds=True)
+        want = fixed_threshold_traces(fixed, run.signals)
+        same = lambda a, b: np.array_equal(a, np.broadcast_to(np.asarray(b, np.int64), a.shape))  # noqa: E731
+    assert run.thresholds.shape == run.residuals.shape
+    adaptive = [j for j, t in enumerate(want) if np.ndim(t) == 1]
+    assert len(adaptive) >= 4                       # r1_PS, r2_PS, r2_MA, r1p_MA of each axis
+    for j, t in enumerate(want):
+        assert same(run.thresholds[:, j], t), design.residuals[j]
+    assert any(np.ptp(run.thresholds[:, j]) > 0 for j in adaptive)

@@ -53,6 +53,9 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                                      for a, q in zip(p["axes"], (next(x for x in fax.derived if x.name == p["name"])
                                                                  for fax in fixed.axes))])
                        for p in base["partners"]]
+    if any(isinstance(u, QSection) and u.kernel != "q31" for fax in fixed.axes for u in fax.adaptive):
+        raise ValueError("an adaptive threshold term on the 32x64 kernel: the batch's thresholds output "
+                         "reads the term from its q31 state (y1 = y)")
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
                              adapt_ext=int(isinstance(u, QSection) and u.kernel == "32x64"),
                              noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u"))

@@ -926,6 +926,20 @@ void fdi_fly_safe_partners(fdi_fly_safe_axis_state_t axis[FDI_FLY_SAFE_N_AXES])
                               (0.0140000004f * axis[0].sig[FDI_FLY_SAFE_SIG_THETA]));
 }
 
+/* The threshold each residual of an axis was compared with at its last step
+ * (the batch's thresholds output, host side): the fixed one, or the adaptive
+ * one again from the state after the step, with the bank's operands and
+ * operations (bit-identical to what evaluate() compared). */
+static void axis_thresholds(const fdi_fly_safe_axis_coefficients_t *c, const fdi_fly_safe_axis_state_t *st,
+                            float t[FDI_FLY_SAFE_N_RESIDUALS])
+{
+    t[FDI_FLY_SAFE_RES_R1_PS] = c->threshold[FDI_FLY_SAFE_RES_R1_PS] + st->adapt[FDI_FLY_SAFE_RES_R1_PS];
+    t[FDI_FLY_SAFE_RES_R2_PS] = c->threshold[FDI_FLY_SAFE_RES_R2_PS] + st->adapt[FDI_FLY_SAFE_RES_R2_PS];
+    t[FDI_FLY_SAFE_RES_R2_MA] = c->threshold[FDI_FLY_SAFE_RES_R2_MA] + st->adapt[FDI_FLY_SAFE_RES_R2_MA];
+    t[FDI_FLY_SAFE_RES_R3_MA] = c->threshold[FDI_FLY_SAFE_RES_R3_MA];
+    t[FDI_FLY_SAFE_RES_R1P_MA] = c->threshold[FDI_FLY_SAFE_RES_R1P_MA] + (c->adapt[FDI_FLY_SAFE_RES_R1P_MA][0] * st->adapt[FDI_FLY_SAFE_RES_R2_MA]);
+}
+
 /* ---- whole FDI --------------------------------------------------------- */
 
 void fdi_fly_safe_init(fdi_fly_safe_t *fdi)
@@ -959,7 +973,7 @@ void fdi_fly_safe_step(fdi_fly_safe_t *fdi, const float raw[FDI_FLY_SAFE_N_INPUT
 }
 
 void fdi_fly_safe_batch(fdi_fly_safe_t *fdi, const float *raw, uint32_t n, float *res, uint32_t *status,
-                        float *signals)
+                        float *signals, float *thresholds)
 {
     uint32_t i;
     uint32_t k;
@@ -972,6 +986,12 @@ void fdi_fly_safe_batch(fdi_fly_safe_t *fdi, const float *raw, uint32_t n, float
                 for (j = 0u; j < FDI_FLY_SAFE_N_SIGNALS; ++j) {
                     signals[(((i * FDI_FLY_SAFE_N_AXES) + k) * FDI_FLY_SAFE_N_SIGNALS) + j] = fdi->axis[k].sig[j];
                 }
+            }
+        }
+        if (thresholds != NULL) {
+            for (k = 0u; k < FDI_FLY_SAFE_N_AXES; ++k) {
+                axis_thresholds(&fdi_fly_safe_coefficients.axis[k], &fdi->axis[k],
+                                &thresholds[((i * FDI_FLY_SAFE_N_AXES) + k) * FDI_FLY_SAFE_N_RESIDUALS]);
             }
         }
     }

@@ -176,9 +176,11 @@ void fdi_fly_safe_step_with(fdi_fly_safe_t *fdi, const fdi_fly_safe_coefficients
                             const float raw[FDI_FLY_SAFE_N_INPUTS_TOTAL], float res[FDI_FLY_SAFE_N_RESIDUALS_TOTAL],
                             uint32_t status[FDI_FLY_SAFE_N_STATUS_TOTAL]);
 /* Offline: n samples; raw n x N_INPUTS_TOTAL, res n x N_RESIDUALS_TOTAL,
- * status n x N_STATUS_TOTAL, signals n x N_SIGNALS_TOTAL or NULL. Row-major. */
+ * status n x N_STATUS_TOTAL, signals n x N_SIGNALS_TOTAL or NULL, thresholds
+ * n x N_RESIDUALS_TOTAL (the threshold each residual was compared with,
+ * adaptive ones included, in the residual's units) or NULL. Row-major. */
 void fdi_fly_safe_batch(fdi_fly_safe_t *fdi, const float *raw, uint32_t n, float *res, uint32_t *status,
-                        float *signals);
+                        float *signals, float *thresholds);
 
 /* One axis: validity check, hold and preprocessing of the raw readings. */
 void fdi_fly_safe_pitch_init(fdi_fly_safe_axis_state_t *st);

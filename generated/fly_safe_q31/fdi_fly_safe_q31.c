@@ -1107,6 +1107,21 @@ void fdi_fly_safe_q31_partners(fdi_fly_safe_q31_axis_state_t axis[FDI_FLY_SAFE_Q
                               sat32(((int64_t)1180640799 * axis[0].sig[FDI_FLY_SAFE_Q31_SIG_THETA]) >> 28));
 }
 
+/* The threshold each residual of an axis was compared with at its last step
+ * (the batch's thresholds output, host side): the fixed one, or the adaptive
+ * one again from the state after the step, with the bank's operands and
+ * operations (bit-identical to what evaluate() compared). */
+static void axis_thresholds(const fdi_fly_safe_q31_axis_coefficients_t *c, const fdi_fly_safe_q31_axis_state_t *st,
+                            int32_t t[FDI_FLY_SAFE_Q31_N_RESIDUALS])
+{
+    t[FDI_FLY_SAFE_Q31_RES_R1_PS] = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R1_PS] + st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R1_PS]);
+    t[FDI_FLY_SAFE_Q31_RES_R2_PS] = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R2_PS] + st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R2_PS]);
+    t[FDI_FLY_SAFE_Q31_RES_R2_MA] = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R2_MA] + st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R2_MA]);
+    t[FDI_FLY_SAFE_Q31_RES_R3_MA] = c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA];
+    t[FDI_FLY_SAFE_Q31_RES_R1P_MA] = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R1P_MA]
+                 + scaled(st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R2_MA], c->adapt[FDI_FLY_SAFE_Q31_RES_R1P_MA][0], c->adapt_post[FDI_FLY_SAFE_Q31_RES_R1P_MA]));
+}
+
 /* ---- whole FDI --------------------------------------------------------- */
 
 void fdi_fly_safe_q31_init(fdi_fly_safe_q31_t *fdi)
@@ -1133,7 +1148,7 @@ void fdi_fly_safe_q31_step(fdi_fly_safe_q31_t *fdi, const int32_t raw[FDI_FLY_SA
 }
 
 void fdi_fly_safe_q31_batch(fdi_fly_safe_q31_t *fdi, const int32_t *raw, uint32_t n, int32_t *res, uint32_t *status,
-                            int32_t *signals)
+                            int32_t *signals, int32_t *thresholds)
 {
     uint32_t i;
     uint32_t k;
@@ -1146,6 +1161,12 @@ void fdi_fly_safe_q31_batch(fdi_fly_safe_q31_t *fdi, const int32_t *raw, uint32_
                 for (j = 0u; j < FDI_FLY_SAFE_Q31_N_SIGNALS; ++j) {
                     signals[(((i * FDI_FLY_SAFE_Q31_N_AXES) + k) * FDI_FLY_SAFE_Q31_N_SIGNALS) + j] = fdi->axis[k].sig[j];
                 }
+            }
+        }
+        if (thresholds != NULL) {
+            for (k = 0u; k < FDI_FLY_SAFE_Q31_N_AXES; ++k) {
+                axis_thresholds(&fdi_fly_safe_q31_coefficients.axis[k], &fdi->axis[k],
+                                &thresholds[((i * FDI_FLY_SAFE_Q31_N_AXES) + k) * FDI_FLY_SAFE_Q31_N_RESIDUALS]);
             }
         }
     }

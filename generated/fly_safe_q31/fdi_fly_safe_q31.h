@@ -195,9 +195,11 @@ void fdi_fly_safe_q31_init(fdi_fly_safe_q31_t *fdi);
 void fdi_fly_safe_q31_step(fdi_fly_safe_q31_t *fdi, const int32_t raw[FDI_FLY_SAFE_Q31_N_INPUTS_TOTAL],
                            int32_t res[FDI_FLY_SAFE_Q31_N_RESIDUALS_TOTAL], uint32_t status[FDI_FLY_SAFE_Q31_N_STATUS_TOTAL]);
 /* Offline: n samples; raw n x N_INPUTS_TOTAL, res n x N_RESIDUALS_TOTAL,
- * status n x N_STATUS_TOTAL, signals n x N_SIGNALS_TOTAL or NULL. Row-major. */
+ * status n x N_STATUS_TOTAL, signals n x N_SIGNALS_TOTAL or NULL, thresholds
+ * n x N_RESIDUALS_TOTAL (the threshold each residual was compared with,
+ * adaptive ones included, in the residual's units) or NULL. Row-major. */
 void fdi_fly_safe_q31_batch(fdi_fly_safe_q31_t *fdi, const int32_t *raw, uint32_t n, int32_t *res, uint32_t *status,
-                            int32_t *signals);
+                            int32_t *signals, int32_t *thresholds);
 
 /* One axis: validity check, hold and preprocessing of the raw readings. */
 void fdi_fly_safe_q31_pitch_init(fdi_fly_safe_q31_axis_state_t *st);

@@ -65,9 +65,11 @@ class FirmwareLibrary:
         """``<prefix>_init`` on the library's state."""
         self._init(self.state)
 
-    def run(self, inputs, signals=True, reset=True):
+    def run(self, inputs, signals=True, reset=True, thresholds=False):
         """Residuals, status words and (optionally) chain signals for ``inputs``
-        ``(n, n_raw)`` (cast to float32), as a :class:`ReferenceRun`."""
+        ``(n, n_raw)`` (cast to float32), as a :class:`ReferenceRun`; with
+        ``thresholds`` also the ``(n, n_residuals)`` float32 threshold each
+        residual was compared with (adaptive ones as computed by the C)."""
         d = self.design
         x = np.ascontiguousarray(inputs, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != len(d.raw_inputs):
@@ -76,9 +78,11 @@ class FirmwareLibrary:
         res = np.empty((n, len(d.residuals)), np.float32)
         status = np.empty((n, len(d.banks)), np.uint32)
         sig = np.empty((n, len(d.signals)), np.float32) if signals else None
+        thr = np.empty((n, len(d.residuals)), np.float32) if thresholds else None
         if reset:
             self.reset()
+        optional = lambda a: _ptr(np.float32) if a is not None else ctypes.c_void_p  # noqa: E731
         self._batch.argtypes = [ctypes.c_void_p, _ptr(np.float32), ctypes.c_uint32, _ptr(np.float32),
-                                _ptr(np.uint32), _ptr(np.float32) if signals else ctypes.c_void_p]
-        self._batch(self.state, x, n, res, status, sig if signals else None)
-        return ReferenceRun(res, status, sig)
+                                _ptr(np.uint32), optional(sig), optional(thr)]
+        self._batch(self.state, x, n, res, status, sig, thr)
+        return ReferenceRun(res, status, sig, thr)

@@ -3,7 +3,9 @@
 Per case (an experiment, fault-free or with a Section 6.3 scenario): the
 device library (:mod:`sim_harness.verify.device`) and the float32 reference
 (:func:`~sim_harness.verify.reference.run_float32`) must agree bit for bit on
-residuals, status words and chain signals; the float32 residuals are
+residuals, status words, chain signals and the thresholds the C compared
+with (the batch's thresholds output against
+:func:`~sim_harness.verify.reference.threshold_traces`); the float32 residuals are
 compared with the float64 reference and the largest difference is
 reported as a fraction of each residual's threshold.
 """
@@ -16,7 +18,7 @@ import numpy as np
 
 from codegen.discrete.evaluation import STATE_NAMES, status_field
 from sim_harness.sim.simulator import simulate
-from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
+from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64, threshold_traces
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -45,12 +47,13 @@ class CaseResult:
     status_equal: bool
     signals_equal: bool
     first_mismatch: int | None
+    thresholds_equal: bool = True
     f32_f64: dict = field(default_factory=dict)
     events: dict = field(default_factory=dict)
 
     @property
     def bit_exact(self):
-        return self.residuals_equal and self.status_equal and self.signals_equal
+        return self.residuals_equal and self.status_equal and self.signals_equal and self.thresholds_equal
 
     @property
     def worst_f32_f64(self):
@@ -63,20 +66,28 @@ def _same_bits(a, b):
 
 def compare(design, library, inputs, name="case"):
     """Run ``inputs`` (n, n_raw) through the library and both references."""
-    dev = library.run(inputs)
+    dev = library.run(inputs, thresholds=True)
     ref = run_float32(design, inputs)
     f64 = run_float64(design, inputs)
     eq_res = _same_bits(dev.residuals, ref.residuals)
     eq_sig = _same_bits(dev.signals, ref.signals)
     eq_sta = dev.status == ref.status
-    rows = ~(eq_res.all(axis=1) & eq_sig.all(axis=1) & eq_sta.all(axis=1))
+    eq_thr = _same_bits(dev.thresholds, reference_thresholds(design, ref.signals))
+    rows = ~(eq_res.all(axis=1) & eq_sig.all(axis=1) & eq_sta.all(axis=1) & eq_thr.all(axis=1))
     first = int(np.argmax(rows)) if rows.any() else None
     ratio = {}
     for j, (axis, _, res) in enumerate(design.residuals):
         err = np.abs(ref.residuals[:, j].astype(np.float64) - f64.residuals[:, j])
         ratio[f"{axis}.{res}"] = float(err.max() / design.threshold(axis, res)) if err.size else 0.0
     return CaseResult(name, int(inputs.shape[0]), bool(eq_res.all()), bool(eq_sta.all()), bool(eq_sig.all()),
-                      first, ratio, transitions(design, ref.status))
+                      first, bool(eq_thr.all()), ratio, transitions(design, ref.status))
+
+
+def reference_thresholds(design, signals):
+    """``(n, n_residuals)`` float32: :func:`threshold_traces` in the batch's thresholds layout."""
+    n = signals.shape[0]
+    return np.column_stack([np.broadcast_to(np.asarray(t, np.float32), (n,))
+                            for t in threshold_traces(design, signals)])
 
 
 def transitions(design, status, limit=6):

@@ -1,8 +1,9 @@
 """q31-vs-Python equivalence of the generated fixed-point FDI on given inputs.
 
 Per case: the C bit-identical to the bit-true model
-(:mod:`sim_harness.verify.fixed_reference`) on residuals, status words and
-chain signals; the residuals against the float64 reference on the same
+(:mod:`sim_harness.verify.fixed_reference`) on residuals, status words,
+chain signals and the thresholds the C compared with (its batch output against
+:func:`~sim_harness.verify.fixed_reference.fixed_threshold_traces`); the residuals against the float64 reference on the same
 (dequantised) inputs, as a fraction of each threshold; the decisions
 (state, fault, fired mask of every status word) against the float32
 reference; and the samples where a value sits at a saturation rail.
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_harness.verify.fixed_reference import run_fixed
+from sim_harness.verify.fixed_reference import fixed_threshold_traces, run_fixed
 from sim_harness.verify.reference import run_float32, run_float64
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
@@ -50,10 +51,13 @@ def compare_fixed(fixed, library, inputs_si, name="case"):
     """One case (see the module docstring) on SI readings ``(n, n_raw_total)``."""
     d = fixed.design
     codes = fixed.codes(inputs_si)
-    dev = library.run(codes)
+    dev = library.run(codes, thresholds=True)
     ref = run_fixed(fixed, codes)
+    n = codes.shape[0]
+    thresholds = np.column_stack([np.broadcast_to(np.asarray(t, np.int64), (n,))
+                                  for t in fixed_threshold_traces(fixed, ref.signals)])
     rows = ~((dev.residuals == ref.residuals).all(axis=1) & (dev.signals == ref.signals).all(axis=1)
-             & (dev.status == ref.status).all(axis=1))
+             & (dev.status == ref.status).all(axis=1) & (dev.thresholds == thresholds).all(axis=1))
     first = int(np.argmax(rows)) if rows.any() else None
     si = fixed.dequantised(codes)
     f64 = run_float64(d, si)

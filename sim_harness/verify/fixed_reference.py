@@ -50,11 +50,13 @@ I32_MIN, I32_MAX = -(2**31), 2**31 - 1
 @dataclass
 class FixedRun:
     """``residuals`` (n, n_res_total) int32, ``status`` (n, n_banks) uint32,
-    ``signals`` (n, n_signals_total) int32: the batch layout of the C."""
+    ``signals`` (n, n_signals_total) int32, ``thresholds`` (n, n_res_total)
+    int32 or None (the C's batch output only): the batch layout of the C."""
 
     residuals: np.ndarray
     status: np.ndarray
     signals: np.ndarray
+    thresholds: np.ndarray | None = None
 
     def residuals_si(self, fixed):
         return self.residuals.astype(np.float64) * np.tile(fixed.residual_scales(), len(fixed.axes))
@@ -258,16 +260,19 @@ class FixedLibrary:
         self._batch = getattr(self.lib, f"{prefix}_batch")
         self._batch.restype = None
 
-    def run(self, codes):
-        """Residuals, status words and signals (integers) of raw ``codes``."""
+    def run(self, codes, thresholds=False):
+        """Residuals, status words and signals (integers) of raw ``codes``; with
+        ``thresholds`` also the integer threshold each residual was compared with."""
         d = self.fixed.design
         x = np.ascontiguousarray(np.clip(codes, I32_MIN, I32_MAX), dtype=np.int32)
         n = x.shape[0]
         res = np.empty((n, len(d.residuals)), np.int32)
         status = np.empty((n, len(d.banks)), np.uint32)
         sig = np.empty((n, len(d.signals)), np.int32)
+        thr = np.empty((n, len(d.residuals)), np.int32) if thresholds else None
         self._init(self.state)
         ptr = [np.ctypeslib.ndpointer(dtype=t, flags="C_CONTIGUOUS") for t in (np.int32, np.uint32)]
-        self._batch.argtypes = [ctypes.c_void_p, ptr[0], ctypes.c_uint32, ptr[0], ptr[1], ptr[0]]
-        self._batch(self.state, x, n, res, status, sig)
-        return FixedRun(res, status, sig)
+        self._batch.argtypes = [ctypes.c_void_p, ptr[0], ctypes.c_uint32, ptr[0], ptr[1], ptr[0],
+                                ptr[0] if thresholds else ctypes.c_void_p]
+        self._batch(self.state, x, n, res, status, sig, thr)
+        return FixedRun(res, status, sig, thr)

@@ -62,11 +62,13 @@ LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_
 @dataclass
 class ReferenceRun:
     """``residuals`` (n, n_residuals), ``status`` (n, n_banks) uint32 or None,
-    ``signals`` (n, n_signals): columns in the design's batch layout."""
+    ``signals`` (n, n_signals), ``thresholds`` (n, n_residuals) or None (the
+    C's batch output only): columns in the design's batch layout."""
 
     residuals: np.ndarray
     status: np.ndarray | None
     signals: np.ndarray
+    thresholds: np.ndarray | None = None
 
 
 def firmware_inputs(design, log):
