@@ -92,6 +92,7 @@ class Fault:
     factor: float = 1.0
     value: float | None = None
     label: str = ""
+    unit: str = ""          # the unit the scenario wrote the size in ("": the family's SI unit)
 
     def active(self, t: np.ndarray, dt: float) -> np.ndarray:
         """Boolean mask of active samples: ceil(start/dt) <= k < ceil(stop/dt)."""
@@ -162,12 +163,20 @@ def parse_fault(entry: dict, where: str, path: str, axes=("pitch", "yaw")) -> Fa
     if stop <= start:
         raise ScenarioError(path, f"{where}.stop_s", f"must be after start_s ({start})")
     kw = {}
+
+    def scaled(key, **how):
+        """``entry[key]`` in SI, checked after the unit scaling too (1e308 rev is not finite in rad)."""
+        v = _num(path, f"{where}.{key}", entry[key], **how) * scale
+        if not math.isfinite(v):
+            raise ScenarioError(path, f"{where}.{key}", f"{entry[key]!r} {unit} is not finite in SI units")
+        return v
+
     if "magnitude" in entry:
-        kw["magnitude"] = _num(path, f"{where}.magnitude", entry["magnitude"]) * scale
+        kw["magnitude"] = scaled("magnitude")
     if "rate" in entry:
-        kw["rate"] = _num(path, f"{where}.rate", entry["rate"]) * scale
+        kw["rate"] = scaled("rate")
     if "sigma" in entry:
-        kw["sigma"] = _num(path, f"{where}.sigma", entry["sigma"], positive=True) * scale
+        kw["sigma"] = scaled("sigma", positive=True)
     if "period_s" in entry:
         kw["period_s"] = _num(path, f"{where}.period_s", entry["period_s"], positive=True)
     if "duty" in entry:
@@ -178,11 +187,11 @@ def parse_fault(entry: dict, where: str, path: str, axes=("pitch", "yaw")) -> Fa
     if "factor" in entry:
         kw["factor"] = _num(path, f"{where}.factor", entry["factor"])
     if "value" in entry:
-        kw["value"] = _num(path, f"{where}.value", entry["value"]) * scale
+        kw["value"] = scaled("value")
     label = entry.get("label", "")
     if not isinstance(label, str):
         raise ScenarioError(path, f"{where}.label", "must be a string")
-    return Fault(axis, signal, ftype, start, stop, label=label, **kw)
+    return Fault(axis, signal, ftype, start, stop, label=label, unit=unit, **kw)
 
 
 def load_scenario(source, axes=("pitch", "yaw")) -> Scenario:
