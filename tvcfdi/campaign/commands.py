@@ -22,11 +22,12 @@ from codegen.config.fdi import AdaptiveThreshold, SharedAdaptive
 from sim_harness.verify.device import DeviceError
 
 from tvcfdi.campaign import compare as compare_module
-from tvcfdi.campaign.compare import compare, load_summary
+from tvcfdi.campaign.compare import CompareError, compare, differences, load_summary
 from tvcfdi.campaign.runner import run_campaign
 from tvcfdi.campaign.spec import ARITHS, CampaignError, load_campaign
 from tvcfdi.campaign.store import ResultStore, StoreError
-from tvcfdi.campaign.thresholds import PROVENANCE, ThresholdError, design_thresholds, training_seeds, write_config
+from tvcfdi.campaign.thresholds import (PROVENANCE, ThresholdError, design_thresholds, short_training,
+                                       training_seeds, write_config)
 
 
 def _common(p):
@@ -87,6 +88,14 @@ def format_summary(summary):
         if summary.get(key):
             lines.append(f"  smallest {what} in >= 90 %: " + ", ".join(
                 f"{k} {'-' if v is None else f'{v:g}'}" for k, v in summary[key].items()))
+    roc = summary.get("roc")
+    if roc and 1.0 in roc["scales"] and 1.2 in roc["scales"]:
+        a, b = roc["scales"].index(1.0), roc["scales"].index(1.2)
+        trials = sum(sum(f["trials"]) for f in roc["faults"].values())
+        det = [sum(sum(d[j] for d in f["detected"]) for f in roc["faults"].values()) for j in (a, b)]
+        fa = roc["false_alarm_stretches"]
+        lines.append(f"  every threshold x1.2 (from the stored runs): false-alarm stretches {fa[a]} -> {fa[b]}, "
+                     f"detected {det[0]} -> {det[1]} of {trials} trials")
     return "\n".join(lines)
 
 
@@ -109,7 +118,11 @@ def run(args):
     except (CampaignError, StoreError, DeviceError, ValueError, OSError) as exc:
         return _fail("campaign", exc)
     print(format_summary(summary))
-    print(f"  wrote {Path(args.out) / 'summary.json'} and report.html")
+    print(f"  wrote {Path(args.out) / 'summary.json'}, report.html and tables/")
+    if summary["totals"]["runs"] and summary["totals"]["failed"] == summary["totals"]["runs"]:
+        first = next((r["error"] for r in ResultStore.read(args.out) if not r["ok"]), "")
+        print(f"tvcfdi campaign: error: every run failed (the first: {first})", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -119,13 +132,22 @@ COMPARE_DOC = (compare_module.__doc__ or "").strip()
 def add_compare_arguments(p):
     p.add_argument("before", help="campaign directory (or its summary.json)")
     p.add_argument("after", help="campaign directory (or its summary.json) of the same campaign")
+    p.add_argument("--different-campaigns", action="store_true",
+                   help="compare summaries of two different campaigns anyway (with a warning)")
 
 
 def run_compare(args):
     """``tvcfdi compare``."""
     try:
-        print(compare(load_summary(args.before), load_summary(args.after)))
-    except (OSError, ValueError, KeyError) as exc:
+        before, after = load_summary(args.before), load_summary(args.after)
+        diff = differences(before, after)
+        if diff and before["campaign"] != after["campaign"] and not args.different_campaigns:
+            raise CompareError(f"{args.before} and {args.after} hold different campaigns ({diff[0]}); "
+                               "compare runs of one campaign, or give --different-campaigns")
+        for d in diff:
+            print(f"tvcfdi compare: warning: {args.before} and {args.after}: {d}", file=sys.stderr)
+        print(compare(before, after))
+    except (OSError, ValueError) as exc:
         return _fail("compare", exc)
     return 0
 
@@ -153,6 +175,9 @@ def run_thresholds(args):
         noise = {name for name, lim in limits.items() if lim.noise is not None}
         designed = design_thresholds(rows, campaign.thresholds, current, gains, noise, shares)
         write_config(config.path, out, designed, campaign, campaign.thresholds.margin)
+        warning = short_training(rows, campaign.thresholds.margin)
+        if warning:
+            print(f"tvcfdi thresholds: warning: {warning}", file=sys.stderr)
     except KeyboardInterrupt:
         print("tvcfdi thresholds: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130

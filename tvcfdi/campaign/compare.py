@@ -10,13 +10,89 @@ summary show ``-`` on the other side.
 from __future__ import annotations
 
 import json
+import numbers
 from pathlib import Path
 
 
+class CompareError(ValueError):
+    """A summary that cannot be compared: the message names the file and the field."""
+
+
+def _kind(v, kinds):
+    """Is ``v`` one of ``kinds`` (JSON's true/false are no numbers)?"""
+    return isinstance(v, kinds) and (bool in kinds or not isinstance(v, bool))
+
+
+def _check(path, data):
+    """The fields :func:`compare` reads, of the kinds it reads them as (else :class:`CompareError`)."""
+    def need(obj, key, where, kinds, optional=False, null=False):
+        if not isinstance(obj, dict):
+            raise CompareError(f"{path}: {where or 'the file'}: expected an object, got {type(obj).__name__}")
+        if key not in obj:
+            if optional:
+                return None
+            raise CompareError(f"{path}: {where + '.' if where else ''}{key}: missing")
+        v = obj[key]
+        if (v is None and null) or _kind(v, kinds):
+            return v
+        raise CompareError(f"{path}: {where + '.' if where else ''}{key}: expected "
+                           f"{' or '.join(k.__name__ for k in kinds)}{' or null' if null else ''}, "
+                           f"got {type(v).__name__}")
+
+    num = (numbers.Number,)
+    need(data, "campaign", "", (str,))
+    need(data, "firmware_digest", "", (str,))
+    totals = need(data, "totals", "", (dict,))
+    for key in ("worst_critical_ratio", "worst_noise_ratio"):
+        w = need(totals, key, "totals", (dict,), optional=True, null=True)
+        if w is not None:
+            need(w, "ratio", f"totals.{key}", num)
+            for k in ("axis", "residual", "case"):
+                need(w, k, f"totals.{key}", (str,))
+    for key in ("min_detectable", "min_isolated"):
+        table = need(data, key, "", (dict,), optional=True)
+        for label in table or {}:
+            need(table, label, key, num, null=True)
+    for name, case in need(data, "cases", "", (dict,)).items():
+        where = f"cases.{name}"
+        need(data["cases"], name, "cases", (dict,))
+        need(case, "false_alarms", where, num, optional=True, null=True)
+        need(case, "fault_free_s", where, num, optional=True, null=True)
+        for label, f in (need(case, "faults", where, (dict,), optional=True) or {}).items():
+            fw = f"{where}.faults.{label}"
+            need(case["faults"], label, f"{where}.faults", (dict,))
+            for k in ("trials", "detected", "isolated", "wrong_isolations"):
+                need(f, k, fw, (int,))
+            need(f, "coverage", fw, num)
+            d = need(f, "detect_delay_ms", fw, (dict,), optional=True)
+            if d is not None:
+                need(d, "median", f"{fw}.detect_delay_ms", num, optional=True, null=True)
+    return data
+
+
 def load_summary(path):
-    """A summary.json, or the one in a campaign directory."""
+    """A summary.json, or the one in a campaign directory, checked (:class:`CompareError`)."""
     p = Path(path)
-    return json.loads((p / "summary.json" if p.is_dir() else p).read_text())
+    f = p / "summary.json" if p.is_dir() else p
+    try:
+        data = json.loads(f.read_text())
+    except OSError as exc:
+        raise CompareError(f"{f}: cannot read ({exc.strerror or exc})") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise CompareError(f"{f}: not JSON ({exc})") from None
+    return _check(f, data)
+
+
+def differences(before, after):
+    """What makes two summaries not of one run of one campaign: ``[text]``
+    (the campaign name first, then seeds and detect window)."""
+    out = []
+    if before["campaign"] != after["campaign"]:
+        out.append(f"campaign {before['campaign']!r} against {after['campaign']!r}")
+    for key, what in (("seeds", "seeds"), ("detect_window_s", "detect window")):
+        if before.get(key) != after.get(key):
+            out.append(f"{what} differ")
+    return out
 
 
 def _pair(a, b, fmt="{}"):
@@ -27,7 +103,9 @@ def _pair(a, b, fmt="{}"):
 
 def compare(before, after):
     """Markdown comparing two summary dicts of one campaign."""
-    lines = [f"campaign `{after['campaign']}`: firmware {before['firmware_digest'][:12]} -> "
+    name = (after["campaign"] if before["campaign"] == after["campaign"]
+            else f"{before['campaign']}` -> `{after['campaign']}")
+    lines = [f"campaign `{name}`: firmware {before['firmware_digest'][:12]} -> "
              f"{after['firmware_digest'][:12]}", "",
              "| case | fault | false alarms (fault-free s) | detected | isolated | wrong | median delay ms | coverage |",
              "|---|---|---|---|---|---|---|---|"]

@@ -3,12 +3,16 @@ as it arrives, resumable; then the summary and the report.
 
 Runs (:func:`tvcfdi.campaign.execution.execute`) go to a local cluster
 (``workers`` processes, one thread each) or to an existing scheduler
-(``scheduler="tcp://host:port"``); ``workers=0`` runs them in this process
-(for debugging and the benchmark's baseline).
+(``scheduler="tcp://host:port"``, checked and connected to before anything
+is written); ``workers=0`` runs them in this process (for debugging and the
+benchmark's baseline). The out directory is locked for the whole call
+(:class:`~tvcfdi.campaign.store.ResultStore`).
 """
 from __future__ import annotations
 
 import logging
+import re
+import socket
 import time
 from pathlib import Path
 
@@ -19,8 +23,33 @@ from tvcfdi.campaign.report import write_report
 from tvcfdi.campaign.spec import Campaign
 from tvcfdi.campaign.store import ResultStore, write_json
 from tvcfdi.campaign.summary import summarize
+from tvcfdi.campaign.tables import write_tables
 
 FLUSH_S = 2.0
+#: seconds to reach a scheduler (the TCP connection, then the Dask handshake)
+CONNECT_S = 10.0
+ADDRESS = re.compile(r"^(?:(tcp|tls)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+class SchedulerError(ValueError):
+    """``--scheduler``: not an address, or nothing answers there."""
+
+
+def check_scheduler(address):
+    """``(host, port)`` of a ``[tcp://|tls://]HOST:PORT`` scheduler address that
+    accepts a TCP connection within :data:`CONNECT_S`, else :class:`SchedulerError`."""
+    m = ADDRESS.match(address or "")
+    if not m:
+        raise SchedulerError(f"--scheduler {address!r}: expected tcp://HOST:PORT (or tls://HOST:PORT)")
+    host, port = m.group(2).strip("[]"), int(m.group(3))
+    if not 1 <= port <= 65535:
+        raise SchedulerError(f"--scheduler {address!r}: port {port} is not in 1..65535")
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_S).close()
+    except OSError as exc:
+        raise SchedulerError(f"--scheduler {address!r}: cannot connect ({exc.strerror or exc}); "
+                             "is a Dask scheduler running there?") from None
+    return host, port
 
 
 def _candidates(campaign, fw):
@@ -37,7 +66,10 @@ def _client(scheduler, workers):
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler, timeout="30s"), None
+        try:
+            return Client(scheduler, timeout=f"{CONNECT_S:g}s"), None
+        except (OSError, TimeoutError) as exc:
+            raise SchedulerError(f"--scheduler {scheduler!r}: no Dask scheduler answers ({exc})") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
@@ -55,12 +87,32 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
     """
     out = Path(out)
     t_start = time.perf_counter()
-    fw = design_firmware_for(config_path, campaign.arith, firmware_dir or out / "firmware")
-    manifest = {"tool": "tvcfdi campaign", "campaign": campaign.name, "spec_digest": campaign.digest,
-                "config_digest": config_digest(config_path), "firmware_digest": fw.digest,
-                "arith": campaign.arith, "metrics_digest": metrics_digest(), "runs": len(campaign.runs()),
-                "spec": campaign.path}
-    store = ResultStore(out, manifest)         # refuses a foreign or changed directory
+    client = cluster = None
+    if scheduler:
+        check_scheduler(scheduler)            # before anything is written
+        client, cluster = _client(scheduler, workers)
+    try:
+        fw = design_firmware_for(config_path, campaign.arith, firmware_dir or out / "firmware")
+        manifest = {"tool": "tvcfdi campaign", "campaign": campaign.name, "spec_digest": campaign.digest,
+                    "config_digest": config_digest(config_path), "firmware_digest": fw.digest,
+                    "arith": campaign.arith, "metrics_digest": metrics_digest(), "runs": len(campaign.runs()),
+                    "spec": campaign.path}
+        store = ResultStore(out, manifest, log)     # locks; refuses a foreign, changed or busy directory
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
+    try:
+        return _run(campaign, out, store, fw, config_path, client, scheduler, workers, progress, log,
+                    firmware_dir, t_start)
+    finally:
+        store.close()
+        if client is not None:
+            client.close()
+
+
+def _run(campaign, out, store, fw, config_path, client, scheduler, workers, progress, log, firmware_dir, t_start):
+    """:func:`run_campaign` once the directory is locked (and the scheduler connected)."""
     if firmware_dir is None:
         build_firmware(fw, config_path, log)
     else:
@@ -68,7 +120,7 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
     done = store.done()
     todo = [(c, s) for c, s in campaign.runs() if (c.name, s) not in done]
     cand = _candidates(campaign, fw)
-    args = (fw, config_path, campaign.detect_window_s, campaign.recovery_s, cand)
+    args = (fw, config_path, campaign.detect_window_s, campaign.recovery_s, cand, campaign.edges)
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -88,14 +140,15 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
             store.flush()
             last_flush = time.perf_counter()
 
-    client = cluster = None
+    cluster = None
     try:
         if todo and workers == 0 and not scheduler:
             for c, s in todo:
                 take(execute(c, s, *args))
         elif todo:
             from dask.distributed import as_completed
-            client, cluster = _client(scheduler, workers)
+            if client is None:
+                client, cluster = _client(scheduler, workers)
             fw_remote = client.scatter(fw, broadcast=True)
             futures = [client.submit(execute, c, s, fw_remote, *args[1:], pure=False) for c, s in todo]
             for fut in as_completed(futures):
@@ -105,13 +158,13 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
         store.flush()
         if bar is not None:
             bar.close()
-        if client is not None:
-            client.close()
         if cluster is not None:
+            client.close()
             cluster.close()
     rows = store.rows()
     summary = summarize(campaign, rows, fw.digest)
     write_json(out / "summary.json", summary)
+    write_tables(out, campaign, rows, store.manifest)
     timing = {"wall_s": time.perf_counter() - t_start, "runs_this_session": len(todo),
               "workers": workers if not scheduler else None, "scheduler": scheduler,
               "per_run_mean_s": {k: (sum(r["timing"][k] for r in rows) / len(rows) if rows else 0.0)

@@ -8,7 +8,12 @@ fault may give ``magnitudes = [...]`` instead of ``magnitude``: the case
 then expands into one case per value, named ``NAME@VALUE``.
 
 Every error names the file, the case and the key (:class:`CampaignError`,
-exit 2 on the CLI).
+exit 2 on the CLI). What would make every run fail is refused here, before
+anything runs: the profile is generated (a CSV profile read: it must lie in
+the spec's folder, and its errors name the place, never the file's text),
+a run must outlast the FDI's warm-up, windows must fit in the runs,
+override values keep the sign of a physical magnitude, and the
+``[thresholds]`` tables name residuals of the configuration.
 """
 from __future__ import annotations
 
@@ -20,14 +25,22 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sim_harness.sim.config import load_config as load_sim_config
+import numpy as np
+
+from codegen.config import load_config as load_fdi_config
+from codegen.config.values import ConfigError as FDIConfigError
+from sim_harness.sim.config import POSITIVE, load_config as load_sim_config
 from sim_harness.sim.errors import InputFileError, ProfileError, ScenarioError, read_toml
 from sim_harness.sim.faults import MODES, Scenario, load_scenario, parse_fault
-from sim_harness.sim.profiles import EXPERIMENTS, load_csv_profile
+from sim_harness.sim.profiles import EXPERIMENTS, make_profile
+from tvcfdi.campaign.detectability import Edges
 
 ARITHS = ("float32", "q31")
 IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 CAMPAIGN_KEYS = {"name", "description", "seeds", "detect_window_s", "recovery_s", "arith"}
+DETECTABILITY_KEYS = {"beta_deg", "rate_deg_s", "current_a"}
+#: override keys (last part) whose value may change sign: biases, offsets, errors, couplings, phases
+SIGNED = re.compile(r"(bias|offset|error|cross_axis|phase)")
 CASE_KEYS = {"name", "experiment", "axes", "duration_s", "mode", "profile", "overrides", "fault",
              "scenario", "disturbances"}
 THRESHOLD_KEYS = {"margin", "persistence", "persistence_tolerance", "noise_margin"}
@@ -89,12 +102,13 @@ class Campaign:
     description: str = ""
     thresholds: ThresholdRule = ThresholdRule()
     path: str = "<memory>"
+    edges: Edges = Edges()          # bins of the detectability map
 
     @property
     def digest(self):
         """sha256 of the expanded campaign: a resumed run must match it."""
         plain = {"name": self.name, "seeds": list(self.seeds), "detect_window_s": self.detect_window_s,
-                 "recovery_s": self.recovery_s, "arith": self.arith,
+                 "recovery_s": self.recovery_s, "arith": self.arith, "detectability": self.edges.plain(),
                  "cases": [c.plain() for c in self.cases]}
         return hashlib.sha256(json.dumps(plain, sort_keys=True).encode()).hexdigest()
 
@@ -130,6 +144,8 @@ def _seeds(path, v):
             raise _err(path, f"{where}.count", f"{count} seeds: at most {MAX_SEEDS}")
         return tuple(range(start, start + count))
     if isinstance(v, list) and v:
+        if len(v) > MAX_SEEDS:
+            raise _err(path, where, f"{len(v)} seeds: at most {MAX_SEEDS}")
         if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in v):
             raise _err(path, where, "seeds must be non-negative integers")
         if len(set(v)) != len(v):
@@ -144,6 +160,27 @@ def _resolve(path, spec_dir, name):
     if not p.is_absolute() and (spec_dir / p).exists():
         return spec_dir / p
     return p
+
+
+def _inside(spec_dir, p):
+    """Does ``p`` (symbolic links followed) lie in the spec's folder?"""
+    try:
+        Path(p).resolve().relative_to(Path(spec_dir).resolve())
+        return True
+    except ValueError:
+        return False
+
+
+#: a CSV profile error's place kept in a message: lines and the time column, never a header's text
+_PLACE = re.compile(r"^(line \d+(, column time_s)?|<[a-z]+>|time_s)$")
+
+
+def _profile_error(exc):
+    """A profile error without the file's content: its place (when it is a
+    line or a fixed part) and the kind of error (the message up to its detail)."""
+    place = exc.field if _PLACE.match(str(exc.field)) else "header"
+    kind = re.split(r" \(|: |; ", exc.message, maxsplit=1)[0]
+    return f"{place}: {kind}"
 
 
 def _check_overrides(path, where, overrides, sim_config):
@@ -161,25 +198,35 @@ def _check_overrides(path, where, overrides, sim_config):
             raise _err(path, f"{where}.{key}", "names a table; override its keys one by one")
         number = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool)
         if number(node):
-            _number(path, f"{where}.{key}", value)
+            v = _number(path, f"{where}.{key}", value)
+            if key in POSITIVE and v <= 0:
+                raise _err(path, f"{where}.{key}", f"must be > 0, got {value!r}")
+            if node >= 0 and v < 0 and not SIGNED.search(key.rsplit(".", 1)[-1]):
+                raise _err(path, f"{where}.{key}", f"must be >= 0 (a physical magnitude; the configuration "
+                                                   f"has {node!r}), got {value!r}")
         elif type(node) is not type(value):
             raise _err(path, f"{where}.{key}", f"expected a {type(node).__name__} like the configuration's "
                                                f"{node!r}, got {value!r}")
 
 
-def _duration(path, where, experiment, duration, profile):
+def _duration(path, where, experiment, duration, profile, axes, sim_config):
+    """The run's duration (s), from the profile generated as a run generates it
+    (seeded profiles with their default seed): every parameter is tried here."""
+    key = f"{where}.profile" if experiment in EXPERIMENTS else f"{where}.experiment"
+    try:
+        prof = make_profile(experiment, sim_config.sample_period, duration, axes=tuple(axes),
+                            all_axes=sim_config.axes, **profile)
+        if not all(np.isfinite(v).all() for v in prof.values.values()):
+            raise ProfileError("<experiment>", experiment, "the profile is not finite")
+    except ProfileError as exc:
+        if experiment in EXPERIMENTS:
+            raise _err(path, key, f"bad parameters for {experiment!r}: {exc.message}") from None
+        raise _err(path, key, f"{experiment}: not a usable CSV profile ({_profile_error(exc)})") from None
+    except (TypeError, ValueError, ArithmeticError) as exc:
+        raise _err(path, key, f"bad parameters for {experiment!r}: {type(exc).__name__}") from None
     if duration is not None:
         return duration
-    if experiment in EXPERIMENTS:
-        try:
-            return float(EXPERIMENTS[experiment].default_duration(**profile))
-        except TypeError as exc:
-            raise _err(path, f"{where}.profile", f"bad parameters for {experiment!r}: {exc}") from None
-    try:
-        prof = load_csv_profile(experiment)
-    except ProfileError as exc:
-        raise _err(path, f"{where}.experiment", str(exc)) from None
-    return float(prof.time[-1]) if prof.time.size else 0.0
+    return float(prof.time.size * sim_config.sample_period)
 
 
 def _faults(path, where, raw, axes):
@@ -225,7 +272,7 @@ def _value_name(v):
     return f"{v:g}"
 
 
-def _case(path, spec_dir, i, raw, sim_config, names):
+def _case(path, spec_dir, i, raw, sim_config, names, warmup_s):
     where = f"case[{i}]"
     if not isinstance(raw, dict):
         raise _err(path, where, "must be a table")
@@ -260,6 +307,9 @@ def _case(path, spec_dir, i, raw, sim_config, names):
         if not Path(experiment).exists():
             raise _err(path, f"{where}.experiment", f"unknown experiment {raw.get('experiment')!r}: choose one "
                                                     f"of step, sine, mission or an existing CSV file")
+        if not _inside(spec_dir, experiment):
+            raise _err(path, f"{where}.experiment", f"{raw.get('experiment')!r} is outside the spec's folder "
+                                                    f"{spec_dir}: copy the CSV profile next to the spec")
     elif EXPERIMENTS[experiment].kind != "position":
         raise _err(path, f"{where}.experiment", f"{experiment!r} is an identification profile, not an FDI run")
     axes = raw.get("axes", ["pitch"])
@@ -283,7 +333,11 @@ def _case(path, spec_dir, i, raw, sim_config, names):
     duration = raw.get("duration_s", scen.duration if scen else None)
     if duration is not None:
         duration = _number(path, f"{where}.duration_s", duration, positive=True)
-    duration = _duration(path, where, experiment, duration, profile)
+    duration = _duration(path, where, experiment, duration, profile, axes, sim_config)
+    if duration <= warmup_s:
+        raise _err(path, f"{where}.duration_s", f"the run ({duration:g} s) ends within the FDI's warm-up "
+                                                f"({warmup_s:g} s: inhibit window and start-up trim); nothing "
+                                                "would be measured")
     if scen is not None:
         sweeps, swept = [(None, scen.faults)], None
         mode, dist = scen.mode, scen.disturbances
@@ -325,7 +379,7 @@ def _per_residual(raw, where, parse):
     return {name: parse(where + ("" if name == "*" else "." + name), val) for name, val in items}
 
 
-def _threshold_rule(path, raw):
+def _threshold_rule(path, raw, residuals):
     if raw is None:
         return ThresholdRule()
     if not isinstance(raw, dict):
@@ -354,7 +408,41 @@ def _threshold_rule(path, raw):
 
     table = _per_residual(raw.get("persistence"), "thresholds.persistence", candidates)
     noise_table = _per_residual(raw.get("noise_margin"), "thresholds.noise_margin", noise_margin)
+    for key, tab in (("persistence", table), ("noise_margin", noise_table)):
+        for name in tab or ():
+            if name != "*" and name not in residuals:
+                raise _err(path, f"thresholds.{key}.{name}", f"not a residual of the configuration; "
+                                                            f"residuals: {sorted(residuals)} (or \"*\")")
     return ThresholdRule(margin, table, tol, noise_table)
+
+
+def _edges(path, raw):
+    """``[detectability]``: lower bin edges, increasing from 0."""
+    if raw is None:
+        return Edges()
+    if not isinstance(raw, dict):
+        raise _err(path, "detectability", "must be a table")
+    out = {}
+    for key, val in raw.items():
+        if key not in DETECTABILITY_KEYS:
+            raise _err(path, f"detectability.{key}", f"unknown key; allowed: {sorted(DETECTABILITY_KEYS)}")
+        if not isinstance(val, list) or not 1 <= len(val) <= 64:
+            raise _err(path, f"detectability.{key}", "expected a list of 1 to 64 lower bin edges")
+        vals = [_number(path, f"detectability.{key}", v) for v in val]
+        if vals[0] != 0 or any(b <= a for a, b in zip(vals, vals[1:])):
+            raise _err(path, f"detectability.{key}", f"edges must start at 0 and increase, got {val!r}")
+        out[key] = tuple(vals)
+    return Edges(**out)
+
+
+def _fdi_facts(path, config):
+    """``(warm-up s, residual names)`` of the configuration's FDI."""
+    try:
+        cfg = load_fdi_config(config)
+        fdi = cfg.required("fdi")
+    except FDIConfigError as exc:
+        raise _err(path, "<configuration>", str(exc)) from None
+    return fdi.settle_samples * cfg.sample_time, set(fdi.residuals)
 
 
 def load_campaign(source, config=None):
@@ -367,9 +455,10 @@ def load_campaign(source, config=None):
         data = read_toml(source, CampaignError)
         spec_dir = Path(source).resolve().parent
     sim_config = load_sim_config(config)
+    warmup_s, residuals = _fdi_facts(path, config)
     for key in data:
-        if key not in ("campaign", "case", "thresholds"):
-            raise _err(path, key, "unknown table; expected [campaign], [[case]], [thresholds]")
+        if key not in ("campaign", "case", "thresholds", "detectability"):
+            raise _err(path, key, "unknown table; expected [campaign], [[case]], [thresholds], [detectability]")
     head = data.get("campaign")
     if not isinstance(head, dict):
         raise _err(path, "campaign", "missing table [campaign]")
@@ -394,6 +483,11 @@ def load_campaign(source, config=None):
         raise _err(path, "case", "expected one or more [[case]] tables")
     names, cases = set(), []
     for i, raw in enumerate(raw_cases):
-        cases += _case(path, spec_dir, i, raw, sim_config, names)
+        cases += _case(path, spec_dir, i, raw, sim_config, names, warmup_s)
+    longest = max(c.duration_s for c in cases)
+    for key, val in (("detect_window_s", window), ("recovery_s", recovery)):
+        if val > longest:
+            raise _err(path, f"campaign.{key}", f"{val:g} s is longer than the longest run ({longest:g} s)")
     return Campaign(name, seeds, tuple(cases), window, recovery, arith, str(head.get("description", "")),
-                    _threshold_rule(path, data.get("thresholds")), path)
+                    _threshold_rule(path, data.get("thresholds"), residuals), path,
+                    _edges(path, data.get("detectability")))

@@ -23,6 +23,20 @@ residuals' factors). The configuration written is the input one with
 ``[fdi.residuals.*]`` replaced and a provenance line naming the campaign,
 its seeds and the margin; a campaign evaluated with seeds it was trained on
 is refused (:func:`training_seeds`).
+
+How much fault-free time is enough (:func:`short_training`): cut the
+training time ``T`` (axis-seconds) into ``n = T / tau`` stretches long
+enough to be independent (``tau`` at least the persistence ``N dt`` and
+the residuals' correlation time). The trained level is the largest of the
+``n`` stretches' critical levels; a new stretch of like operation passes it
+with probability ``1 / (n + 1)`` (the rank of ``n + 1`` exchangeable
+values), whatever their distribution. Per axis-hour that is ``3600 / tau``
+stretches, so about ``3600 / (T + tau) ~ 3600 / T`` exceedances of the
+unmargined level per axis-hour: ``tau`` and the persistence cancel. With
+``T`` under :data:`MIN_TRAINING_S` (one axis-hour) that is more than one an
+hour, and only the margin keeps the false alarms down: the tool warns, and
+says the figure. (The committed training campaign has about 6.8 axis-hours;
+one seed of 2 s about 3 axis-s, some 1,200 exceedances an hour.)
 """
 from __future__ import annotations
 
@@ -100,6 +114,23 @@ def design_thresholds(rows, rule, thresholds, gains=None, noise=None, shares=Non
         lam = {n: out[n][0] / thresholds[n] for n in (name, other)}
         out[name][2]["scale"] = round_up(scale * lam[name] / lam[other], 3)
     return out
+
+
+#: fault-free training time (axis-s) under which the trained levels are exceeded
+#: more than once per axis-hour of like operation (see the module docstring)
+MIN_TRAINING_S = 3600.0
+
+
+def short_training(rows, margin):
+    """The warning for too little fault-free training time in ``rows``, or None."""
+    T = sum(r["fault_free_s"] for r in rows if r["ok"])
+    if T >= MIN_TRAINING_S:
+        return None
+    return (f"{T:.4g} axis-s of fault-free training time: a threshold at the largest critical level seen in "
+            f"T is passed about 3600 / T = {3600.0 / T:.3g} times per axis-hour of like operation (the largest "
+            f"of n independent stretches is passed by the next with probability 1/(n+1)); under "
+            f"{MIN_TRAINING_S:.0f} axis-s only the margin ({margin:g}) keeps the false alarms down: train on more "
+            "seeds or longer runs")
 
 
 def write_config(config_path, out_path, designed, campaign, margin):
