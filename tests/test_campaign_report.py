@@ -56,8 +56,10 @@ def test_report_is_self_contained_and_complete(done):
     page = (out / "report.html").read_text()
     for name in ("nominal", "beta_sw@0.5", "beta_sw@2", "weird", "report_smoke", summary["firmware_digest"]):
         assert name in page
-    # delay histograms + detection against size + 4 worst runs (8 runs, all ok)
-    assert page.count(IMG) == 6
+    # delay histograms + detection against size + a detectability map per fault (beta, the weird
+    # label) + the trade-off figure + 4 worst runs (8 runs, all ok)
+    assert page.count(IMG) == 1 + 1 + 2 + 1 + 4
+    assert "Detectability map" in page and "Trade-off: thresholds scaled" in page
     from PIL import Image
     for data in re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", page):
         img = Image.open(io.BytesIO(base64.b64decode(data)))
@@ -66,7 +68,7 @@ def test_report_is_self_contained_and_complete(done):
     assert "http" not in text and "<script" not in text and "url(" not in text
     assert re.findall(r'src="(?!data:image/png;base64,)', text) == []
     assert "Detection against fault size" in page and "Worst runs" in page
-    assert page.count("<h3>") == 4
+    assert page.count("<h3>") == 4 + 2       # worst runs, and a map heading per fault
 
 
 def test_labels_from_user_files_are_escaped(done):
@@ -91,7 +93,7 @@ def test_no_sweep_no_probability_figure(done):
     keep = [r for r in rows if r["case"] in ("nominal", "weird")]
     page = render_report(sub, summarize(sub, keep, fw.digest), keep, fw, None)
     assert "Detection against fault size" not in page
-    assert page.count(IMG) == 1 + 4
+    assert page.count(IMG) == 1 + 1 + 1 + 4     # delays, the weird label's map, trade-off, worst runs
     assert "beta_sw" not in page
 
 

@@ -22,14 +22,15 @@ from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.metrics import bank_views, evaluate_run
 from codegen.config import load_config
 from codegen.discrete.fixedpoint import design_fixed
+from tvcfdi.campaign.detectability import operating_point
 from tvcfdi.fly_safe_firmware import generate
 from tvcfdi.fly_safe_firmware_q31 import generate_fixed
 from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.device import FirmwareLibrary
-from sim_harness.verify.fixed_reference import FixedLibrary, fixed_threshold_traces
-from sim_harness.verify.reference import firmware_inputs, threshold_traces
+from sim_harness.verify.fixed_reference import FixedLibrary
+from sim_harness.verify.reference import firmware_inputs
 
 
 @dataclass(frozen=True)
@@ -48,10 +49,10 @@ class Firmware:
 
 
 def metrics_digest():
-    """sha256 of the code that turns a run into a stored row (execution and metrics):
-    rows stored by other code are not mixed with new ones on resume."""
+    """sha256 of the code that turns a run into a stored row (execution, metrics
+    and what they call): rows stored by other code are not mixed with new ones on resume."""
     h = hashlib.sha256()
-    for name in ("execution.py", "metrics.py", "store.py"):
+    for name in ("execution.py", "metrics.py", "counters.py", "detectability.py", "store.py"):
         h.update((Path(__file__).parent / name).read_bytes())
     return h.hexdigest()
 
@@ -103,32 +104,38 @@ _EVALUATORS = {}
 def evaluator(fw):
     """``inputs (n, n_raw) SI -> (residuals SI, status, thresholds)`` through the
     library (cached per process); ``thresholds``: per residual column the one the
-    C compared with, in residual units (an ``(n,)`` trace for an adaptive one,
-    from the C's own chain signals by the bit-exact reference), or None when
-    every threshold is fixed."""
+    C compared with, in residual units: the design's number for a fixed one, the
+    ``(n,)`` trace the C's batch returned for an adaptive one (None when every
+    threshold is fixed)."""
     ev = _EVALUATORS.get(fw.library)
     if ev is not None:
         return ev
     if not Path(fw.library).exists():
         raise FileNotFoundError(fw.library)
-    adaptive = any(lim.adaptive is not None for ax in fw.design.axes for b in ax.banks for lim in b.limits)
+    limits = [lim for ax in fw.design.axes for b in ax.banks for lim in b.limits]
+    adaptive = any(lim.adaptive is not None for lim in limits)
+
+    def columns(traces, scales):
+        """The thresholds per column in residual units: fixed ones as the number
+        the C compared with, adaptive ones as float64 traces."""
+        if traces.shape[0] == 0:
+            return [float(lim.threshold) for lim in limits]
+        return [np.asarray(traces[:, j], np.float64) * s if lim.adaptive is not None else float(traces[0, j]) * s
+                for j, (lim, s) in enumerate(zip(limits, scales))]
+
     if fw.arith == "q31":
         lib = FixedLibrary(fw.library, fw.fixed, fw.prefix)
         scales = np.tile(fw.fixed.residual_scales(), len(fw.fixed.axes))
 
         def ev(x):
-            run = lib.run(fw.fixed.codes(x))
-            thr = None
-            if adaptive:
-                thr = [np.asarray(t, np.float64) * s
-                       for t, s in zip(fixed_threshold_traces(fw.fixed, run.signals), scales)]
-            return run.residuals_si(fw.fixed), run.status, thr
+            run = lib.run(fw.fixed.codes(x), thresholds=adaptive)
+            return run.residuals_si(fw.fixed), run.status, columns(run.thresholds, scales) if adaptive else None
     else:
         lib = FirmwareLibrary(fw.library, fw.design, fw.prefix)
 
         def ev(x):
-            run = lib.run(x, signals=adaptive)
-            return run.residuals, run.status, threshold_traces(fw.design, run.signals) if adaptive else None
+            run = lib.run(x, signals=False, thresholds=adaptive)
+            return run.residuals, run.status, columns(run.thresholds, [1.0] * len(limits)) if adaptive else None
     _EVALUATORS[fw.library] = ev
     return ev
 
@@ -143,29 +150,37 @@ def profile_params(case, seed):
     return params
 
 
+def simulate_run(case, seed, config_path):
+    """The bench twin's log of one run (deterministic in ``seed``)."""
+    return simulate(config_path, experiment=case.experiment, scenario=case.scenario, seed=seed,
+                    duration=case.duration_s, progress=False, overrides=case.overrides or None,
+                    profile_params=profile_params(case, seed), axes=case.axes)
+
+
 def run_inputs(case, seed, fw, config_path):
     """The firmware's ``(n, n_raw)`` SI inputs of one run: the bench twin
-    simulated (deterministic in ``seed``), read as the firmware reads it."""
-    log = simulate(config_path, experiment=case.experiment, scenario=case.scenario, seed=seed,
-                   duration=case.duration_s, progress=False, overrides=case.overrides or None,
-                   profile_params=profile_params(case, seed), axes=case.axes)
-    return firmware_inputs(fw.design, log)
+    simulated, read as the firmware reads it."""
+    return firmware_inputs(fw.design, simulate_run(case, seed, config_path))
 
 
-def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None):
-    """One run: simulate, evaluate through the C, measure; a store row (errors recorded)."""
+def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None, edges=None):
+    """One run: simulate, evaluate through the C, measure; a store row (errors
+    recorded). ``edges``: the detectability map's bins."""
     row = {"case": case.name, "seed": int(seed), "ok": False, "error": None, "duration_s": case.duration_s,
            "fault_free_s": 0.0, "inhibited_s": 0.0, "false_alarms": [], "faults": [], "peaks": [],
-           "levels": [], "timing": {"simulate_s": 0.0, "evaluate_s": 0.0, "metrics_s": 0.0}}
+           "levels": [], "roc_false_alarms": [],
+           "timing": {"simulate_s": 0.0, "evaluate_s": 0.0, "metrics_s": 0.0}}
     try:
         t0 = time.perf_counter()
-        x = run_inputs(case, seed, fw, config_path)
+        log = simulate_run(case, seed, config_path)
+        x = firmware_inputs(fw.design, log)
         t1 = time.perf_counter()
         residuals, status, thresholds = evaluator(fw)(x)
         t2 = time.perf_counter()
         m = evaluate_run(bank_views(fw.design), residuals, status, case.scenario.faults,
                          fw.design.sample_time, fw.design.settings.settle_samples,
-                         detect_window_s, recovery_s, candidates, thresholds)
+                         detect_window_s, recovery_s, candidates, thresholds,
+                         operating_point(log, [a.name for a in fw.design.axes]), edges)
         t3 = time.perf_counter()
         row.update(m, ok=True, timing={"simulate_s": t1 - t0, "evaluate_s": t2 - t1, "metrics_s": t3 - t2})
     except Exception as exc:  # recorded with the run; the campaign goes on

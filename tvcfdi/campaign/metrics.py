@@ -41,6 +41,35 @@ compared with) every ratio is of ``|r_i[k]| / t_i[k]``, and a critical level is
 ``lambda t_i`` (``t_i`` the configured floor): the whole trace, floor and
 gain, scaled by ``lambda`` just does not fire. For a fixed threshold both
 readings are the ones above.
+
+Thresholds scaled after the fact (the ROC of :mod:`tvcfdi.campaign.roc`),
+for every ``lambda`` of :data:`ROC_SCALES`: every threshold is ``lambda``
+times the firmware's (the trace as a whole, floor and adaptive terms, as
+``tvcfdi thresholds`` scales them); noise tests keep their levels (designed
+on their own, ``noise_margin``). Residual ``i`` is over at ``k`` when
+``a_i[k] > lambda``, ``a_i = |r_i| / t_i``, or ``+inf`` where its noise test
+counts the sample (``sqrt(v_i) > w_i``, :func:`rms_change`: over at every
+scale), and takes a fast count's step when ``|r_i| / t_i > ratio lambda``.
+Stored per run (:mod:`tvcfdi.campaign.counters`):
+
+* per bank, ``roc_false_alarms``: the fault-free stretches (counters reset
+  outside fault-free time and while the bank is inhibited, as for the
+  critical levels) in which it alarms, separated by ``max N`` samples with
+  every residual under ``lambda``; at ``lambda = 1`` this is the false-alarm
+  episode count unless the bank clears and alarms again within ``N`` samples;
+* per fault, ``roc_detect_ms``: the detection delay at each ``lambda`` (None:
+  not within the window), the counters of its bank starting from 0 at the
+  onset and held at 0 while the bank is inhibited, and ``detect_scale``, the
+  largest ``lambda`` at which it is still detected within the window. Only
+  detection is rescaled: isolation needs the whole decision logic (hold,
+  quiet test) on every residual's trajectory, and is measured at ``lambda = 1``.
+
+Per fault with a bank, ``regions``: the detectability map's counts
+(:mod:`tvcfdi.campaign.detectability`) over its active samples from
+``detect_window_s`` after the onset: per bin of the faulted axis's operating
+point (true ``|beta|`` in deg, ``|d beta / dt|`` in deg/s, motor current
+``|i|`` in A; the last bin of each open above), the samples, those in which
+its bank alarms and those in which it isolates this fault.
 """
 from __future__ import annotations
 
@@ -52,6 +81,15 @@ from scipy.signal import lfilter
 
 from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, NOISE_CLIP, NOT_ISOLABLE, STATE_NAMES,
                                          status_field)
+from sim_harness.sim.faults import SIGNALS, UNITS
+from tvcfdi.campaign.counters import alarm_segments, critical_level, first_fire
+from tvcfdi.campaign.detectability import region_counts
+
+#: threshold scales of the stored ROC (every level of a bank times lambda); the
+#: lowest also bounds the stretches of :func:`~tvcfdi.campaign.counters.alarm_segments`
+ROC_SCALES = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.5, 1.75, 2.0, 2.5, 3.0)
+#: the SI unit of each signal family (a fault's ``unit_si``)
+SI_UNITS = {"current": "A", "angle": "rad", "rate": "rad/s", "length": "m"}
 
 #: simulator fault signals that no sensor row names: the faults they stand for
 #: (a fault of the current-demand reading enters Eq. 3 where f1_PS does)
@@ -108,47 +146,6 @@ def fault_target(banks, axis, signal):
     return None
 
 
-def critical_level(a, reset, n, fast=None):
-    """Smallest ``t`` such that the up/down counter with persistence ``n`` on
-    ``|r| > t`` never fires; ``a = |r|``, ``reset`` marks samples where the
-    counter is held at 0. The counter fires iff some stretch has its steps sum
-    to ``n`` (Kadane's maximum subarray of the steps: +1 over ``t``, -1 under;
-    with a ``fast`` count (:class:`~codegen.config.fdi.FastCount`), ``step``
-    over ``ratio * t``)."""
-    vals = np.unique(a[~reset])
-    if fast is not None:        # the steps also change where t crosses |r| / ratio
-        vals = np.unique(np.concatenate([vals, vals / fast.ratio]))
-    if vals.size == 0:
-        return 0.0
-    up = min(fast.step, n) if fast is not None else 1
-    big = np.int64(up * (a.size + 1))   # a reset outweighs every step after it
-    low = np.empty(a.size + 1, np.int64)
-    low[0] = 0
-
-    def fires(t):
-        x = (a > t).astype(np.int64) * 2 - 1
-        if fast is not None:
-            x[a > fast.ratio * t] = up
-        x[reset] = -big
-        s = np.cumsum(x, dtype=np.int64)
-        low[1:] = s
-        np.minimum.accumulate(low, out=low)
-        return bool((s - low[:-1]).max() >= n)
-
-    if fires(vals[-1]):          # cannot happen (nothing exceeds the maximum); kept for safety
-        return float(vals[-1])
-    if not fires(0.0 if vals[0] > 0 else -1.0):
-        return 0.0
-    lo, hi = -1, vals.size - 1   # fires(vals[lo]) (or below all), not fires(vals[hi])
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if fires(vals[mid]):
-            lo = mid
-        else:
-            hi = mid
-    return float(vals[hi])
-
-
 #: window (samples) of the noise statistic reported for a residual without a noise test
 NOISE_WINDOW = 1024
 
@@ -177,6 +174,26 @@ def _episodes(mask):
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
 
 
+def fault_size(f):
+    """``(magnitude, unit, magnitude_si, unit_si)`` of a fault's size field, in
+    the unit its file wrote and in SI: a bias's or an intermittent fault's
+    magnitude, a drift's rate (unit/s), a noise's sigma, a scale fault's
+    factor (no unit), a stuck fault's value (None when it holds the last
+    reading)."""
+    family = SIGNALS[f.signal][0]
+    unit = f.unit or SI_UNITS[family]
+    key = {"bias": "magnitude", "intermittent": "magnitude", "drift": "rate", "noise": "sigma",
+           "scale": "factor", "stuck": "value"}[f.type]
+    si = getattr(f, key)
+    if si is None:
+        return None, unit, None, SI_UNITS[family]
+    if f.type == "scale":
+        return float(si), "", float(si), ""
+    written = float(f"{si / UNITS[family][unit]:.12g}")    # undo the scaling's last-bit rounding
+    suffix = "/s" if f.type == "drift" else ""
+    return written, unit + suffix, float(si), SI_UNITS[family] + suffix
+
+
 def _verdict(bank, state, fault, multiple):
     name = STATE_NAMES[int(state)]
     if state == ISOLATED:
@@ -196,14 +213,17 @@ def normalised(banks, residuals, thresholds=None):
 
 
 def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1.0, recovery_s=1.0,
-                 candidates=None, thresholds=None):
+                 candidates=None, thresholds=None, operating=None, edges=None):
     """The metrics of one run (see the module docstring) as a JSON-able dict.
 
     ``residuals`` (n, n_res) in residual units, ``status`` (n, n_banks) uint32,
     ``faults`` the injected :class:`sim_harness.sim.faults.Fault` list (SI),
     ``warmup`` samples excluded at the start, ``candidates`` residual name ->
     persistences for which to report critical levels (default: the configured one),
-    ``thresholds`` the per-column thresholds the firmware used (:func:`normalised`).
+    ``thresholds`` the per-column thresholds the firmware used (:func:`normalised`),
+    ``operating`` ``{axis: (n, 3)}`` the operating point (``|beta|`` deg,
+    ``|d beta/dt|`` deg/s, ``|i|`` A) and ``edges`` the
+    :class:`~tvcfdi.campaign.detectability.Edges` of the map (no map without them).
     """
     ratio = normalised(banks, residuals, thresholds)
     n = status.shape[0]
@@ -234,6 +254,17 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
         if tg is not None:
             named[tg[0]] |= on.astype(np.int64) << tg[1]
 
+    # per residual column: the noise statistic's rms and the ratio a_i of the rescaled evaluation
+    rms, over = {}, ratio.copy()
+    for b in banks:
+        inh = state[:, b.status_col] == INHIBITED
+        for c, noise in zip(b.residual_cols, b.noise or (None,) * len(b.residuals)):
+            rms[c] = rms_change(residuals[:, c], inh, noise.window if noise else NOISE_WINDOW,
+                                noise.level if noise else None)
+            if noise is not None:       # a sample its noise test counts is over at every scale
+                over[rms[c] > noise.level, c] = np.inf
+    scales = np.array(ROC_SCALES)
+
     false_alarms = []
     for bi, b in enumerate(banks):
         col = b.status_col
@@ -249,7 +280,9 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
         rec = {"label": f.label or f.signal, "axis": f.axis, "signal": f.signal, "type": f.type,
                "start_s": f.start_s, "stop_s": f.stop_s if math.isfinite(f.stop_s) else None,
                "bank": None, "detect_ms": None, "isolate_ms": None, "first_verdict": "missed",
-               "wrong_isolation": False, "wrong_names": [], "coverage": 0.0, "peak_ratio": 0.0}
+               "wrong_isolation": False, "wrong_names": [], "coverage": 0.0, "peak_ratio": 0.0,
+               "detect_scale": None, "roc_detect_ms": None, "regions": []}
+        rec["magnitude"], rec["unit"], rec["magnitude_si"], rec["unit_si"] = fault_size(f)
         idx = np.flatnonzero(on)
         if idx.size == 0:
             out_faults.append(rec)
@@ -273,6 +306,17 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
                 rec["isolate_ms"] = 1000.0 * int(iso[0]) * dt
             rec["coverage"] = float(alarm[idx, col].mean())
             rec["peak_ratio"] = float(ratio[np.ix_(idx, list(b.residual_cols))].max())
+            cols = list(b.residual_cols)
+            held = state[win, col] == INHIBITED
+            fast = b.fast or (None,) * len(cols)
+            k = first_fire(over[win][:, cols], ratio[win][:, cols], held, b.persistence, fast, scales)
+            rec["roc_detect_ms"] = [None if x < 0 else 1000.0 * int(x) * dt for x in k]
+            rec["detect_scale"] = max(critical_level(over[win, c], held, N, fs, ratio[win, c])
+                                      for c, N, fs in zip(cols, b.persistence, fast))
+            if operating is not None and edges is not None and f.axis in operating:
+                steady = idx[idx >= k0 + W]
+                rec["regions"] = region_counts(edges, operating[f.axis][steady], alarm[steady, col],
+                                               (state[steady, col] == ISOLATED) & (fidx[steady, col] == tg[1]), dt)
         wrong = set()
         for bi, b in enumerate(banks):
             if b.axis != f.axis:
@@ -285,10 +329,13 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
         rec["wrong_names"] = sorted(wrong)
         out_faults.append(rec)
 
-    levels, peaks = [], []
+    levels, peaks, roc_false_alarms = [], [], []
     for b in banks:
         reset = ~free[b.axis] | (state[:, b.status_col] == INHIBITED)
         none = (None,) * len(b.residuals)
+        cols = list(b.residual_cols)
+        roc_false_alarms.append({"axis": b.axis, "bank": b.name, "episodes": alarm_segments(
+            over[:, cols], ratio[:, cols], reset, b.persistence, b.fast or none, scales).tolist()})
         for c, name, th, N, fast, noise in zip(b.residual_cols, b.residuals, b.thresholds, b.persistence,
                                                b.fast or none, b.noise or none):
             fixed = thresholds is None or np.ndim(thresholds[c]) == 0
@@ -296,9 +343,7 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
             a, unit = (np.abs(np.asarray(residuals[:, c], float)), 1.0) if fixed else (ratio[:, c], th)
             ok = ~reset
             level = {m: critical_level(a, reset, m, fast) * unit for m in {N, *(candidates or {}).get(name, ())}}
-            rms = rms_change(residuals[:, c], state[:, b.status_col] == INHIBITED,
-                             noise.window if noise else NOISE_WINDOW, noise.level if noise else None)
-            noise_rms = float(rms[ok].max()) if ok.any() else 0.0
+            noise_rms = float(rms[c][ok].max()) if ok.any() else 0.0
             peaks.append({"axis": b.axis, "residual": name,
                           "peak_ratio": float(ratio[ok, c].max()) if ok.any() else 0.0,
                           "critical_ratio": level[N] / th, "noise_rms": noise_rms,
@@ -309,4 +354,4 @@ def evaluate_run(banks, residuals, status, faults, dt, warmup, detect_window_s=1
     inhibited = sum(float(((state[:, b.status_col] == INHIBITED) & after_warmup).sum()) for b in banks)
     return {"fault_free_s": float(sum(free[a].sum() for a in axes) * dt),
             "inhibited_s": inhibited * dt, "false_alarms": false_alarms, "faults": out_faults,
-            "peaks": peaks, "levels": levels}
+            "peaks": peaks, "levels": levels, "roc_false_alarms": roc_false_alarms}

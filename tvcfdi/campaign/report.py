@@ -14,6 +14,11 @@ HTML-escaped (fault labels come from user files). The page holds
 * histograms of the detection and isolation delays per label;
 * detection and isolation probability against fault size for swept cases,
   with Wilson 95 % intervals;
+* the detectability map (``summary["detectability"]``): per fault, the
+  smallest magnitude isolated (and detected) for >= 90 % of the time spent in
+  each operating region, as heat maps;
+* the trade-off curve (``summary["roc"]``): false alarms and detection per
+  fault and magnitude as every threshold is scaled, as a table and figures;
 * the worst runs (at most :data:`WORST_RUNS`), re-simulated deterministically
   and re-evaluated by the same generated C: ``|r_i| / t_i`` per bank, fault
   windows shaded, the bank's alarm marked.
@@ -33,12 +38,14 @@ import numpy as np
 
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status_field
 
+from tvcfdi.campaign.detectability import AXES as _MAP_AXES
 from tvcfdi.campaign.execution import evaluator, run_inputs
 from tvcfdi.campaign.metrics import bank_views, fault_target, normalised
 from tvcfdi.campaign.store import write_atomic
 from tvcfdi.campaign.summary import DETECTION_RATE
 
 MAX_EPISODES = 100          # false-alarm episodes listed
+MAX_ROC_FIGURES = 12        # fault groups drawn in the trade-off figure
 MAX_ERRORS = 20             # failed runs listed
 WORST_RUNS = 4              # runs re-simulated and plotted
 PLOT_POINTS = 1500          # points per plotted line (bucket maxima)
@@ -404,6 +411,152 @@ def _sweep_section(campaign, summary):
             "%.</p>")
 
 
+def _cell_text(v):
+    return "" if v is None else f"{v:g}"
+
+
+def detectability_figure(key, entry):
+    """Heat maps of one fault group's ``detectability`` entry: per map, the
+    smallest magnitude isolated and detected (>= 90 % of the time in the cell);
+    grey: no data, red: not even the largest magnitude (a Figure)."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    maps = entry["maps"]
+    mags = [m for m in entry["magnitudes"] if m is not None]
+    positive = all(m > 0 for m in mags)
+    norm = (LogNorm(min(mags), max(mags)) if positive and max(mags) > min(mags)
+            else Normalize(min(mags) - 1e-9, max(mags) + 1e-9))
+    fig = _figure(5.2 * 2, 3.3 * len(maps))
+    axs = np.atleast_2d(fig.subplots(len(maps), 2))
+    for row, (name, mp) in zip(axs, ((n, maps[n]) for n in ("beta_rate", "beta_current") if n in maps)):
+        seconds = np.asarray(mp["seconds"], float).sum(axis=0)
+        for ax, what in zip(row, ("isolated", "detected")):
+            best = mp[f"smallest_{what}"]
+            nx, ny = len(mp["x_edges"]), len(mp["y_edges"])
+            val = np.full((ny, nx), np.nan)
+            for i in range(nx):
+                for j in range(ny):
+                    if best[i][j] is not None:
+                        val[j, i] = best[i][j]
+            ax.imshow(np.where(seconds.T > 0, 1.0, np.nan), cmap="Greys", vmin=0, vmax=5, origin="lower",
+                      aspect="auto")
+            im = ax.imshow(val, cmap="viridis", norm=norm, origin="lower", aspect="auto")
+            dark = lambda v: norm(v) < 0.6  # noqa: E731
+            has = [[any(mp[what][k][i][j] is not None for k in range(len(mags))) for j in range(ny)]
+                   for i in range(nx)]
+            for i in range(nx):
+                for j in range(ny):
+                    if has[i][j] and best[i][j] is None:
+                        ax.add_patch(_rect(i, j))
+                        ax.text(i, j, "blind", ha="center", va="center", fontsize=7, color="white")
+                    elif best[i][j] is not None:
+                        ax.text(i, j, _cell_text(best[i][j]), ha="center", va="center", fontsize=7,
+                                color="white" if dark(best[i][j]) else "black")
+            xs = [f"{e:g}" for e in mp["x_edges"]]
+            ys = [f"{e:g}" for e in mp["y_edges"]]
+            ax.set_xticks(range(nx), [f"{a}-{b}" for a, b in zip(xs, xs[1:])] + [f">{xs[-1]}"], fontsize=7)
+            ax.set_yticks(range(ny), [f"{a}-{b}" for a, b in zip(ys, ys[1:])] + [f">{ys[-1]}"], fontsize=7)
+            ax.set_xlabel(dict((a[0], a[2]) for a in _MAP_AXES)[mp["x"]], fontsize=8)
+            ax.set_ylabel(dict((a[0], a[2]) for a in _MAP_AXES)[mp["y"]], fontsize=8)
+            ax.set_title(_tex(f"smallest {what} ({entry['unit']})"), fontsize=9)
+            bar = fig.colorbar(im, ax=ax, shrink=0.8, ticks=mags)
+            bar.ax.set_yticklabels([f"{m:g}" for m in mags])
+            bar.ax.minorticks_off()
+            bar.ax.tick_params(labelsize=7)
+    fig.suptitle(_tex(f"{key}: smallest fault {', '.join(entry['banks'])} reports for >= "
+                      f"{100 * entry['rate']:.0f} % of the time in each region"), fontsize=10)
+    return fig
+
+
+def _rect(i, j):
+    from matplotlib.patches import Rectangle
+    return Rectangle((i - 0.5, j - 0.5), 1, 1, color="tab:red", lw=0)
+
+
+def _detectability_section(summary):
+    entries = summary.get("detectability") or {}
+    if not entries:
+        return ""
+    out = ["<h2>Detectability map</h2>",
+           f"<p class=note>Per fault and operating region of its axis (true |beta|, |d beta/dt| and, for a "
+           f"current fault, the motor current |i|), the smallest magnitude from which on every larger one the "
+           f"fault's bank isolates it (left) / alarms (right) for &ge; {100 * DETECTION_RATE:.0f} % of the "
+           f"time spent there, pooled over the trials, counted from the detect window after the onset to the "
+           f"fault's end; a region needs {next(iter(entries.values()))['min_seconds']:g} s of a magnitude's "
+           "trials to count. Red: blind up to the largest magnitude tried; grey: visited, not by every "
+           "magnitude; white: not visited.</p>"]
+    for key, entry in entries.items():
+        out.append(f"<h3>{_e(key)}</h3>")
+        out.append(_img(detectability_figure(key, entry), f"detectability map of {key}"))
+    return "\n".join(out)
+
+
+def roc_figure(summary, keys):
+    """Per fault group of ``keys``, against the threshold scale: the detected
+    fraction per magnitude with the campaign's false-alarm rate (observed and
+    its 95 % upper bound, right axis), and the median detection delay (a Figure)."""
+    r = summary["roc"]
+    scales = np.asarray(r["scales"])
+    nan = lambda xs: np.asarray([np.nan if v is None else v for v in xs], float)  # noqa: E731
+    far, bound = nan(r["far_per_h"]), nan(r["far_upper_95_per_h"])
+    fig = _figure(11, 2.9 * len(keys))
+    axs = np.atleast_2d(fig.subplots(len(keys), 2))
+    for (a, b), key in zip(axs, keys):
+        f = r["faults"][key]
+        for i, (m, n) in enumerate(zip(f["magnitudes"], f["trials"])):
+            colour = COLOURS[i % len(COLOURS)]
+            name = _tex("-" if m is None else f"{m:g} {f['unit']}")
+            a.plot(scales, np.asarray(f["detected"][i], float) / n, marker="o", ms=3, color=colour, label=name)
+            b.plot(scales, nan(f["detect_delay_ms_median"][i]), marker="o", ms=3, color=colour, label=name)
+        fa = a.twinx()
+        fa.plot(scales, far, color="0.4", lw=1.0, label="false alarms /h")
+        fa.plot(scales, bound, color="0.4", lw=0.8, ls="--", label="95 % upper bound")
+        fa.set_yscale("symlog", linthresh=1.0)
+        fa.set_ylabel("false alarms per hour", fontsize=8, color="0.3")
+        fa.tick_params(labelsize=7, colors="0.3")
+        fa.legend(fontsize=6, loc="center right")
+        for ax in (a, b):
+            ax.axvline(1.0, color="k", ls=":", lw=0.8)
+            ax.set_xlabel("scale on every threshold", fontsize=8)
+            ax.grid(True, lw=0.3)
+        a.set_ylim(-0.03, 1.03)
+        a.set_ylabel("detected within the window", fontsize=8)
+        a.set_title(_tex(key), fontsize=9)
+        a.legend(fontsize=6, loc="lower left")
+        b.set_ylabel("median detection delay (ms)", fontsize=8)
+    fig.suptitle("Every threshold scaled: detection and false alarms (from the stored runs)", fontsize=10)
+    return fig
+
+
+def _roc_section(summary):
+    r = summary.get("roc")
+    if not r:
+        return ""
+    scales = r["scales"]
+    head = ["", *[f"&times;{s:g}" for s in scales]]
+    body = [["false-alarm stretches", *[str(k) for k in r["false_alarm_stretches"]]],
+            ["FAR (/h)", *[_num(v) for v in r["far_per_h"]]],
+            ["FAR 95 % upper (/h)", *[_num(v) for v in r["far_upper_95_per_h"]]]]
+    for key, f in r["faults"].items():
+        for m, n, det in zip(f["magnitudes"], f["trials"], f["detected"]):
+            size = "" if m is None else f" {m:g} {f['unit']}"
+            body.append([_e(f"{key}{size}: detected of {n}"), *[str(k) for k in det]])
+    out = ["<h2>Trade-off: thresholds scaled</h2>",
+           "<p class=note>Every threshold (floor and adaptive terms; noise tests keep their levels) times the "
+           "scale, from the stored runs without simulating again. False-alarm stretches: fault-free "
+           f"stretches in which a bank alarms, over {_num(r['fault_free_s'], '{:.1f}')} axis-s (at &times;1 the "
+           f"firmware counted {r['false_alarms_at_1']} episodes). Detected: within the detect window, the "
+           "counters of the fault's bank starting from 0 at the onset. Isolation is not rescaled "
+           "(docs/campaign-format.md states the approximations).</p>",
+           _table(head, body)]
+    keys = list(r["faults"])[:MAX_ROC_FIGURES]
+    if keys:
+        out.append(_img(roc_figure(summary, keys), "detection against false alarms as the thresholds are scaled"))
+        if len(r["faults"]) > MAX_ROC_FIGURES:
+            out.append(f"<p class=note>Figures of the first {MAX_ROC_FIGURES} of {len(r['faults'])} faults.</p>")
+    return "\n".join(out)
+
+
 def _cases_first(queue):
     """``queue`` reordered: the first entry of each case, then the others (each in order)."""
     seen, head, tail = set(), [], []
@@ -543,7 +696,8 @@ def render_report(campaign, summary, rows, fw, config_path):
     banks = bank_views(fw.design)
     body = [_header(campaign, summary, config_path), _case_tables(campaign, summary), _failures(rows),
             _episodes(campaign, rows), _confusion(rows, banks), _delay_figure(rows, campaign.detect_window_s),
-            _sweep_section(campaign, summary), _worst_section(campaign, rows, fw, config_path)]
+            _sweep_section(campaign, summary), _detectability_section(summary), _roc_section(summary),
+            _worst_section(campaign, rows, fw, config_path)]
     return ("<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
             f"<title>Campaign {_e(campaign.name)}</title><style>{CSS}</style></head><body>\n"
             + "\n".join(b for b in body if b) + "\n</body></html>\n")

@@ -12,13 +12,19 @@ test's level), over runs and axes, with the worst of each over all cases in
 ``totals`` (``{"ratio", "case", "axis", "residual"}``).
 ``min_detectable``: for each swept fault, the smallest magnitude from which
 on every swept magnitude is detected in >= 90 % of trials (``min_isolated``:
-correctly isolated).
+correctly isolated). ``detectability``: the same per operating region
+(:mod:`tvcfdi.campaign.detectability`); ``roc``: detection against false
+alarms as the thresholds are scaled (:mod:`tvcfdi.campaign.roc`). Both
+come from the stored rows alone.
 """
 from __future__ import annotations
 
 
 import numpy as np
 from scipy.stats import chi2
+
+from tvcfdi.campaign.detectability import detectability
+from tvcfdi.campaign.roc import roc
 
 DETECTION_RATE = 0.9
 
@@ -115,9 +121,9 @@ def min_detectable(campaign, cases, count="detected"):
 def summarize(campaign, rows, firmware_digest):
     """The summary.json dict of ``rows`` (stored runs of ``campaign``)."""
     by_case = {c.name: [] for c in campaign.cases}
+    rows = [r for r in rows if r["case"] in by_case]
     for r in rows:
-        if r["case"] in by_case:
-            by_case[r["case"]].append(r)
+        by_case[r["case"]].append(r)
     cases = {name: case_summary(sorted(rs, key=lambda r: r["seed"])) for name, rs in by_case.items()}
     total_ff = sum(c["fault_free_s"] for c in cases.values())
     total_fa = sum(c["false_alarms"] for c in cases.values())
@@ -125,6 +131,8 @@ def summarize(campaign, rows, firmware_digest):
             "seeds": list(campaign.seeds), "detect_window_s": campaign.detect_window_s,
             "min_detectable": min_detectable(campaign, cases),
             "min_isolated": min_detectable(campaign, cases, "isolated"),
+            "detectability": detectability(campaign, rows, DETECTION_RATE),
+            "roc": roc(campaign, rows, far_upper_per_h),
             "totals": {"runs": sum(c["runs"] for c in cases.values()),
                        "failed": sum(c["failed"] for c in cases.values()),
                        "fault_free_s": total_ff, "false_alarms": total_fa,
