@@ -172,7 +172,7 @@ SPEC = {
 
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):
-    from tvcfdi.fly_safe_firmware import generate
+    from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
     firmware = tmp_path_factory.mktemp("fw") / "fly_safe"
     generate(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)
     out = tmp_path_factory.mktemp("campaign") / "analysis"

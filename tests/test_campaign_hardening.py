@@ -54,7 +54,7 @@ def write(tmp_path, text, name="c.toml"):
 
 @pytest.fixture(scope="module")
 def firmware(tmp_path_factory):
-    from tvcfdi.fly_safe_firmware import generate
+    from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
     out = tmp_path_factory.mktemp("fw") / "fly_safe"
     generate(out=out, cases=[("short sine", "sine", None)], log=lambda m: None)
     return out

@@ -21,10 +21,9 @@ import numpy as np
 from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.metrics import bank_views, evaluate_run
 from codegen.config import load_config
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 from tvcfdi.campaign.detectability import operating_point
-from tvcfdi.fly_safe_firmware import generate
-from tvcfdi.fly_safe_firmware_q31 import generate_fixed
+from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
 from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
@@ -41,7 +40,7 @@ class Firmware:
     prefix: str
     arith: str
     design: object          # codegen.discrete.design.FirmwareDesign
-    fixed: object = None    # codegen.discrete.fixedpoint.FixedDesign for q31
+    fixed: object = None    # codegen.discrete.qformats.FixedDesign for q31
 
     @property
     def digest(self):
@@ -90,10 +89,7 @@ def build_firmware(fw, config_path, log=print):
         pass
     out = Path(fw.library).parent.parent
     log(f"generating the {fw.arith} firmware into {out}")
-    if fw.arith == "q31":
-        generate_fixed(config_path, out, log=lambda m: None)
-    else:
-        generate(config_path, out, log=lambda m: None)
+    generate(config_path, out, log=lambda m: None, arith=fw.arith)
     _EVALUATORS.pop(fw.library, None)
     evaluator(fw)
 
