@@ -3,6 +3,7 @@ import numpy as np
 import sympy as sp
 
 from codegen.fdi.analysis import fault_signature
+from codegen.fdi.polymatrix import is_hurwitz
 
 
 def numeric_subs(model):
@@ -49,6 +50,10 @@ def assert_proper_stable(filt):
     assert all(len(n) <= len(den) for n in num), filt.name
     roots = np.roots(den) if len(den) > 1 else np.array([])
     assert np.all(roots.real < 0), (filt.name, roots)
+    subs = {sym: p.value for sym, p in filt.model.parameters.items() if p.value is not None}
+    exact = [sp.sympify(c, strict=True).subs(subs) for c in filt.denominator]
+    if all(c.is_Rational for c in exact):      # exact Routh test: a root on the imaginary axis fails
+        assert is_hurwitz(exact), (filt.name, exact)
     assert filt.order == len(den) - 1
 
 

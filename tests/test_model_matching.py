@@ -105,6 +105,7 @@ def test_noise_counts_in_the_distance():
 @pytest.mark.parametrize("Mr, words", [
     ([[1, 0, 0]], "one column per fault"),
     ([[1 / (s - 1), 0]], "not stable"),
+    ([[1 / ((s + 1) * (s**2 + 1)), 0]], "not stable"),    # float roots: real parts -7.8e-16, was accepted
     ([[s, 0]], "not proper"),
     ([[0, 0]], "row 0 is zero"),
     ([[sp.Symbol("q"), 0]], "not parameters"),
@@ -190,3 +191,4 @@ def test_amm_keeps_an_exact_match():
     bank = amm_synthesize(m, Mr)
     assert matching_distance(bank, Mr) == pytest.approx([0, 0], abs=1e-12)
     assert [f.method for f in bank] == ["model-matching"] * 2
+

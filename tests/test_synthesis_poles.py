@@ -154,3 +154,25 @@ def test_cli_poles(tmp_path, capsys):
     code = main(["synthesize", path, "--weak", "--spec", str(ROW).join("[]"), "--poles", '["x"]'])
     out = capsys.readouterr()
     assert code == 2 and "'x' is not a pole" in out.err
+
+
+@pytest.mark.parametrize("coeffs, stable", [
+    ([1, 1, 1, 1], False),          # (s + 1)(s^2 + 1): roots at +-i, np.roots gives real part -7.8e-16
+    ([1, 0, 1], False), ([1, 0], False), ([1, -2], False), ([1, 2], True), ([1, 3, 3, 1], True),
+    ([1, 2, 2], True), ([5], True), ([1, 1, 2, 8], False),   # s^3 + s^2 + 2s + 8: a right-half-plane pair
+])
+def test_hurwitz_test_is_exact(coeffs, stable):
+    from codegen.fdi.polymatrix import is_hurwitz
+    assert is_hurwitz(coeffs) is stable
+    assert is_hurwitz([sp.Rational(c, 3) for c in coeffs]) is stable
+
+
+def test_a_plant_pole_on_the_imaginary_axis_is_not_taken_as_a_filter_pole():
+    """The natural entry (s + 1)(s^2 + 1) was taken as Hurwitz (np.roots real parts -7.8e-16):
+    a residual with poles at +-i, marginally stable; now the default poles are used."""
+    s = sp.Symbol("s")
+    m = FDIModel.from_tf(sp.Matrix([1 / ((s + 1) * (s**2 + 1)), 1]), None, sp.eye(2), s)
+    f = synthesize(m, [[1, 0]])[0]
+    den = sp.Poly(f.denominator, s)
+    assert all(sp.re(r) < 0 for r in sp.roots(den, multiple=True)), den
+    assert_proper_stable(f)

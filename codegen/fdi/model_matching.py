@@ -37,6 +37,7 @@ from sympy.polys.matrices import DomainMatrix
 from codegen.fdi.analysis import row_norm
 from codegen.fdi.bank import FDIBank, ResidualFilter
 from codegen.fdi.nullspace import ResidualKernel
+from codegen.fdi.polymatrix import is_hurwitz
 from codegen.fdi.synthesis import (DEFAULT_STABILITY_DEGREE, SynthesisError, _first_poles,
                                    _poles_per_row, require_proper)
 
@@ -81,8 +82,9 @@ def _reference(model, Mr):
         num, den = sp.fraction(e)
         if sp.degree(num, s) > sp.degree(den, s):
             raise SynthesisError(f"Mr[{i},{j}] = {Mr[i, j]} is not proper")
-        roots = np.roots([float(c) for c in sp.Poly(den, s).all_coeffs()])
-        if len(roots) and np.max(roots.real) >= 0:
+        den_poly = sp.Poly(den, s)
+        if den_poly.degree() > 0 and not is_hurwitz(den_poly.all_coeffs()):
+            roots = np.roots([float(c) for c in den_poly.all_coeffs()])
             raise SynthesisError(f"Mr[{i},{j}] = {Mr[i, j]} is not stable (poles {roots.tolist()})")
     for i in range(out.shape[0]):
         if all(e == 0 for e in out[i, :]):
@@ -176,8 +178,7 @@ def _hurwitz_member(space, k, poles, stability_degree, s, name, index):
         t = sum((c * q for c, q in zip(weights, ts)), sp.Poly(0, s, domain=QQ))
         if t.degree() != k:
             continue
-        roots = np.roots([float(c) for c in t.all_coeffs()]) if k else np.array([])
-        if np.all(roots.real < 0):
+        if is_hurwitz(t.all_coeffs()):     # exact: a root on the imaginary axis is not stable
             return t.monic(), [c / t.LC() for c in _combine(space, weights)]
     return None, None
 

@@ -62,3 +62,32 @@ def poly_degree(coeffs, zero):
         if coeffs[k] != zero:
             return k
     return -1
+
+
+def is_hurwitz(coeffs):
+    """True iff the polynomial ``coeffs`` (descending powers of s, exact
+    rationals: ints, ``Fraction``, sympy or QQ numbers) has every root in the
+    open left half-plane, decided exactly by the Routh array: all entries of
+    its first column nonzero and of one sign. A root on the imaginary axis
+    (``(s + 1)(s^2 + 1)``) gives a zero there and is not Hurwitz, where a
+    floating-point root finder may return ``-7.8e-16 +- 1j``."""
+    from fractions import Fraction
+
+    c = [Fraction(int(QQ.convert(x).numerator), int(QQ.convert(x).denominator)) for x in coeffs]
+    while c and c[0] == 0:
+        c = c[1:]
+    if not c:
+        return False
+    if c[0] < 0:
+        c = [-x for x in c]
+    n = len(c) - 1
+    rows = [c[0::2], c[1::2]]
+    for _ in range(n - 1):
+        top, bottom = rows[-2], rows[-1]
+        if not bottom or bottom[0] <= 0:
+            return False
+        nxt = [(bottom[0] * (top[j + 1] if j + 1 < len(top) else 0)
+                - top[0] * (bottom[j + 1] if j + 1 < len(bottom) else 0)) / bottom[0]
+               for j in range(max(len(top) - 1, 1))]
+        rows.append(nxt)
+    return all(r and r[0] > 0 for r in rows[:n + 1])

@@ -27,7 +27,7 @@ from sympy.polys.domains import QQ
 
 from codegen.fdi.bank import FDIBank, ResidualFilter
 from codegen.fdi.nullspace import ResidualKernel, detectable, responds
-from codegen.fdi.polymatrix import evaluate_element, poly_degree
+from codegen.fdi.polymatrix import evaluate_element, is_hurwitz, poly_degree
 
 
 class SynthesisError(ValueError):
@@ -242,15 +242,15 @@ def _choose_vector(kernel, degree, detect, freqs, model):
 
 
 def _natural_entry(entries, degree, dom, values):
-    """Index of a filter entry of full degree whose roots are all stable, else None."""
+    """Index of a filter entry of full degree whose roots all lie in the open
+    left half-plane (exact Routh test at ``values``: a root on the imaginary
+    axis is not stable), else None."""
     if degree == 0:
         return None
     for e, coeffs in enumerate(entries):
         if poly_degree(coeffs, dom.zero) != degree:
             continue
-        vals = [float(evaluate_element(dom, c, values)) for c in coeffs]
-        roots = np.roots(vals[::-1])
-        if len(roots) == degree and np.all(roots.real < 0):
+        if is_hurwitz([evaluate_element(dom, c, values) for c in coeffs][::-1]):
             return e
     return None
 
