@@ -26,6 +26,7 @@ from codegen.c.common import write
 from codegen.c.float32 import render, signal_units
 from codegen.c.output import staged_output
 from codegen.c.q31 import render_fixed
+from codegen.discrete.coefficients import stable
 from codegen.discrete.design import design_firmware
 from codegen.discrete.discretize import rounding_report
 from codegen.discrete.fixedpoint import design_fixed, observed_headroom
@@ -100,6 +101,7 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
         raise FirmwareError(f"--arith {arith}: not generated; choose one of {list(ARITHMETICS)} "
                             "(q15: docs/fixedpoint.md)")
     design = design_firmware(config, banks=banks, settings=settings, raw_inputs=raw_inputs)
+    check_poles(design)
     units = signal_units(banks)
     cfg_name = config_name(config)
     if arith == "q31":
@@ -135,7 +137,51 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
     return summary
 
 
-def _check_rounding(design, samples):
+def _sections(ax):
+    return [s for b in ax.banks for s in b.sections] + [x.section for x in ax.chain.derived if x.role != "map"]
+
+
+def check_poles(design):
+    """Every filter's float32 poles lie strictly inside the unit circle (Jury
+    test in double on the coefficients the C holds): a pole on it (a residual
+    pole at s = -1e-12 rad/s rounds to z = 1) is marginally stable, so a
+    constant input ramps without bound; the on-target update refuses such a
+    record too (|z| >= ``POLE_RADIUS``)."""
+    for ax in design.axes:
+        for sec in _sections(ax):
+            a1, a2 = (float(v) for v in sec.float32()[1])
+            if not stable(a1, a2, radius=1.0):
+                radius = max(abs(np.roots([1.0, -a1, -a2])))
+                raise FirmwareError(
+                    f"{ax.name}.{sec.name}: a float32 pole at |z| = {radius:.9g} (a1 = {a1!r}, a2 = {a2!r}) is not "
+                    "inside the unit circle: the filter is marginally stable or unstable, a constant input ramps "
+                    "without bound (its continuous pole is too slow for this rate; faster filter poles, --poles, "
+                    "or a lower sample rate)")
+
+
+#: spacing of float32 numbers just below 1 (2^-24); a section with a pole or
+#: zero ``d`` from z = 1 rounds its DC gain by a few times this over ``d``, and
+#: the suggested rate keeps that under a sixteenth of the 1 % accuracy limit
+FLOAT32_RESOLUTION = 2.0**-24
+
+
+def _slowest_root(section, Ts):
+    """Smallest ``|ln z| / Ts`` (rad/s) over the poles and zeros of ``section``
+    (float64; the Tustin zeros at z = -1 aside): how close to z = 1 its
+    slowest dynamics sit."""
+    b, a = np.array(section.b, float), np.array(section.a, float)
+    roots = [np.roots(np.trim_zeros(c, "f")) for c in list(b) + [np.array([1.0, -a[0], -a[1]])] if np.any(c)]
+    rates = [abs(np.log(complex(z))) / Ts for r in roots for z in r if abs(z) > 0 and abs(z + 1) > 1e-6]
+    return min(rates, default=0.0)
+
+
+def _nice_down(x):
+    """Largest 1-2-5 x 10^k <= x."""
+    k = np.floor(np.log10(x)) if x > 0 else 0
+    return float(max((m * 10**k for m in (1, 2, 5) if m * 10**k <= x * (1 + 1e-12)), default=10**k))
+
+
+def check_rounding(design, samples):
     """A filter whose float32 coefficients move a term's DC gain by more than
     :data:`~codegen.c.build.ACCURACY_LIMIT` and that does not settle within the
     shortest verification run (``samples``; 5 time constants of its slowest
@@ -145,23 +191,24 @@ def _check_rounding(design, samples):
     Ts = design.sample_time
     with np.errstate(divide="ignore", invalid="ignore"):
         for ax in design.axes:
-            sections = ([s for b in ax.banks for s in b.sections]
-                        + [x.section for x in ax.chain.derived if x.role != "map"])
-            for sec in sections:
+            for sec in _sections(ax):
                 rep = rounding_report(sec, Ts)
                 radius = max((abs(p) for p in rep.poles), default=0.0)
                 tau = -Ts / np.log(radius) if 0 < radius < 1 else (np.inf if radius >= 1 else 0.0)
                 rel = [v for v in rep.dc_gain_rel.values() if np.isfinite(v)]
                 if rel and max(rel) > ACCURACY_LIMIT and 5 * tau > samples * Ts:
+                    slow = _slowest_root(sec, Ts)
                     raise FirmwareError(
                         f"{ax.name}.{sec.name}: float32 coefficients change a term's DC gain by {100 * max(rel):.3g} % "
                         f"and its slowest pole (time constant {tau:.3g} s) does not settle within the {samples * Ts:g} s "
-                        "verification runs: the filter is too stiff for float32 at this rate (faster filter poles, "
-                        "--poles, or a lower sample rate)")
+                        f"verification runs: the filter is too stiff for float32 at {1 / Ts:g} Hz (its slowest pole or "
+                        f"zero, {slow:.3g} rad/s, sits {slow * Ts:.2g} from z = 1, where float32 resolves 6e-8); give "
+                        f"--rate at most {_nice_down(slow * ACCURACY_LIMIT / (16 * FLOAT32_RESOLUTION)):g} Hz if the "
+                        "model's faster dynamics allow it, or --poles (faster filter poles)")
 
 
 def _verify_float32(summary, library, inputs):
-    _check_rounding(summary.design, min((x.shape[0] for _, x in inputs), default=0))
+    check_rounding(summary.design, min((x.shape[0] for _, x in inputs), default=0))
     summary.cases = [compare(summary.design, library, x, name) for name, x in inputs]
     bad = [c.name for c in summary.cases if not c.bit_exact]
     if bad:
