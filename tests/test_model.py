@@ -119,3 +119,62 @@ def test_bad_config_names_file_and_field(tmp_path, edit, message):
 def test_missing_config_file():
     with pytest.raises(ConfigError, match="no such configuration"):
         load_config("/nonexistent/x.toml")
+
+
+def test_from_control_keeps_the_names_of_the_system():
+    dcm = control.ss([[-2.0, -1.0], [1.0, -0.5]], [[1.0, 0.0, 0.0, 0.0], [0.0, 0.3, 0.0, 0.0]],
+                     [[1.0, 0.0], [0.0, 1.0]], [[0, 0, 1.0, 0], [0, 0, 0, 1.0]],
+                     inputs=["v", "T_L", "f_i", "f_w"], outputs=["i_meas", "omega_meas"], states=["i", "omega"],
+                     name="dcm")
+    # roles by label, in any order
+    m = FDIModel.from_control(dcm, controls=["v"], disturbances=["T_L"], faults=["f_w", "f_i"])
+    assert m.name == "dcm" and [y.name for y in m.outputs] == ["i_meas", "omega_meas"]
+    assert [x.name for x in m.states] == ["i", "omega"] and m.fault_names == ["f_w", "f_i"]
+    assert m.Gf == sp.Matrix([[0, 1], [1, 0]])                 # f_w reaches omega_meas, f_i reaches i_meas
+    assert sp.cancel(m.Gd[0] - sp.Rational(-3, 10) / ((s + 2) * (s + sp.Rational(1, 2)) + 1)) == 0
+    # names given here win
+    assert FDIModel.from_control(dcm, controls=["v"], disturbances=["T_L"], faults=["f_i", "f_w"],
+                                 name="motor", outputs=["i", "w"]).name == "motor"
+    with pytest.raises(ModelError, match=r"inputs without a role: \['T_L'\]"):
+        FDIModel.from_control(dcm, controls=["v"], faults=["f_i", "f_w", "x"])
+    tf = control.tf([[[1.0], [2.0]]], [[[1.0, 1.0], [1.0, 2.0]]], inputs=["f", "u"], outputs=["y_meas"], name="g")
+    m2 = FDIModel.from_control(tf, controls=["u"], faults=["f"])
+    assert (m2.name, [y.name for y in m2.outputs]) == ("g", ["y_meas"])
+    assert sp.cancel(m2.Gu[0] - 2 / (s + 2)) == 0 and sp.cancel(m2.Gf[0] - 1 / (s + 1)) == 0
+
+
+def test_from_control_with_default_names_keeps_the_positional_order():
+    m = FDIModel.from_control(control.ss([[-1.0]], [[1.0, 2.0]], [[1.0]], [[0, 1.0]]), controls=["u"], faults=["f"])
+    assert (m.name, [y.name for y in m.outputs], [x.name for x in m.states]) == ("model", ["y1"], ["x1"])
+    assert sp.cancel(m.Gf[0] - (1 + 2 / (s + 1))) == 0
+
+
+def test_a_residual_filter_exports_to_python_control_with_its_names():
+    import numpy as np
+
+    from codegen.fdi.model_file import load_model_file
+    from pathlib import Path
+
+    model = load_model_file(Path(__file__).resolve().parent.parent / "examples" / "models" / "mechanical.toml")
+    bank = synthesize(model, [[0, 1, 1], [1, 0, 1], [1, 1, 0]])
+    w = np.array([0.0, 0.7, 30.0, 400.0])
+    subs = {p.symbol: p.value for p in model.parameters.values()}
+    for f in bank:
+        tf, ss = f.to_control("tf"), f.to_control("ss")
+        assert tf.input_labels == ss.input_labels == list(model.filter_inputs)
+        assert tf.output_labels == ss.output_labels == [f.name] and tf.name == f.name and ss.nstates == f.order
+        want = np.array([[complex(e.subs(subs).subs(f.s, 1j * x)) for e in f.Q] for x in w])
+        for sys_ in (tf, ss):
+            got = np.array([sys_(1j * x)[0] for x in w])
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+        rf = f.to_control("ss", internal=True)
+        assert rf.input_labels == model.fault_names
+        want_f = np.array([[complex(e.subs(subs).subs(f.s, 1j * x)) for e in f.Rf] for x in w])
+        assert np.allclose(np.array([rf(1j * x)[0] for x in w]), want_f, rtol=1e-9, atol=1e-12)
+    whole = bank.to_control("ss")
+    assert whole.output_labels == [f.name for f in bank] and whole.input_labels == list(bank.inputs)
+    assert whole.nstates == bank.order and whole.state_labels[0] == f"{bank[0].name}.x1"
+    tf = bank.to_control("tf")
+    assert np.allclose(tf(3j), whole(3j))
+    with pytest.raises(ValueError, match="'tf' or 'ss'"):
+        bank.to_control("zpk")

@@ -102,14 +102,16 @@ class ResidualFilter:
                     return fault.unit
         return ""
 
-    def numeric(self, values=None):
+    def numeric(self, values=None, internal=False):
         """(numerators, denominator) as float arrays at parameter values
-        (dict Symbol/name -> number; default the model's configured values)."""
+        (dict Symbol/name -> number; default the model's configured values);
+        ``internal``: the numerators of ``Rf`` (per model fault) instead."""
         subs = {sym: par.value for sym, par in self.model.parameters.items() if par.value is not None}
         if values:
             by_name = {str(k): k for k in self.model.parameters}
             subs.update({by_name.get(str(k), k): v for k, v in values.items()})
-        num = [np.array([self._value(c, subs) for c in n]) for n in self.numerators]
+        num = [np.array([self._value(c, subs) for c in n])
+               for n in (self.fault_numerators if internal else self.numerators)]
         den = np.array([self._value(c, subs) for c in self.denominator])
         return num, den
 
@@ -124,6 +126,15 @@ class ResidualFilter:
         raise ModelError(f"residual {self.name}: coefficient {coefficient} is not a finite number at the "
                          f"parameter values{at}: the closed-form filter divides by zero there; give other "
                          "parameter values or substitute them in the model")
+
+    def to_control(self, kind="tf", values=None, internal=False):
+        """This filter as a python-control system named after it, numeric at the
+        parameter ``values`` (default the model's): ``kind`` ``"tf"`` (a
+        ``TransferFunction``) or ``"ss"`` (a ``StateSpace`` of the filter's
+        order, observable canonical form); inputs the signals ``[y; u]``
+        (``internal``: the internal form ``r = Rf f``, inputs the model's
+        faults), output the residual."""
+        return _to_control([self], kind, values, internal, self.name)
 
     def describe(self):
         """Readable multi-line form of r = Q(s)[y; u]."""
@@ -168,6 +179,66 @@ class FDIBank:
     def order(self):
         return sum(f.order for f in self.filters)
 
+    def to_control(self, kind="tf", values=None, internal=False):
+        """The bank as one python-control system (see
+        :meth:`ResidualFilter.to_control`): one output per residual, inputs the
+        union of the filters' inputs (:attr:`inputs`; ``internal``: of their
+        faults), states ``<residual>.x<k>`` for ``kind="ss"``."""
+        return _to_control(self.filters, kind, values, internal, self.name)
+
     def combine(self, *others, name=None):
         filters = self.filters + tuple(f for b in others for f in b.filters)
         return FDIBank(filters, name or self.name)
+
+
+def _observable_form(nums, den):
+    """``(A, B, C, D)`` of ``r = sum_j nums[j](s)/den(s) u_j`` (descending
+    float coefficients, ``den`` monic of degree n >= len(num) - 1): the
+    observable canonical form, order n."""
+    n = len(den) - 1
+    A = np.zeros((n, n))
+    if n:
+        A[:, 0] = -np.asarray(den[1:], float)
+        A[:-1, 1:] = np.eye(n - 1)
+    B, D = np.zeros((n, len(nums))), np.zeros((1, len(nums)))
+    for j, num in enumerate(nums):
+        b = np.concatenate([np.zeros(n + 1 - len(num)), num])
+        D[0, j] = b[0]
+        B[:, j] = (b - b[0] * np.asarray(den, float))[1:]
+    C = np.zeros((1, n))
+    if n:
+        C[0, 0] = 1.0
+    return A, B, C, D
+
+
+def _to_control(filters, kind, values, internal, name):
+    """python-control form of residual ``filters`` (one output each) over the union of their inputs."""
+    import control
+
+    if kind not in ("tf", "ss"):
+        raise ValueError(f"kind {kind!r}: 'tf' or 'ss'")
+    columns = lambda f: f.model.fault_names if internal else list(f.inputs)
+    inputs = []
+    for f in filters:
+        inputs += [x for x in columns(f) if x not in inputs]
+    rows = []
+    for f in filters:
+        num, den = f.numeric(values, internal)
+        by_input = dict(zip(columns(f), num))
+        rows.append(([by_input.get(x, np.zeros(1)) for x in inputs], den))
+    outputs = [f.name for f in filters]
+    if kind == "tf":
+        return control.tf([[list(n) for n in nums] for nums, _ in rows],
+                          [[list(den)] * len(inputs) for _, den in rows], inputs=inputs, outputs=outputs, name=name)
+    parts = [_observable_form(nums, den) for nums, den in rows]
+    n = sum(A.shape[0] for A, _, _, _ in parts)
+    A, B, C = np.zeros((n, n)), np.zeros((n, len(inputs))), np.zeros((len(parts), n))
+    k = 0
+    for i, (Ai, Bi, Ci, _) in enumerate(parts):
+        m = Ai.shape[0]
+        A[k:k + m, k:k + m], B[k:k + m], C[i, k:k + m] = Ai, Bi, Ci
+        k += m
+    D = np.vstack([Di for _, _, _, Di in parts])
+    states = [f"{f.name}.x{j + 1}" for f, (Ai, _, _, _) in zip(filters, parts) for j in range(Ai.shape[0])]
+    return control.ss(A, B, C, D, inputs=inputs, outputs=outputs, states=states, name=name)
+

@@ -18,6 +18,7 @@ whose path is unchanged).
 from __future__ import annotations
 
 import random
+import re
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -299,39 +300,59 @@ class FDIModel:
 
     @classmethod
     def from_control(cls, system, *, controls=(), disturbances=(), faults, outputs=None,
-                     name="model", description=""):
-        """From a ``control.StateSpace`` or ``control.TransferFunction``.
+                     name=None, description=""):
+        """From a ``control.StateSpace`` or ``control.TransferFunction``, keeping
+        its names: outputs, states and the system's name (``name``/``outputs``
+        given here win; python-control's defaults ``y[0]``, ``x[0]``, ``sys[3]``
+        become ``y1``, ``x1``, ``model``).
 
-        The system's inputs are taken in the order controls, disturbances,
-        faults (names given by the three lists).
+        ``controls``, ``disturbances``, ``faults``: names of the system's
+        inputs in those roles. When the system's inputs carry labels
+        (``ct.ss(..., inputs=["v", "T_L", "f_v"])``) the names pick them by
+        label, in any order, and every input needs a role; otherwise the
+        inputs are taken in the order controls, disturbances, faults.
         """
         import control
 
-        m = len(controls) + len(disturbances) + len(faults)
+        if not isinstance(system, (control.StateSpace, control.TransferFunction)) or system.isdtime(strict=True):
+            raise ModelError("from_control takes a continuous-time control.StateSpace or TransferFunction")
+        roles = list(controls) + list(disturbances) + list(faults)
+        m, mu, md = len(roles), len(controls), len(disturbances)
         if system.ninputs != m:
             raise ModelError(f"the system has {system.ninputs} inputs, "
                              f"{m} names given (controls + disturbances + faults)")
-        mu, md = len(controls), len(disturbances)
-        if isinstance(system, control.StateSpace) and not system.isdtime(strict=True):
-            A, B, C, D = (sp.Matrix(system.A.tolist()), sp.Matrix(system.B.tolist()),
-                          sp.Matrix(system.C.tolist()), sp.Matrix(system.D.tolist()))
+        labels = list(system.input_labels)
+        order = list(range(m))
+        if not _default_labels(labels, "u") and any(str(r) in labels for r in roles):
+            missing = [str(r) for r in roles if str(r) not in labels]
+            unnamed = [lab for lab in labels if lab not in map(str, roles)]
+            if missing or unnamed:
+                raise ModelError(f"system {system.name!r}: inputs {labels}; names given {list(map(str, roles))} "
+                                 f"(not inputs: {missing}; inputs without a role: {unnamed})")
+            order = [labels.index(str(r)) for r in roles]
+        if outputs is None and not _default_labels(system.output_labels, "y"):
+            outputs = list(system.output_labels)
+        if name is None:
+            name = "model" if _default_labels([system.name], "sys") else system.name
+        if isinstance(system, control.StateSpace):
+            A, B, C, D = (sp.Matrix(M.tolist()) for M in (system.A, system.B, system.C, system.D))
+            if m:
+                B, D = B[:, order], D[:, order]
             n = A.shape[0]
-            cols = lambda M, a, b: M[:, a:b] if M.shape[1] else M
-            return cls.from_ss(A, cols(B, 0, mu) if mu else None, cols(B, mu, mu + md) if md else None,
-                               cols(B, mu + md, m), C, cols(D, 0, mu) if mu else None,
-                               cols(D, mu, mu + md) if md else None, cols(D, mu + md, m),
+            states = (list(system.state_labels) if not _default_labels(system.state_labels, "x")
+                      else [f"x{i + 1}" for i in range(n)])
+            cols = lambda M, a, b: M[:, a:b] if a < b else None
+            return cls.from_ss(A, cols(B, 0, mu), cols(B, mu, mu + md), cols(B, mu + md, m), C,
+                               cols(D, 0, mu), cols(D, mu, mu + md), cols(D, mu + md, m),
                                name=name, outputs=outputs, controls=controls,
-                               disturbances=disturbances, faults=faults,
-                               states=[f"x{i + 1}" for i in range(n)], description=description)
-        if isinstance(system, control.TransferFunction) and not system.isdtime(strict=True):
-            s = sp.Symbol("s")
-            G = sp.Matrix(system.noutputs, m, lambda i, j: sp.Poly(
-                [exact(float(c)) for c in system.num[i][j]], s).as_expr() / sp.Poly(
-                [exact(float(c)) for c in system.den[i][j]], s).as_expr())
-            return cls.from_tf(G[:, :mu] if mu else None, G[:, mu:mu + md] if md else None,
-                               G[:, mu + md:], s, name=name, outputs=outputs, controls=controls,
-                               disturbances=disturbances, faults=faults, description=description)
-        raise ModelError("from_control takes a continuous-time control.StateSpace or TransferFunction")
+                               disturbances=disturbances, faults=faults, states=states, description=description)
+        s = sp.Symbol("s")
+        G = sp.Matrix(system.noutputs, m, lambda i, j: sp.Poly(
+            [exact(float(c)) for c in system.num[i][order[j]]], s).as_expr() / sp.Poly(
+            [exact(float(c)) for c in system.den[i][order[j]]], s).as_expr())
+        return cls.from_tf(G[:, :mu] if mu else None, G[:, mu:mu + md] if md else None,
+                           G[:, mu + md:], s, name=name, outputs=outputs, controls=controls,
+                           disturbances=disturbances, faults=faults, description=description)
 
     # -------------------------------------------------------------- structure
     @property
@@ -531,6 +552,11 @@ class FDIModel:
                 f"{self.md} disturbances, {self.mf} faults"
                 + (f", {self.mw} noise inputs" if self.mw else "")
                 + f", order <= {self.degree_bound})")
+
+
+def _default_labels(labels, prefix):
+    """python-control's generated names (``u[0]``, ``y[1]``, ``x[2]``, ``sys[3]``): none chosen by the user."""
+    return all(re.fullmatch(rf"{prefix}\[\d+\]", str(lab)) for lab in labels)
 
 
 def _parameters(spec):
