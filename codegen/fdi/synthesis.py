@@ -15,6 +15,14 @@
    of the same degree: ``poles`` if given; else an entry of the vector that
    is itself Hurwitz of full degree (the plant's or preprocessing's own
    poles, as in the paper's Eqs. 11, 14, 17); else ``(s + stability_degree)^n``.
+   Without ``poles``, a factor under which a detected fault's step response
+   swings the wrong way by more than :data:`INVERSE_RESPONSE` of its final
+   value (a right-half-plane zero of ``Rf``: an unstable plant pole that a
+   sensor fault's residual must cancel) is replaced by ``(s + p)^n`` with
+   ``p`` halved from ``stability_degree`` until it does not: with the swing as
+   deep as the final level, every threshold that holds the final level also
+   fires on the swing, and the zero crossing between releases it (a permanent
+   fault reported isolated, healthy, isolated).
 
 Each residual is scaled so that a unit constant fault gives a unit DC
 residual for the first fault of its row with nonzero DC gain.
@@ -35,6 +43,10 @@ class SynthesisError(ValueError):
 
 
 DEFAULT_STABILITY_DEGREE = 1  # rad/s: default filter pole at s = -1 when no natural pole fits
+#: deepest wrong-way swing of a detected fault's step response, as a share of
+#: its final value, that the default coprime factor allows (half the final
+#: level is where the derived thresholds sit; a quarter leaves room)
+INVERSE_RESPONSE = 0.25
 
 
 def require_proper(model, what):
@@ -255,6 +267,43 @@ def _natural_entry(entries, degree, dom, values):
     return None
 
 
+def inverse_response(num, den):
+    """Deepest wrong-way swing of the step response of ``num(s)/den(s)``
+    (descending float coefficients, ``den`` Hurwitz) as a share of its final
+    value: ``max(0, -min y(t) / y(inf))``; 0 for a zero DC gain or no zero in
+    the right half-plane (a minimum-phase response does not start the wrong way)."""
+    from scipy.signal import step
+
+    num, den = np.trim_zeros(np.asarray(num, float), "f"), np.asarray(den, float)
+    final = num[-1] / den[-1] if num.size and den[-1] else 0.0
+    if not final or num.size < 2 or not (np.roots(num).real > 0).any():
+        return 0.0
+    slow = min(-np.roots(den).real)
+    _, y = step((num, den), T=np.linspace(0, 12 / slow, 4000))
+    return max(0.0, float(-(y / final).min()))
+
+
+def _limit_inverse_response(d, z_list, dom, values, model, stability_degree, degree):
+    """``d``, or ``(s + p)^degree`` with ``p`` halved from ``stability_degree``
+    until no detected fault's ``z_j / d`` swings the wrong way by more than
+    :data:`INVERSE_RESPONSE` (module docstring); ``d`` unchanged when no ``p``
+    down to ``stability_degree / 2^20`` does."""
+    s = model.s
+    subs = dict(zip(model.symbols, values))
+    zs = [[float(evaluate_element(dom, c, values)) for c in zj][::-1] for zj in z_list]
+    worst = lambda den: max((inverse_response(z, den) for z in zs), default=0.0)
+    coeffs = lambda e: [float(c.subs(subs)) for c in sp.Poly(e, s).all_coeffs()]
+    if worst(coeffs(d)) <= INVERSE_RESPONSE:
+        return d
+    p = sp.nsimplify(stability_degree)
+    for _ in range(20):
+        p /= 2
+        slowed = sp.expand((s + p) ** degree)
+        if worst(coeffs(slowed)) <= INVERSE_RESPONSE:
+            return slowed
+    return d
+
+
 def _make_filter(model, kernel, polys, degree, row, detect, poles, freqs, stability_degree, name,
                  row_index=0):
     dom = kernel.domain
@@ -273,6 +322,9 @@ def _make_filter(model, kernel, polys, degree, row, detect, poles, freqs, stabil
         d = entries[natural]
     else:
         d = sp.expand((s + stability_degree) ** degree)
+    if poles is None and degree:
+        d = _limit_inverse_response(d, z_list, dom, values, model,
+                                    stability_degree, degree)
     d_poly = sp.Poly(d, s)
     lead = d_poly.LC()
     # DC normalisation: the first detected fault with nonzero DC gain gets Rf(0) = 1
