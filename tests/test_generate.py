@@ -35,22 +35,38 @@ def recommended(path):
     return spec, freqs, config
 
 
+#: one example per class of plant generate takes without a configuration (docs/generate.md, Plants)
+PLANT_CLASSES = {"rigid-body mode": "two_mass_servo.toml", "lightly damped mode": "flexure_stage.toml",
+                 "unstable plant": "unstable_tf.toml", "stiff plant": "motor_thermal.toml",
+                 "static model": "pressure_triplex.toml", "several time scales": "battery_cell.toml"}
+
+
 def test_every_example_model_names_its_command():
     assert len(MODELS) >= 7    # the Fly Safe stages, three of other domains and more
     for path in MODELS:
         recommended(path)
+    assert set(PLANT_CLASSES.values()) <= {p.name for p in MODELS}
+    assert all(recommended(ROOT / "examples" / "models" / n)[2] is None for n in PLANT_CLASSES.values())
+
+
+_ONCE = {}
+
+
+def _generated_once(path, tmp_path_factory):
+    """``(summary, out dir)`` of an example model by its header command, float32:
+    generated once per session."""
+    if path.name not in _ONCE:
+        spec, freqs, config = recommended(path)
+        d = tmp_path_factory.mktemp(path.stem)
+        _ONCE[path.name] = (generate_model(path, spec, d / "c", freqs=freqs, config_path=config,
+                                           log=lambda m: None), d / "c")
+    return _ONCE[path.name]
 
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     """{model file name: (summary, out dir)} of every example model, float32."""
-    out = {}
-    for path in MODELS:
-        spec, freqs, config = recommended(path)
-        d = tmp_path_factory.mktemp(path.stem)
-        out[path.name] = (generate_model(path, spec, d / "c", freqs=freqs, config_path=config,
-                                         log=lambda m: None), d / "c")
-    return out
+    return {path.name: _generated_once(path, tmp_path_factory) for path in MODELS}
 
 
 @pytest.mark.parametrize("name", [p.name for p in MODELS])
@@ -65,6 +81,41 @@ def test_generated_is_bit_exact_with_the_spec_signature(generated, name):
     report = (out / "report.md").read_text()
     assert "Verification on the model's own simulation" in report and "tvcfdi generate" in report
     assert not any(p.suffix == ".ino" for p in out.iterdir())          # the sketch is Fly Safe's
+
+
+@pytest.mark.parametrize("name", [p.name for p in MODELS])
+def test_permanent_faults_stay_isolated_and_the_report_names_what_set_each_threshold(generated, name):
+    """Once a permanent test fault that its residuals see at DC is isolated, the
+    bank says so to the end of the run (the worked example flickered:
+    "isolated @9.41 s, healthy @9.7 s, isolated @10.79 s"); the report's least
+    threshold of every derived residual names its term."""
+    summary, out = generated[name]
+    check = summary.checked["model_check"]
+    report = (out / "report.md").read_text()
+    for fault in check["steady"]:
+        line = next(ln for ln in report.splitlines() if ln.startswith(f"- {fault} step:"))
+        if "isolated" not in line:          # a pattern no single fault explains (weak isolation)
+            continue
+        after = line[line.index("isolated"):]
+        assert "healthy" not in after and after.split(", ")[-1].startswith("isolated"), line
+    assert all(r["term"] in ("fault-free peak", "float32 rounding", "leakage") for r in check["least"])
+    if "derived for" in check["rule"]:
+        assert "set by" in report and len(check["least"]) == len(check["rows"])
+
+
+def test_the_worked_example_is_clean(tmp_path_factory):
+    """examples/models/unstable_tf.toml: each sensor fault isolated once, for good,
+    and nothing else; the first report a new user reads."""
+    path = ROOT / "examples" / "models" / "unstable_tf.toml"
+    summary, out = _generated_once(path, tmp_path_factory)
+    check = summary.checked["model_check"]
+    assert check["steady"] == ["f1", "f2"]
+    report = (out / "report.md").read_text()
+    for fault, label in (("f1", "y1 (f1)"), ("f2", "y2 (f2)")):
+        line = next(ln for ln in report.splitlines() if ln.startswith(f"- {fault} step:"))
+        states = [s.split(" @")[0].strip() for s in line.split(":", 2)[2].split(",")]
+        assert states == ["inhibited", "healthy", f"isolated: {label}"], line
+    assert "- fault-free: every bank healthy" in report
 
 
 @pytest.mark.parametrize("name", [p.name for p in MODELS])
@@ -145,11 +196,14 @@ def test_configured_thresholds_are_used_and_a_failed_check_keeps_the_old_output(
     (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_sim}"], ["fault_size", "f9"]),
     (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_thr}"], ["residuals.r_f1.threshold"]),
     (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_rate}"], ["sample_rate_hz"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--rate", "0"], ["--rate"]),
+    (["--model", "{m}", "--spec", "[[1,0]]", "--config", "{bad_noise}"], ["noise_sigma", "u", "outputs"]),
 ])
 def test_bad_input_exits_2_naming_what(tmp_path, capsys, argv, words):
     files = {"bad_table": "[fdl]\nx = 1\n", "bad_sim": "[simulation.fault_size]\nf9 = 1.0\n",
              "bad_thr": "[fdi.residuals.r_f1]\nthreshold = -1\npersistence = 3\n",
-             "bad_rate": "[firmware]\nsample_rate_hz = 'fast'\n"}
+             "bad_rate": "[firmware]\nsample_rate_hz = 'fast'\n",
+             "bad_noise": "[simulation.noise_sigma]\nu = 0.1\n"}
     subst = {"m": str(ROOT / "examples" / "models" / "unstable_tf.toml")}
     for k, text in files.items():
         (tmp_path / f"{k}.toml").write_text(text)
@@ -191,7 +245,11 @@ y3 = { equation = "u + f1" }
      ["order 3", "biquad"]),
     ("[model]\nname = \"stiff\"\n[controls]\nu = {}\n[faults]\nf1 = {}\nf2 = {}\n[outputs]\n"
      "y1 = { equation = \"u/((s+1e-3)*(s+1e4)) + f1\" }\ny2 = { equation = \"u/(s+1e-3) + f2\" }\n",
-     "[[1,0],[0,1]]", [], None, 1, ["too stiff for float32", "does not settle"]),
+     "[[1,0],[0,1]]", [], None, 1, ["too stiff for float32", "--rate at most"]),
+    # poles at 1e-12 and 1e12 rad/s: a residual pole at exactly z = 1 in float32 passed (issue 23, item 13)
+    ("[model]\nname = \"wide\"\n[parameters]\na = 1e-12\nb = 1e12\n[controls]\nu = {}\n[faults]\nf1 = {}\n"
+     "f2 = {}\n[outputs]\ny1 = { equation = \"u/((s + a)*(s + b)) + f1\" }\ny2 = { equation = \"u/(s + a) + f2\" }\n",
+     "[[1,0],[0,1]]", [], None, 1, ["r_f2", "not inside the unit circle", "ramps without bound", "--poles"]),
     (BASE, "[[1,0,0],[0,1,1]]", [], "[fdi.residuals.r_nope]\nthreshold = 1.0\npersistence = 2\n", 2,
      ["r_nope", "not residuals"]),
     (BASE, "[[1,0,0],[0,1,1]]", [], "[fdi.input_range]\ny1 = [-1e-9, 1e-9]\n", 2,
@@ -220,3 +278,20 @@ def test_an_out_that_cannot_be_written_exits_2(capsys):
                    "--spec", "[[1,0],[0,1]]", "--out", "/proc/tvcfdi-out", "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and "cannot write beside it" in err and "Traceback" not in err
+
+
+def test_rate_on_the_command_line_and_sensor_noise_on_an_output(tmp_path):
+    """--rate is the target's loop rate; [simulation].noise_sigma.<output> (refused
+    before) adds white noise to that reading, and the threshold of the residual
+    that reads it rises above the one that does not."""
+    cfg = tmp_path / "fdi.toml"
+    cfg.write_text("[simulation.noise_sigma]\ny1 = 0.01\n")
+    out = tmp_path / "c"
+    assert tvcfdi(["generate", "--model", str(ROOT / "examples" / "models" / "unstable_tf.toml"), "--spec",
+                   "[[1,0],[0,1]]", "--rate", "200", "--config", str(cfg), "--out", str(out), "--quiet"]) == 0
+    report = (out / "report.md").read_text()
+    assert "200 Hz (--rate)" in report and "noise sigma: y1 0.01" in report
+    design = json.loads((out / "design.json").read_text())
+    assert design["sample_rate_hz"] == 200
+    least = {m[1]: float(m[2]) for m in re.finditer(r"^\| (r_f\d) \| ([^ |]+) \| fault-free peak", report, re.M)}
+    assert least["r_f1"] > 5 * least["r_f2"], least

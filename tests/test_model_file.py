@@ -121,6 +121,16 @@ MALFORMED = [
      "[outputs.omega_meas].equation", "constant term 1"),
     ("parameter-offset", MOTOR, (MOTOR_EQ, 'equation = "omega + f_sens + b"'),
      "[outputs.omega_meas].equation", "constant term b"),
+    ("range-not-a-pair", MOTOR, ('u = { unit = "A", description = "current demand" }',
+                                 'u = { unit = "A", range = [1.0] }'), "[controls.u].range", "expected [lo, hi]"),
+    ("range-empty", MOTOR, ('d = { unit = "N m" }', 'd = { unit = "N m", range = [1.0, -1.0] }'),
+     "[disturbances.d].range", "expected lo < hi"),
+    ("range-string", MOTOR, (MOTOR_EQ, MOTOR_EQ + ', range = ["-1", 1]'), "[outputs.omega_meas].range[0]",
+     "is not a number"),
+    ("range-inf", MOTOR, (MOTOR_EQ, MOTOR_EQ + ', range = [-inf, 1]'), "[outputs.omega_meas].range[0]",
+     "not a finite number"),
+    ("range-on-a-fault", MOTOR, ('f_sens = { unit = "rad/s" }', 'f_sens = { unit = "rad/s", range = [0, 1] }'),
+     "[faults.f_sens]", "unknown field 'range'"),
     ("fractional-exponent", MOTOR, (MOTOR_DER, 'derivative = "(k_t*u - b*omega + d)/J^0.5"'),
      "[states.omega].derivative", "must be an integer"),
     ("code-injection", MOTOR, (MOTOR_EQ, "equation = \"__import__('os').system('true')\""),
@@ -225,6 +235,14 @@ def test_fields_come_through(tmp_path):
     assert A == sp.Matrix([[-b / J]])
     assert B == sp.Matrix([[k_t / J, 1 / J, k_t / J, 0]])   # columns [u d f_act f_sens]
     assert C == sp.Matrix([[1]]) and D == sp.Matrix([[0, 0, 0, 1]])
+
+
+def test_ranges_come_through(tmp_path):
+    text = sub(sub(MOTOR, 'u = { unit = "A", description = "current demand" }', 'u = { unit = "A", range = [-10, 10] }'),
+               MOTOR_EQ, MOTOR_EQ + ", range = [-600.0, 6.0e2]")
+    model = load_model_file(write(tmp_path, text))
+    assert model.controls[0].range == (-10.0, 10.0) and model.outputs[0].range == (-600.0, 600.0)
+    assert model.disturbances[0].range is None
 
 
 def test_parameter_assumptions_and_missing_values(tmp_path):

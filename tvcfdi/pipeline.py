@@ -155,8 +155,8 @@ def check_poles(design):
                 raise FirmwareError(
                     f"{ax.name}.{sec.name}: a float32 pole at |z| = {radius:.9g} (a1 = {a1!r}, a2 = {a2!r}) is not "
                     "inside the unit circle: the filter is marginally stable or unstable, a constant input ramps "
-                    "without bound (its continuous pole is too slow for this rate; faster filter poles, --poles, "
-                    "or a lower sample rate)")
+                    f"without bound; it is too stiff for float32 at {1 / design.sample_time:g} Hz"
+                    + _rate_advice(sec, design.sample_time))
 
 
 #: spacing of float32 numbers just below 1 (2^-24); a section with a pole or
@@ -173,6 +173,18 @@ def _slowest_root(section, Ts):
     roots = [np.roots(np.trim_zeros(c, "f")) for c in list(b) + [np.array([1.0, -a[0], -a[1]])] if np.any(c)]
     rates = [abs(np.log(complex(z))) / Ts for r in roots for z in r if abs(z) > 0 and abs(z + 1) > 1e-6]
     return min(rates, default=0.0)
+
+
+def _rate_advice(section, Ts):
+    """``"(its slowest pole or zero ...); give --rate at most X Hz ..."``: the
+    rate at which ``section``'s slowest dynamics sit far enough from z = 1."""
+    slow = _slowest_root(section, Ts)
+    if not slow > 0:
+        return (" (a pole or zero so slow that even float64 puts it on z = 1); give --poles (faster filter poles) "
+                "or a model without that slow mode")
+    return (f" (its slowest pole or zero, {slow:.3g} rad/s, sits {slow * Ts:.2g} from z = 1, where float32 "
+            f"resolves 6e-8); give --rate at most {_nice_down(slow * ACCURACY_LIMIT / (16 * FLOAT32_RESOLUTION)):g} "
+            "Hz if the model's faster dynamics allow it, or --poles (faster filter poles)")
 
 
 def _nice_down(x):
@@ -197,14 +209,11 @@ def check_rounding(design, samples):
                 tau = -Ts / np.log(radius) if 0 < radius < 1 else (np.inf if radius >= 1 else 0.0)
                 rel = [v for v in rep.dc_gain_rel.values() if np.isfinite(v)]
                 if rel and max(rel) > ACCURACY_LIMIT and 5 * tau > samples * Ts:
-                    slow = _slowest_root(sec, Ts)
                     raise FirmwareError(
                         f"{ax.name}.{sec.name}: float32 coefficients change a term's DC gain by {100 * max(rel):.3g} % "
                         f"and its slowest pole (time constant {tau:.3g} s) does not settle within the {samples * Ts:g} s "
-                        f"verification runs: the filter is too stiff for float32 at {1 / Ts:g} Hz (its slowest pole or "
-                        f"zero, {slow:.3g} rad/s, sits {slow * Ts:.2g} from z = 1, where float32 resolves 6e-8); give "
-                        f"--rate at most {_nice_down(slow * ACCURACY_LIMIT / (16 * FLOAT32_RESOLUTION)):g} Hz if the "
-                        "model's faster dynamics allow it, or --poles (faster filter poles)")
+                        f"verification runs: the filter is too stiff for float32 at {1 / Ts:g} Hz"
+                        + _rate_advice(sec, Ts))
 
 
 def _verify_float32(summary, library, inputs):

@@ -17,7 +17,7 @@ from codegen.config.values import (ConfigError, below_nyquist, finite_number, fi
 
 #: tables an FDI configuration may have (docs/generate.md)
 MODEL_CONFIG_TABLES = ("meta", "firmware", "preprocessing", "fdi", "fixedpoint", "simulation")
-SIMULATION_KEYS = ("duration_s", "seed", "amplitude", "fault_size", "noise_sigma")
+SIMULATION_KEYS = ("duration_s", "seed", "amplitude", "fault_size", "noise_sigma", "closed_loop")
 
 
 @dataclass(frozen=True)
@@ -29,13 +29,18 @@ class SimulationSettings:
     dynamics; ``amplitude``: peak of each control/disturbance's multisine
     (SI, default 1); ``fault_size``: each fault's test step (SI; default: sized
     by ``tvcfdi generate``'s rule, docs/generate.md);
-    ``noise_sigma``: standard deviation of each noise input (SI, default 0)."""
+    ``noise_sigma``: standard deviation of each noise input, or of white
+    sensor noise added to an output's reading (SI, default 0);
+    ``closed_loop``: close the simulation's stabilising state feedback on the
+    modes it moves (integrators, unstable and very slow poles; default True,
+    :mod:`codegen.fdi.simulation`)."""
 
     duration_s: float | None
     seed: int
     amplitude: dict
     fault_size: dict
     noise_sigma: dict
+    closed_loop: bool = True
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,12 @@ def _signal_numbers(tab, names, where, role):
     return {k: finite_number(v, f"{where}.{k}") for k, v in tab.items()}
 
 
+def _flag(value, where):
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where}: {value!r} must be true or false")
+    return value
+
+
 def _simulation(sim, model, where):
     known_keys(sim, SIMULATION_KEYS, where)
     seed = sim.get("seed", 0)
@@ -76,7 +87,9 @@ def _simulation(sim, model, where):
         finite_positive(sim["duration_s"], f"{where}.duration_s") if "duration_s" in sim else None, seed,
         _signal_numbers(sim.get("amplitude", {}), excited, f"{where}.amplitude", "controls or disturbances"),
         _signal_numbers(sim.get("fault_size", {}), model.fault_names, f"{where}.fault_size", "faults"),
-        _signal_numbers(sim.get("noise_sigma", {}), model.noise_names, f"{where}.noise_sigma", "noise inputs"))
+        _signal_numbers(sim.get("noise_sigma", {}), list(model.noise_names) + [s.name for s in model.outputs],
+                        f"{where}.noise_sigma", "noise inputs or outputs"),
+        _flag(sim.get("closed_loop", True), f"{where}.closed_loop"))
     if any(v < 0 for v in simulation.amplitude.values()):
         raise ConfigError(f"{where}.amplitude: a peak must not be negative")
     if any(v < 0 for v in simulation.noise_sigma.values()):

@@ -41,7 +41,9 @@ class Signal:
     ``source_tf`` (an expression in ``s``) is the firmware preprocessing
     from that sensor's reading to this signal; a signal is its own source
     with ``source_tf = 1`` unless told otherwise. A sensor fault on the
-    source therefore reaches this signal through ``source_tf``.
+    source therefore reaches this signal through ``source_tf``. ``range``:
+    the signal's operating range ``(lo, hi)`` in SI, or None (sizes the
+    excitation of a simulation of the model).
     """
 
     name: str
@@ -49,6 +51,7 @@ class Signal:
     description: str = ""
     source: str | None = None
     source_tf: sp.Expr = sp.Integer(1)
+    range: tuple | None = None
 
     @property
     def sensor(self) -> str:

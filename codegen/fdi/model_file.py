@@ -54,11 +54,11 @@ _FIELDS = {
     "model": {"name", "description"},
     "parameters": {"value", "unit", "description"},
     "states": {"unit", "description", "derivative", "algebraic"},
-    "controls": {"unit", "description"},
-    "disturbances": {"unit", "description"},
+    "controls": {"unit", "description", "range"},
+    "disturbances": {"unit", "description", "range"},
     "faults": {"unit", "description"},
     "noise": {"unit", "description"},
-    "outputs": {"unit", "description", "equation", "source", "source_tf"},
+    "outputs": {"unit", "description", "equation", "source", "source_tf", "range"},
 }
 
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
@@ -387,9 +387,10 @@ def _number(value, where):
 def _signal(name, entry, table, symbols, s, where, signal_names=()):
     unit = _text(entry, "unit", "", "-") or "-"
     description = _text(entry, "description", "")
+    loc = f"{where} [{table}.{name}]"
+    span = _range(entry["range"], f"{loc}.range") if "range" in entry else None
     if table != "outputs":
-        return Signal(name, unit, description)
-    loc = f"{where} [outputs.{name}]"
+        return Signal(name, unit, description, range=span)
     source = entry.get("source")
     if source is not None:
         if not isinstance(source, str):
@@ -405,7 +406,17 @@ def _signal(name, entry, table, symbols, s, where, signal_names=()):
                                          f"of '{LAPLACE}' and the parameters only"
                                       for n in signal_names})
         _check_proper(source_tf, s, f"{loc}.source_tf: {source_tf}")
-    return Signal(name, unit, description, source, source_tf)
+    return Signal(name, unit, description, source, source_tf, span)
+
+
+def _range(value, where):
+    """``range = [lo, hi]``: the signal's operating range (SI), two finite numbers, lo < hi."""
+    if not (isinstance(value, list) and len(value) == 2):
+        raise ModelError(f"{where}: expected [lo, hi] (two numbers, SI), got {_describe(value)}")
+    lo, hi = (float(_number(v, f"{where}[{k}]")) for k, v in enumerate(value))
+    if not lo < hi:
+        raise ModelError(f"{where}: [{value[0]!r}, {value[1]!r}] is empty; expected lo < hi")
+    return lo, hi
 
 
 def _check_faults_used(blocks, signals, where):
