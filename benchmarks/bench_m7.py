@@ -29,14 +29,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim_harness.verify.transports.build import m7_elf, m7_size
+from sim_harness.verify.transports.node_build import m7_elf, m7_size
 
 FDI_SOURCE = ROOT / "generated" / "fly_safe" / "fdi_fly_safe.c"
 
 
 def fdi_functions():
     """Names of the functions the generated FDI source defines (Cortex-M7 build)."""
-    from codegen.c.float32 import FLAGS
+    from codegen.c.build_rules import FLAGS
     obj = Path(tempfile.mkdtemp()) / "fdi.o"
     subprocess.run(["arm-none-eabi-gcc", *FLAGS["m7"], "-c", str(FDI_SOURCE), "-o", str(obj)], check=True)
     out = subprocess.run(["arm-none-eabi-nm", "--defined-only", str(obj)], check=True, capture_output=True,

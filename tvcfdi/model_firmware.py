@@ -65,7 +65,9 @@ import numpy as np
 from scipy.ndimage import minimum_filter1d
 
 from tvcfdi import pipeline
-from codegen.c.build import ACCURACY_LIMIT, FirmwareError
+from tvcfdi.backends import check_poles, check_rounding
+from codegen.c.build_rules import ACCURACY_LIMIT
+from codegen.c.build import FirmwareError
 from codegen.c.output import check_writable
 from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config
 from codegen.config.fdi import MAX_PERSISTENCE, ResidualLimits, check_rate
@@ -73,7 +75,7 @@ from codegen.config.values import below_nyquist, sample_rate
 from codegen.discrete.design import design_firmware
 from codegen.discrete.evaluation import (HEALTHY, ISOLATED, MAX_FAULTS_PER_BANK, MAX_RAW_INPUTS_PER_AXIS, MAX_RESIDUALS_PER_BANK,
                                          status_field)
-from codegen.fdi.model import ModelError
+from codegen.fdi.errors import ModelError
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.simulation import (BAND, excitation, excitation_peaks, numeric_state_space, range_peak,
                                     sampled_plant, step_fault)
@@ -705,8 +707,8 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
         return rate, warm, n, onset, notes, plant, settings, derived, design
 
     rate, warm, n, onset, notes, plant, settings, derived, design0 = configure(bank)
-    pipeline.check_poles(design0)            # filters float32 cannot carry: refused before the runs
-    pipeline.check_rounding(design0, n)
+    check_poles(design0)            # filters float32 cannot carry: refused before the runs
+    check_rounding(design0, n)
     cfg = dataclasses.replace(cfg, sample_rate_hz=rate, fdi=settings)
     banks = {model.name: {BANK: bank}}
     runs = Runs(plant, n, onset, sim)
@@ -739,14 +741,8 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     spec_rows = [list(map(int, f.spec)) for f in bank]
 
     def check(summary, inputs):
-        by_name = dict(inputs)
-        if arith == "q31":
-            statuses = {c.name: c.run.status for c in summary.cases}
-            status_of = statuses.__getitem__
-        else:
-            def status_of(case):
-                return run_float32(summary.design, by_name[case]).status
-        obs, fa = observed_signature(summary.design, cases, model, status_of, onset, settle)
+        statuses = {c.name: c.run.status for c in summary.cases}     # the backend's reference runs
+        obs, fa = observed_signature(summary.design, cases, model, statuses.__getitem__, onset, settle)
         if fa:
             raise FirmwareError(f"the fault-free simulation of {model.name} raises {fa} samples of alarms "
                                 "after the warm-up; raise the thresholds")
@@ -754,7 +750,7 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
             raise FirmwareError(f"observed fault signature {obs} differs from the spec {spec_rows} "
                                 f"(faults {model.fault_names}); check the thresholds and [simulation.fault_size]")
         for fault in steady:
-            flicker = released_isolation(status_of(f"{fault} step")[:, 0], onset, 1.0 / rate)
+            flicker = released_isolation(statuses[f"{fault} step"][:, 0], onset, 1.0 / rate)
             if flicker:
                 raise FirmwareError(f"the permanent test fault {fault} is isolated at {flicker[0]:g} s and released "
                                     f"at {flicker[1]:g} s: a residual of its column falls below its threshold "

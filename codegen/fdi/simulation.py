@@ -38,7 +38,8 @@ import sympy as sp
 from scipy.linalg import schur, solve_discrete_are
 from scipy.signal import cont2discrete
 
-from codegen.fdi.model import ModelError, controllable_realisation
+from codegen.fdi.errors import ModelError
+from codegen.fdi.realisation import controllable_realisation
 
 #: sines per excited signal, and the band they are drawn from (fraction of the
 #: sample rate): slow enough for a 1 kHz filter bank, fast enough to move the plant
