@@ -63,15 +63,17 @@ def _generated_once(path, tmp_path_factory):
     return _ONCE[path.name]
 
 
-@pytest.fixture(scope="module")
-def generated(tmp_path_factory):
-    """{model file name: (summary, out dir)} of every example model, float32."""
-    return {path.name: _generated_once(path, tmp_path_factory) for path in MODELS}
-
-
 @pytest.mark.parametrize("name", [p.name for p in MODELS])
-def test_generated_is_bit_exact_with_the_spec_signature(generated, name):
-    summary, out = generated[name]
+def test_example_model_to_verified_c(name, tmp_path, tmp_path_factory):
+    """One test per model, so that each is generated once per session (also
+    under pytest-xdist): the signature, permanent isolation, the C contract."""
+    summary, out = _generated_once(ROOT / "examples" / "models" / name, tmp_path_factory)
+    _bit_exact_with_the_spec_signature(summary, out, name)
+    _permanent_faults_stay_isolated_and_the_report_names_what_set_each_threshold(summary, out)
+    _c_contract_inputs_macros_and_replay(summary, out, name, tmp_path)
+
+
+def _bit_exact_with_the_spec_signature(summary, out, name):
     spec, _, _ = recommended(ROOT / "examples" / "models" / name)
     assert summary.bit_exact and len(summary.cases) == 1 + load_model_file(ROOT / "examples" / "models" / name).mf
     check = summary.checked["model_check"]
@@ -83,13 +85,11 @@ def test_generated_is_bit_exact_with_the_spec_signature(generated, name):
     assert not any(p.suffix == ".ino" for p in out.iterdir())          # the sketch is Fly Safe's
 
 
-@pytest.mark.parametrize("name", [p.name for p in MODELS])
-def test_permanent_faults_stay_isolated_and_the_report_names_what_set_each_threshold(generated, name):
+def _permanent_faults_stay_isolated_and_the_report_names_what_set_each_threshold(summary, out):
     """Once a permanent test fault that its residuals see at DC is isolated, the
     bank says so to the end of the run (the worked example flickered:
     "isolated @9.41 s, healthy @9.7 s, isolated @10.79 s"); the report's least
     threshold of every derived residual names its term."""
-    summary, out = generated[name]
     check = summary.checked["model_check"]
     report = (out / "report.md").read_text()
     for fault in check["steady"]:
@@ -118,11 +118,9 @@ def test_the_worked_example_is_clean(tmp_path_factory):
     assert "- fault-free: every bank healthy" in report
 
 
-@pytest.mark.parametrize("name", [p.name for p in MODELS])
-def test_c_contract_inputs_macros_and_replay(generated, name, tmp_path):
+def _c_contract_inputs_macros_and_replay(summary, out, name, tmp_path):
     """Inputs = outputs then controls in file order; the header's totals; the
     replay tool's rows equal the float32 reference bit for bit."""
-    summary, out = generated[name]
     model = load_model_file(ROOT / "examples" / "models" / name)
     d = summary.design
     names = [s.name for s in model.outputs] + [s.name for s in model.controls]

@@ -383,7 +383,7 @@ def least_thresholds(design, bank, cases, model, warm, res=None):
         for i in range(len(bank)):
             terms[i].append(Least(2 * float(err[i]) / ACCURACY_LIMIT, "float32 rounding", case,
                                   f"2 x the float32 rounding {err[i]:.3g} / {100 * ACCURACY_LIMIT:g} % on the "
-                                  f"{case} run (readings up to |{sig}| = {level:.4g})"))
+                                  f"{case} run (largest reading {sig}, {level:.4g} in magnitude)"))
     for j, fault in enumerate(model.fault_names):
         r = res.get(f"{fault} step", np.zeros((0, len(bank))))[warm:]
         for i, filt in enumerate(bank):
