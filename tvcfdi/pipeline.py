@@ -23,7 +23,7 @@ from codegen.c.common import write
 from codegen.c.float32 import signal_units
 from codegen.c.output import staged_output
 from codegen.discrete.design import design_firmware
-from tvcfdi.backends import Summary, backend
+from tvcfdi.backends import Summary, backend, check_poles
 
 
 def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_inputs=(), app_files=None,
@@ -40,6 +40,7 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
     arithmetic = backend(arith)
     design = design_firmware(config, banks=banks, settings=settings, raw_inputs=raw_inputs,
                              derivations=derivations)
+    check_poles(design)
     realisation = arithmetic.realise(design, config)
     units = signal_units(banks)
     cfg_name = config_name(config)
