@@ -1,13 +1,12 @@
 """The generated C on the host: bit-exact against the float32 reference on
 simulated runs, accurate against float64, decoupling after discretisation
 (fault-free quiet, Section 6.3 faults fire Table 2), prefilter alignment,
-invalid inputs, a sanitizer build through the Makefile, and the Teensy
-sketch compiled for the Cortex-M7 against stand-in headers."""
+invalid inputs, a sanitizer build through the Makefile, and the FDI
+object for the Cortex-M7 (the Teensy sketch: tests/test_sketch.py)."""
 import shutil
 import subprocess
 from dataclasses import replace
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +24,6 @@ from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.equivalence import SCENARIOS, compare
 from sim_harness.verify.reference import firmware_inputs, run_float32, run_float64
 
-STUBS = Path(__file__).resolve().parent / "stubs"
 ARM = shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-g++")
 DURATION = 25.0  # s of the sine: the Section 6.3 faults start at 10 s and 20 s
 
@@ -40,7 +38,7 @@ def banks():
 def built(tmp_path_factory):
     cfg, b = banks()
     design = design_firmware(cfg, banks=b)
-    src = write(render(design, app_files=sketch_files), tmp_path_factory.mktemp("fdi"))
+    src = write(render(design, app_files=sketch_files(cfg)), tmp_path_factory.mktemp("fdi"))
     return design, src, FirmwareLibrary(build_host(src, "fdi_fly_safe"), design)
 
 
@@ -272,19 +270,12 @@ def test_host_build_is_warning_free_with_the_strict_flags(built, tmp_path):
 
 
 @pytest.mark.skipif(not ARM, reason="arm-none-eabi-gcc/g++ not installed")
-def test_fdi_and_teensy_sketch_compile_for_cortex_m7(built, tmp_path):
+def test_fdi_compiles_for_cortex_m7(built, tmp_path):
     _, src, _ = built
-    m7 = FLAGS["m7"]
-    run = subprocess.run(["arm-none-eabi-gcc", *FLAGS["strict"], *m7, "-c", "-o", str(tmp_path / "fdi.o"),
+    run = subprocess.run(["arm-none-eabi-gcc", *FLAGS["strict"], *FLAGS["m7"], "-c", "-o", str(tmp_path / "fdi.o"),
                           str(src / "fdi_fly_safe.c")], capture_output=True, text=True)
     assert run.returncode == 0 and run.stderr == "", run.stderr
-    sketch = ["arm-none-eabi-g++", "-x", "c++", "-std=gnu++17", "-Wall", "-Wextra", "-Werror",
-              *[f for f in m7 if f != "-ffp-contract=off"], "-fno-exceptions", "-fno-rtti",
-              "-I", str(STUBS), "-I", str(src), "-c", "-o", str(tmp_path / "sketch.o"), str(src / "fly_safe.ino")]
-    run = subprocess.run(sketch, capture_output=True, text=True)
-    assert run.returncode == 0 and run.stderr == "", run.stderr
-    syms = subprocess.run(["arm-none-eabi-nm", str(tmp_path / "sketch.o")], capture_output=True, text=True).stdout
-    assert "fdi_fly_safe_step" in syms and "setup" in syms and "loop" in syms
+    assert (src / "sketch" / "fly_safe" / "fly_safe.ino").is_file()
 
 
 def test_c_status_word_for_every_fired_pattern_follows_the_decision_table(built, tmp_path):

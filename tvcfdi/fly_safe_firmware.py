@@ -35,7 +35,7 @@ def generate(config_path=None, out=DEFAULT_OUT, cases=None, log=print):
     check_writable(out)                  # refuse a user's directory before any work
     config = load_config(config_path)
     return pipeline.generate(config, fly_safe_banks(config), out, cases=bench_cases(config.path, cases),
-                             app_files=sketch_files, log=log)
+                             app_files=sketch_files(config), log=log)
 
 
 def format_summary(s):

@@ -6,6 +6,7 @@
     tvcfdi simulate ...                the bench simulator (sim_harness)
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
     tvcfdi identify LOG... --out F     parameters from bench logs
+    tvcfdi monitor --serial PORT ...   live view of the target in the browser, recorded to Parquet
 
 MODEL is ``power-stage``, ``mechanical`` (Eq. 4 augmented with Eq. 12),
 ``mechanical-eq15`` or a TOML model file (docs/model-format.md).
@@ -37,6 +38,7 @@ from codegen.fdi.model import ModelError, exact
 from codegen.fdi.model_file import load_model_file
 from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
+from tvcfdi import monitor as monitor_cli
 from tvcfdi import simulate as sim_cli
 from tvcfdi import verification as verify_cli
 
@@ -422,6 +424,11 @@ def build_parser():
                        description=(sim_cli.__doc__ or "Run the bench simulator.").strip())
     sim_cli.add_arguments(p)
     p.set_defaults(func=sim_cli.run)
+    p = sub.add_parser("monitor", help="live view of the target's residuals, status and frames in the browser",
+                       description=(monitor_cli.__doc__ or "").strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    monitor_cli.add_arguments(p)
+    p.set_defaults(func=monitor_cli.run)
     raw = argparse.RawDescriptionHelpFormatter
     for name, text, doc, add, run, formatter in (
             ("verify", "the FDI through CAN, serial or the emulated Cortex-M7", verify_cli.__doc__,

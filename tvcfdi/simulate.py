@@ -24,8 +24,10 @@ from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import residual_traces
 from tvcfdi.console import entry_point
+from tvcfdi.sd_log import write_twin_sd_log
 
-DESCRIPTION = "Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv) and PNG figures."
+DESCRIPTION = ("Simulate the Fly Safe TVC bench: writes <out>/<name>.npz (and .csv, or .bin: the Teensy SD log) "
+               "and PNG figures.")
 
 
 def seed_type(text: str) -> int:
@@ -51,7 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of all noise and disturbances (default 0)")
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
     parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
-    parser.add_argument("--format", default="npz,csv", help="log formats, comma-separated: npz, csv (default both)")
+    parser.add_argument("--format", default="npz,csv",
+                        help="log formats, comma-separated: npz, csv, teensy (the sketch's SD log, docs/sd-log.md, "
+                             "with the generated FDI's outputs; <name>.bin) (default npz,csv)")
     parser.add_argument("--param", dest="profile_params", action="append", default=[], metavar="NAME=VALUE",
                         help="experiment generator parameter, e.g. amplitude_deg=3 or amplitudes_deg=[1,2,4]; repeatable")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -90,8 +94,8 @@ def run(args: argparse.Namespace) -> int:
                           for k, v in parse_assignments(args.profile_params, "--param").items()}
         formats = [f.strip() for f in args.format.split(",") if f.strip()]
         for f in formats:
-            if f not in ("npz", "csv"):
-                raise InputFileError("--format", f, "must be npz or csv")
+            if f not in ("npz", "csv", "teensy"):
+                raise InputFileError("--format", f, "must be npz, csv or teensy")
         log = simulate(args.config, experiment=args.experiment, scenario=args.scenario, seed=args.seed,
                        duration=args.duration, progress=False if args.no_progress else None, overrides=overrides,
                        profile_params=profile_params,
@@ -105,7 +109,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = args.name or "-".join(x for x in (Path(str(log.meta["experiment"])).stem, log.meta["scenario"]) if x)
-    written = [log.save(out / f"{name}.{f}") for f in formats]
+    written = [log.save(out / f"{name}.{f}") for f in formats if f != "teensy"]
+    if "teensy" in formats:
+        written.append(write_twin_sd_log(out / f"{name}.bin", log, load_config(args.config)))
     if not args.no_plots:
         written += plots.plot_run(log, out / f"{name}_figures",
                                   None if args.no_residuals else _residuals(args.config, log))

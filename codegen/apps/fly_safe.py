@@ -30,7 +30,8 @@ import math
 
 import sympy as sp
 
-from codegen.c.float32 import c_float, c_identifier
+from codegen.c.frames import render as render_frames
+from codegen.c.sketch import Reading, Wiring, render_sketch
 from codegen.config import AXIS_PARAMETERS
 from codegen.discrete.design import design_firmware
 from codegen.fdi.model import FDIModel, Parameter, Signal
@@ -197,27 +198,56 @@ def fly_safe_banks(config, axes=None):
     return out
 
 
-#: placeholder analog conversions of the sketch (volts -> SI), per unit [assumed]
-ANALOG_CONVERSION = {"A": (24.0 / 1.65, -24.0), "m": (0.064 / 3.3, -0.032)}
+#: the twin's (and the SD log's) column of each raw reading the FDI takes (docs/log-format.md)
+LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
+               "theta": "theta", "beta": "beta_raw", "y_a": "y_a_raw"}
 #: the Teensy pin of the first analog reading; the axes' readings follow in order
 FIRST_ANALOG_PIN = 14
+#: quadrature encoder pins (A, B) per axis, and the limit switches (positive, negative) per axis [assumed]
+ENCODER_PINS = ((2, 3), (4, 5))
+LIMIT_PINS = {"limit_pos": (6, 8), "limit_neg": (7, 9)}
+ADC_VREF = 3.3
 
 
-def sketch_files(ctx, env):
-    """``{<name>.ino: text}``: the Teensy 4.1 sketch of the bench (its analog
-    pins and the placeholder volts -> SI conversions), from the emitter's
-    template variables ``ctx`` and jinja2 environment ``env``."""
-    analog = [r for r in ctx["raw_inputs"] if r["analog"]]
-    n_axes = len(ctx["axes"])
-    raw = [dict(r, pins=[FIRST_ANALOG_PIN + k * len(analog) + analog.index(r) for k in range(n_axes)]
-                if r["analog"] else []) for r in ctx["raw_inputs"]]
+def fly_safe_wiring(config, axes=2):
+    """The Fly Safe bench as the sketch reads it (paper Section 6.1.2,
+    docs/sketch.md): the ESCON current outputs and the potentiometer on
+    analog pins (a ``[sensors.current]`` ``adc_bits`` ADC over 0..3.3 V,
+    +-``adc_range_a`` A and +-``potentiometer_travel_m`` m full scale
+    [assumed]), the encoder in quadrature (``encoder_counts_per_rev``),
+    beta from the IMU board on Serial2, the limit switches, the virtual faults
+    on Serial1 with ``power_unit`` (f1_PS) altering the current-demand
+    reading as the twin's virtual mode does."""
+    sensors = config.raw.get("sensors", {})
+    bits = int(sensors.get("current", {}).get("adc_bits", 12))
+    full = (1 << bits) - 1
+    amps = float(sensors.get("current", {}).get("adc_range_a", 24.0))
+    travel = float(sensors.get("potentiometer_travel_m", 0.032))
+    cpr = int(sensors["encoder_counts_per_rev"])
+    analog = ("i_meas_1", "i_meas_2", "i_ref", "y_a")
+    scale = {"i_meas_1": (2 * amps / full, -amps), "i_meas_2": (2 * amps / full, -amps),
+             "i_ref": (2 * amps / full, -amps), "y_a": (2 * travel / full, -travel)}
+    readings = {n: Reading("analog", tuple(FIRST_ANALOG_PIN + k * len(analog) + analog.index(n) for k in range(axes)),
+                           scale[n][0], scale[n][1], LOG_COLUMNS[n]) for n in analog}
+    readings["theta"] = Reading("encoder", ENCODER_PINS[:axes], 2 * math.pi / cpr, 0.0, LOG_COLUMNS["theta"])
+    readings["beta"] = Reading("imu", log_column=LOG_COLUMNS["beta"])
+    channels = (("power_unit", "i_ref"),) + tuple((n, n) for n in ("i_ref", "i_meas_1", "i_meas_2", "theta",
+                                                                    "beta", "y_a"))
+    return Wiring(readings=readings, switches=tuple((n, p[:axes]) for n, p in LIMIT_PINS.items()),
+                  fault_channels=channels, adc_bits=bits)
 
-    def conversion(i):
-        return [c_float(ANALOG_CONVERSION.get(r["unit"], (0.0, 0.0))[i] if r["analog"] else 0.0) for r in raw]
 
-    name = c_identifier(ctx["name"]).lower()
-    sketch = dict(ctx, raw_inputs=raw, analog_scale=conversion(0), analog_offset=conversion(1), sketch_name=name)
-    return {f"{name}.ino": env.get_template("sketch.ino.j2").render(sketch)}
+def sketch_files(config):
+    """``app_files`` of :func:`codegen.c.float32.render`: the Teensy 4.1 bench
+    sketch folder (:func:`codegen.c.sketch.render_sketch`) with the frame
+    node of ``config``'s ``[frames]``."""
+    def app_files(ctx, env, files):
+        spec = config.required("frames")
+        fdi = {n: t for n, t in files.items() if n.endswith((".c", ".h")) and not n.endswith("_replay.c")}
+        return render_sketch(ctx, fly_safe_wiring(config, len(config.axes)), spec, fdi,
+                             render_frames(spec, ctx["prefix"]))
+
+    return app_files
 
 
 def fly_safe_design(config, settings=None):

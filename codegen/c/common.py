@@ -16,9 +16,11 @@ def environment():
 
 
 def write(files, directory):
-    """Write rendered files into ``directory`` (created)."""
+    """Write rendered files into ``directory`` (created); a name may hold
+    ``/`` (the sketch folder), its directories are created."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
+        (directory / name).parent.mkdir(parents=True, exist_ok=True)
         (directory / name).write_text(text)
     return directory

@@ -350,7 +350,8 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None,
            tool="generate-firmware"):
     """``{file name: text}`` of the generated project. ``report``: extra
     template variables for ``report.md`` (build and verification figures);
-    ``app_files(ctx, env)``: an application's own files (the Fly Safe sketch)."""
+    ``app_files(ctx, env, files)``: an application's own files (the Fly Safe
+    sketch), given the FDI files rendered so far."""
     ctx = context(design, config_file, units, tool)
     env = environment()
     p = ctx["prefix"]
@@ -362,9 +363,9 @@ def render(design, config_file="configs/fly_safe.toml", units=None, report=None,
         f"{p}_replay.c": env.get_template("replay.c.j2").render(ctx),
         "Makefile": env.get_template("Makefile.j2").render(ctx),
     }
-    if app_files is not None:
-        files.update(app_files(ctx, env))
     files.update(update_files)
+    if app_files is not None:
+        files.update(app_files(ctx, env, dict(files)))
     files["design.json"] = design_json(design)
     if report is not None:
         files["report.md"] = env.get_template("report.md.j2").render(dict(ctx, **report))

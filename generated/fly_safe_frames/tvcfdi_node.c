@@ -538,3 +538,30 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
     tf_node_step(node, node->raw, node->res, node->status);
     return can_outputs(node, m.fd, m.sample, out);
 }
+
+uint32_t tf_node_telemetry(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL],
+                           const float res[TF_N_RESIDUALS_TOTAL], const uint32_t status[TF_N_STATUS_TOTAL],
+                           uint8_t *tx, uint32_t tx_cap)
+{
+    uint8_t p[(TF_SAMPLE_PAYLOAD > TF_OUTPUT_PAYLOAD) ? TF_SAMPLE_PAYLOAD : TF_OUTPUT_PAYLOAD];
+    const uint16_t seq = node->lane[0].tx_seq;
+    uint32_t n;
+    uint32_t m;
+    uint32_t k;
+    if (tx_cap < 2u * TF_MAX_SERIAL_FRAME) {
+        return 0u;
+    }
+    for (k = 0u; k < TF_N_INPUTS_TOTAL; ++k) {
+        tf_put_f32(&p[4u * k], raw[k]);
+    }
+    n = reply(node, 0u, (uint8_t)TF_TYPE_SAMPLE, p, TF_SAMPLE_PAYLOAD, tx, tx_cap);
+    tf_put_u16(p, seq);
+    for (k = 0u; k < TF_N_RESIDUALS_TOTAL; ++k) {
+        tf_put_f32(&p[2u + (4u * k)], res[k]);
+    }
+    for (k = 0u; k < TF_N_STATUS_TOTAL; ++k) {
+        tf_put_u32(&p[2u + (4u * (TF_N_RESIDUALS_TOTAL + k))], status[k]);
+    }
+    m = reply(node, 0u, (uint8_t)TF_TYPE_OUTPUT, p, TF_OUTPUT_PAYLOAD, &tx[n], tx_cap - n);
+    return (m > 0u) ? (n + m) : 0u;
+}

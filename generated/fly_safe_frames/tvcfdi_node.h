@@ -103,6 +103,14 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
 uint32_t tf_node_size(void);
 /* The node's frame statistics, TF_N_STATS counters. */
 const uint32_t *tf_node_stats(const tf_node_t *node);
+/* Bench telemetry (docs/frames.md): a board stepping the FDI on its own
+ * readings sends, on lane 0 with the lane's sequence, a sample frame (the
+ * readings) and an output frame naming that frame's sequence (the outputs).
+ * Returns the bytes of both frames in tx (tx_cap >= 2 x TF_MAX_SERIAL_FRAME),
+ * 0 if they do not fit. */
+uint32_t tf_node_telemetry(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL],
+                           const float res[TF_N_RESIDUALS_TOTAL], const uint32_t status[TF_N_STATUS_TOTAL],
+                           uint8_t *tx, uint32_t tx_cap);
 
 #ifdef __cplusplus
 }

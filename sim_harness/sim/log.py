@@ -120,13 +120,15 @@ class SimLog:
 
     def firmware_view(self) -> dict:
         """The 1 kHz sample streams the firmware consumed (tick rows only):
-        ``time`` plus ``<axis>.<signal>`` for :data:`FIRMWARE_SIGNALS` and the
-        injected-fault ground truth."""
+        ``time`` plus ``<axis>.<signal>`` for :data:`FIRMWARE_SIGNALS` the log
+        holds (a bench log, e.g. the SD card's, has the raw readings only) and
+        the injected-fault ground truth."""
         sel = self.columns["tick"].astype(bool)
         out = {"time": self.time[sel]}
         for axis in self.axes:
             for s in FIRMWARE_SIGNALS:
-                out[f"{axis}.{s}"] = self.columns[f"{axis}.{s}"][sel]
+                if f"{axis}.{s}" in self.columns:
+                    out[f"{axis}.{s}"] = self.columns[f"{axis}.{s}"][sel]
         for c in self.fault_columns():
             out[c] = self.columns[c][sel]
         return out

@@ -52,11 +52,9 @@ from codegen.config.fdi import SharedAdaptive
 from codegen.discrete.evaluation import (DETECTED, INHIBITED, ISOLATED, NO_FAULT, fast_level, noise_level,
                                          noise_quiet_level, noise_statistic, pack_status,
                                          quiet_level, trim_offset)
+from codegen.apps.fly_safe import LOG_COLUMNS   # noqa: F401  (the simulator column of each raw reading)
 from codegen.discrete.signal_chain import power_product
 
-#: simulator firmware-view column of each raw reading the firmware takes
-LOG_COLUMNS = {"i_ref": "i_ref_raw", "i_meas_1": "i_meas_1_raw", "i_meas_2": "i_meas_2_raw",
-               "theta": "theta", "beta": "beta_raw", "y_a": "y_a_raw"}
 
 
 @dataclass

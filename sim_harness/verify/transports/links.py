@@ -177,16 +177,31 @@ class CanTransport:
         return self.control("stats_request")
 
     def run(self, inputs):
+        x = np.asarray(inputs, np.float32)
+        res, status, got = _empty(self.spec, x.shape[0])
+        t0 = time.perf_counter()
+        for k, r, w in self.stream(x):
+            res[k], status[k], got[k] = r, w, True
+        wall = time.perf_counter() - t0
+        return TransportRun("can", self.target, res, status, got, self.stats, self.device_stats(), wall)
+
+    def stream(self, inputs, pace=None):
+        """:meth:`run` as a generator: resets the device, then per sample sends
+        its input messages and yields ``(k, residuals, status)`` once every
+        output value of it came back (else it is not yielded). ``pace(k)``:
+        seconds until sample k may be sent (None: at once). Counters in ``self.stats``."""
         s = self.spec
         x = np.asarray(inputs, np.float32)
         n, ni, nres, nb = x.shape[0], len(s.inputs), len(s.residuals), len(s.banks)
-        res, status, got = _empty(s, n)
-        stats = FrameStats()
+        stats = self.stats = FrameStats()
         seqs = {}
         self.reset()
         per_sample = s.n_axes * len(s.output_values)
-        t0 = time.perf_counter()
         for k in range(n):
+            if pace is not None:
+                time.sleep(max(0.0, pace(k)))
+            res = np.full(s.n_axes * nres, np.nan, np.float32)
+            status = np.zeros(s.n_axes * nb, np.uint32)
             for a in range(s.n_axes):
                 for fid, data in self.codec.encode_values("input", a, self.fd, k, x[k, a * ni:(a + 1) * ni],
                                                           self._counter):
@@ -215,15 +230,13 @@ class CanTransport:
                 for name, _ in names:
                     j = [v for v, _ in layout.values].index(name)
                     if j < nres:
-                        res[k, a * nres + j] = np.float32(sig[name])
+                        res[a * nres + j] = np.float32(sig[name])
                     else:
-                        status[k, a * nb + j - nres] = int(sig[name])
+                        status[a * nb + j - nres] = int(sig[name])
                     have.add((a, j))
             if len(have) == per_sample:
-                got[k] = True
                 stats.add("samples")
-        wall = time.perf_counter() - t0
-        return TransportRun("can", self.target, res, status, got, stats, self.device_stats(), wall)
+                yield k, res, status
 
     def close(self):
         if self.device:
@@ -379,11 +392,26 @@ class SerialTransport:
         their results are in ``self.update_results`` [(sample, result)].
         ``self.lane_stats``: the harness's counters per lane (the run's
         ``harness`` sums them); the run's ``device_lanes``: the device's."""
-        s = self.spec
+        x = np.asarray(inputs, np.float32)
+        res, status, got = _empty(self.spec, x.shape[0])
+        t0 = time.perf_counter()
+        for k, r, w in self.stream(x, updates):
+            res[k], status[k], got[k] = r, w, True
+        wall = time.perf_counter() - t0
+        device = self.device_stats()
+        lanes = [self.device_stats(k) for k in range(self.lanes)] if self.lanes > 1 else [device]
+        return TransportRun("serial", self.target, res, status, got, self.stats, device, wall, self.lane_stats, lanes)
+
+    def stream(self, inputs, updates=None, pace=None):
+        """:meth:`run` as a generator: resets the device, then yields ``(k,
+        residuals, status)`` as sample k's outputs come back (a sample whose
+        outputs never come is counted lost, not yielded). ``pace(k)``: seconds
+        until sample k may be sent (<= 0: now; None: as fast as the window
+        allows), for a live run at the bench's rate. Counters in
+        ``self.stats`` and ``self.lane_stats``."""
         x = np.asarray(inputs, np.float32)
         n = x.shape[0]
-        res, status, got = _empty(s, n)
-        stats = FrameStats()
+        stats = self.stats = FrameStats()
         lane_stats = self.lane_stats = [FrameStats() for _ in self.sers]
 
         def add(lane, name, k=1):
@@ -398,10 +426,9 @@ class SerialTransport:
                 for _ in self.sers]
         pending = {}
         sent = done = 0
-        t0 = time.perf_counter()
-        last_progress = t0
+        last_progress = time.perf_counter()
         while done < n:
-            while sent < n and len(pending) < self.window:
+            while sent < n and len(pending) < self.window and (pace is None or pace(sent) <= 0):
                 for axis, values in updates.get(sent, ()):
                     for i, w in enumerate(self.record(axis, values)):
                         self.register(i, w, reply=False)
@@ -409,6 +436,10 @@ class SerialTransport:
                 pending[self.tx_seq] = sent
                 add(self.write("sample", self.codec.sample_payload(x[sent])), "tx_frames")
                 sent += 1
+            if not pending:                 # paced: nothing in flight until the next sample is due
+                time.sleep(min(0.01, max(0.0, pace(sent))) if pace is not None and sent < n else 0.0)
+                last_progress = time.perf_counter()
+                continue
             chunks = self._read()
             now = time.perf_counter()
             if any(data for _, data in chunks):
@@ -444,15 +475,11 @@ class SerialTransport:
                     if k is None:
                         add(lane, "rx_incomplete")
                         continue
-                    res[k], status[k], got[k] = r, w, True
                     add(lane, "samples")
                     done = sent - len(pending)
+                    yield k, r, w
             if self.proc is not None and self.proc.poll() is not None:
                 raise TransportError(f"the device process exited with {self.proc.returncode}")
-        wall = time.perf_counter() - t0
-        device = self.device_stats()
-        lanes = [self.device_stats(k) for k in range(self.lanes)] if self.lanes > 1 else [device]
-        return TransportRun("serial", self.target, res, status, got, stats, device, wall, lane_stats, lanes)
 
     def close(self):
         try:
