@@ -47,6 +47,8 @@ def add_arguments(p):
     p.add_argument("--http-port", type=int, default=8050, help="port of the page (default 8050; 0: any free)")
     p.add_argument("--exit-when-done", action="store_true",
                    help="with --feed: stop serving once the run is sent and recorded")
+    p.add_argument("--no-wait", action="store_true",
+                   help="with --feed: start the run at once (default: when the first page opens)")
     return p
 
 
@@ -112,10 +114,14 @@ def _source(args, config, design, spec):
     return SerialTelemetry(spec, args.serial), f"bench telemetry on {args.serial}"
 
 
-def _pump(source, recorder, hub, done):
-    """The source thread: samples into the recording and the page."""
+def _pump(source, recorder, hub, done, wait):
+    """The source thread: samples into the recording and the page (a feed
+    starts when a page is open, unless not ``wait``)."""
     n_in = None
     try:
+        while wait and not hub.connected.wait(0.1):
+            if source.stop:
+                raise RuntimeError("stopped before a page opened")
         for s in source:
             n_in = n_in or len(s.inputs)
             recorder.add([s.time, True, s.seq, *s.inputs.tolist(), *s.residuals.tolist(),
@@ -151,7 +157,8 @@ def run(args):
     recorder = Recorder(record, columns(design, log_cols, units), meta)
     hub = Hub(page_meta(design, spec, label, record), design.sample_time)
     done = threading.Event()
-    pump = threading.Thread(target=_pump, args=(source, recorder, hub, done), daemon=True)
+    pump = threading.Thread(target=_pump, args=(source, recorder, hub, done, bool(args.feed) and not args.no_wait),
+                            daemon=True)
 
     async def main():
         loop = asyncio.get_running_loop()

@@ -37,6 +37,7 @@ class Hub:
         self.count = 0
         self.stats = {}
         self.done = None
+        self.connected = threading.Event()     # a page reads the events
         self.every = max(1, int(round(1.0 / (MAX_POINTS_S * sample_time))))
 
     def add(self, sample, stats):
@@ -84,6 +85,7 @@ def make_app(hub):
     async def events(request):
         resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"})
         await resp.prepare(request)
+        hub.connected.set()
         since = 0
         try:
             while True:
