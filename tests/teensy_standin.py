@@ -59,7 +59,7 @@ def write_stimulus(path, analog, encoders, digital):
     timer call."""
     cols = [np.asarray(v, np.int64) for _, v in analog] + [np.asarray(v, np.int64) for v in encoders] \
         + [np.asarray(v, np.int64) for _, v in digital]
-    n = len(cols[0])
+    n = len(cols[0]) if cols else 0
     head = [0x31545354, len(analog), len(encoders), len(digital), n, *[p for p, _ in analog], *[p for p, _ in digital]]
     rows = np.column_stack(cols).astype("<i4") if cols else np.zeros((n, 0), "<i4")
     with open(path, "wb") as fh:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 import shlex
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -64,7 +65,48 @@ def test_generated_is_bit_exact_with_the_spec_signature(generated, name):
     assert summary.m7_size is not None and summary.m7_size["text"] > 0   # CI installs arm-none-eabi
     report = (out / "report.md").read_text()
     assert "Verification on the model's own simulation" in report and "tvcfdi generate" in report
-    assert not any(p.suffix == ".ino" for p in out.iterdir())          # the sketch is Fly Safe's
+    inos = list((out / "sketch").glob("*/*.ino"))                      # the Teensy sketch, its own folder
+    assert len(inos) == 1 and inos[0].stem == inos[0].parent.name
+    assert not any(p.suffix in (".ino", ".cpp") for p in out.iterdir())
+
+
+ARM = shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-g++")
+
+
+@pytest.mark.skipif(not ARM, reason="arm-none-eabi-gcc/g++ not installed (.ci/run installs them)")
+@pytest.mark.parametrize("name", ["dc_motor_speed.toml", "power_stage.toml"])
+def test_model_sketch_links_for_the_m7_and_logs_its_hooks_on_the_host(generated, name, tmp_path):
+    """A user's model gets the bench sketch too (docs/sketch.md): weak hooks
+    per reading; it links for the Cortex-M7, and on the host (stand-ins)
+    the unwired hooks' NaN readings reach the SD log and the FDI marks every
+    reading invalid, never a healthy verdict on readings it does not have."""
+    import teensy_standin as ts
+    from codegen.discrete.evaluation import status_field
+    from sim_harness.sim.sdlog import read_sd_log
+    from sim_harness.verify.transports.auth import key_header, load_key
+    summary, out = generated[name]
+    sketch = next((out / "sketch").glob("*/*.ino")).parent
+    key = tmp_path / "key.h"
+    key.write_text(key_header(load_key()))
+    ts.build(sketch, tmp_path / "m7", key, target="m7")
+    prog = ts.build(sketch, tmp_path / "host", key)
+    sd = tmp_path / "sd"
+    sd.mkdir()
+    ts.write_stimulus(tmp_path / "stim.bin", [], [], [])
+    for port in ("fault", "imu"):
+        ts.write_script(tmp_path / f"{port}.txt", [])
+    run = subprocess.run([str(prog), "--seconds", "0.5", "--stimulus", str(tmp_path / "stim.bin"), "--sd", str(sd),
+                          "--fault-in", str(tmp_path / "fault.txt"), "--fault-out", str(tmp_path / "out.txt"),
+                          "--imu-in", str(tmp_path / "imu.txt")], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    log = read_sd_log(sd / "FDI00000.BIN")
+    d = summary.design
+    assert log.meta["digest"] == d.digest and len(log) > 0
+    for axis, reading in d.raw_inputs:
+        assert np.all(np.isnan(log[f"{axis}.{reading}"]))
+    word = log[f"{d.banks[0][0]}.status_{d.banks[0][1]}"][log["tick"]].astype(np.uint32)
+    n_raw = len(d.raw_inputs)
+    assert np.all(status_field(word, "invalid") == (1 << n_raw) - 1)
 
 
 @pytest.mark.parametrize("name", [p.name for p in MODELS])

@@ -43,6 +43,9 @@ table in docs/generate.md):
   run minus fault-free run); an error naming the residual if that is not
   above the least threshold;
 * persistence: 5 ms (at least one sample);
+* the Teensy sketch (float32, ``sketch/<name>/``, docs/sketch.md): a weak
+  hook per reading (NaN until defined), the frame node on the frame layout
+  of configs/fly_safe.toml ``[frames]`` with this model's signals;
 * input ranges: any finite float32; for q31, +-2 x the simulated peak rounded
   up to 1-2-5, and a 16-bit LSB over that range (``[fixedpoint.inputs]``).
 """
@@ -58,7 +61,8 @@ from scipy.ndimage import minimum_filter1d
 from tvcfdi import pipeline
 from codegen.c.build import ACCURACY_LIMIT, FirmwareError
 from codegen.c.output import check_writable
-from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config
+from codegen.c.sketch import frames_for, sketch_app
+from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_config, load_model_config
 from codegen.config.fdi import MAX_PERSISTENCE, ResidualLimits, check_rate
 from codegen.config.values import below_nyquist
 from codegen.discrete.design import design_firmware
@@ -462,4 +466,10 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
 
     return pipeline.generate(cfg, banks, out, cases=lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases],
                              arith=arith, settings=settings, raw_inputs=raw_names, tool=TOOL,
-                             check=check, log=log)
+                             check=check, log=log, app_files=sketch_app(_frames) if arith == "float32" else None)
+
+
+def _frames(ctx):
+    """The frame node of a user's model: its signals on the frame layout of
+    the default bench configuration (configs/fly_safe.toml ``[frames]``)."""
+    return frames_for(ctx, load_config().required("frames"))

@@ -30,8 +30,7 @@ import math
 
 import sympy as sp
 
-from codegen.c.frames import render as render_frames
-from codegen.c.sketch import Reading, Wiring, render_sketch
+from codegen.c.sketch import Reading, Wiring, sketch_app
 from codegen.config import AXIS_PARAMETERS
 from codegen.discrete.design import design_firmware
 from codegen.fdi.model import FDIModel, Parameter, Signal
@@ -239,13 +238,12 @@ def fly_safe_wiring(config, axes=2):
 
 def sketch_files(config):
     """``app_files`` of :func:`codegen.c.float32.render`: the Teensy 4.1 bench
-    sketch folder (:func:`codegen.c.sketch.render_sketch`) with the frame
-    node of ``config``'s ``[frames]``."""
+    sketch folder (:func:`codegen.c.sketch.render_sketch`) of
+    :func:`fly_safe_wiring`, with the frame node of ``config``'s ``[frames]``
+    (read when the files are rendered)."""
     def app_files(ctx, env, files):
-        spec = config.required("frames")
-        fdi = {n: t for n, t in files.items() if n.endswith((".c", ".h")) and not n.endswith("_replay.c")}
-        return render_sketch(ctx, fly_safe_wiring(config, len(config.axes)), spec, fdi,
-                             render_frames(spec, ctx["prefix"]))
+        app = sketch_app(config.required("frames"), fly_safe_wiring(config, len(ctx["axes"])))
+        return app(ctx, env, files)
 
     return app_files
 

@@ -62,13 +62,14 @@ def _sha256_k():
     return out
 
 
-def context(spec, fdi_prefix=None):
-    """Template variables (plain data) of a frame specification."""
+def context(spec, fdi_prefix=None, update=True):
+    """Template variables (plain data) of a frame specification; ``update``:
+    the FDI has a parameter update (``fdi_<name>_update.h``, docs/update.md)."""
     c8, c16 = CRC_VARIANTS[spec.can_crc], CRC_VARIANTS[spec.serial_crc]
     return {
         "spec": spec, "messages": spec.can_messages(), "stat_names": STAT_NAMES,
         "crc8": c8, "crc16": c16, "crc8_table": _crc_table(8, c8["poly"]),
-        "crc16_table": _crc_table(16, c16["poly"]), "fdi_prefix": fdi_prefix,
+        "crc16_table": _crc_table(16, c16["poly"]), "fdi_prefix": fdi_prefix, "update": update,
         "types": spec.serial_types, "can_header": CAN_HEADER, "can_commands": CAN_COMMANDS,
         "can_kinds": CAN_KINDS,
         "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)),
@@ -84,13 +85,13 @@ def context(spec, fdi_prefix=None):
     }
 
 
-def render(spec, fdi_prefix="fdi_fly_safe"):
+def render(spec, fdi_prefix="fdi_fly_safe", update=True):
     """``{file name: text}``: ``<name>.dbc``, ``tvcfdi_frames.h/.c`` (codec) and
     ``tvcfdi_node.h/.c`` (frames to FDI steps, for host, tty and target),
     ``tvcfdi_auth.h/.c`` (MAC and freshness; the key comes at build time)."""
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), undefined=jinja2.StrictUndefined,
                              keep_trailing_newline=True, autoescape=False)
-    ctx = context(spec, fdi_prefix)
+    ctx = context(spec, fdi_prefix, update)
     out = {f"{spec.name}.dbc": env.get_template("database.dbc.j2").render(ctx)}
     for name in ("tvcfdi_frames.h", "tvcfdi_frames.c", "tvcfdi_node.h", "tvcfdi_node.c", "tvcfdi_auth.h",
                  "tvcfdi_auth.c"):

@@ -24,10 +24,12 @@ format.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 from codegen.c.common import environment
+from codegen.c.frames import render as render_frames
 from codegen.c.float32 import c_float, c_identifier
 
 #: SD record period the paper's bench logs at (Section 6.1.2)
@@ -136,8 +138,9 @@ def log_fields(ctx, wiring):
     for f in out:
         f.setdefault("scale", 1.0)
         f.setdefault("offset", 0.0)
-        if len(f["name"]) > 31:
-            raise ValueError(f"SD log column {f['name']!r}: at most 31 characters (docs/sd-log.md)")
+        if len(f["name"]) > 95 or len(f["unit"]) > 15:
+            raise ValueError(f"SD log column {f['name']!r} ({f['unit']}): at most 95 characters, its unit 15 "
+                             "(docs/sd-log.md)")
     return out
 
 
@@ -177,12 +180,15 @@ def sketch_context(ctx, wiring, frames_spec):
         f["bytes"] = _TYPE_BYTES[f["type"]]
     record = 12 + sum(f["bytes"] for f in fields) + 4
     n_fields = len(fields)
-    header = -(-(8 + 2 * 4 + 4 + 2 * 2 + 32 + 64 + 64 + n_fields * 64 + 4) // 512) * 512
+    header = -(-(8 + 2 * 4 + 4 + 2 * 2 + 48 + 64 + 64 + n_fields * 136 + 4) // 512) * 512
+    if len(ctx["name"]) > 47 or len(",".join(a["name"] for a in ctx["axes"])) > 63:
+        raise ValueError(f"design {ctx['name']}: the SD log header holds a name of 47 characters and axis "
+                         "names of 63 in all (docs/sd-log.md)")
     encoders = [r for r in readings if r["kind"] == "encoder"]
     if len(encoders) > 1:
         raise ValueError("the sketch logs one encoder per axis; give the other readings hooks")
     return dict(
-        ctx, wiring=wiring, readings=readings, fields=fields, record_bytes=record, header_bytes=header,
+        ctx, wiring=wiring, readings=readings, fields=fields, field_types=sorted({f['type'] for f in fields}), record_bytes=record, header_bytes=header,
         log_period_us=period, log_period_s=c_float(period * 1e-6), records_per_step=per_step, fault_channels=_channels(ctx, wiring),
         switches=[{"name": n, "NAME": c_identifier(n).upper(), "pins": ", ".join(map(str, pins))}
                   for n, pins in wiring.switches],
@@ -214,3 +220,28 @@ def render_sketch(ctx, wiring, frames_spec, fdi_files, frame_files):
         if fname.endswith((".c", ".h")):
             out[folder + fname] = text
     return out
+
+
+def frames_for(ctx, base):
+    """The frame specification of a generated FDI: its axes, readings,
+    residuals and banks on the layout (ids, CRCs, lanes, authentication) of
+    ``base`` (a :class:`~codegen.config.frames.FrameSpec`), the serial
+    payload raised to what its frames need."""
+    spec = dataclasses.replace(
+        base, name=ctx["name"], axes=tuple(a["name"] for a in ctx["axes"]),
+        inputs=tuple(r["name"] for r in ctx["raw_inputs"]), units=tuple(r["unit"] for r in ctx["raw_inputs"]),
+        residuals=tuple(r["name"] for r in ctx["residuals"]), banks=tuple(b["name"] for b in ctx["banks"]))
+    need = max(base.max_payload, spec.sample_payload, spec.output_payload)
+    return dataclasses.replace(spec, max_payload=need)
+
+
+def sketch_app(frames, wiring=None):
+    """``app_files`` of :func:`codegen.c.float32.render`: the sketch folder
+    with the frame node of ``frames`` (a FrameSpec, or a function of the
+    template variables giving one) and ``wiring`` (default :func:`generic_wiring`)."""
+    def app_files(ctx, env, files):
+        spec = frames(ctx) if callable(frames) else frames
+        fdi = {n: t for n, t in files.items() if n.endswith((".c", ".h")) and not n.endswith("_replay.c")}
+        update = f"{ctx['prefix']}_update.h" in files
+        return render_sketch(ctx, wiring or generic_wiring(), spec, fdi, render_frames(spec, ctx["prefix"], update))
+    return app_files

@@ -5,8 +5,8 @@ A file is one header (a whole number of 512-byte blocks) and fixed-size
 records, all little-endian::
 
     header   magic "TVCFDISD" | version u16 | header_bytes u16 | record_bytes u16 | n_fields u16
-             | period_us u32 | records_per_step u16 | reserved u16 | name[32] | digest[64] | axes[64]
-             | n_fields x field (name[32] | unit[12] | type u8 | reserved[3] | scale f64 | offset f64)
+             | period_us u32 | records_per_step u16 | reserved u16 | name[48] | digest[64] | axes[64]
+             | n_fields x field (name[96] | unit[16] | type u8 | reserved[7] | scale f64 | offset f64)
              | zero padding | CRC-32 u32 (last 4 bytes: over every byte before)
     record   sync u16 0x5AA5 | flags u16 | seq u32 | t_us u32 | values (the fields, in order) | CRC-32 u32
 
@@ -46,8 +46,8 @@ VERSION = 1
 BLOCK = 512
 SYNC = 0x5AA5
 RECORD_HEAD = struct.Struct("<HHII")        # sync, flags, seq, t_us
-HEAD = struct.Struct("<8sHHHHIHH32s64s64s")
-FIELD = struct.Struct("<32s12sB3xdd")
+HEAD = struct.Struct("<8sHHHHIHH48s64s64s")
+FIELD = struct.Struct("<96s16sB7xdd")
 CRC = 4
 FLAG_STEP, FLAG_LINK, FLAG_DROPPED = 1, 2, 4
 #: field type code -> (name, numpy little-endian dtype)
@@ -102,10 +102,10 @@ def pack_header(fields, period_us, records_per_step, name="", digest="", axes=()
             raise ValueError(f"field {f.name}: an f32 field is stored in SI (scale 1, offset 0)")
     size = header_bytes(len(fields))
     out = bytearray(HEAD.pack(MAGIC, VERSION, size, record_bytes(fields), len(fields), int(period_us),
-                              int(records_per_step), 0, _text(name, 32, "name"), _text(digest, 64, "digest", nul=False),
+                              int(records_per_step), 0, _text(name, 48, "name"), _text(digest, 64, "digest", nul=False),
                               _text(",".join(axes), 64, "axes")))
     for f in fields:
-        out += FIELD.pack(_text(f.name, 32, "field name"), _text(f.unit, 12, "unit"), TYPE_CODES[f.type],
+        out += FIELD.pack(_text(f.name, 96, "field name"), _text(f.unit, 16, "unit"), TYPE_CODES[f.type],
                           float(f.scale), float(f.offset))
     out += bytes(size - CRC - len(out))
     out += struct.pack("<I", zlib.crc32(out))

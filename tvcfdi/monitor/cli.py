@@ -9,10 +9,11 @@ import threading
 import time
 from pathlib import Path
 
-from codegen.apps.fly_safe import fly_safe_banks, fly_safe_design, fly_safe_wiring
+from codegen.apps.fly_safe import fly_safe_banks, fly_safe_wiring
 from codegen.c.frames import check_against_design
 from codegen.c.float32 import signal_units
 from codegen.config import ConfigError, load_config
+from codegen.discrete.design import design_firmware
 from codegen.discrete.evaluation import STATE_NAMES
 from sim_harness.sim.errors import InputFileError
 from sim_harness.sim.simulator import simulate
@@ -141,7 +142,8 @@ def run(args):
     try:
         record = _check(args)
         config = load_config(args.config)
-        design = fly_safe_design(config)
+        banks = fly_safe_banks(config)
+        design = design_firmware(config, banks)
         spec = config.required("frames")
         check_against_design(spec, design)
         source, label = _source(args, config, design, spec)
@@ -149,7 +151,7 @@ def run(args):
         return _fail(exc)
     wiring = fly_safe_wiring(config, len(design.axes))
     log_cols = {n: wiring.reading(n).log_column or n for n in spec.inputs}
-    units = signal_units(fly_safe_banks(config))
+    units = signal_units(banks)
     meta = {"config_name": design.name, "digest": design.digest, "axes": [a.name for a in design.axes],
             "sample_period_s": design.sample_time, "log_period_s": design.sample_time, "source": label,
             "format": "tvcfdi-monitor"}
