@@ -19,7 +19,7 @@ from codegen.c.build import ROOT
 from codegen.config import load_config
 from codegen.discrete.evaluation import ISOLATED, status_field
 from sim_harness.sim.errors import LogError
-from sim_harness.sim.sdlog import FLAG_STEP, Field, read_sd_log, write_sd_log
+from sim_harness.sim.sdlog import Field, read_header, read_sd_log, write_sd_log
 from sim_harness.verify.reference import firmware_inputs, run_float32
 from sim_harness.verify.transports.auth import key_header, load_key
 from sim_harness.verify.transports.faultport import command_line, parse_reply
@@ -88,7 +88,9 @@ def host_run(tmp_path_factory, key):
     files = sorted(sd.iterdir())
     assert [f.name for f in files] == ["FDI00000.BIN"]
     replies = [parse_reply(line) for line in (w / "fault_out.txt").read_text().splitlines()]
-    return d, wiring, log, read_sd_log(files[0]), replies
+    sd_log = read_sd_log(files[0])
+    sd_log.meta["file"] = files[0]
+    return d, wiring, log, sd_log, replies
 
 
 def test_sd_log_header_and_records(host_run):
@@ -205,3 +207,25 @@ def test_reader_skips_torn_records_and_refuses_what_is_not_a_log(tmp_path):
     bad.write_bytes(bytes(path.read_bytes())[:header])
     with pytest.raises(LogError, match="no valid record"):
         read_sd_log(bad)
+
+
+def test_simulate_writes_the_sketch_format(host_run, tmp_path):
+    """``tvcfdi simulate --format teensy``: the twin's run in the SD format,
+    with the same field table as the file the C wrote, its FDI fields the
+    float32 reference's and the scenario's fault in its fault channel."""
+    from tvcfdi.main import main
+    d, _, _, c_log, _ = host_run
+    rc = main(["simulate", "--scenario", str(ROOT / "scenarios" / "ps_unit_then_sensor1.toml"), "--duration", "11",
+               "--format", "teensy", "--no-plots", "--no-progress", "--out", str(tmp_path), "--name", "twin"])
+    assert rc == 0
+    twin = tmp_path / "twin.bin"
+    assert read_header(twin.read_bytes()).fields == read_header(c_log.meta["file"].read_bytes()).fields
+    sd = read_sd_log(twin)
+    assert len(sd) == 22000 and sd.meta["sd_log"]["bad_records"] == 0 and sd.meta["digest"] == d.digest
+    ref = run_float32(d, firmware_inputs(d, sd))
+    tick = sd["tick"]
+    res = np.column_stack([sd[f"{a}.{r}"][tick] for a, _, r in d.residuals]).astype(np.float32)
+    assert np.array_equal(res.view(np.uint32), ref.residuals.view(np.uint32))
+    f1 = sd["pitch.fault.power_unit"]
+    assert np.all(f1[sd.time >= 10.0] == 3.0) and not np.any(f1[sd.time < 10.0])
+    assert not np.any(sd["pitch.fault.i_meas_1"])     # its fault starts at 20 s

@@ -197,15 +197,15 @@ void tf_sdlog_header(uint8_t out[TF_SDLOG_HEADER_BYTES])
     p = put_u32(p, TF_SDLOG_PERIOD_US);
     p = put_u16(p, (uint16_t)TF_SDLOG_RECORDS_PER_STEP);
     p = put_u16(p, 0u);
-    p = put_text(p, "fly_safe", 32u);
+    p = put_text(p, "fly_safe", 48u);
     (void)memcpy(p, FDI_FLY_SAFE_DIGEST, 64u);             /* 64 hex digits, no NUL */
     p += 64;
     p = put_text(p, "pitch,yaw", 64u);
     for (k = 0u; k < TF_SDLOG_N_FIELDS; ++k) {
-        p = put_text(p, FIELDS[k].name, 32u);
-        p = put_text(p, FIELDS[k].unit, 12u);
+        p = put_text(p, FIELDS[k].name, 96u);
+        p = put_text(p, FIELDS[k].unit, 16u);
         p = put_u8(p, FIELDS[k].type);
-        p += 3;
+        p += 7;
         p = put_f64(p, FIELDS[k].scale);
         p = put_f64(p, FIELDS[k].offset);
     }

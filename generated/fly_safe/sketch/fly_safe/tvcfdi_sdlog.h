@@ -2,7 +2,7 @@
  * tvcfdi_sdlog.h - the SD-card log of the fly_safe sketch: records
  * of the raw readings, the virtual faults and the FDI outputs, packed in the
  * timer interrupt into a RAM ring buffer and written to the card from loop().
- * Format (docs/sd-log.md): a header of 3584 bytes (magic
+ * Format (docs/sd-log.md): a header of 6656 bytes (magic
  * "TVCFDISD", version 1, the field table, CRC-32), then records of
  * 188 bytes: sync 0x5AA5 u16 | flags u16 | seq u32 | t_us u32 |
  * 46 values | CRC-32 u32, little-endian, one every 500 us.
@@ -23,7 +23,7 @@ extern "C" {
 #define TF_SDLOG_VERSION 1u
 #define TF_SDLOG_PERIOD_US 500u          /* one record every ... */
 #define TF_SDLOG_RECORDS_PER_STEP 2u      /* ... and an FDI step every this many records */
-#define TF_SDLOG_HEADER_BYTES 3584u
+#define TF_SDLOG_HEADER_BYTES 6656u
 #define TF_SDLOG_RECORD_BYTES 188u
 #define TF_SDLOG_N_FIELDS 46u
 #define TF_SDLOG_FLAG_STEP 1u       /* the FDI stepped on this record */
