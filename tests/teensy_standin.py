@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.c.float32 import FLAGS
+from codegen.c.build_rules import FLAGS
 from sim_harness.verify.transports.faultport import checksum
 
 STANDINS = Path(__file__).resolve().parent / "stubs" / "teensy"

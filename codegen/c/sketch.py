@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass, field
 
 from codegen.c.common import environment
-from codegen.c.frames import render as render_frames
+from codegen.c.frame_layer import render as render_frames
 from codegen.c.float32 import c_float, c_identifier
 
 #: SD record period the paper's bench logs at (Section 6.1.2)
@@ -206,7 +206,7 @@ SOURCES = ("tvcfdi_sdlog.h", "tvcfdi_sdlog.c", "tvcfdi_ports.h", "tvcfdi_ports.c
 def render_sketch(ctx, wiring, frames_spec, fdi_files, frame_files):
     """``{"sketch/<name>/<file>": text}``: the sketch folder. ``fdi_files``:
     the FDI sources ({name: text}, copied in), ``frame_files``: the frame
-    node's (:func:`codegen.c.frames.render`; the DBC is left out)."""
+    node's (:func:`codegen.c.frame_layer.render`; the DBC is left out)."""
     env = environment()
     sk = sketch_context(ctx, wiring, frames_spec)
     name = sk["sketch_name"]

@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from codegen.config import AXIS_PARAMETERS
+from codegen.discrete.discretize import strip_leading_zeros
 
 #: largest accepted pole radius: at T = 1 ms (Tustin) |z| = 0.999 is a
 #: continuous decay rate of 1.0 1/s (time constant 1 s); the slowest nominal
@@ -164,13 +165,6 @@ def _bilinear_terms(n, j):
     return out + [0] * (n + 1 - len(out))
 
 
-def _strip(coeffs):
-    coeffs = list(coeffs)
-    while len(coeffs) > 1 and coeffs[0] == 0:
-        coeffs.pop(0)
-    return coeffs
-
-
 def axis_program(filters, K):
     """The :class:`UpdateProgram` of an axis's residual filters (bank order),
     Tustin constant ``K`` (1/s, exact Fraction or float)."""
@@ -184,8 +178,8 @@ def axis_program(filters, K):
     exprs, layout = [], []
     for f in filters:
         keep = [k for k, name in enumerate(f.inputs) if name in f.used_inputs]
-        den = _strip([sp.sympify(c, strict=True).subs(consts) for c in f.denominator])
-        nums = [_strip([sp.sympify(c, strict=True).subs(consts) for c in f.numerators[k]]) for k in keep]
+        den = strip_leading_zeros([sp.sympify(c, strict=True).subs(consts) for c in f.denominator])
+        nums = [strip_leading_zeros([sp.sympify(c, strict=True).subs(consts) for c in f.numerators[k]]) for k in keep]
         layout.append((f.name, tuple(f.inputs[k] for k in keep), len(den), [len(p) for p in nums]))
         exprs += den + [c for p in nums for c in p]
     repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("cse"), order="canonical")
@@ -241,7 +235,7 @@ def _tustin(b, coeffs, n, kpow):
     return out
 
 
-def run(program, values):
+def execute(program, values):
     """Execute ``program`` at ``values`` ({name: float}): {residual: (b, a)} doubles."""
     env = {n: float(values[n]) for n in program.inputs}
     for dest, op, x, y in program.ops:
@@ -255,7 +249,7 @@ def run(program, values):
 def float32_table(program, values):
     """``(term_b (n_terms, 3), res_a (n_res, 2), verdict)`` as the C update
     computes them (float32), verdict OK, NONFINITE or UNSTABLE."""
-    out = run(program, values)
+    out = execute(program, values)
     doubles = [v for b, a in out.values() for row in b for v in row] + [v for _, a in out.values() for v in a]
     if not all(math.isfinite(float(values[n])) for n in program.inputs):
         return None, None, NONFINITE
@@ -290,5 +284,5 @@ def program_values(filters, program):
 def canonical_sections(filters, sections, program):
     """``sections`` (from :func:`codegen.discrete.discretize.discretize_filter`) with
     their ``b``, ``a`` replaced by the program run at the models' values."""
-    out = run(program, _model_values(filters))
+    out = execute(program, _model_values(filters))
     return tuple(replace(s, b=out[s.name][0], a=out[s.name][1]) for s in sections)

@@ -11,6 +11,6 @@ With ``--feed`` the monitor is the harness: it simulates the experiment on
 the bench twin and sends it to the target at the bench's rate (``--speed``).
 The page is served on loopback; the URL is printed on stdout.
 """
-from tvcfdi.monitor.cli import add_arguments, run
+from tvcfdi.monitor.cli import add_arguments, cmd_monitor
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "cmd_monitor"]

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from codegen.apps.fly_safe import fly_safe_banks, fly_safe_wiring
-from codegen.c.frames import check_against_design
+from codegen.c.frame_layer import check_against_design
 from codegen.c.float32 import signal_units
 from codegen.config import ConfigError, load_config
 from codegen.discrete.design import design_firmware
@@ -138,7 +138,7 @@ def _pump(source, recorder, hub, done, wait):
     done.set()
 
 
-def run(args):
+def cmd_monitor(args):
     try:
         record = _check(args)
         config = load_config(args.config)
@@ -196,7 +196,7 @@ def run(args):
 
 
 def main(argv=None):
-    return run(add_arguments(argparse.ArgumentParser(prog="tvcfdi monitor")).parse_args(argv))
+    return cmd_monitor(add_arguments(argparse.ArgumentParser(prog="tvcfdi monitor")).parse_args(argv))
 
 
 if __name__ == "__main__":

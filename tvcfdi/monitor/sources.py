@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.c.frames import render
+from codegen.c.frame_layer import render
 from sim_harness.verify.transports.codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 
 
