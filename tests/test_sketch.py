@@ -229,3 +229,17 @@ def test_simulate_writes_the_sketch_format(host_run, tmp_path):
     f1 = sd["pitch.fault.power_unit"]
     assert np.all(f1[sd.time >= 10.0] == 3.0) and not np.any(f1[sd.time < 10.0])
     assert not np.any(sd["pitch.fault.i_meas_1"])     # its fault starts at 20 s
+
+
+def test_scenario_faults_as_fault_port_commands():
+    """The bench PC's side: a scenario's faults as timed fault-port lines; a
+    type the port does not hold is refused by name."""
+    from sim_harness.sim.faults import load_scenario
+    from sim_harness.verify.transports.faultport import checksum, scenario_commands
+    cmds = scenario_commands(load_scenario(ROOT / "scenarios" / "ps_unit_then_sensor1.toml"))
+    assert cmds == [(10.0, "BIAS pitch power_unit 3.0"), (20.0, "BIAS pitch i_meas_1 3.0")]
+    assert command_line(cmds[0][1]) == f"BIAS pitch power_unit 3.0*{checksum(cmds[0][1])}\r\n".encode()
+    with pytest.raises(ValueError, match="noise"):
+        scenario_commands(load_scenario(ROOT / "scenarios" / "noise_faults.toml"))
+    with pytest.raises(ValueError, match="checksum"):
+        parse_reply("OK 1 1*00")
