@@ -23,6 +23,9 @@
  *     'build.extra_flags=-DTVCFDI_KEY_HEADER="/abs/path/tvcfdi_key.h"' fly_safe
  * (python3 -m sim_harness.verify.transports.auth header KEY_FILE /abs/path/tvcfdi_key.h).
  * Keep -ffp-contract=off (the .c files set it for GCC) for results equal to the host.
+ *
+ * Persistence (last section): the frame node's freshness and revisions
+ * (docs/frames.md) live in the Teensy's EEPROM emulation.
  */
 #include <Arduino.h>
 #include <IntervalTimer.h>
@@ -289,4 +292,47 @@ void loop()
     fault_poll();
     fdi_bench_poll();
     sd_poll();
+}
+
+/* ---------------------------------------------------------------------------
+ * Persistence hooks of the frame node (tvcfdi_node.h, docs/frames.md,
+ * Persistence) on the Teensy's EEPROM emulation: slot s (0 or 1) of n bytes
+ * at EEPROM address TF_EEPROM_BASE + s * n. EEPROM.put writes only the bytes
+ * that differ, straight into flash (durable when it returns; the flash write
+ * stalls the core for a few ms, on the frame path, never in the timer's step).
+ * Self-contained: a firmware that links the node keeps this section as it is.
+ * ------------------------------------------------------------------------- */
+#include <EEPROM.h>
+
+#define TF_EEPROM_BASE 0u           /* first EEPROM byte of the node's two slots */
+
+static int tf_eeprom_fits(uint32_t slot, uint32_t n)
+{
+    return (slot < 2u) && ((TF_EEPROM_BASE + (2u * n)) <= (uint32_t)EEPROM.length());
+}
+
+extern "C" int tf_persist_load(void *store, uint32_t slot, uint8_t *buf, uint32_t n)
+{
+    uint32_t i;
+    (void)store;
+    if (!tf_eeprom_fits(slot, n)) {
+        return -1;
+    }
+    for (i = 0u; i < n; ++i) {
+        EEPROM.get((int)(TF_EEPROM_BASE + (slot * n) + i), buf[i]);
+    }
+    return 0;
+}
+
+extern "C" int tf_persist_store(void *store, uint32_t slot, const uint8_t *buf, uint32_t n)
+{
+    uint32_t i;
+    (void)store;
+    if (!tf_eeprom_fits(slot, n)) {
+        return -1;
+    }
+    for (i = 0u; i < n; ++i) {
+        EEPROM.put((int)(TF_EEPROM_BASE + (slot * n) + i), buf[i]);
+    }
+    return 0;
 }
