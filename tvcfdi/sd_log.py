@@ -10,6 +10,7 @@ import numpy as np
 
 from codegen.apps.fly_safe import fly_safe_banks, fly_safe_wiring
 from codegen.c.float32 import context, signal_units
+from codegen.apps.gimbal import DERIVATIONS
 from codegen.discrete.design import design_firmware
 from codegen.c.sketch import log_fields, timing
 from sim_harness.sim.sdlog import FLAG_STEP, Field, write_sd_log
@@ -47,7 +48,7 @@ def twin_columns(design, wiring, log, units=None):
 def write_twin_sd_log(path, log, config):
     """Write the twin's ``log`` as the Fly Safe sketch's SD log; the path."""
     banks = fly_safe_banks(config)
-    design = design_firmware(config, banks)
+    design = design_firmware(config, banks, derivations=DERIVATIONS)
     fields, cols, flags, period, per_step = twin_columns(design, fly_safe_wiring(config, len(design.axes)), log,
                                                          signal_units(banks))
     return write_sd_log(path, cols, fields, period, per_step, flags=flags, name=design.name, digest=design.digest,

@@ -13,6 +13,7 @@ from codegen.apps.fly_safe import fly_safe_banks, fly_safe_wiring
 from codegen.c.frame_layer import check_against_design
 from codegen.c.float32 import signal_units
 from codegen.config import ConfigError, load_config
+from codegen.apps.gimbal import DERIVATIONS
 from codegen.discrete.design import design_firmware
 from codegen.discrete.evaluation import STATE_NAMES
 from sim_harness.sim.errors import InputFileError
@@ -143,7 +144,7 @@ def cmd_monitor(args):
         record = _check(args)
         config = load_config(args.config)
         banks = fly_safe_banks(config)
-        design = design_firmware(config, banks)
+        design = design_firmware(config, banks, derivations=DERIVATIONS)
         spec = config.required("frames")
         check_against_design(spec, design)
         source, label = _source(args, config, design, spec)
