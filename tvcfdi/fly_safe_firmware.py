@@ -44,7 +44,7 @@ def generate_fly_safe(bench=None, out=None, cases=None, log=print, arith="float3
     check_writable(out)                  # refuse a user's directory before any work
     bench = load_bench(bench)
     return pipeline.generate(bench.config, fly_safe_banks(bench.config), out, cases=bench_cases(bench.twin, cases),
-                             arith=arith, app_files=sketch_files, log=log)
+                             arith=arith, app_files=sketch_files(bench.config), log=log)
 
 
 def format_summary(s):

@@ -7,6 +7,7 @@
     tvcfdi verify ...                  the generated FDI over CAN, serial, the emulated M7
     tvcfdi identify LOG... --out F     parameters from bench logs
     tvcfdi replay LOG --firmware DIR --out OUT   the generated C over a recorded log
+    tvcfdi monitor --serial PORT ...   live view of the target in the browser, recorded to Parquet
 
 MODEL is ``power-stage``, ``mechanical`` (Eq. 4 augmented with Eq. 12),
 ``mechanical-eq15`` or a TOML model file (docs/model-format.md).
@@ -38,6 +39,7 @@ from codegen.fdi.model_file import load_model_file
 from codegen.fdi.model_matching import emm_synthesize, matching_distance
 from codegen.fdi.synthesis import synthesize
 from tvcfdi import replay as replay_cli
+from tvcfdi import monitor as monitor_cli
 from tvcfdi import simulate as sim_cli
 from tvcfdi import verification as verify_cli
 
@@ -441,6 +443,11 @@ def build_parser():
     p = sub.add_parser("simulate", help="run the Fly Safe bench simulator and plot")
     sim_cli.add_arguments(p)
     p.set_defaults(func=sim_cli.cmd_simulate)
+    p = sub.add_parser("monitor", help="live view of the target's residuals, status and frames in the browser",
+                       description=(monitor_cli.__doc__ or "").strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    monitor_cli.add_arguments(p)
+    p.set_defaults(func=monitor_cli.cmd_monitor)
     raw = argparse.RawDescriptionHelpFormatter
     for name, text, doc, add, run, formatter in (
             ("verify", "the FDI through CAN, serial or the emulated Cortex-M7", verify_cli.__doc__,

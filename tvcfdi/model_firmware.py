@@ -52,6 +52,9 @@ table in docs/generate.md):
   error naming the residual, the term that blocks it and the value to give
   if that is not above the least threshold;
 * persistence: 5 ms (at least one sample);
+* the Teensy sketch (float32, ``sketch/<name>/``, docs/sketch.md): a weak
+  hook per reading (NaN until defined), the frame node on the frame layout
+  of configs/fly_safe.toml ``[frames]`` with this model's signals;
 * input ranges: any finite float32; for q31, +-2 x the simulated peak rounded
   up to 1-2-5, and a 16-bit LSB over that range (``[fixedpoint.inputs]``).
 """
@@ -69,7 +72,8 @@ from tvcfdi.backends import check_poles, check_rounding
 from codegen.c.build_rules import ACCURACY_LIMIT
 from codegen.c.build import FirmwareError
 from codegen.c.output import check_writable
-from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_model_config
+from codegen.c.sketch import frames_for, sketch_app
+from codegen.config import FLOAT32_MAX, MAX_SAMPLE_RATE_HZ, ConfigError, load_config, load_model_config
 from codegen.config.fdi import MAX_PERSISTENCE, ResidualLimits, check_rate
 from codegen.config.values import below_nyquist, sample_rate
 from codegen.discrete.design import design_firmware
@@ -680,9 +684,10 @@ def generate_model(model_path, spec, out, *, freqs=(0,), poles=None, config_path
     ``rate``: the sample rate (Hz, ``--rate``), over ``[firmware].sample_rate_hz``."""
     check_writable(out)
     p = prepare_model(model_path, spec, freqs=freqs, poles=poles, config_path=config_path, arith=arith,
-                      approximate=approximate)
+                      approximate=approximate, rate=rate)
     return pipeline.generate(p.config, p.banks, out, cases=p.cases, arith=arith, settings=p.settings,
-                             raw_inputs=p.raw_inputs, tool=TOOL, check=p.check, log=log)
+                             raw_inputs=p.raw_inputs, tool=TOOL, check=p.check, log=log,
+                             app_files=sketch_app(_frames) if arith == "float32" else None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -704,7 +709,7 @@ class PreparedModel:
 
 
 def prepare_model(model_path, spec, *, freqs=(0,), poles=None, config_path=None, arith="float32",
-                  approximate=None):
+                  approximate=None, rate=None):
     """Synthesise, configure and simulate a model as :func:`generate_model` does,
     up to the pipeline (nothing is written): a :class:`PreparedModel`."""
     model = load_model_file(model_path)
@@ -801,3 +806,9 @@ def prepare_model(model_path, spec, *, freqs=(0,), poles=None, config_path=None,
 
     return PreparedModel(cfg, banks, settings, raw_names,
                          lambda design: [(c, r.inputs(model, raw_names)) for c, r in cases], check)
+
+
+def _frames(ctx):
+    """The frame node of a user's model: its signals on the frame layout of
+    the default bench configuration (configs/fly_safe.toml ``[frames]``)."""
+    return frames_for(ctx, load_config().required("frames"))

@@ -45,7 +45,8 @@ def generate(config, banks, out, *, cases, arith="float32", settings=None, raw_i
     units = signal_units(banks)
     cfg_name = config_name(config)
     files = arithmetic.render(realisation, cfg_name, units, tool=tool, app_files=app_files)
-    prefix = next(n for n in files if n.endswith(".c") and not n.endswith(("_replay.c", "_update.c")))[:-2]
+    prefix = next(n for n in files if n.endswith(".c") and "/" not in n
+                  and not n.endswith(("_replay.c", "_update.c")))[:-2]
     with staged_output(out, tool) as tmp:
         write(files, tmp)
         log(f"rendered {len(files)} files; building")

@@ -22,12 +22,14 @@ from sim_harness.sim.simulator import simulate
 from sim_harness.verify.reference import firmware_inputs
 from tvcfdi.console import entry_point, input_error
 from tvcfdi.fdi_run import reference_run
+from tvcfdi.sd_log import write_twin_sd_log
 
 DESCRIPTION = ("Simulate the Fly Safe TVC bench: writes <out>/<name>.parquet (docs/log-format.md; npz, csv "
-               "with --format) and PNG figures of the signals and of the FDI's residuals over their "
-               "thresholds with each bank's verdict.")
+               "or the Teensy SD log with --format) and PNG figures of the signals and of the FDI's residuals "
+               "over their thresholds with each bank's verdict.")
 TOOL = "tvcfdi simulate"
-LOG_FORMATS = ("parquet", "npz", "csv")
+#: --format names and their file suffixes (teensy: the sketch's SD log, docs/sd-log.md)
+LOG_FORMATS = {"parquet": "parquet", "npz": "npz", "csv": "csv", "teensy": "bin"}
 
 
 def seed_type(text: str) -> int:
@@ -55,7 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the experiment's own)")
     parser.add_argument("--axes", default="pitch", help="axes the experiment moves, comma-separated (default pitch)")
     parser.add_argument("--format", default="parquet",
-                        help="log formats, comma-separated: parquet, npz, csv (default parquet)")
+                        help="log formats, comma-separated: parquet, npz, csv, teensy (the sketch's SD log, "
+                             "docs/sd-log.md, with the generated FDI's outputs; <name>.bin) (default parquet)")
     parser.add_argument("--param", dest="profile_params", action="append", default=[], metavar="NAME=VALUE",
                         help="experiment generator parameter, e.g. amplitude_deg=3 or amplitudes_deg=[1,2,4]; repeatable")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -108,16 +111,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         return 1
     out = Path(args.out)
     name = args.name or "-".join(x for x in (Path(str(log.meta["experiment"])).stem, log.meta["scenario"]) if x)
+    files = [out / f"{name}.{LOG_FORMATS[f]}" for f in formats]
     try:
         with staged_output(out, TOOL, keep_others=True) as tmp:
-            for f in formats:
-                log.save(tmp / f"{name}.{f}")
+            for f, path in zip(formats, files):
+                if f == "teensy":
+                    write_twin_sd_log(tmp / path.name, log, load_config(args.config))
+                else:
+                    log.save(tmp / path.name)
             if not args.no_plots:
                 plots.write_run_figures(log, tmp / f"{name}_figures",
                                         None if args.no_residuals else fdi_of_log(args.config, log))
     except OutputError as exc:
         return input_error(TOOL, exc)
-    written = [out / f"{name}.{f}" for f in formats] + ([] if args.no_plots else [out / f"{name}_figures"])
+    written = files + ([] if args.no_plots else [out / f"{name}_figures"])
     print(f"simulated {log.meta['duration_s']:.3f} s of {log.meta['experiment']}"
           + (f" with scenario {log.meta['scenario']} ({log.meta['fault_mode']})" if log.meta["scenario"] else "")
           + f", seed {log.meta['seed']}")
