@@ -45,6 +45,25 @@ def test_npz_and_the_twins_csv_stay_readable(tmp_path, twin_log):
         assert back.meta == twin_log.meta
 
 
+def test_the_teensy_sd_log_is_read_by_its_suffix(tmp_path, twin_log):
+    """The sketch's SD log (the twin's writer, checked against the C writer in
+    test_sketch.py) comes back through read_log: the raw readings in their
+    float32 record fields, the counts and switches exactly."""
+    from tvcfdi.sd_log import write_twin_sd_log
+
+    path = write_twin_sd_log(tmp_path / "FDI00000.BIN", twin_log, load_config())
+    assert reader_for(path).name == "teensy"
+    back = read_log(path)
+    assert back.meta["format"] == "teensy-sd" and back.time.size == twin_log.time.size
+    for axis in ("pitch", "yaw"):
+        assert np.array_equal(back[f"{axis}.counts"], twin_log[f"{axis}.counts"])
+        assert np.array_equal(back[f"{axis}.limit_pos"], twin_log[f"{axis}.limit_pos"])
+        raw = twin_log[f"{axis}.i_meas_1_raw"]
+        assert np.array_equal(back[f"{axis}.i_meas_1_raw"], raw.astype(np.float32).astype(np.float64))
+    with pytest.raises(LogError, match="no mapping applies"):
+        read_log(path, mapping=object())
+
+
 def test_a_bench_csv_with_its_header_on_line_one(tmp_path):
     path = tmp_path / "bench.csv"
     path.write_text("time,pitch.i_cmd,pitch.counts\n0,0.1,3\n0.0005,0.2,4\n")

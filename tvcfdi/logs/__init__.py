@@ -7,7 +7,8 @@ name is the value of ``--format``, the suffixes choose one for ``--format
 auto``. ``parquet`` (the native format), ``npz`` and ``csv`` are the twin's
 own files (``sim_harness.sim.log``; a plain CSV with its header on the first
 line too); ``mdf4`` a DAQ's ASAM MDF4 (:mod:`tvcfdi.logs.mdf`); ``blf`` and
-``asc`` CAN bus logs decoded with the generated DBC (:mod:`tvcfdi.logs.can`).
+``asc`` CAN bus logs decoded with the generated DBC (:mod:`tvcfdi.logs.can`);
+``teensy`` the sketch's SD-card log (:mod:`sim_harness.sim.sdlog`).
 A mapping file (``--mapping``, :mod:`tvcfdi.logs.mapping`) renames and
 converts a bench's columns (CSV, Parquet, MDF4).
 """
@@ -19,6 +20,7 @@ from typing import Callable
 
 from sim_harness.sim.errors import LogError
 from sim_harness.sim.log import load_log
+from sim_harness.sim.sdlog import read_sd_log
 from tvcfdi.logs.can import read_can
 from tvcfdi.logs.mapping import load_mapping
 from tvcfdi.logs.mdf import read_mdf
@@ -59,6 +61,9 @@ READERS = {r.name: r for r in (
            "Vector BLF CAN log, decoded with the generated DBC", mapped=False),
     Reader("asc", (".asc",), lambda p, o: read_can(p, "asc", o.config, o.dbc),
            "Vector ASC CAN log, decoded with the generated DBC", mapped=False),
+    Reader("teensy", (".bin",), lambda p, o: read_sd_log(p),
+           "the Teensy sketch's SD log (docs/sd-log.md; the twin writes it with simulate --format teensy)",
+           mapped=False),
 )}
 FORMATS = ("auto", *READERS)
 
