@@ -5,7 +5,7 @@
 #
 # KEY: 16..64 bytes as hex text (python3 -m sim_harness.verify.transports.auth new PATH);
 # it becomes $(BUILD)/tvcfdi_key.h (-DTVCFDI_KEY_HEADER), never a repository file.
-# tty: the host tty program (firmware/host); m7: the Cortex-M7 ELF for QEMU
+# tty: the host tty program (firmware/host, with the file store: --store FILE); m7: the Cortex-M7 ELF for QEMU
 # mps2-an500 (firmware/m7). The same flags as sim_harness.verify.transports.build.
 ROOT := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))..)
 BUILD ?= /tmp/tvcfdi-firmware
@@ -35,8 +35,8 @@ $(BUILD)/tvcfdi_key.h: $(KEY)
 	mkdir -p -m 700 $(BUILD)
 	cd $(ROOT) && $(PYTHON) -m sim_harness.verify.transports.auth header $(abspath $(KEY)) $@
 
-$(BUILD)/tty_node: $(BUILD)/tvcfdi_key.h $(SRCS) $(ROOT)/firmware/host/tty_node.c
-	gcc $(STRICT) -O2 $(KEYDEF) -o $@ $(SRCS) $(ROOT)/firmware/host/tty_node.c -lm
+$(BUILD)/tty_node: $(BUILD)/tvcfdi_key.h $(SRCS) $(ROOT)/firmware/host/tty_node.c $(ROOT)/firmware/host/persist_file.c
+	gcc $(STRICT) -O2 $(KEYDEF) -o $@ $(SRCS) $(ROOT)/firmware/host/tty_node.c $(ROOT)/firmware/host/persist_file.c -lm
 
 $(BUILD)/tvcfdi_m7.elf: $(BUILD)/tvcfdi_key.h $(SRCS) $(wildcard $(ROOT)/firmware/m7/*.[ch])
 	arm-none-eabi-gcc $(STRICT) $(M7FLAGS) $(KEYDEF) -I$(ROOT)/firmware/m7 $(M7LINK) -o $@ \

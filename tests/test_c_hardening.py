@@ -169,7 +169,9 @@ def test_forged_sequence_on_four_lanes(node):
     lanes = 4
     rows = np.random.default_rng(4).normal(size=(12, 2 * len(SPEC.inputs))).astype(np.float32)
     node.reset()
-    node.lane_bytes({0: CODEC.secured("reset", 0, bytes([lanes]), Authenticator(load_key(), SPEC.mac_bytes))})
+    auth = Authenticator(load_key(), SPEC.mac_bytes)
+    node.synchronise(auth)          # power-on: secured frames wait for a resynchronisation
+    node.lane_bytes({0: CODEC.secured("reset", 0, bytes([lanes]), auth)})
     data = {k: b"" for k in range(lanes)}
     for k in range(12):
         seq = k + 1

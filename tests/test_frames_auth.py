@@ -50,8 +50,8 @@ def node():
 def _lib(node):
     lib = node.lib
     lib.tf_auth_init.argtypes = [ctypes.c_void_p]
-    lib.tf_auth_mac.argtypes = [ctypes.c_void_p, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_char_p,
-                                ctypes.c_uint32, ctypes.c_void_p]
+    lib.tf_auth_mac.argtypes = [ctypes.c_void_p, ctypes.c_uint16, ctypes.c_uint32, ctypes.c_uint32,
+                                ctypes.c_char_p, ctypes.c_uint32, ctypes.c_void_p]
     lib.tf_ct_equal.restype = ctypes.c_uint32
     lib.tf_ct_equal.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint32]
     return lib
@@ -66,12 +66,13 @@ def test_c_mac_is_the_cryptography_hmac_sha256_truncated(node):
     a = auth()
     for n in range(65):
         data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-        aid, fresh = int(rng.integers(0, 1 << 16)), int(rng.integers(0, 1 << 32))
+        aid, fresh, epoch = int(rng.integers(0, 1 << 16)), int(rng.integers(0, 1 << 32)), int(rng.integers(0, 1 << 32))
         mac = ctypes.create_string_buffer(SPEC.mac_bytes)
-        lib.tf_auth_mac(state, aid, fresh, data, n, mac)
-        assert mac.raw == a.mac(aid, fresh, data), n
+        lib.tf_auth_mac(state, aid, epoch, fresh, data, n, mac)
+        assert mac.raw == a.mac(aid, fresh, data, epoch=epoch), n
     # a different key gives a different MAC (the build's key is the one used)
     assert Authenticator(bytes(32), 8).mac(1, 1, b"") != a.mac(1, 1, b"")
+    assert a.mac(1, 1, b"", epoch=1) != a.mac(1, 1, b"", epoch=2)      # the epoch is covered
 
 
 def test_constant_time_compare(node):
@@ -120,6 +121,7 @@ def _stats(reply):
 def test_serial_reset_only_when_authentic_and_fresh(node):
     node.reset()
     a = auth()
+    node.synchronise(a)
     assert _stats(node.serial_bytes(CODEC.secured("reset", 0, b"", a)))["rx_ok"] == 1
     x = np.ones(12, np.float32)
     assert node.serial_bytes(CODEC.encode("sample", 1, CODEC.sample_payload(x)))
@@ -146,6 +148,7 @@ def test_freshness_survives_a_reset(node):
     """Frames taken before an authentic reset cannot be replayed after it."""
     node.reset()
     a = auth()
+    node.synchronise(a)
     first = a.secure(CODEC.auth_id("stats_request"), b"")
     assert node.serial_bytes(CODEC.encode("stats_request", 0, first))
     assert node.serial_bytes(CODEC.secured("reset", 1, b"", a))
@@ -175,6 +178,7 @@ def _recounted(fid, data, counter):
 def test_can_reset_forged_replayed_unauthenticated(node, fd):
     node.reset()
     a, counter = auth(), _counter()
+    node.synchronise(a)
     reset = CAN.control_frames(fd, "reset", counter, a)
     out = []
     for f in reset:
@@ -199,6 +203,7 @@ def test_classic_segments_are_never_stitched_across_messages(node):
     in sequence, is taken whole."""
     node.reset()
     a, counter = auth(), _counter()
+    node.synchronise(a)
     for f in CAN.control_frames(True, "reset", counter, a):
         node.can_frame(*f)
     before = node.stats()
@@ -244,6 +249,7 @@ def run_can(node, x, attacks=None, before=()):
     Returns (status (n, 4), residuals (n, 10), node stats)."""
     node.reset()
     counter, a = _counter(), auth()
+    node.synchronise(a)
     for f in CAN.control_frames(True, "reset", counter, a):
         node.can_frame(*f)
     for make in before:
@@ -290,8 +296,12 @@ def test_reset_spam_is_refused_and_counted(node, clean):
     """A forged and a replayed reset every 290 ms: the fault stays isolated, bit
     for bit as without them, and every attack frame is counted."""
     x = fault_inputs()
-    captured = CAN.control_frames(True, "reset", lambda fid: 0, auth())   # an old authentic reset
+    captured = []
     forger = Authenticator(os.urandom(32), SPEC.mac_bytes, freshness=1 << 30)
+
+    def capture(counter, a):        # the run's own reset (freshness 1 of its epoch), as a listener saw it
+        captured[:] = CAN.control_frames(True, "reset", lambda fid: 0, Authenticator(KEY, SPEC.mac_bytes, 1, a.epoch))
+        return []
 
     def forged(counter, a):
         return CAN.control_frames(True, "reset", counter, forger)
@@ -299,7 +309,7 @@ def test_reset_spam_is_refused_and_counted(node, clean):
     def replayed(counter, a):
         return [_recounted(*f, counter) for f in captured]
     attacks = {k: [forged, replayed] for k in range(145, len(x), 290)}   # before and during the fault
-    status, res, stats = run_can(node, x, attacks)
+    status, res, stats = run_can(node, x, attacks, before=[capture])
     assert np.array_equal(status, clean[0]) and res.tobytes() == clean[1].tobytes()
     assert _isolated_share(status) > ISOLATED_SHARE
     n = len(attacks)
@@ -354,7 +364,8 @@ def test_authentic_but_implausible_or_rolled_back_record_is_refused(node, clean)
                                            ONSET + 500: [record_frames(0, p, 4)],
                                            ONSET + 600: [record_frames(0, p, 3)]})
     a = auth()
-    a.freshness = 1 << 31          # above every freshness run_can's harness used
+    a.freshness = 1 << 31          # above every freshness run_can's harness used, in the node's epoch
+    a.epoch = node.challenge(a).epoch
     seq = [0]
 
     def read(index):

@@ -31,6 +31,7 @@ def sample(k, seq=None):
 
 def reset_lanes(node, lanes=LANES):
     node.reset()
+    node.synchronise(AUTH)          # power-on: secured frames wait for a resynchronisation
     out, _ = node.lane_bytes({0: CODEC.secured("reset", 0, bytes([lanes]), AUTH)})
     assert [ln for ln, _ in out] == [0]
 
@@ -125,6 +126,7 @@ def test_duplicate_reordered_and_misplaced_frames_counted_on_their_lane(node):
 
 def test_reset_sets_lane_count_and_rejects_bad_ones(node):
     node.reset()
+    node.synchronise(AUTH)
     out, _ = node.lane_bytes({0: CODEC.secured("reset", 0, bytes([3]), AUTH)})
     assert out == [] and node.stats()["rx_unknown"] == 1
     out, _ = node.lane_bytes({0: CODEC.secured("reset", 0, bytes([2]), AUTH)})

@@ -123,6 +123,7 @@ def test_can_control_commands_and_misdirected_stats(node):
     codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
     auth = Authenticator(load_key(), SPEC.mac_bytes)
     node.reset()
+    node.synchronise(auth)          # power-on: secured frames wait for a resynchronisation
     (fid, good), = codec.encode_values("input", 0, True, 0, ROWS[0][:6], lambda i: 0)
     node.can_frame(fid, good)
     for counter in (5, 5):                      # the same counter twice: both resets taken

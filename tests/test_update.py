@@ -260,9 +260,8 @@ def test_record_protocol_crc_version_incomplete(host, design, cfg):
     assert send(update.record_words(1, dict(values, L_g=0.0, L_a=0.0), names, revision=8)) == "implausible"
     assert host.word(0x3000) == 0xFFFFFFFF
     c1 = host.counters()
-    assert {k: c1[k] - c0[k] for k in c1} == {"applied": 0, "crc": 1, "version": 2, "incomplete": 1,
-                                              "nonfinite": 0, "unstable": 0, "index": 1, "rollback": 0,
-                                              "implausible": 2}
+    assert {k: c1[k] - c0[k] for k in c1} == dict.fromkeys(update.RESULTS, 0) | {
+        "crc": 1, "version": 2, "incomplete": 1, "index": 1, "implausible": 2}
     assert send(words) == "applied"
     assert send(words) == "rollback"                           # the same revision again
     assert send(update.record_words(1, values, names, revision=6)) == "rollback"   # an older one

@@ -107,6 +107,7 @@ def test_node_applies_updates_atomically_between_steps(design, cfg):
     x = inputs(1200)
     upd, sched = updates_and_schedule(design, cfg)
     auth = Authenticator(load_key(), SPEC.mac_bytes)
+    node.synchronise(auth)          # power-on: secured frames wait for a resynchronisation
     seq, results = 0, []
     res = np.empty((x.shape[0], 10), np.float32)
     status = np.empty((x.shape[0], 4), np.uint32)
@@ -139,6 +140,7 @@ def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
     values["eta"] = min(values["eta"], 1.0)
     words = update.record_words(1, values)
     auth = Authenticator(load_key(), SPEC.mac_bytes)
+    node.synchronise(auth)
     stats0 = node.stats()
     (fid, data), = can.parameter_frames(True, 0, words[0], lambda i: 0, auth)
     assert node.can_frame(fid, bytes([data[0] ^ 0xFF]) + data[1:]) == []    # CAN CRC-8 wrong: dropped
@@ -202,8 +204,8 @@ def _serial_check(target, design, cfg):
         assert link.update_parameters(0, dict(v, L_g=3 * v["L_g"])) == "implausible"
         assert link.update_parameters(0, dict(v, J_e=math.nan)) == "nonfinite"
         counts = {n: link.register(0x4000 + k) for k, n in enumerate(update.RESULTS)}
-        assert counts == {"applied": 0, "crc": 1, "version": 1, "incomplete": 0, "nonfinite": 1, "unstable": 0,
-                          "index": 0, "rollback": 1, "implausible": 2}
+        assert counts == dict.fromkeys(update.RESULTS, 0) | {"crc": 1, "version": 1, "nonfinite": 1, "rollback": 1,
+                                                             "implausible": 2}
         # interleaved with steps: residuals and status bit-identical to the switched Python run
         x = inputs(1200, seed=1)
         upd, sched = updates_and_schedule(design, cfg)

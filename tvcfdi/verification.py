@@ -10,8 +10,9 @@ import sys
 
 from tvcfdi.simulate import seed_type
 from sim_harness.verify.device import DeviceError
+from sim_harness.verify.transports.auth import COUNTER_MAX, check_freshness
 from sim_harness.verify.transports.build import BuildError
-from sim_harness.verify.transports.links import TransportError
+from sim_harness.verify.transports.links import TransportError, run_secured_frames
 from sim_harness.verify.transports.verify import verify
 
 
@@ -37,12 +38,16 @@ def add_arguments(parser):
                         help="key of the authenticated frames (default $TVCFDI_KEY_FILE; docs/frames.md, "
                              "Authentication); never a file in the repository")
     parser.add_argument("--freshness", type=int, default=1,
-                        help="first freshness value to send: above the last a device that ran before took")
+                        help=f"first message counter to send, 1..{COUNTER_MAX}: the run begins by resynchronising "
+                             "the device to it in a new epoch (docs/frames.md, Resynchronisation); refused when it "
+                             "leaves no room for the run")
 
 
 def run(args):
     """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
     options = {}
+    if args.transport != "direct":      # before anything is simulated or sent; the transport checks its lanes again
+        check_freshness(args.freshness, run_secured_frames(args.lanes or len(args.port or ()) or 1))
     secured = dict(key_file=args.key_file, freshness=args.freshness)
     if args.transport == "can":
         options = dict(interface=args.can_interface, channel=args.can_channel, fd=not args.classic, **secured)

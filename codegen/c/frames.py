@@ -10,10 +10,16 @@ from pathlib import Path
 import jinja2
 
 from codegen.config import ConfigError
-from codegen.config.frames import (CAN_COMMANDS, CAN_HEADER, CAN_KINDS, CAN_SECURED_DATA, CAN_SECURED_KINDS,
-                                   CAN_WORD_KINDS, CRC_VARIANTS, SERIAL_SECURED_TYPES, STAT_NAMES)
+from codegen.config.frames import (ANSWER_WORDS, CAN_ANSWER_INDEX, CAN_COMMANDS, CAN_HEADER, CAN_KINDS,
+                                   CAN_SECURED_DATA, CAN_SECURED_KINDS, CAN_WORD_KINDS, CRC_VARIANTS,
+                                   SERIAL_SECURED_TYPES, SERIAL_UNORDERED_TYPES, STAT_NAMES)
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates" / "frames"
+#: message counters the node may take beyond the one it last stored: it stores
+#: again before taking one beyond that, and after power-on takes the stored
+#: bound as the last counter taken (docs/frames.md, Persistence). One store per
+#: this many secured frames (a parameter record is 33).
+PERSIST_RESERVE = 256
 
 
 def check_against_design(spec, design):
@@ -71,8 +77,10 @@ def context(spec, fdi_prefix=None):
         "crc16_table": _crc_table(16, c16["poly"]), "fdi_prefix": fdi_prefix,
         "types": spec.serial_types, "can_header": CAN_HEADER, "can_commands": CAN_COMMANDS,
         "can_kinds": CAN_KINDS,
-        "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)),
+        "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES), spec.answer_payload // 4),
         "word_kinds": CAN_WORD_KINDS, "secured_kinds": CAN_SECURED_KINDS, "secured_types": SERIAL_SECURED_TYPES,
+        "unordered_types": SERIAL_UNORDERED_TYPES, "answer_index": CAN_ANSWER_INDEX, "answer_words": ANSWER_WORDS,
+        "persist_reserve": PERSIST_RESERVE,
         "auth": {"mac_bytes": spec.mac_bytes, "serial_base": spec.auth_serial_base, "mac": spec.mac,
                  "segments": spec.can_segments, "data": CAN_SECURED_DATA},
         "sha256_k": _sha256_k(), "word_notes": {
@@ -80,7 +88,8 @@ def context(spec, fdi_prefix=None):
                          " freshness and MAC",
             "control": ": command (" + ", ".join(f"{v} {k}" for k, v in CAN_COMMANDS.items())
                        + "), freshness and MAC, answered by the stats messages",
-            "stats": ": one frame statistics counter (stat_index in the stats order, docs/frames.md)"},
+            "stats": ": one frame statistics counter (stat_index in the stats order, docs/frames.md),"
+                     f" or a word of the node's answer to a challenge or sync (stat_index {CAN_ANSWER_INDEX:#x} + k)"},
     }
 
 

@@ -15,7 +15,14 @@ from codegen.discrete.coefficients import FLT_MAX, POLE_RADIUS
 # --- the parameter record (frames) ---------------------------------------------
 
 RECORD_VERSION = 2
-RESULTS = ("applied", "crc", "version", "incomplete", "nonfinite", "unstable", "index", "rollback", "implausible")
+RESULTS = ("applied", "crc", "version", "incomplete", "nonfinite", "unstable", "index", "rollback", "implausible",
+           "cleared")
+#: words of a parameter record: head, revision, each parameter as two words, CRC
+RECORD_WORDS = 3 + 2 * len(AXIS_PARAMETERS)
+#: revisions a record may carry: above 0 (every axis starts at 0), at most 2^32 - 1
+REVISION_MAX = 0xFFFFFFFF
+#: register index of the revision clear (write: the axis; docs/update.md)
+REG_CLEAR_REVISION = 0x0040
 #: parameters that are positive by physics (inductance, resistance, gains,
 #: torque constant, inertias, lever arms, efficiency, stiffness): a record must
 #: keep them > 0 whatever its relative range; the damping and friction terms may be 0
@@ -25,12 +32,29 @@ AT_MOST_ONE = ("eta",)
 DEFAULT_RELATIVE = 0.5
 
 
+def check_revision(revision):
+    """``revision`` when it is an integer 1..2^32-1, else ValueError (it would
+    not travel as the record's u32: -1 or 2^32 + 7 used to wrap to 0xFFFFFFFF,
+    after which every later record of the axis is a rollback)."""
+    if isinstance(revision, bool) or not isinstance(revision, int):
+        raise ValueError(f"revision {revision!r}: not an integer")
+    if not 1 <= revision <= REVISION_MAX:
+        raise ValueError(f"revision {revision}: must be 1..{REVISION_MAX} (the device applies a record only above "
+                         "the last revision it applied to the axis, 0 at first; see docs/update.md for the clear "
+                         "register that takes an axis back to 0)")
+    return revision
+
+
 def record_words(axis, values, names=tuple(AXIS_PARAMETERS), version=RECORD_VERSION, revision=1):
     """32-bit words of a parameter record: ``[version | axis | n | 0]``, the
     revision u32 (monotonic: the node refuses one not above the last it applied
-    to that axis), each parameter as float64 (low word first), then CRC-32
-    (zlib) of the bytes before."""
-    body = struct.pack("<BBBBI", version, axis, len(names), 0, revision & 0xFFFFFFFF)
+    to that axis; 1..2^32-1, checked), each parameter as float64 (low word
+    first), then CRC-32 (zlib) of the bytes before."""
+    check_revision(revision)
+    for what, v in (("axis", axis), ("version", version)):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 0xFF:
+            raise ValueError(f"{what} {v!r}: must be an integer 0..255 (one byte of the record's head)")
+    body = struct.pack("<BBBBI", version, axis, len(names), 0, revision)
     body += b"".join(struct.pack("<d", float(values[n])) for n in names)
     words = list(struct.unpack(f"<{len(body) // 4}I", body))
     return words + [zlib.crc32(body) & 0xFFFFFFFF]
@@ -132,6 +156,7 @@ def render(design, ctx):
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
                             for n in prog.inputs],
                results=RESULTS, record_version=RECORD_VERSION, record_words=3 + 2 * len(prog.inputs),
+               reg_clear_revision=f"0x{REG_CLEAR_REVISION:04X}u",
                limits=[{"name": ax.name, "NAME": c_ax["NAME"],
                         "lo": [_c_value(n, lo) for n, lo, _ in lim], "hi": [_c_value(n, hi) for n, _, hi in lim]}
                        for ax, c_ax in zip(design.axes, ctx["axes"])

@@ -37,16 +37,25 @@ CAN_SECURED_KINDS = ("parameter", "control")
 SERIAL_SECURED_TYPES = ("parameter", "reset", "stats_request")
 #: bytes of data (index u16, word u32) in a secured CAN message
 CAN_SECURED_DATA = 6
-#: commands of the CAN control message (bytes 2-3); both are answered by the
-#: stats messages, one counter each
-CAN_COMMANDS = {"reset": 1, "stats_request": 2}
+#: commands of the CAN control message (bytes 2-3): reset and stats request
+#: (secured) are answered by the stats messages, one counter each; challenge
+#: (not secured: its word is the sender's nonce) and sync (the resynchronisation,
+#: secured under the epoch it names) by the node's answer on the stats id
+#: (docs/frames.md, Resynchronisation)
+CAN_COMMANDS = {"reset": 1, "stats_request": 2, "challenge": 3, "sync": 4}
+#: stat_index of the first of the answer's words on the stats message
+CAN_ANSWER_INDEX = 0x100
+#: the answer's data: nonce, state, epoch, last counter (u32 each); then its MAC
+ANSWER_WORDS = ("nonce", "state", "epoch", "last")
 #: CAN message kinds, in the order of the C's TF_CAN_KIND_* codes
 CAN_KINDS = ("parameter", "input", "output", "control", "stats")
 #: CAN message kinds with one (index u16, 32-bit word) pair after the crc and counter
 CAN_WORD_KINDS = ("parameter", "control", "stats")
 #: ids each CAN variant's table gives
 CAN_ID_KEYS = ("input_id", "output_id", "parameter_id", "control_id", "stats_id")
-SERIAL_TYPES = ("sample", "output", "parameter", "echo", "reset", "stats_request", "stats")
+SERIAL_TYPES = ("sample", "output", "parameter", "echo", "reset", "stats_request", "stats", "challenge", "sync")
+#: serial types the node takes at once from any lane, outside the sequence order
+SERIAL_UNORDERED_TYPES = ("reset", "challenge", "sync")
 
 
 @dataclass(frozen=True)
@@ -144,6 +153,21 @@ class FrameSpec:
     def secured_parameter_payload(self):
         """Parameter request payload (harness -> FDI): index, word, freshness, MAC."""
         return self.parameter_payload + self.auth_trailer
+
+    @property
+    def challenge_payload(self):
+        """Challenge request (harness -> FDI): the sender's nonce u32, not secured."""
+        return 4
+
+    @property
+    def answer_payload(self):
+        """The node's answer to a challenge or sync: nonce, state, epoch, last (u32 each), MAC."""
+        return 4 * len(ANSWER_WORDS) + self.mac_bytes
+
+    @property
+    def sync_payload(self):
+        """Resynchronisation request: the new last counter u32, the epoch it names u32, MAC."""
+        return 4 + self.auth_trailer
 
     @property
     def can_segments(self):
@@ -248,7 +272,8 @@ def _check(spec, w):
         raise ConfigError(f"{w}.can: message ids overlap or leave the 11-bit range: {sorted(all_ids)}")
     if len(spec.output_values) > 16 or len(spec.inputs) > 16:
         raise ConfigError(f"{w}: a classic CAN multiplexer (4 bits) selects at most 16 values")
-    need = max(spec.sample_payload, spec.output_payload, spec.stats_payload, spec.secured_parameter_payload)
+    need = max(spec.sample_payload, spec.output_payload, spec.stats_payload, spec.secured_parameter_payload,
+               spec.answer_payload, spec.sync_payload)
     if spec.max_payload < need or spec.max_payload > 250:
         raise ConfigError(f"{w}.serial.max_payload: {spec.max_payload}; must be {need}..250")
     if spec.can_segments != 3:

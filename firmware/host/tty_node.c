@@ -1,11 +1,16 @@
 /* Host stand-in for the target: the same FDI node on file descriptors (the
  * master sides of pseudo-terminals, or any ttys), one per lane (docs/frames.md:
- * frame sequence s on lane s mod lanes). Usage: tty_node FD|PATH [FD|PATH...]
+ * frame sequence s on lane s mod lanes).
+ * Usage: tty_node [--store FILE] FD|PATH [FD|PATH...]
+ * --store: the node's freshness state and revisions persist in FILE
+ * (persist_file.c; docs/frames.md, Persistence): a later tty_node on the same
+ * FILE is the same node after a power cycle. Without it the node has no store.
  * A lane whose frame waits for its turn is not read until the turn comes. */
 #define _POSIX_C_SOURCE 200809L
 #include <fcntl.h>
 #include <poll.h>
 #include <stdlib.h>
+#include <string.h>
 #include <unistd.h>
 
 #include "tvcfdi_node.h"
@@ -36,18 +41,24 @@ int main(int argc, char **argv)
     static lane_t lanes[TF_MAX_LANES];
     uint8_t tx[TF_MAX_SERIAL_FRAME];
     struct pollfd pfd[TF_MAX_LANES];
-    int k, nl = argc - 1;
+    char *store = NULL;
+    int k, first = 1, nl;
+    if (argc > 2 && strcmp(argv[1], "--store") == 0) {
+        store = argv[2];
+        first = 3;
+    }
+    nl = argc - first;
     if (nl < 1 || nl > (int)TF_MAX_LANES) {
         return 2;
     }
     for (k = 0; k < nl; ++k) {
-        const char *a = argv[k + 1];
+        const char *a = argv[k + first];
         lanes[k].fd = (a[0] >= '0' && a[0] <= '9') ? atoi(a) : open(a, O_RDWR | O_NOCTTY);
         if (lanes[k].fd < 0) {
             return 2;
         }
     }
-    tf_node_init(&node);
+    tf_node_boot(&node, store);
     for (;;) {
         uint32_t lane, m;
         int fed = 0;

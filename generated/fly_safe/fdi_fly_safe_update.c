@@ -379,7 +379,8 @@ static int plausible(uint32_t axis, const double v[FDI_FLY_SAFE_N_PARAMS])
     return 1;
 }
 
-static uint32_t refuse(fdi_fly_safe_update_t *u, uint32_t r)
+/* count result r and return it */
+static uint32_t counted(fdi_fly_safe_update_t *u, uint32_t r)
 {
     u->count[r]++;
     return r;
@@ -396,24 +397,24 @@ static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
     uint32_t r;
     for (k = 0u; (k + 1u) < FDI_FLY_SAFE_RECORD_WORDS; ++k) {
         if (u->staged[k] == 0u) {
-            return refuse(u, FDI_FLY_SAFE_UPDATE_INCOMPLETE);
+            return counted(u, FDI_FLY_SAFE_UPDATE_INCOMPLETE);
         }
     }
     if (crc32(words, FDI_FLY_SAFE_RECORD_WORDS - 1u) != crc) {
-        return refuse(u, FDI_FLY_SAFE_UPDATE_CRC);
+        return counted(u, FDI_FLY_SAFE_UPDATE_CRC);
     }
     if (((head & 0xFFu) != FDI_FLY_SAFE_RECORD_VERSION) || (((head >> 16) & 0xFFu) != FDI_FLY_SAFE_N_PARAMS) ||
         ((head >> 24) != 0u) || (axis >= FDI_FLY_SAFE_N_AXES)) {
-        return refuse(u, FDI_FLY_SAFE_UPDATE_VERSION);
+        return counted(u, FDI_FLY_SAFE_UPDATE_VERSION);
     }
     if (revision <= u->revision[axis]) {
-        return refuse(u, FDI_FLY_SAFE_UPDATE_ROLLBACK);   /* an older or the same record again */
+        return counted(u, FDI_FLY_SAFE_UPDATE_ROLLBACK);   /* an older or the same record again */
     }
     for (k = 0u; k < FDI_FLY_SAFE_N_PARAMS; ++k) {
         v[k] = record_double(&words[2u + (2u * k)]);
     }
     if (plausible(axis, v) == 0) {
-        return refuse(u, FDI_FLY_SAFE_UPDATE_IMPLAUSIBLE);
+        return counted(u, FDI_FLY_SAFE_UPDATE_IMPLAUSIBLE);
     }
     p.L_m = v[0];
     p.R_m = v[1];
@@ -450,6 +451,15 @@ uint32_t fdi_fly_safe_update_word(fdi_fly_safe_update_t *u, uint32_t index, uint
         for (k = 0u; k < FDI_FLY_SAFE_RECORD_WORDS; ++k) {
             u->staged[k] = 0u;      /* every update is a whole new record */
         }
+        return 1u;
+    }
+    if (index == FDI_FLY_SAFE_REG_CLEAR_REVISION) {
+        if (value >= FDI_FLY_SAFE_N_AXES) {
+            *reply = counted(u, FDI_FLY_SAFE_UPDATE_VERSION);
+            return 1u;
+        }
+        u->revision[value] = 0u;        /* the next record of the axis may carry any revision */
+        *reply = counted(u, FDI_FLY_SAFE_UPDATE_CLEARED);
         return 1u;
     }
     if ((index >= FDI_FLY_SAFE_REG_COUNTER) && ((index - FDI_FLY_SAFE_REG_COUNTER) < FDI_FLY_SAFE_UPDATE_N_RESULTS)) {

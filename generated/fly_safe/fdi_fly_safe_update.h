@@ -56,7 +56,8 @@ typedef struct {
 #define FDI_FLY_SAFE_UPDATE_INDEX 6u
 #define FDI_FLY_SAFE_UPDATE_ROLLBACK 7u
 #define FDI_FLY_SAFE_UPDATE_IMPLAUSIBLE 8u
-#define FDI_FLY_SAFE_UPDATE_N_RESULTS 9u
+#define FDI_FLY_SAFE_UPDATE_CLEARED 9u
+#define FDI_FLY_SAFE_UPDATE_N_RESULTS 10u
 
 /* Parameter record, 32-bit words: [version u8 | axis u8 | n_params u8 | 0],
  * revision u32 (refused unless above the last applied to that axis: no
@@ -68,6 +69,8 @@ typedef struct {
 #define FDI_FLY_SAFE_RECORD_WORDS 33u
 /* Register indices of fdi_fly_safe_update_word (the frames' param_index) */
 #define FDI_FLY_SAFE_REG_RECORD 0x0000u     /* + word: stage a record word; the last (the CRC) commits */
+#define FDI_FLY_SAFE_REG_CLEAR_REVISION 0x0040u   /* write the axis: its last revision back to 0 (a way out
+                                                  * of 0xFFFFFFFF); reply CLEARED, VERSION for no such axis */
 #define FDI_FLY_SAFE_REG_COUNTER 0x4000u    /* + result: read that result's counter */
 #define FDI_FLY_SAFE_REG_TABLE 0x8000u      /* + axis * 0x800 + word: read the active axis table */
 #define FDI_FLY_SAFE_TABLE_WORDS 102u      /* float words of an axis table (before persistence) */

@@ -78,7 +78,7 @@ static void sha256_block(uint32_t h[8], const uint8_t blk[64])
 }
 
 /* Finish a hash whose state h has taken 64 bytes already (the key block):
- * msg[0..n) (n <= TF_AUTH_MAX_DATA + 6), padding, length; digest into out. */
+ * msg[0..n) (n <= TF_AUTH_MAX_DATA + 10), padding, length; digest into out. */
 static void sha256_finish(uint32_t h[8], const uint8_t *msg, uint32_t n, uint8_t out[32])
 {
     uint8_t blk[64];
@@ -128,13 +128,15 @@ void tf_auth_init(tf_auth_t *a)
         blk[i] = (uint8_t)(blk[i] ^ (0x36u ^ 0x5Cu));
     }
     sha256_block(a->outer, blk);
+    a->epoch = 0u;
     a->last = 0u;
+    a->synced = 0u;
 }
 
-void tf_auth_mac(const tf_auth_t *a, uint16_t auth_id, uint32_t freshness, const uint8_t *data, uint32_t n,
-                 uint8_t mac[TF_MAC_BYTES])
+void tf_auth_mac(const tf_auth_t *a, uint16_t auth_id, uint32_t epoch, uint32_t freshness, const uint8_t *data,
+                 uint32_t n, uint8_t mac[TF_MAC_BYTES])
 {
-    uint8_t msg[TF_AUTH_MAX_DATA + 6u];
+    uint8_t msg[TF_AUTH_MAX_DATA + 10u];
     uint8_t digest[32];
     uint32_t h[8];
     const uint32_t m = (n > TF_AUTH_MAX_DATA) ? TF_AUTH_MAX_DATA : n;   /* callers pass at most that; never read past msg */
@@ -142,15 +144,16 @@ void tf_auth_mac(const tf_auth_t *a, uint16_t auth_id, uint32_t freshness, const
     msg[0] = (uint8_t)(auth_id & 0xFFu);
     msg[1] = (uint8_t)(auth_id >> 8);
     for (i = 0u; i < 4u; ++i) {
-        msg[2u + i] = (uint8_t)((freshness >> (8u * i)) & 0xFFu);
+        msg[2u + i] = (uint8_t)((epoch >> (8u * i)) & 0xFFu);
+        msg[6u + i] = (uint8_t)((freshness >> (8u * i)) & 0xFFu);
     }
     for (i = 0u; i < m; ++i) {
-        msg[6u + i] = data[i];
+        msg[10u + i] = data[i];
     }
     for (i = 0u; i < 8u; ++i) {
         h[i] = a->inner[i];
     }
-    sha256_finish(h, msg, 6u + m, digest);
+    sha256_finish(h, msg, 10u + m, digest);
     for (i = 0u; i < 8u; ++i) {
         h[i] = a->outer[i];
     }
@@ -170,22 +173,31 @@ uint32_t tf_ct_equal(const uint8_t *x, const uint8_t *y, uint32_t n)
     return 1u & ((d - 1u) >> 8);    /* d in 0..255: 1 only for d == 0, no branch on d */
 }
 
-tf_auth_result_t tf_auth_check(tf_auth_t *a, uint16_t auth_id, const uint8_t *secured, uint32_t n)
+/* The freshness field of a secured payload of n bytes and whether the MAC
+ * after it matches under epoch (the payload's freshness field when
+ * epoch_is_field: a resynchronisation request). 0: too short or long, or no match. */
+static uint32_t authentic(const tf_auth_t *a, uint16_t auth_id, const uint8_t *secured, uint32_t n,
+                          int epoch_is_field, uint32_t *field)
 {
     uint8_t mac[TF_MAC_BYTES];
     uint32_t data_n;
-    uint32_t fresh;
     if ((n < TF_AUTH_TRAILER) || ((n - TF_AUTH_TRAILER) > TF_AUTH_MAX_DATA)) {
-        return TF_AUTH_MAC;
+        return 0u;
     }
     data_n = n - TF_AUTH_TRAILER;
-    fresh = (uint32_t)secured[data_n] | ((uint32_t)secured[data_n + 1u] << 8) |
-            ((uint32_t)secured[data_n + 2u] << 16) | ((uint32_t)secured[data_n + 3u] << 24);
-    tf_auth_mac(a, auth_id, fresh, secured, data_n, mac);
-    if (tf_ct_equal(mac, &secured[data_n + TF_FRESHNESS_BYTES], TF_MAC_BYTES) == 0u) {
+    *field = (uint32_t)secured[data_n] | ((uint32_t)secured[data_n + 1u] << 8) |
+             ((uint32_t)secured[data_n + 2u] << 16) | ((uint32_t)secured[data_n + 3u] << 24);
+    tf_auth_mac(a, auth_id, (epoch_is_field != 0) ? *field : a->epoch, *field, secured, data_n, mac);
+    return tf_ct_equal(mac, &secured[data_n + TF_FRESHNESS_BYTES], TF_MAC_BYTES);
+}
+
+tf_auth_result_t tf_auth_check(tf_auth_t *a, uint16_t auth_id, const uint8_t *secured, uint32_t n)
+{
+    uint32_t fresh = 0u;
+    if (authentic(a, auth_id, secured, n, 0, &fresh) == 0u) {
         return TF_AUTH_MAC;
     }
-    if (fresh <= a->last) {
+    if ((a->synced == 0u) || (fresh <= a->last)) {
         return TF_AUTH_STALE;
     }
     a->last = fresh;
@@ -198,5 +210,24 @@ void tf_auth_sign(const tf_auth_t *a, uint16_t auth_id, uint32_t freshness, uint
     for (i = 0u; i < 4u; ++i) {
         secured[n + i] = (uint8_t)((freshness >> (8u * i)) & 0xFFu);
     }
-    tf_auth_mac(a, auth_id, freshness, secured, n, &secured[n + TF_FRESHNESS_BYTES]);
+    tf_auth_mac(a, auth_id, a->epoch, freshness, secured, n, &secured[n + TF_FRESHNESS_BYTES]);
+}
+
+tf_auth_result_t tf_auth_sync_check(const tf_auth_t *a, uint16_t auth_id, const uint8_t *secured, uint32_t n)
+{
+    uint32_t epoch = 0u;
+    if (authentic(a, auth_id, secured, n, 1, &epoch) == 0u) {
+        return TF_AUTH_MAC;
+    }
+    if ((epoch != a->epoch) || (epoch == TF_EPOCH_MAX)) {
+        return TF_AUTH_STALE;
+    }
+    return TF_AUTH_OK;
+}
+
+void tf_auth_resync(tf_auth_t *a, uint32_t last)
+{
+    a->epoch = a->epoch + 1u;
+    a->last = last;
+    a->synced = 1u;
 }

@@ -5,10 +5,15 @@
  * docs/frames.md, Authentication.
  *
  * A secured payload is [data | freshness u32 | MAC 8 bytes], little endian:
- * MAC = the first 8 bytes of HMAC-SHA-256(key, auth_id u16 | freshness u32 |
- * data), auth_id the CAN id, or 0x1000 + the serial frame type. A frame is
- * taken when its MAC matches (constant-time compare) and its freshness is
- * greater than the last one taken (a monotonic counter kept across resets).
+ * MAC = the first 8 bytes of HMAC-SHA-256(key, auth_id u16 | epoch u32 |
+ * freshness u32 | data), auth_id the CAN id, or 0x1000 + the serial frame type.
+ * The freshness value is 64 bits, as AUTOSAR SecOC's with a trip counter:
+ * the epoch (not transmitted, known to both sides) and the message counter
+ * (transmitted whole). A frame is taken when the node is synchronised, its
+ * MAC matches under the node's epoch (constant-time compare) and its counter
+ * is greater than the last one taken. A resynchronisation (tf_auth_sync_check,
+ * tf_auth_resync) starts the next epoch with a counter the sender chose, so
+ * frames of an earlier epoch are never authentic again (docs/frames.md).
  *
  * The key is not in this file: build with -DTVCFDI_KEY_HEADER=\"file.h\", a
  * header made from a key file at build time (python3 -m
@@ -37,22 +42,35 @@ typedef enum {
     TF_AUTH_STALE = 2           /* authentic, freshness not above the last taken: stale or replayed */
 } tf_auth_result_t;
 
+#define TF_EPOCH_MAX 0xFFFFFFFFu                  /* the last epoch: no resynchronisation after it */
+
 typedef struct {
     uint32_t inner[8];          /* SHA-256 state after the key XOR ipad block */
     uint32_t outer[8];          /* ... after the key XOR opad block */
-    uint32_t last;              /* freshness of the last frame taken (0: none yet) */
+    uint32_t epoch;             /* freshness epoch (trip counter): +1 at each resynchronisation */
+    uint32_t last;              /* message counter of the last frame taken in this epoch */
+    uint32_t synced;            /* 1 once (epoch, last) were restored or resynchronised since power-on */
 } tf_auth_t;
 
-/* Key states from the build's key; last = 0. */
+/* Key states from the build's key; epoch 0, last 0, not synchronised (every
+ * secured frame stale until tf_auth_resync or a restored state). */
 void tf_auth_init(tf_auth_t *a);
-/* mac = truncated HMAC over auth_id, freshness and data[0..n) (n <= TF_AUTH_MAX_DATA). */
-void tf_auth_mac(const tf_auth_t *a, uint16_t auth_id, uint32_t freshness, const uint8_t *data, uint32_t n,
-                 uint8_t mac[TF_MAC_BYTES]);
-/* Check a secured payload of n bytes (data = the first n - TF_AUTH_TRAILER): on
- * TF_AUTH_OK the freshness becomes the last taken; otherwise nothing changes. */
+/* mac = truncated HMAC over auth_id, epoch, freshness and data[0..n) (n <= TF_AUTH_MAX_DATA). */
+void tf_auth_mac(const tf_auth_t *a, uint16_t auth_id, uint32_t epoch, uint32_t freshness, const uint8_t *data,
+                 uint32_t n, uint8_t mac[TF_MAC_BYTES]);
+/* Check a secured payload of n bytes (data = the first n - TF_AUTH_TRAILER)
+ * under a->epoch: on TF_AUTH_OK the freshness becomes the last taken;
+ * otherwise nothing changes (TF_AUTH_STALE also while not synchronised). */
 tf_auth_result_t tf_auth_check(tf_auth_t *a, uint16_t auth_id, const uint8_t *secured, uint32_t n);
-/* Write freshness and MAC after data[0..n) (secured[] holds n + TF_AUTH_TRAILER bytes). */
+/* Write freshness and MAC (under a->epoch) after data[0..n) (secured[] holds n + TF_AUTH_TRAILER bytes). */
 void tf_auth_sign(const tf_auth_t *a, uint16_t auth_id, uint32_t freshness, uint8_t *secured, uint32_t n);
+/* A resynchronisation request [data | epoch u32 | MAC], MAC over (auth_id,
+ * epoch, epoch, data): TF_AUTH_OK when authentic and naming the node's
+ * current epoch (below TF_EPOCH_MAX), TF_AUTH_STALE for another epoch (a
+ * replayed or late request), TF_AUTH_MAC otherwise. Changes nothing. */
+tf_auth_result_t tf_auth_sync_check(const tf_auth_t *a, uint16_t auth_id, const uint8_t *secured, uint32_t n);
+/* After an accepted request: the next epoch, last = the counter it names, synchronised. */
+void tf_auth_resync(tf_auth_t *a, uint32_t last);
 /* 1 if the n bytes of x and y are equal; time independent of the contents. */
 uint32_t tf_ct_equal(const uint8_t *x, const uint8_t *y, uint32_t n);
 

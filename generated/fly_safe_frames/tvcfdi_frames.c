@@ -225,6 +225,8 @@ static int32_t payload_size(uint8_t type)
     case TF_TYPE_RESET: return -3;              /* [lanes u8], unsecured or secured (the node refuses the first) */
     case TF_TYPE_STATS_REQUEST: return -3;      /* [lane u8], likewise */
     case TF_TYPE_STATS: return (int32_t)TF_STATS_PAYLOAD;
+    case TF_TYPE_CHALLENGE: return -5;          /* the request (nonce), or the answer */
+    case TF_TYPE_SYNC: return (int32_t)TF_SYNC_PAYLOAD;
     default: return -2;
     }
 }
@@ -240,6 +242,9 @@ static int size_ok(int32_t want, uint32_t len)
     }
     if (want == -3) {
         return (len <= 1u) || ((len >= TF_AUTH_TRAILER_BYTES) && (len <= (TF_AUTH_TRAILER_BYTES + 1u)));
+    }
+    if (want == -5) {
+        return (len == TF_CHALLENGE_PAYLOAD) || (len == TF_ANSWER_PAYLOAD);
     }
     return 1;
 }

@@ -47,12 +47,17 @@ extern "C" {
 #define TF_TYPE_RESET 5u
 #define TF_TYPE_STATS_REQUEST 6u
 #define TF_TYPE_STATS 7u
+#define TF_TYPE_CHALLENGE 8u
+#define TF_TYPE_SYNC 9u
 #define TF_SAMPLE_PAYLOAD 48u
 #define TF_OUTPUT_PAYLOAD 58u
 #define TF_PARAMETER_PAYLOAD 6u     /* the FDI's reply: index u16, word u32 */
 #define TF_AUTH_TRAILER_BYTES 12u    /* a secured payload: data, freshness u32, MAC */
 #define TF_SECURED_PARAMETER_PAYLOAD 18u   /* harness -> FDI */
 #define TF_STATS_PAYLOAD 64u
+#define TF_CHALLENGE_PAYLOAD 4u      /* harness -> FDI: nonce u32, not secured */
+#define TF_ANSWER_PAYLOAD 24u        /* FDI -> harness: nonce, state, epoch, last, MAC */
+#define TF_SYNC_PAYLOAD 16u          /* harness -> FDI: last u32, epoch u32, MAC */
 
 /* CAN */
 #define TF_CAN_ID_FDI_PARAMETER 0x0F0u
@@ -75,9 +80,15 @@ extern "C" {
 #define TF_CAN_KIND_OUTPUT 2u
 #define TF_CAN_KIND_CONTROL 3u
 #define TF_CAN_KIND_STATS 4u
-/* commands of the control message (its index field), each answered by the stats messages */
+/* commands of the control message (its index field): reset and stats request
+ * are answered by the stats messages, challenge and sync by the answer's
+ * TF_ANSWER_WORDS words on the stats message, stat_index TF_CAN_ANSWER_INDEX + k */
 #define TF_CAN_COMMAND_RESET 1u
 #define TF_CAN_COMMAND_STATS_REQUEST 2u
+#define TF_CAN_COMMAND_CHALLENGE 3u
+#define TF_CAN_COMMAND_SYNC 4u
+#define TF_CAN_ANSWER_INDEX 0x100u
+#define TF_ANSWER_WORDS 4u               /* nonce, state, epoch, last; then the MAC */
 /* secured messages (parameter, control): [index u16 | word u32 | freshness u32 | MAC],
  * whole in CAN FD, in TF_CAN_SEGMENTS 6-byte segments (multiplexer = segment) in classic CAN */
 #define TF_CAN_SECURED_DATA 6u

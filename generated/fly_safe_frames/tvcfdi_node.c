@@ -47,16 +47,182 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
     node->stats.count[TF_STAT_SAMPLES]++;
 }
 
-void tf_node_init(tf_node_t *node)
+#ifndef TVCFDI_PERSIST_EXTERNAL
+#if defined(__GNUC__)
+#define TF_WEAK __attribute__((weak))
+#else
+#define TF_WEAK
+#endif
+/* No storage (docs/frames.md, Persistence): a target defines its own. */
+TF_WEAK int tf_persist_load(void *store, uint32_t slot, uint8_t *buf, uint32_t n)
+{
+    (void)store;
+    (void)slot;
+    (void)buf;
+    (void)n;
+    return -1;
+}
+
+TF_WEAK int tf_persist_store(void *store, uint32_t slot, const uint8_t *buf, uint32_t n)
+{
+    (void)store;
+    (void)slot;
+    (void)buf;
+    (void)n;
+    return -1;
+}
+#endif
+
+static uint32_t revision_of(const tf_node_t *node, uint32_t axis)
+{
+#ifdef TVCFDI_NODE_ECHO
+    (void)node;
+    (void)axis;
+    return 0u;
+#else
+    return node->update.revision[axis];
+#endif
+}
+
+/* the record of one slot: [magic | seq | epoch | ceiling | revisions | CRC] */
+static void persist_encode(const tf_node_t *node, uint32_t seq, uint8_t buf[TF_PERSIST_BYTES])
 {
     uint32_t k;
+    tf_put_u32(&buf[0], TF_PERSIST_MAGIC);
+    tf_put_u32(&buf[4], seq);
+    tf_put_u32(&buf[8], node->auth.epoch);
+    tf_put_u32(&buf[12], node->persist.ceiling);
+    for (k = 0u; k < TF_N_AXES; ++k) {
+        tf_put_u32(&buf[16u + (4u * k)], revision_of(node, k));
+    }
+    tf_put_u32(&buf[TF_PERSIST_BYTES - 4u], (uint32_t)tf_serial_crc(buf, TF_PERSIST_BYTES - 4u));
+}
+
+/* 1 if buf holds a whole record (magic, CRC) */
+static int persist_valid(const uint8_t buf[TF_PERSIST_BYTES])
+{
+    return (tf_get_u32(&buf[0]) == TF_PERSIST_MAGIC) &&
+           (tf_get_u32(&buf[TF_PERSIST_BYTES - 4u]) == (uint32_t)tf_serial_crc(buf, TF_PERSIST_BYTES - 4u));
+}
+
+/* Store the state into the slot after the last one (before the frame that
+ * changed it is acted on); a failure is flagged, the node runs on from RAM. */
+static void persist_save(tf_node_t *node)
+{
+    uint8_t buf[TF_PERSIST_BYTES];
+    const uint32_t seq = node->persist.seq + 1u;
+    const uint32_t slot = 1u - node->persist.slot;
+    uint32_t k;
+    persist_encode(node, seq, buf);
+    if (tf_persist_store(node->persist.store, slot, buf, TF_PERSIST_BYTES) != 0) {
+        node->persist.flags |= TF_SYNC_STORE_FAILED;
+        return;
+    }
+    node->persist.seq = seq;
+    node->persist.slot = slot;
+    for (k = 0u; k < TF_N_AXES; ++k) {
+        node->persist.revision[k] = revision_of(node, k);
+    }
+}
+
+/* ceiling = last + TF_PERSIST_RESERVE, saturated */
+static void persist_ceiling(tf_node_t *node)
+{
+    const uint32_t last = node->auth.last;
+    node->persist.ceiling = (last > (0xFFFFFFFFu - TF_PERSIST_RESERVE)) ? 0xFFFFFFFFu : (last + TF_PERSIST_RESERVE);
+}
+
+/* After a secured frame was taken: store before acting on it when its counter
+ * passed the stored ceiling (after a power loss every counter up to the
+ * ceiling counts as taken). */
+static void persist_taken(tf_node_t *node)
+{
+    if (node->auth.last > node->persist.ceiling) {
+        persist_ceiling(node);
+        persist_save(node);
+    }
+}
+
+#ifndef TVCFDI_NODE_ECHO
+/* After a parameter-record access: store a changed revision. */
+static void persist_revisions(tf_node_t *node)
+{
+    uint32_t k;
+    uint32_t changed = 0u;
+    for (k = 0u; k < TF_N_AXES; ++k) {
+        if (revision_of(node, k) != node->persist.revision[k]) {
+            changed = 1u;
+        }
+    }
+    if (changed != 0u) {
+        persist_save(node);
+    }
+}
+#endif
+
+/* Power-on: the valid slot with the later sequence, if any. */
+static void persist_load(tf_node_t *node)
+{
+    uint8_t buf[TF_PERSIST_SLOTS][TF_PERSIST_BYTES];
+    int32_t best = -1;
+    uint32_t k;
+    for (k = 0u; k < TF_PERSIST_SLOTS; ++k) {
+        if ((tf_persist_load(node->persist.store, k, buf[k], TF_PERSIST_BYTES) == 0) && (persist_valid(buf[k]) != 0)) {
+            const uint32_t later = (best < 0) ? 1u : (tf_get_u32(&buf[k][4]) - tf_get_u32(&buf[(uint32_t)best][4]));
+            if ((later != 0u) && (later < 0x80000000u)) {      /* sequence numbers compared mod 2^32 */
+                best = (int32_t)k;
+            }
+        }
+    }
+    if (best < 0) {
+        return;                         /* nothing restored: not synchronised */
+    }
+    k = (uint32_t)best;
+    node->persist.slot = k;
+    node->persist.seq = tf_get_u32(&buf[k][4]);
+    node->auth.epoch = tf_get_u32(&buf[k][8]);
+    node->persist.ceiling = tf_get_u32(&buf[k][12]);
+    node->auth.last = node->persist.ceiling;
+    node->auth.synced = 1u;
+    node->persist.flags |= TF_SYNC_RESTORED;
+    for (k = 0u; k < TF_N_AXES; ++k) {
+        node->persist.revision[k] = tf_get_u32(&buf[(uint32_t)best][16u + (4u * k)]);
+#ifndef TVCFDI_NODE_ECHO
+        node->update.revision[k] = node->persist.revision[k];
+#endif
+    }
+}
+
+/* Everything a reset starts again: FDI, coefficients, counters, sequences, lanes. */
+static void start(tf_node_t *node)
+{
+    uint32_t k;
+    tf_auth_t auth;
+    tf_persist_t persist;
+    auth = node->auth;
+    persist = node->persist;
     (void)memset(node, 0, sizeof *node);
     model_init(node);
-    tf_auth_init(&node->auth);
     for (k = 0u; k < TF_MAX_LANES; ++k) {
         tf_serial_rx_init(&node->lane[k].rx);
     }
     node->lanes = 1u;
+    node->auth = auth;
+    node->persist = persist;
+}
+
+void tf_node_boot(tf_node_t *node, void *store)
+{
+    (void)memset(node, 0, sizeof *node);
+    start(node);
+    tf_auth_init(&node->auth);
+    node->persist.store = store;
+    persist_load(node);
+}
+
+void tf_node_init(tf_node_t *node)
+{
+    tf_node_boot(node, NULL);
 }
 
 uint32_t tf_node_size(void)
@@ -74,21 +240,46 @@ const uint32_t *tf_node_lane_stats(const tf_node_t *node, uint32_t lane)
     return node->lane[(lane < TF_MAX_LANES) ? lane : 0u].stats.count;
 }
 
-/* An authenticated reset: everything starts again but the freshness (and the
- * parameter records' revisions), so nothing taken before can be replayed. */
+/* An authenticated reset: everything starts again but the freshness, the
+ * store's state and the parameter records' revisions, so nothing taken before
+ * can be replayed. */
 static void restart(tf_node_t *node)
 {
-    tf_auth_t auth;
 #ifndef TVCFDI_NODE_ECHO
     uint32_t rev[FDI_FLY_SAFE_N_AXES];
     (void)memcpy(rev, node->update.revision, sizeof rev);
 #endif
-    auth = node->auth;
-    tf_node_init(node);
-    node->auth = auth;
+    start(node);
 #ifndef TVCFDI_NODE_ECHO
     (void)memcpy(node->update.revision, rev, sizeof rev);
 #endif
+}
+
+/* The answer to a challenge or sync: [nonce | state | epoch | last | MAC],
+ * MAC over (auth_id, epoch, last, nonce | state); auth_id the answer's (the
+ * serial challenge type's, or the CAN stats id). */
+static void answer(const tf_node_t *node, uint16_t auth_id, uint8_t a[TF_ANSWER_PAYLOAD])
+{
+    const uint32_t state = ((node->auth.synced != 0u) ? TF_SYNC_SYNCED : 0u) | node->persist.flags;
+    tf_put_u32(&a[0], node->persist.nonce);
+    tf_put_u32(&a[4], state);
+    tf_put_u32(&a[8], node->auth.epoch);
+    tf_put_u32(&a[12], node->auth.last);
+    tf_auth_mac(&node->auth, auth_id, node->auth.epoch, node->auth.last, a, 8u, &a[4u * TF_ANSWER_WORDS]);
+}
+
+/* A resynchronisation request: secured = [data | epoch | MAC], the new last
+ * counter at data[at]. TF_OK when taken (new epoch, stored). */
+static tf_status_t resync(tf_node_t *node, uint16_t auth_id, const uint8_t *secured, uint32_t n, uint32_t at)
+{
+    const tf_auth_result_t r = tf_auth_sync_check(&node->auth, auth_id, secured, n);
+    if (r == TF_AUTH_OK) {
+        tf_auth_resync(&node->auth, tf_get_u32(&secured[at]));
+        persist_ceiling(node);
+        persist_save(node);
+        return TF_OK;
+    }
+    return (r == TF_AUTH_STALE) ? TF_STAT_RX_STALE : TF_STAT_RX_AUTH;
 }
 
 static tf_status_t auth_status(tf_auth_result_t r)
@@ -118,6 +309,7 @@ static tf_status_t serial_auth(tf_node_t *node, tf_serial_frame_t *f)
     st = auth_status(tf_auth_check(&node->auth, (uint16_t)(TF_AUTH_SERIAL_BASE + f->type), f->payload, f->len));
     if (st == TF_OK) {
         f->len -= TF_AUTH_TRAILER_BYTES;
+        persist_taken(node);
     }
     return st;
 }
@@ -152,6 +344,14 @@ static uint32_t stats_reply(tf_node_t *node, uint32_t lane, uint32_t which, uint
     return reply(node, lane, (uint8_t)TF_TYPE_STATS, p, TF_STATS_PAYLOAD, tx, cap);
 }
 
+/* reset, challenge, sync: taken at once from any lane, outside the sequence order */
+static int unordered(uint8_t type)
+{
+    return (type == TF_TYPE_RESET) ||
+           (type == TF_TYPE_CHALLENGE) ||
+           (type == TF_TYPE_SYNC);
+}
+
 int tf_node_lane_ready(const tf_node_t *node, uint32_t lane)
 {
     return ((lane < TF_MAX_LANES) && (node->lane[lane].held == 0u)) ? 1 : 0;
@@ -173,15 +373,36 @@ void tf_node_lane_byte(tf_node_t *node, uint32_t lane, uint8_t byte)
         count(node, lane, (uint32_t)st, 1u);
         return;
     }
-    if ((l->frame.type == TF_TYPE_OUTPUT) || (l->frame.type == TF_TYPE_STATS)) {
-        count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a type this side takes */
+    if ((l->frame.type == TF_TYPE_OUTPUT) || (l->frame.type == TF_TYPE_STATS) ||
+        ((l->frame.type == TF_TYPE_CHALLENGE) && (l->frame.len != TF_CHALLENGE_PAYLOAD))) {
+        count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* not a type this side takes (an answer) */
         return;
     }
-    if ((l->frame.type != TF_TYPE_RESET) && ((lane >= node->lanes) || ((l->frame.seq & (node->lanes - 1u)) != lane))) {
+    if ((unordered(l->frame.type) == 0) && ((lane >= node->lanes) || ((l->frame.seq & (node->lanes - 1u)) != lane))) {
         count(node, lane, (uint32_t)TF_STAT_RX_UNKNOWN, 1u);    /* a lane not in use, or the wrong lane */
         return;
     }
     l->held = 1u;
+}
+
+/* challenge (nonce u32): the answer; sync ([last | epoch | MAC]): a new epoch, the answer */
+static uint32_t take_sync(tf_node_t *node, uint32_t lane, uint8_t *tx, uint32_t cap)
+{
+    const tf_serial_frame_t *f = &node->lane[lane].frame;
+    uint8_t a[TF_ANSWER_PAYLOAD];
+    tf_status_t st = TF_OK;
+    node->lane[lane].held = 0u;
+    if (f->type == TF_TYPE_CHALLENGE) {
+        node->persist.nonce = tf_get_u32(f->payload);
+    } else {
+        st = resync(node, (uint16_t)(TF_AUTH_SERIAL_BASE + TF_TYPE_SYNC), f->payload, f->len, 0u);
+    }
+    count(node, lane, (uint32_t)st, 1u);
+    if (st != TF_OK) {
+        return 0u;
+    }
+    answer(node, (uint16_t)(TF_AUTH_SERIAL_BASE + TF_TYPE_CHALLENGE), a);
+    return reply(node, lane, (uint8_t)TF_TYPE_CHALLENGE, a, TF_ANSWER_PAYLOAD, tx, cap);
 }
 
 /* reset [lanes u8]: FDI, counters, sequences and every lane start again */
@@ -231,6 +452,9 @@ static uint32_t serve(tf_node_t *node, uint32_t lane, const tf_serial_frame_t *f
 {
     uint8_t p[TF_OUTPUT_PAYLOAD];
     uint32_t k;
+#ifndef TVCFDI_NODE_ECHO
+    uint32_t d;
+#endif
     switch (f->type) {
     case TF_TYPE_SAMPLE:
         for (k = 0u; k < TF_N_INPUTS_TOTAL; ++k) {
@@ -252,7 +476,9 @@ static uint32_t serve(tf_node_t *node, uint32_t lane, const tf_serial_frame_t *f
         return stats_reply(node, lane, (f->len > 0u) ? f->payload[0] : TF_MAX_LANES, tx, cap);
     default:                        /* TF_TYPE_PARAMETER: index u16, 32-bit word */
 #ifndef TVCFDI_NODE_ECHO
-        if (fdi_fly_safe_update_word(&node->update, tf_get_u16(f->payload), tf_get_u32(&f->payload[2]), &k) != 0u) {
+        d = fdi_fly_safe_update_word(&node->update, tf_get_u16(f->payload), tf_get_u32(&f->payload[2]), &k);
+        persist_revisions(node);                    /* a changed revision is stored before it takes effect */
+        if (d != 0u) {
             tf_put_u16(p, tf_get_u16(f->payload));
             tf_put_u32(&p[2], k);
             return reply(node, lane, (uint8_t)TF_TYPE_PARAMETER, p, TF_PARAMETER_PAYLOAD, tx, cap);
@@ -270,10 +496,11 @@ int tf_node_lane_take(tf_node_t *node, uint32_t *lane, uint8_t *tx, uint32_t tx_
     uint16_t d;
     tf_status_t st;
     *n = 0u;
-    for (k = 0u; k < TF_MAX_LANES; ++k) {       /* a reset is taken at once, from any lane */
-        if ((node->lane[k].held != 0u) && (node->lane[k].frame.type == TF_TYPE_RESET)) {
+    for (k = 0u; k < TF_MAX_LANES; ++k) {       /* reset, challenge, sync: taken at once, from any lane */
+        if ((node->lane[k].held != 0u) && (unordered(node->lane[k].frame.type) != 0)) {
             *lane = k;
-            *n = take_reset(node, k, tx, tx_cap);
+            *n = (node->lane[k].frame.type == TF_TYPE_RESET) ? take_reset(node, k, tx, tx_cap)
+                                                              : take_sync(node, k, tx, tx_cap);
             return 1;
         }
     }
@@ -401,43 +628,88 @@ static uint32_t can_stats(tf_node_t *node, uint8_t fd, tf_can_frame_t out[TF_MAX
 /* A secured CAN message (parameter, control): its whole secured payload into
  * s (CAN FD: this frame; classic: segments 0, 1, .. in order with consecutive
  * rolling counters). TF_NONE while segments are missing (this one counted
- * rx_ok), else the verdict: TF_OK (authentic and fresh), TF_STAT_RX_AUTH,
- * TF_STAT_RX_STALE, or TF_STAT_RX_INCOMPLETE (a segment out of order). */
-static tf_status_t can_secured(tf_node_t *node, const tf_can_msg_t *m, uint8_t s[TF_CAN_SECURED_BYTES])
+ * rx_ok), TF_OK when whole, or TF_STAT_RX_INCOMPLETE (a segment out of order). */
+static tf_status_t can_assemble(tf_node_t *node, const tf_can_msg_t *m, uint8_t s[TF_CAN_SECURED_BYTES])
 {
     tf_segments_t *g = &node->segments[(m->kind == TF_CAN_KIND_CONTROL) ? 1u : 0u];
     if (m->fd != 0u) {
         (void)memcpy(s, m->secured, TF_CAN_SECURED_BYTES);
-    } else {
-        if ((m->mux == 0u) && (g->next != 0u)) {
-            node->stats.count[TF_STAT_RX_INCOMPLETE]++;     /* the one begun before never ended */
-        } else if ((m->mux != 0u) && ((m->mux != g->next) || (m->counter != (uint8_t)((g->counter + 1u) & 0x0Fu)))) {
-            g->next = 0u;
-            return TF_STAT_RX_INCOMPLETE;
-        } else {
-            /* segment 0 of a new message, or the next segment in order */
-        }
-        (void)memcpy(&g->secured[6u * m->mux], &m->secured[6u * m->mux], 6u);
-        g->counter = m->counter;
-        g->next = (uint8_t)(m->mux + 1u);
-        if (g->next < TF_CAN_SEGMENTS) {
-            node->stats.count[TF_OK]++;
-            return TF_NONE;
-        }
-        g->next = 0u;
-        (void)memcpy(s, g->secured, TF_CAN_SECURED_BYTES);
+        return TF_OK;
     }
-    return auth_status(tf_auth_check(&node->auth, (uint16_t)m->id, s, TF_CAN_SECURED_BYTES));
+    if ((m->mux == 0u) && (g->next != 0u)) {
+        node->stats.count[TF_STAT_RX_INCOMPLETE]++;     /* the one begun before never ended */
+    } else if ((m->mux != 0u) && ((m->mux != g->next) || (m->counter != (uint8_t)((g->counter + 1u) & 0x0Fu)))) {
+        g->next = 0u;
+        return TF_STAT_RX_INCOMPLETE;
+    } else {
+        /* segment 0 of a new message, or the next segment in order */
+    }
+    (void)memcpy(&g->secured[6u * m->mux], &m->secured[6u * m->mux], 6u);
+    g->counter = m->counter;
+    g->next = (uint8_t)(m->mux + 1u);
+    if (g->next < TF_CAN_SEGMENTS) {
+        node->stats.count[TF_OK]++;
+        return TF_NONE;
+    }
+    g->next = 0u;
+    (void)memcpy(s, g->secured, TF_CAN_SECURED_BYTES);
+    return TF_OK;
 }
 
-/* An authentic control or parameter message: s = [index u16 | word u32 | ...]. */
-static uint32_t can_command(tf_node_t *node, int32_t idx, const tf_can_msg_t *m, const uint8_t *s,
+/* The answer to a challenge or sync: its TF_ANSWER_WORDS words and the MAC
+ * (2 words) as stats messages, stat_index TF_CAN_ANSWER_INDEX + k. */
+static uint32_t can_answer(tf_node_t *node, uint8_t fd, tf_can_frame_t out[TF_MAX_CAN_OUT])
+{
+    uint8_t a[TF_ANSWER_PAYLOAD];
+    tf_can_msg_t m;
+    uint32_t k;
+    int32_t idx;
+    (void)memset(&m, 0, sizeof m);
+    m.id = tf_can_id((uint8_t)TF_CAN_KIND_STATS, 0u, fd);
+    idx = tf_can_index(m.id);
+    if (idx < 0) {
+        return 0u;
+    }
+    answer(node, (uint16_t)m.id, a);
+    for (k = 0u; k < (TF_ANSWER_PAYLOAD / 4u); ++k) {
+        m.counter = node->can_counter[idx];
+        m.sample = (uint16_t)(TF_CAN_ANSWER_INDEX + k);
+        m.raw[0] = tf_get_u32(&a[4u * k]);
+        out[k].id = m.id;
+        out[k].len = tf_can_encode(&m, out[k].data);
+        node->can_counter[idx] = (uint8_t)((node->can_counter[idx] + 1u) & 0x0Fu);
+    }
+    node->stats.count[TF_STAT_TX_FRAMES] += TF_ANSWER_PAYLOAD / 4u;
+    return TF_ANSWER_PAYLOAD / 4u;
+}
+
+/* A whole secured message s = [index u16 | word u32 | freshness | MAC]: a
+ * challenge (not secured) and a sync are answered; everything else only when
+ * authentic and fresh (the verdict counted). */
+static uint32_t can_secured(tf_node_t *node, int32_t idx, const tf_can_msg_t *m, const uint8_t *s,
                             tf_can_frame_t out[TF_MAX_CAN_OUT])
 {
     const uint16_t index = tf_get_u16(s);
+    tf_status_t st;
 #ifndef TVCFDI_NODE_ECHO
     uint32_t reply;
 #endif
+    if ((m->kind == TF_CAN_KIND_CONTROL) && ((index == TF_CAN_COMMAND_CHALLENGE) || (index == TF_CAN_COMMAND_SYNC))) {
+        if (index == TF_CAN_COMMAND_CHALLENGE) {
+            node->persist.nonce = tf_get_u32(&s[2]);    /* its freshness and MAC fields are not read */
+            st = TF_OK;
+        } else {
+            st = resync(node, (uint16_t)m->id, s, TF_CAN_SECURED_BYTES, 2u);
+        }
+        node->stats.count[st]++;
+        return (st == TF_OK) ? can_answer(node, m->fd, out) : 0u;
+    }
+    st = auth_status(tf_auth_check(&node->auth, (uint16_t)m->id, s, TF_CAN_SECURED_BYTES));
+    if (st != TF_OK) {
+        node->stats.count[st]++;
+        return 0u;
+    }
+    persist_taken(node);
     if ((m->kind == TF_CAN_KIND_CONTROL) && (index == TF_CAN_COMMAND_RESET)) {
         restart(node);                                  /* whatever its rolling counter: a new start */
         node->can_seq[idx].valid = 1u;
@@ -456,6 +728,7 @@ static uint32_t can_command(tf_node_t *node, int32_t idx, const tf_can_msg_t *m,
     node->stats.count[TF_OK]++;
 #ifndef TVCFDI_NODE_ECHO            /* parameter update: param_index, 32-bit word; no reply on CAN */
     (void)fdi_fly_safe_update_word(&node->update, index, tf_get_u32(&s[2]), &reply);
+    persist_revisions(node);
 #endif
     return 0u;
 }
@@ -489,7 +762,7 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
         node->stats.count[TF_STAT_RX_LOST] += lost;
     }
     if ((m.kind == TF_CAN_KIND_CONTROL) || (m.kind == TF_CAN_KIND_PARAMETER)) {
-        st = can_secured(node, &m, secured);
+        st = can_assemble(node, &m, secured);
         if (st == TF_NONE) {
             return 0u;
         }
@@ -497,7 +770,7 @@ uint32_t tf_node_can_frame(tf_node_t *node, uint32_t id, const uint8_t *data, ui
             node->stats.count[st]++;
             return 0u;
         }
-        return can_command(node, idx, &m, secured, out);
+        return can_secured(node, idx, &m, secured, out);
     }
     node->stats.count[TF_OK]++;
     a = m.axis;

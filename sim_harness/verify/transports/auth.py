@@ -17,6 +17,7 @@ import stat
 import struct
 import sys
 import warnings
+from dataclasses import dataclass
 from hmac import compare_digest   # constant-time compare (the MAC itself: cryptography)
 from pathlib import Path
 
@@ -138,27 +139,65 @@ def key_header(key):
             "#define TF_KEY_INIT { \\\n    " + ", \\\n    ".join(rows) + " \\\n}\n")
 
 
+#: the last message counter and the last epoch (32 bits each)
+COUNTER_MAX = EPOCH_MAX = 0xFFFFFFFF
+#: bits of the answer's state word (tvcfdi_node.h TF_SYNC_*)
+SYNC_STATE = {"synced": 1, "restored": 2, "store_failed": 4}
+
+
+def check_freshness(freshness, frames=1):
+    """``freshness`` as an int when it leaves room for ``frames`` secured frames
+    (counters freshness .. freshness + frames - 1 <= 2^32 - 1), else ValueError."""
+    if isinstance(freshness, bool) or not isinstance(freshness, int):
+        raise ValueError(f"freshness {freshness!r}: not an integer")
+    if not 1 <= freshness <= COUNTER_MAX:
+        raise ValueError(f"freshness {freshness}: must be 1..{COUNTER_MAX} (a 32-bit message counter above 0)")
+    if freshness + frames - 1 > COUNTER_MAX:
+        raise ValueError(f"freshness {freshness}: leaves {COUNTER_MAX - freshness + 1} counter values, the run "
+                         f"needs {frames} secured frames; start lower (each run begins with a resynchronisation "
+                         "that sets the device's counter to freshness - 1 in a new epoch)")
+    return freshness
+
+
+@dataclass(frozen=True)
+class SyncAnswer:
+    """The node's answer to a challenge or sync (docs/frames.md, Resynchronisation):
+    the challenge's nonce, its state bits (:data:`SYNC_STATE`), its epoch and
+    the last message counter it took."""
+
+    nonce: int
+    state: int
+    epoch: int
+    last: int
+
+    @property
+    def synced(self):
+        return bool(self.state & SYNC_STATE["synced"])
+
+
 class Authenticator:
     """Signs and checks secured payloads with ``key``; ``freshness`` is the next
-    value to send (a monotonic counter: each :meth:`secure` takes one), ``last``
-    the freshness of the last payload :meth:`check` took."""
+    message counter to send (each :meth:`secure` takes one), ``epoch`` the
+    freshness epoch the MACs are computed under (the device's, from a
+    resynchronisation), ``last`` the counter of the last payload :meth:`check` took."""
 
-    def __init__(self, key, mac_bytes=8, freshness=1):
+    def __init__(self, key, mac_bytes=8, freshness=1, epoch=0):
         self.key, self.mac_bytes = bytes(key), mac_bytes
-        self.freshness, self.last = int(freshness), 0
+        self.freshness, self.last, self.epoch = int(freshness), 0, int(epoch)
 
-    def mac(self, auth_id, freshness, data):
-        """First ``mac_bytes`` of HMAC-SHA-256(key, auth_id u16 | freshness u32 | data)."""
+    def mac(self, auth_id, freshness, data, epoch=None):
+        """First ``mac_bytes`` of HMAC-SHA-256(key, auth_id u16 | epoch u32 | freshness u32 | data)."""
+        epoch = self.epoch if epoch is None else epoch
         h = hmac.HMAC(self.key, hashes.SHA256())
-        h.update(struct.pack("<HI", auth_id & 0xFFFF, freshness & 0xFFFFFFFF) + bytes(data))
+        h.update(struct.pack("<HII", auth_id & 0xFFFF, epoch & EPOCH_MAX, freshness & COUNTER_MAX) + bytes(data))
         return h.finalize()[:self.mac_bytes]
 
     def secure(self, auth_id, data, freshness=None):
         """``data | freshness u32 | MAC``; without ``freshness`` the next counter value."""
         if freshness is None:
             freshness, self.freshness = self.freshness, self.freshness + 1
-        if not 0 < freshness <= 0xFFFFFFFF:
-            raise ValueError(f"freshness {freshness}: 1..2^32-1 (the 32-bit counter is used up)")
+        if not 0 < freshness <= COUNTER_MAX:
+            raise ValueError(f"freshness {freshness}: 1..2^32-1 (the 32-bit counter is used up: resynchronise)")
         return bytes(data) + struct.pack("<I", freshness) + self.mac(auth_id, freshness, data)
 
     def check(self, auth_id, secured):
@@ -174,6 +213,27 @@ class Authenticator:
             return "rx_stale"
         self.last = fresh
         return "rx_ok"
+
+    def sync_request(self, auth_id, epoch, data):
+        """A resynchronisation request ``data | epoch u32 | MAC``, the MAC over
+        (auth_id, epoch, epoch, data): valid only while the device is in ``epoch``."""
+        if not 0 <= epoch < EPOCH_MAX:
+            raise ValueError(f"epoch {epoch}: the device's epochs are used up (or not a 32-bit value)")
+        return bytes(data) + struct.pack("<I", epoch) + self.mac(auth_id, epoch, data, epoch=epoch)
+
+    def answer(self, auth_id, payload, nonce):
+        """The :class:`SyncAnswer` in a payload ``nonce | state | epoch | last |
+        MAC`` whose MAC (over auth_id, epoch, last, nonce | state) is right and
+        whose nonce is ``nonce``; ValueError otherwise (a forged or replayed answer)."""
+        payload = bytes(payload)
+        if len(payload) != 16 + self.mac_bytes:
+            raise ValueError(f"answer of {len(payload)} bytes; expected {16 + self.mac_bytes}")
+        got = SyncAnswer(*struct.unpack("<4I", payload[:16]))
+        if not compare_digest(self.mac(auth_id, got.last, payload[:8], epoch=got.epoch), payload[16:]):
+            raise ValueError("the device's answer is not authentic (wrong MAC: another key, or forged)")
+        if got.nonce != nonce:
+            raise ValueError(f"the device's answer is for nonce {got.nonce:#010x}, not {nonce:#010x} (replayed)")
+        return got
 
 
 def main(argv=None):

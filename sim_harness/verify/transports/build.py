@@ -97,20 +97,25 @@ def _defs(model):
     return ["-DTVCFDI_NODE_ECHO"] if model == "echo" else []
 
 
+#: the persistence hooks on a file (docs/frames.md, Persistence), in both host builds
+PERSIST_FILE = FIRMWARE / "host" / "persist_file.c"
+
+
 def host_library(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", extra_flags=(), key_file=None):
-    """``libtvcfdi_node.so``: node + codec (+ FDI), host gcc, -ffp-contract=off."""
+    """``libtvcfdi_node.so``: node + codec (+ FDI) + the file store, host gcc, -ffp-contract=off."""
     srcs = _sources(model, config, fdi_dir, key_file)
-    return _cached("libtvcfdi_node.so", srcs, [], lambda d, out: [
+    return _cached("libtvcfdi_node.so", srcs, [PERSIST_FILE], lambda d, out: [
         cc, *HOST, *extra_flags, *_defs(model), KEY_DEFINE, "-fPIC", "-shared", "-I", str(d), "-o", str(out),
-        *_c_files(srcs, d), "-lm"])
+        *_c_files(srcs, d), str(PERSIST_FILE), "-lm"])
 
 
 def tty_program(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", key_file=None):
-    """``tty_node``: the node on a file descriptor or tty path (serial transport)."""
+    """``tty_node``: the node on a file descriptor or tty path (serial transport), with the file store."""
     srcs = _sources(model, config, fdi_dir, key_file)
     main = FIRMWARE / "host" / "tty_node.c"
-    return _cached("tty_node", srcs, [main], lambda d, out: [
-        cc, *HOST, *_defs(model), KEY_DEFINE, "-I", str(d), "-o", str(out), *_c_files(srcs, d), str(main), "-lm"])
+    return _cached("tty_node", srcs, [main, PERSIST_FILE], lambda d, out: [
+        cc, *HOST, *_defs(model), KEY_DEFINE, "-I", str(d), "-o", str(out), *_c_files(srcs, d), str(main),
+        str(PERSIST_FILE), "-lm"])
 
 
 def m7_elf(model="fdi", config=None, fdi_dir=FDI_DIR, bench_steps=None, bench_updates=None, bench_macs=None,

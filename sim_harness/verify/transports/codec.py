@@ -13,7 +13,7 @@ import numpy as np
 from cobs import cobs
 from crccheck.crc import Crc8SaeJ1850, Crc16CcittFalse
 
-from codegen.config.frames import CAN_COMMANDS, SERIAL_CRC, SERIAL_HEADER, STAT_NAMES
+from codegen.config.frames import ANSWER_WORDS, CAN_ANSWER_INDEX, CAN_COMMANDS, SERIAL_CRC, SERIAL_HEADER, STAT_NAMES
 
 
 class FrameStats:
@@ -99,7 +99,8 @@ class SerialCodec:
         self.sizes = {"sample": spec.sample_payload, "output": spec.output_payload,
                       "parameter": (spec.parameter_payload, spec.secured_parameter_payload),
                       "reset": (0, 1, t, t + 1), "stats_request": (0, 1, t, t + 1),
-                      "stats": spec.stats_payload, "echo": None}
+                      "stats": spec.stats_payload, "echo": None,
+                      "challenge": (spec.challenge_payload, spec.answer_payload), "sync": spec.sync_payload}
 
     def encode(self, type_name, seq, payload=b""):
         raw = struct.pack("<BBH", self.spec.serial_version, self.types[type_name], seq & 0xFFFF) + bytes(payload)
@@ -143,6 +144,18 @@ class SerialCodec:
         :class:`~sim_harness.verify.transports.auth.Authenticator`; its next freshness
         unless ``freshness`` is given)."""
         return self.encode(type_name, seq, auth.secure(self.auth_id(type_name), data, freshness))
+
+    def challenge(self, nonce):
+        """A challenge frame (not secured; outside the sequence: sequence 0)."""
+        return self.encode("challenge", 0, struct.pack("<I", nonce))
+
+    def sync(self, auth, epoch, last):
+        """A resynchronisation frame for a device in ``epoch``: its last counter becomes ``last``."""
+        return self.encode("sync", 0, auth.sync_request(self.auth_id("sync"), epoch, struct.pack("<I", last)))
+
+    def answer(self, auth, payload, nonce):
+        """The device's :class:`~sim_harness.verify.transports.auth.SyncAnswer` (checked) in a challenge frame."""
+        return auth.answer(self.auth_id("challenge"), payload, nonce)
 
     def sample_payload(self, values):
         return np.asarray(values, dtype="<f4").tobytes()
@@ -224,7 +237,12 @@ class CanCodec:
         rolling counter, ``auth`` the MAC and the freshness (its next one)."""
         fid = self.message_id(kind, 0, fd)
         secured = auth.secure(fid, struct.pack("<HI", index & 0xFFFF, word & 0xFFFFFFFF), freshness)
-        parts = [secured] if fd else [secured[k:k + 6] for k in range(0, len(secured), 6)]
+        return self._frames(kind, fd, secured, counter)
+
+    def _frames(self, kind, fd, payload, counter):
+        """[(id, data)] carrying an 18-byte secured-layout payload: whole (FD) or in segments (classic)."""
+        fid = self.message_id(kind, 0, fd)
+        parts = [payload] if fd else [payload[k:k + 6] for k in range(0, len(payload), 6)]
         out = []
         for seg, part in enumerate(parts):
             data = bytearray([0, (counter(fid) & 0xF) | (seg << 4)]) + part
@@ -240,6 +258,30 @@ class CanCodec:
     def control_frames(self, fd, command, counter, auth, freshness=None):
         """A control message: ``command`` a name of :data:`codegen.c.frames.CAN_COMMANDS`."""
         return self.secured_frames("control", fd, CAN_COMMANDS[command], 0, counter, auth, freshness)
+
+    def challenge_frames(self, fd, nonce, counter):
+        """A challenge: control command "challenge", word = ``nonce``; its freshness
+        and MAC fields are zero (not secured: it asks, it changes nothing)."""
+        data = struct.pack("<HI", CAN_COMMANDS["challenge"], nonce & 0xFFFFFFFF)
+        return self._frames("control", fd, data + bytes(4 + self.spec.mac_bytes), counter)
+
+    def sync_frames(self, fd, auth, epoch, last, counter):
+        """A resynchronisation: control command "sync", word = the new ``last``
+        counter, secured under the device's current ``epoch``."""
+        fid = self.message_id("control", 0, fd)
+        data = struct.pack("<HI", CAN_COMMANDS["sync"], last & 0xFFFFFFFF)
+        return self._frames("control", fd, auth.sync_request(fid, epoch, data), counter)
+
+    def answer(self, fd, auth, words, nonce):
+        """The :class:`~sim_harness.verify.transports.auth.SyncAnswer` (checked)
+        in ``words`` {stat_index: value} of the stats messages of variant ``fd``;
+        ValueError when words are missing or it is not authentic."""
+        n = len(ANSWER_WORDS) + self.spec.mac_bytes // 4
+        missing = [k for k in range(n) if CAN_ANSWER_INDEX + k not in words]
+        if missing:
+            raise ValueError(f"answer words {missing} missing")
+        payload = struct.pack(f"<{n}I", *(words[CAN_ANSWER_INDEX + k] for k in range(n)))
+        return auth.answer(self.message_id("stats", 0, fd), payload, nonce)
 
     def message_id(self, kind, axis, fd):
         return next(m.frame_id for m in self.by_id.values() if m.kind == kind and m.axis == axis and m.fd == fd)

@@ -22,17 +22,29 @@ import numpy as np
 
 from codegen.c.build import build_host
 from codegen.c.frames import render
-from codegen.config.frames import STAT_NAMES
-from codegen.c.update import RESULTS, record_words
+from codegen.config.frames import CAN_ANSWER_INDEX, STAT_NAMES
+from codegen.c.update import RECORD_WORDS, RESULTS, check_revision, record_words
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
 from sim_harness.verify.transports import build
-from sim_harness.verify.transports.auth import Authenticator, load_key
+from sim_harness.verify.transports.auth import Authenticator, check_freshness, load_key
 from sim_harness.verify.transports.codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary
 
 
 class TransportError(RuntimeError):
     """The link or the device failed (no reply, a process died)."""
+
+
+def run_secured_frames(lanes=1, records=0):
+    """Secured frames (message counters) one ``run`` sends: the reset, a
+    parameter record's every word, the stats request after it (one more per
+    lane when there are several). The resynchronisation before the first
+    reset takes none: it starts a new epoch."""
+    return 2 + (lanes if lanes > 1 else 0) + RECORD_WORDS * records
+
+
+def _nonce():
+    return struct.unpack("<I", os.urandom(4))[0]
 
 
 @dataclass
@@ -91,10 +103,10 @@ class DirectTransport:
 class _CanDevice(threading.Thread):
     """The node library on its own python-can bus: the device side of a virtual bus."""
 
-    def __init__(self, spec, model, bus_kwargs, key_file=None):
+    def __init__(self, spec, model, bus_kwargs, key_file=None, store=None):
         import can
         super().__init__(daemon=True)
-        self.node = NodeLibrary(spec, model, key_file=key_file)
+        self.node = NodeLibrary(spec, model, key_file=key_file, store=store)
         self.bus = can.Bus(**bus_kwargs)
         self.stop = threading.Event()
 
@@ -114,16 +126,20 @@ class CanTransport:
     bus with the node library as the device in a thread); ``fd`` True for CAN
     FD frames, False for classic multiplexed ones. ``key_file``: the
     authentication key (default ``$TVCFDI_KEY_FILE``); ``freshness``: the first
-    freshness value to send (above the device's last, for a device that ran
-    before; docs/frames.md, Authentication)."""
+    message counter to send: the first reset resynchronises the device to it
+    (a new epoch, docs/frames.md, Resynchronisation), whatever the device took
+    before; refused (ValueError) when it leaves no room for a run.
+    ``store``: the local device's persistence file (default none)."""
 
     name = "can"
 
     def __init__(self, spec, interface="virtual", channel=None, fd=True, model="fdi", local_device=None,
-                 timeout=1.0, key_file=None, freshness=1, **bus_options):
+                 timeout=1.0, key_file=None, freshness=1, store=None, **bus_options):
         import can
         self.spec, self.fd, self.timeout = spec, fd, timeout
+        check_freshness(freshness, run_secured_frames())
         self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
+        self.synced = False
         self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
         channel = channel or f"tvcfdi-{uuid.uuid4().hex[:8]}"
         kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
@@ -133,7 +149,7 @@ class CanTransport:
             raise ValueError(f"--can-interface {interface!r}: cannot open the bus on channel {channel!r} "
                              f"({exc})") from None
         local = (interface == "virtual") if local_device is None else local_device
-        self.device = _CanDevice(spec, model, kwargs, key_file) if local else None
+        self.device = _CanDevice(spec, model, kwargs, key_file, store) if local else None
         self.target = "host" if local else f"{interface}:{channel}"
         if self.device:
             self.device.start()
@@ -149,28 +165,56 @@ class CanTransport:
         self.bus.send(can.Message(arbitration_id=fid, data=data, is_fd=self.fd, bitrate_switch=self.fd,
                                   is_extended_id=False))
 
-    def control(self, command):
-        """Send a control command (reset, stats_request); the device's counters
-        from its stats messages, a :class:`FrameStats`."""
-        for fid, data in self.codec.control_frames(self.fd, command, self._counter, self.auth):
+    def _stats_words(self, frames, want):
+        """Send ``frames``; {stat_index: value} of the stats messages that come
+        back, until ``want`` (a set of indices) are there or the timeout."""
+        for fid, data in frames:
             self.send(fid, data)
         got = {}
         deadline = time.perf_counter() + self.timeout
-        while len(got) < len(STAT_NAMES) and time.perf_counter() < deadline:
+        while not want <= set(got) and time.perf_counter() < deadline:
             msg = self.bus.recv(max(0.0, deadline - time.perf_counter()))
             if msg is None:
                 break
             st, layout, sig = self.codec.decode(msg.arbitration_id, msg.data)
-            if st == "rx_ok" and layout.kind == "stats" and sig["stat_index"] < len(STAT_NAMES):
-                got[STAT_NAMES[sig["stat_index"]]] = int(sig["value"])
+            if st == "rx_ok" and layout.kind == "stats" and sig["stat_index"] in want:
+                got[sig["stat_index"]] = int(sig["value"])
+        return got
+
+    def control(self, command):
+        """Send a control command (reset, stats_request); the device's counters
+        from its stats messages, a :class:`FrameStats`."""
+        got = self._stats_words(self.codec.control_frames(self.fd, command, self._counter, self.auth),
+                                set(range(len(STAT_NAMES))))
         if len(got) < len(STAT_NAMES):
             raise TransportError(f"{command}: {len(got)} of {len(STAT_NAMES)} stats messages from "
                                  f"{self.target} within {self.timeout} s")
-        return FrameStats(got)
+        return FrameStats({STAT_NAMES[k]: v for k, v in got.items()})
+
+    def _answer(self, frames, nonce):
+        words = self._stats_words(frames, set(range(CAN_ANSWER_INDEX, CAN_ANSWER_INDEX + self.spec.answer_payload // 4)))
+        try:
+            return self.codec.answer(self.fd, self.auth, words, nonce)
+        except ValueError as exc:
+            raise TransportError(f"resynchronisation with {self.target}: {exc}") from None
+
+    def synchronise(self):
+        """Challenge, then sync (docs/frames.md, Resynchronisation): the device
+        starts its next epoch with its last counter = ``auth.freshness - 1``."""
+        nonce = _nonce()
+        first = self._answer(self.codec.challenge_frames(self.fd, nonce, self._counter), nonce)
+        last = self.auth.freshness - 1
+        done = self._answer(self.codec.sync_frames(self.fd, self.auth, first.epoch, last, self._counter), nonce)
+        if (done.epoch, done.last) != (first.epoch + 1, last) or not done.synced:
+            raise TransportError(f"{self.target} did not take the resynchronisation: {done}")
+        self.auth.epoch, self.synced = done.epoch, True
+        return done
 
     def reset(self):
         """The device's FDI, counters and sequence checks start again (control
-        message, answered by its counters)."""
+        message, answered by its counters); resynchronised first, once per transport."""
+        if not self.synced:
+            self.synchronise()
         return self.control("reset")
 
     def device_stats(self):
@@ -183,6 +227,7 @@ class CanTransport:
         res, status, got = _empty(s, n)
         stats = FrameStats()
         seqs = {}
+        check_freshness(self.auth.freshness, run_secured_frames())
         self.reset()
         per_sample = s.n_axes * len(s.output_values)
         t0 = time.perf_counter()
@@ -248,12 +293,13 @@ class SerialTransport:
     ``window``: sample frames in flight before waiting for outputs (at least
     2 lanes + 1, so that a frame lost on one lane cannot stall the others).
     ``key_file``, ``freshness``: as :class:`CanTransport`; ``revision``: the
-    first parameter-record revision to send (each record takes the next)."""
+    first parameter-record revision to send (each record takes the next);
+    ``store``: the host tty program's persistence file (``--store``, default none)."""
 
     name = "serial"
 
     def __init__(self, spec, target="host", port=None, model="fdi", window=16, timeout=5.0, baudrate=None,
-                 lanes=None, key_file=None, freshness=1, revision=1):
+                 lanes=None, key_file=None, freshness=1, revision=1, store=None):
         import serial
         ports = [port] if isinstance(port, str) else list(port or [])
         if lanes is None:
@@ -263,8 +309,10 @@ class SerialTransport:
         if ports and len(ports) != lanes:
             raise ValueError(f"{len(ports)} ports for {lanes} lanes")
         self.spec, self.lanes, self.timeout = spec, lanes, timeout
+        check_freshness(freshness, run_secured_frames(lanes))
         self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
-        self.revision = revision
+        self.synced = False
+        self.revision = check_revision(revision)
         self.window = max(window, 2 * lanes + 1)
         self.codec = SerialCodec(spec)
         self.proc = None
@@ -277,10 +325,13 @@ class SerialTransport:
                 masters.append(master)
                 self._slaves.append(slave)
             program = build.tty_program(model, key_file=key_file)
-            self.proc = subprocess.Popen([str(program), *map(str, masters)], pass_fds=masters)
+            opts = ["--store", str(store)] if store is not None else []
+            self.proc = subprocess.Popen([str(program), *opts, *map(str, masters)], pass_fds=masters)
             for m in masters:
                 os.close(m)
             ports = [os.ttyname(s) for s in self._slaves]
+        elif store is not None:
+            raise ValueError("store: the host tty program's file; a port or the M7 keeps its own")
         elif not ports and target == "m7":
             ports = self._start_qemu(build.m7_elf(model, key_file=key_file), lanes)
         elif not ports:
@@ -316,8 +367,9 @@ class SerialTransport:
 
     def record(self, axis, values):
         """The words of a parameter record for ``axis`` with the next revision."""
+        words = record_words(axis, values, revision=self.revision)
         self.revision += 1
-        return record_words(axis, values, revision=self.revision - 1)
+        return words
 
     def _read(self):
         """[(lane, bytes)] that arrived (waits up to the port timeout for the first)."""
@@ -336,12 +388,34 @@ class SerialTransport:
                         return f
         raise TransportError(f"no {type_name} frame from {self.target} lane {lane} within {self.timeout} s")
 
+    def _answer(self, frame, nonce):
+        self.sers[0].write(frame)
+        try:
+            return self.codec.answer(self.auth, self._await(0, "challenge").payload, nonce)
+        except ValueError as exc:
+            raise TransportError(f"resynchronisation with {self.target}: {exc}") from None
+
+    def synchronise(self):
+        """Challenge, then sync, on lane 0 (docs/frames.md, Resynchronisation):
+        the device starts its next epoch with its last counter = ``auth.freshness - 1``."""
+        nonce = _nonce()
+        first = self._answer(self.codec.challenge(nonce), nonce)
+        last = self.auth.freshness - 1
+        done = self._answer(self.codec.sync(self.auth, first.epoch, last), nonce)
+        if (done.epoch, done.last) != (first.epoch + 1, last) or not done.synced:
+            raise TransportError(f"{self.target} did not take the resynchronisation: {done}")
+        self.auth.epoch, self.synced = done.epoch, True
+        return done
+
     def reset(self):
         """RESET frame (sequence 0, lane 0; payload the lane count when lanes > 1):
-        the device re-initialises FDI, counters and lanes."""
+        the device re-initialises FDI, counters and lanes; resynchronised first,
+        once per transport."""
         self.tx_seq = 0
         for s in self.sers:
             s.reset_input_buffer()
+        if not self.synced:
+            self.synchronise()
         lane = self.write_secured("reset", bytes([self.lanes]) if self.lanes > 1 else b"")
         return self._await(lane, "stats")
 
@@ -390,9 +464,15 @@ class SerialTransport:
             stats.add(name, k)
             lane_stats[lane].add(name, k)
 
+        updates = updates or {}
+        n_records = sum(map(len, updates.values()))
+        check_freshness(self.auth.freshness, run_secured_frames(self.lanes, n_records))
+        check_revision(self.revision + max(n_records - 1, 0))          # refused before anything is sent
+        for recs in updates.values():
+            for axis, values in recs:
+                record_words(axis, values, revision=self.revision)
         self.reset()
         self.update_results, commits = [], {}
-        updates = updates or {}
         streams = [SerialStream(self.codec) for _ in self.sers]
         seqs = [SequenceCheck(16, self.codec.spec.sequence_window, self.codec.spec.resync_frames)
                 for _ in self.sers]

@@ -1,14 +1,17 @@
 """ctypes handle on the FDI node library (``libtvcfdi_node.so``): feed it
-serial bytes or CAN frames, read its replies and frame statistics."""
+serial bytes or CAN frames, read its replies and frame statistics; power it
+on with a file store (``store=``) and power-cycle it (:meth:`NodeLibrary.reset`)."""
 from __future__ import annotations
 
 import ctypes
+import os
+import struct
 
 import numpy as np
 
 from codegen.config.frames import STAT_NAMES
 from sim_harness.verify.transports.build import host_library
-from sim_harness.verify.transports.codec import FrameStats
+from sim_harness.verify.transports.codec import FrameStats, SerialCodec, SerialStream
 
 
 class _CanFrame(ctypes.Structure):
@@ -16,12 +19,16 @@ class _CanFrame(ctypes.Structure):
 
 
 class NodeLibrary:
-    """One node (its own state) in a host build; ``model`` "fdi" or "echo"."""
+    """One node (its own state) in a host build; ``model`` "fdi" or "echo";
+    ``store``: a file for its freshness state and revisions (the host build's
+    persistence hooks, firmware/host/persist_file.c), None for none."""
 
-    def __init__(self, spec, model="fdi", path=None, key_file=None):
+    def __init__(self, spec, model="fdi", path=None, key_file=None, store=None):
         self.spec = spec
         self.lib = ctypes.CDLL(str(path or host_library(model, key_file=key_file)))
+        self.store = None if store is None else ctypes.create_string_buffer(os.fsencode(store))
         lib = self.lib
+        lib.tf_node_boot.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         lib.tf_node_size.restype = ctypes.c_uint32
         lib.tf_node_serial_byte.restype = ctypes.c_uint32
         lib.tf_node_serial_byte.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_void_p, ctypes.c_uint32]
@@ -45,7 +52,39 @@ class NodeLibrary:
         self.reset()
 
     def reset(self):
-        self.lib.tf_node_init(self.state)
+        """Power-on (a power cycle): the RAM state is lost, the store's is loaded."""
+        ctypes.memset(self.state, 0, len(self.state))
+        self.lib.tf_node_boot(self.state, self.store)
+
+    power_cycle = reset
+
+    def synchronise(self, auth, last=None):
+        """The challenge-response resynchronisation over the serial frames
+        (docs/frames.md): the node's epoch advances, its last counter becomes
+        ``last`` (default ``auth.freshness - 1``); ``auth.epoch`` follows. The
+        node's checked answer (:class:`~sim_harness.verify.transports.auth.SyncAnswer`)."""
+        codec = SerialCodec(self.spec)
+        last = auth.freshness - 1 if last is None else last
+        nonce = struct.unpack("<I", os.urandom(4))[0]
+        first = self._answer(codec, auth, self.serial_bytes(codec.challenge(nonce)), nonce)
+        done = self._answer(codec, auth, self.serial_bytes(codec.sync(auth, first.epoch, last)), nonce)
+        if (done.epoch, done.last) != (first.epoch + 1, last) or not done.synced:
+            raise RuntimeError(f"resynchronisation not taken: {done}")
+        auth.epoch = done.epoch
+        return done
+
+    def challenge(self, auth):
+        """The node's checked answer to a challenge (its epoch and last counter)."""
+        codec = SerialCodec(self.spec)
+        nonce = struct.unpack("<I", os.urandom(4))[0]
+        return self._answer(codec, auth, self.serial_bytes(codec.challenge(nonce)), nonce)
+
+    @staticmethod
+    def _answer(codec, auth, reply, nonce):
+        frames = SerialStream(codec).feed(reply)
+        if len(frames) != 1 or frames[0][0] != "rx_ok" or codec.names[frames[0][1].type] != "challenge":
+            raise RuntimeError(f"no answer from the node: {frames}")
+        return codec.answer(auth, frames[0][1].payload, nonce)
 
     def serial_bytes(self, data):
         """Feed bytes; returns every byte the node sends back."""
