@@ -285,6 +285,7 @@ def test_fdi_and_teensy_sketch_compile_for_cortex_m7(built, tmp_path):
     assert run.returncode == 0 and run.stderr == "", run.stderr
     syms = subprocess.run(["arm-none-eabi-nm", str(tmp_path / "sketch.o")], capture_output=True, text=True).stdout
     assert "fdi_fly_safe_step" in syms and "setup" in syms and "loop" in syms
+    assert "tf_persist_load" in syms and "tf_persist_store" in syms     # the frame node's EEPROM store
 
 
 def test_c_status_word_for_every_fired_pattern_follows_the_decision_table(built, tmp_path):

@@ -341,3 +341,47 @@ def test_a_maxed_out_revision_is_cleared_by_an_authenticated_register(lib_path, 
     link.seq = 1000
     assert link.record(0, _values(1.1), 5)[0] == "applied"
     assert link.record(1, CFG.axes["yaw"], 1)[0] == "applied"                 # the other axis untouched
+
+
+# -- the Teensy sketch's EEPROM store ----------------------------------------------------------------
+
+@pytest.mark.skipif(not __import__("shutil").which("g++"), reason="needs g++")
+def test_teensy_sketch_keeps_the_state_in_its_eeprom(tmp_path):
+    """The generated sketch's persistence hooks (EEPROM.get/put, against a RAM
+    stand-in of the Teensy's EEPROM emulation) linked with the node into a host
+    library: the power-cycle replay of a captured record is refused, the
+    revision comes back."""
+    from sim_harness.verify.transports.auth import key_header
+    from sim_harness.verify.transports.build import FDI_DIR, FRAMES_DIR
+    stubs = ROOT / "tests" / "stubs"
+    (tmp_path / "tvcfdi_key.h").write_text(key_header(KEY))
+    objs = []
+    for src in [*sorted(FRAMES_DIR.glob("*.c")), FDI_DIR / "fdi_fly_safe.c", FDI_DIR / "fdi_fly_safe_update.c"]:
+        obj = tmp_path / (src.stem + ".o")
+        subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-Wall", "-Wextra", "-Werror",
+                        '-DTVCFDI_KEY_HEADER="tvcfdi_key.h"', "-I", str(tmp_path), "-I", str(FRAMES_DIR),
+                        "-I", str(FDI_DIR), "-c", "-o", str(obj), str(src)], check=True)
+        objs.append(obj)
+    for src, lang in ((FDI_DIR / "fly_safe.ino", ["-x", "c++"]), (stubs / "host_arduino.cpp", [])):
+        obj = tmp_path / (src.stem + "_cpp.o")
+        subprocess.run(["g++", *lang, "-std=gnu++17", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror",
+                        "-I", str(stubs), "-I", str(FDI_DIR), "-c", "-o", str(obj), str(src)], check=True)
+        objs.append(obj)
+    lib = tmp_path / "libsketch_node.so"
+    subprocess.run(["g++", "-shared", "-o", str(lib), *map(str, objs), "-lm"], check=True)
+    nm = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
+    assert " T tf_persist_load" in nm and " T tf_persist_store" in nm      # the sketch's, not the weak defaults
+    node, a = NodeLibrary(SPEC, "fdi", path=lib), auth()
+    link = Link(node, a)
+    assert not node.challenge(a).synced                   # a blank EEPROM: nothing to restore
+    node.synchronise(a)
+    assert link.reset()
+    result, rev2 = link.record(0, _values(1.05), 2)
+    assert result == "applied" and link.record(0, _values(1.1), 3)[0] == "applied"
+    node.power_cycle()
+    state = node.challenge(a)
+    assert state.synced and state.state & 2
+    for f in rev2:
+        assert node.serial_bytes(f) == b""
+    a.freshness, link.seq = state.last + 1, 100
+    assert link.record(0, _values(1.05), 2)[0] == "rollback"

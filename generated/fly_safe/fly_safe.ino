@@ -11,6 +11,10 @@
  * fdi_read_<signal>(axis) hooks, weak here (return 0): define them in another
  * file of the sketch with the encoder, IMU, ... of your bench. Keep
  * -ffp-contract=off (the .c sets it for GCC) for results equal to the host.
+ *
+ * Persistence (last section): the frame node's freshness and revisions
+ * (generated/fly_safe_frames, docs/frames.md) live in the Teensy's EEPROM
+ * emulation, for a firmware that links the node.
  */
 #include <Arduino.h>
 #include <IntervalTimer.h>
@@ -132,4 +136,47 @@ void loop()
         }
     }
     delay(10);
+}
+
+/* ---------------------------------------------------------------------------
+ * Persistence hooks of the frame node (tvcfdi_node.h, docs/frames.md,
+ * Persistence) on the Teensy's EEPROM emulation: slot s (0 or 1) of n bytes
+ * at EEPROM address TF_EEPROM_BASE + s * n. EEPROM.put writes only the bytes
+ * that differ, straight into flash (durable when it returns; the flash write
+ * stalls the core for a few ms, on the frame path, never in fdi_tick's step).
+ * Self-contained: a firmware that links the node keeps this section as it is.
+ * ------------------------------------------------------------------------- */
+#include <EEPROM.h>
+
+#define TF_EEPROM_BASE 0u           /* first EEPROM byte of the node's two slots */
+
+static int tf_eeprom_fits(uint32_t slot, uint32_t n)
+{
+    return (slot < 2u) && ((TF_EEPROM_BASE + (2u * n)) <= (uint32_t)EEPROM.length());
+}
+
+extern "C" int tf_persist_load(void *store, uint32_t slot, uint8_t *buf, uint32_t n)
+{
+    uint32_t i;
+    (void)store;
+    if (!tf_eeprom_fits(slot, n)) {
+        return -1;
+    }
+    for (i = 0u; i < n; ++i) {
+        EEPROM.get((int)(TF_EEPROM_BASE + (slot * n) + i), buf[i]);
+    }
+    return 0;
+}
+
+extern "C" int tf_persist_store(void *store, uint32_t slot, const uint8_t *buf, uint32_t n)
+{
+    uint32_t i;
+    (void)store;
+    if (!tf_eeprom_fits(slot, n)) {
+        return -1;
+    }
+    for (i = 0u; i < n; ++i) {
+        EEPROM.put((int)(TF_EEPROM_BASE + (slot * n) + i), buf[i]);
+    }
+    return 0;
 }

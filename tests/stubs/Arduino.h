@@ -17,8 +17,13 @@ uint32_t millis(void);
 void delay(uint32_t ms);
 }
 
+#if defined(__arm__)
 static inline void noInterrupts(void) { __asm__ volatile("cpsid i" ::: "memory"); }
 static inline void interrupts(void) { __asm__ volatile("cpsie i" ::: "memory"); }
+#else       /* the host run of the sketch's persistence (tests/test_freshness.py) */
+static inline void noInterrupts(void) {}
+static inline void interrupts(void) {}
+#endif
 
 class usb_serial_class {
 public:
