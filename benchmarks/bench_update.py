@@ -1,13 +1,16 @@
 """Cost of the on-target coefficient update (fdi_fly_safe_update_apply: copy of
 the table into the shadow, the canonical double program of one axis, float32
-rounding, finiteness and pole checks), against one two-axis FDI step:
+rounding, finiteness and pole checks) and of the post-update check
+(fdi_fly_safe_update_check, which the node calls after each step, outside the
+FDI step function: idle, a reference window, a probation, the swap), against
+one two-axis FDI step:
 
 * Cortex-M7 instructions (QEMU mps2-an500, ``-singlestep -d exec,nochain`` as
   benchmarks/bench_m7.py): the M7_BENCH firmware with 0 or N steps and 0 or M
   updates; every executed instruction counted, the differences divided by N, M;
 * host time (gcc -O2 -ffp-contract=off, a C loop timed with clock_gettime).
 
-    python3 benchmarks/bench_update.py [--steps 200] [--updates 200]
+    python3 benchmarks/bench_update.py [--steps 200] [--updates 200] [--checks 200]
 """
 from __future__ import annotations
 
@@ -81,7 +84,7 @@ def host_times():
     (d / "bench.c").write_text(HOST_BENCH)
     exe = d / "bench"
     subprocess.run(["gcc", *FLAGS["host"], "-std=c99", "-I", str(FDI_DIR), "-o", str(exe), str(d / "bench.c"),
-                    str(FDI_DIR / "fdi_fly_safe.c"), str(FDI_DIR / "fdi_fly_safe_update.c")], check=True)
+                    str(FDI_DIR / "fdi_fly_safe.c"), str(FDI_DIR / "fdi_fly_safe_update.c"), "-lm"], check=True)
     step, upd = (float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True,
                                                    check=True).stdout.split())
     return step, upd
@@ -91,6 +94,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--updates", type=int, default=200)
+    ap.add_argument("--checks", type=int, default=200)
     args = ap.parse_args(argv)
     base = m7_instructions(0, 0)
     step, step_fn = per_call(base, m7_instructions(args.steps, 0), args.steps)
@@ -99,6 +103,12 @@ def main(argv=None):
     print(f"  one two-axis FDI step (baseline)      {step:8.0f}  ({', '.join(f'{k} {v:.0f}' for k, v in step_fn.items())})")
     print(f"  one axis coefficient update           {upd:8.0f}  ({', '.join(f'{k} {v:.0f}' for k, v in upd_fn.items())})")
     print(f"  update / step = {upd / step:.2f}; at 600 MHz and 1 instruction per cycle: {upd / 600:.2f} us")
+    print("  post-update check after a step (node, outside the FDI step):")
+    for mode, what in ((0, "no check running (every sample but a window's)"), (1, "one axis, reference window"),
+                       (2, "both axes, probation (the worst sample)"), (3, "the swap: a reference window ends")):
+        b = m7_instructions(0, None, bench_checks=0, bench_check_mode=mode)
+        c, c_fn = per_call(b, m7_instructions(0, None, bench_checks=args.checks, bench_check_mode=mode), args.checks)
+        print(f"    {what:<46} {c:6.0f}  ({', '.join(f'{k} {v:.0f}' for k, v in c_fn.items())})")
     hs, hu = host_times()
     print(f"host (gcc -O2 -ffp-contract=off), mean of 200000 calls: step {hs:.0f} ns, update {hu:.0f} ns "
           f"(update / step = {hu / hs:.2f})")

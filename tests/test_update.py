@@ -184,6 +184,14 @@ class HostUpdate:
     def begin_step(self):
         self.lib.fdi_fly_safe_update_begin_step(self.u)
 
+    def check(self, steps):
+        """``steps`` calls of the post-update check on a quiet FDI (counters 0, every bank healthy)."""
+        self.lib.fdi_fly_safe_state_size.restype = ctypes.c_uint32
+        fdi = ctypes.create_string_buffer(int(self.lib.fdi_fly_safe_state_size()))
+        status = (ctypes.c_uint32 * 4)()
+        for _ in range(steps):
+            self.lib.fdi_fly_safe_update_check(self.u, fdi, status)
+
     def table(self, axis):
         words = [self.word(0x8000 + axis * 0x800 + j) for j in range(self.term_b, self.res_a + 2 * self.n_res)]
         f = np.array(words, np.uint32).view(np.float32)
@@ -237,7 +245,9 @@ def test_c_refuses_and_keeps_the_old_coefficients(host, design, cfg):
 
 def test_record_protocol_crc_version_incomplete(host, design, cfg):
     names = design.axes[0].update.inputs
-    values = perturbed(cfg, "yaw", np.random.default_rng(5))
+    rng = np.random.default_rng(5)
+    values = {n: v * (1 + rng.uniform(*design.settings.update_limits[n])) for n, v in cfg.axes["yaw"].items()}
+    values["eta"] = min(values["eta"], 1.0)          # a plausible record ([fdi.update_limits])
     words = update.record_words(1, values, names, revision=7)
     assert len(words) == 3 + 2 * len(names)
 
@@ -265,8 +275,13 @@ def test_record_protocol_crc_version_incomplete(host, design, cfg):
     assert send(words) == "applied"
     assert send(words) == "rollback"                           # the same revision again
     assert send(update.record_words(1, values, names, revision=6)) == "rollback"   # an older one
-    assert host.table(1)[0].tobytes() == before[0].tobytes()   # not before the next step
     host.begin_step()
+    assert host.table(1)[0].tobytes() == before[0].tobytes()   # not before the check's reference window
+    ref_n, _, _ = update.check_windows(design)
+    assert host.word(update.REG_CHECK + 1) == update.CHECK_PHASES.index("reference") | (ref_n << 16)
+    host.check(ref_n)
+    host.begin_step()
+    assert host.word(update.REG_CHECK + 1) & 0xF == update.CHECK_PHASES.index("probation")
     tb, ta, _ = coefficients.float32_table(design.axes[1].update, values)
     b, a = host.table(1)
     assert b.tobytes() == tb.tobytes() and a.tobytes() == ta.tobytes()

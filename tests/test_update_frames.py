@@ -16,7 +16,9 @@ from codegen.apps.fly_safe import fly_safe_design
 from codegen.c import update
 from codegen.discrete import coefficients
 from codegen.config import load_config
+from sim_harness.sim.simulator import simulate
 from sim_harness.verify import reference
+from sim_harness.verify.update_check import checked_run
 from sim_harness.verify.transports.auth import Authenticator, load_key
 from sim_harness.verify.transports.codec import CanCodec, SerialCodec, SerialStream
 
@@ -34,78 +36,37 @@ def design(cfg):
 
 
 def inputs(n, seed=0):
-    """In-range synthetic readings of every axis (float32), (n, 12)."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) * 1e-3
-    cols = []
-    for a in range(2):
-        i = 4.0 * np.sin(2 * np.pi * (3 + a) * t)
-        cols += [i + 0.03 * rng.standard_normal(n), 1.1 * i, i + 0.5 * np.sin(2 * np.pi * 40 * t),
-                 3.0 * np.sin(2 * np.pi * 1.5 * t + a), 0.05 * np.sin(2 * np.pi * 1.5 * t + a + 0.2),
-                 0.0063 * np.sin(2 * np.pi * 1.5 * t + a)]
-    return np.column_stack(cols).astype(np.float32)
+    """Fault-free readings of a simulated sine, both axes moving (float32), (n, 12):
+    the FDI stays healthy, so a record's check lets it through."""
+    log = simulate(None, experiment="sine", seed=seed, duration=n * 1e-3, progress=False, axes=("pitch", "yaw"))
+    return np.ascontiguousarray(reference.firmware_inputs(fly_safe_design(load_config()), log)[:n], np.float32)
 
 
 def switched_reference(design, x, schedule):
     """float32 run of ``design`` whose residual coefficients of each axis switch
-    to ``(term_b, res_a)`` from the schedule's sample on: ``schedule`` =
-    [(sample, axis index, term_b, res_a)]. Same order of operations as the C
-    (the start-up trims after the sections, as in the C)."""
-    valid, held = reference._validated(design, x, np.float32)
-    sig = reference._signals(design, held, np.float32)
-    n = x.shape[0]
-    cols = []
-    for ai, ax in enumerate(design.axes):
-        secs = [s for b in ax.banks for s in b.sections]
-        tables = [(0, np.concatenate([s.float32()[0] for s in secs]), np.array([s.float32()[1] for s in secs]))]
-        tables += sorted((k, tb, ta) for k, a, tb, ta in schedule if a == ai)
-        t0 = 0
-        for i, s in enumerate(secs):
-            xs = [sig[(ax.name, r)] for r in ax.chain.routes[s.name]]
-            nt = len(xs)
-            acc = np.empty(n, np.float32)
-            a_of = np.empty((n, 2), np.float32)
-            for j, (k, tb, ta) in enumerate(tables):
-                end = tables[j + 1][0] if j + 1 < len(tables) else n
-                acc[k:end] = reference._fir_f32(tb[t0:t0 + nt], xs, s.order)[k:end]
-                a_of[k:end] = ta[i]
-            t0 += nt
-            y = np.empty(n, np.float32)
-            y1 = y2 = np.float32(0)
-            for m in range(n):  # feedback taps up to the section's order, as the C
-                r = acc[m] + a_of[m, 0] * y1 if s.order >= 1 else acc[m]
-                r = r + a_of[m, 1] * y2 if s.order >= 2 else r
-                y[m], y2, y1 = r, y1, r
-            cols.append(y)
-    res, window = reference.trim_residuals(design, np.column_stack(cols), valid,
-                                           reference.trim_limits(design, np.float32))   # start-up trims
-    return res, reference._status(design, res, valid, np.column_stack([sig[k] for k in design.signals]), window)
+    to ``(term_b, res_a)`` from the schedule's sample on (reference.run_float32_switched)."""
+    return reference.run_float32_switched(design, x, schedule)
 
 
-def updates_and_schedule(design, cfg):
+def updates(cfg):
     """Three records: axis 0 at sample 400, axis 1 at 700, a destabilising one for
     axis 0 at 900 (a negative stiffness: refused as implausible before the pole
-    test could, axis 0 keeps the sample-400 coefficients)."""
-    prog = design.axes[0].update
+    test could; axis 0's check of the sample-400 record goes on)."""
     v0 = {n: v * (1.15 if n in ("k_s", "R_m", "J_e") else 1.0) for n, v in cfg.axes["pitch"].items()}
     v1 = {n: v * (0.8 if n in ("d_s", "L_m", "b_e") else 1.0) for n, v in cfg.axes["yaw"].items()}
-    bad = dict(v0, k_s=-v0["k_s"])
-    upd = {400: [(0, v0)], 700: [(1, v1)], 900: [(0, bad)]}
-    sched = []
-    for k, recs in upd.items():
-        for a, v in recs:
-            tb, ta, verdict = coefficients.float32_table(prog, v)
-            if verdict == coefficients.OK:
-                sched.append((k, a, tb, ta))
-    return upd, sched
+    return {400: [(0, v0)], 700: [(1, v1)], 900: [(0, dict(v0, k_s=-v0["k_s"]))]}
+
+
+#: samples of the interleaved runs: axis 0's check ends, axis 1's is still in probation
+N_RUN = 3600
 
 
 def test_node_applies_updates_atomically_between_steps(design, cfg):
     from sim_harness.verify.transports.node import NodeLibrary
     node = NodeLibrary(SPEC)
     codec = SerialCodec(SPEC)
-    x = inputs(1200)
-    upd, sched = updates_and_schedule(design, cfg)
+    x = inputs(N_RUN)
+    upd = updates(cfg)
     auth = Authenticator(load_key(), SPEC.mac_bytes)
     node.synchronise(auth)          # power-on: secured frames wait for a resynchronisation
     seq, results = 0, []
@@ -121,13 +82,16 @@ def test_node_applies_updates_atomically_between_steps(design, cfg):
             results.append(update.RESULTS[struct.unpack("<HI", f.payload)[1]])
         res[k], status[k] = node.step(x[k])
     assert results == ["applied", "applied", "implausible"]
-    want_res, want_status = switched_reference(design, x, sched)
+    want_res, want_status, checked = checked_run(design, x, upd)
+    ref_n, _, _ = update.check_windows(design)
+    assert [(c.outcome, c.swap) for c in checked] == [("passed", 400 + ref_n), (None, 700 + ref_n), (None, None)]
     assert res.tobytes() == want_res.tobytes()
     assert np.array_equal(status, want_status)
-    # the switch is visible: the run without updates differs from sample 400 on (pitch), 700 (yaw)
+    # the switch is visible: the run without updates differs from the swaps on, and not before
     plain, _ = switched_reference(design, x, [])
-    assert np.array_equal(res[:400], plain[:400]) and not np.array_equal(res[400:700, :5], plain[400:700, :5])
-    assert np.array_equal(res[:700, 5:], plain[:700, 5:]) and not np.array_equal(res[700:, 5:], plain[700:, 5:])
+    p0, p1 = 400 + ref_n, 700 + ref_n
+    assert np.array_equal(res[:p0, :5], plain[:p0, :5]) and not np.array_equal(res[p0:, :5], plain[p0:, :5])
+    assert np.array_equal(res[:p1, 5:], plain[:p1, 5:]) and not np.array_equal(res[p1:, 5:], plain[p1:, 5:])
 
 
 def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
@@ -136,8 +100,7 @@ def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
     node = NodeLibrary(SPEC)
     can = CanCodec(SPEC, generated_files()[f"{SPEC.name}.dbc"])
     codec = SerialCodec(SPEC)
-    values = {n: v * 1.1 for n, v in cfg.axes["yaw"].items()}
-    values["eta"] = min(values["eta"], 1.0)
+    values = {n: v * (1.1 if n in ("k_s", "R_m", "b_e") else 1.0) for n, v in cfg.axes["yaw"].items()}
     words = update.record_words(1, values)
     auth = Authenticator(load_key(), SPEC.mac_bytes)
     node.synchronise(auth)
@@ -148,7 +111,9 @@ def test_can_parameter_frames_update_and_bad_crc_is_dropped(design, cfg):
     for i, w in enumerate(words):
         (fid, data), = can.parameter_frames(True, i, w, lambda _, i=i: i, auth)
         assert node.can_frame(fid, data) == []
-    node.step(np.zeros(12, np.float32))     # the update takes effect at this step
+    ref_n, _, _ = update.check_windows(design)
+    for _ in range(ref_n + 1):              # the reference window (the FDI quiet on zeros), then the swap's step
+        node.step(np.zeros(12, np.float32))
 
     def read(index):
         (_st, f), = SerialStream(codec).feed(node.serial_bytes(codec.secured("parameter", read.seq,
@@ -171,18 +136,20 @@ def _serial_check(target, design, cfg):
         link.reset()
         rng = np.random.default_rng(2)
         term_b, res_a, _ = update.table_layout(design)
+        ref_n, _, _ = update.check_windows(design)
+        limits = design.settings.update_limits
         for axis in (0, 1):
             name = design.axes[axis].name
-            values = {n: v * math.exp(rng.uniform(-0.4, 0.4)) for n, v in cfg.axes[name].items()}
+            values = {n: v * (1 + rng.uniform(*limits[n])) for n, v in cfg.axes[name].items()}   # plausible
             values["eta"] = min(values["eta"], 1.0)
             assert link.update_parameters(axis, values) == "applied"
             link.register(0xFFFF)            # unknown index: counted, and a step boundary is not needed to read
             tb, ta, _ = coefficients.float32_table(design.axes[axis].update, values)
             words = [link.register(0x8000 + axis * 0x800 + j) for j in range(term_b, res_a + ta.size)]
             before = np.array(words, np.uint32)
-            # not in force before a step: the active table is still the old one
+            # not in force before the reference window's steps: the active table is still the old one
             assert before.tobytes() != np.concatenate([tb.ravel(), ta.ravel()]).tobytes()
-            link._await(link.write("sample", link.codec.sample_payload(np.zeros(12, np.float32))), "output")
+            link.run(np.zeros((ref_n + 1, 12), np.float32), reset=False)
             words = [link.register(0x8000 + axis * 0x800 + j) for j in range(term_b, res_a + ta.size)]
             assert np.array(words, np.uint32).tobytes() == np.concatenate([tb.ravel(), ta.ravel()]).tobytes()
         # refusals, counted separately, old coefficients kept
@@ -207,12 +174,12 @@ def _serial_check(target, design, cfg):
         assert counts == dict.fromkeys(update.RESULTS, 0) | {"crc": 1, "version": 1, "nonfinite": 1, "rollback": 1,
                                                              "implausible": 2}
         # interleaved with steps: residuals and status bit-identical to the switched Python run
-        x = inputs(1200, seed=1)
-        upd, sched = updates_and_schedule(design, cfg)
+        x = inputs(N_RUN, seed=1)
+        upd = updates(cfg)
         run = link.run(x, updates=upd)
         assert run.received.all()
         assert [r for _, r in link.update_results] == ["applied", "applied", "implausible"]
-        want_res, want_status = switched_reference(design, x, sched)
+        want_res, want_status, _ = checked_run(design, x, upd)
         assert run.residuals.tobytes() == want_res.tobytes()
         assert np.array_equal(run.status, want_status)
         assert run.device["rx_crc"] == 0 and run.harness["rx_unknown"] == 0

@@ -10,13 +10,20 @@ import zlib
 
 from codegen.c.common import environment
 from codegen.config import AXIS_PARAMETERS
+from codegen.config.fdi import UPDATE_CHECK_DEFAULTS
 from codegen.discrete.coefficients import FLT_MAX, POLE_RADIUS
 
 # --- the parameter record (frames) ---------------------------------------------
 
 RECORD_VERSION = 2
 RESULTS = ("applied", "crc", "version", "incomplete", "nonfinite", "unstable", "index", "rollback", "implausible",
-           "cleared")
+           "cleared", "busy", "withheld", "rolled_back")
+#: phases of the check after an update (register REG_CHECK + axis, bits 0-3)
+CHECK_PHASES = ("idle", "reference", "probation")
+#: outcomes of the last check of an axis (bits 4-7)
+CHECK_OUTCOMES = ("none", "passed", "withheld", "alarm", "level")
+#: register of an axis's check state: + axis
+REG_CHECK = 0x4800
 #: words of a parameter record: head, revision, each parameter as two words, CRC
 RECORD_WORDS = 3 + 2 * len(AXIS_PARAMETERS)
 #: revisions a record may carry: above 0 (every axis starts at 0), at most 2^32 - 1
@@ -61,19 +68,32 @@ def record_words(axis, values, names=tuple(AXIS_PARAMETERS), version=RECORD_VERS
 
 
 def parameter_limits(parameters, relative=None):
-    """[(name, lo, hi)] a record's parameter must lie in: design value d x (1 -+ r)
-    (r from ``relative`` {name: r}, default 0.5; |d| for a negative d), lo > 0
-    for :data:`POSITIVE` (the smallest positive double), hi <= 1 for eta."""
+    """[(name, lo, hi)] a record's parameter must lie in: identified value d
+    times (1 + a) .. (1 + b), (a, b) from ``relative`` {name: (a, b) or r (=
+    (-r, r))}, default +-0.5 (|d| for a negative d); lo > 0 for
+    :data:`POSITIVE` (the smallest positive double), hi <= 1 for eta."""
     out = []
     for name, d in parameters:
         r = (relative or {}).get(name, DEFAULT_RELATIVE)
-        lo, hi = d - r * abs(d), d + r * abs(d)
+        a, b = (-r, r) if isinstance(r, (int, float)) else r
+        lo, hi = d + a * abs(d), d + b * abs(d)
         if name in POSITIVE:
             lo = max(lo, math.ulp(0.0))
         if name in AT_MOST_ONE:
             hi = min(hi, 1.0)
         out.append((name, float(lo), float(hi)))
     return out
+
+
+def check_windows(design):
+    """(reference, probation) samples and, per axis, the counter level of each
+    residual (``floor(level x persistence)``): the post-update check of
+    ``[fdi.update_check]`` (docs/update.md), as the node runs it."""
+    chk = getattr(design.settings, "update_check", UPDATE_CHECK_DEFAULTS)
+    rate = 1.0 / design.sample_time
+    levels = [[int(math.floor(chk["level"] * lim.persistence)) for b in ax.banks for lim in b.limits]
+              for ax in design.axes]
+    return int(round(chk["reference_s"] * rate)), int(round(chk["probation_s"] * rate)), levels
 
 
 def plausible(limits, values):
@@ -156,7 +176,10 @@ def render(design, ctx):
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
                             for n in prog.inputs],
                results=RESULTS, record_version=RECORD_VERSION, record_words=3 + 2 * len(prog.inputs),
-               reg_clear_revision=f"0x{REG_CLEAR_REVISION:04X}u",
+               reg_clear_revision=f"0x{REG_CLEAR_REVISION:04X}u", reg_check=f"0x{REG_CHECK:04X}u",
+               check_phases=CHECK_PHASES, check_outcomes=CHECK_OUTCOMES,
+               check=dict(zip(("reference", "probation", "levels"), check_windows(design)),
+                          level=getattr(design.settings, "update_check", UPDATE_CHECK_DEFAULTS)["level"]),
                limits=[{"name": ax.name, "NAME": c_ax["NAME"],
                         "lo": [_c_value(n, lo) for n, lo, _ in lim], "hi": [_c_value(n, hi) for n, _, hi in lim]}
                        for ax, c_ax in zip(design.axes, ctx["axes"])

@@ -23,8 +23,11 @@ DISCRETIZATION_METHODS = ("tustin", "zoh")
 MAX_PERSISTENCE = 65535
 #: the keys of ``[fdi]``
 FDI_KEYS = ("analog_inputs", "align_prefilters", "discretization", "inhibit_samples", "isolation_hold_samples",
-            "input_range", "residuals", "update_limits", "sensor_dynamics", "quiet_fraction",
+            "input_range", "residuals", "update_limits", "update_check", "sensor_dynamics", "quiet_fraction",
             "input_maps")
+#: ``[fdi.update_check]`` when the configuration leaves it out: a 1 s reference
+#: window, a 2 s probation, a counter level of 0.75 (docs/update.md)
+UPDATE_CHECK_DEFAULTS = {"reference_s": 1.0, "probation_s": 2.0, "level": 0.75}
 #: most terms of one input map (they fit a derived signal's five coefficient slots)
 MAX_MAP_TERMS = 5
 #: highest power of a reading in an input map term
@@ -202,8 +205,11 @@ class FDISettings:
     input_range: dict  # raw input -> (lo, hi), SI
     residuals: dict  # residual name -> ResidualLimits
     isolation_hold: int = 0  # samples a fired pattern must hold before "isolated" (0: at once)
-    # parameter -> relative half-range r of a parameter record: design x (1 +- r)
+    # parameter -> (lo, hi), the range of a parameter record relative to the identified value d:
+    # d (1 + lo) .. d (1 + hi) (docs/update.md)
     update_limits: dict = field(default_factory=dict)
+    # the node's check after an update: reference_s, probation_s (s), level (of a persistence)
+    update_check: dict = field(default_factory=lambda: dict(UPDATE_CHECK_DEFAULTS))
     # raw reading -> (lag s, delay s) of a sensor that lags (signal_chain: sensor dynamics)
     sensor_dynamics: dict = field(default_factory=dict)
     # q of the quiet test: "isolated" also needs every residual outside may_k quiet (0: no test)
@@ -225,7 +231,8 @@ class FDISettings:
                "inhibit_samples": self.inhibit_samples,
                "input_range": {k: list(v) for k, v in self.input_range.items()},
                "residuals": {k: v.as_list() for k, v in self.residuals.items()},
-               "update_limits": dict(self.update_limits)}
+               "update_limits": {k: list(v) for k, v in self.update_limits.items()},
+               "update_check": dict(self.update_check)}
         if self.isolation_hold:
             out["isolation_hold_samples"] = self.isolation_hold
         if self.sensor_dynamics:
@@ -276,6 +283,7 @@ def parse_fdi(fdi, where, rate_hz=None, inhibit_required=True):
                            _input_ranges(fdi.get("input_range") or {}, f"{where}.input_range"),
                            _residuals(fdi.get("residuals") or {}, f"{where}.residuals"), hold,
                            _update_limits(fdi.get("update_limits", {}), f"{where}.update_limits"),
+                           _update_check(fdi.get("update_check", {}), f"{where}.update_check"),
                            _sensor_dynamics(fdi.get("sensor_dynamics", {}), f"{where}.sensor_dynamics"), quiet,
                            _input_maps(fdi.get("input_maps", {}), f"{where}.input_maps"))
     if rate_hz is not None:
@@ -494,11 +502,42 @@ def _signal_name(value, where):
 
 
 def _update_limits(tab, where):
-    """``[fdi.update_limits]``: ``relative`` (default 0.5) and per-parameter
-    overrides, each > 0: a parameter record's value must lie within design x (1 +- r)."""
-    _table_of(tab, where, "(relative = 0.5, or a parameter = its range)")
+    """``[fdi.update_limits]``: per parameter its range relative to the identified
+    value, ``[lo, hi]`` (-1 <= lo < 0 < hi: d (1 + lo) .. d (1 + hi)) or ``r``
+    (= [-r, r], r > 0); ``relative``: the r of the parameters not named (0.5)."""
+    _table_of(tab, where, "(relative = 0.5, or a parameter = [lo, hi] or r)")
     unknown = sorted(set(tab) - set(AXIS_PARAMETERS) - {"relative"})
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {unknown}; 'relative' or parameters {sorted(AXIS_PARAMETERS)}")
     rel = finite_positive(tab.get("relative", 0.5), f"{where}.relative")
-    return {n: finite_positive(tab.get(n, rel), f"{where}.{n}") for n in AXIS_PARAMETERS}
+    out = {}
+    for n in AXIS_PARAMETERS:
+        v = tab.get(n, rel)
+        if isinstance(v, list):
+            if len(v) != 2:
+                raise ConfigError(f"{where}.{n}: {v!r}; expected [lo, hi] relative to the identified value")
+            lo, hi = (finite_number(x, f"{where}.{n}") for x in v)
+            if not (-1.0 <= lo < 0.0 < hi):
+                raise ConfigError(f"{where}.{n}: [{lo}, {hi}]; needs -1 <= lo < 0 < hi (relative to the "
+                                  "identified value, which must lie inside)")
+            out[n] = (lo, hi)
+        else:
+            r = finite_positive(v, f"{where}.{n}")
+            out[n] = (-r, r)
+    return out
+
+
+def _update_check(tab, where):
+    """``[fdi.update_check]``: ``reference_s``, ``probation_s`` (s, the node's
+    windows before and after the coefficients change) and ``level`` (0 < level
+    < 1: a persistence counter above level x its persistence is too close to
+    firing); each defaults to :data:`UPDATE_CHECK_DEFAULTS`."""
+    _table_of(tab, where, "(reference_s, probation_s, level)")
+    known_keys(tab, tuple(UPDATE_CHECK_DEFAULTS), where)
+    out = {k: finite_positive(tab.get(k, d), f"{where}.{k}") for k, d in UPDATE_CHECK_DEFAULTS.items()}
+    if out["level"] >= 1.0:
+        raise ConfigError(f"{where}.level: {out['level']} must be below 1 (1: the counter fires)")
+    for k in ("reference_s", "probation_s"):
+        if out[k] > 60.0:
+            raise ConfigError(f"{where}.{k}: {out[k]} s; at most 60 s (the node counts the window in samples)")
+    return out

@@ -6,7 +6,11 @@
  * inputs and exit through semihosting (instruction counting, benchmarks);
  * with -DM7_BENCH_UPDATES=M also M coefficient updates (bench_update.py); with
  * -DM7_BENCH_MACS=M one secured CAN parameter payload signed, then M MAC checks
- * of it (the first taken, the rest stale: each computes the whole MAC; bench_auth.py). */
+ * of it (the first taken, the rest stale: each computes the whole MAC; bench_auth.py);
+ * with -DM7_BENCH_CHECKS=M M calls of the post-update check after a step
+ * (fdi_fly_safe_update_check, bench_update.py), M7_BENCH_CHECK_MODE 0: no check
+ * running, 1: axis 0 in its reference window, 2: both axes in probation, 3: a
+ * reference window ending (the swap) at every call. */
 #include "tvcfdi_node.h"
 #include "uart.h"
 
@@ -18,6 +22,12 @@ typedef char lanes_fit_the_uarts[(TF_MAX_LANES <= UART_LANES) ? 1 : -1];
 static volatile uint32_t bench_steps = (uint32_t)(M7_BENCH);
 #ifdef M7_BENCH_UPDATES
 static volatile uint32_t bench_updates = (uint32_t)(M7_BENCH_UPDATES);
+#endif
+#ifdef M7_BENCH_CHECKS
+static volatile uint32_t bench_checks = (uint32_t)(M7_BENCH_CHECKS);
+#ifndef M7_BENCH_CHECK_MODE
+#define M7_BENCH_CHECK_MODE 0
+#endif
 #endif
 #ifdef M7_BENCH_MACS
 static volatile uint32_t bench_macs = (uint32_t)(M7_BENCH_MACS);
@@ -54,6 +64,25 @@ int main(void)
             fdi_fly_safe_params_t p = fdi_fly_safe_default_params[n % TF_N_AXES];
             p.k_s *= 1.0 + 0.001 * (double)(n % 7u);
             bench_sink += fdi_fly_safe_update_apply(&node.update, n % TF_N_AXES, &p);
+        }
+#endif
+#ifdef M7_BENCH_CHECKS
+        for (k = 0u; k < TF_N_AXES; ++k) {          /* the windows never end within the bench (modes 1, 2) */
+            if (((M7_BENCH_CHECK_MODE == 1) && (k == 0u)) || (M7_BENCH_CHECK_MODE == 2)) {
+                node.update.check[k].phase = (M7_BENCH_CHECK_MODE == 1) ? FDI_FLY_SAFE_CHECK_REFERENCE
+                                                                        : FDI_FLY_SAFE_CHECK_PROBATION;
+                node.update.check[k].left = 0xFFFFFFFFu;
+                node.update.checking++;
+            }
+        }
+        for (n = 0u; n < bench_checks; ++n) {
+            if (M7_BENCH_CHECK_MODE == 3) {         /* axis 0: the last sample of its reference window */
+                node.update.check[0].phase = FDI_FLY_SAFE_CHECK_REFERENCE;
+                node.update.check[0].left = 1u;
+                node.update.checking = 1u;
+            }
+            fdi_fly_safe_update_check(&node.update, &node.fdi, status);
+            bench_sink += node.update.pending;
         }
 #endif
 #ifdef M7_BENCH_MACS

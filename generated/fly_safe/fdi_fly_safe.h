@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8
+ *   65489985efbbed4caaeab2287b07a21da5cef278d034a8107f540651b13df3fb
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8"
+#define FDI_FLY_SAFE_DIGEST "65489985efbbed4caaeab2287b07a21da5cef278d034a8107f540651b13df3fb"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */

@@ -42,6 +42,8 @@ void tf_node_step(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL], float res
 #else
     /* a validated parameter update takes effect here, between two steps */
     fdi_fly_safe_step_with(&node->fdi, fdi_fly_safe_update_begin_step(&node->update), raw, res, status);
+    /* after the step, outside it: the check of a new record's coefficients (docs/update.md) */
+    fdi_fly_safe_update_check(&node->update, &node->fdi, status);
 #endif
     node->steps++;
     node->stats.count[TF_STAT_SAMPLES]++;

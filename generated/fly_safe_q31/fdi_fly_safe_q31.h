@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8
+ *   65489985efbbed4caaeab2287b07a21da5cef278d034a8107f540651b13df3fb
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8"
+#define FDI_FLY_SAFE_Q31_DIGEST "65489985efbbed4caaeab2287b07a21da5cef278d034a8107f540651b13df3fb"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */

@@ -287,9 +287,10 @@ def trim_residuals(design, residuals, valid, trims, rounding="nearest"):
     return out, window
 
 
-def _persistence(over, inhibited, N, strong=None, step=1):
+def _persistence(over, inhibited, N, strong=None, step=1, counts=None):
     """Up/down persistence counter of one residual -> (fired flags, counter > 0);
-    a sample ``strong`` (over the fast count's level) steps it up by ``step``."""
+    a sample ``strong`` (over the fast count's level) steps it up by ``step``;
+    ``counts``: an integer array that receives the counter after each sample."""
     fired = np.zeros(over.size, bool)
     counting = np.zeros(over.size, bool)
     up = np.where(strong, step, 1).tolist() if strong is not None else [1] * over.size
@@ -305,6 +306,8 @@ def _persistence(over, inhibited, N, strong=None, step=1):
             f = f and c > 0
         fired[k] = f
         counting[k] = c > 0
+        if counts is not None:
+            counts[k] = c
     return fired, counting
 
 
@@ -324,7 +327,7 @@ def noise_levels(design):
             for ax in design.axes for b in ax.banks for lim in b.limits]
 
 
-def status_words(design, residuals, valid, thresholds, levels=None, window=None):
+def status_words(design, residuals, valid, thresholds, levels=None, window=None, counters=False):
     """Status words (n, n_banks total) of residual columns against ``thresholds``
     (one per residual column, a scalar or an ``(n,)`` array of adaptive
     thresholds, in the residuals' own type: float32 for the float
@@ -342,8 +345,11 @@ def status_words(design, residuals, valid, thresholds, levels=None, window=None)
     "isolated" pattern with a loud residual in its doubt mask
     (:meth:`~codegen.discrete.evaluation.DecisionLogic.doubt_mask`) reads
     "detected", and restarts the hold count like a change of pattern.
-    ``window``: the start-up trim windows (:func:`trim_residuals`), inhibited too."""
+    ``window``: the start-up trim windows (:func:`trim_residuals`), inhibited too.
+    ``counters``: also return the persistence counters after each sample,
+    ``(n, n_residuals)`` uint16 (the C's ``count[]``)."""
     q = design.settings.quiet_fraction
+    counts = np.zeros(residuals.shape, np.uint16) if counters else None
     levels = noise_levels(design) if levels is None else levels
     inhibited_res = residual_inhibited(design, valid)
     if window is not None:
@@ -371,7 +377,8 @@ def status_words(design, residuals, valid, thresholds, levels=None, window=None)
                     v = noise_statistic(r, inh, lim.noise.shift, levels[rcol])
                     over |= v > levels[rcol]
                     noisy = v > noise_quiet_level(levels[rcol])
-                fired, counting = _persistence(over, inh, lim.persistence, strong, step)
+                fired, counting = _persistence(over, inh, lim.persistence, strong, step,
+                                               None if counts is None else counts[:, rcol])
                 fired_mask |= fired.astype(np.int64) << i
                 inh_mask |= inh.astype(np.int64) << i
                 if q:
@@ -398,7 +405,7 @@ def status_words(design, residuals, valid, thresholds, levels=None, window=None)
             multi = np.where(inh_mask != 0, 0, multiple[fired_mask])
             words.append(pack_status(state, fault, fired_mask, invalid_mask, inh_mask, multi))
         col += nraw
-    return np.column_stack(words)
+    return (np.column_stack(words), counts) if counters else np.column_stack(words)
 
 
 def threshold_traces(design, signals, dtype=np.float32):
@@ -457,8 +464,9 @@ def _adaptive_input(design, ad, axis, signals, col, dtype):
     return x
 
 
-def _status(design, residuals, valid, signals=None, window=None):
-    return status_words(design, residuals, valid, threshold_traces(design, signals), window=window)
+def _status(design, residuals, valid, signals=None, window=None, counters=False):
+    return status_words(design, residuals, valid, threshold_traces(design, signals), window=window,
+                        counters=counters)
 
 
 def run_float32(design, inputs, status=True):
@@ -468,6 +476,45 @@ def run_float32(design, inputs, status=True):
     res, window = trim_residuals(design, _residuals(design, sig, np.float32), valid, trim_limits(design, np.float32))
     signals = np.column_stack([sig[k] for k in design.signals])
     return ReferenceRun(res, _status(design, res, valid, signals, window) if status else None, signals)
+
+
+def run_float32_switched(design, inputs, schedule, counters=False):
+    """:func:`run_float32` whose residual coefficients of an axis switch to
+    ``(term_b, res_a)`` (float32, the update's table: term rows, section rows)
+    from a sample on: ``schedule`` = [(sample, axis index, term_b, res_a)], the
+    table in force from that sample's step (the C's begin_step) on. Same
+    operations as the C (the start-up trims after the sections). Returns
+    (residuals, status) and, with ``counters``, the persistence counters."""
+    x = np.asarray(inputs, np.float32)
+    valid, held = _validated(design, x, np.float32)
+    sig = _signals(design, held, np.float32)
+    n = x.shape[0]
+    cols = []
+    for ai, ax in enumerate(design.axes):
+        secs = [s for b in ax.banks for s in b.sections]
+        tables = [(0, np.concatenate([s.float32()[0] for s in secs]), np.array([s.float32()[1] for s in secs]))]
+        tables += sorted(((k, tb, ta) for k, a, tb, ta in schedule if a == ai), key=lambda t: t[0])
+        t0 = 0
+        for i, s in enumerate(secs):
+            xs = [sig[(ax.name, r)] for r in ax.chain.routes[s.name]]
+            nt = len(xs)
+            acc = np.empty(n, np.float32)
+            a_of = np.empty((n, 2), np.float32)
+            for j, (k, tb, ta) in enumerate(tables):
+                end = tables[j + 1][0] if j + 1 < len(tables) else n
+                acc[k:end] = _fir_f32(np.asarray(tb, np.float32)[t0:t0 + nt], xs, s.order)[k:end]
+                a_of[k:end] = np.asarray(ta, np.float32)[i]
+            t0 += nt
+            y = np.empty(n, np.float32)
+            y1 = y2 = np.float32(0)
+            for m in range(n):  # feedback taps up to the section's order, as the C
+                r = acc[m] + a_of[m, 0] * y1 if s.order >= 1 else acc[m]
+                r = r + a_of[m, 1] * y2 if s.order >= 2 else r
+                y[m], y2, y1 = r, y1, r
+            cols.append(y)
+    res, window = trim_residuals(design, np.column_stack(cols), valid, trim_limits(design, np.float32))
+    out = _status(design, res, valid, np.column_stack([sig[k] for k in design.signals]), window, counters)
+    return (res, *out) if counters else (res, out)
 
 
 def run_float64(design, inputs):

@@ -119,17 +119,21 @@ def tty_program(model="fdi", config=None, fdi_dir=FDI_DIR, cc="gcc", key_file=No
 
 
 def m7_elf(model="fdi", config=None, fdi_dir=FDI_DIR, bench_steps=None, bench_updates=None, bench_macs=None,
-           key_file=None):
+           key_file=None, bench_checks=None, bench_check_mode=0):
     """``tvcfdi_m7.elf`` for ``qemu-system-arm -M mps2-an500``; ``bench_steps``:
     the benchmark build (N steps on synthetic inputs, then semihosting exit);
     ``bench_updates``: with it, also M coefficient updates (benchmarks/bench_update.py);
-    ``bench_macs``: also M MAC checks of a secured parameter frame (benchmarks/bench_auth.py)."""
+    ``bench_macs``: also M MAC checks of a secured parameter frame (benchmarks/bench_auth.py);
+    ``bench_checks``: also M calls of the post-update check in ``bench_check_mode``
+    (firmware/m7/main.c; benchmarks/bench_update.py)."""
     srcs = _sources(model, config, fdi_dir, key_file)
     m7 = FIRMWARE / "m7"
     own = [m7 / "startup.c", m7 / "uart.c", m7 / "main.c"]
     bench = [f"-DM7_BENCH={int(bench_steps)}"] if bench_steps is not None else []
     bench += [f"-DM7_BENCH_UPDATES={int(bench_updates)}"] if bench_updates is not None else []
     bench += [f"-DM7_BENCH_MACS={int(bench_macs)}"] if bench_macs is not None else []
+    bench += ([f"-DM7_BENCH_CHECKS={int(bench_checks)}", f"-DM7_BENCH_CHECK_MODE={int(bench_check_mode)}"]
+              if bench_checks is not None else [])
     return _cached("tvcfdi_m7.elf", srcs, own + [m7 / "uart.h", m7 / "link.ld"], lambda d, out: [
         "arm-none-eabi-gcc", *M7, *_defs(model), KEY_DEFINE, *bench, "-I", str(d), "-I", str(m7), *M7_LINK,
         "-Wl,-Map," + str(out) + ".map", "-o", str(out), *_c_files(srcs, d), *map(str, own), "-lm"])

@@ -447,10 +447,12 @@ class SerialTransport:
         for _ in range(self.lanes):
             self.write("echo")
 
-    def run(self, inputs, updates=None):
+    def run(self, inputs, updates=None, reset=True):
         """``updates``: {sample index: [(axis, parameter values)]}, parameter
-        records sent just before that sample (in force from it on, if accepted);
-        their results are in ``self.update_results`` [(sample, result)].
+        records sent just before that sample (checked by the device, then in
+        force, docs/update.md); their results are in ``self.update_results``
+        [(sample, result)]. ``reset`` False: go on from the device's state (no
+        reset frame; the frame counters then include what came before).
         ``self.lane_stats``: the harness's counters per lane (the run's
         ``harness`` sums them); the run's ``device_lanes``: the device's."""
         s = self.spec
@@ -471,7 +473,8 @@ class SerialTransport:
         for recs in updates.values():
             for axis, values in recs:
                 record_words(axis, values, revision=self.revision)
-        self.reset()
+        if reset:
+            self.reset()
         self.update_results, commits = [], {}
         streams = [SerialStream(self.codec) for _ in self.sers]
         seqs = [SequenceCheck(16, self.codec.spec.sequence_window, self.codec.spec.resync_frames)
