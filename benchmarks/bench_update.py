@@ -24,8 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from codegen.c.float32 import FLAGS
-from sim_harness.verify.transports.build import FDI_DIR, m7_elf
+from codegen.c.build_rules import FLAGS
+from sim_harness.verify.transports.node_build import FDI_DIR, m7_elf
 
 HOST_BENCH = r"""
 #define _POSIX_C_SOURCE 199309L

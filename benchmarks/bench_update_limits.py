@@ -45,7 +45,7 @@ from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status
 from sim_harness.sim.faults import load_scenario  # noqa: E402
 from sim_harness.sim.simulator import simulate  # noqa: E402
 from sim_harness.verify.reference import firmware_inputs  # noqa: E402
-from sim_harness.verify.transports.build import FDI_DIR  # noqa: E402
+from sim_harness.verify.transports.node_build import FDI_DIR  # noqa: E402
 from tvcfdi.campaign.metrics import bank_views, evaluate_run  # noqa: E402
 
 #: relative moves tried, smallest first

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from codegen.c import update
-from codegen.c.frames import render
+from codegen.c.frame_layer import render
 from codegen.config import load_config
 from sim_harness.verify.transports.auth import Authenticator, check_freshness, load_key
 from sim_harness.verify.transports.codec import CanCodec, SerialCodec, SerialStream
@@ -73,7 +73,7 @@ def store(tmp_path):
 
 @pytest.fixture(scope="module")
 def lib_path():
-    from sim_harness.verify.transports.build import host_library
+    from sim_harness.verify.transports.node_build import host_library
     return host_library("fdi")
 
 
@@ -352,7 +352,7 @@ def test_teensy_sketch_keeps_the_state_in_its_eeprom(tmp_path):
     library: the power-cycle replay of a captured record is refused, the
     revision comes back."""
     from sim_harness.verify.transports.auth import key_header
-    from sim_harness.verify.transports.build import FDI_DIR, FRAMES_DIR
+    from sim_harness.verify.transports.node_build import FDI_DIR, FRAMES_DIR
     stubs = ROOT / "tests" / "stubs"
     (tmp_path / "tvcfdi_key.h").write_text(key_header(KEY))
     objs = []

@@ -11,7 +11,7 @@ import sys
 from tvcfdi.simulate import seed_type
 from sim_harness.verify.device import DeviceError
 from sim_harness.verify.transports.auth import COUNTER_MAX, check_freshness
-from sim_harness.verify.transports.build import BuildError
+from sim_harness.verify.transports.node_build import BuildError
 from sim_harness.verify.transports.links import TransportError, run_secured_frames
 from sim_harness.verify.transports.verify import verify
 
@@ -43,7 +43,7 @@ def add_arguments(parser):
                              "leaves no room for the run")
 
 
-def run(args):
+def cmd_verify(args):
     """Exit 0 if equivalent, 1 if not or if the link/device fails (bad options: ValueError, exit 2)."""
     options = {}
     if args.transport != "direct":      # before anything is simulated or sent; the transport checks its lanes again

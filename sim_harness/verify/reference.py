@@ -168,8 +168,9 @@ def partner_reading(design, axis, m, sig, scaled):
     others = [a.name for a in design.axes if a.name != axis]
     if not m.cross or not others:
         return np.zeros_like(sig[(axis, m.reading)])
-    vals = [scaled(k, sig[(others[0], r)]) for k, (r, _) in enumerate(m.partner)]
-    return _delayed(vals[0] if len(vals) == 1 else median3(*vals), 1)
+    # each reading one sample earlier, then scaled: the gain of the sample's own table (a run-time update)
+    vals = [scaled(k, _delayed(sig[(others[0], r)], 1)) for k, (r, _) in enumerate(m.partner)]
+    return vals[0] if len(vals) == 1 else median3(*vals)
 
 
 def median3(a, b, c):
@@ -177,19 +178,23 @@ def median3(a, b, c):
     return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
 
 
-def input_map(m, x, o, dtype):
+def input_map(m, x, o, dtype, coefs=None):
     """:class:`~codegen.discrete.signal_chain.InputMap` ``m`` of reading ``x``
-    with partner ``o``, in the C's order (float32: each product and sum rounded)."""
+    with partner ``o``, in the C's order (float32: each product and sum rounded);
+    ``coefs``: per term a coefficient or a per-sample array (a run-time update)."""
     x, o = np.asarray(x, dtype), np.asarray(o, dtype)
-    coefs = m.coefficients32() if dtype is np.float32 else np.array([c for c, _, _ in m.terms], float)
+    if coefs is None:
+        coefs = m.coefficients32() if dtype is np.float32 else np.array([c for c, _, _ in m.terms], float)
     y = x.copy()
     for c, (_, p, q) in zip(coefs, m.terms):
-        y = y + dtype(c) * power_product(x, o, p, q)
+        y = y + np.asarray(c, dtype) * power_product(x, o, p, q)
     return y
 
 
-def _signals(design, held, dtype):
-    """Every chain signal of every axis: {(axis, signal): array}."""
+def _signals(design, held, dtype, maps=None):
+    """Every chain signal of every axis: {(axis, signal): array}; ``maps``
+    {(axis, map signal): (coefficients, partner gains)}, per term / partner
+    reading a value or a per-sample array, instead of the design's."""
     sig, col = {}, 0
     for ax in design.axes:
         for name in ax.chain.raw_inputs:
@@ -202,9 +207,11 @@ def _signals(design, held, dtype):
             levels = ax.chain.levels()
             for d in (levels[lev] if lev < len(levels) else ()):
                 if d.role == "map":
-                    gains = [dtype(g) for _, g in d.section.partner]
-                    o = partner_reading(design, ax.name, d.section, sig, lambda k, x: gains[k] * x)
-                    sig[(ax.name, d.name)] = input_map(d.section, sig[(ax.name, d.source)], o, dtype)
+                    coefs, gains = (maps or {}).get((ax.name, d.name), (None, None))
+                    gains = [dtype(g) for _, g in d.section.partner] if gains is None else gains
+                    o = partner_reading(design, ax.name, d.section, sig,
+                                        lambda k, x, gains=gains: np.asarray(gains[k], dtype) * x)
+                    sig[(ax.name, d.name)] = input_map(d.section, sig[(ax.name, d.source)], o, dtype, coefs)
                     continue
                 items.append((d.section, [sig[(ax.name, d.source)]]))
                 keys.append((ax.name, d.name))
@@ -478,22 +485,47 @@ def run_float32(design, inputs, status=True):
     return ReferenceRun(res, _status(design, res, valid, signals, window) if status else None, signals)
 
 
+def _switched_maps(design, n, schedule):
+    """The ``maps`` of :func:`_signals` for a schedule: an input map's terms follow
+    its own axis's table (extras ``map:<reading>:<j>``), its partner gains the
+    other axis's (``partner:<reading>:<k>``: gains of that axis's readings)."""
+    maps = {}
+    for ai, ax in enumerate(design.axes):
+        for d in ax.chain.derived:
+            if d.role != "map":
+                continue
+            coefs = [np.full(n, c, np.float32) for c in d.section.coefficients32()]
+            gains = [np.full(n, np.float32(g), np.float32) for _, g in d.section.partner]
+            for k, a, extras in sorted(((e[0], e[1], e[4]) for e in schedule if len(e) > 4), key=lambda e: e[0]):
+                for name, v in extras.items():
+                    kind, reading, j = name.split(":")
+                    if reading != d.source:
+                        continue
+                    if kind == "map" and a == ai:
+                        coefs[int(j)][k:] = np.float32(v)
+                    elif kind == "partner" and a != ai:
+                        gains[int(j)][k:] = np.float32(v)
+            maps[(ax.name, d.name)] = (coefs, gains)
+    return maps
+
+
 def run_float32_switched(design, inputs, schedule, counters=False):
-    """:func:`run_float32` whose residual coefficients of an axis switch to
-    ``(term_b, res_a)`` (float32, the update's table: term rows, section rows)
-    from a sample on: ``schedule`` = [(sample, axis index, term_b, res_a)], the
-    table in force from that sample's step (the C's begin_step) on. Same
-    operations as the C (the start-up trims after the sections). Returns
-    (residuals, status) and, with ``counters``, the persistence counters."""
+    """:func:`run_float32` whose coefficients of an axis switch from a sample on:
+    ``schedule`` = [(sample, axis index, term_b, res_a[, extras])], the update's
+    float32 table (term rows, section rows; ``extras`` {name: value} its
+    input-map terms and partner gains, :func:`codegen.discrete.coefficients.execute_extras`)
+    in force from that sample's step (the C's begin_step) on. Same operations
+    as the C (the start-up trims after the sections). Returns (residuals,
+    status) and, with ``counters``, the persistence counters."""
     x = np.asarray(inputs, np.float32)
-    valid, held = _validated(design, x, np.float32)
-    sig = _signals(design, held, np.float32)
     n = x.shape[0]
+    valid, held = _validated(design, x, np.float32)
+    sig = _signals(design, held, np.float32, _switched_maps(design, n, schedule))
     cols = []
     for ai, ax in enumerate(design.axes):
         secs = [s for b in ax.banks for s in b.sections]
         tables = [(0, np.concatenate([s.float32()[0] for s in secs]), np.array([s.float32()[1] for s in secs]))]
-        tables += sorted(((k, tb, ta) for k, a, tb, ta in schedule if a == ai), key=lambda t: t[0])
+        tables += sorted(((e[0], e[2], e[3]) for e in schedule if e[1] == ai), key=lambda t: t[0])
         t0 = 0
         for i, s in enumerate(secs):
             xs = [sig[(ax.name, r)] for r in ax.chain.routes[s.name]]
