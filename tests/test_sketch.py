@@ -59,7 +59,7 @@ def test_sketch_compiles_and_links_for_cortex_m7(tmp_path, key):
     elf = ts.build(SKETCH, tmp_path, key, target="m7")
     syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True).stdout
     for name in ("setup", "loop", "fdi_fly_safe_step", "tf_node_telemetry", "tf_sdlog_push", "tf_faults_apply",
-                 "tf_auth_check"):
+                 "tf_auth_check", "tf_persist_load", "tf_persist_store"):     # the node's EEPROM store
         assert f" {name}" in syms or f"{name}v" in syms, name
     head = subprocess.run(["arm-none-eabi-readelf", "-A", str(elf)], capture_output=True, text=True).stdout
     assert "Cortex-M7" in head or "7E-M" in head, head

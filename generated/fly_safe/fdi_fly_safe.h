@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   46bae4245ebeb522fb86506497c9473340484c51bf6e2b085b319789a15b7e7b
+ *   f9a5e172be90b60e6ad9099105b56cc1c6f6862034cef6491e1e75fea377fb95
  *
  * C99, float32 arithmetic on SI inputs, no dynamic memory, no recursion, all
  * loop bounds fixed at generation time (the batch entry point loops n times).
@@ -22,7 +22,7 @@ extern "C" {
 #define FDI_FLY_SAFE_SCHEMA_VERSION 1u
 #define FDI_FLY_SAFE_SAMPLE_TIME_S 0.00100000005f
 #define FDI_FLY_SAFE_SAMPLE_RATE_HZ 1000.0f
-#define FDI_FLY_SAFE_DIGEST "46bae4245ebeb522fb86506497c9473340484c51bf6e2b085b319789a15b7e7b"
+#define FDI_FLY_SAFE_DIGEST "f9a5e172be90b60e6ad9099105b56cc1c6f6862034cef6491e1e75fea377fb95"
 
 #define FDI_FLY_SAFE_N_AXES 2u
 #define FDI_FLY_SAFE_N_RAW 6u        /* raw readings per axis */
