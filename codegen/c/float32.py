@@ -17,6 +17,8 @@ from codegen.c.common import environment
 from codegen.c.update import render as render_update
 from codegen.config.fdi import SharedAdaptive
 from codegen.discrete.evaluation import ISOLATED, NOISE_CLIP, STATE_NAMES, noise_level, pack_status, quiet_q31
+from codegen.discrete.provenance import (check_comment, derived_filters, derived_notes, monomial_text, parameter_lines,
+                                         residual_notes, tustin_text)
 from codegen.discrete.signal_chain import power_product, signal_descriptions
 
 def c_float(value):
@@ -76,9 +78,10 @@ def _map_context(d, chain):
         return None
     crossed = [x for x in chain.derived if x.role == "map" and x.section.cross]
     terms = d.section.terms
-    text = [" ".join(f"{v}^{k}" if k > 1 else v for v, k in (("x", p), ("o", q)) if k) for _, p, q in terms]
+    text = [monomial_text(p, q) for _, p, q in terms]
     return {"monomials": monomials(terms, lambda a, b: f"({a} * {b})"),
             "cross": d.section.cross, "partner": crossed.index(d) if d.section.cross else None,
+            "partner_id": f"PARTNER_{c_identifier(d.name).upper()}" if d.section.cross else None,
             "text": " + ".join(f"c{k} {t}" for k, t in enumerate(text))}
 
 
@@ -91,9 +94,11 @@ def _partners(design, derived, sig_id):
         for k, ax in enumerate(design.axes):
             m = next(x.section for x in ax.chain.derived if x.name == d["name"])
             axes.append({"index": k, "other": 1 - k, "name": ax.name,
+                         "id": f"AXIS_{c_identifier(ax.name).upper()}",
+                         "other_id": f"AXIS_{c_identifier(design.axes[1 - k].name).upper()}",
                          "readings": [{"gain": c_float(g), "gain_text": "%.9g" % g, "name": r,
                                        "sig_id": sig_id[ax.chain.index(r)]} for r, g in m.partner]})
-        out.append(dict(d, axes=axes, median=len(axes[0]["readings"]) == 3))
+        out.append(dict(d, axes=axes, median=len(axes[0]["readings"]) == 3, partner_id=d["map"]["partner_id"]))
     return out
 
 
@@ -137,7 +142,9 @@ def _check_identifiers(design):
     and ``y1``, or ``a b`` and ``a_b``, would define one macro twice)."""
     ax = design.axes[0]
     groups = {"axis": [a.name for a in design.axes], "reading or signal": list(ax.chain.signals),
-              "residual": [s.name for b in ax.banks for s in b.sections], "bank": [b.name for b in ax.banks]}
+              "residual": [s.name for b in ax.banks for s in b.sections], "bank": [b.name for b in ax.banks],
+              "residual term": [f"{s.name} {sig}" for b in ax.banks for s in b.sections
+                                for sig in ax.chain.routes[s.name]]}
     groups.update({f"fault of bank {b.name}": list(b.logic.faults) for b in ax.banks})
     for what, names in groups.items():
         seen = {}
@@ -226,8 +233,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
     n_raw = len(chain.raw_inputs)
     derived = [{"src": chain.index(d.source), "sig": n_raw + j, "name": d.name, "source": d.source,
                 "order": 0 if d.role == "map" else _order(d.section), "src_id": sig_id[chain.index(d.source)],
-                "sig_id": sig_id[n_raw + j],
-                "map": _map_context(d, chain)}
+                "sig_id": sig_id[n_raw + j], "id": f"DER_{signals[n_raw + j]['NAME']}",
+                "role": d.role, "map": _map_context(d, chain)}
                for j, d in enumerate(chain.derived)]
     terms, residuals, banks, bank_res = [], [], [], [0]
     max_faults = max(len(b.logic.faults) for b in ax0.banks)
@@ -237,8 +244,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         for sec, dep, order, unit, lim in zip(b.sections, b.depends, b.orders, b.units or ("",) * len(b.sections),
                                               b.limits):
             route = chain.routes[sec.name]
-            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig, "sig_id": sig_id[chain.index(sig)]}
-                    for k, sig in enumerate(route)]
+            mine = [{"index": len(terms) + k, "sig": chain.index(sig), "signal": sig, "sig_id": sig_id[chain.index(sig)],
+                     "input": x, "id": f"TERM_{c_identifier(sec.name).upper()}_{c_identifier(sig).upper()}"}
+                    for k, (sig, x) in enumerate(zip(route, sec.inputs))]
             terms.extend(mine)
             residuals.append({"NAME": c_identifier(sec.name).upper(), "name": sec.name, "bank": b.name,
                               "order": order, "feedback": _order(sec), "depends": dep,
@@ -248,7 +256,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                               "depends_ids": [raw[j]["id"] for j in range(n_raw) if dep >> j & 1],
                               "adaptive": _adaptive_note(lim.adaptive, chain),
                               "fast": lim.fast.as_dict() if lim.fast is not None else None,
-                              "noise": ({"arg": c_float(2.0 ** -lim.noise.shift), "shift": lim.noise.shift}
+                              "bit_id": f"BIT_{c_identifier(sec.name).upper()}",
+                              "noise": ({"arg": c_float(2.0 ** -lim.noise.shift), "shift": lim.noise.shift,
+                                         "weight_text": f"2^-{lim.noise.shift}"}
                                         if lim.noise is not None else None),
                               "trim": (dict(lim.trim.as_dict(), shift=lim.trim.shift)
                                        if lim.trim is not None else None)})
@@ -271,9 +281,11 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         for b in ax.banks:
             for sec, lim, unit in zip(b.sections, b.limits, b.units or ("",) * len(b.sections)):
                 b32, a32 = sec.float32()
+                notes, den_note = residual_notes(sec)
                 for k, sig in enumerate(ax.chain.routes[sec.name]):
-                    a_terms.append({"coef": [c_float(v) for v in b32[k]], "residual": sec.name, "signal": sig})
-                a_res.append({"name": sec.name, "a": [c_float(v) for v in a32]})
+                    a_terms.append({"coef": [c_float(v) for v in b32[k]], "residual": sec.name, "signal": sig,
+                                    "note": notes[k]})
+                a_res.append({"name": sec.name, "a": [c_float(v) for v in a32], "note": den_note})
                 thr.append(c_float(lim.threshold))
                 per.append(f"{lim.persistence}u")
                 adapt.append([c_float(v) for v in _adapt_row(lim.adaptive, design.sample_time)])
@@ -281,15 +293,20 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                 nnote.append(noise_note(lim.noise, unit))
                 trim.append(c_float(lim.trim.limit if lim.trim is not None else 0.0))
         der = []
-        for d in ax.chain.derived:
+        for d, note in zip(ax.chain.derived, derived_notes(ax.chain)):
             if d.role == "map":
                 coefs = list(d.section.coefficients32()) + [0.0] * (5 - len(d.section.terms))
             else:
                 b32, a32 = d.section.float32()
                 coefs = list(b32[0]) + list(a32)
-            der.append({"name": f"{d.name} = {d.role}({d.source})", "coef": [c_float(v) for v in coefs]})
+            der.append({"name": f"{d.name} = {d.role}({d.source})", "coef": [c_float(v) for v in coefs],
+                        "note": note})
         name = c_identifier(ax.name)
-        axes.append({"name": name, "NAME": name.upper(),
+        axes.append({"name": name, "NAME": name.upper(), "label": ax.name,
+                     "filters": [check_comment(f"{label}(s) = {text}") for label, text in derived_filters(ax.chain)],
+                     "parameters": parameter_lines(
+                         [s.symbolic for b in ax.banks for s in b.sections]
+                         + [getattr(d.section, "symbolic", None) for d in ax.chain.derived]),
                      "range_lo": [c_float(lo) for lo, _ in ax.input_range],
                      "range_hi": [c_float(hi) for _, hi in ax.input_range],
                      "derived": der, "terms": a_terms, "residuals": a_res, "thresholds": thr,
@@ -298,6 +315,12 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
                      "trim_limit_note": [r["unit"] for r in residuals],
                      "step_indent": " " * len(f"void {prefix}_{name}_step(")})
     rate = design.sample_rate_hz
+    filters = []        # the derived signals' filters, once for the axes that share them
+    for a in axes:
+        if filters and filters[-1]["lines"] == a["filters"]:
+            filters[-1]["axes"].append(a["label"])
+        elif a["filters"]:
+            filters.append({"axes": [a["label"]], "lines": a["filters"]})
     return {
         "prefix": prefix, "PREFIX": PREFIX, "name": design.name, "config_file": config_file, "tool": tool,
         "schema": design.schema_version, "digest": design.digest,
@@ -306,6 +329,8 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "period_us": int(round(design.sample_time * 1e6)),
         "period_text": "%.6g ms" % (design.sample_time * 1e3),
         "inhibit": design.settings.inhibit_samples,
+        "tustin_k": None if design.tustin_k is None else repr(float(design.tustin_k)),
+        "tustin_text": tustin_text(design.sample_time, design.settings.prewarp_hz),
         "isolation_hold": design.settings.isolation_hold,
         "quiet": design.settings.quiet_fraction > 0, "quiet_fraction": c_float(design.settings.quiet_fraction),
         "quiet_q31": quiet_q31(design.settings.quiet_fraction),
@@ -314,9 +339,9 @@ def context(design, config_file="configs/fly_safe.toml", units=None, tool="gener
         "adaptive_rate": any(r["adaptive"] and r["adaptive"]["rate"] for r in residuals),
         "adaptive_share": any(r["adaptive"] and r["adaptive"]["share"] for r in residuals),
         "fast": any(r["fast"] for r in residuals),
-        "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP,
+        "noise": any(r["noise"] for r in residuals), "noise_clip": NOISE_CLIP, "noise_field": "noise_weight",
         "trim": any(r["trim"] for r in residuals),
-        "axes": axes, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
+        "axes": axes, "filters": filters, "raw_inputs": raw, "signals": signals, "derived": derived, "terms": terms,
         "maps": [d for d in derived if d["map"]], "partners": _partners(design, derived, sig_id),
         "residuals": residuals, "banks": banks, "bank_res": bank_res,
         "max_faults": max_faults, "max_patterns": max_patterns, "flags": FLAGS,

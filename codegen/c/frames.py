@@ -11,7 +11,8 @@ import jinja2
 
 from codegen.config import ConfigError
 from codegen.config.frames import (CAN_COMMANDS, CAN_HEADER, CAN_KINDS, CAN_SECURED_DATA, CAN_SECURED_KINDS,
-                                   CAN_WORD_KINDS, CRC_VARIANTS, SERIAL_SECURED_TYPES, STAT_NAMES)
+                                   CAN_WORD_KINDS, CRC_VARIANTS, SERIAL_CRC, SERIAL_HEADER, SERIAL_SECURED_TYPES,
+                                   STAT_NAMES)
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates" / "frames"
 
@@ -70,6 +71,7 @@ def context(spec, fdi_prefix=None):
         "crc8": c8, "crc16": c16, "crc8_table": _crc_table(8, c8["poly"]),
         "crc16_table": _crc_table(16, c16["poly"]), "fdi_prefix": fdi_prefix,
         "types": spec.serial_types, "can_header": CAN_HEADER, "can_commands": CAN_COMMANDS,
+        "serial_header": SERIAL_HEADER, "serial_crc": SERIAL_CRC,
         "can_kinds": CAN_KINDS,
         "max_can_out": max(spec.n_axes * len(spec.output_values), len(STAT_NAMES)),
         "word_kinds": CAN_WORD_KINDS, "secured_kinds": CAN_SECURED_KINDS, "secured_types": SERIAL_SECURED_TYPES,

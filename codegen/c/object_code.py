@@ -95,3 +95,35 @@ def compare_sources(before, after, work, targets=("host", "m7"), include_before=
         same = objs[0].read_bytes() == objs[1].read_bytes()
         rows.append((target, same, [] if same else differing_sections(*objs)))
     return rows
+
+
+def without_comments(text):
+    """C source ``text`` with every comment replaced by one space (as the
+    compiler's translation phase 3 does) and the layout normalised: runs of
+    blanks collapsed, lines stripped, empty lines dropped. String and
+    character literals are kept as they are; line breaks are kept (they end
+    preprocessor directives)."""
+    out, i, n = [], 0, len(text)
+    while i < n:
+        ch = text[i]
+        if text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            if end < 0:
+                raise ObjectCodeError("unterminated comment")
+            out.append(" ")
+            i = end + 2
+        elif text.startswith("//", i):
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+            out.append(" ")
+        elif ch in "\"'":
+            j = i + 1
+            while j < n and text[j] != ch:
+                j += 2 if text[j] == "\\" else 1
+            out.append(text[i:j + 1])
+            i = j + 1
+        else:
+            out.append(ch)
+            i += 1
+    lines = (" ".join(line.split()) for line in "".join(out).splitlines())
+    return "\n".join(line for line in lines if line) + "\n"

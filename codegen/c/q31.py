@@ -37,6 +37,7 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
     base = context(design, config_file, units, tool)
     prefix = base["prefix"] + "_q31"
     ctx = dict(base, prefix=prefix, PREFIX=prefix.upper(), sample_t="int32_t", inline_kernels=False,
+               noise_field="noise_shift",
                rounding=fixed.settings.rounding,
                round_nearest=int(fixed.settings.rounding == "nearest"),
                step_indent=" " * len(f"void {prefix}_step("), batch_indent=" " * len(f"void {prefix}_batch("),
@@ -55,7 +56,8 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
                        for p in base["partners"]]
     ctx["residuals"] = [dict(r, ext=int(q.kernel == "32x64"), scale=c_scale(q.scale),
                              adapt_ext=int(isinstance(u, QSection) and u.kernel == "32x64"),
-                             noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u"))
+                             noise=r["noise"] and dict(r["noise"], arg=f"{r['noise']['shift']}u",
+                                                       weight_text=f"shift {r['noise']['shift']}"))
                         for r, q, u in zip(base["residuals"], ax0.residuals, ax0.adaptive)]
     ctx["banks"] = [dict(b, residuals=ctx["residuals"][b["first"]:b["first"] + b["size"]]) for b in base["banks"]]
     axes = []
@@ -65,20 +67,22 @@ def render_fixed(fixed, config_file="configs/fly_safe.toml", units=None, report=
         for q in fax.residuals:
             for row, sig in zip(q.b, ax.chain.routes[q.name]):
                 terms.append({"coef": list(row), "residual": q.name, "signal": sig,
-                              "real": real_values(row, q.postshift, q.scale / sig_scale[sig])})
+                              "real": real_values(row, q.postshift, q.scale / sig_scale[sig]),
+                              "note": a["terms"][len(terms)]["note"]})
         axes.append(dict(a, step_indent=" " * len(f"void {prefix}_{ax.name}_step("), range_lo=[i.lo_code[k] for i in fixed.inputs], range_hi=[i.hi_code[k] for i in fixed.inputs],
                          derived=[{"name": f"{d.name} = {d.role}({d.source})", "b": list(q.b[0]), "a": list(q.a),
                                    "post": q.postshift,
                                    "b_real": ("input-map term mantissas k 2^(31-post), fixedpoint.q31_map"
                                               if q.kind == "map" else
                                               real_values(q.b[0], q.postshift, q.scale / sig_scale[d.source])),
-                                   "a_real": "" if q.kind == "map" else real_values(q.a, q.postshift)}
-                                  for d, q in zip(ax.chain.derived, fax.derived)],
+                                   "a_real": "" if q.kind == "map" else real_values(q.a, q.postshift),
+                                   "note": fd["note"]}
+                                  for d, q, fd in zip(ax.chain.derived, fax.derived, a["derived"])],
                          terms=terms,
                          residuals=[{"name": q.name, "a": list(q.a), "post": q.postshift,
                                      "a_real": real_values(q.a, q.postshift),
-                                     "threshold_real": "%.9g" % (t * q.scale)}
-                                    for q, t in zip(fax.residuals, fax.thresholds)],
+                                     "threshold_real": "%.9g" % (t * q.scale), "note": fr["note"]}
+                                    for q, t, fr in zip(fax.residuals, fax.thresholds, a["residuals"])],
                          range_lo_real=["%.9g" % (i.lo_code[k] * i.lsb) for i in fixed.inputs],
                          range_hi_real=["%.9g" % (i.hi_code[k] * i.lsb) for i in fixed.inputs],
                          thresholds=list(fax.thresholds),

@@ -11,6 +11,7 @@ import zlib
 from codegen.c.common import environment
 from codegen.config import AXIS_PARAMETERS
 from codegen.discrete.coefficients import FLT_MAX, POLE_RADIUS
+from codegen.discrete.provenance import residual_notes
 
 # --- the parameter record (frames) ---------------------------------------------
 
@@ -59,24 +60,35 @@ def plausible(limits, values):
 
 # --- C emission ---------------------------------------------------------------------
 
+#: C names of the Tustin constants the update program multiplies by (the others keep their literal)
+TUSTIN_MACROS = {"K": "TUSTIN_K", "K^2": "TUSTIN_K2"}
+
+
 def _c_operand(v):
     if isinstance(v, float):
         if not math.isfinite(v):
             raise ValueError(f"non-finite constant {v!r} in the update program")
+        if getattr(v, "symbol", None) in TUSTIN_MACROS:
+            return TUSTIN_MACROS[v.symbol]
         return f"({v.hex()})" if v < 0 or (v == 0 and math.copysign(1.0, v) < 0) else v.hex()
     return v if v.startswith("t") and v[1:].isdigit() else f"p->{v}"
 
 
 def _decimals(values):
     """``"; 2000.0, 0.5"``: the decimal (shortest round-trip) form of every
-    float among ``values``, for the comment beside their hex literals; "" if none."""
-    floats = [repr(v) for v in values if isinstance(v, float)]
+    float among ``values`` written as a literal, for the comment beside their
+    hex literals (a constant folded from K also by its symbol: ``-8000000.0 =
+    -2 K^2``); "" if none."""
+    floats = [float.__repr__(v) + (f" = {v.symbol}" if getattr(v, "symbol", None) else "")
+              for v in values if isinstance(v, float) and getattr(v, "symbol", None) not in TUSTIN_MACROS]
     return f"; {', '.join(floats)}" if floats else ""
 
 
-def _c_lines(program, res_ids):
+def _c_lines(program, res_ids, term_ids, notes):
     """The program's C lines: ``ops`` (one double operation each) and ``outs``
-    (the b and a tables; ``res_ids``: the header's index macro of each residual)."""
+    (the b and a tables; ``res_ids``, ``term_ids``: the header's index macro of
+    each residual and term; ``notes``: per residual its terms' and its
+    denominator's provenance comments)."""
     ops = []
     for dest, op, a, b in program.ops:
         rhs = f"-{_c_operand(a)}" if op == "neg" else f"{_c_operand(a)} {op} {_c_operand(b)}"
@@ -84,13 +96,27 @@ def _c_lines(program, res_ids):
         ops.append(f"const double {dest} = {rhs};" + (f"  /* {note[2:]} */" if note else ""))
     outs, t = [], 0
     for i, (name, ins, bs, a, _) in enumerate(program.sections):
-        for sig, row in zip(ins, bs):
-            outs.append(" ".join(f"b[{t}][{m}] = {_c_operand(v)};" for m, v in enumerate(row))
-                        + f"  /* {name}: {sig}{_decimals(row)} */")
+        term_notes, den_note = notes[i]
+        for sig, row, note in zip(ins, bs, term_notes):
+            outs.append(" ".join(f"b[{term_ids[t]}][{m}] = {_c_operand(v)};" for m, v in enumerate(row))
+                        + f"  /* {note}{_decimals(row)} */")
             t += 1
         outs.append(" ".join(f"a[{res_ids[i]}][{m}] = {_c_operand(v)};" for m, v in enumerate(a))
-                    + f"  /* {name}{_decimals(a)} */")
+                    + f"  /* {den_note}{_decimals(a)} */")
     return ops, outs
+
+
+def tustin_macros(program, derivation):
+    """``[{name, hex, dec, what}]`` of the Tustin constants the program's
+    operations name (:data:`TUSTIN_MACROS`); ``derivation``: how K follows
+    from the sample time (:func:`codegen.discrete.provenance.tustin_text`)."""
+    used = {v.symbol for _, _, a, b in program.ops for v in (a, b) if getattr(v, "symbol", None) in TUSTIN_MACROS}
+    used |= {v.symbol for s in program.sections for row in (*s[2], s[3]) for v in row
+             if getattr(v, "symbol", None) in TUSTIN_MACROS}
+    K = program.K
+    rows = [("K", K, f"1/s, {derivation}:"), ("K^2", K * K, "K * K =")]
+    return [{"name": TUSTIN_MACROS[sym], "hex": float(value).hex(), "dec": repr(float(value)), "what": what}
+            for sym, value, what in rows if sym in used]
 
 
 def _c_value(name, value):
@@ -126,7 +152,14 @@ def render(design, ctx):
         names = [s.name for b in ax.banks for s in b.sections]
         if names != [s[0] for s in prog.sections]:
             raise ValueError(f"axis {ax.name}: residuals {names} differ from the update program's")
-    ops, outs = _c_lines(prog, [f"{ctx['PREFIX']}_{r['id']}" for r in ctx["residuals"]])
+    P = ctx["PREFIX"]
+    sections = [s for b in design.axes[0].banks for s in b.sections]
+    notes = []
+    for sec in sections:
+        terms, den = residual_notes(sec)
+        notes.append(([f"{sec.name}: {x}: {n}" for x, n in zip(sec.inputs, terms)], f"{sec.name}: {den}"))
+    ops, outs = _c_lines(prog, [f"{P}_{r['id']}" for r in ctx["residuals"]], [f"{P}_{t['id']}" for t in ctx["terms"]],
+                         notes)
     width = max(len(n) for n in prog.inputs)
     term_b, res_a, words = table_layout(design)
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
@@ -140,7 +173,7 @@ def render(design, ctx):
                table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs,
                n_terms=prog.n_terms, n_res=len(prog.sections),
                constants=[f"{n} = {v!r}" for n, v in prog.constants],
-               K_text=repr(prog.K), radius_text=repr(POLE_RADIUS),
+               K_text=repr(prog.K), tustin_macros=tustin_macros(prog, ctx["tustin_text"]), radius_text=repr(POLE_RADIUS),
                radius=POLE_RADIUS.hex(), radius2=(POLE_RADIUS * POLE_RADIUS).hex(),
                radius_dec=repr(POLE_RADIUS), radius2_dec=repr(POLE_RADIUS * POLE_RADIUS),
                defaults=[{"name": ax.name, "NAME": c_ax["NAME"],

@@ -71,13 +71,56 @@ class UpdateProgram:
         return sum(len(s[1]) for s in self.sections)
 
 
+class TustinConstant(float):
+    """A double constant of the Tustin map with its symbolic form (``K``,
+    ``K^2``, ``-2 K^2``): the same double, named in the rendered C
+    (:mod:`codegen.c.update`). ``K^j`` carry it, and so do the constants
+    folded from them."""
+
+    __slots__ = ("symbol",)
+
+    def __new__(cls, value, symbol):
+        obj = super().__new__(cls, value)
+        obj.symbol = symbol
+        return obj
+
+    def __reduce__(self):
+        return (TustinConstant, (float(self), self.symbol))
+
+    def __repr__(self):
+        return float.__repr__(self)
+
+
+def _symbol(v):
+    """The symbolic form of a constant operand: its symbol, or its number."""
+    if isinstance(v, TustinConstant):
+        return v.symbol
+    return repr(int(v)) if float(v).is_integer() else repr(float(v))
+
+
+def _folded(op, a, b, value):
+    """``value`` = ``a op b`` of two constants, named when one of them is a
+    :class:`TustinConstant` (``1 * K^2`` -> ``K^2``, ``K^2 * 2`` -> ``2 K^2``)."""
+    if not any(isinstance(v, TustinConstant) for v in (a, b)):
+        return value
+    if op == "neg":
+        sym = _symbol(a)
+        return TustinConstant(value, sym[1:] if sym.startswith("-") else f"-{sym}")
+    if op == "*":
+        named, other = (a, b) if isinstance(a, TustinConstant) else (b, a)
+        factor = _symbol(other)
+        sym = named.symbol if factor == "1" else (f"-{named.symbol}" if factor == "-1" else f"{factor} {named.symbol}")
+        return TustinConstant(value, sym)
+    return TustinConstant(value, f"({_symbol(a)}) {op} ({_symbol(b)})")
+
+
 class _Builder:
     def __init__(self):
         self.ops, self.n, self.seen = [], 0, {}
 
     def op(self, op, a, b=None):
         if isinstance(a, float) and (b is None or isinstance(b, float)):
-            return _apply(op, a, b)
+            return _folded(op, a, b, _apply(op, a, b))
         if op == "*" and b == 1.0:
             return a
         if op == "*" and a == 1.0 and isinstance(a, float):
@@ -189,9 +232,7 @@ def axis_program(filters, K):
         names[sym] = b.lower(e, names)
     values = [b.lower(e, names) for e in reduced]
     Kd = float(K)
-    kpow = [1.0]
-    for _ in range(2):
-        kpow.append(kpow[-1] * Kd)
+    kpow = [1.0, TustinConstant(Kd, "K"), TustinConstant(Kd * Kd, "K^2")]
     sections, pos = [], 0
     for name, ins, nden, nnum in layout:
         den, pos = values[pos:pos + nden], pos + nden

@@ -80,6 +80,7 @@ class FirmwareDesign:
     digest: str
     schema_version: int = SCHEMA_VERSION
     description: str = field(default="", repr=False)  # canonical JSON text, SHA-256 = digest
+    tustin_k: float = None  # the residuals' Tustin constant K (1/s), None for ZOH (the C names it)
 
     @property
     def raw_inputs(self):
@@ -174,7 +175,8 @@ def design_firmware(config, banks, settings=None, raw_inputs=()):
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
     text = canonical_json(config, banks, design)
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
-                          hashlib.sha256(text.encode()).hexdigest(), description=text)
+                          hashlib.sha256(text.encode()).hexdigest(), description=text,
+                          tustin_k=float(K) if settings.method == "tustin" else None)
 
 
 def _input_maps(settings, axes, path):

@@ -31,6 +31,7 @@ import numpy as np
 import sympy as sp
 
 from codegen.config.fdi import DISCRETIZATION_METHODS
+from codegen.discrete.provenance import lag_source, lowpass_source, residual_source, transfer_source
 
 METHODS = DISCRETIZATION_METHODS
 MAX_ORDER = 2
@@ -160,7 +161,9 @@ class Section:
     ``inputs``: signal names of the terms; ``b``: per input ``(b0, b1, b2)``;
     ``a``: ``(a1, a2)``; ``order``: order of the continuous filter;
     ``continuous``: ``(numerators, denominator)`` float64 descending in s, the
-    filter this section discretises.
+    filter this section discretises; ``symbolic``: that filter in symbols, for
+    the C comments (:class:`codegen.discrete.provenance.FilterSource`, None
+    when not known).
     """
 
     name: str
@@ -169,6 +172,7 @@ class Section:
     a: tuple
     order: int
     continuous: tuple
+    symbolic: object = None
 
     def float32(self):
         """``(b, a)`` rounded to float32: arrays of shape (n_inputs, 3) and (2,)."""
@@ -187,15 +191,16 @@ class Section:
         return np.polyval(b[::-1], zi) / np.polyval(a[::-1], zi)
 
 
-def _section(name, inputs, b, a, order, continuous):
+def _section(name, inputs, b, a, order, continuous, symbolic=None):
     return Section(name, tuple(inputs), tuple(tuple(float(c) for c in row) for row in b),
-                   tuple(float(c) for c in a), int(order), continuous)
+                   tuple(float(c) for c in a), int(order), continuous, symbolic)
 
 
-def discretize_row(name, inputs, numerators, denominator, Ts, method="tustin", K=None):
+def discretize_row(name, inputs, numerators, denominator, Ts, method="tustin", K=None, symbolic=None):
     """A :class:`Section` for ``r = sum_k num_k(s)/den(s) x_k`` (exact coefficient values).
 
-    ``method``: "tustin" (``K`` from :func:`tustin_constant`, default ``2/T``) or "zoh".
+    ``method``: "tustin" (``K`` from :func:`tustin_constant`, default ``2/T``) or "zoh";
+    ``symbolic``: the filter in symbols (:mod:`codegen.discrete.provenance`).
     """
     if method not in METHODS:
         raise DiscretizationError(f"unknown discretisation method {method!r}; choose one of {list(METHODS)}")
@@ -207,7 +212,7 @@ def discretize_row(name, inputs, numerators, denominator, Ts, method="tustin", K
         b, a = zoh_row(numerators, denominator, Ts)
     cont = (tuple(tuple(float(_exact(c)) for c in strip_leading_zeros(num)) for num in numerators),
             tuple(float(c) for c in den))
-    return _section(name, inputs, b, a, order, cont)
+    return _section(name, inputs, b, a, order, cont, symbolic)
 
 
 def parameter_values(model):
@@ -221,7 +226,8 @@ def discretize_filter(filt, Ts, method="tustin", K=None):
     keep = [k for k, name in enumerate(filt.inputs) if name in filt.used_inputs]
     nums = [[sp.sympify(c, strict=True).subs(subs) for c in filt.numerators[k]] for k in keep]
     den = [sp.sympify(c, strict=True).subs(subs) for c in filt.denominator]
-    return discretize_row(filt.name, [filt.inputs[k] for k in keep], nums, den, Ts, method, K)
+    return discretize_row(filt.name, [filt.inputs[k] for k in keep], nums, den, Ts, method, K,
+                          residual_source(filt, keep, method))
 
 
 def discretize_tf(name, source, expr, s, subs, Ts, method="tustin", K=None):
@@ -230,7 +236,8 @@ def discretize_tf(name, source, expr, s, subs, Ts, method="tustin", K=None):
     num_p, den_p = sp.Poly(num, s), sp.Poly(den, s)
     lead = den_p.LC()
     return discretize_row(name, [source], [[c / lead for c in num_p.all_coeffs()]],
-                          [c / lead for c in den_p.all_coeffs()], Ts, method, K)
+                          [c / lead for c in den_p.all_coeffs()], Ts, method, K,
+                          transfer_source(expr, s, subs, method))
 
 
 def lowpass_section(name, source, fc_hz, q, Ts):
@@ -239,7 +246,7 @@ def lowpass_section(name, source, fc_hz, q, Ts):
     wc = Fraction(2 * math.pi * float(fc_hz))
     q = Fraction(float(q))
     return discretize_row(name, [source], [[wc * wc]], [1, wc / q, wc * wc], Ts, "tustin",
-                          tustin_constant(Ts, float(wc)))
+                          tustin_constant(Ts, float(wc)), lowpass_source(fc_hz, q))
 
 
 def lag_section(name, source, lag_s, delay_s, Ts, method="tustin", K=None):
@@ -256,7 +263,7 @@ def lag_section(name, source, lag_s, delay_s, Ts, method="tustin", K=None):
         den = den[1:]
     if num[0] == 0:
         num = num[1:]
-    return discretize_row(name, [source], [num], den, Ts, method, K)
+    return discretize_row(name, [source], [num], den, Ts, method, K, lag_source(lag_s, delay_s, method))
 
 
 # --- float32 rounding report ---------------------------------------------------

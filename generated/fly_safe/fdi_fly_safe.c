@@ -42,6 +42,22 @@ static const uint16_t TRIM_SAMPLES[FDI_FLY_SAFE_N_RESIDUALS] = {
     [FDI_FLY_SAFE_RES_R3_MA] = 256u,
     [FDI_FLY_SAFE_RES_R1P_MA] = 256u
 };
+/* The fixed limits of each residual's evaluation (evaluate(), noise_test()):
+ * generation-time constants, the same on every axis (the thresholds and
+ * persistence are in the coefficient table). */
+typedef struct {
+    uint32_t bit;           /* its bit in the bank's fired and inhibited masks (BIT_*) */
+    float    fast_ratio;    /* fast count: a sample with |r| > fast_ratio x threshold (a power of two) ... */
+    uint32_t fast_step;     /* ... counts fast_step towards the persistence (1: no fast count) */
+    float    noise_weight;  /* noise test: 2^-shift, about 2^shift samples (0: no noise test) */
+} residual_limits_t;
+static const residual_limits_t LIMITS[FDI_FLY_SAFE_N_RESIDUALS] = {
+    [FDI_FLY_SAFE_RES_R1_PS] = { .bit = FDI_FLY_SAFE_BIT_R1_PS, .fast_ratio = 2.0f, .fast_step = 4u, .noise_weight = 0.0009765625f },  /* 2^-10: 1024 samples */
+    [FDI_FLY_SAFE_RES_R2_PS] = { .bit = FDI_FLY_SAFE_BIT_R2_PS, .fast_ratio = 2.0f, .fast_step = 4u, .noise_weight = 0.0009765625f },  /* 2^-10: 1024 samples */
+    [FDI_FLY_SAFE_RES_R2_MA] = { .bit = FDI_FLY_SAFE_BIT_R2_MA, .fast_ratio = 2.0f, .fast_step = 4u, .noise_weight = 0.00390625f },  /* 2^-8: 256 samples */
+    [FDI_FLY_SAFE_RES_R3_MA] = { .bit = FDI_FLY_SAFE_BIT_R3_MA, .fast_ratio = 2.0f, .fast_step = 4u, .noise_weight = 0.00390625f },  /* 2^-8: 256 samples */
+    [FDI_FLY_SAFE_RES_R1P_MA] = { .bit = FDI_FLY_SAFE_BIT_R1P_MA, .fast_ratio = 2.0f, .fast_step = 4u, .noise_weight = 0.0f }  /* no noise test */
+};
 /* Decision tables (Table 2): per fault the residuals that must fire and that may fire,
  *   power_stage
  *     i_meas_1 (f2_PS): must {r2_PS}, may {r2_PS}
@@ -111,6 +127,30 @@ static const char *const FAULT_NAMES[FDI_FLY_SAFE_N_BANKS][MAX_FAULTS] = {
 
 /* ---- coefficients ------------------------------------------------------ */
 
+/* Where every coefficient comes from (codegen.discrete.provenance; the comment
+ * beside each row says it for that row). A residual row of the synthesis
+ * (codegen.fdi) is r = sum_x N_x(s)/D_r(s) x, its coefficients closed-form
+ * expressions of the model parameters below (sympy's str).
+ * Its taps follow by Tustin, s = K (1 - w)/(1 + w) with w = z^-1 and
+ * K = FDI_FLY_SAFE_TUSTIN_K: K = 2/T, T = 0.001 s. With n = deg D_r,
+ *   B_x(w) = N_x(s) (1 + w)^n,  A(w) = D_r(s) (1 + w)^n,
+ *   term_b = (B_x,0, B_x,1, B_x,2) / A_0,  res_a = -(A_1, A_2) / A_0   (CMSIS signs),
+ * evaluated as the straight-line double program of codegen.discrete.coefficients
+ * (the on-target update's), then rounded once to float32. A static row (D_r = 1) is
+ * N_x itself.
+ * A derived signal's biquad is the same image of its own filter; "pre-warped at
+ * w_c" is Tustin with its own K_c = w_c/tan(w_c T/2) (the cut-off kept exact).
+ * Filters of the derived signals (pitch, yaw):
+ *   LP(s) = (w_c**2)/(s**2 + (w_c/q)*s + w_c**2), w_c = 2 pi x 50 Hz, q = 0.707107
+ *   D_beta(s) = (1 - (t_d/2)*s)/((1 + t_l*s)*(1 + (t_d/2)*s)), t_l = 0.01 s, t_d = 0.01 s
+ * Parameter values at generation (SI), per axis:
+ *   pitch: J_e = 0.85 kg m^2, K_i = 2000.0 V/(A s), K_p = 2.5 V/A, L_a = 0.15 m, L_g = 0.0021 m/rad,
+ *          L_m = 0.001 H, R_m = 0.5 Ohm, b_e = 5.0 N m s/rad, d_s = 1000.0 N s/m,
+ *          k_e = 34.0 N m/rad, k_s = 1000000.0 N/m
+ *   yaw: J_e = 0.8 kg m^2, K_i = 2000.0 V/(A s), K_p = 2.5 V/A, L_a = 0.15 m, L_g = 0.0021 m/rad,
+ *        L_m = 0.001 H, R_m = 0.5 Ohm, b_e = 5.0 N m s/rad, d_s = 1100.0 N s/m,
+ *        k_e = 34.0 N m/rad, k_s = 900000.0 N/m
+ */
 const fdi_fly_safe_coefficients_t fdi_fly_safe_coefficients = {
     .schema_version = FDI_FLY_SAFE_SCHEMA_VERSION,
     .sample_time_s = FDI_FLY_SAFE_SAMPLE_TIME_S,
@@ -134,34 +174,34 @@ const fdi_fly_safe_coefficients_t fdi_fly_safe_coefficients = {
                 [FDI_FLY_SAFE_IN_Y_A] = 0.0399999991f  /* m */
             },
             .derived = {
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* i_meas_1_lp = prefilter(i_meas_1) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* i_meas_2_lp = prefilter(i_meas_2) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* i_ref_lp = prefilter(i_ref) */
-                { -0.138888896f, -0.0138888899f, -0.138888896f, -0.0972222164f, 0.0f },  /* beta_map = map(beta) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* y_a_lp = prefilter(y_a) */
-                { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f },  /* theta_as_beta = sensor_alignment(theta) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* theta_lp = alignment(theta) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* beta_map_lp = alignment(beta_map) */
-                { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f }  /* y_a_lp_as_beta = sensor_alignment(y_a_lp) */
+                [FDI_FLY_SAFE_DER_I_MEAS_1_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(i_meas_1) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_I_MEAS_2_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(i_meas_2) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_I_REF_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(i_ref) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_BETA_MAP] = { -0.138888896f, -0.0138888899f, -0.138888896f, -0.0972222164f, 0.0f },  /* map(beta): c0..c3 of x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3 ([fdi.input_maps]) */
+                [FDI_FLY_SAFE_DER_Y_A_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(y_a) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_THETA_AS_BETA] = { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f },  /* sensor_alignment(theta) = Tustin of D_beta(s) */
+                [FDI_FLY_SAFE_DER_THETA_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* alignment(theta) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_BETA_MAP_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* alignment(beta_map) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA] = { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f }  /* sensor_alignment(y_a_lp) = Tustin of D_beta(s) */
             },
             .term_b = {
-                { 1.0f, -0.333333343f, 0.0f },  /* r1_PS: i_meas_2_lp */
-                { -0.583333313f, -0.333333343f, 0.25f },  /* r1_PS: i_ref_lp */
-                { 1.0f, 0.0f, 0.0f },  /* r2_PS: i_meas_1_lp */
-                { -1.0f, 0.0f, 0.0f },  /* r2_PS: i_meas_2_lp */
-                { -0.000271744299f, -0.000181162861f, 9.05814304e-05f },  /* r2_MA: theta_as_beta */
-                { 1.0f, -1.94244885f, 0.968368411f },  /* r2_MA: beta_map */
-                { -0.00209999993f, 0.0f, 0.0f },  /* r3_MA: theta_lp */
-                { 1.0f, 0.0f, 0.0f },  /* r3_MA: y_a_lp */
-                { 1.0f, -1.94244885f, 0.968368411f },  /* r1p_MA: beta_map_lp */
-                { -0.129402041f, -0.0862680301f, 0.0431340151f }  /* r1p_MA: y_a_lp_as_beta */
+                [FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP] = { 1.0f, -0.333333343f, 0.0f },  /* = Tustin of N_i_meas_2/D_r1_PS, N_i_meas_2 = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP] = { -0.583333313f, -0.333333343f, 0.25f },  /* = Tustin of N_i_ref/D_r1_PS, N_i_ref = -(K_p/L_m)*s - K_i/L_m */
+                [FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP] = { 1.0f, 0.0f, 0.0f },  /* = 1 */
+                [FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP] = { -1.0f, 0.0f, 0.0f },  /* = -1 */
+                [FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA] = { -0.000271744299f, -0.000181162861f, 9.05814304e-05f },  /* = Tustin of N_theta/D_r2_MA, N_theta = -(L_a*L_g*d_s/J_e)*s - L_a*L_g*k_s/J_e */
+                [FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP] = { 1.0f, -1.94244885f, 0.968368411f },  /* = Tustin of N_beta/D_r2_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_TERM_R3_MA_THETA_LP] = { -0.00209999993f, 0.0f, 0.0f },  /* = -L_g */
+                [FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP] = { 1.0f, 0.0f, 0.0f },  /* = 1 */
+                [FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP] = { 1.0f, -1.94244885f, 0.968368411f },  /* = Tustin of N_beta/D_r1p_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA] = { -0.129402041f, -0.0862680301f, 0.0431340151f }  /* = Tustin of N_y_a/D_r1p_MA, N_y_a = -(L_a*d_s/J_e)*s - L_a*k_s/J_e */
             },
             .res_a = {
-                [FDI_FLY_SAFE_RES_R1_PS] = { 0.333333343f, 0.0f },
-                [FDI_FLY_SAFE_RES_R2_PS] = { 0.0f, 0.0f },
-                [FDI_FLY_SAFE_RES_R2_MA] = { 1.94244885f, -0.968368411f },
-                [FDI_FLY_SAFE_RES_R3_MA] = { 0.0f, 0.0f },
-                [FDI_FLY_SAFE_RES_R1P_MA] = { 1.94244885f, -0.968368411f }
+                [FDI_FLY_SAFE_RES_R1_PS] = { 0.333333343f, 0.0f },  /* = Tustin of D_r1_PS = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_RES_R2_PS] = { 0.0f, 0.0f },  /* = 0: D_r2_PS = 1 */
+                [FDI_FLY_SAFE_RES_R2_MA] = { 1.94244885f, -0.968368411f },  /* = Tustin of D_r2_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_RES_R3_MA] = { 0.0f, 0.0f },  /* = 0: D_r3_MA = 1 */
+                [FDI_FLY_SAFE_RES_R1P_MA] = { 1.94244885f, -0.968368411f }  /* = Tustin of D_r1p_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
             },
             .threshold = {
                 [FDI_FLY_SAFE_RES_R1_PS] = 0.289999992f,  /* A */
@@ -217,34 +257,34 @@ const fdi_fly_safe_coefficients_t fdi_fly_safe_coefficients = {
                 [FDI_FLY_SAFE_IN_Y_A] = 0.0399999991f  /* m */
             },
             .derived = {
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* i_meas_1_lp = prefilter(i_meas_1) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* i_meas_2_lp = prefilter(i_meas_2) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* i_ref_lp = prefilter(i_ref) */
-                { -0.138888896f, -0.347222209f, -0.138888896f, -0.0972222164f, 0.0f },  /* beta_map = map(beta) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* y_a_lp = prefilter(y_a) */
-                { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f },  /* theta_as_beta = sensor_alignment(theta) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* theta_lp = alignment(theta) */
-                { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* beta_map_lp = alignment(beta_map) */
-                { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f }  /* y_a_lp_as_beta = sensor_alignment(y_a_lp) */
+                [FDI_FLY_SAFE_DER_I_MEAS_1_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(i_meas_1) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_I_MEAS_2_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(i_meas_2) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_I_REF_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(i_ref) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_BETA_MAP] = { -0.138888896f, -0.347222209f, -0.138888896f, -0.0972222164f, 0.0f },  /* map(beta): c0..c3 of x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3 ([fdi.input_maps]) */
+                [FDI_FLY_SAFE_DER_Y_A_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* prefilter(y_a) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_THETA_AS_BETA] = { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f },  /* sensor_alignment(theta) = Tustin of D_beta(s) */
+                [FDI_FLY_SAFE_DER_THETA_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* alignment(theta) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_BETA_MAP_LP] = { 0.020083366f, 0.0401667319f, 0.020083366f, 1.56101811f, -0.641351521f },  /* alignment(beta_map) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA] = { -0.038961038f, 0.00865800865f, 0.0476190485f, 1.72294366f, -0.740259767f }  /* sensor_alignment(y_a_lp) = Tustin of D_beta(s) */
             },
             .term_b = {
-                { 1.0f, -0.333333343f, 0.0f },  /* r1_PS: i_meas_2_lp */
-                { -0.583333313f, -0.333333343f, 0.25f },  /* r1_PS: i_ref_lp */
-                { 1.0f, 0.0f, 0.0f },  /* r2_PS: i_meas_1_lp */
-                { -1.0f, 0.0f, 0.0f },  /* r2_PS: i_meas_2_lp */
-                { -0.00029773303f, -0.000172877233f, 0.000124855782f },  /* r2_MA: theta_as_beta */
-                { 1.0f, -1.93897891f, 0.963717103f },  /* r2_MA: beta_map */
-                { -0.00209999993f, 0.0f, 0.0f },  /* r3_MA: theta_lp */
-                { 1.0f, 0.0f, 0.0f },  /* r3_MA: y_a_lp */
-                { 1.0f, -1.93897891f, 0.963717103f },  /* r1p_MA: beta_map_lp */
-                { -0.141777635f, -0.0823224932f, 0.059455134f }  /* r1p_MA: y_a_lp_as_beta */
+                [FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP] = { 1.0f, -0.333333343f, 0.0f },  /* = Tustin of N_i_meas_2/D_r1_PS, N_i_meas_2 = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP] = { -0.583333313f, -0.333333343f, 0.25f },  /* = Tustin of N_i_ref/D_r1_PS, N_i_ref = -(K_p/L_m)*s - K_i/L_m */
+                [FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP] = { 1.0f, 0.0f, 0.0f },  /* = 1 */
+                [FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP] = { -1.0f, 0.0f, 0.0f },  /* = -1 */
+                [FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA] = { -0.00029773303f, -0.000172877233f, 0.000124855782f },  /* = Tustin of N_theta/D_r2_MA, N_theta = -(L_a*L_g*d_s/J_e)*s - L_a*L_g*k_s/J_e */
+                [FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP] = { 1.0f, -1.93897891f, 0.963717103f },  /* = Tustin of N_beta/D_r2_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_TERM_R3_MA_THETA_LP] = { -0.00209999993f, 0.0f, 0.0f },  /* = -L_g */
+                [FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP] = { 1.0f, 0.0f, 0.0f },  /* = 1 */
+                [FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP] = { 1.0f, -1.93897891f, 0.963717103f },  /* = Tustin of N_beta/D_r1p_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA] = { -0.141777635f, -0.0823224932f, 0.059455134f }  /* = Tustin of N_y_a/D_r1p_MA, N_y_a = -(L_a*d_s/J_e)*s - L_a*k_s/J_e */
             },
             .res_a = {
-                [FDI_FLY_SAFE_RES_R1_PS] = { 0.333333343f, 0.0f },
-                [FDI_FLY_SAFE_RES_R2_PS] = { 0.0f, 0.0f },
-                [FDI_FLY_SAFE_RES_R2_MA] = { 1.93897891f, -0.963717103f },
-                [FDI_FLY_SAFE_RES_R3_MA] = { 0.0f, 0.0f },
-                [FDI_FLY_SAFE_RES_R1P_MA] = { 1.93897891f, -0.963717103f }
+                [FDI_FLY_SAFE_RES_R1_PS] = { 0.333333343f, 0.0f },  /* = Tustin of D_r1_PS = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_RES_R2_PS] = { 0.0f, 0.0f },  /* = 0: D_r2_PS = 1 */
+                [FDI_FLY_SAFE_RES_R2_MA] = { 1.93897891f, -0.963717103f },  /* = Tustin of D_r2_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_RES_R3_MA] = { 0.0f, 0.0f },  /* = 0: D_r3_MA = 1 */
+                [FDI_FLY_SAFE_RES_R1P_MA] = { 1.93897891f, -0.963717103f }  /* = Tustin of D_r1p_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
             },
             .threshold = {
                 [FDI_FLY_SAFE_RES_R1_PS] = 0.289999992f,  /* A */
@@ -287,6 +327,41 @@ const fdi_fly_safe_coefficients_t fdi_fly_safe_coefficients = {
 
 /* ---- kernels ----------------------------------------------------------- */
 
+/* Kernels, in the order of one axis step (preprocess(), then each bank_*()):
+ *
+ *   take_reading   x[n] = the raw reading if range_lo <= it <= range_hi (NaN, +-Inf fail), else
+ *                  x[n-1] (held) and the reading's inhibit countdown restarts at INHIBIT_SAMPLES;
+ *                  state: sig[IN_j] (= SIG_j), inhibit[IN_j]
+ *   inhibit_tick   inhibit[j] counts down to 0; a reading counting is "inhibited"
+ *   shift          x[n-2] <- x[n-1] <- x[n] of one signal: sig_z2, sig_z1 <- sig_z1, sig
+ *                  (only for a signal whose past a filter reads)
+ *   derived biquad DF1: y[n] = b0 x[n] + b1 x[n-1] + b2 x[n-2] + a1 y[n-1] + a2 y[n-2],
+ *                  x the source signal, y the derived one, {b0, b1, b2, a1, a2} =
+ *                  derived[DER_y]; state: the two
+ *                  signals' delay lines
+ *   input map      y = x + sum_k c_k x^p_k o^q_k (each monomial X_p O_q by repeated
+ *                  products, added in term order), c_k = derived[DER_y][k]; o
+ *                  the partner (partner[PARTNER_y], the other axis's previous sample); no state
+ *   residual       one DF1 section with one numerator per input (a MISO biquad):
+ *                  r[n] = sum_x (b0_x x[n] + b1_x x[n-1] + b2_x x[n-2]) + a1 r[n-1] + a2 r[n-2],
+ *                  {b0, b1, b2} = term_b[TERM_r_x], {a1, a2} = res_a[RES_r]; evaluated in this
+ *                  order (input by input, then the recursion); state: the inputs' delay
+ *                  lines, r[n-1], r[n-2] in res_z1, res_z2[RES_r]
+ *   adaptive       threshold t[n] = threshold + u[n], u[n] = b |s[n]| (+ b_r |s'[n] - s'[n-1]|) + a u[n-1]
+ *                  (a first-order low-pass of |s|), {b, a, b_r} = adapt[RES_r]; a shared term
+ *                  t = threshold + k u_j; state: adapt[RES_r] = u[n-1]
+ *   trim           r - offset, offset = clamp(mean of the first TRIM_SAMPLES[i] samples, +-trim_limit)
+ *                  (docs/c-api.md, start-up trim); state: trim_left, trim_sum, trim_offset
+ *   noise test     v[n] = v[n-1] + (min(d^2, NOISE_CLIP level) - v[n-1]) 2^-shift, d = r[n] - r[n-1];
+ *                  over threshold while v > level; state: noise_prev, noise_var
+ *   evaluate       up/down persistence counter n: +1 (or the fast count's step) over threshold, -1 below,
+ *                  bit set at n = persistence, cleared at 0; state: count[RES_r]
+ *   quiet test     loud unless count = 0 and |r| < QUIET_FRACTION t and v <= level / 4; no state
+ *   status_word    PATTERN_STATUS[bank][fired], the isolation hold, the quiet test, packed by STATUS_PACK;
+ *                  state: fired[BANK_b], settle[BANK_b], seen[BANK_b]
+ */
+
+
 static void axis_init(fdi_fly_safe_axis_state_t *st)
 {
     uint32_t j;
@@ -298,7 +373,7 @@ static void axis_init(fdi_fly_safe_axis_state_t *st)
     for (j = 0u; j < FDI_FLY_SAFE_N_RAW; ++j) {
         st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_INHIBIT_SAMPLES;
     }
-    st->partner[0] = 0.0f;
+    st->partner[FDI_FLY_SAFE_PARTNER_BETA_MAP] = 0.0f;
     st->invalid = 0u;
     st->inhibited_inputs = (uint8_t)((1u << FDI_FLY_SAFE_N_RAW) - 1u);  /* every count runs from init */
 }
@@ -407,86 +482,86 @@ static inline ALWAYS_INLINE void preprocess(const fdi_fly_safe_axis_coefficients
 
     /* i_meas_1_lp = biquad of i_meas_1, order 2 */
     shift(FDI_FLY_SAFE_SIG_I_MEAS_1_LP, st);
-    y = c->derived[0][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1];
-    y += c->derived[0][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_1];
-    y += c->derived[0][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_1];
-    y += c->derived[0][3] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_1_LP];
-    y += c->derived[0][4] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_1_LP];
+    y = c->derived[FDI_FLY_SAFE_DER_I_MEAS_1_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_1_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_1];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_1_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_1];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_1_LP][3] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_1_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_1_LP][4] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_1_LP];
     st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1_LP] = y;
 
     /* i_meas_2_lp = biquad of i_meas_2, order 2 */
     shift(FDI_FLY_SAFE_SIG_I_MEAS_2_LP, st);
-    y = c->derived[1][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2];
-    y += c->derived[1][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_2];
-    y += c->derived[1][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_2];
-    y += c->derived[1][3] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
-    y += c->derived[1][4] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
+    y = c->derived[FDI_FLY_SAFE_DER_I_MEAS_2_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_2_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_2];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_2_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_2];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_2_LP][3] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_I_MEAS_2_LP][4] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
     st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2_LP] = y;
 
     /* i_ref_lp = biquad of i_ref, order 2 */
     shift(FDI_FLY_SAFE_SIG_I_REF_LP, st);
-    y = c->derived[2][0] * st->sig[FDI_FLY_SAFE_SIG_I_REF];
-    y += c->derived[2][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_REF];
-    y += c->derived[2][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_REF];
-    y += c->derived[2][3] * st->sig_z1[FDI_FLY_SAFE_SIG_I_REF_LP];
-    y += c->derived[2][4] * st->sig_z2[FDI_FLY_SAFE_SIG_I_REF_LP];
+    y = c->derived[FDI_FLY_SAFE_DER_I_REF_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_REF];
+    y += c->derived[FDI_FLY_SAFE_DER_I_REF_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_REF];
+    y += c->derived[FDI_FLY_SAFE_DER_I_REF_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_REF];
+    y += c->derived[FDI_FLY_SAFE_DER_I_REF_LP][3] * st->sig_z1[FDI_FLY_SAFE_SIG_I_REF_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_I_REF_LP][4] * st->sig_z2[FDI_FLY_SAFE_SIG_I_REF_LP];
     st->sig[FDI_FLY_SAFE_SIG_I_REF_LP] = y;
 
     /* beta_map = x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3: input map of x = beta,
      * o = st->partner[0], from the other axis's held readings of the previous sample (fdi_fly_safe_partners) */
     shift(FDI_FLY_SAFE_SIG_BETA_MAP, st);
     mx = st->sig[FDI_FLY_SAFE_SIG_BETA];
-    mo = st->partner[0];
+    mo = st->partner[FDI_FLY_SAFE_PARTNER_BETA_MAP];
     y = mx;
-    y += c->derived[3][0] * (mo * mo);
-    y += c->derived[3][1] * (mx * (mo * mo));
-    y += c->derived[3][2] * (mx * mx);
-    y += c->derived[3][3] * ((mx * mx) * mx);
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP][0] * (mo * mo);
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP][1] * (mx * (mo * mo));
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP][2] * (mx * mx);
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP][3] * ((mx * mx) * mx);
     st->sig[FDI_FLY_SAFE_SIG_BETA_MAP] = y;
 
     /* y_a_lp = biquad of y_a, order 2 */
     shift(FDI_FLY_SAFE_SIG_Y_A_LP, st);
-    y = c->derived[4][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A];
-    y += c->derived[4][1] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A];
-    y += c->derived[4][2] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A];
-    y += c->derived[4][3] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP];
-    y += c->derived[4][4] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP];
+    y = c->derived[FDI_FLY_SAFE_DER_Y_A_LP][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP][3] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP][4] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP];
     st->sig[FDI_FLY_SAFE_SIG_Y_A_LP] = y;
 
     /* theta_as_beta = biquad of theta, order 2 */
     shift(FDI_FLY_SAFE_SIG_THETA_AS_BETA, st);
-    y = c->derived[5][0] * st->sig[FDI_FLY_SAFE_SIG_THETA];
-    y += c->derived[5][1] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA];
-    y += c->derived[5][2] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA];
-    y += c->derived[5][3] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
-    y += c->derived[5][4] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
+    y = c->derived[FDI_FLY_SAFE_DER_THETA_AS_BETA][0] * st->sig[FDI_FLY_SAFE_SIG_THETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_AS_BETA][3] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_AS_BETA][4] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
     st->sig[FDI_FLY_SAFE_SIG_THETA_AS_BETA] = y;
 
     /* theta_lp = biquad of theta, order 2 */
     shift(FDI_FLY_SAFE_SIG_THETA_LP, st);
-    y = c->derived[6][0] * st->sig[FDI_FLY_SAFE_SIG_THETA];
-    y += c->derived[6][1] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA];
-    y += c->derived[6][2] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA];
-    y += c->derived[6][3] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA_LP];
-    y += c->derived[6][4] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA_LP];
+    y = c->derived[FDI_FLY_SAFE_DER_THETA_LP][0] * st->sig[FDI_FLY_SAFE_SIG_THETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_LP][3] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_THETA_LP][4] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA_LP];
     st->sig[FDI_FLY_SAFE_SIG_THETA_LP] = y;
 
     /* beta_map_lp = biquad of beta_map, order 2 */
     shift(FDI_FLY_SAFE_SIG_BETA_MAP_LP, st);
-    y = c->derived[7][0] * st->sig[FDI_FLY_SAFE_SIG_BETA_MAP];
-    y += c->derived[7][1] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP];
-    y += c->derived[7][2] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP];
-    y += c->derived[7][3] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
-    y += c->derived[7][4] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
+    y = c->derived[FDI_FLY_SAFE_DER_BETA_MAP_LP][0] * st->sig[FDI_FLY_SAFE_SIG_BETA_MAP];
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP];
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP];
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP_LP][3] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_BETA_MAP_LP][4] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
     st->sig[FDI_FLY_SAFE_SIG_BETA_MAP_LP] = y;
 
     /* y_a_lp_as_beta = biquad of y_a_lp, order 2 */
     shift(FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA, st);
-    y = c->derived[8][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A_LP];
-    y += c->derived[8][1] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP];
-    y += c->derived[8][2] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP];
-    y += c->derived[8][3] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
-    y += c->derived[8][4] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
+    y = c->derived[FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA][3] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
+    y += c->derived[FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA][4] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
     st->sig[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA] = y;
     st->invalid = (uint8_t)invalid;
     st->inhibited_inputs = (uint8_t)inhibited;
@@ -506,17 +581,23 @@ static inline uint32_t fast_step(float r, float threshold, float ratio, uint32_t
     return (fabsf(r) > (ratio * threshold)) ? step : 1u;
 }
 
+/* one sample's squared change counts at most NOISE_CLIP x the level
+ * (codegen.discrete.evaluation.NOISE_CLIP: a step does not saturate v for long) */
+#define NOISE_CLIP 16.0f
+
 /* Noise test of residual i (codegen.discrete.evaluation.noise_statistic): the
  * mean square of its sample-to-sample change d over about 2^shift samples,
- * v = v + (min(d^2, 16 level) - v) 2^-shift. Returns 1 while v > level (the
- * sample counts as over threshold), else 0.
- * evaluate() clears v while the residual is inhibited. */
+ *   d = r[n] - r[n-1],   v[n] = v[n-1] + (min(d^2, NOISE_CLIP level) - v[n-1]) 2^-shift
+ * State: noise_prev[i] = r[n-1], noise_var[i] = v. Returns 1 while v > level (the
+ * sample counts as over threshold), else 0. evaluate() clears v while the
+ * residual is inhibited.
+ */
 static inline uint32_t noise_test(fdi_fly_safe_axis_state_t *st, uint32_t i, float r, float weight, float level)
 {
     const float d = r - st->noise_prev[i];
-    const float v = st->noise_var[i] + ((fminf(d * d, 16.0f * level) - st->noise_var[i]) * weight);
+    const float v = st->noise_var[i] + ((fminf(d * d, NOISE_CLIP * level) - st->noise_var[i]) * weight);
     st->noise_prev[i] = r;
-    st->noise_var[i] = v;  /* weight = 2^-shift and 16 level: exact products */
+    st->noise_var[i] = v;  /* weight = 2^-shift and NOISE_CLIP level: exact products */
     return (v > level) ? 1u : 0u;
 }
 
@@ -557,14 +638,19 @@ static inline float trim(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe
     return r;
 }
 
-/* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
- * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
- * `persistence` samples fires it, as many samples within clear it (a sample
- * over threshold counts fast_step(r, threshold, ratio, step): 1, or a fast
- * count's step; step 1u: no fast count). A sample
- * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
- * the bank's fired mask with this residual's bit updated. `threshold`: the
- * fixed one, or the adaptive one of this sample. */
+/* Persistence counter of residual i. Inhibited while a reading it depends on
+ * is or its start-up trim window runs (window != 0): count reset, `bit` cleared in the fired mask
+ * and set in *inhibited. Else the up/down counter n (state count[i]) with
+ * P = persistence[i] and t = `threshold` (the fixed one, or this sample's adaptive one):
+ *   over = |r| > t or noisy,   n = over ? min(n + u, P) : max(n - 1, 0),
+ *   `bit` set at n = P and cleared at n = 0 (between them it is kept),
+ * u = 1, or `step` while |r| > `ratio` x t (fast_step()). `noisy`: the residual's
+ * noise test fired at this sample (0u without one). Returns the bank's fired
+ * mask with this residual's bit updated. The bank passes the residual's fixed
+ * limits from its LIMITS row (bit, fast_ratio, fast_step): scalar parameters, not the row's
+ * address, so that GCC specialises evaluate() on a limit every residual shares
+ * exactly as it did before the table had names (the objects are compared:
+ * benchmarks/object_identity.py). */
 static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st, uint32_t i,
                                 uint32_t bit, float r, float threshold, float ratio, uint32_t step, uint32_t window, uint32_t noisy, uint32_t fired_in,
                                 uint32_t *inhibited)
@@ -596,6 +682,9 @@ static inline uint32_t evaluate(const fdi_fly_safe_axis_coefficients_t *c, fdi_f
     return fired;
 }
 
+/* quiet test: the noise statistic at most a quarter of its level (rms change at most half) */
+#define QUIET_NOISE_FRACTION 0.25f
+
 /* Quiet test of residual i, bit `bit`, after evaluate() of this sample and
  * not inhibited: 0u when it is quiet (count 0 and |r| < QUIET_FRACTION x
  * threshold, and the noise statistic at most a quarter of its level: rms
@@ -606,7 +695,7 @@ static inline uint32_t loud_bit(const fdi_fly_safe_axis_coefficients_t *c, const
 {
     uint32_t loud = 0u;
     if ((st->count[i] != 0u) || !(fabsf(r) < (FDI_FLY_SAFE_QUIET_FRACTION * threshold))
-        || (st->noise_var[i] > (0.25f * c->noise_level[i]))) {
+        || (st->noise_var[i] > (QUIET_NOISE_FRACTION * c->noise_level[i]))) {
         loud = bit;
     }
     return loud;
@@ -627,7 +716,7 @@ static inline uint32_t loud_bit(const fdi_fly_safe_axis_coefficients_t *c, const
 static inline uint32_t status_word(fdi_fly_safe_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
                                    uint32_t loud)
 {
-    uint32_t low = (inhibited != 0u) ? (FDI_FLY_SAFE_STATE_INHIBITED | (FDI_FLY_SAFE_NO_FAULT << 4))
+    uint32_t low = (inhibited != 0u) ? FDI_FLY_SAFE_STATUS_PACK_LOW(FDI_FLY_SAFE_STATE_INHIBITED, 0u, FDI_FLY_SAFE_NO_FAULT)
                                      : (uint32_t)PATTERN_STATUS[bank][fired];
     if ((fired | (uint32_t)st->fired[bank]) == 0u) {
         if (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD) {
@@ -644,19 +733,20 @@ static inline uint32_t status_word(fdi_fly_safe_axis_state_t *st, uint32_t bank,
         } else {
             /* held long enough: settle stays at ISOLATION_HOLD */
         }
-        if (((low & 7u) == FDI_FLY_SAFE_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD)) {
-            low = FDI_FLY_SAFE_STATE_DETECTED | (low & 8u) | (FDI_FLY_SAFE_NO_FAULT << 4);
+        if ((FDI_FLY_SAFE_STATUS_STATE(low) == FDI_FLY_SAFE_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_ISOLATION_HOLD)) {
+            low = FDI_FLY_SAFE_STATUS_PACK_LOW(FDI_FLY_SAFE_STATE_DETECTED, FDI_FLY_SAFE_STATUS_MULTIPLE(low), FDI_FLY_SAFE_NO_FAULT);
         }
         st->fired[bank] = (uint8_t)fired;
         st->seen[bank] = (uint8_t)seen;
     }
-    return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
+    return FDI_FLY_SAFE_STATUS_PACK(low, fired, st->invalid, inhibited);
 }
 
 /* Bank power_stage: its residuals, their persistence and the status word. */
 static inline ALWAYS_INLINE uint32_t bank_power_stage(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                                                    float res[2])
 {
+    const residual_limits_t *lim;  /* the LIMITS row of the residual being evaluated */
     uint32_t fired = st->fired[FDI_FLY_SAFE_BANK_POWER_STAGE];
     uint32_t inhibited = 0u;
     uint32_t loud;  /* inhibited, or failed its quiet test */
@@ -667,20 +757,20 @@ static inline ALWAYS_INLINE uint32_t bank_power_stage(const fdi_fly_safe_axis_co
     float t1;  /* threshold of r2_PS */
 
     /* r1_PS (A) = Q(i_meas_2_lp) + Q(i_ref_lp), order 2 */
-    r0 = c->term_b[0][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
-    r0 += c->term_b[0][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
-    r0 += c->term_b[0][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
-    r0 += c->term_b[1][0] * st->sig[FDI_FLY_SAFE_SIG_I_REF_LP];  /* i_ref_lp */
-    r0 += c->term_b[1][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_REF_LP];
-    r0 += c->term_b[1][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_REF_LP];
+    r0 = c->term_b[FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_REF_LP];  /* i_ref_lp */
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_I_REF_LP];
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_I_REF_LP];
     r0 += c->res_a[FDI_FLY_SAFE_RES_R1_PS][0] * st->res_z1[FDI_FLY_SAFE_RES_R1_PS];
     r0 += c->res_a[FDI_FLY_SAFE_RES_R1_PS][1] * st->res_z2[FDI_FLY_SAFE_RES_R1_PS];
     st->res_z2[FDI_FLY_SAFE_RES_R1_PS] = st->res_z1[FDI_FLY_SAFE_RES_R1_PS];
     st->res_z1[FDI_FLY_SAFE_RES_R1_PS] = r0;
 
     /* r2_PS (A) = Q(i_meas_1_lp) + Q(i_meas_2_lp), order 0 */
-    r1 = c->term_b[2][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1_LP];  /* i_meas_1_lp */
-    r1 += c->term_b[3][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
+    r1 = c->term_b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1_LP];  /* i_meas_1_lp */
+    r1 += c->term_b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP][0] * st->sig[FDI_FLY_SAFE_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
 
 
     /* r1_PS: adaptive threshold, low-pass of |i_ref_lp|, gain 0.15, low-pass 100 Hz */
@@ -689,24 +779,24 @@ static inline ALWAYS_INLINE uint32_t bank_power_stage(const fdi_fly_safe_axis_co
     /* r2_PS: adaptive threshold, low-pass of |i_meas_1_lp|, gain 0.15, low-pass 100 Hz */
     st->adapt[FDI_FLY_SAFE_RES_R2_PS] = (c->adapt[FDI_FLY_SAFE_RES_R2_PS][0] * fabsf(st->sig[FDI_FLY_SAFE_SIG_I_MEAS_1_LP])) + (c->adapt[FDI_FLY_SAFE_RES_R2_PS][1] * st->adapt[FDI_FLY_SAFE_RES_R2_PS]);
     t1 = c->threshold[FDI_FLY_SAFE_RES_R2_PS] + st->adapt[FDI_FLY_SAFE_RES_R2_PS];
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1_PS, 1u, r0, t0, 2.0f, 4u /* fast count */, 0u,
-                     noise_test(st, FDI_FLY_SAFE_RES_R1_PS, r0, 0.0009765625f /* 1024 samples */,
-                                c->noise_level[FDI_FLY_SAFE_RES_R1_PS]),
+    lim = &LIMITS[FDI_FLY_SAFE_RES_R1_PS];
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1_PS, lim->bit, r0, t0, lim->fast_ratio, lim->fast_step, 0u, 
+                     noise_test(st, FDI_FLY_SAFE_RES_R1_PS, r0, lim->noise_weight, c->noise_level[FDI_FLY_SAFE_RES_R1_PS]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_PS, 2u, r1, t1, 2.0f, 4u /* fast count */, 0u,
-                     noise_test(st, FDI_FLY_SAFE_RES_R2_PS, r1, 0.0009765625f /* 1024 samples */,
-                                c->noise_level[FDI_FLY_SAFE_RES_R2_PS]),
+    lim = &LIMITS[FDI_FLY_SAFE_RES_R2_PS];
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_PS, lim->bit, r1, t1, lim->fast_ratio, lim->fast_step, 0u, 
+                     noise_test(st, FDI_FLY_SAFE_RES_R2_PS, r1, lim->noise_weight, c->noise_level[FDI_FLY_SAFE_RES_R2_PS]),
                      fired, &inhibited);
     /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
      * isolates a fault: not on the fault-free path); an inhibited residual is loud */
     loud = inhibited;
     ask = (uint32_t)DOUBT[FDI_FLY_SAFE_BANK_POWER_STAGE][fired] & ~inhibited;
     if (ask != 0u) {
-        if ((ask & 1u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R1_PS, 1u, r0, t0);
+        if ((ask & FDI_FLY_SAFE_BIT_R1_PS) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R1_PS, FDI_FLY_SAFE_BIT_R1_PS, r0, t0);
         }
-        if ((ask & 2u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R2_PS, 2u, r1, t1);
+        if ((ask & FDI_FLY_SAFE_BIT_R2_PS) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R2_PS, FDI_FLY_SAFE_BIT_R2_PS, r1, t1);
         }
     }
     res[0] = r0;
@@ -718,6 +808,7 @@ static inline ALWAYS_INLINE uint32_t bank_power_stage(const fdi_fly_safe_axis_co
 static inline ALWAYS_INLINE uint32_t bank_mechanical(const fdi_fly_safe_axis_coefficients_t *c, fdi_fly_safe_axis_state_t *st,
                                                   float res[3])
 {
+    const residual_limits_t *lim;  /* the LIMITS row of the residual being evaluated */
     uint32_t fired = st->fired[FDI_FLY_SAFE_BANK_MECHANICAL];
     uint32_t inhibited = 0u;
     uint32_t loud;  /* inhibited, or failed its quiet test */
@@ -732,28 +823,28 @@ static inline ALWAYS_INLINE uint32_t bank_mechanical(const fdi_fly_safe_axis_coe
     uint32_t w4;  /* r1p_MA in its start-up trim window */
 
     /* r2_MA (rad) = Q(theta_as_beta) + Q(beta_map), order 2 */
-    r0 = c->term_b[4][0] * st->sig[FDI_FLY_SAFE_SIG_THETA_AS_BETA];  /* theta_as_beta */
-    r0 += c->term_b[4][1] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
-    r0 += c->term_b[4][2] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
-    r0 += c->term_b[5][0] * st->sig[FDI_FLY_SAFE_SIG_BETA_MAP];  /* beta_map */
-    r0 += c->term_b[5][1] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP];
-    r0 += c->term_b[5][2] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP];
+    r0 = c->term_b[FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA][0] * st->sig[FDI_FLY_SAFE_SIG_THETA_AS_BETA];  /* theta_as_beta */
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_SIG_THETA_AS_BETA];
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP][0] * st->sig[FDI_FLY_SAFE_SIG_BETA_MAP];  /* beta_map */
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP];
+    r0 += c->term_b[FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP];
     r0 += c->res_a[FDI_FLY_SAFE_RES_R2_MA][0] * st->res_z1[FDI_FLY_SAFE_RES_R2_MA];
     r0 += c->res_a[FDI_FLY_SAFE_RES_R2_MA][1] * st->res_z2[FDI_FLY_SAFE_RES_R2_MA];
     st->res_z2[FDI_FLY_SAFE_RES_R2_MA] = st->res_z1[FDI_FLY_SAFE_RES_R2_MA];
     st->res_z1[FDI_FLY_SAFE_RES_R2_MA] = r0;
 
     /* r3_MA (m) = Q(theta_lp) + Q(y_a_lp), order 0 */
-    r1 = c->term_b[6][0] * st->sig[FDI_FLY_SAFE_SIG_THETA_LP];  /* theta_lp */
-    r1 += c->term_b[7][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A_LP];  /* y_a_lp */
+    r1 = c->term_b[FDI_FLY_SAFE_TERM_R3_MA_THETA_LP][0] * st->sig[FDI_FLY_SAFE_SIG_THETA_LP];  /* theta_lp */
+    r1 += c->term_b[FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A_LP];  /* y_a_lp */
 
     /* r1p_MA (rad) = Q(beta_map_lp) + Q(y_a_lp_as_beta), order 2 */
-    r2 = c->term_b[8][0] * st->sig[FDI_FLY_SAFE_SIG_BETA_MAP_LP];  /* beta_map_lp */
-    r2 += c->term_b[8][1] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
-    r2 += c->term_b[8][2] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
-    r2 += c->term_b[9][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];  /* y_a_lp_as_beta */
-    r2 += c->term_b[9][1] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
-    r2 += c->term_b[9][2] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
+    r2 = c->term_b[FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP][0] * st->sig[FDI_FLY_SAFE_SIG_BETA_MAP_LP];  /* beta_map_lp */
+    r2 += c->term_b[FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP][1] * st->sig_z1[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
+    r2 += c->term_b[FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP][2] * st->sig_z2[FDI_FLY_SAFE_SIG_BETA_MAP_LP];
+    r2 += c->term_b[FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA][0] * st->sig[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];  /* y_a_lp_as_beta */
+    r2 += c->term_b[FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
+    r2 += c->term_b[FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_SIG_Y_A_LP_AS_BETA];
     r2 += c->res_a[FDI_FLY_SAFE_RES_R1P_MA][0] * st->res_z1[FDI_FLY_SAFE_RES_R1P_MA];
     r2 += c->res_a[FDI_FLY_SAFE_RES_R1P_MA][1] * st->res_z2[FDI_FLY_SAFE_RES_R1P_MA];
     st->res_z2[FDI_FLY_SAFE_RES_R1P_MA] = st->res_z1[FDI_FLY_SAFE_RES_R1P_MA];
@@ -770,28 +861,29 @@ static inline ALWAYS_INLINE uint32_t bank_mechanical(const fdi_fly_safe_axis_coe
     r0 = trim(c, st, FDI_FLY_SAFE_RES_R2_MA, r0, &w2);  /* start-up trim, 256 samples */
     r1 = trim(c, st, FDI_FLY_SAFE_RES_R3_MA, r1, &w3);  /* start-up trim, 256 samples */
     r2 = trim(c, st, FDI_FLY_SAFE_RES_R1P_MA, r2, &w4);  /* start-up trim, 256 samples */
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_MA, 1u, r0, t2, 2.0f, 4u /* fast count */, w2,
-                     noise_test(st, FDI_FLY_SAFE_RES_R2_MA, r0, 0.00390625f /* 256 samples */,
-                                c->noise_level[FDI_FLY_SAFE_RES_R2_MA]),
+    lim = &LIMITS[FDI_FLY_SAFE_RES_R2_MA];
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R2_MA, lim->bit, r0, t2, lim->fast_ratio, lim->fast_step, w2, 
+                     noise_test(st, FDI_FLY_SAFE_RES_R2_MA, r0, lim->noise_weight, c->noise_level[FDI_FLY_SAFE_RES_R2_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], 2.0f, 4u /* fast count */, w3,
-                     noise_test(st, FDI_FLY_SAFE_RES_R3_MA, r1, 0.00390625f /* 256 samples */,
-                                c->noise_level[FDI_FLY_SAFE_RES_R3_MA]),
+    lim = &LIMITS[FDI_FLY_SAFE_RES_R3_MA];
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R3_MA, lim->bit, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA], lim->fast_ratio, lim->fast_step, w3, 
+                     noise_test(st, FDI_FLY_SAFE_RES_R3_MA, r1, lim->noise_weight, c->noise_level[FDI_FLY_SAFE_RES_R3_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, t4, 2.0f, 4u /* fast count */, w4, 0u, fired, &inhibited);
+    lim = &LIMITS[FDI_FLY_SAFE_RES_R1P_MA];
+    fired = evaluate(c, st, FDI_FLY_SAFE_RES_R1P_MA, lim->bit, r2, t4, lim->fast_ratio, lim->fast_step, w4, 0u, fired, &inhibited);
     /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
      * isolates a fault: not on the fault-free path); an inhibited residual is loud */
     loud = inhibited;
     ask = (uint32_t)DOUBT[FDI_FLY_SAFE_BANK_MECHANICAL][fired] & ~inhibited;
     if (ask != 0u) {
-        if ((ask & 1u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R2_MA, 1u, r0, t2);
+        if ((ask & FDI_FLY_SAFE_BIT_R2_MA) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R2_MA, FDI_FLY_SAFE_BIT_R2_MA, r0, t2);
         }
-        if ((ask & 2u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA]);
+        if ((ask & FDI_FLY_SAFE_BIT_R3_MA) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R3_MA, FDI_FLY_SAFE_BIT_R3_MA, r1, c->threshold[FDI_FLY_SAFE_RES_R3_MA]);
         }
-        if ((ask & 4u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R1P_MA, 4u, r2, t4);
+        if ((ask & FDI_FLY_SAFE_BIT_R1P_MA) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_RES_R1P_MA, FDI_FLY_SAFE_BIT_R1P_MA, r2, t4);
         }
     }
     res[0] = r0;
@@ -917,13 +1009,13 @@ static float med3(float a, float b, float c)
 void fdi_fly_safe_partners(fdi_fly_safe_axis_state_t axis[FDI_FLY_SAFE_N_AXES])
 {
     /* pitch's beta_map: median of 1 beta, 6.6666667 y_a, 0.014 theta of the other axis */
-    axis[0].partner[0] = med3((1.0f * axis[1].sig[FDI_FLY_SAFE_SIG_BETA]),
-                              (6.66666651f * axis[1].sig[FDI_FLY_SAFE_SIG_Y_A]),
-                              (0.0140000004f * axis[1].sig[FDI_FLY_SAFE_SIG_THETA]));
+    axis[FDI_FLY_SAFE_AXIS_PITCH].partner[FDI_FLY_SAFE_PARTNER_BETA_MAP] = med3((1.0f * axis[FDI_FLY_SAFE_AXIS_YAW].sig[FDI_FLY_SAFE_SIG_BETA]),
+                              (6.66666651f * axis[FDI_FLY_SAFE_AXIS_YAW].sig[FDI_FLY_SAFE_SIG_Y_A]),
+                              (0.0140000004f * axis[FDI_FLY_SAFE_AXIS_YAW].sig[FDI_FLY_SAFE_SIG_THETA]));
     /* yaw's beta_map: median of 1 beta, 6.6666667 y_a, 0.014 theta of the other axis */
-    axis[1].partner[0] = med3((1.0f * axis[0].sig[FDI_FLY_SAFE_SIG_BETA]),
-                              (6.66666651f * axis[0].sig[FDI_FLY_SAFE_SIG_Y_A]),
-                              (0.0140000004f * axis[0].sig[FDI_FLY_SAFE_SIG_THETA]));
+    axis[FDI_FLY_SAFE_AXIS_YAW].partner[FDI_FLY_SAFE_PARTNER_BETA_MAP] = med3((1.0f * axis[FDI_FLY_SAFE_AXIS_PITCH].sig[FDI_FLY_SAFE_SIG_BETA]),
+                              (6.66666651f * axis[FDI_FLY_SAFE_AXIS_PITCH].sig[FDI_FLY_SAFE_SIG_Y_A]),
+                              (0.0140000004f * axis[FDI_FLY_SAFE_AXIS_PITCH].sig[FDI_FLY_SAFE_SIG_THETA]));
 }
 
 /* ---- whole FDI --------------------------------------------------------- */

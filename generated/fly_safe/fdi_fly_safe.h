@@ -35,7 +35,10 @@ extern "C" {
 #define FDI_FLY_SAFE_N_RESIDUALS_TOTAL (FDI_FLY_SAFE_N_AXES * FDI_FLY_SAFE_N_RESIDUALS)
 #define FDI_FLY_SAFE_N_STATUS_TOTAL (FDI_FLY_SAFE_N_AXES * FDI_FLY_SAFE_N_BANKS)
 #define FDI_FLY_SAFE_N_SIGNALS_TOTAL (FDI_FLY_SAFE_N_AXES * FDI_FLY_SAFE_N_SIGNALS)
+/* samples a raw reading stays inhibited after init or an invalid value (warm-up, recovery) */
 #define FDI_FLY_SAFE_INHIBIT_SAMPLES 300u
+/* the residuals' discretisation s = K (1 - z^-1)/(1 + z^-1), K in 1/s: K = 2/T, T = 0.001 s */
+#define FDI_FLY_SAFE_TUSTIN_K 2000.0
 /* samples a fired pattern must hold before a bank reports ISOLATED (DETECTED before) */
 #define FDI_FLY_SAFE_ISOLATION_HOLD 20u
 /* quiet test: ISOLATED also needs every residual outside the fault's may-set quiet
@@ -77,7 +80,35 @@ extern "C" {
 #define FDI_FLY_SAFE_RES_R2_MA 2u  /* rad, bank mechanical, order 2: Q(theta_as_beta) + Q(beta_map) */
 #define FDI_FLY_SAFE_RES_R3_MA 3u  /* m, bank mechanical, order 0: Q(theta_lp) + Q(y_a_lp) */
 #define FDI_FLY_SAFE_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_map_lp) + Q(y_a_lp_as_beta) */
-
+/* Derived signals of one axis, index into the derived tables of the coefficients (DER_x = SIG_x - N_RAW) */
+#define FDI_FLY_SAFE_DER_I_MEAS_1_LP 0u  /* prefilter(i_meas_1) */
+#define FDI_FLY_SAFE_DER_I_MEAS_2_LP 1u  /* prefilter(i_meas_2) */
+#define FDI_FLY_SAFE_DER_I_REF_LP 2u  /* prefilter(i_ref) */
+#define FDI_FLY_SAFE_DER_BETA_MAP 3u  /* map(beta) */
+#define FDI_FLY_SAFE_DER_Y_A_LP 4u  /* prefilter(y_a) */
+#define FDI_FLY_SAFE_DER_THETA_AS_BETA 5u  /* sensor_alignment(theta) */
+#define FDI_FLY_SAFE_DER_THETA_LP 6u  /* alignment(theta) */
+#define FDI_FLY_SAFE_DER_BETA_MAP_LP 7u  /* alignment(beta_map) */
+#define FDI_FLY_SAFE_DER_Y_A_LP_AS_BETA 8u  /* sensor_alignment(y_a_lp) */
+/* Cross-axis input maps, index into partner[] of the state */
+#define FDI_FLY_SAFE_PARTNER_BETA_MAP 0u  /* beta_map's partner o */
+/* Residual terms of one axis, index into term_b[] (residual by residual, its inputs in order) */
+#define FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP 0u  /* input i_meas_2 read as i_meas_2_lp */
+#define FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP 1u  /* input i_ref read as i_ref_lp */
+#define FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP 2u  /* input i_meas_1 read as i_meas_1_lp */
+#define FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP 3u  /* input i_meas_2 read as i_meas_2_lp */
+#define FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA 4u  /* input theta read as theta_as_beta */
+#define FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP 5u  /* input beta read as beta_map */
+#define FDI_FLY_SAFE_TERM_R3_MA_THETA_LP 6u  /* input theta read as theta_lp */
+#define FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP 7u  /* input y_a read as y_a_lp */
+#define FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP 8u  /* input beta read as beta_map_lp */
+#define FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA 9u  /* input y_a read as y_a_lp_as_beta */
+/* Bit of each residual in its bank's masks (status bits 8-15 and 24-31, shifted down) */
+#define FDI_FLY_SAFE_BIT_R1_PS 1u
+#define FDI_FLY_SAFE_BIT_R2_PS 2u
+#define FDI_FLY_SAFE_BIT_R2_MA 1u
+#define FDI_FLY_SAFE_BIT_R3_MA 2u
+#define FDI_FLY_SAFE_BIT_R1P_MA 4u
 /* Banks of one axis, index into status[] */
 #define FDI_FLY_SAFE_BANK_POWER_STAGE 0u
 #define FDI_FLY_SAFE_BANK_MECHANICAL 1u
@@ -106,15 +137,24 @@ extern "C" {
 #define FDI_FLY_SAFE_STATE_NOT_ISOLABLE 3u
 #define FDI_FLY_SAFE_STATE_INHIBITED 4u
 #define FDI_FLY_SAFE_NO_FAULT 15u
+/* a field of status word w */
 #define FDI_FLY_SAFE_STATUS_STATE(w) ((uint32_t)(w) & 0x7u)
 #define FDI_FLY_SAFE_STATUS_MULTIPLE(w) (((uint32_t)(w) >> 3) & 0x1u)
 #define FDI_FLY_SAFE_STATUS_FAULT(w) (((uint32_t)(w) >> 4) & 0xFu)
 #define FDI_FLY_SAFE_STATUS_FIRED(w) (((uint32_t)(w) >> 8) & 0xFFu)
 #define FDI_FLY_SAFE_STATUS_INVALID(w) (((uint32_t)(w) >> 16) & 0xFFu)
 #define FDI_FLY_SAFE_STATUS_INHIBITED(w) (((uint32_t)(w) >> 24) & 0xFFu)
+/* a status word from its fields, the inverse of the above (the C packs with these; each
+ * field must lie within its width: they are not masked). low = bits 0-7. */
+#define FDI_FLY_SAFE_STATUS_PACK_LOW(state, multiple, fault) \
+    ((uint32_t)(state) | ((uint32_t)(multiple) << 3) | ((uint32_t)(fault) << 4))
+#define FDI_FLY_SAFE_STATUS_PACK(low, fired, invalid, inhibited) \
+    ((uint32_t)(low) | ((uint32_t)(fired) << 8) | ((uint32_t)(invalid) << 16) | ((uint32_t)(inhibited) << 24))
 
 /* Constant tables of one axis. Biquads in the CMSIS-DSP DF1 convention
- * {b0, b1, b2, a1, a2}: y = b0 x + b1 x1 + b2 x2 + a1 y1 + a2 y2. */
+ * {b0, b1, b2, a1, a2}: y = b0 x + b1 x1 + b2 x2 + a1 y1 + a2 y2. Index
+ * macros: range_* IN_*, derived DER_*, term_b TERM_*, every per-residual
+ * table RES_*. The .c says beside each row where its numbers come from. */
 typedef struct {
     float range_lo[FDI_FLY_SAFE_N_RAW];               /* validity range of each raw reading */
     float range_hi[FDI_FLY_SAFE_N_RAW];
@@ -138,25 +178,28 @@ typedef struct {
 extern const fdi_fly_safe_coefficients_t fdi_fly_safe_coefficients;
 
 /* State of one axis: signal histories (current, n-1, n-2), residual
- * histories, persistence counters, inhibit countdowns, fired masks. */
+ * histories, persistence counters, inhibit countdowns, fired masks. The DF1
+ * state of a filter is its input's and its output's delay lines: signal j's
+ * x[n], x[n-1], x[n-2] in sig[j], sig_z1[j], sig_z2[j] (shared by every
+ * filter reading it); residual i's y[n-1], y[n-2] in res_z1[i], res_z2[i]. */
 typedef struct {
-    float sig[FDI_FLY_SAFE_N_SIGNALS];
-    float sig_z1[FDI_FLY_SAFE_N_SIGNALS];
-    float sig_z2[FDI_FLY_SAFE_N_SIGNALS];
-    float res_z1[FDI_FLY_SAFE_N_RESIDUALS];
-    float res_z2[FDI_FLY_SAFE_N_RESIDUALS];
-    uint16_t count[FDI_FLY_SAFE_N_RESIDUALS];
+    float sig[FDI_FLY_SAFE_N_SIGNALS];       /* x[n] of every chain signal (SIG_*) */
+    float sig_z1[FDI_FLY_SAFE_N_SIGNALS];    /* x[n-1] (shifted only for a signal whose past a filter reads) */
+    float sig_z2[FDI_FLY_SAFE_N_SIGNALS];    /* x[n-2] */
+    float res_z1[FDI_FLY_SAFE_N_RESIDUALS];  /* y[n-1] of every residual (RES_*) */
+    float res_z2[FDI_FLY_SAFE_N_RESIDUALS];  /* y[n-2] */
+    uint16_t count[FDI_FLY_SAFE_N_RESIDUALS];  /* up/down persistence counter, 0 .. persistence */
     float noise_prev[FDI_FLY_SAFE_N_RESIDUALS];   /* noise test: the previous residual */
     float noise_var[FDI_FLY_SAFE_N_RESIDUALS];    /* noise test: mean square change v (0 without a test) */
-    uint16_t inhibit[FDI_FLY_SAFE_N_RAW];
-    uint8_t fired[FDI_FLY_SAFE_N_BANKS];
+    uint16_t inhibit[FDI_FLY_SAFE_N_RAW];   /* inhibit countdown of each raw reading (IN_*) */
+    uint8_t fired[FDI_FLY_SAFE_N_BANKS];    /* fired residuals of each bank (BANK_*) at the last sample */
     uint16_t settle[FDI_FLY_SAFE_N_BANKS];   /* samples the fired pattern has held, up to ISOLATION_HOLD */
     uint8_t seen[FDI_FLY_SAFE_N_BANKS];      /* residuals fired since the bank last had none fired */
     float adapt[FDI_FLY_SAFE_N_RESIDUALS];   /* adaptive threshold terms u (0 for a fixed threshold) */
     uint16_t trim_left[FDI_FLY_SAFE_N_RESIDUALS];  /* start-up trim: window samples still to sum (0: trimmed) */
     float trim_sum[FDI_FLY_SAFE_N_RESIDUALS];      /* sum of the raw residual over the window so far */
     float trim_offset[FDI_FLY_SAFE_N_RESIDUALS];   /* offset subtracted from the residual (0 until trimmed) */
-    float partner[1];   /* input maps: the other axis's reading (held, previous sample); fdi_fly_safe_step sets it */
+    float partner[1];   /* input maps (PARTNER_*): the other axis's reading (held, previous sample); fdi_fly_safe_step sets it */
     uint8_t invalid;             /* raw readings invalid at the last sample (bit per reading) */
     uint8_t inhibited_inputs;    /* raw readings within INHIBIT_SAMPLES of init/invalid */
 } fdi_fly_safe_axis_state_t;

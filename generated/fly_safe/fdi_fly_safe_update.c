@@ -5,8 +5,12 @@
  *
  * The straight-line program below is codegen.discrete.coefficients' canonical computation:
  * the synthesis's closed-form coefficients (sympy cse), then Tustin with
- * K = 2000.0 1/s, each operation one IEEE double operation in this
- * order; build with -ffp-contract=off. Generation-time constants:
+ * K = TUSTIN_K = 2000.0 1/s (FDI_FLY_SAFE_TUSTIN_K), each operation one IEEE double
+ * operation in this order; build with -ffp-contract=off. The comment beside each
+ * b[][] and a[][] row names the term and the continuous filter it discretises
+ * (as beside the rows of fdi_fly_safe_coefficients); a constant folded from K carries
+ * its symbol (-8000000.0 = -2 K^2: K^2 times the binomial coefficient -2 of
+ * (1 - w)^2). Parameters not in fdi_fly_safe_params_t are generation-time constants:
  *   q_d = 0.7071067811865476
  *   w_d = 157.07963267948966
  */
@@ -23,6 +27,18 @@
 #define DBL_MAX_D 0x1.fffffffffffffp+1023     /* 1.7976931348623157e+308 */
 #define RADIUS 0x1.ff7ced916872bp-1        /* POLE_RADIUS = 0.999 */
 #define RADIUS2 0x1.fef9fcb0c026dp-1      /* POLE_RADIUS * POLE_RADIUS = 0.998001 */
+/* CRC-32 of a record (IEEE 802.3, reflected: zlib.crc32) */
+#define CRC32_POLY 0xEDB88320u      /* the polynomial, bit-reversed */
+#define CRC32_INIT 0xFFFFFFFFu      /* initial value, and the final XOR */
+/* fields of a record's first word: [version u8 | axis u8 | n_params u8 | 0] */
+#define RECORD_FIELD 0xFFu          /* each field's mask */
+#define RECORD_AXIS_SHIFT 8u
+#define RECORD_N_PARAMS_SHIFT 16u
+#define RECORD_ZERO_SHIFT 24u       /* the last byte, 0 */
+/* reply to an unknown register index */
+#define REPLY_UNKNOWN 0xFFFFFFFFu
+#define TUSTIN_K 0x1.f400000000000p+10     /* 1/s, K = 2/T, T = 0.001 s: 2000.0 */
+#define TUSTIN_K2 0x1.e848000000000p+21     /* K * K = 4000000.0 */
 
 typedef char upd_check_terms[(FDI_FLY_SAFE_N_TERMS == 10u) ? 1 : -1];
 typedef char upd_check_residuals[(FDI_FLY_SAFE_N_RESIDUALS == 5u) ? 1 : -1];
@@ -212,17 +228,17 @@ uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi
         const double t22 = -p->L_g;
         const double t23 = -t13;
         const double t24 = -t14;
-        const double t25 = t2 * 0x1.f400000000000p+10;  /* 2000.0 */
-        const double t26 = 0x1.e848000000000p+21 + t25;  /* 4000000.0 */
+        const double t25 = t2 * TUSTIN_K;
+        const double t26 = TUSTIN_K2 + t25;
         const double t27 = t26 + t3;
         const double t28 = t3 * 0x1.0000000000000p+1;  /* 2.0 */
-        const double t29 = (-0x1.e848000000000p+22) + t28;  /* -8000000.0 */
-        const double t30 = 0x1.e848000000000p+21 - t25;  /* 4000000.0 */
+        const double t29 = (-0x1.e848000000000p+22) + t28;  /* -8000000.0 = -2 K^2 */
+        const double t30 = TUSTIN_K2 - t25;
         const double t31 = t30 + t3;
         const double t32 = t27 / t27;
         const double t33 = t29 / t27;
         const double t34 = t31 / t27;
-        const double t35 = t16 * 0x1.f400000000000p+10;  /* 2000.0 */
+        const double t35 = t16 * TUSTIN_K;
         const double t36 = t35 + t17;
         const double t37 = t17 * 0x1.0000000000000p+1;  /* 2.0 */
         const double t38 = -t35;
@@ -234,14 +250,14 @@ uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi
         const double t44 = t43 / t27;
         const double t45 = 0x0.0p+0 - t31;  /* 0.0 */
         const double t46 = t45 / t27;
-        const double t47 = t8 * 0x1.f400000000000p+10;  /* 2000.0 */
-        const double t48 = 0x1.e848000000000p+21 + t47;  /* 4000000.0 */
+        const double t47 = t8 * TUSTIN_K;
+        const double t48 = TUSTIN_K2 + t47;
         const double t49 = t48 + t11;
         const double t50 = t11 * 0x1.0000000000000p+1;  /* 2.0 */
-        const double t51 = (-0x1.e848000000000p+22) + t50;  /* -8000000.0 */
-        const double t52 = 0x1.e848000000000p+21 - t47;  /* 4000000.0 */
+        const double t51 = (-0x1.e848000000000p+22) + t50;  /* -8000000.0 = -2 K^2 */
+        const double t52 = TUSTIN_K2 - t47;
         const double t53 = t52 + t11;
-        const double t54 = t19 * 0x1.f400000000000p+10;  /* 2000.0 */
+        const double t54 = t19 * TUSTIN_K;
         const double t55 = t54 + t21;
         const double t56 = t21 * 0x1.0000000000000p+1;  /* 2.0 */
         const double t57 = -t54;
@@ -256,7 +272,7 @@ uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi
         const double t66 = t65 / t49;
         const double t67 = 0x0.0p+0 - t53;  /* 0.0 */
         const double t68 = t67 / t49;
-        const double t69 = t23 * 0x1.f400000000000p+10;  /* 2000.0 */
+        const double t69 = t23 * TUSTIN_K;
         const double t70 = t69 + t24;
         const double t71 = t24 * 0x1.0000000000000p+1;  /* 2.0 */
         const double t72 = -t69;
@@ -264,21 +280,21 @@ uint32_t fdi_fly_safe_update_axis(fdi_fly_safe_axis_coefficients_t *c, const fdi
         const double t74 = t70 / t49;
         const double t75 = t71 / t49;
         const double t76 = t73 / t49;
-        b[0][0] = t32; b[0][1] = t33; b[0][2] = t34;  /* r1_PS: i_meas_2 */
-        b[1][0] = t40; b[1][1] = t41; b[1][2] = t42;  /* r1_PS: i_ref */
-        a[FDI_FLY_SAFE_RES_R1_PS][0] = t44; a[FDI_FLY_SAFE_RES_R1_PS][1] = t46;  /* r1_PS */
-        b[2][0] = 0x1.0000000000000p+0; b[2][1] = 0x0.0p+0; b[2][2] = 0x0.0p+0;  /* r2_PS: i_meas_1; 1.0, 0.0, 0.0 */
-        b[3][0] = (-0x1.0000000000000p+0); b[3][1] = 0x0.0p+0; b[3][2] = 0x0.0p+0;  /* r2_PS: i_meas_2; -1.0, 0.0, 0.0 */
-        a[FDI_FLY_SAFE_RES_R2_PS][0] = 0x0.0p+0; a[FDI_FLY_SAFE_RES_R2_PS][1] = 0x0.0p+0;  /* r2_PS; 0.0, 0.0 */
-        b[4][0] = t59; b[4][1] = t60; b[4][2] = t61;  /* r2_MA: theta */
-        b[5][0] = t62; b[5][1] = t63; b[5][2] = t64;  /* r2_MA: beta */
-        a[FDI_FLY_SAFE_RES_R2_MA][0] = t66; a[FDI_FLY_SAFE_RES_R2_MA][1] = t68;  /* r2_MA */
-        b[6][0] = t22; b[6][1] = 0x0.0p+0; b[6][2] = 0x0.0p+0;  /* r3_MA: theta; 0.0, 0.0 */
-        b[7][0] = 0x1.0000000000000p+0; b[7][1] = 0x0.0p+0; b[7][2] = 0x0.0p+0;  /* r3_MA: y_a; 1.0, 0.0, 0.0 */
-        a[FDI_FLY_SAFE_RES_R3_MA][0] = 0x0.0p+0; a[FDI_FLY_SAFE_RES_R3_MA][1] = 0x0.0p+0;  /* r3_MA; 0.0, 0.0 */
-        b[8][0] = t62; b[8][1] = t63; b[8][2] = t64;  /* r1p_MA: beta */
-        b[9][0] = t74; b[9][1] = t75; b[9][2] = t76;  /* r1p_MA: y_a */
-        a[FDI_FLY_SAFE_RES_R1P_MA][0] = t66; a[FDI_FLY_SAFE_RES_R1P_MA][1] = t68;  /* r1p_MA */
+        b[FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP][0] = t32; b[FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP][1] = t33; b[FDI_FLY_SAFE_TERM_R1_PS_I_MEAS_2_LP][2] = t34;  /* r1_PS: i_meas_2: = Tustin of N_i_meas_2/D_r1_PS, N_i_meas_2 = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+        b[FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP][0] = t40; b[FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP][1] = t41; b[FDI_FLY_SAFE_TERM_R1_PS_I_REF_LP][2] = t42;  /* r1_PS: i_ref: = Tustin of N_i_ref/D_r1_PS, N_i_ref = -(K_p/L_m)*s - K_i/L_m */
+        a[FDI_FLY_SAFE_RES_R1_PS][0] = t44; a[FDI_FLY_SAFE_RES_R1_PS][1] = t46;  /* r1_PS: = Tustin of D_r1_PS = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+        b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP][0] = 0x1.0000000000000p+0; b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP][1] = 0x0.0p+0; b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_1_LP][2] = 0x0.0p+0;  /* r2_PS: i_meas_1: = 1; 1.0, 0.0, 0.0 */
+        b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP][0] = (-0x1.0000000000000p+0); b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP][1] = 0x0.0p+0; b[FDI_FLY_SAFE_TERM_R2_PS_I_MEAS_2_LP][2] = 0x0.0p+0;  /* r2_PS: i_meas_2: = -1; -1.0, 0.0, 0.0 */
+        a[FDI_FLY_SAFE_RES_R2_PS][0] = 0x0.0p+0; a[FDI_FLY_SAFE_RES_R2_PS][1] = 0x0.0p+0;  /* r2_PS: = 0: D_r2_PS = 1; 0.0, 0.0 */
+        b[FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA][0] = t59; b[FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA][1] = t60; b[FDI_FLY_SAFE_TERM_R2_MA_THETA_AS_BETA][2] = t61;  /* r2_MA: theta: = Tustin of N_theta/D_r2_MA, N_theta = -(L_a*L_g*d_s/J_e)*s - L_a*L_g*k_s/J_e */
+        b[FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP][0] = t62; b[FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP][1] = t63; b[FDI_FLY_SAFE_TERM_R2_MA_BETA_MAP][2] = t64;  /* r2_MA: beta: = Tustin of N_beta/D_r2_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+        a[FDI_FLY_SAFE_RES_R2_MA][0] = t66; a[FDI_FLY_SAFE_RES_R2_MA][1] = t68;  /* r2_MA: = Tustin of D_r2_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+        b[FDI_FLY_SAFE_TERM_R3_MA_THETA_LP][0] = t22; b[FDI_FLY_SAFE_TERM_R3_MA_THETA_LP][1] = 0x0.0p+0; b[FDI_FLY_SAFE_TERM_R3_MA_THETA_LP][2] = 0x0.0p+0;  /* r3_MA: theta: = -L_g; 0.0, 0.0 */
+        b[FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP][0] = 0x1.0000000000000p+0; b[FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP][1] = 0x0.0p+0; b[FDI_FLY_SAFE_TERM_R3_MA_Y_A_LP][2] = 0x0.0p+0;  /* r3_MA: y_a: = 1; 1.0, 0.0, 0.0 */
+        a[FDI_FLY_SAFE_RES_R3_MA][0] = 0x0.0p+0; a[FDI_FLY_SAFE_RES_R3_MA][1] = 0x0.0p+0;  /* r3_MA: = 0: D_r3_MA = 1; 0.0, 0.0 */
+        b[FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP][0] = t62; b[FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP][1] = t63; b[FDI_FLY_SAFE_TERM_R1P_MA_BETA_MAP_LP][2] = t64;  /* r1p_MA: beta: = Tustin of N_beta/D_r1p_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+        b[FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA][0] = t74; b[FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA][1] = t75; b[FDI_FLY_SAFE_TERM_R1P_MA_Y_A_LP_AS_BETA][2] = t76;  /* r1p_MA: y_a: = Tustin of N_y_a/D_r1p_MA, N_y_a = -(L_a*d_s/J_e)*s - L_a*k_s/J_e */
+        a[FDI_FLY_SAFE_RES_R1P_MA][0] = t66; a[FDI_FLY_SAFE_RES_R1P_MA][1] = t68;  /* r1p_MA: = Tustin of D_r1p_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
     }
     for (i = 0u; i < FDI_FLY_SAFE_N_TERMS; ++i) {
         for (k = 0u; k < 3u; ++k) {
@@ -346,16 +362,16 @@ uint32_t fdi_fly_safe_update_apply(fdi_fly_safe_update_t *u, uint32_t axis, cons
 
 static uint32_t crc32(const uint32_t *words, uint32_t n)
 {
-    uint32_t crc = 0xFFFFFFFFu;
+    uint32_t crc = CRC32_INIT;
     uint32_t i;
     uint32_t k;
     for (i = 0u; i < (4u * n); ++i) {
         crc ^= (words[i / 4u] >> (8u * (i % 4u))) & 0xFFu;
         for (k = 0u; k < 8u; ++k) {
-            crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+            crc = (crc >> 1) ^ (CRC32_POLY & (0u - (crc & 1u)));
         }
     }
-    return crc ^ 0xFFFFFFFFu;
+    return crc ^ CRC32_INIT;
 }
 
 static double record_double(const uint32_t *w)
@@ -388,7 +404,7 @@ static uint32_t refuse(fdi_fly_safe_update_t *u, uint32_t r)
 static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
 {
     const uint32_t head = words[0];
-    const uint32_t axis = (head >> 8) & 0xFFu;
+    const uint32_t axis = (head >> RECORD_AXIS_SHIFT) & RECORD_FIELD;
     const uint32_t revision = words[1];
     fdi_fly_safe_params_t p;
     double v[FDI_FLY_SAFE_N_PARAMS];
@@ -402,8 +418,9 @@ static uint32_t commit(uint32_t *words, uint32_t crc, fdi_fly_safe_update_t *u)
     if (crc32(words, FDI_FLY_SAFE_RECORD_WORDS - 1u) != crc) {
         return refuse(u, FDI_FLY_SAFE_UPDATE_CRC);
     }
-    if (((head & 0xFFu) != FDI_FLY_SAFE_RECORD_VERSION) || (((head >> 16) & 0xFFu) != FDI_FLY_SAFE_N_PARAMS) ||
-        ((head >> 24) != 0u) || (axis >= FDI_FLY_SAFE_N_AXES)) {
+    if (((head & RECORD_FIELD) != FDI_FLY_SAFE_RECORD_VERSION) ||
+        (((head >> RECORD_N_PARAMS_SHIFT) & RECORD_FIELD) != FDI_FLY_SAFE_N_PARAMS) ||
+        ((head >> RECORD_ZERO_SHIFT) != 0u) || (axis >= FDI_FLY_SAFE_N_AXES)) {
         return refuse(u, FDI_FLY_SAFE_UPDATE_VERSION);
     }
     if (revision <= u->revision[axis]) {
@@ -457,15 +474,15 @@ uint32_t fdi_fly_safe_update_word(fdi_fly_safe_update_t *u, uint32_t index, uint
         return 1u;
     }
     if (index >= FDI_FLY_SAFE_REG_TABLE) {
-        const uint32_t axis = (index - FDI_FLY_SAFE_REG_TABLE) / 0x800u;
-        const uint32_t word = (index - FDI_FLY_SAFE_REG_TABLE) % 0x800u;
+        const uint32_t axis = (index - FDI_FLY_SAFE_REG_TABLE) / FDI_FLY_SAFE_REG_AXIS_WORDS;
+        const uint32_t word = (index - FDI_FLY_SAFE_REG_TABLE) % FDI_FLY_SAFE_REG_AXIS_WORDS;
         if ((axis < FDI_FLY_SAFE_N_AXES) && (word < FDI_FLY_SAFE_TABLE_WORDS)) {
             (void)memcpy((uint8_t *)reply, &((const uint8_t *)&u->table[u->active].axis[axis])[4u * word], 4u);
             return 1u;
         }
     }
     u->count[FDI_FLY_SAFE_UPDATE_INDEX]++;
-    *reply = 0xFFFFFFFFu;
+    *reply = REPLY_UNKNOWN;
     return 1u;
 }
 

@@ -70,6 +70,7 @@ typedef struct {
 #define FDI_FLY_SAFE_REG_RECORD 0x0000u     /* + word: stage a record word; the last (the CRC) commits */
 #define FDI_FLY_SAFE_REG_COUNTER 0x4000u    /* + result: read that result's counter */
 #define FDI_FLY_SAFE_REG_TABLE 0x8000u      /* + axis * 0x800 + word: read the active axis table */
+#define FDI_FLY_SAFE_REG_AXIS_WORDS 0x800u  /* REG_TABLE: register words per axis */
 #define FDI_FLY_SAFE_TABLE_WORDS 102u      /* float words of an axis table (before persistence) */
 #define FDI_FLY_SAFE_TABLE_TERM_B 57u     /* word of term_b[0][0] */
 #define FDI_FLY_SAFE_TABLE_RES_A 87u      /* word of res_a[0][0] */

@@ -6,6 +6,30 @@
 
 #include <string.h>
 
+/* A serial frame before COBS: version, type, sequence (u16), payload, CRC-16 */
+#define SERIAL_VERSION_BYTE 0u
+#define SERIAL_TYPE_BYTE 1u
+#define SERIAL_SEQ_BYTE 2u
+#define SERIAL_HEADER_BYTES 4u     /* the payload's first byte */
+#define SERIAL_CRC_BYTES 2u
+#define SERIAL_OVERHEAD 6u          /* SERIAL_HEADER_BYTES + SERIAL_CRC_BYTES */
+/* A CAN payload: CRC-8 (of the id and the bytes after it), the control byte
+ * (counter in the low nibble, mux in the high one), the sample (u16), then the
+ * values (u32 each); a secured payload from the sample's byte, a classic frame
+ * carrying one segment of it in the 6 bytes after the CRC and control bytes */
+#define CAN_CRC_BYTE 0u
+#define CAN_CONTROL_BYTE 1u
+#define CAN_COUNTER_MASK 0x0Fu
+#define CAN_MUX_SHIFT 4u
+#define CAN_SAMPLE_BYTE 2u
+#define CAN_VALUE_BYTE 4u
+#define CAN_SEGMENT_BYTES 6u
+/* payload sizes of a serial type that are not one number (payload_size()) */
+#define SIZE_ANY (-1)            /* any size up to TF_MAX_PAYLOAD */
+#define SIZE_UNKNOWN_TYPE (-2)
+#define SIZE_LANE_COMMAND (-3)   /* [lane u8], unsecured or secured */
+#define SIZE_PARAMETER (-4)      /* the reply, or the secured request */
+
 /* CRC-8/SAE-J1850: poly 0x1D, MSB first */
 static const uint8_t crc8_table[256] = {
     0x00u, 0x1Du, 0x3Au, 0x27u, 0x74u, 0x69u, 0x4Eu, 0x53u, 0xE8u, 0xF5u, 0xD2u, 0xCFu,
@@ -96,7 +120,7 @@ uint8_t tf_can_crc(uint32_t id, const uint8_t *data, uint32_t len)
     idb[1] = (uint8_t)((id >> 8) & 0xFFu);
     crc = tf_crc8_update(crc, idb, 2u);
     if (len > 1u) {
-        crc = tf_crc8_update(crc, &data[1], len - 1u);
+        crc = tf_crc8_update(crc, &data[CAN_CONTROL_BYTE], len - 1u);
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
@@ -220,12 +244,12 @@ static int32_t payload_size(uint8_t type)
     switch (type) {
     case TF_TYPE_SAMPLE: return (int32_t)TF_SAMPLE_PAYLOAD;
     case TF_TYPE_OUTPUT: return (int32_t)TF_OUTPUT_PAYLOAD;
-    case TF_TYPE_PARAMETER: return -4;          /* the reply, or the secured request */
-    case TF_TYPE_ECHO: return -1;               /* any size up to TF_MAX_PAYLOAD */
-    case TF_TYPE_RESET: return -3;              /* [lanes u8], unsecured or secured (the node refuses the first) */
-    case TF_TYPE_STATS_REQUEST: return -3;      /* [lane u8], likewise */
+    case TF_TYPE_PARAMETER: return SIZE_PARAMETER;
+    case TF_TYPE_ECHO: return SIZE_ANY;
+    case TF_TYPE_RESET: return SIZE_LANE_COMMAND;          /* [lanes u8] (the node refuses the unsecured one) */
+    case TF_TYPE_STATS_REQUEST: return SIZE_LANE_COMMAND;  /* [lane u8], likewise */
     case TF_TYPE_STATS: return (int32_t)TF_STATS_PAYLOAD;
-    default: return -2;
+    default: return SIZE_UNKNOWN_TYPE;
     }
 }
 
@@ -235,10 +259,10 @@ static int size_ok(int32_t want, uint32_t len)
     if (want >= 0) {
         return len == (uint32_t)want;
     }
-    if (want == -4) {
+    if (want == SIZE_PARAMETER) {
         return (len == TF_PARAMETER_PAYLOAD) || (len == TF_SECURED_PARAMETER_PAYLOAD);
     }
-    if (want == -3) {
+    if (want == SIZE_LANE_COMMAND) {
         return (len <= 1u) || ((len >= TF_AUTH_TRAILER_BYTES) && (len <= (TF_AUTH_TRAILER_BYTES + 1u)));
     }
     return 1;
@@ -253,15 +277,15 @@ uint32_t tf_serial_encode(uint8_t type, uint16_t seq, const uint8_t *payload, ui
     if ((len > TF_MAX_PAYLOAD) || (cap < 2u)) {
         return 0u;
     }
-    raw[0] = (uint8_t)TF_SERIAL_VERSION;
-    raw[1] = type;
-    tf_put_u16(&raw[2], seq);
+    raw[SERIAL_VERSION_BYTE] = (uint8_t)TF_SERIAL_VERSION;
+    raw[SERIAL_TYPE_BYTE] = type;
+    tf_put_u16(&raw[SERIAL_SEQ_BYTE], seq);
     if (len > 0u) {
-        (void)memcpy(&raw[4], payload, len);
+        (void)memcpy(&raw[SERIAL_HEADER_BYTES], payload, len);
     }
-    crc = tf_serial_crc(raw, 4u + len);
-    tf_put_u16(&raw[4u + len], crc);
-    n = tf_cobs_encode(raw, 6u + len, out, cap - 1u);
+    crc = tf_serial_crc(raw, SERIAL_HEADER_BYTES + len);
+    tf_put_u16(&raw[SERIAL_HEADER_BYTES + len], crc);
+    n = tf_cobs_encode(raw, SERIAL_OVERHEAD + len, out, cap - 1u);
     if (n == 0u) {
         return 0u;
     }
@@ -282,29 +306,29 @@ tf_status_t tf_serial_decode(const uint8_t *enc, uint32_t n, tf_serial_frame_t *
     if (m < 0) {
         return TF_STAT_RX_FRAMING;
     }
-    if (m < 6) {
+    if (m < (int32_t)SERIAL_OVERHEAD) {
         return TF_STAT_RX_LENGTH;
     }
-    len = (uint32_t)m - 6u;
-    if (tf_serial_crc(raw, (uint32_t)m - 2u) != tf_get_u16(&raw[(uint32_t)m - 2u])) {
+    len = (uint32_t)m - SERIAL_OVERHEAD;
+    if (tf_serial_crc(raw, (uint32_t)m - SERIAL_CRC_BYTES) != tf_get_u16(&raw[(uint32_t)m - SERIAL_CRC_BYTES])) {
         return TF_STAT_RX_CRC;
     }
-    if (raw[0] != TF_SERIAL_VERSION) {
+    if (raw[SERIAL_VERSION_BYTE] != TF_SERIAL_VERSION) {
         return TF_STAT_RX_VERSION;
     }
-    want = payload_size(raw[1]);
-    if (want == -2) {
+    want = payload_size(raw[SERIAL_TYPE_BYTE]);
+    if (want == SIZE_UNKNOWN_TYPE) {
         return TF_STAT_RX_UNKNOWN;
     }
     if ((size_ok(want, len) == 0) || (len > TF_MAX_PAYLOAD)) {
         return TF_STAT_RX_LENGTH;
     }
-    frame->version = raw[0];
-    frame->type = raw[1];
-    frame->seq = tf_get_u16(&raw[2]);
+    frame->version = raw[SERIAL_VERSION_BYTE];
+    frame->type = raw[SERIAL_TYPE_BYTE];
+    frame->seq = tf_get_u16(&raw[SERIAL_SEQ_BYTE]);
     frame->len = len;
     if (len > 0u) {
-        (void)memcpy(frame->payload, &raw[4], len);
+        (void)memcpy(frame->payload, &raw[SERIAL_HEADER_BYTES], len);
     }
     return TF_OK;
 }
@@ -431,37 +455,38 @@ uint32_t tf_can_encode(const tf_can_msg_t *m, uint8_t data[64])
     }
     t = &can_table[idx];
     (void)memset(data, 0, t->len);
-    data[1] = (uint8_t)(m->counter & 0x0Fu);
+    data[CAN_CONTROL_BYTE] = (uint8_t)(m->counter & CAN_COUNTER_MASK);
     if (is_secured_kind(t->kind) != 0) {     /* the secured payload (classic: segment mux) from m->secured */
         uint32_t off = 0u;                  /* CAN FD: the whole secured payload */
         uint32_t nb = TF_CAN_SECURED_BYTES;
         if (t->fd == 0u) {                  /* classic: segment mux */
-            off = 6u * (uint32_t)m->mux;
-            nb = 6u;
+            off = CAN_SEGMENT_BYTES * (uint32_t)m->mux;
+            nb = CAN_SEGMENT_BYTES;
         }
         if ((t->fd == 0u) && (m->mux >= TF_CAN_SEGMENTS)) {
             return 0u;
         }
-        data[1] = (uint8_t)(data[1] | (uint8_t)((t->fd != 0u) ? 0u : ((uint32_t)m->mux << 4)));
-        (void)memcpy(&data[2], &m->secured[off], nb);
-        data[0] = tf_can_crc(m->id, data, t->len);
+        data[CAN_CONTROL_BYTE] = (uint8_t)(data[CAN_CONTROL_BYTE] |
+                                           (uint8_t)((t->fd != 0u) ? 0u : ((uint32_t)m->mux << CAN_MUX_SHIFT)));
+        (void)memcpy(&data[CAN_SAMPLE_BYTE], &m->secured[off], nb);
+        data[CAN_CRC_BYTE] = tf_can_crc(m->id, data, t->len);
         return t->len;
     }
-    tf_put_u16(&data[2], m->sample);
+    tf_put_u16(&data[CAN_SAMPLE_BYTE], m->sample);
     if (is_word_kind(t->kind) != 0) {
-        tf_put_u32(&data[4], m->raw[0]);
+        tf_put_u32(&data[CAN_VALUE_BYTE], m->raw[0]);
     } else if (t->fd != 0u) {
         for (k = 0u; (k < t->nvalues) && (k < TF_MAX_VALUES); ++k) {
-            tf_put_u32(&data[4u + (4u * k)], m->raw[k]);
+            tf_put_u32(&data[CAN_VALUE_BYTE + (4u * k)], m->raw[k]);
         }
     } else {
         if (m->mux >= t->nvalues) {
             return 0u;
         }
-        data[1] = (uint8_t)(data[1] | (uint8_t)(m->mux << 4));
-        tf_put_u32(&data[4], m->raw[0]);
+        data[CAN_CONTROL_BYTE] = (uint8_t)(data[CAN_CONTROL_BYTE] | (uint8_t)(m->mux << CAN_MUX_SHIFT));
+        tf_put_u32(&data[CAN_VALUE_BYTE], m->raw[0]);
     }
-    data[0] = tf_can_crc(m->id, data, t->len);
+    data[CAN_CRC_BYTE] = tf_can_crc(m->id, data, t->len);
     return t->len;
 }
 
@@ -477,30 +502,30 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
     if (len != t->len) {
         return (len > t->len) ? TF_STAT_RX_OVERSIZE : TF_STAT_RX_LENGTH;
     }
-    if (tf_can_crc(id, data, len) != data[0]) {
+    if (tf_can_crc(id, data, len) != data[CAN_CRC_BYTE]) {
         return TF_STAT_RX_CRC;
     }
     m->id = id;
     m->kind = t->kind;
     m->axis = t->axis;
     m->fd = t->fd;
-    m->counter = (uint8_t)(data[1] & 0x0Fu);
-    m->mux = (uint8_t)(data[1] >> 4);
-    m->sample = tf_get_u16(&data[2]);
+    m->counter = (uint8_t)(data[CAN_CONTROL_BYTE] & CAN_COUNTER_MASK);
+    m->mux = (uint8_t)(data[CAN_CONTROL_BYTE] >> CAN_MUX_SHIFT);
+    m->sample = tf_get_u16(&data[CAN_SAMPLE_BYTE]);
     if (is_secured_kind(t->kind) != 0) {     /* index, word (classic: segment 0 only), and the secured bytes */
         uint32_t off = 0u;                  /* CAN FD: the whole secured payload */
         uint32_t nb = TF_CAN_SECURED_BYTES;
         if (t->fd == 0u) {                  /* classic: segment mux */
-            off = 6u * (uint32_t)m->mux;
-            nb = 6u;
+            off = CAN_SEGMENT_BYTES * (uint32_t)m->mux;
+            nb = CAN_SEGMENT_BYTES;
         }
         if (((t->fd != 0u) && (m->mux != 0u)) || (m->mux >= TF_CAN_SEGMENTS)) {
             return TF_STAT_RX_UNKNOWN;
         }
         m->nvalues = 1u;
-        m->raw[0] = tf_get_u32(&data[4]);
+        m->raw[0] = tf_get_u32(&data[CAN_VALUE_BYTE]);
         (void)memset(m->secured, 0, sizeof m->secured);
-        (void)memcpy(&m->secured[off], &data[2], nb);
+        (void)memcpy(&m->secured[off], &data[CAN_SAMPLE_BYTE], nb);
         return TF_OK;
     }
     if ((is_word_kind(t->kind) != 0) || (t->fd == 0u)) {
@@ -508,7 +533,7 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
             return TF_STAT_RX_UNKNOWN;
         }
         m->nvalues = 1u;
-        m->raw[0] = tf_get_u32(&data[4]);
+        m->raw[0] = tf_get_u32(&data[CAN_VALUE_BYTE]);
         return TF_OK;
     }
     if (m->mux != 0u) {
@@ -516,7 +541,7 @@ tf_status_t tf_can_decode(uint32_t id, const uint8_t *data, uint32_t len, tf_can
     }
     m->nvalues = t->nvalues;
     for (k = 0u; (k < t->nvalues) && (k < TF_MAX_VALUES); ++k) {
-        m->raw[k] = tf_get_u32(&data[4u + (4u * k)]);
+        m->raw[k] = tf_get_u32(&data[CAN_VALUE_BYTE + (4u * k)]);
     }
     return TF_OK;
 }

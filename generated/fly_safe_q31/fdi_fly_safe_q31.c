@@ -60,6 +60,22 @@ static const uint8_t TRIM_SHIFT[FDI_FLY_SAFE_Q31_N_RESIDUALS] = {
     [FDI_FLY_SAFE_Q31_RES_R3_MA] = 8u,
     [FDI_FLY_SAFE_Q31_RES_R1P_MA] = 8u
 };
+/* The fixed limits of each residual's evaluation (evaluate(), noise_test()):
+ * generation-time constants, the same on every axis (the thresholds and
+ * persistence are in the coefficient table). */
+typedef struct {
+    uint32_t bit;           /* its bit in the bank's fired and inhibited masks (BIT_*) */
+    int64_t  fast_ratio;    /* fast count: a sample with |r| > fast_ratio x threshold (a power of two) ... */
+    uint32_t fast_step;     /* ... counts fast_step towards the persistence (1: no fast count) */
+    uint32_t noise_shift;   /* noise test: shift, about 2^shift samples (0: no noise test) */
+} residual_limits_t;
+static const residual_limits_t LIMITS[FDI_FLY_SAFE_Q31_N_RESIDUALS] = {
+    [FDI_FLY_SAFE_Q31_RES_R1_PS] = { .bit = FDI_FLY_SAFE_Q31_BIT_R1_PS, .fast_ratio = 2, .fast_step = 4u, .noise_shift = 10u },  /* shift 10: 1024 samples */
+    [FDI_FLY_SAFE_Q31_RES_R2_PS] = { .bit = FDI_FLY_SAFE_Q31_BIT_R2_PS, .fast_ratio = 2, .fast_step = 4u, .noise_shift = 10u },  /* shift 10: 1024 samples */
+    [FDI_FLY_SAFE_Q31_RES_R2_MA] = { .bit = FDI_FLY_SAFE_Q31_BIT_R2_MA, .fast_ratio = 2, .fast_step = 4u, .noise_shift = 8u },  /* shift 8: 256 samples */
+    [FDI_FLY_SAFE_Q31_RES_R3_MA] = { .bit = FDI_FLY_SAFE_Q31_BIT_R3_MA, .fast_ratio = 2, .fast_step = 4u, .noise_shift = 8u },  /* shift 8: 256 samples */
+    [FDI_FLY_SAFE_Q31_RES_R1P_MA] = { .bit = FDI_FLY_SAFE_Q31_BIT_R1P_MA, .fast_ratio = 2, .fast_step = 4u, .noise_shift = 0u }  /* no noise test */
+};
 /* Decision tables (Table 2): per fault the residuals that must fire and that may fire,
  *   power_stage
  *     i_meas_1 (f2_PS): must {r2_PS}, may {r2_PS}
@@ -131,7 +147,34 @@ static const char *const FAULT_NAMES[FDI_FLY_SAFE_Q31_N_BANKS][MAX_FAULTS] = {
 
 /* Comments give the real value of each integer: SI for a range code (code x
  * LSB) and a threshold (value x residual SCALE), the realised coefficient for
- * a mantissa m (m 2^post / 2^31, x output SCALE / input SCALE for b). */
+ * a mantissa m (m 2^post / 2^31, x output SCALE / input SCALE for b), and
+ * after it the coefficient's source: */
+/* Where every coefficient comes from (codegen.discrete.provenance; the comment
+ * beside each row says it for that row). A residual row of the synthesis
+ * (codegen.fdi) is r = sum_x N_x(s)/D_r(s) x, its coefficients closed-form
+ * expressions of the model parameters below (sympy's str).
+ * Its taps follow by Tustin, s = K (1 - w)/(1 + w) with w = z^-1 and
+ * K = FDI_FLY_SAFE_Q31_TUSTIN_K: K = 2/T, T = 0.001 s. With n = deg D_r,
+ *   B_x(w) = N_x(s) (1 + w)^n,  A(w) = D_r(s) (1 + w)^n,
+ *   term_b = (B_x,0, B_x,1, B_x,2) / A_0,  res_a = -(A_1, A_2) / A_0   (CMSIS signs),
+ * evaluated as the straight-line double program of codegen.discrete.coefficients
+ * (the on-target update's), then rounded once. A static row (D_r = 1) is
+ * N_x itself.
+ * A derived signal's biquad is the same image of its own filter; "pre-warped at
+ * w_c" is Tustin with its own K_c = w_c/tan(w_c T/2) (the cut-off kept exact).
+ * Filters of the derived signals (pitch, yaw):
+ *   LP(s) = (w_c**2)/(s**2 + (w_c/q)*s + w_c**2), w_c = 2 pi x 50 Hz, q = 0.707107
+ *   D_beta(s) = (1 - (t_d/2)*s)/((1 + t_l*s)*(1 + (t_d/2)*s)), t_l = 0.01 s, t_d = 0.01 s
+ * A Q31 row {m0, m1, m2} with post-shift p realises m 2^p / 2^31 (times output
+ * scale / input scale for a numerator): the comment gives those values, then the source.
+ * Parameter values at generation (SI), per axis:
+ *   pitch: J_e = 0.85 kg m^2, K_i = 2000.0 V/(A s), K_p = 2.5 V/A, L_a = 0.15 m, L_g = 0.0021 m/rad,
+ *          L_m = 0.001 H, R_m = 0.5 Ohm, b_e = 5.0 N m s/rad, d_s = 1000.0 N s/m,
+ *          k_e = 34.0 N m/rad, k_s = 1000000.0 N/m
+ *   yaw: J_e = 0.8 kg m^2, K_i = 2000.0 V/(A s), K_p = 2.5 V/A, L_a = 0.15 m, L_g = 0.0021 m/rad,
+ *        L_m = 0.001 H, R_m = 0.5 Ohm, b_e = 5.0 N m s/rad, d_s = 1100.0 N s/m,
+ *        k_e = 34.0 N m/rad, k_s = 900000.0 N/m
+ */
 const fdi_fly_safe_q31_coefficients_t fdi_fly_safe_q31_coefficients = {
     .schema_version = FDI_FLY_SAFE_Q31_SCHEMA_VERSION,
     .digest = FDI_FLY_SAFE_Q31_DIGEST,
@@ -154,46 +197,56 @@ const fdi_fly_safe_q31_coefficients_t fdi_fly_safe_q31_coefficients = {
                 [FDI_FLY_SAFE_Q31_IN_Y_A] = 2560  /* 0.04 m */
             },
             .derived_b = {
-                { 10782175, 21564350, 10782175 },  /* i_meas_1_lp = prefilter(i_meas_1): 0.020083366, 0.0401667319, 0.020083366 */
-                { 10782175, 21564350, 10782175 },  /* i_meas_2_lp = prefilter(i_meas_2): 0.020083366, 0.0401667319, 0.020083366 */
-                { 10782175, 21564350, 10782175 },  /* i_ref_lp = prefilter(i_ref): 0.020083366, 0.0401667319, 0.020083366 */
-                { -97734375, -6405120, -97734375 },  /* beta_map = map(beta): input-map term mantissas k 2^(31-post), fixedpoint.q31_map */
-                { 10782175, 21564350, 10782175 },  /* y_a_lp = prefilter(y_a): 0.020083366, 0.0401667319, 0.020083366 */
-                { -10458524, 2324117, 12782641 },  /* theta_as_beta = sensor_alignment(theta): -0.038961038, 0.00865801051, 0.0476190485 */
-                { 5391087, 10782175, 5391087 },  /* theta_lp = alignment(theta): 0.0200833641, 0.0401667319, 0.0200833641 */
-                { 10782175, 21564350, 10782175 },  /* beta_map_lp = alignment(beta_map): 0.020083366, 0.0401667319, 0.020083366 */
-                { -41834097, 9296466, 51130563 }  /* y_a_lp_as_beta = sensor_alignment(y_a_lp): -0.0389610389, 0.00865800865, 0.0476190476 */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(i_meas_1) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(i_meas_2) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_I_REF_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(i_ref) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP] = { -97734375, -6405120, -97734375 },  /* input-map term mantissas k 2^(31-post), fixedpoint.q31_map; map(beta): c0..c3 of x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3 ([fdi.input_maps]) */
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(y_a) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA] = { -10458524, 2324117, 12782641 },  /* -0.038961038, 0.00865801051, 0.0476190485; sensor_alignment(theta) = Tustin of D_beta(s) */
+                [FDI_FLY_SAFE_Q31_DER_THETA_LP] = { 5391087, 10782175, 5391087 },  /* 0.0200833641, 0.0401667319, 0.0200833641; alignment(theta) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; alignment(beta_map) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA] = { -41834097, 9296466, 51130563 }  /* -0.0389610389, 0.00865800865, 0.0476190476; sensor_alignment(y_a_lp) = Tustin of D_beta(s) */
             },
             .derived_a = {
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { -44835835, 0 },  /*  */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1849996736, -794847844 },  /* 1.72294372, -0.740259741 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1849996736, -794847844 }  /* 1.72294372, -0.740259741 */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_I_REF_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP] = { -44835835, 0 },
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA] = { 1849996736, -794847844 },  /* 1.72294372, -0.740259741 */
+                [FDI_FLY_SAFE_Q31_DER_THETA_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA] = { 1849996736, -794847844 }  /* 1.72294372, -0.740259741 */
             },
-            .derived_post = { 1, 1, 1, 0, 1, 1, 1, 1, 1 },
+            .derived_post = {
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_I_REF_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP] = 0,
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA] = 1,
+                [FDI_FLY_SAFE_Q31_DER_THETA_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA] = 1
+            },
             .term_b = {
-                { 805306368, -268435456, 0 },  /* r1_PS: i_meas_2_lp: 1, -0.333333333, 0 */
-                { -469762048, -268435456, 201326592 },  /* r1_PS: i_ref_lp: -0.583333333, -0.333333333, 0.25 */
-                { 1610612736, 0, 0 },  /* r2_PS: i_meas_1_lp: 1, 0, 0 */
-                { -1610612736, 0, 0 },  /* r2_PS: i_meas_2_lp: -1, 0, 0 */
-                { -3754656, -2503104, 1251552 },  /* r2_MA: theta_as_beta: -0.000271744312, -0.000181162875, 9.05814374e-05 */
-                { 21990233, -42714902, 21294646 },  /* r2_MA: beta_map: 1.00000002, -1.94244885, 0.968368386 */
-                { -1856987410, 0, 0 },  /* r3_MA: theta_lp: -0.0021, 0, 0 */
-                { 137438953, 0, 0 },  /* r3_MA: y_a_lp: 0.999999997, 0, 0 */
-                { 175921860, -341719220, 170357169 },  /* r1p_MA: beta_map_lp: 0.999999997, -1.94244888, 0.968368391 */
-                { -1111555, -741037, 370518 }  /* r1p_MA: y_a_lp_as_beta: -0.129402033, -0.0862680608, 0.0431339722 */
+                [FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP] = { 805306368, -268435456, 0 },  /* 1, -0.333333333, 0; = Tustin of N_i_meas_2/D_r1_PS, N_i_meas_2 = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP] = { -469762048, -268435456, 201326592 },  /* -0.583333333, -0.333333333, 0.25; = Tustin of N_i_ref/D_r1_PS, N_i_ref = -(K_p/L_m)*s - K_i/L_m */
+                [FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_1_LP] = { 1610612736, 0, 0 },  /* 1, 0, 0; = 1 */
+                [FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_2_LP] = { -1610612736, 0, 0 },  /* -1, 0, 0; = -1 */
+                [FDI_FLY_SAFE_Q31_TERM_R2_MA_THETA_AS_BETA] = { -3754656, -2503104, 1251552 },  /* -0.000271744312, -0.000181162875, 9.05814374e-05; = Tustin of N_theta/D_r2_MA, N_theta = -(L_a*L_g*d_s/J_e)*s - L_a*L_g*k_s/J_e */
+                [FDI_FLY_SAFE_Q31_TERM_R2_MA_BETA_MAP] = { 21990233, -42714902, 21294646 },  /* 1.00000002, -1.94244885, 0.968368386; = Tustin of N_beta/D_r2_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_Q31_TERM_R3_MA_THETA_LP] = { -1856987410, 0, 0 },  /* -0.0021, 0, 0; = -L_g */
+                [FDI_FLY_SAFE_Q31_TERM_R3_MA_Y_A_LP] = { 137438953, 0, 0 },  /* 0.999999997, 0, 0; = 1 */
+                [FDI_FLY_SAFE_Q31_TERM_R1P_MA_BETA_MAP_LP] = { 175921860, -341719220, 170357169 },  /* 0.999999997, -1.94244888, 0.968368391; = Tustin of N_beta/D_r1p_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_Q31_TERM_R1P_MA_Y_A_LP_AS_BETA] = { -1111555, -741037, 370518 }  /* -0.129402033, -0.0862680608, 0.0431339722; = Tustin of N_y_a/D_r1p_MA, N_y_a = -(L_a*d_s/J_e)*s - L_a*k_s/J_e */
             },
             .res_a = {
-                [FDI_FLY_SAFE_Q31_RES_R1_PS] = { 357913941, 0 },  /* 0.333333333, 0 */
-                [FDI_FLY_SAFE_Q31_RES_R2_PS] = { 0, 0 },  /* 0, 0 */
-                [FDI_FLY_SAFE_Q31_RES_R2_MA] = { 2085688596, -1039777641 },  /* 1.94244887, -0.96836839 */
-                [FDI_FLY_SAFE_Q31_RES_R3_MA] = { 0, 0 },  /* 0, 0 */
-                [FDI_FLY_SAFE_Q31_RES_R1P_MA] = { 1042844298, -519888821 }  /* 1.94244887, -0.968368391 */
+                [FDI_FLY_SAFE_Q31_RES_R1_PS] = { 357913941, 0 },  /* 0.333333333, 0; = Tustin of D_r1_PS = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_Q31_RES_R2_PS] = { 0, 0 },  /* 0, 0; = 0: D_r2_PS = 1 */
+                [FDI_FLY_SAFE_Q31_RES_R2_MA] = { 2085688596, -1039777641 },  /* 1.94244887, -0.96836839; = Tustin of D_r2_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_Q31_RES_R3_MA] = { 0, 0 },  /* 0, 0; = 0: D_r3_MA = 1 */
+                [FDI_FLY_SAFE_Q31_RES_R1P_MA] = { 1042844298, -519888821 }  /* 1.94244887, -0.968368391; = Tustin of D_r1p_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
             },
             .res_post = {
                 [FDI_FLY_SAFE_Q31_RES_R1_PS] = 1,
@@ -263,46 +316,56 @@ const fdi_fly_safe_q31_coefficients_t fdi_fly_safe_q31_coefficients = {
                 [FDI_FLY_SAFE_Q31_IN_Y_A] = 2560  /* 0.04 m */
             },
             .derived_b = {
-                { 10782175, 21564350, 10782175 },  /* i_meas_1_lp = prefilter(i_meas_1): 0.020083366, 0.0401667319, 0.020083366 */
-                { 10782175, 21564350, 10782175 },  /* i_meas_2_lp = prefilter(i_meas_2): 0.020083366, 0.0401667319, 0.020083366 */
-                { 10782175, 21564350, 10782175 },  /* i_ref_lp = prefilter(i_ref): 0.020083366, 0.0401667319, 0.020083366 */
-                { -97734375, -160127976, -97734375 },  /* beta_map = map(beta): input-map term mantissas k 2^(31-post), fixedpoint.q31_map */
-                { 10782175, 21564350, 10782175 },  /* y_a_lp = prefilter(y_a): 0.020083366, 0.0401667319, 0.020083366 */
-                { -10458524, 2324117, 12782641 },  /* theta_as_beta = sensor_alignment(theta): -0.038961038, 0.00865801051, 0.0476190485 */
-                { 5391087, 10782175, 5391087 },  /* theta_lp = alignment(theta): 0.0200833641, 0.0401667319, 0.0200833641 */
-                { 10782175, 21564350, 10782175 },  /* beta_map_lp = alignment(beta_map): 0.020083366, 0.0401667319, 0.020083366 */
-                { -41834097, 9296466, 51130563 }  /* y_a_lp_as_beta = sensor_alignment(y_a_lp): -0.0389610389, 0.00865800865, 0.0476190476 */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(i_meas_1) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(i_meas_2) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_I_REF_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(i_ref) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP] = { -97734375, -160127976, -97734375 },  /* input-map term mantissas k 2^(31-post), fixedpoint.q31_map; map(beta): c0..c3 of x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3 ([fdi.input_maps]) */
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; prefilter(y_a) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA] = { -10458524, 2324117, 12782641 },  /* -0.038961038, 0.00865801051, 0.0476190485; sensor_alignment(theta) = Tustin of D_beta(s) */
+                [FDI_FLY_SAFE_Q31_DER_THETA_LP] = { 5391087, 10782175, 5391087 },  /* 0.0200833641, 0.0401667319, 0.0200833641; alignment(theta) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP] = { 10782175, 21564350, 10782175 },  /* 0.020083366, 0.0401667319, 0.020083366; alignment(beta_map) = Tustin pre-warped at w_c of LP(s) */
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA] = { -41834097, 9296466, 51130563 }  /* -0.0389610389, 0.00865800865, 0.0476190476; sensor_alignment(y_a_lp) = Tustin of D_beta(s) */
             },
             .derived_a = {
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { -44835835, 0 },  /*  */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1849996736, -794847844 },  /* 1.72294372, -0.740259741 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
-                { 1849996736, -794847844 }  /* 1.72294372, -0.740259741 */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_I_REF_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP] = { -44835835, 0 },
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA] = { 1849996736, -794847844 },  /* 1.72294372, -0.740259741 */
+                [FDI_FLY_SAFE_Q31_DER_THETA_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP] = { 1676130396, -688645970 },  /* 1.56101808, -0.641351538 */
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA] = { 1849996736, -794847844 }  /* 1.72294372, -0.740259741 */
             },
-            .derived_post = { 1, 1, 1, 0, 1, 1, 1, 1, 1 },
+            .derived_post = {
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_I_REF_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP] = 0,
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA] = 1,
+                [FDI_FLY_SAFE_Q31_DER_THETA_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP] = 1,
+                [FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA] = 1
+            },
             .term_b = {
-                { 805306368, -268435456, 0 },  /* r1_PS: i_meas_2_lp: 1, -0.333333333, 0 */
-                { -469762048, -268435456, 201326592 },  /* r1_PS: i_ref_lp: -0.583333333, -0.333333333, 0.25 */
-                { 1610612736, 0, 0 },  /* r2_PS: i_meas_1_lp: 1, 0, 0 */
-                { -1610612736, 0, 0 },  /* r2_PS: i_meas_2_lp: -1, 0, 0 */
-                { -4113739, -2388622, 1725116 },  /* r2_MA: theta_as_beta: -0.000297733048, -0.000172877207, 0.000124855769 */
-                { 21990233, -42638597, 21192364 },  /* r2_MA: beta_map: 1.00000002, -1.9389789, 0.963717139 */
-                { -1856987410, 0, 0 },  /* r3_MA: theta_lp: -0.0021, 0, 0 */
-                { 137438953, 0, 0 },  /* r3_MA: y_a_lp: 0.999999997, 0, 0 */
-                { 175921860, -341108777, 169538909 },  /* r1p_MA: beta_map_lp: 0.999999997, -1.93897891, 0.963717122 */
-                { -1217861, -707145, 510716 }  /* r1p_MA: y_a_lp_as_beta: -0.14177768, -0.0823225128, 0.0594551675 */
+                [FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP] = { 805306368, -268435456, 0 },  /* 1, -0.333333333, 0; = Tustin of N_i_meas_2/D_r1_PS, N_i_meas_2 = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP] = { -469762048, -268435456, 201326592 },  /* -0.583333333, -0.333333333, 0.25; = Tustin of N_i_ref/D_r1_PS, N_i_ref = -(K_p/L_m)*s - K_i/L_m */
+                [FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_1_LP] = { 1610612736, 0, 0 },  /* 1, 0, 0; = 1 */
+                [FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_2_LP] = { -1610612736, 0, 0 },  /* -1, 0, 0; = -1 */
+                [FDI_FLY_SAFE_Q31_TERM_R2_MA_THETA_AS_BETA] = { -4113739, -2388622, 1725116 },  /* -0.000297733048, -0.000172877207, 0.000124855769; = Tustin of N_theta/D_r2_MA, N_theta = -(L_a*L_g*d_s/J_e)*s - L_a*L_g*k_s/J_e */
+                [FDI_FLY_SAFE_Q31_TERM_R2_MA_BETA_MAP] = { 21990233, -42638597, 21192364 },  /* 1.00000002, -1.9389789, 0.963717139; = Tustin of N_beta/D_r2_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_Q31_TERM_R3_MA_THETA_LP] = { -1856987410, 0, 0 },  /* -0.0021, 0, 0; = -L_g */
+                [FDI_FLY_SAFE_Q31_TERM_R3_MA_Y_A_LP] = { 137438953, 0, 0 },  /* 0.999999997, 0, 0; = 1 */
+                [FDI_FLY_SAFE_Q31_TERM_R1P_MA_BETA_MAP_LP] = { 175921860, -341108777, 169538909 },  /* 0.999999997, -1.93897891, 0.963717122; = Tustin of N_beta/D_r1p_MA, N_beta = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_Q31_TERM_R1P_MA_Y_A_LP_AS_BETA] = { -1217861, -707145, 510716 }  /* -0.14177768, -0.0823225128, 0.0594551675; = Tustin of N_y_a/D_r1p_MA, N_y_a = -(L_a*d_s/J_e)*s - L_a*k_s/J_e */
             },
             .res_a = {
-                [FDI_FLY_SAFE_Q31_RES_R1_PS] = { 357913941, 0 },  /* 0.333333333, 0 */
-                [FDI_FLY_SAFE_Q31_RES_R2_PS] = { 0, 0 },  /* 0, 0 */
-                [FDI_FLY_SAFE_Q31_RES_R2_MA] = { 2081962750, -1034783381 },  /* 1.93897891, -0.963717123 */
-                [FDI_FLY_SAFE_Q31_RES_R3_MA] = { 0, 0 },  /* 0, 0 */
-                [FDI_FLY_SAFE_Q31_RES_R1P_MA] = { 1040981375, -517391691 }  /* 1.93897891, -0.963717123 */
+                [FDI_FLY_SAFE_Q31_RES_R1_PS] = { 357913941, 0 },  /* 0.333333333, 0; = Tustin of D_r1_PS = s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m */
+                [FDI_FLY_SAFE_Q31_RES_R2_PS] = { 0, 0 },  /* 0, 0; = 0: D_r2_PS = 1 */
+                [FDI_FLY_SAFE_Q31_RES_R2_MA] = { 2081962750, -1034783381 },  /* 1.93897891, -0.963717123; = Tustin of D_r2_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
+                [FDI_FLY_SAFE_Q31_RES_R3_MA] = { 0, 0 },  /* 0, 0; = 0: D_r3_MA = 1 */
+                [FDI_FLY_SAFE_Q31_RES_R1P_MA] = { 1040981375, -517391691 }  /* 1.93897891, -0.963717123; = Tustin of D_r1p_MA = s**2 + ((L_a**2*d_s + b_e)/J_e)*s + (L_a**2*k_s + k_e)/J_e */
             },
             .res_post = {
                 [FDI_FLY_SAFE_Q31_RES_R1_PS] = 1,
@@ -359,6 +422,8 @@ const fdi_fly_safe_q31_coefficients_t fdi_fly_safe_q31_coefficients = {
 
 /* ---- arithmetic -------------------------------------------------------- */
 
+/* v clamped to [INT32_MIN, INT32_MAX]: every narrowing store (saturation, as
+ * CMSIS-DSP's __SSAT(v, 32)). */
 static inline int32_t sat32(int64_t v)
 {
     if (v > (int64_t)INT32_MAX) {
@@ -372,7 +437,11 @@ static inline int32_t sat32(int64_t v)
 
 /* A(Y): m_a Y (q31 kernel), or floor(Y m_a / 2^32) of a Q63 state (32x64
  * kernel, CMSIS mult32x64: low word unsigned times m_a, shifted, plus the
- * high word times m_a; both products fit in int64). */
+ * high word times m_a; both products fit in int64).
+ * Scaling and overflow: q31 kernel, |m_a Y| < 2^31 2^31 = 2^62; 32x64 kernel,
+ * |lo m_a| < 2^32 2^31 and |(Y >> 32) m_a| < 2^31 2^31: no product overflows
+ * int64, and the sum is exactly floor(Y m_a / 2^32) (the high word's product is
+ * an integer multiple of 2^32 / 2^32). */
 static inline int64_t feedback(int64_t y, int32_t a, uint32_t ext)
 {
     if (ext != 0u) {
@@ -383,13 +452,20 @@ static inline int64_t feedback(int64_t y, int32_t a, uint32_t ext)
     return y * (int64_t)a;
 }
 
-/* Q31 product floor(a b / 2^31) of two values within int32 (input maps). */
+/* Q31 product floor(a b / 2^31) of two values within int32 (input maps).
+ * Scaling and overflow: |a b| <= 2^62 fits int64; the result is within
+ * [-2^31, 2^31], stored by the caller through sat32. */
 static inline int64_t q31_mul(int64_t a, int64_t b)
 {
     return (a * b) >> 31;
 }
 
-/* Output and recursion state of a section from its accumulator. */
+/* Output and recursion state of a section from its accumulator:
+ *   y = sat32((acc + R) >> s), s = 31 - post, R = 2^(s-1) (ROUND_NEAREST) or 0;
+ *   state y1 <- y (q31 kernel) or the clamped accumulator in Q63 (32x64), y2 <- y1.
+ * Scaling and overflow: acc is int64 by the generator's bound (sum |m| < 2^32);
+ * the output saturates to int32; the Q63 state is acc clamped to where acc >> s
+ * fits in int32, times 2^(post+1) = 2^(32-s): within int64. */
 static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int64_t *y2)
 {
     const uint32_t shift = 31u - post;
@@ -422,14 +498,16 @@ static int32_t finish(int64_t acc, uint32_t post, uint32_t ext, int64_t *y1, int
     return y;
 }
 
-/* |x| of a stored value, as int64 (|INT32_MIN| = 2^31 fits) */
+/* |x| of a stored value, as int64 (|INT32_MIN| = 2^31 fits: no overflow) */
 static inline int64_t magnitude(int32_t x)
 {
     return (x < 0) ? -(int64_t)x : (int64_t)x;
 }
 
 /* (m u + R) >> (31 - post): a shared adaptive term u (int32 in an int64
- * state) times the Q31 mantissa m with post-shift post, in this residual's format */
+ * state) times the Q31 mantissa m with post-shift post, in this residual's format.
+ * Scaling and overflow: |m u| < 2^62; the caller adds it to the threshold in
+ * int64 and saturates (sat32). */
 static inline int64_t scaled(int64_t u, int32_t m, uint8_t post)
 {
     const uint32_t s = 31u - (uint32_t)post;
@@ -442,7 +520,8 @@ static inline int64_t scaled(int64_t u, int32_t m, uint8_t post)
 #endif
 }
 
-/* |x - x1| of two stored values, clamped to INT32_MAX, as int64 */
+/* |x - x1| of two stored values, clamped to INT32_MAX, as int64 (the
+ * difference of two int32 is below 2^32 in magnitude: exact in int64) */
 static inline int64_t step_magnitude(int32_t x, int32_t x1)
 {
     const int64_t d = (int64_t)x - (int64_t)x1;
@@ -451,6 +530,50 @@ static inline int64_t step_magnitude(int32_t x, int32_t x1)
 }
 
 /* ---- kernels ----------------------------------------------------------- */
+
+/* Kernels, in the order of one axis step (preprocess(), then each bank_*()):
+ *
+ *   take_reading   x[n] = sat32(code 2^IN_SHIFT[j]) if range_lo <= code <= range_hi, else x[n-1]
+ *                  (held) and the reading's inhibit countdown restarts at INHIBIT_SAMPLES;
+ *                  state: sig[IN_j] (= SIG_j), inhibit[IN_j]
+ *   inhibit_tick   inhibit[j] counts down to 0; a reading counting is "inhibited"
+ *   shift          x[n-2] <- x[n-1] <- x[n] of one signal: sig_z2, sig_z1 <- sig_z1, sig
+ *                  (only for a signal whose past a filter reads)
+ *   derived biquad DF1: y[n] = b0 x[n] + b1 x[n-1] + b2 x[n-2] + a1 y[n-1] + a2 y[n-2],
+ *                  x the source signal, y the derived one, {b0, b1, b2, a1, a2} =
+ *                  derived[DER_y] (q31: derived_b, derived_a, derived_post); state: the two
+ *                  signals' delay lines (q31: the recursion in der_y1, der_y2 per kernel)
+ *   input map      y = x + sum_k c_k x^p_k o^q_k (each monomial X_p O_q by repeated
+ *                  products, added in term order), c_k = the mantissas in derived_b, derived_a[DER_y]; o
+ *                  the partner (partner[PARTNER_y], the other axis's previous sample); no state
+ *   residual       one DF1 section with one numerator per input (a MISO biquad):
+ *                  r[n] = sum_x (b0_x x[n] + b1_x x[n-1] + b2_x x[n-2]) + a1 r[n-1] + a2 r[n-2],
+ *                  {b0, b1, b2} = term_b[TERM_r_x], {a1, a2} = res_a[RES_r]; evaluated in this
+ *                  order (input by input, then the recursion); state: the inputs' delay
+ *                  lines, r[n-1], r[n-2] in res_y1, res_y2[RES_r]
+ *                  (q31: the int64 accumulator, its rounding shift and the recursion term A(Y)
+ *                  of the q31 or 32x64 kernel: the file head, finish(), feedback())
+ *   adaptive       threshold t[n] = threshold + u[n], u[n] = b |s[n]| (+ b_r |s'[n] - s'[n-1]|) + a u[n-1]
+ *                  (a first-order low-pass of |s|), {b, a, b_r} = adapt[RES_r]; a shared term
+ *                  t = threshold + k u_j; state: adapt_y1, adapt_y2[RES_r]
+ *   trim           r - offset, offset = clamp(mean of the first TRIM_SAMPLES[i] samples, +-trim_limit)
+ *                  (docs/c-api.md, start-up trim); state: trim_left, trim_sum, trim_offset
+ *   noise test     v[n] = v[n-1] + (min(d^2, NOISE_CLIP level) - v[n-1]) 2^-shift, d = r[n] - r[n-1];
+ *                  over threshold while v > level; state: noise_prev, noise_var
+ *   evaluate       up/down persistence counter n: +1 (or the fast count's step) over threshold, -1 below,
+ *                  bit set at n = persistence, cleared at 0; state: count[RES_r]
+ *   quiet test     loud unless count = 0 and |r| < QUIET_FRACTION t and v <= level / 4; no state
+ *   status_word    PATTERN_STATUS[bank][fired], the isolation hold, the quiet test, packed by STATUS_PACK;
+ *                  state: fired[BANK_b], settle[BANK_b], seen[BANK_b]
+ *
+ * Scaling and overflow behaviour (each kernel's comment says it for that kernel): data
+ * int32 in the formats of the header's SCALE_* macros, coefficients Q31 mantissas with
+ * a post-shift; every product int32 x int32 into int64, every sum in int64 (the
+ * generator keeps sum |m| < 2^32 per section: no accumulator overflow), every store
+ * to int32 saturating (sat32), every right shift of a negative value arithmetic, no
+ * negative value shifted left.
+ */
+
 
 static void axis_init(fdi_fly_safe_q31_axis_state_t *st)
 {
@@ -467,7 +590,7 @@ static void axis_init(fdi_fly_safe_q31_axis_state_t *st)
     for (j = 0u; j < FDI_FLY_SAFE_Q31_N_RAW; ++j) {
         st->inhibit[j] = (uint16_t)FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES;
     }
-    st->partner[0] = 0;
+    st->partner[FDI_FLY_SAFE_Q31_PARTNER_BETA_MAP] = 0;
 
     st->invalid = 0u;
     st->inhibited_inputs = (uint8_t)((1u << FDI_FLY_SAFE_Q31_N_RAW) - 1u);  /* every count runs from init */
@@ -520,7 +643,9 @@ static uint32_t inhibit_tick(uint32_t j, fdi_fly_safe_q31_axis_state_t *st)
 /* Raw code j into signal j as code * 2^IN_SHIFT (saturated; its delay line
  * shifted first when `history`: a filter reads its past samples); a code outside
  * [range_lo, range_hi] holds the last valid value and restarts its inhibit
- * count. Returns the reading's invalid bit. */
+ * count. Returns the reading's invalid bit.
+ * Scaling and overflow: the product in int64 (a product, not a left shift of a
+ * possibly negative code), saturated to int32. */
 static uint32_t take_reading(uint32_t j, const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                              int32_t code, uint32_t history)
 {
@@ -569,87 +694,87 @@ static void preprocess(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_sa
 
     /* i_meas_1_lp = biquad of i_meas_1, order 2, q31 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_I_MEAS_1_LP, st);
-    acc = (int64_t)c->derived_b[0][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1];
-    acc += (int64_t)c->derived_b[0][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1];
-    acc += (int64_t)c->derived_b[0][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1];
-    acc += feedback(st->der_y1[0], c->derived_a[0][0], 0u);
-    acc += feedback(st->der_y2[0], c->derived_a[0][1], 0u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1_LP] = finish(acc, c->derived_post[0], 0u, &st->der_y1[0], &st->der_y2[0]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP][0], 0u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP][1], 0u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1_LP] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP], 0u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP], &st->der_y2[FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP]);
 
     /* i_meas_2_lp = biquad of i_meas_2, order 2, q31 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP, st);
-    acc = (int64_t)c->derived_b[1][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2];
-    acc += (int64_t)c->derived_b[1][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2];
-    acc += (int64_t)c->derived_b[1][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2];
-    acc += feedback(st->der_y1[1], c->derived_a[1][0], 0u);
-    acc += feedback(st->der_y2[1], c->derived_a[1][1], 0u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP] = finish(acc, c->derived_post[1], 0u, &st->der_y1[1], &st->der_y2[1]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP][0], 0u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP][1], 0u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP], 0u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP], &st->der_y2[FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP]);
 
     /* i_ref_lp = biquad of i_ref, order 2, q31 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_I_REF_LP, st);
-    acc = (int64_t)c->derived_b[2][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_REF];
-    acc += (int64_t)c->derived_b[2][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_REF];
-    acc += (int64_t)c->derived_b[2][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_REF];
-    acc += feedback(st->der_y1[2], c->derived_a[2][0], 0u);
-    acc += feedback(st->der_y2[2], c->derived_a[2][1], 0u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_I_REF_LP] = finish(acc, c->derived_post[2], 0u, &st->der_y1[2], &st->der_y2[2]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_REF_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_REF];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_REF_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_REF];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_I_REF_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_REF];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_I_REF_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_I_REF_LP][0], 0u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_I_REF_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_I_REF_LP][1], 0u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_I_REF_LP] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_I_REF_LP], 0u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_I_REF_LP], &st->der_y2[FDI_FLY_SAFE_Q31_DER_I_REF_LP]);
 
     /* beta_map = x + c0 o^2 + c1 x o^2 + c2 x^2 + c3 x^3: input map of x = beta,
      * o = st->partner[0], from the other axis's held readings of the previous sample (fdi_fly_safe_q31_partners) */
     shift(FDI_FLY_SAFE_Q31_SIG_BETA_MAP, st);
     mx = (int64_t)st->sig[FDI_FLY_SAFE_Q31_SIG_BETA];
-    mo = (int64_t)st->partner[0];
+    mo = (int64_t)st->partner[FDI_FLY_SAFE_Q31_PARTNER_BETA_MAP];
     acc = mx >> 1;
-    acc += ((int64_t)c->derived_b[3][0] * q31_mul(mo, mo)) >> (31u - c->derived_post[3]);
-    acc += ((int64_t)c->derived_b[3][1] * q31_mul(mx, q31_mul(mo, mo))) >> (31u - c->derived_post[3]);
-    acc += ((int64_t)c->derived_b[3][2] * q31_mul(mx, mx)) >> (31u - c->derived_post[3]);
-    acc += ((int64_t)c->derived_a[3][0] * q31_mul(q31_mul(mx, mx), mx)) >> (31u - c->derived_post[3]);
+    acc += ((int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_BETA_MAP][0] * q31_mul(mo, mo)) >> (31u - c->derived_post[FDI_FLY_SAFE_Q31_DER_BETA_MAP]);
+    acc += ((int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_BETA_MAP][1] * q31_mul(mx, q31_mul(mo, mo))) >> (31u - c->derived_post[FDI_FLY_SAFE_Q31_DER_BETA_MAP]);
+    acc += ((int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_BETA_MAP][2] * q31_mul(mx, mx)) >> (31u - c->derived_post[FDI_FLY_SAFE_Q31_DER_BETA_MAP]);
+    acc += ((int64_t)c->derived_a[FDI_FLY_SAFE_Q31_DER_BETA_MAP][0] * q31_mul(q31_mul(mx, mx), mx)) >> (31u - c->derived_post[FDI_FLY_SAFE_Q31_DER_BETA_MAP]);
     st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP] = sat32(acc);
 
     /* y_a_lp = biquad of y_a, order 2, q31 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_Y_A_LP, st);
-    acc = (int64_t)c->derived_b[4][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A];
-    acc += (int64_t)c->derived_b[4][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_Y_A];
-    acc += (int64_t)c->derived_b[4][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_Y_A];
-    acc += feedback(st->der_y1[4], c->derived_a[4][0], 0u);
-    acc += feedback(st->der_y2[4], c->derived_a[4][1], 0u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP] = finish(acc, c->derived_post[4], 0u, &st->der_y1[4], &st->der_y2[4]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_Y_A_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_Y_A_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_Y_A];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_Y_A_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_Y_A];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_Y_A_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_Y_A_LP][0], 0u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_Y_A_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_Y_A_LP][1], 0u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_Y_A_LP], 0u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_Y_A_LP], &st->der_y2[FDI_FLY_SAFE_Q31_DER_Y_A_LP]);
 
     /* theta_as_beta = biquad of theta, order 2, 32x64 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA, st);
-    acc = (int64_t)c->derived_b[5][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA];
-    acc += (int64_t)c->derived_b[5][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_THETA];
-    acc += (int64_t)c->derived_b[5][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_THETA];
-    acc += feedback(st->der_y1[5], c->derived_a[5][0], 1u);
-    acc += feedback(st->der_y2[5], c->derived_a[5][1], 1u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA] = finish(acc, c->derived_post[5], 1u, &st->der_y1[5], &st->der_y2[5]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_THETA];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_THETA];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA], c->derived_a[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA][0], 1u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA], c->derived_a[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA][1], 1u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA], 1u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA], &st->der_y2[FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA]);
 
     /* theta_lp = biquad of theta, order 2, q31 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_THETA_LP, st);
-    acc = (int64_t)c->derived_b[6][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA];
-    acc += (int64_t)c->derived_b[6][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_THETA];
-    acc += (int64_t)c->derived_b[6][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_THETA];
-    acc += feedback(st->der_y1[6], c->derived_a[6][0], 0u);
-    acc += feedback(st->der_y2[6], c->derived_a[6][1], 0u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_LP] = finish(acc, c->derived_post[6], 0u, &st->der_y1[6], &st->der_y2[6]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_THETA_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_THETA_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_THETA];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_THETA_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_THETA];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_THETA_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_THETA_LP][0], 0u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_THETA_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_THETA_LP][1], 0u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_LP] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_THETA_LP], 0u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_THETA_LP], &st->der_y2[FDI_FLY_SAFE_Q31_DER_THETA_LP]);
 
     /* beta_map_lp = biquad of beta_map, order 2, q31 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP, st);
-    acc = (int64_t)c->derived_b[7][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
-    acc += (int64_t)c->derived_b[7][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
-    acc += (int64_t)c->derived_b[7][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
-    acc += feedback(st->der_y1[7], c->derived_a[7][0], 0u);
-    acc += feedback(st->der_y2[7], c->derived_a[7][1], 0u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP] = finish(acc, c->derived_post[7], 0u, &st->der_y1[7], &st->der_y2[7]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP][0], 0u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP], c->derived_a[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP][1], 0u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP], 0u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP], &st->der_y2[FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP]);
 
     /* y_a_lp_as_beta = biquad of y_a_lp, order 2, 32x64 kernel */
     shift(FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA, st);
-    acc = (int64_t)c->derived_b[8][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];
-    acc += (int64_t)c->derived_b[8][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];
-    acc += (int64_t)c->derived_b[8][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];
-    acc += feedback(st->der_y1[8], c->derived_a[8][0], 1u);
-    acc += feedback(st->der_y2[8], c->derived_a[8][1], 1u);
-    st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA] = finish(acc, c->derived_post[8], 1u, &st->der_y1[8], &st->der_y2[8]);
+    acc = (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];
+    acc += (int64_t)c->derived_b[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];
+    acc += feedback(st->der_y1[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA], c->derived_a[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA][0], 1u);
+    acc += feedback(st->der_y2[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA], c->derived_a[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA][1], 1u);
+    st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA] = finish(acc, c->derived_post[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA], 1u, &st->der_y1[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA], &st->der_y2[FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA]);
     st->invalid = (uint8_t)invalid;
     st->inhibited_inputs = (uint8_t)inhibited;
 }
@@ -662,24 +787,36 @@ static void preprocess_entry(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_
 }
 
 /* Counter step of a sample: `step` when |r| > ratio * threshold (a fast count;
- * ratio is a power of two, so the product is exact), else 1. */
+ * ratio is a power of two, so the product is exact), else 1.
+ * Scaling and overflow: threshold * ratio in int64 (|threshold| < 2^31, ratio
+ * small): exact; r compared in int64. */
 static inline uint32_t fast_step(int32_t r, int32_t threshold, int64_t ratio, uint32_t step)
 {
     const int64_t level = (int64_t)threshold * ratio;
     return (((int64_t)r > level) || ((int64_t)r < -level)) ? step : 1u;
 }
 
+/* one sample's squared change counts at most NOISE_CLIP x the level
+ * (codegen.discrete.evaluation.NOISE_CLIP: a step does not saturate v for long) */
+#define NOISE_CLIP 16u
+
 /* Noise test of residual i (codegen.discrete.evaluation.noise_statistic): the
  * mean square of its sample-to-sample change d over about 2^shift samples,
- * v = v + (min(d^2, 16 level) - v) 2^-shift. Returns 1 while v > level (the
- * sample counts as over threshold), else 0.
- * evaluate() clears v while the residual is inhibited. */
+ *   d = r[n] - r[n-1],   v[n] = v[n-1] + (min(d^2, NOISE_CLIP level) - v[n-1]) 2^-shift
+ * (in integers: v = v - (v >> shift) + (min(d^2, clip) >> shift), uint64).
+ * State: noise_prev[i] = r[n-1], noise_var[i] = v. Returns 1 while v > level (the
+ * sample counts as over threshold), else 0. evaluate() clears v while the
+ * residual is inhibited.
+ * Scaling and overflow: r in the residual's integer units; |d| < 2^32, so d^2
+ * < 2^64 fits the uint64 exactly; the clip NOISE_CLIP level < 2^64 is checked
+ * at design (codegen.discrete.fixedpoint); v <= clip, so the sum cannot wrap.
+ */
 static inline uint32_t noise_test(fdi_fly_safe_q31_axis_state_t *st, uint32_t i, int32_t r, uint32_t shift, uint64_t level)
 {
     const int64_t d = (int64_t)r - (int64_t)st->noise_prev[i];
     const uint64_t m = (d < 0) ? (uint64_t)(-d) : (uint64_t)d;  /* |d| < 2^32: m * m < 2^64 */
     const uint64_t e = m * m;
-    const uint64_t clip = level * 16u;  /* < 2^64: checked at design */
+    const uint64_t clip = level * NOISE_CLIP;  /* < 2^64: checked at design */
     const uint64_t v = (st->noise_var[i] - (st->noise_var[i] >> shift)) + (((e < clip) ? e : clip) >> shift);
     st->noise_prev[i] = r;
     st->noise_var[i] = v;
@@ -691,7 +828,10 @@ static inline uint32_t noise_test(fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
  * at which no input of it is inhibited are summed (*window = 1: the residual
  * is inhibited), an inhibited input restarting the window; at its last
  * sample offset = clamp(sum / TRIM_SAMPLES[i], -trim_limit, +trim_limit).
- * Returns r - offset (r itself until trimmed); the offset is kept until init. */
+ * Returns r - offset (r itself until trimmed); the offset is kept until init.
+ * Scaling and overflow: the sum of at most 2^15 int32 values in int64 (below
+ * 2^46): exact; the mean by a rounding shift, clamped to the int32 limit;
+ * r - offset in int64, saturated. */
 static inline int32_t trim(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
                            int32_t r, uint32_t *window)
 {
@@ -722,14 +862,19 @@ static inline int32_t trim(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fl
     return r;
 }
 
-/* Residual i, bit `bit` of its bank: inhibited while a reading it depends on
- * is or its start-up trim window runs (count reset, not fired); else up/down persistence: |r| > threshold on
- * `persistence` samples fires it, as many samples within clear it (a sample
- * over threshold counts fast_step(r, threshold, ratio, step): 1, or a fast
- * count's step; step 1u: no fast count). A sample
- * with `noisy` set (its noise test, or 0u without one) counts as over threshold. Returns
- * the bank's fired mask with this residual's bit updated. `threshold`: the
- * fixed one, or the adaptive one of this sample. */
+/* Persistence counter of residual i. Inhibited while a reading it depends on
+ * is or its start-up trim window runs (window != 0): count reset, `bit` cleared in the fired mask
+ * and set in *inhibited. Else the up/down counter n (state count[i]) with
+ * P = persistence[i] and t = `threshold` (the fixed one, or this sample's adaptive one):
+ *   over = |r| > t or noisy,   n = over ? min(n + u, P) : max(n - 1, 0),
+ *   `bit` set at n = P and cleared at n = 0 (between them it is kept),
+ * u = 1, or `step` while |r| > `ratio` x t (fast_step()). `noisy`: the residual's
+ * noise test fired at this sample (0u without one). Returns the bank's fired
+ * mask with this residual's bit updated. The bank passes the residual's fixed
+ * limits from its LIMITS row (bit, fast_ratio, fast_step): scalar parameters, not the row's
+ * address, so that GCC specialises evaluate() on a limit every residual shares
+ * exactly as it did before the table had names (the objects are compared:
+ * benchmarks/object_identity.py). */
 static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st, uint32_t i,
                                 uint32_t bit, int32_t r, int32_t threshold, int64_t ratio, uint32_t step, uint32_t window, uint32_t noisy, uint32_t fired_in,
                                 uint32_t *inhibited)
@@ -761,6 +906,9 @@ static inline uint32_t evaluate(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     return fired;
 }
 
+/* quiet test: the noise statistic at most a quarter of its level (rms change at most half) */
+#define QUIET_NOISE_SHIFT 2u  /* v <= level / 4 */
+
 /* Quiet test of residual i, bit `bit`, after evaluate() of this sample and
  * not inhibited: 0u when it is quiet (count 0 and |r| < QUIET_FRACTION x
  * threshold, and the noise statistic at most a quarter of its level: rms
@@ -772,7 +920,7 @@ static inline uint32_t loud_bit(const fdi_fly_safe_q31_axis_coefficients_t *c, c
     uint32_t loud = 0u;
     const int32_t level = (int32_t)(((int64_t)threshold * FDI_FLY_SAFE_Q31_QUIET_FRACTION_Q31) >> 31);  /* q t */
     if ((st->count[i] != 0u) || !((r < level) && (r > -level))
-        || (st->noise_var[i] > (c->noise_level[i] >> 2))) {
+        || (st->noise_var[i] > (c->noise_level[i] >> QUIET_NOISE_SHIFT))) {
         loud = bit;
     }
     return loud;
@@ -793,7 +941,7 @@ static inline uint32_t loud_bit(const fdi_fly_safe_q31_axis_coefficients_t *c, c
 static inline uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t bank, uint32_t fired, uint32_t inhibited,
                                    uint32_t loud)
 {
-    uint32_t low = (inhibited != 0u) ? (FDI_FLY_SAFE_Q31_STATE_INHIBITED | (FDI_FLY_SAFE_Q31_NO_FAULT << 4))
+    uint32_t low = (inhibited != 0u) ? FDI_FLY_SAFE_Q31_STATUS_PACK_LOW(FDI_FLY_SAFE_Q31_STATE_INHIBITED, 0u, FDI_FLY_SAFE_Q31_NO_FAULT)
                                      : (uint32_t)PATTERN_STATUS[bank][fired];
     if ((fired | (uint32_t)st->fired[bank]) == 0u) {
         if (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD) {
@@ -810,19 +958,20 @@ static inline uint32_t status_word(fdi_fly_safe_q31_axis_state_t *st, uint32_t b
         } else {
             /* held long enough: settle stays at ISOLATION_HOLD */
         }
-        if (((low & 7u) == FDI_FLY_SAFE_Q31_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD)) {
-            low = FDI_FLY_SAFE_Q31_STATE_DETECTED | (low & 8u) | (FDI_FLY_SAFE_Q31_NO_FAULT << 4);
+        if ((FDI_FLY_SAFE_Q31_STATUS_STATE(low) == FDI_FLY_SAFE_Q31_STATE_ISOLATED) && (st->settle[bank] < FDI_FLY_SAFE_Q31_ISOLATION_HOLD)) {
+            low = FDI_FLY_SAFE_Q31_STATUS_PACK_LOW(FDI_FLY_SAFE_Q31_STATE_DETECTED, FDI_FLY_SAFE_Q31_STATUS_MULTIPLE(low), FDI_FLY_SAFE_Q31_NO_FAULT);
         }
         st->fired[bank] = (uint8_t)fired;
         st->seen[bank] = (uint8_t)seen;
     }
-    return low | (fired << 8) | ((uint32_t)st->invalid << 16) | (inhibited << 24);
+    return FDI_FLY_SAFE_Q31_STATUS_PACK(low, fired, st->invalid, inhibited);
 }
 
 /* Bank power_stage: its residuals, their persistence and the status word. */
 static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                               int32_t res[2])
 {
+    const residual_limits_t *lim;  /* the LIMITS row of the residual being evaluated */
     uint32_t fired = st->fired[FDI_FLY_SAFE_Q31_BANK_POWER_STAGE];
     uint32_t inhibited = 0u;
     uint32_t loud;  /* inhibited, or failed its quiet test */
@@ -834,19 +983,19 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
     int32_t t1;  /* threshold of r2_PS */
 
     /* r1_PS (A) = Q(i_meas_2_lp) + Q(i_ref_lp), order 2 */
-    acc = (int64_t)c->term_b[0][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
-    acc += (int64_t)c->term_b[0][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];
-    acc += (int64_t)c->term_b[0][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];
-    acc += (int64_t)c->term_b[1][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_REF_LP];  /* i_ref_lp */
-    acc += (int64_t)c->term_b[1][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_REF_LP];
-    acc += (int64_t)c->term_b[1][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_REF_LP];
+    acc = (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_REF_LP];  /* i_ref_lp */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_I_REF_LP];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_I_REF_LP];
     acc += feedback(st->res_y1[FDI_FLY_SAFE_Q31_RES_R1_PS], c->res_a[FDI_FLY_SAFE_Q31_RES_R1_PS][0], 0u);
     acc += feedback(st->res_y2[FDI_FLY_SAFE_Q31_RES_R1_PS], c->res_a[FDI_FLY_SAFE_Q31_RES_R1_PS][1], 0u);
     r0 = finish(acc, c->res_post[FDI_FLY_SAFE_Q31_RES_R1_PS], 0u, &st->res_y1[FDI_FLY_SAFE_Q31_RES_R1_PS], &st->res_y2[FDI_FLY_SAFE_Q31_RES_R1_PS]);
 
     /* r2_PS (A) = Q(i_meas_1_lp) + Q(i_meas_2_lp), order 0 */
-    acc = (int64_t)c->term_b[2][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1_LP];  /* i_meas_1_lp */
-    acc += (int64_t)c->term_b[3][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
+    acc = (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_1_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_1_LP];  /* i_meas_1_lp */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_2_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_I_MEAS_2_LP];  /* i_meas_2_lp */
     r1 = finish(acc, c->res_post[FDI_FLY_SAFE_Q31_RES_R2_PS], 0u, &st->res_y1[FDI_FLY_SAFE_Q31_RES_R2_PS], &st->res_y2[FDI_FLY_SAFE_Q31_RES_R2_PS]);
 
 
@@ -862,24 +1011,24 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
     t1 = sat32((int64_t)c->threshold[FDI_FLY_SAFE_Q31_RES_R2_PS]
                  + (int64_t)finish(acc, c->adapt_post[FDI_FLY_SAFE_Q31_RES_R2_PS], 0u, &st->adapt_y1[FDI_FLY_SAFE_Q31_RES_R2_PS],
                                    &st->adapt_y2[FDI_FLY_SAFE_Q31_RES_R2_PS]));
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0, 2, 4u /* fast count */, 0u,
-                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R1_PS, r0, 10u /* 1024 samples */,
-                                c->noise_level[FDI_FLY_SAFE_Q31_RES_R1_PS]),
+    lim = &LIMITS[FDI_FLY_SAFE_Q31_RES_R1_PS];
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, lim->bit, r0, t0, lim->fast_ratio, lim->fast_step, 0u, 
+                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R1_PS, r0, lim->noise_shift, c->noise_level[FDI_FLY_SAFE_Q31_RES_R1_PS]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1, 2, 4u /* fast count */, 0u,
-                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_PS, r1, 10u /* 1024 samples */,
-                                c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_PS]),
+    lim = &LIMITS[FDI_FLY_SAFE_Q31_RES_R2_PS];
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, lim->bit, r1, t1, lim->fast_ratio, lim->fast_step, 0u, 
+                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_PS, r1, lim->noise_shift, c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_PS]),
                      fired, &inhibited);
     /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
      * isolates a fault: not on the fault-free path); an inhibited residual is loud */
     loud = inhibited;
     ask = (uint32_t)DOUBT[FDI_FLY_SAFE_Q31_BANK_POWER_STAGE][fired] & ~inhibited;
     if (ask != 0u) {
-        if ((ask & 1u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, 1u, r0, t0);
+        if ((ask & FDI_FLY_SAFE_Q31_BIT_R1_PS) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1_PS, FDI_FLY_SAFE_Q31_BIT_R1_PS, r0, t0);
         }
-        if ((ask & 2u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, 2u, r1, t1);
+        if ((ask & FDI_FLY_SAFE_Q31_BIT_R2_PS) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_PS, FDI_FLY_SAFE_Q31_BIT_R2_PS, r1, t1);
         }
     }
     res[0] = r0;
@@ -891,6 +1040,7 @@ static uint32_t bank_power_stage(const fdi_fly_safe_q31_axis_coefficients_t *c, 
 static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, fdi_fly_safe_q31_axis_state_t *st,
                              int32_t res[3])
 {
+    const residual_limits_t *lim;  /* the LIMITS row of the residual being evaluated */
     uint32_t fired = st->fired[FDI_FLY_SAFE_Q31_BANK_MECHANICAL];
     uint32_t inhibited = 0u;
     uint32_t loud;  /* inhibited, or failed its quiet test */
@@ -906,28 +1056,28 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     uint32_t w4;  /* r1p_MA in its start-up trim window */
 
     /* r2_MA (rad) = Q(theta_as_beta) + Q(beta_map), order 2 */
-    acc = (int64_t)c->term_b[4][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA];  /* theta_as_beta */
-    acc += (int64_t)c->term_b[4][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA];
-    acc += (int64_t)c->term_b[4][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA];
-    acc += (int64_t)c->term_b[5][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];  /* beta_map */
-    acc += (int64_t)c->term_b[5][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
-    acc += (int64_t)c->term_b[5][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
+    acc = (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_MA_THETA_AS_BETA][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA];  /* theta_as_beta */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_MA_THETA_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_MA_THETA_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_THETA_AS_BETA];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_MA_BETA_MAP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];  /* beta_map */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_MA_BETA_MAP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R2_MA_BETA_MAP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_BETA_MAP];
     acc += feedback(st->res_y1[FDI_FLY_SAFE_Q31_RES_R2_MA], c->res_a[FDI_FLY_SAFE_Q31_RES_R2_MA][0], 1u);
     acc += feedback(st->res_y2[FDI_FLY_SAFE_Q31_RES_R2_MA], c->res_a[FDI_FLY_SAFE_Q31_RES_R2_MA][1], 1u);
     r0 = finish(acc, c->res_post[FDI_FLY_SAFE_Q31_RES_R2_MA], 1u, &st->res_y1[FDI_FLY_SAFE_Q31_RES_R2_MA], &st->res_y2[FDI_FLY_SAFE_Q31_RES_R2_MA]);
 
     /* r3_MA (m) = Q(theta_lp) + Q(y_a_lp), order 0 */
-    acc = (int64_t)c->term_b[6][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_LP];  /* theta_lp */
-    acc += (int64_t)c->term_b[7][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];  /* y_a_lp */
+    acc = (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R3_MA_THETA_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_THETA_LP];  /* theta_lp */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R3_MA_Y_A_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP];  /* y_a_lp */
     r1 = finish(acc, c->res_post[FDI_FLY_SAFE_Q31_RES_R3_MA], 0u, &st->res_y1[FDI_FLY_SAFE_Q31_RES_R3_MA], &st->res_y2[FDI_FLY_SAFE_Q31_RES_R3_MA]);
 
     /* r1p_MA (rad) = Q(beta_map_lp) + Q(y_a_lp_as_beta), order 2 */
-    acc = (int64_t)c->term_b[8][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP];  /* beta_map_lp */
-    acc += (int64_t)c->term_b[8][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP];
-    acc += (int64_t)c->term_b[8][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP];
-    acc += (int64_t)c->term_b[9][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA];  /* y_a_lp_as_beta */
-    acc += (int64_t)c->term_b[9][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA];
-    acc += (int64_t)c->term_b[9][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA];
+    acc = (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1P_MA_BETA_MAP_LP][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP];  /* beta_map_lp */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1P_MA_BETA_MAP_LP][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1P_MA_BETA_MAP_LP][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_BETA_MAP_LP];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1P_MA_Y_A_LP_AS_BETA][0] * st->sig[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA];  /* y_a_lp_as_beta */
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1P_MA_Y_A_LP_AS_BETA][1] * st->sig_z1[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA];
+    acc += (int64_t)c->term_b[FDI_FLY_SAFE_Q31_TERM_R1P_MA_Y_A_LP_AS_BETA][2] * st->sig_z2[FDI_FLY_SAFE_Q31_SIG_Y_A_LP_AS_BETA];
     acc += feedback(st->res_y1[FDI_FLY_SAFE_Q31_RES_R1P_MA], c->res_a[FDI_FLY_SAFE_Q31_RES_R1P_MA][0], 1u);
     acc += feedback(st->res_y2[FDI_FLY_SAFE_Q31_RES_R1P_MA], c->res_a[FDI_FLY_SAFE_Q31_RES_R1P_MA][1], 1u);
     r2 = finish(acc, c->res_post[FDI_FLY_SAFE_Q31_RES_R1P_MA], 1u, &st->res_y1[FDI_FLY_SAFE_Q31_RES_R1P_MA], &st->res_y2[FDI_FLY_SAFE_Q31_RES_R1P_MA]);
@@ -946,28 +1096,29 @@ static uint32_t bank_mechanical(const fdi_fly_safe_q31_axis_coefficients_t *c, f
     r0 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, &w2);  /* start-up trim, 256 samples */
     r1 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, &w3);  /* start-up trim, 256 samples */
     r2 = trim(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, r2, &w4);  /* start-up trim, 256 samples */
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, t2, 2, 4u /* fast count */, w2,
-                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, 8u /* 256 samples */,
-                                c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_MA]),
+    lim = &LIMITS[FDI_FLY_SAFE_Q31_RES_R2_MA];
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, lim->bit, r0, t2, lim->fast_ratio, lim->fast_step, w2, 
+                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R2_MA, r0, lim->noise_shift, c->noise_level[FDI_FLY_SAFE_Q31_RES_R2_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], 2, 4u /* fast count */, w3,
-                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, 8u /* 256 samples */,
-                                c->noise_level[FDI_FLY_SAFE_Q31_RES_R3_MA]),
+    lim = &LIMITS[FDI_FLY_SAFE_Q31_RES_R3_MA];
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, lim->bit, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA], lim->fast_ratio, lim->fast_step, w3, 
+                     noise_test(st, FDI_FLY_SAFE_Q31_RES_R3_MA, r1, lim->noise_shift, c->noise_level[FDI_FLY_SAFE_Q31_RES_R3_MA]),
                      fired, &inhibited);
-    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, t4, 2, 4u /* fast count */, w4, 0u, fired, &inhibited);
+    lim = &LIMITS[FDI_FLY_SAFE_Q31_RES_R1P_MA];
+    fired = evaluate(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, lim->bit, r2, t4, lim->fast_ratio, lim->fast_step, w4, 0u, fired, &inhibited);
     /* quiet test of the residuals DOUBT names for the fired pattern (none unless it
      * isolates a fault: not on the fault-free path); an inhibited residual is loud */
     loud = inhibited;
     ask = (uint32_t)DOUBT[FDI_FLY_SAFE_Q31_BANK_MECHANICAL][fired] & ~inhibited;
     if (ask != 0u) {
-        if ((ask & 1u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, 1u, r0, t2);
+        if ((ask & FDI_FLY_SAFE_Q31_BIT_R2_MA) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R2_MA, FDI_FLY_SAFE_Q31_BIT_R2_MA, r0, t2);
         }
-        if ((ask & 2u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, 2u, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA]);
+        if ((ask & FDI_FLY_SAFE_Q31_BIT_R3_MA) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R3_MA, FDI_FLY_SAFE_Q31_BIT_R3_MA, r1, c->threshold[FDI_FLY_SAFE_Q31_RES_R3_MA]);
         }
-        if ((ask & 4u) != 0u) {
-            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, 4u, r2, t4);
+        if ((ask & FDI_FLY_SAFE_Q31_BIT_R1P_MA) != 0u) {
+            loud |= loud_bit(c, st, FDI_FLY_SAFE_Q31_RES_R1P_MA, FDI_FLY_SAFE_Q31_BIT_R1P_MA, r2, t4);
         }
     }
     res[0] = r0;
@@ -1097,14 +1248,14 @@ void fdi_fly_safe_q31_partners(fdi_fly_safe_q31_axis_state_t axis[FDI_FLY_SAFE_Q
 {
     /* pitch's beta_map: median of 1 beta, 6.6666667 y_a, 0.014 theta of the other axis,
      * each sat32(m x >> (31 - p)) into beta's format */
-    axis[0].partner[0] = med3(sat32(((int64_t)1073741824 * axis[1].sig[FDI_FLY_SAFE_Q31_SIG_BETA]) >> 30),
-                              sat32(((int64_t)1398101340 * axis[1].sig[FDI_FLY_SAFE_Q31_SIG_Y_A]) >> 31),
-                              sat32(((int64_t)1180640799 * axis[1].sig[FDI_FLY_SAFE_Q31_SIG_THETA]) >> 28));
+    axis[FDI_FLY_SAFE_Q31_AXIS_PITCH].partner[FDI_FLY_SAFE_Q31_PARTNER_BETA_MAP] = med3(sat32(((int64_t)1073741824 * axis[FDI_FLY_SAFE_Q31_AXIS_YAW].sig[FDI_FLY_SAFE_Q31_SIG_BETA]) >> 30),
+                              sat32(((int64_t)1398101340 * axis[FDI_FLY_SAFE_Q31_AXIS_YAW].sig[FDI_FLY_SAFE_Q31_SIG_Y_A]) >> 31),
+                              sat32(((int64_t)1180640799 * axis[FDI_FLY_SAFE_Q31_AXIS_YAW].sig[FDI_FLY_SAFE_Q31_SIG_THETA]) >> 28));
     /* yaw's beta_map: median of 1 beta, 6.6666667 y_a, 0.014 theta of the other axis,
      * each sat32(m x >> (31 - p)) into beta's format */
-    axis[1].partner[0] = med3(sat32(((int64_t)1073741824 * axis[0].sig[FDI_FLY_SAFE_Q31_SIG_BETA]) >> 30),
-                              sat32(((int64_t)1398101340 * axis[0].sig[FDI_FLY_SAFE_Q31_SIG_Y_A]) >> 31),
-                              sat32(((int64_t)1180640799 * axis[0].sig[FDI_FLY_SAFE_Q31_SIG_THETA]) >> 28));
+    axis[FDI_FLY_SAFE_Q31_AXIS_YAW].partner[FDI_FLY_SAFE_Q31_PARTNER_BETA_MAP] = med3(sat32(((int64_t)1073741824 * axis[FDI_FLY_SAFE_Q31_AXIS_PITCH].sig[FDI_FLY_SAFE_Q31_SIG_BETA]) >> 30),
+                              sat32(((int64_t)1398101340 * axis[FDI_FLY_SAFE_Q31_AXIS_PITCH].sig[FDI_FLY_SAFE_Q31_SIG_Y_A]) >> 31),
+                              sat32(((int64_t)1180640799 * axis[FDI_FLY_SAFE_Q31_AXIS_PITCH].sig[FDI_FLY_SAFE_Q31_SIG_THETA]) >> 28));
 }
 
 /* ---- whole FDI --------------------------------------------------------- */

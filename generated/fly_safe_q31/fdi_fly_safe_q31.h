@@ -10,6 +10,19 @@
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
  * generation time. Inputs are integer codes (SI = code * LSB below), residuals
  * scaled integers (SI = value * SCALE below). See docs/fixedpoint.md.
+ *
+ * Scaling and overflow behaviour (as CMSIS-DSP states it per function; the .c
+ * says it beside each kernel):
+ *   - a reading: SI = code x LSB_*, stored as code x 2^IN_SHIFT, saturated;
+ *   - a signal or a residual: SI = integer x SCALE_*; each SCALE keeps the
+ *     signal's worst-case bound from the configured input ranges within
+ *     2^30 (one bit of headroom: docs/fixedpoint.md);
+ *   - a coefficient: a Q31 mantissa m with a post-shift p, value m 2^p / 2^31;
+ *   - every product int32 x int32 -> int64, every sum in int64: the generator
+ *     keeps sum |m| < 2^32 per section, so no accumulator overflows whatever
+ *     the int32 operands;
+ *   - every narrowing store saturates to int32 (never wraps); ROUND_NEAREST 1
+ *     adds half an LSB before each right shift, 0 floors.
  */
 #ifndef FDI_FLY_SAFE_Q31_H
 #define FDI_FLY_SAFE_Q31_H
@@ -40,7 +53,10 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_N_RESIDUALS_TOTAL (FDI_FLY_SAFE_Q31_N_AXES * FDI_FLY_SAFE_Q31_N_RESIDUALS)
 #define FDI_FLY_SAFE_Q31_N_STATUS_TOTAL (FDI_FLY_SAFE_Q31_N_AXES * FDI_FLY_SAFE_Q31_N_BANKS)
 #define FDI_FLY_SAFE_Q31_N_SIGNALS_TOTAL (FDI_FLY_SAFE_Q31_N_AXES * FDI_FLY_SAFE_Q31_N_SIGNALS)
+/* samples a raw reading stays inhibited after init or an invalid code (warm-up, recovery) */
 #define FDI_FLY_SAFE_Q31_INHIBIT_SAMPLES 300u
+/* the residuals' discretisation s = K (1 - z^-1)/(1 + z^-1), K in 1/s: K = 2/T, T = 0.001 s */
+#define FDI_FLY_SAFE_Q31_TUSTIN_K 2000.0
 /* samples a fired pattern must hold before a bank reports ISOLATED (DETECTED before) */
 #define FDI_FLY_SAFE_Q31_ISOLATION_HOLD 20u
 /* quiet test: ISOLATED also needs every residual outside the fault's may-set quiet
@@ -109,6 +125,36 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_RES_R1P_MA 4u  /* rad, bank mechanical, order 2: Q(beta_map_lp) + Q(y_a_lp_as_beta) */
 #define FDI_FLY_SAFE_Q31_SCALE_RES_R1P_MA 3.7252902984619141e-09  /* rad per integer */
 
+/* Derived signals of one axis, index into the derived tables of the coefficients (DER_x = SIG_x - N_RAW) */
+#define FDI_FLY_SAFE_Q31_DER_I_MEAS_1_LP 0u  /* prefilter(i_meas_1) */
+#define FDI_FLY_SAFE_Q31_DER_I_MEAS_2_LP 1u  /* prefilter(i_meas_2) */
+#define FDI_FLY_SAFE_Q31_DER_I_REF_LP 2u  /* prefilter(i_ref) */
+#define FDI_FLY_SAFE_Q31_DER_BETA_MAP 3u  /* map(beta) */
+#define FDI_FLY_SAFE_Q31_DER_Y_A_LP 4u  /* prefilter(y_a) */
+#define FDI_FLY_SAFE_Q31_DER_THETA_AS_BETA 5u  /* sensor_alignment(theta) */
+#define FDI_FLY_SAFE_Q31_DER_THETA_LP 6u  /* alignment(theta) */
+#define FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP 7u  /* alignment(beta_map) */
+#define FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA 8u  /* sensor_alignment(y_a_lp) */
+/* Cross-axis input maps, index into partner[] of the state */
+#define FDI_FLY_SAFE_Q31_PARTNER_BETA_MAP 0u  /* beta_map's partner o */
+/* Residual terms of one axis, index into term_b[] (residual by residual, its inputs in order) */
+#define FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP 0u  /* input i_meas_2 read as i_meas_2_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP 1u  /* input i_ref read as i_ref_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_1_LP 2u  /* input i_meas_1 read as i_meas_1_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R2_PS_I_MEAS_2_LP 3u  /* input i_meas_2 read as i_meas_2_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R2_MA_THETA_AS_BETA 4u  /* input theta read as theta_as_beta */
+#define FDI_FLY_SAFE_Q31_TERM_R2_MA_BETA_MAP 5u  /* input beta read as beta_map */
+#define FDI_FLY_SAFE_Q31_TERM_R3_MA_THETA_LP 6u  /* input theta read as theta_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R3_MA_Y_A_LP 7u  /* input y_a read as y_a_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R1P_MA_BETA_MAP_LP 8u  /* input beta read as beta_map_lp */
+#define FDI_FLY_SAFE_Q31_TERM_R1P_MA_Y_A_LP_AS_BETA 9u  /* input y_a read as y_a_lp_as_beta */
+/* Bit of each residual in its bank's masks (status bits 8-15 and 24-31, shifted down) */
+#define FDI_FLY_SAFE_Q31_BIT_R1_PS 1u
+#define FDI_FLY_SAFE_Q31_BIT_R2_PS 2u
+#define FDI_FLY_SAFE_Q31_BIT_R2_MA 1u
+#define FDI_FLY_SAFE_Q31_BIT_R3_MA 2u
+#define FDI_FLY_SAFE_Q31_BIT_R1P_MA 4u
+
 /* Banks of one axis, index into status[] */
 #define FDI_FLY_SAFE_Q31_BANK_POWER_STAGE 0u
 #define FDI_FLY_SAFE_Q31_BANK_MECHANICAL 1u
@@ -121,15 +167,35 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_MECHANICAL_FAULT_BETA_F2_MA 1u  /* beta (f2_MA) */
 #define FDI_FLY_SAFE_Q31_MECHANICAL_FAULT_Y_A_F3_MA 2u  /* y_a (f3_MA) */
 
-/* Status word of one bank (uint32), as the float32 variant (docs/c-api.md):
- * bits 0-2 state, 3 MULTIPLE, 4-7 fault (15 none), 8-15 fired, 16-23 invalid
- * raw readings, 24-31 inhibited residuals. */
+/* Status word of one bank (uint32):
+ *   bits 0-2   state: HEALTHY, DETECTED, ISOLATED, NOT_ISOLABLE, INHIBITED
+ *   bit 3      MULTIPLE: the fired pattern is also explained by two or more
+ *              simultaneous modelled faults (ISOLATED + MULTIPLE: "this fault,
+ *              or several at once")
+ *   bits 4-7   isolated fault index of the bank (15 = none)
+ *   bits 8-15  fired residuals (bit i = residual i of the bank)
+ *   bits 16-23 raw readings of the axis invalid at this sample (NaN, Inf, out of range)
+ *   bits 24-31 residuals of the bank inhibited (warm-up, or recovering from an invalid reading)
+ */
 #define FDI_FLY_SAFE_Q31_STATE_HEALTHY 0u
 #define FDI_FLY_SAFE_Q31_STATE_DETECTED 1u
 #define FDI_FLY_SAFE_Q31_STATE_ISOLATED 2u
 #define FDI_FLY_SAFE_Q31_STATE_NOT_ISOLABLE 3u
 #define FDI_FLY_SAFE_Q31_STATE_INHIBITED 4u
 #define FDI_FLY_SAFE_Q31_NO_FAULT 15u
+/* a field of status word w */
+#define FDI_FLY_SAFE_Q31_STATUS_STATE(w) ((uint32_t)(w) & 0x7u)
+#define FDI_FLY_SAFE_Q31_STATUS_MULTIPLE(w) (((uint32_t)(w) >> 3) & 0x1u)
+#define FDI_FLY_SAFE_Q31_STATUS_FAULT(w) (((uint32_t)(w) >> 4) & 0xFu)
+#define FDI_FLY_SAFE_Q31_STATUS_FIRED(w) (((uint32_t)(w) >> 8) & 0xFFu)
+#define FDI_FLY_SAFE_Q31_STATUS_INVALID(w) (((uint32_t)(w) >> 16) & 0xFFu)
+#define FDI_FLY_SAFE_Q31_STATUS_INHIBITED(w) (((uint32_t)(w) >> 24) & 0xFFu)
+/* a status word from its fields, the inverse of the above (the C packs with these; each
+ * field must lie within its width: they are not masked). low = bits 0-7. */
+#define FDI_FLY_SAFE_Q31_STATUS_PACK_LOW(state, multiple, fault) \
+    ((uint32_t)(state) | ((uint32_t)(multiple) << 3) | ((uint32_t)(fault) << 4))
+#define FDI_FLY_SAFE_Q31_STATUS_PACK(low, fired, invalid, inhibited) \
+    ((uint32_t)(low) | ((uint32_t)(fired) << 8) | ((uint32_t)(invalid) << 16) | ((uint32_t)(inhibited) << 24))
 
 /* Constant tables of one axis. Sections in the CMSIS-DSP DF1 q31 convention:
  * Q31 mantissas {b0, b1, b2} per term and {a1, a2}, real value m 2^post / 2^31. */
