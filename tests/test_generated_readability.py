@@ -7,11 +7,14 @@ import difflib
 import hashlib
 import importlib
 import json
+import math
 import re
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
 import pytest
+import sympy as sp
 
 from codegen.apps.fly_safe import fly_safe_banks
 from codegen.c.float32 import render, signal_units
@@ -85,6 +88,8 @@ FAMILY = {
     "raw": "IN", "inhibit": "IN", "range_lo": "IN", "range_hi": "IN", "IN_SHIFT": "IN",
     "fired": "BANK", "settle": "BANK", "status": "BANK", "N_FAULTS": "BANK", "PATTERN_STATUS": "BANK",
     "FAULT_NAMES": "BANK", "BANK_RES": "BANK",
+    "derived": "DER", "derived_b": "DER", "derived_a": "DER", "derived_post": "DER", "der_y1": "DER", "der_y2": "DER",
+    "term_b": "TERM", "partner": "PARTNER", "LIMITS": "RES", "axis": "AXIS",
 }
 #: calls whose first index argument (position) names a reading, signal, residual or bank
 CALLS = {"take_reading": (0, "IN"), "inhibit_tick": (0, "IN"), "shift": (0, "SIG"),
@@ -137,6 +142,8 @@ def test_the_checker_finds_literal_indices():
     assert index_problems("y = st->sig[7]; shift(7u, st); z = st->res_z1[FDI_X_SIG_A];", header) == [
         ("sig", "7"), ("res_z1", "FDI_X_SIG_A"), ("shift", "7u")]
     assert index_problems("y = st->sig[FDI_X_SIG_A]; st->count[i] = 0u; /* sig[3] */", header) == []
+    assert index_problems("y = c->term_b[4][0]; z = c->derived[FDI_X_SIG_A][1];", header) == [
+        ("term_b", "4"), ("derived", "FDI_X_SIG_A")]
 
 
 @pytest.mark.parametrize("out, prefix", OUTPUTS)
@@ -148,10 +155,12 @@ def test_no_literal_index_where_the_header_has_a_macro(out, prefix):
     assert re.search(rf"\[{prefix.upper()}_RES_R1_PS\] = \S+,  /\* [-0-9.e]* ?A \*/", c_text)
 
 
-def test_the_update_writes_residual_denominators_through_the_macros():
+def test_the_update_writes_its_tables_through_the_macros():
     code = code_of((F32 / "fdi_fly_safe_update.c").read_text())
     rows = re.findall(r"\ba\[(\w+)\]\[[01]\] =", code)
     assert len(rows) == 2 * 5 and all(r.startswith("FDI_FLY_SAFE_RES_") for r in rows)
+    terms = re.findall(r"\bb\[(\w+)\]\[[012]\] =", code)
+    assert len(terms) == 3 * 10 and all(t.startswith("FDI_FLY_SAFE_TERM_") for t in terms)
 
 
 # --- units and real values ---------------------------------------------------------
@@ -205,12 +214,13 @@ def test_q31_thresholds_and_mantissas_carry_their_real_values():
     text = (Q31 / "fdi_fly_safe_q31.c").read_text()
     pitch = text.split("_AXIS_PITCH] = {", 1)[1].split("_AXIS_YAW] = {", 1)[0]
     body = pitch.split(".term_b = {", 1)[1].split("}\n            },", 1)[0] + "}"
-    rows = re.findall(r"\{ (-?\d+), (-?\d+), (-?\d+) \},?\s*/\* (\w+): (\w+): ([^*]*) \*/", body)
+    rows = re.findall(r"\[FDI_FLY_SAFE_Q31_TERM_(\w+)\] = \{ (-?\d+), (-?\d+), (-?\d+) \},?\s*/\* ([^;]*); = ", body)
     ax = design.axes[0]
     sections = {s.name: s for b in ax.banks for s in b.sections}
-    assert len(rows) == sum(len(ax.chain.routes[s]) for s in sections)
-    for *_, residual, signal, reals in rows:
-        k = ax.chain.routes[residual].index(signal)
+    terms = {f"{r}_{sig}".upper(): (r, k) for r in sections for k, sig in enumerate(ax.chain.routes[r])}
+    assert len(rows) == len(terms)
+    for term, *_, reals in rows:
+        residual, k = terms[term]
         for real, exact in zip(reals.split(", "), sections[residual].b[k]):
             assert float(real) == pytest.approx(exact, rel=1e-6, abs=1e-12)
 
@@ -282,3 +292,151 @@ def test_every_python_name_the_c_cites_exists(root):
              for m in CITED.finditer(p.read_text(errors="replace"))}
     assert cited, f"no module cited under {root}/"
     assert [c for c in sorted(cited) if not _resolves(c)] == []
+
+
+# --- provenance: every coefficient row says where it comes from, and it does --------
+
+ROW = re.compile(r"^\s*\[(\w+)\] = \{ ([^}]*) \},?\s*/\* (.*) \*/$", re.M)
+PARAMETER_BLOCK = re.compile(r"Parameter values at generation \(SI\), per axis:\n(.*?)\n \*/", re.S)
+
+
+def parameter_values(c_text):
+    """``{axis: {name: value}}`` of the coefficient block's parameter list."""
+    out, axis = {}, None
+    for line in PARAMETER_BLOCK.search(c_text).group(1).splitlines():
+        head = re.match(r" \*   (\w+): ", line)
+        if head:
+            axis = head.group(1)
+        out.setdefault(axis, {}).update({n: float(v) for n, v in re.findall(r"(\w+) = (-?[\d.]+(?:e[-+]?\d+)?)", line)})
+    return out
+
+
+def derived_filters(c_text):
+    """``{label: (num text, den text, {name: value})}`` of the block's derived-signal filters."""
+    out = {}
+    for label, num, den, rest in re.findall(r"^ \*   (\w+)\(s\) = \((.*?)\)/\((.*?)\)(?:, (.*))?$", c_text, re.M):
+        values = {}
+        for name, value in re.findall(r"(\w+) = ([^,]+)", rest or ""):
+            hz = re.fullmatch(r"2 pi x (\S+) Hz", value)
+            values[name] = 2 * math.pi * float(hz.group(1)) if hz else float(value.split()[0])
+        out[label] = (num, den, values)
+    return out
+
+
+def tustin(num, den, K):
+    """``(b, a)`` of ``num(s)/den(s)`` (descending coefficients) under ``s = K (1 - w)/(1 + w)``
+    (CMSIS signs, ``a = -(A_1, A_2)/A_0``)."""
+    n = len(den) - 1
+
+    def image(p):
+        out = np.zeros(n + 1)
+        for i, c in enumerate(p):
+            j = len(p) - 1 - i
+            term = np.polynomial.polynomial.polymul(np.polynomial.polynomial.polypow([1, -1], j),
+                                                    np.polynomial.polynomial.polypow([1, 1], n - j))
+            out[:len(term)] += c * K ** j * term
+        return out
+    A = image(den)
+    return image(num) / A[0], -A[1:] / A[0]
+
+
+def coefficients(text, values, s=sp.Symbol("s")):
+    """Descending coefficients in s of a polynomial's comment text at ``values``."""
+    expr = sp.sympify(text.replace("^", "**"), locals={n: sp.Symbol(n) for n in values})
+    return [float(c) for c in sp.Poly(expr.subs(values), s).all_coeffs()]
+
+
+def check_provenance(c_text, header_text):
+    """Every term_b, res_a and derived row of every axis carries its source
+    (``= ...``), and that source, evaluated at the listed parameter values
+    (the derived filters at theirs, Tustin with the header's K), gives the
+    row's numbers (the real values of a q31 row). Returns the rows checked."""
+    K = float(re.search(r"#define \w+_TUSTIN_K (\S+)", header_text).group(1))
+    T = float(re.search(r"sample time (\S+) s", header_text).group(1))
+    values = parameter_values(c_text)
+    filters = derived_filters(c_text)
+    checked = 0
+    for axis, body in re.findall(r"\[\w+_AXIS_(\w+)\] = \{\n(.*?)\n        \}", c_text, flags=re.S):
+        at = values[axis.lower()]
+        rows = {}
+        for table in ("term_b", "res_a", "derived", "derived_b", "derived_a"):
+            part = re.search(rf"\.{table} = \{{\n(.*?)\n            \}}", body, flags=re.S)
+            rows[table] = ROW.findall(part.group(1)) if part else []
+        dens = {}
+        for name, numbers, note in rows["res_a"]:
+            source = note.split("; ", 1)[-1]
+            assert source.startswith("= "), (axis, name, note)
+            m = re.fullmatch(r"= (?:Tustin of D_(\w+) = (.*)|0: D_(\w+) = 1)", source)
+            assert m, (axis, name, note)
+            dens[name.rsplit("_RES_", 1)[1]] = coefficients(m.group(2), at) if m.group(1) else [1.0]
+        for name, numbers, note in rows["term_b"]:
+            got = [float(v.rstrip("f")) for v in (note.split("; ")[0] if ";" in note else numbers).split(", ")]
+            source = note.split("; ", 1)[-1]
+            m = re.fullmatch(r"= Tustin of N_\w+/D_(\w+), N_\w+ = (.*)", source)
+            if m:
+                b, _ = tustin(coefficients(m.group(2), at), dens[m.group(1).upper()], K)
+            else:
+                assert source.startswith("= ") and "Tustin" not in source, (axis, name, note)
+                b = [coefficients(source[2:], at)[0], 0.0, 0.0]
+            assert got == pytest.approx(list(b) + [0.0] * (3 - len(b)), rel=1e-6, abs=1e-12), (axis, name, note)
+            checked += 1
+        for name, numbers, note in rows["res_a"]:
+            got = [float(v.rstrip("f")) for v in (note.split("; ")[0] if ";" in note else numbers).split(", ")]
+            den = dens[name.rsplit("_RES_", 1)[1]]
+            a = tustin([1.0], den, K)[1] if len(den) > 1 else []
+            assert got == pytest.approx(list(a) + [0.0] * (2 - len(a)), rel=1e-6, abs=1e-12), (axis, name, note)
+            checked += 1
+        for name, numbers, note in rows["derived"] + rows["derived_b"]:
+            m = re.search(r"= (Tustin(?: pre-warped at w_c)?) of (\w+)\(s\)$", note)
+            if not m:
+                assert re.search(r"c0\.\.c\d of x \+ .*\(\[fdi\.input_maps\]\)$", note), (axis, name, note)
+                continue
+            num, den, fvalues = filters[m.group(2)]
+            fvalues = dict(at, **fvalues)
+            k = K if m.group(1) == "Tustin" else fvalues["w_c"] / math.tan(fvalues["w_c"] * T / 2)
+            b, a = tustin(coefficients(num, fvalues), coefficients(den, fvalues), k)
+            if rows["derived"]:
+                got = [float(v.rstrip("f")) for v in numbers.split(", ")]
+                want = list(b) + [0.0] * (3 - len(b)) + list(a) + [0.0] * (2 - len(a))
+            else:
+                got = [float(v) for v in note.split("; ")[0].split(", ")]
+                want = list(b) + [0.0] * (3 - len(b))
+            assert got == pytest.approx(want, rel=1e-5, abs=1e-9), (axis, name, note)
+            checked += 1
+    return checked
+
+
+@pytest.mark.parametrize("out, prefix", OUTPUTS)
+def test_every_coefficient_row_says_its_source_and_the_source_gives_its_numbers(out, prefix):
+    _, _, design = default()
+    ax = design.axes[0]
+    rows = (sum(len(ax.chain.routes[s.name]) for b in ax.banks for s in b.sections)
+            + sum(len(b.sections) for b in ax.banks) + sum(d.role != "map" for d in ax.chain.derived))
+    assert check_provenance((out / f"{prefix}.c").read_text(), (out / f"{prefix}.h").read_text()) == 2 * rows
+    text = (out / f"{prefix}.c").read_text()
+    assert "_TERM_R3_MA_THETA_LP] = { " in text and re.search(r"R3_MA_THETA_LP\] = \{[^}]*\},?  /\* (?:[^;]*; )?= -L_g \*/",
+                                                                text)
+
+
+def test_the_checker_refuses_a_row_whose_source_does_not_give_its_numbers():
+    text = (F32 / "fdi_fly_safe.c").read_text()
+    header = (F32 / "fdi_fly_safe.h").read_text()
+    wrong = text.replace("/* = -L_g */", "/* = -L_a */", 1)
+    assert wrong != text
+    with pytest.raises(AssertionError):
+        check_provenance(wrong, header)
+    with pytest.raises(AssertionError):
+        check_provenance(text.replace("/* = Tustin of D_r1_PS", "/* = D_r1_PS", 1), header)
+
+
+def test_the_update_names_k_and_the_source_of_every_row():
+    text = (F32 / "fdi_fly_safe_update.c").read_text()
+    header = (F32 / "fdi_fly_safe.h").read_text()
+    K = float(re.search(r"#define FDI_FLY_SAFE_TUSTIN_K (\S+)", header).group(1))
+    assert float.fromhex(re.search(r"#define TUSTIN_K (\S+)", text).group(1)) == K
+    code = code_of(text)
+    ops = re.findall(r"const double t\d+ = ([^;]*);", code)
+    assert sum("TUSTIN_K" in op for op in ops) >= 4          # the program multiplies by K by name
+    assert not any(K == float.fromhex(h) for op in ops for h in re.findall(r"0x[0-9a-f.]+p[-+]\d+", op))
+    rows = re.findall(r"^\s*([ab])\[\w+\]\[0\] = .*?/\* (\w+): (.*) \*/$", text, re.M)
+    assert len(rows) == 10 + 5 and all(re.match(r"(\w+: )?= ", note) for _, _, note in rows)
