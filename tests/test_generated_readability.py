@@ -16,13 +16,12 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from codegen.apps.fly_safe import fly_safe_banks
+from codegen.apps.fly_safe import fly_safe_banks, fly_safe_design
 from codegen.c.float32 import render, signal_units
 from codegen.c.output import MARKER
 from codegen.c.q31 import render_fixed
 from codegen.config import load_config
-from codegen.discrete.design import design_firmware
-from codegen.discrete.fixedpoint import design_fixed
+from codegen.discrete.qformats import design_fixed
 
 ROOT = Path(__file__).resolve().parent.parent
 F32 = ROOT / "generated" / "fly_safe"
@@ -34,7 +33,7 @@ OUTPUTS = [(F32, "fdi_fly_safe"), (Q31, "fdi_fly_safe_q31")]
 def default():
     cfg = load_config()
     banks = fly_safe_banks(cfg)
-    return cfg, banks, design_firmware(cfg, banks=banks)
+    return cfg, banks, fly_safe_design(cfg)
 
 
 # --- design.json -------------------------------------------------------------------
@@ -70,8 +69,7 @@ def test_a_changed_threshold_shows_as_one_changed_number_in_design_json():
     settings = cfg.fdi
     lim = settings.residuals["r3_MA"]
     residuals = dict(settings.residuals, r3_MA=type(lim)(**{**lim.__dict__, "threshold": 2 * lim.threshold}))
-    changed = design_firmware(cfg, banks=banks, settings=type(settings)(**{**settings.__dict__,
-                                                                          "residuals": residuals}))
+    changed = fly_safe_design(cfg, settings=type(settings)(**{**settings.__dict__, "residuals": residuals}))
     diff = [ln for ln in difflib.unified_diff(design.description.splitlines(), changed.description.splitlines(),
                                               lineterm="", n=0) if ln[:1] in "+-" and ln[:3] not in ("---", "+++")]
     assert diff == [f"-    {lim.threshold!r},", f"+    {2 * lim.threshold!r},"]
@@ -89,7 +87,7 @@ FAMILY = {
     "fired": "BANK", "settle": "BANK", "status": "BANK", "N_FAULTS": "BANK", "PATTERN_STATUS": "BANK",
     "FAULT_NAMES": "BANK", "BANK_RES": "BANK",
     "derived": "DER", "derived_b": "DER", "derived_a": "DER", "derived_post": "DER", "der_y1": "DER", "der_y2": "DER",
-    "term_b": "TERM", "partner": "PARTNER", "LIMITS": "RES", "axis": "AXIS",
+    "term_b": "TERM", "partner": "PARTNER_SLOT", "partner_gain": "PARTNER", "LIMITS": "RES", "axis": "AXIS",
 }
 #: calls whose first index argument (position) names a reading, signal, residual or bank
 CALLS = {"take_reading": (0, "IN"), "inhibit_tick": (0, "IN"), "shift": (0, "SIG"),
@@ -388,8 +386,14 @@ def check_provenance(c_text, header_text):
             checked += 1
         for name, numbers, note in rows["derived"] + rows["derived_b"]:
             m = re.search(r"= (Tustin(?: pre-warped at w_c)?) of (\w+)\(s\)$", note)
-            if not m:
-                assert re.search(r"c0\.\.c\d of x \+ .*\(\[fdi\.input_maps\]\)$", note), (axis, name, note)
+            if not m:           # an input map: x + c0 ..., each c_k by its expression in the parameters
+                terms = re.search(r"map\(\w+\) = x \+ [^,]*((?:, c\d = [^,]+)+)$", note)
+                assert terms, (axis, name, note)
+                want = [float(sp.sympify(e).subs(at)) for e in re.findall(r", c\d = ([^,]+)", terms.group(1))]
+                if rows["derived"]:
+                    got = [float(v.rstrip("f")) for v in numbers.split(", ")][:len(want)]
+                    assert got == pytest.approx(want, rel=1e-6), (axis, name, note)
+                    checked += 1
                 continue
             num, den, fvalues = filters[m.group(2)]
             fvalues = dict(at, **fvalues)
@@ -403,6 +407,10 @@ def check_provenance(c_text, header_text):
                 want = list(b) + [0.0] * (3 - len(b))
             assert got == pytest.approx(want, rel=1e-5, abs=1e-9), (axis, name, note)
             checked += 1
+        gains = re.search(r"\.partner_gain = \{\n(.*?)\n            \}", body, flags=re.S)
+        for name, value, note in re.findall(r"\[(\w+)\] = (\S+?)f?,?  /\* .* = (.*) \*/", gains.group(1) if gains else ""):
+            assert float(value) == pytest.approx(float(sp.sympify(note).subs(at)), rel=1e-6), (axis, name, note)
+            checked += 1
     return checked
 
 
@@ -412,6 +420,9 @@ def test_every_coefficient_row_says_its_source_and_the_source_gives_its_numbers(
     ax = design.axes[0]
     rows = (sum(len(ax.chain.routes[s.name]) for b in ax.banks for s in b.sections)
             + sum(len(b.sections) for b in ax.banks) + sum(d.role != "map" for d in ax.chain.derived))
+    if prefix == "fdi_fly_safe":            # the float32 rows of the input map and the table-held partner gains
+        rows += sum(d.role == "map" for d in ax.chain.derived) + sum(
+            1 for n, _ in ax.update.extras if n.startswith("partner:"))
     assert check_provenance((out / f"{prefix}.c").read_text(), (out / f"{prefix}.h").read_text()) == 2 * rows
     text = (out / f"{prefix}.c").read_text()
     assert "_TERM_R3_MA_THETA_LP] = { " in text and re.search(r"R3_MA_THETA_LP\] = \{[^}]*\},?  /\* (?:[^;]*; )?= -L_g \*/",

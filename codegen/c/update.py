@@ -11,7 +11,8 @@ import zlib
 from codegen.c.common import environment
 from codegen.config import AXIS_PARAMETERS
 from codegen.discrete.coefficients import FLT_MAX, POLE_RADIUS
-from codegen.discrete.provenance import residual_notes
+from codegen.discrete.input_maps import MAP_TERM, partner_gain_slots
+from codegen.discrete.provenance import map_expressions_text, residual_notes
 
 # --- the parameter record (frames) ---------------------------------------------
 
@@ -84,11 +85,13 @@ def _decimals(values):
     return f"; {', '.join(floats)}" if floats else ""
 
 
-def _c_lines(program, res_ids, term_ids, notes):
-    """The program's C lines: ``ops`` (one double operation each) and ``outs``
+def _c_lines(program, res_ids, term_ids, notes, extra_targets, extra_sources=None):
+    """The program's C lines: ``ops`` (one double operation each), ``outs``
     (the b and a tables; ``res_ids``, ``term_ids``: the header's index macro of
     each residual and term; ``notes``: per residual its terms' and its
-    denominator's provenance comments)."""
+    denominator's provenance comments) and ``extras`` (the input-map values,
+    into ``x[]``; ``extra_targets``: the table element each is stored in,
+    ``(C lvalue, note)``; ``extra_sources``: {extra name: " = its expression"})."""
     ops = []
     for dest, op, a, b in program.ops:
         rhs = f"-{_c_operand(a)}" if op == "neg" else f"{_c_operand(a)} {op} {_c_operand(b)}"
@@ -103,7 +106,36 @@ def _c_lines(program, res_ids, term_ids, notes):
             t += 1
         outs.append(" ".join(f"a[{res_ids[i]}][{m}] = {_c_operand(v)};" for m, v in enumerate(a))
                     + f"  /* {den_note}{_decimals(a)} */")
-    return ops, outs
+    sources = extra_sources or {}
+    extras = [{"value": f"x[{k}] = {_c_operand(v)};  /* {name}{sources.get(name, '')}{_decimals((v,))} */",
+               "store": f"{target} = (float)x[{k}];  /* {note} */"}
+              for k, ((name, v), (target, note)) in enumerate(zip(program.extras, extra_targets))]
+    return ops, outs, extras
+
+
+def _extra_targets(design, ctx):
+    """``[(C lvalue, note)]`` of the program's extras in the axis table: an
+    input map's term ``map:<reading>:<j>`` is ``derived[<its map>][j]``, a
+    partner gain ``partner:<reading>:<k>`` its ``partner_gain[]`` slot."""
+    chain = design.axes[0].chain
+    gain_ids = {(p["source"], k): r["table_id"] for p in ctx["partners"]
+                for k, r in enumerate(p["axes"][0]["readings"]) if r["table_id"]}
+    out = []
+    for name, _ in design.axes[0].update.extras:
+        kind, reading, k = name.split(":")
+        if kind == MAP_TERM:
+            d = next(i for i, x in enumerate(chain.derived) if x.role == "map" and x.source == reading)
+            c, p, q = chain.derived[d].section.terms[int(k)]
+            out.append((f"c->derived[{ctx['PREFIX']}_{ctx['derived'][d]['id']}][{k}]",
+                        f"{chain.derived[d].name}: coefficient of x^{p} o^{q}"))
+        else:
+            m = next(x for x in chain.derived if x.role == "map" and x.source == reading)
+            r = m.section.partner[int(k)][0]
+            gid = gain_ids.get((reading, int(k)))
+            if gid is None:
+                raise ValueError(f"{name}: no partner_gain slot in the table")
+            out.append((f"c->partner_gain[{ctx['PREFIX']}_{gid}]", f"gain of {r} in the other axis's {m.name}"))
+    return out
 
 
 def tustin_macros(program, derivation):
@@ -132,7 +164,7 @@ def table_layout(design):
     n_raw, n_der = len(ax.chain.raw_inputs), len(ax.chain.derived)
     n_terms = sum(len(ax.chain.routes[s.name]) for b in ax.banks for s in b.sections)
     n_res = sum(len(b.sections) for b in ax.banks)
-    term_b = 2 * n_raw + 5 * n_der
+    term_b = 2 * n_raw + 5 * n_der + len(partner_gain_slots(design))
     res_a = term_b + 3 * n_terms
     return term_b, res_a, res_a + 3 * n_res
 
@@ -158,8 +190,9 @@ def render(design, ctx):
     for sec in sections:
         terms, den = residual_notes(sec)
         notes.append(([f"{sec.name}: {x}: {n}" for x, n in zip(sec.inputs, terms)], f"{sec.name}: {den}"))
-    ops, outs = _c_lines(prog, [f"{P}_{r['id']}" for r in ctx["residuals"]], [f"{P}_{t['id']}" for t in ctx["terms"]],
-                         notes)
+    ops, outs, extras = _c_lines(prog, [f"{P}_{r['id']}" for r in ctx["residuals"]],
+                                 [f"{P}_{t['id']}" for t in ctx["terms"]], notes, _extra_targets(design, ctx),
+                                 map_expressions_text(getattr(design.axes[0], "maps", None)))
     width = max(len(n) for n in prog.inputs)
     term_b, res_a, words = table_layout(design)
     ctx = dict(ctx, params=[{"name": n, "unit": AXIS_PARAMETERS.get(n, ""), "pad": " " * (width + 1 - len(n))}
@@ -170,7 +203,7 @@ def render(design, ctx):
                        for ax, c_ax in zip(design.axes, ctx["axes"])
                        for lim in [parameter_limits([(n, dict(ax.parameters)[n]) for n in prog.inputs],
                                                     getattr(design.settings, "update_limits", None))]],
-               table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs,
+               table_words=words, word_term_b=term_b, word_res_a=res_a, ops=ops, outputs=outs, extras=extras,
                n_terms=prog.n_terms, n_res=len(prog.sections),
                constants=[f"{n} = {v!r}" for n, v in prog.constants],
                K_text=repr(prog.K), tustin_macros=tustin_macros(prog, ctx["tustin_text"]), radius_text=repr(POLE_RADIUS),

@@ -245,23 +245,32 @@ def residual_notes(section):
             check_comment(denominator_note(src, section.name)))
 
 
-def derived_notes(chain):
+def derived_notes(chain, maps=None):
     """The comment of each derived signal's coefficient row: its role, its
-    source and the filter it discretises, by its :func:`derived_filters` label
-    (an input map: its term coefficients)."""
+    source and the filter it discretises, by its :func:`derived_filters` label;
+    an input map: its term coefficients ``c_k``, each by its expression in
+    ``maps`` (:class:`codegen.discrete.input_maps.AxisMaps`) when given."""
     out, seen = [], {}
     for d in chain.derived:
         head = f"{d.role}({d.source})"
         src = getattr(d.section, "symbolic", None)
         if d.role == "map":
             text = " + ".join(f"c{k} {monomial_text(p, q)}" for k, (_, p, q) in enumerate(d.section.terms))
-            out.append(check_comment(f"{head}: c0..c{len(d.section.terms) - 1} of x + {text} ([fdi.input_maps])"))
+            terms = (maps.terms.get(d.source) if maps is not None else None) or ()
+            values = ", ".join(f"c{k} = {_coefficient(c)}" for k, (c, _, _) in enumerate(terms))
+            out.append(check_comment(f"{head} = x + {text}" + (f", {values}" if values else " ([fdi.input_maps])")))
         elif src is None:
             out.append(check_comment(f"{head} = design value (no symbolic source)"))
         else:
             label, _ = _labelled(d, src, seen)
             out.append(check_comment(f"{head} = {_how(src)} of {label}(s)"))
     return out
+
+
+def map_expressions_text(maps):
+    """``{program output name: " = expression"}`` of an axis's input-map terms
+    and partner gains (:class:`codegen.discrete.input_maps.AxisMaps`; {} without)."""
+    return {name: f" = {_coefficient(e)}" for name, e in (maps.extras() if maps is not None else ())}
 
 
 def monomial_text(p, q):

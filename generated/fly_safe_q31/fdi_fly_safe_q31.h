@@ -4,7 +4,7 @@
  *
  * Schema 1, sample time 0.001 s (1000 Hz), design digest
  * (SHA-256 of the model structure, parameter values, settings, coefficients):
- *   7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8
+ *   46bae4245ebeb522fb86506497c9473340484c51bf6e2b085b319789a15b7e7b
  *
  * C99, integer arithmetic only (int32 data, Q31 coefficients with a post-shift,
  * 64-bit accumulators), no dynamic memory, no recursion, loop bounds fixed at
@@ -34,7 +34,7 @@ extern "C" {
 #endif
 
 #define FDI_FLY_SAFE_Q31_SCHEMA_VERSION 1u
-#define FDI_FLY_SAFE_Q31_DIGEST "7801ada6238372db4679d3e07e03ac236d2d0257f82f3f9c3ad638a5466cf4e8"
+#define FDI_FLY_SAFE_Q31_DIGEST "46bae4245ebeb522fb86506497c9473340484c51bf6e2b085b319789a15b7e7b"
 
 /* Rounding of every narrowing store: 1 = round half up (the configured
  * "nearest" is 1), 0 = floor (CMSIS-DSP truncation; for cross-checks). */
@@ -136,7 +136,7 @@ extern "C" {
 #define FDI_FLY_SAFE_Q31_DER_BETA_MAP_LP 7u  /* alignment(beta_map) */
 #define FDI_FLY_SAFE_Q31_DER_Y_A_LP_AS_BETA 8u  /* sensor_alignment(y_a_lp) */
 /* Cross-axis input maps, index into partner[] of the state */
-#define FDI_FLY_SAFE_Q31_PARTNER_BETA_MAP 0u  /* beta_map's partner o */
+#define FDI_FLY_SAFE_Q31_PARTNER_SLOT_BETA_MAP 0u  /* beta_map's partner o */
 /* Residual terms of one axis, index into term_b[] (residual by residual, its inputs in order) */
 #define FDI_FLY_SAFE_Q31_TERM_R1_PS_I_MEAS_2_LP 0u  /* input i_meas_2 read as i_meas_2_lp */
 #define FDI_FLY_SAFE_Q31_TERM_R1_PS_I_REF_LP 1u  /* input i_ref read as i_ref_lp */
