@@ -69,6 +69,7 @@ class AxisDesign:
     input_range: tuple  # per raw input (lo, hi)
     update: object = None  # codegen.discrete.coefficients.UpdateProgram (Tustin): the canonical coefficient computation
     parameters: tuple = ()  # (name, value) the axis's program inputs were taken at
+    maps: object = None  # codegen.discrete.input_maps.AxisMaps: the input maps' terms and gains as expressions
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,7 @@ class FirmwareDesign:
     digest: str
     schema_version: int = SCHEMA_VERSION
     description: str = field(default="", repr=False)  # canonical JSON text, SHA-256 = digest
+    tustin_k: float = None  # the residuals' Tustin constant K (1/s), None for ZOH (the C names it)
 
     @property
     def raw_inputs(self):
@@ -177,7 +179,7 @@ def design_firmware(config, banks, settings=None, raw_inputs=(), derivations=Non
                                            tuple(f.order for f in bank), tuple(f.unit for f in bank)))
         axes.append(AxisDesign(axis, chain, tuple(bank_designs),
                                tuple(settings.input_range[n] for n in chain.raw_inputs), program,
-                               program_values(filters, program)))
+                               program_values(filters, program), maps[axis]))
     _check_partners(axes, config.path)
     read = {n for ax in axes for n in ax.chain.raw_inputs}
     for key, names in (("analog_inputs", settings.analog_inputs), ("sensor_dynamics", settings.sensor_dynamics),
@@ -189,7 +191,8 @@ def design_firmware(config, banks, settings=None, raw_inputs=(), derivations=Non
     design = FirmwareDesign(config.name, float(config.sample_rate_hz), float(Ts), tuple(axes), settings, "")
     text = canonical_json(config, banks, design)
     return FirmwareDesign(design.name, design.sample_rate_hz, design.sample_time, design.axes, settings,
-                          hashlib.sha256(text.encode()).hexdigest(), description=text)
+                          hashlib.sha256(text.encode()).hexdigest(), description=text,
+                          tustin_k=float(K) if settings.method == "tustin" else None)
 
 
 def _parameter_symbols(filters):

@@ -86,6 +86,7 @@ typedef struct {
 #define FDI_FLY_SAFE_REG_CHECK 0x4800u      /* + axis: read its check: phase (bits 0-3), last outcome (4-7),
                                            * samples left in the window (16-31) */
 #define FDI_FLY_SAFE_REG_TABLE 0x8000u      /* + axis * 0x800 + word: read the active axis table */
+#define FDI_FLY_SAFE_REG_AXIS_WORDS 0x800u  /* REG_TABLE: register words per axis */
 #define FDI_FLY_SAFE_TABLE_WORDS 104u      /* float words of an axis table (before persistence) */
 #define FDI_FLY_SAFE_TABLE_TERM_B 59u     /* word of term_b[0][0] */
 #define FDI_FLY_SAFE_TABLE_RES_A 89u      /* word of res_a[0][0] */
