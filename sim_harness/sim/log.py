@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import LogError
+from .files import write_atomic
 
 FORMAT_VERSION = 1
 
@@ -170,14 +170,7 @@ class SimLog:
         path = Path(path)
         if path.suffix not in SUFFIXES:
             raise ValueError(f"unknown log format {path.suffix!r}: use {', '.join(SUFFIXES)}")
-        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-        try:
-            self._write(tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-        return path
+        return write_atomic(path, self._write)
 
     def _write(self, path):
         if path.suffix == ".parquet":

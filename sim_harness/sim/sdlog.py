@@ -30,7 +30,6 @@ This module imports nothing of the generator: the layout is plain data
 """
 from __future__ import annotations
 
-import os
 import struct
 import zlib
 from dataclasses import dataclass
@@ -39,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import LogError
+from .files import write_atomic
 from .log import SimLog
 
 MAGIC = b"TVCFDISD"
@@ -147,16 +147,8 @@ def write_sd_log(path, columns, fields, period_us, records_per_step, *, flags=No
     size = dt.itemsize
     crcs = np.array([zlib.crc32(body[i * size:(i + 1) * size - CRC]) for i in range(n)], np.uint32)
     rec["crc"] = crcs
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(pack_header(fields, period_us, records_per_step, name, digest, axes))
-            fh.write(rec.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    head = pack_header(fields, period_us, records_per_step, name, digest, axes)
+    return write_atomic(path, lambda tmp: tmp.write_bytes(head + rec.tobytes()))
 
 
 @dataclass(frozen=True)

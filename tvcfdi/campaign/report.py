@@ -41,7 +41,7 @@ from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status
 from tvcfdi.campaign.detectability import AXES as _MAP_AXES
 from tvcfdi.campaign.execution import evaluator, run_inputs
 from tvcfdi.campaign.metrics import bank_views, fault_target, normalised
-from tvcfdi.campaign.store import write_atomic
+from codegen.config.files import write_atomic
 from tvcfdi.campaign.summary import DETECTION_RATE
 
 MAX_EPISODES = 100          # false-alarm episodes listed

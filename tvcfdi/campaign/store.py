@@ -36,6 +36,8 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from codegen.config.files import write_atomic
+
 MANIFEST = "campaign.json"
 LOCK = ".tvcfdi-lock"
 #: keys of the manifest a resumed campaign must match, and what each stands for
@@ -104,12 +106,6 @@ def _read_rows(parts, corrupt=None):
                 seen.add(key)
                 out.append(row)
     return out
-
-
-def write_atomic(path, data: bytes):
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def write_json(path, obj):

@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 
 from tvcfdi.campaign.detectability import AXES
 from tvcfdi.campaign.metrics import ROC_SCALES
-from tvcfdi.campaign.store import write_atomic
+from codegen.config.files import write_atomic
 
 S, I, F, B = pa.string(), pa.int64(), pa.float64(), pa.bool_()
 _RUN = [("case", S, "", "case name (NAME@VALUE for one magnitude of a swept case)"),

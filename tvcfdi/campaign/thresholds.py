@@ -45,7 +45,7 @@ import math
 import re
 from pathlib import Path
 
-from tvcfdi.campaign.store import write_atomic
+from codegen.config.files import write_atomic
 from sim_harness.sim.config import DEFAULT_CONFIG
 
 PROVENANCE = "# tvcfdi-thresholds:"

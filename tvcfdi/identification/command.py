@@ -18,7 +18,6 @@ missing for a log that cannot be used.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from codegen.c.output import check_own_file, check_writable, staged_output
+from codegen.config.files import write_atomic
 from codegen.config import AXIS_PARAMETERS, DEFAULT_CONFIG, MAGNITUDE_RANGE, finite_positive, load_config
 from codegen.identify.estimators import IdentificationError, identify_current_loop, identify_mechanical
 from codegen.identify.report import REPORT_HEADER, identified_table, replace_table, report_markdown
@@ -95,18 +95,6 @@ def _outputs(out, report):
     return rep, figs
 
 
-def _write_atomic(path, text, check=None):
-    """``text`` into ``path`` through a temporary file (``check(tmp)`` may refuse it first)."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        if check is not None:
-            check(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def cmd_identify(args) -> int:
     from tvcfdi import plots  # lazy: matplotlib, only when a report is drawn
 
@@ -153,16 +141,21 @@ def cmd_identify(args) -> int:
               "# is copied from that file.\n")
     params = header + replace_table(text, f"axes.{args.axis}.identified", identified_table(args.axis, values, results))
     out.parent.mkdir(parents=True, exist_ok=True)
+
+    def checked_params(tmp):
+        tmp.write_text(params)
+        load_config(tmp)
+
     if args.no_report:
-        _write_atomic(out, params, load_config)     # checked as a configuration before it replaces anything
+        write_atomic(out, checked_params)           # checked as a configuration before it replaces anything
     else:
         progress("drawing the report's figures")
         with staged_output(fig_dir, TOOL) as stage:   # the figures move in only if everything was written
             names = [f"{Path(r.source).stem}_{r.experiment}.png" for r in results]
             for r, name in zip(results, names):
                 plots.write_identification_figure(r, stage / name)
-            _write_atomic(out, params, load_config)
-            _write_atomic(rep_path, report_markdown(results, values, [f"{fig_dir.name}/{n}" for n in names]))
+            write_atomic(out, checked_params)
+            write_atomic(rep_path, report_markdown(results, values, [f"{fig_dir.name}/{n}" for n in names]))
     print(f"wrote {out}")
     for r in results:
         print(f"  {r.source}: {r.experiment} test, NRMSE "

@@ -24,6 +24,7 @@ from pathlib import Path
 from cryptography.hazmat.primitives import hashes, hmac
 
 from codegen.config import ConfigError
+from codegen.config.files import write_atomic
 
 KEY_ENV = "TVCFDI_KEY_FILE"
 KEY_BYTES = (16, 64)
@@ -119,17 +120,7 @@ def new_key_file(path, nbytes=32):
 def write_private(path, text):
     """``text`` into ``path``, mode 0600, whole or not at all (a temporary beside it,
     renamed); never inside the repository (``text`` holds the key)."""
-    path = outside_repository(path, "key header")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(outside_repository(path, "key header"), text, mode=0o600)
 
 
 def key_header(key):
