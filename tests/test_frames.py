@@ -19,7 +19,7 @@ from sim_harness.verify.transports.node_build import FRAMES_DIR, generated_files
 from sim_harness.verify.transports.node import NodeLibrary
 
 SPEC = load_config().frames
-FILES = render(SPEC)
+FILES = render(SPEC, "fdi_fly_safe")
 
 
 def test_committed_frame_files_are_regenerated_byte_identical():
@@ -151,3 +151,11 @@ def test_cobs_python_and_c_agree(echo):
         frame = codec.encode("echo", k, payload)
         (st, f), = SerialStream(codec).feed(echo.serial_bytes(frame))
         assert st == "rx_ok" and f.payload == payload
+
+
+def test_the_dbc_alone_is_the_dbc_of_the_whole_rendering():
+    """render_dbc (what CAN tools and the log reader decode with) names no FDI:
+    the same text as the full rendering's, whatever the FDI's prefix."""
+    from codegen.c.frame_layer import render_dbc
+
+    assert render_dbc(SPEC) == FILES[f"{SPEC.name}.dbc"] == render(SPEC, "fdi_other", False)[f"{SPEC.name}.dbc"]

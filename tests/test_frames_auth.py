@@ -19,7 +19,7 @@ import pytest
 
 from codegen.apps.fly_safe import fly_safe_design
 from codegen.c import update
-from codegen.c.frame_layer import render
+from codegen.c.frame_layer import render_dbc
 from codegen.config.fdi import parse_fdi
 from codegen.config.frames import STAT_NAMES, parse_frames
 from codegen.config import ConfigError, load_config
@@ -34,7 +34,7 @@ from test_transport_cases import SECTION_6_3, sine_with_faults
 
 SPEC = load_config().frames
 CODEC = SerialCodec(SPEC)
-CAN = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+CAN = CanCodec(SPEC, render_dbc(SPEC))
 KEY = load_key()
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from codegen.c import update
-from codegen.c.frame_layer import render
+from codegen.c.frame_layer import render_dbc
 from codegen.config import load_config
 from sim_harness.verify.transports.auth import Authenticator, check_freshness, load_key
 from sim_harness.verify.transports.codec import CanCodec, SerialCodec, SerialStream
@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CFG = load_config()
 SPEC = CFG.frames
 CODEC = SerialCodec(SPEC)
-CAN = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+CAN = CanCodec(SPEC, render_dbc(SPEC))
 KEY = load_key()
 TOP = 0xFFFFFFFF
 
@@ -234,6 +234,8 @@ def test_captured_record_is_refused_after_a_power_cycle(lib_path, store):
     assert link.reset()
     result, rev2 = link.record(0, _values(1.05), 2)
     assert result == "applied"
+    assert link.record(0, _values(1.10), 3)[0] == "busy"          # revision 2's post-update check runs
+    assert link.reset()                                             # ends it; the revision stays
     assert link.record(0, _values(1.10), 3)[0] == "applied"
     node.power_cycle()
     state = node.challenge(a)
@@ -271,6 +273,7 @@ def test_a_torn_store_falls_back_to_the_other_slot(lib_path, store):
     node.synchronise(a)                                       # store 1 (slot 1)
     assert link.reset()
     assert link.record(0, _values(1.05), 2)[0] == "applied"   # store 2 (slot 0): revision 2
+    assert link.reset()                                       # ends its post-update check
     result, rev3 = link.record(0, _values(1.1), 3)            # store 3 (slot 1): revision 3 ...
     assert result == "applied"
     raw = bytearray(store.read_bytes())
@@ -362,11 +365,15 @@ def test_teensy_sketch_keeps_the_state_in_its_eeprom(tmp_path):
                         '-DTVCFDI_KEY_HEADER="tvcfdi_key.h"', "-I", str(tmp_path), "-I", str(FRAMES_DIR),
                         "-I", str(FDI_DIR), "-c", "-o", str(obj), str(src)], check=True)
         objs.append(obj)
-    for src, lang in ((FDI_DIR / "fly_safe.ino", ["-x", "c++"]), (stubs / "host_arduino.cpp", [])):
-        obj = tmp_path / (src.stem + "_cpp.o")
-        subprocess.run(["g++", *lang, "-std=gnu++17", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror",
-                        "-I", str(stubs), "-I", str(FDI_DIR), "-c", "-o", str(obj), str(src)], check=True)
-        objs.append(obj)
+    ino = (FDI_DIR / "sketch" / "fly_safe" / "fly_safe.ino").read_text()
+    head = "/* ---------------------------------------------------------------------------\n * Persistence hooks"
+    assert ino.count(head) == 1, "the sketch's persistence section (its last) moved"
+    section = tmp_path / "persistence.cpp"           # the section verbatim, as the sketch says it is self-contained
+    section.write_text("#include <stdint.h>\n" + ino[ino.index(head):])
+    obj = tmp_path / "persistence.o"
+    subprocess.run(["g++", "-std=gnu++17", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-I", str(stubs),
+                    "-c", "-o", str(obj), str(section)], check=True)
+    objs.append(obj)
     lib = tmp_path / "libsketch_node.so"
     subprocess.run(["g++", "-shared", "-o", str(lib), *map(str, objs), "-lm"], check=True)
     nm = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
@@ -377,7 +384,8 @@ def test_teensy_sketch_keeps_the_state_in_its_eeprom(tmp_path):
     node.synchronise(a)
     assert link.reset()
     result, rev2 = link.record(0, _values(1.05), 2)
-    assert result == "applied" and link.record(0, _values(1.1), 3)[0] == "applied"
+    assert result == "applied" and link.reset()          # the reset ends revision 2's post-update check
+    assert link.record(0, _values(1.1), 3)[0] == "applied"
     node.power_cycle()
     state = node.challenge(a)
     assert state.synced and state.state & 2

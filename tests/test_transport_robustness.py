@@ -4,7 +4,7 @@ FDI state is left as if they never arrived."""
 import numpy as np
 import pytest
 
-from codegen.c.frame_layer import render
+from codegen.c.frame_layer import render_dbc
 from codegen.config import load_config
 from sim_harness.verify.transports import CanCodec, SequenceCheck, SerialCodec, SerialStream
 from sim_harness.verify.transports.node import NodeLibrary
@@ -96,7 +96,7 @@ def test_garbage_stream_never_crashes(node):
 
 
 def test_bad_can_frames_rejected_and_counted(node):
-    codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+    codec = CanCodec(SPEC, render_dbc(SPEC))
     node.reset()
     (fid, good), = codec.encode_values("input", 0, True, 0, ROWS[0][:6], lambda i: 0)
     (fid1, yaw), = codec.encode_values("input", 1, True, 0, ROWS[0][6:], lambda i: 0)
@@ -120,7 +120,7 @@ def test_can_control_commands_and_misdirected_stats(node):
     counted as unknown."""
     from codegen.config.frames import STAT_NAMES
     from sim_harness.verify.transports.auth import Authenticator, load_key
-    codec = CanCodec(SPEC, render(SPEC)[f"{SPEC.name}.dbc"])
+    codec = CanCodec(SPEC, render_dbc(SPEC))
     auth = Authenticator(load_key(), SPEC.mac_bytes)
     node.reset()
     node.synchronise(auth)          # power-on: secured frames wait for a resynchronisation

@@ -95,16 +95,27 @@ def context(spec, fdi_prefix=None, update=True):
     }
 
 
-def render(spec, fdi_prefix="fdi_fly_safe", update=True):
+def _environment():
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), undefined=jinja2.StrictUndefined,
+                              keep_trailing_newline=True, autoescape=False)
+
+
+def render(spec, fdi_prefix, update=True):
     """``{file name: text}``: ``<name>.dbc``, ``tvcfdi_frames.h/.c`` (codec) and
-    ``tvcfdi_node.h/.c`` (frames to FDI steps, for host, tty and target),
-    ``tvcfdi_auth.h/.c`` (MAC and freshness; the key comes at build time)."""
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)), undefined=jinja2.StrictUndefined,
-                             keep_trailing_newline=True, autoescape=False)
+    ``tvcfdi_node.h/.c`` (frames to FDI steps of the FDI ``fdi_prefix``, e.g.
+    ``fdi_fly_safe``, with its parameter update when ``update``, for host, tty
+    and target), ``tvcfdi_auth.h/.c`` (MAC and freshness; the key comes at build time)."""
+    env = _environment()
     ctx = context(spec, fdi_prefix, update)
     out = {f"{spec.name}.dbc": env.get_template("database.dbc.j2").render(ctx)}
     for name in ("tvcfdi_frames.h", "tvcfdi_frames.c", "tvcfdi_node.h", "tvcfdi_node.c", "tvcfdi_auth.h",
                  "tvcfdi_auth.c"):
         out[name] = env.get_template(name + ".j2").render(ctx)
     return out
+
+
+def render_dbc(spec):
+    """The DBC text of the frame layout ``spec`` (it names no FDI): what a CAN
+    tool or log reader decodes with."""
+    return _environment().get_template("database.dbc.j2").render(context(spec, "fdi", False))
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.c.frame_layer import render as render_frames
+from codegen.c.frame_layer import render_dbc
 from codegen.config import load_config
 from sim_harness.sim.errors import LogError
 from sim_harness.sim.log import SimLog
@@ -37,7 +37,7 @@ def frame_codec(config=None, dbc=None):
     DBC that lacks a message of the layout, or gives it another length, is refused."""
     spec = load_config(config).required("frames")
     if dbc is None:
-        text = render_frames(spec)[f"{spec.name}.dbc"]
+        text = render_dbc(spec)
         where = f"{spec.name}.dbc (rendered from [frames])"
     else:
         where = str(dbc)

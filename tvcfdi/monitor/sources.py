@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.c.frame_layer import render
+from codegen.c.frame_layer import render_dbc
 from sim_harness.verify.transports.codec import CanCodec, FrameStats, SequenceCheck, SerialCodec, SerialStream
 
 
@@ -88,7 +88,7 @@ class CanTelemetry:
     def __init__(self, spec, channel, interface="socketcan", fd=True):
         import can
         self.spec = spec
-        self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
+        self.codec = CanCodec(spec, render_dbc(spec))
         try:
             self.bus = can.Bus(interface=interface, channel=channel, fd=fd, receive_own_messages=False)
         except (can.CanError, ImportError, OSError, ValueError) as exc:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.c.build import build_host
-from codegen.c.frame_layer import render
+from codegen.c.frame_layer import render_dbc
 from codegen.config.frames import CAN_ANSWER_INDEX, STAT_NAMES
 from codegen.c.update import RECORD_WORDS, RESULTS, check_revision, record_words
 from sim_harness.verify.device import DeviceError, FirmwareLibrary
@@ -140,7 +140,7 @@ class CanTransport:
         check_freshness(freshness, run_secured_frames())
         self.auth = Authenticator(load_key(key_file), spec.mac_bytes, freshness)
         self.synced = False
-        self.codec = CanCodec(spec, render(spec)[f"{spec.name}.dbc"])
+        self.codec = CanCodec(spec, render_dbc(spec))
         channel = channel or f"tvcfdi-{uuid.uuid4().hex[:8]}"
         kwargs = dict(interface=interface, channel=channel, fd=fd, **bus_options)
         try:
@@ -471,15 +471,15 @@ class SerialTransport:
         x = np.asarray(inputs, np.float32)
         res, status, got = _empty(self.spec, x.shape[0])
         t0 = time.perf_counter()
-        for k, r, w in self.stream(x, updates):
+        for k, r, w in self.stream(x, updates, reset=reset):
             res[k], status[k], got[k] = r, w, True
         wall = time.perf_counter() - t0
         device = self.device_stats()
         lanes = [self.device_stats(k) for k in range(self.lanes)] if self.lanes > 1 else [device]
         return TransportRun("serial", self.target, res, status, got, self.stats, device, wall, self.lane_stats, lanes)
 
-    def stream(self, inputs, updates=None, pace=None):
-        """:meth:`run` as a generator: resets the device, then yields ``(k,
+    def stream(self, inputs, updates=None, pace=None, reset=True):
+        """:meth:`run` as a generator: resets the device (unless not ``reset``), then yields ``(k,
         residuals, status)`` as sample k's outputs come back (a sample whose
         outputs never come is counted lost, not yielded). ``pace(k)``: seconds
         until sample k may be sent (<= 0: now; None: as fast as the window
