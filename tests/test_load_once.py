@@ -45,3 +45,25 @@ def test_the_bench_object_holds_both_views_of_one_parse(monkeypatch):
     assert bench.config.path == bench.path and bench.twin.path == str(bench.path)
     assert bench.config.axes["pitch"]["L_a"] == bench.twin.identified("pitch", "L_a")
     assert load_bench(bench) is bench
+
+
+def test_a_campaign_parses_the_configuration_once_for_all_its_runs(tmp_path, monkeypatch):
+    """The campaign command reads the bench once: the spec is checked against
+    it, the design comes from it, and every run simulates its twin view (was:
+    the spec loader, the FDI facts, the design and every run's simulate()
+    re-read the file). The firmware is built beforehand (its own generation
+    is the test above)."""
+    from tvcfdi.campaign.commands import cmd_campaign
+    from tvcfdi.main import build_parser
+
+    firmware = tmp_path / "fw"
+    fw.generate_fly_safe(out=firmware, cases=[("short sine", "sine", None)], log=lambda m: None)
+    spec = tmp_path / "c.toml"
+    spec.write_text('[campaign]\nname = "once"\nseeds = { start = 500, count = 3 }\n'
+                    '[[case]]\nname = "sine"\nexperiment = "sine"\nduration_s = 2.0\n')
+    seen = _counting(monkeypatch)
+    args = build_parser().parse_args(["campaign", str(spec), "--out", str(tmp_path / "out"), "--workers", "0",
+                              "--no-progress", "--firmware", str(firmware)])
+    assert cmd_campaign(args) == 0
+    configs = {k: v for k, v in seen.items() if k.endswith("fly_safe.toml")}
+    assert list(configs.values()) == [1], seen

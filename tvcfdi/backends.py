@@ -15,6 +15,8 @@ step                float32                          q31
 ``compare``         C == float32 reference, vs f64   C == bit-true model, vs f64, vs f32 decisions
 ``accept``          worst vs f64 < the limit, and    the same, and no value beyond its
                     a stiff filter is refused        worst-case bound or saturated
+``batch``           SI inputs -> the C's residuals,  codes in, residuals back in SI; the
+                    status, threshold traces         traces' scale per residual
 ==================  ==============================  =====================================
 
 The generation pipeline (:mod:`tvcfdi.pipeline`) and the campaign call these
@@ -106,6 +108,13 @@ class Backend:
                                 f"threshold exceeds {100 * ACCURACY_LIMIT:g} % ({res}, run {case.name!r}): "
                                 f"that threshold is too small for {self.name} arithmetic")
 
+    def batch(self, library, realisation, x, thresholds):
+        """One run of ``(n, n_raw)`` SI inputs through the loaded ``library``:
+        ``(residuals SI, status words, threshold traces, scale per residual
+        column)``; the traces (the thresholds the C compared with, only when
+        ``thresholds``) times the scale are in residual units."""
+        raise NotImplementedError
+
     def report_vars(self, summary):
         """Template variables of ``report.md`` from the verification."""
         raise NotImplementedError
@@ -132,6 +141,11 @@ class Float32(Backend):
 
     def compare(self, realisation, library, inputs, name):
         return compare(realisation, library, inputs, name)
+
+    def batch(self, library, realisation, x, thresholds):
+        run = library.run(x, signals=False, thresholds=thresholds)
+        scales = np.ones(sum(len(b.limits) for ax in realisation.axes for b in ax.banks))
+        return run.residuals, run.status, run.thresholds, scales
 
     def accept(self, summary, inputs):
         check_rounding(summary.design, min((x.shape[0] for _, x in inputs), default=0))
@@ -197,6 +211,11 @@ class Q31(Backend):
 
     def compare(self, realisation, library, inputs, name):
         return compare_fixed(realisation, library, inputs, name)
+
+    def batch(self, library, realisation, x, thresholds):
+        run = library.run(realisation.codes(x), thresholds=thresholds)
+        scales = np.tile(realisation.residual_scales(), len(realisation.axes))
+        return run.residuals_si(realisation), run.status, run.thresholds, scales
 
     def accept(self, summary, inputs):
         summary.observed = observed_headroom(summary.realisation, [c.run for c in summary.cases])

@@ -81,7 +81,7 @@ from codegen.discrete.evaluation import (HEALTHY, ISOLATED, MAX_FAULTS_PER_BANK,
                                          status_field)
 from codegen.fdi.errors import ModelError
 from codegen.fdi.model_file import load_model_file
-from codegen.fdi.simulation import (BAND, excitation, excitation_peaks, numeric_state_space, range_peak,
+from codegen.fdi.simulation import (excitation, excitation_peaks, numeric_state_space, range_peak,
                                     sampled_plant, step_fault)
 from codegen.fdi.approximate import afd_synthesize
 from codegen.fdi.synthesis import synthesize

@@ -28,9 +28,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from codegen.config import load_config
 from codegen.config.fdi import AdaptiveThreshold, SharedAdaptive
 from sim_harness.verify.device import DeviceError
+from tvcfdi.bench import load_bench
 from tvcfdi.console import input_error
 
 from tvcfdi.campaign import compare as compare_module
@@ -67,11 +67,13 @@ def add_threshold_arguments(p):
 
 
 def _load(args):
+    """``(campaign, bench)``: the spec checked against the bench, the bench read once."""
     if args.workers < 0:
         raise CampaignError("<command line>", "--workers", f"must be >= 0, got {args.workers}")
-    campaign = load_campaign(args.spec, args.config)
+    bench = load_bench(args.config)
+    campaign = load_campaign(args.spec, bench)
     arith = getattr(args, "arith", None)
-    return dataclasses.replace(campaign, arith=arith) if arith else campaign
+    return (dataclasses.replace(campaign, arith=arith) if arith else campaign), bench
 
 
 def _fail(command, exc):
@@ -113,13 +115,13 @@ def format_summary(summary):
 def cmd_campaign(args):
     """``tvcfdi campaign``."""
     try:
-        campaign = _load(args)
+        campaign, bench = _load(args)
         trained = training_seeds(args.config) & set(campaign.seeds)
         if trained:
             raise CampaignError(args.spec, "campaign.seeds",
                                 f"seeds {sorted(trained)[:5]} were used to design the thresholds of "
                                 f"{args.config or 'the configuration'}; evaluate on other seeds")
-        summary = run_campaign(campaign, args.out, args.config, args.scheduler, args.workers,
+        summary = run_campaign(campaign, args.out, bench, args.scheduler, args.workers,
                                progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
                                firmware_dir=args.firmware)
     except KeyboardInterrupt:
@@ -167,13 +169,13 @@ def run_thresholds(args):
     """``tvcfdi thresholds``."""
     out = Path(args.out)
     try:
-        campaign = _load(args)
+        campaign, bench = _load(args)
         if out.exists() and (not out.is_file() or not out.read_text(errors="replace").startswith(PROVENANCE)):
             raise StoreError(f"--out {out}: exists and was not written by tvcfdi thresholds; "
                              "give a new file name")
-        config = load_config(args.config)
+        config = bench.config
         runs = Path(args.runs) if args.runs else out.with_name(out.name + ".runs")
-        run_campaign(campaign, runs, args.config, args.scheduler, args.workers,
+        run_campaign(campaign, runs, bench, args.scheduler, args.workers,
                      progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
                      firmware_dir=args.firmware)
         rows = ResultStore.read(runs)

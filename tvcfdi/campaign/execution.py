@@ -8,7 +8,6 @@ library (float32 or q31).
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import inspect
 import time
@@ -20,15 +19,13 @@ import numpy as np
 
 from codegen.apps.fly_safe import fly_safe_design
 from tvcfdi.campaign.metrics import bank_views, evaluate_run
-from codegen.config import load_config
-from codegen.discrete.qformats import design_fixed
 from tvcfdi.campaign.detectability import operating_point
+from tvcfdi.backends import backend
+from tvcfdi.bench import Bench, load_bench
 from tvcfdi.fly_safe_firmware import generate_fly_safe as generate
 from sim_harness.sim.config import DEFAULT_CONFIG
 from sim_harness.sim.profiles import EXPERIMENTS
 from sim_harness.sim.simulator import simulate
-from sim_harness.verify.device import FirmwareLibrary
-from sim_harness.verify.fixed_reference import FixedLibrary
 from sim_harness.verify.reference import firmware_inputs
 
 
@@ -40,7 +37,7 @@ class Firmware:
     prefix: str
     arith: str
     design: object          # codegen.discrete.design.FirmwareDesign
-    fixed: object = None    # codegen.discrete.qformats.FixedDesign for q31
+    realisation: object     # the backend's realisation of it (tvcfdi.backends)
 
     @property
     def digest(self):
@@ -56,32 +53,41 @@ def metrics_digest():
     return h.hexdigest()
 
 
-def config_digest(config_path):
-    """sha256 of the configuration file's bytes (the built-in one when None)."""
-    return hashlib.sha256(Path(config_path or DEFAULT_CONFIG).read_bytes()).hexdigest()
+def config_digest(bench):
+    """sha256 of the configuration file's bytes (``bench``: a
+    :class:`~tvcfdi.bench.Bench` or its path; None: the built-in one)."""
+    path = bench.path if isinstance(bench, Bench) else Path(bench or DEFAULT_CONFIG)
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def design_firmware_for(config_path, arith, out):
-    """The :class:`Firmware` of ``config_path`` to be built into ``out`` (design only)."""
-    design, fixed = _design(config_digest(config_path), config_path, arith)
-    prefix = f"fdi_{design.name}" + ("_q31" if arith == "q31" else "")
-    return Firmware(str(Path(out) / "build" / f"lib{prefix}.so"), prefix, arith, design, fixed)
+def design_firmware_for(bench, arith, out):
+    """The :class:`Firmware` of ``bench`` (a :class:`~tvcfdi.bench.Bench` or
+    its path) to be built into ``out`` (design only)."""
+    bench = load_bench(bench)
+    design, realisation = _design(bench, arith)
+    prefix = f"fdi_{design.name}{backend(arith).suffix}"
+    return Firmware(str(Path(out) / "build" / f"lib{prefix}.so"), prefix, arith, design, realisation)
 
 
-@functools.lru_cache(maxsize=8)
-def _design(digest, config_path, arith):
-    """The discrete design (and q31 realisation) of a configuration, once per content."""
-    config = load_config(config_path)
-    design = fly_safe_design(config)
-    fixed = None
-    if arith == "q31":
-        fixed = design_fixed(design, config)
-    return design, fixed
+_DESIGNS = {}
 
 
-def build_firmware(fw, config_path, log=print):
+def _design(bench, arith):
+    """The discrete design (and q31 realisation) of a bench, once per file content
+    and arithmetic in a process."""
+    key = (config_digest(bench), arith)
+    if key not in _DESIGNS:
+        design = fly_safe_design(bench.config)
+        _DESIGNS[key] = design, backend(arith).realise(design, bench.config)
+        if len(_DESIGNS) > 8:
+            _DESIGNS.pop(next(iter(_DESIGNS)))
+    return _DESIGNS[key]
+
+
+def build_firmware(fw, bench, log=print):
     """Generate, build and verify ``fw`` (the generate-firmware pipeline, bit-exact
-    check included) unless its library is already there with the same digest."""
+    check included) unless its library is already there with the same digest;
+    ``bench``: a :class:`~tvcfdi.bench.Bench` or its path."""
     try:
         evaluator(fw)
         return
@@ -89,7 +95,7 @@ def build_firmware(fw, config_path, log=print):
         pass
     out = Path(fw.library).parent.parent
     log(f"generating the {fw.arith} firmware into {out}")
-    generate(config_path, out, log=lambda m: None, arith=fw.arith)
+    generate(load_bench(bench), out, log=lambda m: None, arith=fw.arith)
     _EVALUATORS.pop(fw.library, None)
     evaluator(fw)
 
@@ -119,19 +125,12 @@ def evaluator(fw):
         return [np.asarray(traces[:, j], np.float64) * s if lim.adaptive is not None else float(traces[0, j]) * s
                 for j, (lim, s) in enumerate(zip(limits, scales))]
 
-    if fw.arith == "q31":
-        lib = FixedLibrary(fw.library, fw.fixed, fw.prefix)
-        scales = np.tile(fw.fixed.residual_scales(), len(fw.fixed.axes))
+    arith = backend(fw.arith)
+    lib = arith.library(fw.library, fw.realisation, fw.prefix)
 
-        def ev(x):
-            run = lib.run(fw.fixed.codes(x), thresholds=adaptive)
-            return run.residuals_si(fw.fixed), run.status, columns(run.thresholds, scales) if adaptive else None
-    else:
-        lib = FirmwareLibrary(fw.library, fw.design, fw.prefix)
-
-        def ev(x):
-            run = lib.run(x, signals=False, thresholds=adaptive)
-            return run.residuals, run.status, columns(run.thresholds, [1.0] * len(limits)) if adaptive else None
+    def ev(x):
+        residuals, status, traces, scales = arith.batch(lib, fw.realisation, x, adaptive)
+        return residuals, status, columns(traces, scales) if adaptive else None
     _EVALUATORS[fw.library] = ev
     return ev
 
@@ -146,21 +145,24 @@ def profile_params(case, seed):
     return params
 
 
-def simulate_run(case, seed, config_path):
-    """The bench twin's log of one run (deterministic in ``seed``)."""
-    return simulate(config_path, experiment=case.experiment, scenario=case.scenario, seed=seed,
+def simulate_run(case, seed, twin):
+    """The bench twin's log of one run (deterministic in ``seed``); ``twin``:
+    the twin's configuration (a loaded :class:`sim_harness.sim.config.Config`,
+    as :func:`tvcfdi.campaign.runner.run_campaign` passes it, or a path)."""
+    return simulate(twin, experiment=case.experiment, scenario=case.scenario, seed=seed,
                     duration=case.duration_s, progress=False, overrides=case.overrides or None,
                     profile_params=profile_params(case, seed), axes=case.axes)
 
 
-def run_inputs(case, seed, fw, config_path):
+def run_inputs(case, seed, fw, twin):
     """The firmware's ``(n, n_raw)`` SI inputs of one run: the bench twin
     simulated, read as the firmware reads it."""
-    return firmware_inputs(fw.design, simulate_run(case, seed, config_path))
+    return firmware_inputs(fw.design, simulate_run(case, seed, twin))
 
 
-def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates=None, edges=None):
-    """One run: simulate, evaluate through the C, measure; a store row (errors
+def execute(case, seed, fw, twin, detect_window_s, recovery_s, candidates=None, edges=None):
+    """One run: simulate (``twin``: the twin's configuration, see
+    :func:`simulate_run`), evaluate through the C, measure; a store row (errors
     recorded). ``edges``: the detectability map's bins."""
     row = {"case": case.name, "seed": int(seed), "ok": False, "error": None, "duration_s": case.duration_s,
            "fault_free_s": 0.0, "inhibited_s": 0.0, "false_alarms": [], "faults": [], "peaks": [],
@@ -168,7 +170,7 @@ def execute(case, seed, fw, config_path, detect_window_s, recovery_s, candidates
            "timing": {"simulate_s": 0.0, "evaluate_s": 0.0, "metrics_s": 0.0}}
     try:
         t0 = time.perf_counter()
-        log = simulate_run(case, seed, config_path)
+        log = simulate_run(case, seed, twin)
         x = firmware_inputs(fw.design, log)
         t1 = time.perf_counter()
         residuals, status, thresholds = evaluator(fw)(x)

@@ -38,6 +38,7 @@ import numpy as np
 
 from codegen.discrete.evaluation import DETECTED, ISOLATED, NOT_ISOLABLE, status_field
 
+from tvcfdi.bench import load_bench
 from tvcfdi.campaign.detectability import AXES as _MAP_AXES
 from tvcfdi.campaign.execution import evaluator, run_inputs
 from tvcfdi.campaign.metrics import bank_views, fault_target, normalised
@@ -142,11 +143,11 @@ def _label_keys(rows):
 
 # ---------------------------------------------------------------- sections
 
-def _header(campaign, summary, config_path):
+def _header(campaign, summary, bench):
     t = summary["totals"]
     ff = t["fault_free_s"]
     items = [("campaign", _e(campaign.name)), ("spec", f"<code>{_e(campaign.path)}</code>"),
-             ("configuration", f"<code>{_e(config_path or 'built-in (sim_harness default)')}</code>"),
+             ("configuration", f"<code>{_e(bench.path)}</code>"),
              ("firmware digest", f"<code>{_e(summary['firmware_digest'])}</code>"),
              ("arithmetic", _e(summary["arith"])), ("seeds", _seeds_text(summary["seeds"])),
              ("detect window", f"{_num(summary['detect_window_s'], '{:g}')} s"),
@@ -663,7 +664,7 @@ def run_figure(case, residuals, status, banks, dt, title, thresholds=None):
     return fig
 
 
-def _worst_section(campaign, rows, fw, config_path):
+def _worst_section(campaign, rows, fw, bench):
 
     picked = worst_runs(campaign, rows)
     if not picked:
@@ -678,7 +679,7 @@ def _worst_section(campaign, rows, fw, config_path):
         case = cases[r["case"]]
         title = f"{case.name}, seed {r['seed']}: {why}"
         try:
-            residuals, status, thresholds = evaluator(fw)(run_inputs(case, r["seed"], fw, config_path))
+            residuals, status, thresholds = evaluator(fw)(run_inputs(case, r["seed"], fw, bench.twin))
         except Exception as exc:  # the report still shows everything else
             out.append(f"<p>{_e(title)}: could not be re-simulated ({_e(type(exc).__name__)}: {_e(exc)})</p>")
             continue
@@ -688,23 +689,25 @@ def _worst_section(campaign, rows, fw, config_path):
     return "\n".join(out)
 
 
-def render_report(campaign, summary, rows, fw, config_path):
+def render_report(campaign, summary, rows, fw, bench):
     """The report page as a string (see the module docstring); rows of cases
-    not in ``campaign`` are ignored, as in the summary."""
+    not in ``campaign`` are ignored, as in the summary. ``bench``: the
+    :class:`~tvcfdi.bench.Bench` (or its path) the worst runs are re-simulated on."""
+    bench = load_bench(bench)
     names = {c.name for c in campaign.cases}
     rows = [r for r in rows if r["case"] in names]
     banks = bank_views(fw.design)
-    body = [_header(campaign, summary, config_path), _case_tables(campaign, summary), _failures(rows),
+    body = [_header(campaign, summary, bench), _case_tables(campaign, summary), _failures(rows),
             _episodes(campaign, rows), _confusion(rows, banks), _delay_figure(rows, campaign.detect_window_s),
             _sweep_section(campaign, summary), _detectability_section(summary), _roc_section(summary),
-            _worst_section(campaign, rows, fw, config_path)]
+            _worst_section(campaign, rows, fw, bench)]
     return ("<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
             f"<title>Campaign {_e(campaign.name)}</title><style>{CSS}</style></head><body>\n"
             + "\n".join(b for b in body if b) + "\n</body></html>\n")
 
 
-def write_report(out, campaign, summary, rows, fw, config_path):
+def write_report(out, campaign, summary, rows, fw, bench):
     """Write ``out/report.html`` (atomically); returns its path."""
     path = Path(out) / "report.html"
-    write_atomic(path, render_report(campaign, summary, rows, fw, config_path).encode("utf-8"))
+    write_atomic(path, render_report(campaign, summary, rows, fw, bench).encode("utf-8"))
     return path

@@ -16,6 +16,7 @@ import socket
 import time
 from pathlib import Path
 
+from tvcfdi.bench import load_bench
 from tvcfdi.campaign.execution import (build_firmware, config_digest, design_firmware_for, evaluator, execute,
                                         metrics_digest)
 from tvcfdi.campaign.metrics import bank_views
@@ -75,9 +76,13 @@ def _client(scheduler, workers):
     return Client(cluster), cluster
 
 
-def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, workers=2, progress=True,
+def run_campaign(campaign: Campaign, out, config=None, scheduler=None, workers=2, progress=True,
                  log=print, firmware_dir=None):
     """Run (or resume) ``campaign`` into ``out``; returns the summary dict.
+
+    ``config``: the bench, a :class:`~tvcfdi.bench.Bench` or its path (default
+    the built-in), read once: the design comes from its generator view, every
+    run simulates its twin view (sent to the Dask workers once, not re-read).
 
     Finished runs found in ``out`` are not redone; a ``out`` holding another
     campaign, spec, configuration or firmware is refused (:class:`StoreError`).
@@ -87,14 +92,15 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
     """
     out = Path(out)
     t_start = time.perf_counter()
+    bench = load_bench(config)
     client = cluster = None
     if scheduler:
         check_scheduler(scheduler)            # before anything is written
         client, cluster = _client(scheduler, workers)
     try:
-        fw = design_firmware_for(config_path, campaign.arith, firmware_dir or out / "firmware")
+        fw = design_firmware_for(bench, campaign.arith, firmware_dir or out / "firmware")
         manifest = {"tool": "tvcfdi campaign", "campaign": campaign.name, "spec_digest": campaign.digest,
-                    "config_digest": config_digest(config_path), "firmware_digest": fw.digest,
+                    "config_digest": config_digest(bench), "firmware_digest": fw.digest,
                     "arith": campaign.arith, "metrics_digest": metrics_digest(), "runs": len(campaign.runs()),
                     "spec": campaign.path}
         store = ResultStore(out, manifest, log)     # locks; refuses a foreign, changed or busy directory
@@ -103,7 +109,7 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
             client.close()
         raise
     try:
-        return _run(campaign, out, store, fw, config_path, client, scheduler, workers, progress, log,
+        return _run(campaign, out, store, fw, bench, client, scheduler, workers, progress, log,
                     firmware_dir, t_start)
     finally:
         store.close()
@@ -111,16 +117,16 @@ def run_campaign(campaign: Campaign, out, config_path=None, scheduler=None, work
             client.close()
 
 
-def _run(campaign, out, store, fw, config_path, client, scheduler, workers, progress, log, firmware_dir, t_start):
+def _run(campaign, out, store, fw, bench, client, scheduler, workers, progress, log, firmware_dir, t_start):
     """:func:`run_campaign` once the directory is locked (and the scheduler connected)."""
     if firmware_dir is None:
-        build_firmware(fw, config_path, log)
+        build_firmware(fw, bench, log)
     else:
         evaluator(fw)                         # DeviceError if stale, FileNotFoundError if not built
     done = store.done()
     todo = [(c, s) for c, s in campaign.runs() if (c.name, s) not in done]
     cand = _candidates(campaign, fw)
-    args = (fw, config_path, campaign.detect_window_s, campaign.recovery_s, cand, campaign.edges)
+    args = (fw, bench.twin, campaign.detect_window_s, campaign.recovery_s, cand, campaign.edges)
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -149,8 +155,9 @@ def _run(campaign, out, store, fw, config_path, client, scheduler, workers, prog
             from dask.distributed import as_completed
             if client is None:
                 client, cluster = _client(scheduler, workers)
-            fw_remote = client.scatter(fw, broadcast=True)
-            futures = [client.submit(execute, c, s, fw_remote, *args[1:], pure=False) for c, s in todo]
+            fw_remote, twin_remote = client.scatter([fw, bench.twin], broadcast=True)   # sent once
+            futures = [client.submit(execute, c, s, fw_remote, twin_remote, *args[2:], pure=False)
+                       for c, s in todo]
             for fut in as_completed(futures):
                 take(fut.result())
                 fut.release()
@@ -170,5 +177,5 @@ def _run(campaign, out, store, fw, config_path, client, scheduler, workers, prog
               "per_run_mean_s": {k: (sum(r["timing"][k] for r in rows) / len(rows) if rows else 0.0)
                                  for k in ("simulate_s", "evaluate_s", "metrics_s")}}
     write_json(out / "timing.json", timing)
-    write_report(out, campaign, summary, rows, fw, config_path)
+    write_report(out, campaign, summary, rows, fw, bench)
     return summary

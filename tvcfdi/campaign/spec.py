@@ -27,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.config import load_config as load_fdi_config
 from codegen.config.values import ConfigError as FDIConfigError
-from sim_harness.sim.config import POSITIVE, load_config as load_sim_config
+from sim_harness.sim.config import POSITIVE
 from sim_harness.sim.errors import InputFileError, ProfileError, ScenarioError, read_toml
 from sim_harness.sim.faults import MODES, Scenario, load_scenario, parse_fault
 from sim_harness.sim.profiles import EXPERIMENTS, make_profile
+from tvcfdi.bench import load_bench
 from tvcfdi.campaign.detectability import Edges
 
 ARITHS = ("float32", "q31")
@@ -435,10 +435,10 @@ def _edges(path, raw):
     return Edges(**out)
 
 
-def _fdi_facts(path, config):
-    """``(warm-up s, residual names)`` of the configuration's FDI."""
+def _fdi_facts(path, cfg):
+    """``(warm-up s, residual names)`` of the configuration's FDI (``cfg``: its
+    :class:`codegen.config.BenchConfig`)."""
     try:
-        cfg = load_fdi_config(config)
         fdi = cfg.required("fdi")
     except FDIConfigError as exc:
         raise _err(path, "<configuration>", str(exc)) from None
@@ -447,15 +447,20 @@ def _fdi_facts(path, config):
 
 def load_campaign(source, config=None):
     """Read and check a campaign file (or a dict); ``config`` is the bench
-    configuration its overrides are checked against (default: the built-in)."""
+    configuration its overrides are checked against: a :class:`tvcfdi.bench.Bench`
+    (read once by the caller) or its path (default: the built-in)."""
     if isinstance(source, dict):
         data, path, spec_dir = source, "<memory>", Path.cwd()
     else:
         path = str(source)
         data = read_toml(source, CampaignError)
         spec_dir = Path(source).resolve().parent
-    sim_config = load_sim_config(config)
-    warmup_s, residuals = _fdi_facts(path, config)
+    try:
+        bench = load_bench(config)
+    except (FDIConfigError, InputFileError) as exc:
+        raise _err(path, "<configuration>", str(exc)) from None
+    sim_config = bench.twin
+    warmup_s, residuals = _fdi_facts(path, bench.config)
     for key in data:
         if key not in ("campaign", "case", "thresholds", "detectability"):
             raise _err(path, key, "unknown table; expected [campaign], [[case]], [thresholds], [detectability]")
