@@ -43,7 +43,7 @@ from codegen.apps.fly_safe import fly_safe_design
 from codegen.c.build import FirmwareError, build_host
 from codegen.c.output import check_writable, staged_output
 from codegen.config import load_config
-from codegen.discrete.qformats import design_fixed
+from tvcfdi.backends import backend
 from sim_harness.sim.errors import LogError
 from sim_harness.sim.faults import Fault
 from sim_harness.verify.device import DeviceError
@@ -105,14 +105,14 @@ def load_firmware(directory, arith=None, config=None, model=None, spec=None, fre
         raise ReplayError(f"{description}: digest {digest[:16]}... is not that of the design of {source} "
                           f"({design.digest[:16]}...): give the configuration (and for a model, --model and "
                           "--spec) the firmware was generated from")
-    fixed = design_fixed(design, cfg) if arith == "q31" else None
+    realisation = backend(arith).realise(design, cfg)
     library = directory / "build" / f"lib{prefix}.so"
     build = None
     try:
         if not library.is_file():
             build = tempfile.TemporaryDirectory(prefix="tvcfdi-replay-")
             library = build_host(directory, prefix, build_dir=build.name)
-        loaded = LoadedFirmware(Firmware(str(library), prefix, arith, design, fixed), directory, build)
+        loaded = LoadedFirmware(Firmware(str(library), prefix, arith, design, realisation), directory, build)
         evaluator(loaded.firmware)          # loads the library: its digest is checked against the design
     except (FirmwareError, DeviceError, RuntimeError, OSError) as exc:
         raise ReplayError(f"--firmware {directory}: {exc}") from None
@@ -169,6 +169,10 @@ def run_firmware(loaded, inputs, time):
     return FdiRun(fw.design, np.asarray(time, float), residuals, np.asarray(status, np.uint32), list(thresholds))
 
 
+#: the text fields of an annotated fault (the others are numbers, SI)
+TEXT_FIELDS = ("axis", "signal", "type", "label", "unit")
+
+
 def annotated_faults(log, source="log"):
     """The injected faults a log's ``meta["faults"]`` annotates, as
     :class:`~sim_harness.sim.faults.Fault` (SI), or None without annotations."""
@@ -189,12 +193,12 @@ def annotated_faults(log, source="log"):
         for key in ("axis", "signal", "type", "start_s"):
             if key not in item:
                 raise LogError(source, f"{where}.{key}", "missing")
-        for key in ("axis", "signal", "type"):
-            if not isinstance(item[key], str):
+        for key in TEXT_FIELDS:
+            if key in item and not isinstance(item[key], str):
                 raise LogError(source, f"{where}.{key}", f"{item[key]!r} is not a string")
         values = dict(item)
         for key, v in item.items():
-            if key in ("axis", "signal", "type", "label") or (key in ("value", "stop_s") and v is None):
+            if key in TEXT_FIELDS or (key in ("value", "stop_s") and v is None):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise LogError(source, f"{where}.{key}", f"{v!r} is not a finite number")
