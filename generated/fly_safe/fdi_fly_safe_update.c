@@ -519,7 +519,8 @@ static void finish(fdi_fly_safe_update_t *u, fdi_fly_safe_check_t *k, uint32_t o
 /* the reference window ended: the candidate in, the coefficients in force kept for a rollback */
 static void swap_in(fdi_fly_safe_update_t *u, uint32_t axis, fdi_fly_safe_check_t *k)
 {
-    const fdi_fly_safe_axis_coefficients_t previous = u->table[u->active].axis[axis];
+    fdi_fly_safe_axis_coefficients_t previous;
+    previous = u->table[u->active].axis[axis];
     stage(u, axis, k);
     k->coefficients = previous;
     (void)memset(k->peak, 0, sizeof k->peak);

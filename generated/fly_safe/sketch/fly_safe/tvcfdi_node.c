@@ -823,7 +823,7 @@ uint32_t tf_node_telemetry(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL],
     uint32_t n;
     uint32_t m;
     uint32_t k;
-    if (tx_cap < 2u * TF_MAX_SERIAL_FRAME) {
+    if (tx_cap < (2u * TF_MAX_SERIAL_FRAME)) {
         return 0u;
     }
     for (k = 0u; k < TF_N_INPUTS_TOTAL; ++k) {
@@ -838,5 +838,8 @@ uint32_t tf_node_telemetry(tf_node_t *node, const float raw[TF_N_INPUTS_TOTAL],
         tf_put_u32(&p[2u + (4u * (TF_N_RESIDUALS_TOTAL + k))], status[k]);
     }
     m = reply(node, 0u, (uint8_t)TF_TYPE_OUTPUT, p, TF_OUTPUT_PAYLOAD, &tx[n], tx_cap - n);
-    return (m > 0u) ? (n + m) : 0u;
+    if (m == 0u) {
+        n = 0u;                         /* no room for the output frame: nothing is sent */
+    }
+    return n + m;
 }
