@@ -56,7 +56,7 @@ class FilterSource:
 
 def _coefficient(c):
     """sympy's str of one coefficient, floats (a numeric row) to 6 digits."""
-    c = sp.sympify(c)
+    c = sp.sympify(c, strict=True)
     floats = c.atoms(sp.Float)
     if floats:
         c = c.xreplace({f: sp.Float(f, 6) for f in floats})
@@ -67,7 +67,7 @@ def polynomial_text(coefficients, s="s"):
     """``"s**2 + ((K_p + R_m)/L_m)*s + K_i/L_m"``: a polynomial from its
     descending coefficients (sympy), leading zeros dropped; a coefficient that
     is not a single name or number is bracketed before a power of ``s``."""
-    coefficients = [sp.sympify(c) for c in coefficients]
+    coefficients = [sp.sympify(c, strict=True) for c in coefficients]
     while len(coefficients) > 1 and coefficients[0] == 0:
         coefficients = coefficients[1:]
     n = len(coefficients) - 1
@@ -95,7 +95,7 @@ def polynomial_text(coefficients, s="s"):
 def _parameters(exprs, s, parameters):
     """``((name, value, unit), ...)`` of the names in ``exprs`` but ``s``,
     sorted, from ``parameters`` ({Symbol: Parameter or value})."""
-    names = {x for e in exprs for x in sp.sympify(e).free_symbols} - {s}
+    names = {x for e in exprs for x in sp.sympify(e, strict=True).free_symbols} - {s}
     out = []
     for sym in sorted(names, key=str):
         par = parameters.get(sym)
