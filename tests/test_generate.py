@@ -93,7 +93,7 @@ ARM = shutil.which("arm-none-eabi-gcc") and shutil.which("arm-none-eabi-g++")
 
 @pytest.mark.skipif(not ARM, reason="arm-none-eabi-gcc/g++ not installed (.ci/run installs them)")
 @pytest.mark.parametrize("name", ["dc_motor_speed.toml", "power_stage.toml"])
-def test_model_sketch_links_for_the_m7_and_logs_its_hooks_on_the_host(generated, name, tmp_path):
+def test_model_sketch_links_for_the_m7_and_logs_its_hooks_on_the_host(name, tmp_path, tmp_path_factory):
     """A user's model gets the bench sketch too (docs/sketch.md): weak hooks
     per reading; it links for the Cortex-M7, and on the host (stand-ins)
     the unwired hooks' NaN readings reach the SD log and the FDI marks every
@@ -102,7 +102,7 @@ def test_model_sketch_links_for_the_m7_and_logs_its_hooks_on_the_host(generated,
     from codegen.discrete.evaluation import status_field
     from sim_harness.sim.sdlog import read_sd_log
     from sim_harness.verify.transports.auth import key_header, load_key
-    summary, out = generated[name]
+    summary, out = _generated_once(ROOT / "examples" / "models" / name, tmp_path_factory)
     sketch = next((out / "sketch").glob("*/*.ino")).parent
     key = tmp_path / "key.h"
     key.write_text(key_header(load_key()))
